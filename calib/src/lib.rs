@@ -18,4 +18,4 @@ pub mod pinhole;
 pub mod se3;
 
 pub use pinhole::{Pinhole, Reprojection, reproject, unproject_depth};
-pub use se3::{Se3, skew};
+pub use se3::{Se3, StampedPose, skew};

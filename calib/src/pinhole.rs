@@ -151,8 +151,10 @@ pub fn reproject(
     let d_uv_d_disparity = j_point.fixed_columns::<3>(0) * camera_j_from_camera_i.translation;
 
     let rotation = camera_j_from_camera_i.rotation_matrix();
-    let d_xyz_d_k: Matrix3x4<f64> =
-        rotation * camera.unproject_jacobian_intrinsics(uv_in_i).fixed_rows::<3>(0);
+    let d_xyz_d_k: Matrix3x4<f64> = rotation
+        * camera
+            .unproject_jacobian_intrinsics(uv_in_i)
+            .fixed_rows::<3>(0);
     let d_uv_d_intrinsics =
         camera.project_jacobian_intrinsics(&y) + j_point.fixed_columns::<3>(0) * d_xyz_d_k;
 
@@ -187,7 +189,10 @@ mod tests {
         let scale = numeric.norm().max(1e-6);
         for c in 0..numeric.ncols() {
             let err = (analytic.column(c) - numeric.column(c)).norm();
-            prop_assert!(err <= TOL * scale, "column {c}: err {err} scale {scale}\n{analytic}\n{numeric}");
+            prop_assert!(
+                err <= TOL * scale,
+                "column {c}: err {err} scale {scale}\n{analytic}\n{numeric}"
+            );
         }
         Ok(())
     }
@@ -214,7 +219,12 @@ mod tests {
     }
 
     fn camera() -> impl Strategy<Value = Pinhole> {
-        (300.0..700.0f64, 300.0..700.0f64, 280.0..360.0f64, 200.0..280.0f64)
+        (
+            300.0..700.0f64,
+            300.0..700.0f64,
+            280.0..360.0f64,
+            200.0..280.0f64,
+        )
             .prop_map(|(fx, fy, cx, cy)| Pinhole::new(fx, fy, cx, cy))
     }
 

@@ -171,6 +171,15 @@ impl Se3 {
     }
 }
 
+/// A pose with its timestamp, one line of a TUM trajectory file.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StampedPose {
+    /// Seconds, on whatever clock the sequence uses.
+    pub timestamp_s: f64,
+    /// Camera-to-world, as in TUM `groundtruth.txt`.
+    pub world_from_camera: Se3,
+}
+
 impl std::ops::Mul for Se3 {
     type Output = Se3;
     fn mul(self, rhs: Se3) -> Se3 {

@@ -1,1 +1,173 @@
-fn main() {}
+//! `rvipe`: the radio-vipe command line.
+//!
+//! Subcommands: `sim` (write a simulated sequence in the TUM layout) and `eval ate`
+//! (trajectory error against ground truth). Every failure prints one `error:` line and
+//! exits non-zero.
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use rvipe_sim::{SceneName, SimConfig, Simulator};
+use rvipe_slam::eval::{Alignment, evaluate};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "rvipe",
+    version,
+    about = "Online semantic SLAM from monocular RGB video"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Render a simulated sequence into the TUM RGB-D layout.
+    Sim(SimArgs),
+    /// Evaluate estimates against ground truth.
+    #[command(subcommand)]
+    Eval(EvalCommand),
+}
+
+#[derive(clap::Args, Debug)]
+struct SimArgs {
+    /// Scene: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz,
+    /// static_xyz.
+    #[arg(long, default_value = "walking_xyz")]
+    scene: String,
+    /// Number of frames (30 per second).
+    #[arg(long, default_value_t = 300)]
+    frames: usize,
+    /// Output folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// Image width, pixels.
+    #[arg(long, default_value_t = 640)]
+    width: usize,
+    /// Image height, pixels.
+    #[arg(long, default_value_t = 480)]
+    height: usize,
+    /// Seed of textures, motion phases and noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(Subcommand, Debug)]
+enum EvalCommand {
+    /// Absolute trajectory error (and RPE) after Umeyama alignment; prints one JSON
+    /// object. Agrees with `evo_ape tum GT EST -a` (se3) / `-as` (sim3).
+    Ate(AteArgs),
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum AlignArg {
+    Se3,
+    Sim3,
+}
+
+#[derive(clap::Args, Debug)]
+struct AteArgs {
+    /// Ground-truth trajectory (TUM format, camera-to-world).
+    #[arg(long)]
+    gt: PathBuf,
+    /// Estimated trajectory (TUM format, camera-to-world).
+    #[arg(long)]
+    est: PathBuf,
+    /// Alignment before the error is taken.
+    #[arg(long, value_enum, default_value = "sim3")]
+    align: AlignArg,
+    /// Largest timestamp difference for associating poses, seconds.
+    #[arg(long, default_value_t = 0.02)]
+    max_diff: f64,
+}
+
+fn sim(args: &SimArgs) -> Result<()> {
+    let scene: SceneName = args.scene.parse()?;
+    let config = SimConfig {
+        scene,
+        width: args.width,
+        height: args.height,
+        seed: args.seed,
+        frames: args.frames,
+        ..SimConfig::new(scene)
+    };
+    let mut simulator = Simulator::new(config)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
+    let every = (args.frames / 10).max(1);
+    rvipe_sim::tum::write_sequence(&args.out, &mut simulator, args.frames, |k| {
+        if (k + 1) % every == 0 || k + 1 == args.frames {
+            eprintln!("rendered {}/{} frames", k + 1, args.frames);
+        }
+    })?;
+    eprintln!(
+        "wrote simulated sequence '{scene}' ({} frames, {}x{}) to {}",
+        args.frames,
+        args.width,
+        args.height,
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn eval_ate(args: &AteArgs) -> Result<()> {
+    if !(args.max_diff.is_finite() && args.max_diff >= 0.0) {
+        bail!("--max-diff must be a non-negative number of seconds");
+    }
+    let gt = rvipe_sim::tum::read_trajectory(&args.gt)?;
+    let est = rvipe_sim::tum::read_trajectory(&args.est)?;
+    let alignment = match args.align {
+        AlignArg::Se3 => Alignment::Se3,
+        AlignArg::Sim3 => Alignment::Sim3,
+    };
+    let e = evaluate(&gt, &est, alignment, args.max_diff)?;
+    let json = serde_json::json!({
+        "ate_rmse_m": e.ate_m.rmse,
+        "ate_mean_m": e.ate_m.mean,
+        "ate_median_m": e.ate_m.median,
+        "ate_max_m": e.ate_m.max,
+        "rpe_trans_m": e.rpe_trans_m.rmse,
+        "rpe_rot_deg": e.rpe_rot_deg.rmse,
+        "pairs": e.pairs,
+        "scale": e.alignment.scale,
+        "align": match args.align { AlignArg::Se3 => "se3", AlignArg::Sim3 => "sim3" },
+    });
+    println!("{json}");
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            ) {
+                let _ = e.print();
+                return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+            }
+            // One line: clap's first line names the problem; the rest is usage.
+            let text = e.render().to_string();
+            let first = text.lines().next().unwrap_or("error: invalid arguments");
+            eprintln!("{first} (see 'rvipe --help')");
+            return ExitCode::from(2);
+        }
+    };
+    let result = match &cli.command {
+        Command::Sim(args) => sim(args),
+        Command::Eval(EvalCommand::Ate(args)) => eval_ate(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,1 +1,276 @@
-//! placeholder
+//! Deterministic synthetic indoor sequences with ground truth, for testing and
+//! benchmarking radio-vipe without a camera or a data set.
+//!
+//! A [`Simulator`] renders a textured room with furniture, people who walk or sway, and a
+//! chair moved halfway through, seen by a camera moving like the TUM RGB-D fr3
+//! sequences. Each frame comes with RGB, depth, class and instance labels, the pose and
+//! the intrinsics. [`oracle`] holds SIMULATED stand-ins for an embedding model and a
+//! depth network; [`tum`] writes and reads the TUM RGB-D layout.
+//!
+//! ```
+//! use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
+//!
+//! let config = SimConfig { width: 64, height: 48, ..SimConfig::new(SceneName::WalkingXyz) };
+//! let mut sim = Simulator::new(config).unwrap();
+//! let mut image = Image::new(64, 48);
+//! let world_from_camera = sim.render(0, &mut image);
+//! assert!(image.depth_m.iter().all(|d| *d > 0.0));
+//! # let _ = world_from_camera;
+//! ```
+
+pub mod motion;
+pub mod oracle;
+pub mod render;
+pub mod rng;
+pub mod scene;
+pub mod texture;
+pub mod tum;
+
+pub use motion::{CameraMotion, CameraPath};
+pub use render::{Image, Renderer};
+pub use scene::{Agents, CLASSES, ClassInfo, World};
+
+use rvipe_calib::{Pinhole, Se3};
+use std::fmt;
+use std::str::FromStr;
+
+/// Timestamp of frame 0, microseconds.
+pub const START_US: u64 = 1_000_000_000;
+
+/// The named scenes (after the TUM RGB-D fr3 dynamic-object sequences).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SceneName {
+    /// People walking, camera translating.
+    WalkingXyz,
+    /// People walking, camera rotating.
+    WalkingRpy,
+    /// People walking, camera on a half sphere.
+    WalkingHalfsphere,
+    /// People walking, camera still.
+    WalkingStatic,
+    /// People sitting and swaying, camera translating.
+    SittingXyz,
+    /// Nothing moves but the camera (no people, no moved chair).
+    StaticXyz,
+}
+
+impl SceneName {
+    /// Every scene.
+    pub const ALL: [SceneName; 6] = [
+        SceneName::WalkingXyz,
+        SceneName::WalkingRpy,
+        SceneName::WalkingHalfsphere,
+        SceneName::WalkingStatic,
+        SceneName::SittingXyz,
+        SceneName::StaticXyz,
+    ];
+
+    /// The scene's name as used on the command line.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            SceneName::WalkingXyz => "walking_xyz",
+            SceneName::WalkingRpy => "walking_rpy",
+            SceneName::WalkingHalfsphere => "walking_halfsphere",
+            SceneName::WalkingStatic => "walking_static",
+            SceneName::SittingXyz => "sitting_xyz",
+            SceneName::StaticXyz => "static_xyz",
+        }
+    }
+
+    /// Camera motion of the scene.
+    pub fn motion(&self) -> CameraMotion {
+        match self {
+            SceneName::WalkingXyz | SceneName::SittingXyz | SceneName::StaticXyz => {
+                CameraMotion::Xyz
+            }
+            SceneName::WalkingRpy => CameraMotion::Rpy,
+            SceneName::WalkingHalfsphere => CameraMotion::Halfsphere,
+            SceneName::WalkingStatic => CameraMotion::Static,
+        }
+    }
+
+    /// What moves besides the camera.
+    pub fn agents(&self) -> Agents {
+        match self {
+            SceneName::SittingXyz => Agents::Sitting,
+            SceneName::StaticXyz => Agents::None,
+            _ => Agents::Walking,
+        }
+    }
+
+    /// Whether the chair is moved halfway through.
+    pub fn has_displaced_object(&self) -> bool {
+        *self != SceneName::StaticXyz
+    }
+}
+
+impl fmt::Display for SceneName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Errors of the simulator.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// An unknown scene name.
+    #[error(
+        "unknown scene '{0}' (expected one of: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz, static_xyz)"
+    )]
+    UnknownScene(String),
+    /// Image size out of range.
+    #[error("image size {width}×{height} out of range (each side 16..=8192 pixels)")]
+    BadSize {
+        /// Width asked for.
+        width: usize,
+        /// Height asked for.
+        height: usize,
+    },
+    /// Frame rate or length out of range.
+    #[error("frame rate {fps} must be in (0, 1000] and the sequence at least 1 frame long")]
+    BadTiming {
+        /// Frame rate asked for.
+        fps: f64,
+    },
+}
+
+impl FromStr for SceneName {
+    type Err = SimError;
+    fn from_str(s: &str) -> Result<Self, SimError> {
+        SceneName::ALL
+            .iter()
+            .copied()
+            .find(|n| n.as_str() == s)
+            .ok_or_else(|| SimError::UnknownScene(s.to_string()))
+    }
+}
+
+/// What to simulate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimConfig {
+    /// Scene.
+    pub scene: SceneName,
+    /// Image width, pixels.
+    pub width: usize,
+    /// Image height, pixels.
+    pub height: usize,
+    /// Seed of textures, phases and noise.
+    pub seed: u64,
+    /// Sequence length in frames: the chair moves at its midpoint.
+    pub frames: usize,
+    /// Frames per second.
+    pub fps: f64,
+}
+
+impl SimConfig {
+    /// 640×480 at 30 FPS, 300 frames, seed 0.
+    pub fn new(scene: SceneName) -> Self {
+        Self {
+            scene,
+            width: 640,
+            height: 480,
+            seed: 0,
+            frames: 300,
+            fps: 30.0,
+        }
+    }
+}
+
+/// The true intrinsics of a simulated `width × height` camera: a ~62° horizontal field
+/// of view, slightly different focal lengths, and a principal point deliberately off
+/// the image centre.
+pub fn true_intrinsics(width: usize, height: usize) -> Pinhole {
+    let (w, h) = (width as f64, height as f64);
+    Pinhole::new(
+        535.4 * w / 640.0,
+        539.2 * h / 480.0,
+        0.5 * (w - 1.0) + 0.015 * w,
+        0.5 * (h - 1.0) - 0.02 * h,
+    )
+}
+
+/// A simulated sequence: world, camera path and renderer.
+#[derive(Debug)]
+pub struct Simulator {
+    config: SimConfig,
+    world: World,
+    path: CameraPath,
+    camera: Pinhole,
+    renderer: Renderer,
+}
+
+impl Simulator {
+    /// Builds the sequence described by `config`.
+    pub fn new(config: SimConfig) -> Result<Self, SimError> {
+        let side = 16..=8192;
+        if !side.contains(&config.width) || !side.contains(&config.height) {
+            return Err(SimError::BadSize {
+                width: config.width,
+                height: config.height,
+            });
+        }
+        if !(config.fps > 0.0 && config.fps <= 1000.0) || config.frames == 0 {
+            return Err(SimError::BadTiming { fps: config.fps });
+        }
+        let duration_s = if config.scene.has_displaced_object() {
+            config.frames as f64 / config.fps
+        } else {
+            f64::INFINITY
+        };
+        Ok(Self {
+            world: World::new(config.scene.agents(), duration_s, config.seed),
+            path: CameraPath::new(config.scene.motion(), config.seed),
+            camera: true_intrinsics(config.width, config.height),
+            renderer: Renderer::new(),
+            config,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The true intrinsics (for evaluation; the SLAM must not be given them).
+    pub fn intrinsics(&self) -> Pinhole {
+        self.camera
+    }
+
+    /// The world (for ground-truth queries).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// Timestamp of frame `index`, microseconds.
+    pub fn timestamp_us(&self, index: usize) -> u64 {
+        START_US + (index as f64 * 1e6 / self.config.fps).round() as u64
+    }
+
+    /// Seconds from the start of the sequence to frame `index`.
+    pub fn time_s(&self, index: usize) -> f64 {
+        (self.timestamp_us(index) - START_US) as f64 * 1e-6
+    }
+
+    /// The true `world_from_camera` of frame `index`.
+    pub fn world_from_camera(&self, index: usize) -> Se3 {
+        self.path.world_from_camera(self.time_s(index))
+    }
+
+    /// Renders frame `index` into `out` (sized by [`Image::new`] with the configured
+    /// size) and returns its true `world_from_camera`.
+    pub fn render(&mut self, index: usize, out: &mut Image) -> Se3 {
+        let pose = self.world_from_camera(index);
+        if out.width != self.config.width || out.height != self.config.height {
+            *out = Image::new(self.config.width, self.config.height);
+        }
+        let t = self.time_s(index);
+        self.renderer
+            .render(&self.world, t, &self.camera, &pose, out);
+        pose
+    }
+}
+
+/// Formats a microsecond timestamp as TUM does, seconds with six decimals.
+pub fn format_timestamp_us(us: u64) -> String {
+    format!("{}.{:06}", us / 1_000_000, us % 1_000_000)
+}

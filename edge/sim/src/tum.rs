@@ -1,0 +1,581 @@
+//! The TUM RGB-D sequence layout: reading (`rgb.txt`, `depth.txt`, `groundtruth.txt`,
+//! association by nearest timestamp) and writing, including simulated sequences.
+//!
+//! Layout written by [`write_sequence`]:
+//! `rgb/`, `depth/` (16-bit PNG, depth × 5000), `labels/` (8-bit class ids),
+//! `instances/` (16-bit instance ids), `rgb.txt`, `depth.txt`, `labels.txt`,
+//! `groundtruth.txt` (`timestamp tx ty tz qx qy qz qw`, camera-to-world),
+//! `classes.json`, and `intrinsics_gt.json` (the true intrinsics, for evaluation only).
+
+use crate::render::Image;
+use crate::scene::CLASSES;
+use crate::{Simulator, World, format_timestamp_us};
+use rvipe_calib::{Se3, StampedPose};
+use std::fmt::Write as _;
+use std::fs;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// Depth PNG value per metre (TUM convention).
+pub const DEPTH_FACTOR: f64 = 5000.0;
+
+/// Errors reading or writing the layout; each names the file it concerns.
+#[derive(Debug, thiserror::Error)]
+pub enum TumError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A line of a list or trajectory file is malformed.
+    #[error("{path}:{line}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// An image could not be decoded or encoded, or has an unsupported format.
+    #[error("{path}: {message}")]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> TumError + '_ {
+    move |source| TumError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn img_err(path: &Path, e: impl std::fmt::Display) -> TumError {
+    TumError::Image {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Reads a whole text file.
+fn read_text(path: &Path) -> Result<String, TumError> {
+    fs::read_to_string(path).map_err(io_err(path))
+}
+
+/// Writes `contents` to `path` atomically (a temporary file in the same folder, then a
+/// rename), so readers never see a half-written file.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), TumError> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    fs::write(&tmp, contents).map_err(io_err(&tmp))?;
+    fs::rename(&tmp, path).map_err(io_err(path))
+}
+
+/// Data lines of a TUM text file: `(1-based line number, fields)`, comments and blank
+/// lines skipped. Fields may be separated by spaces, tabs or commas.
+fn data_lines(text: &str) -> impl Iterator<Item = (usize, Vec<&str>)> {
+    text.lines().enumerate().filter_map(|(i, l)| {
+        let l = l.trim();
+        if l.is_empty() || l.starts_with('#') {
+            return None;
+        }
+        let fields = l
+            .split(|c: char| c.is_whitespace() || c == ',')
+            .filter(|f| !f.is_empty())
+            .collect();
+        Some((i + 1, fields))
+    })
+}
+
+fn parse_f64(path: &Path, line: usize, field: &str) -> Result<f64, TumError> {
+    match field.parse::<f64>() {
+        Ok(x) if x.is_finite() => Ok(x),
+        _ => Err(TumError::Parse {
+            path: path.to_path_buf(),
+            line,
+            message: format!("'{field}' is not a finite number"),
+        }),
+    }
+}
+
+/// Parses a trajectory (`timestamp tx ty tz qx qy qz qw` per line). `path` only names
+/// the source in errors.
+pub fn parse_trajectory(text: &str, path: &Path) -> Result<Vec<StampedPose>, TumError> {
+    let mut out = Vec::new();
+    for (line, fields) in data_lines(text) {
+        if fields.len() != 8 {
+            return Err(TumError::Parse {
+                path: path.to_path_buf(),
+                line,
+                message: format!(
+                    "expected 8 fields (timestamp tx ty tz qx qy qz qw), found {}",
+                    fields.len()
+                ),
+            });
+        }
+        let mut v = [0.0; 8];
+        for (x, f) in v.iter_mut().zip(&fields) {
+            *x = parse_f64(path, line, f)?;
+        }
+        let qn = (v[4] * v[4] + v[5] * v[5] + v[6] * v[6] + v[7] * v[7]).sqrt();
+        if !(qn > 1e-6) {
+            return Err(TumError::Parse {
+                path: path.to_path_buf(),
+                line,
+                message: "quaternion has zero norm".into(),
+            });
+        }
+        out.push(StampedPose {
+            timestamp_s: v[0],
+            world_from_camera: Se3::from_translation_quaternion(
+                [v[1], v[2], v[3]],
+                [v[4], v[5], v[6], v[7]],
+            ),
+        });
+    }
+    Ok(out)
+}
+
+/// Reads a trajectory file.
+pub fn read_trajectory(path: &Path) -> Result<Vec<StampedPose>, TumError> {
+    parse_trajectory(&read_text(path)?, path)
+}
+
+/// Formats one trajectory line with round-trip precision (the file reads back to the
+/// same bits).
+pub fn format_pose_line(out: &mut String, timestamp: &str, world_from_camera: &Se3) {
+    let t = world_from_camera.translation;
+    let q = world_from_camera.quaternion_xyzw();
+    let _ = writeln!(
+        out,
+        "{timestamp} {} {} {} {} {} {} {}",
+        t.x, t.y, t.z, q[0], q[1], q[2], q[3]
+    );
+}
+
+/// Writes a trajectory file atomically, timestamps with six decimals.
+pub fn write_trajectory(path: &Path, poses: &[StampedPose]) -> Result<(), TumError> {
+    let mut s = String::from("# timestamp tx ty tz qx qy qz qw\n");
+    for p in poses {
+        format_pose_line(
+            &mut s,
+            &format!("{:.6}", p.timestamp_s),
+            &p.world_from_camera,
+        );
+    }
+    write_atomic(path, s.as_bytes())
+}
+
+/// Parses a file list (`timestamp filename` per line).
+pub fn parse_file_list(text: &str, path: &Path) -> Result<Vec<(f64, String)>, TumError> {
+    data_lines(text)
+        .map(|(line, fields)| {
+            if fields.len() < 2 {
+                return Err(TumError::Parse {
+                    path: path.to_path_buf(),
+                    line,
+                    message: "expected 'timestamp filename'".into(),
+                });
+            }
+            Ok((parse_f64(path, line, fields[0])?, fields[1].to_string()))
+        })
+        .collect()
+}
+
+/// Associates two stamp lists like the TUM benchmark's `associate.py`: every pair within
+/// `max_diff_s`, taken greedily from the smallest difference, each stamp used once.
+/// Returns index pairs sorted by the first list.
+pub fn associate_unique(a: &[f64], b: &[f64], max_diff_s: f64) -> Vec<(usize, usize)> {
+    let mut candidates = Vec::new();
+    for (i, &ta) in a.iter().enumerate() {
+        for (j, &tb) in b.iter().enumerate() {
+            let d = (ta - tb).abs();
+            if d < max_diff_s {
+                candidates.push((d, i, j));
+            }
+        }
+    }
+    candidates.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
+    let (mut used_a, mut used_b) = (vec![false; a.len()], vec![false; b.len()]);
+    let mut out = Vec::new();
+    for (_, i, j) in candidates {
+        if !used_a[i] && !used_b[j] {
+            used_a[i] = true;
+            used_b[j] = true;
+            out.push((i, j));
+        }
+    }
+    out.sort();
+    out
+}
+
+/// One associated frame of a sequence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TumFrame {
+    /// Colour image timestamp, seconds.
+    pub timestamp_s: f64,
+    /// Colour image.
+    pub rgb: PathBuf,
+    /// Depth image, when `depth.txt` has one within the window.
+    pub depth: Option<PathBuf>,
+    /// Class label image (simulated sequences).
+    pub labels: Option<PathBuf>,
+    /// Ground-truth `world_from_camera`, when `groundtruth.txt` has one within the window.
+    pub world_from_camera: Option<Se3>,
+}
+
+/// A TUM RGB-D sequence on disk.
+#[derive(Debug, Clone)]
+pub struct TumSequence {
+    root: PathBuf,
+    rgb: Vec<(f64, String)>,
+    depth: Vec<(f64, String)>,
+    labels: Vec<(f64, String)>,
+    groundtruth: Vec<StampedPose>,
+}
+
+impl TumSequence {
+    /// Opens the sequence in `root`: `rgb.txt` is required; `depth.txt`, `labels.txt`
+    /// and `groundtruth.txt` are read when present.
+    pub fn open(root: &Path) -> Result<Self, TumError> {
+        let list = |name: &str| -> Result<Vec<(f64, String)>, TumError> {
+            let p = root.join(name);
+            if p.exists() {
+                parse_file_list(&read_text(&p)?, &p)
+            } else {
+                Ok(Vec::new())
+            }
+        };
+        let rgb_path = root.join("rgb.txt");
+        let rgb = parse_file_list(&read_text(&rgb_path)?, &rgb_path)?;
+        let gt_path = root.join("groundtruth.txt");
+        let groundtruth = if gt_path.exists() {
+            read_trajectory(&gt_path)?
+        } else {
+            Vec::new()
+        };
+        Ok(Self {
+            root: root.to_path_buf(),
+            rgb,
+            depth: list("depth.txt")?,
+            labels: list("labels.txt")?,
+            groundtruth,
+        })
+    }
+
+    /// The folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// Ground-truth trajectory as listed.
+    pub fn groundtruth(&self) -> &[StampedPose] {
+        &self.groundtruth
+    }
+
+    /// Every colour frame with the depth, labels and pose associated within `max_diff_s`.
+    pub fn frames(&self, max_diff_s: f64) -> Vec<TumFrame> {
+        let stamps = |l: &[(f64, String)]| l.iter().map(|x| x.0).collect::<Vec<_>>();
+        let rgb_t = stamps(&self.rgb);
+        let matched = |other: &[(f64, String)]| -> Vec<Option<PathBuf>> {
+            let mut m = vec![None; self.rgb.len()];
+            for (i, j) in associate_unique(&rgb_t, &stamps(other), max_diff_s) {
+                m[i] = Some(self.root.join(&other[j].1));
+            }
+            m
+        };
+        let depth = matched(&self.depth);
+        let labels = matched(&self.labels);
+        let gt_t: Vec<f64> = self.groundtruth.iter().map(|p| p.timestamp_s).collect();
+        let mut poses = vec![None; self.rgb.len()];
+        for (i, j) in associate_unique(&rgb_t, &gt_t, max_diff_s) {
+            poses[i] = Some(self.groundtruth[j].world_from_camera);
+        }
+        self.rgb
+            .iter()
+            .enumerate()
+            .map(|(i, (t, f))| TumFrame {
+                timestamp_s: *t,
+                rgb: self.root.join(f),
+                depth: depth[i].clone(),
+                labels: labels[i].clone(),
+                world_from_camera: poses[i],
+            })
+            .collect()
+    }
+}
+
+/// A decoded image: size and samples (interleaved channels).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decoded<T> {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Samples, row-major.
+    pub data: Vec<T>,
+}
+
+fn decode(path: &Path) -> Result<(png::OutputInfo, Vec<u8>), TumError> {
+    let file = fs::File::open(path).map_err(io_err(path))?;
+    let decoder = png::Decoder::new(std::io::BufReader::new(file));
+    let mut reader = decoder.read_info().map_err(|e| img_err(path, e))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| img_err(path, "image too large"))?;
+    let mut buf = vec![0; size];
+    let info = reader.next_frame(&mut buf).map_err(|e| img_err(path, e))?;
+    buf.truncate(info.buffer_size());
+    Ok((info, buf))
+}
+
+/// Reads a colour PNG as 8-bit RGB (grey and RGBA are converted).
+pub fn read_rgb(path: &Path) -> Result<Decoded<u8>, TumError> {
+    let (info, buf) = decode(path)?;
+    if info.bit_depth != png::BitDepth::Eight {
+        return Err(img_err(
+            path,
+            format!("expected 8-bit colour, found {:?}", info.bit_depth),
+        ));
+    }
+    let data = match info.color_type {
+        png::ColorType::Rgb => buf,
+        png::ColorType::Rgba => buf
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect(),
+        png::ColorType::Grayscale => buf.iter().flat_map(|&g| [g, g, g]).collect(),
+        other => return Err(img_err(path, format!("unsupported colour type {other:?}"))),
+    };
+    Ok(Decoded {
+        width: info.width as usize,
+        height: info.height as usize,
+        data,
+    })
+}
+
+/// Reads a 16-bit single-channel PNG.
+pub fn read_u16(path: &Path) -> Result<Decoded<u16>, TumError> {
+    let (info, buf) = decode(path)?;
+    if info.bit_depth != png::BitDepth::Sixteen || info.color_type != png::ColorType::Grayscale {
+        return Err(img_err(path, "expected a 16-bit grey PNG"));
+    }
+    Ok(Decoded {
+        width: info.width as usize,
+        height: info.height as usize,
+        data: buf
+            .chunks_exact(2)
+            .map(|b| u16::from_be_bytes([b[0], b[1]]))
+            .collect(),
+    })
+}
+
+/// Reads a TUM depth PNG as metres (0 where invalid).
+pub fn read_depth(path: &Path) -> Result<Decoded<f32>, TumError> {
+    let raw = read_u16(path)?;
+    Ok(Decoded {
+        width: raw.width,
+        height: raw.height,
+        data: raw
+            .data
+            .iter()
+            .map(|&d| (d as f64 / DEPTH_FACTOR) as f32)
+            .collect(),
+    })
+}
+
+/// Reads an 8-bit single-channel PNG (class labels).
+pub fn read_u8(path: &Path) -> Result<Decoded<u8>, TumError> {
+    let (info, buf) = decode(path)?;
+    if info.bit_depth != png::BitDepth::Eight || info.color_type != png::ColorType::Grayscale {
+        return Err(img_err(path, "expected an 8-bit grey PNG"));
+    }
+    Ok(Decoded {
+        width: info.width as usize,
+        height: info.height as usize,
+        data: buf,
+    })
+}
+
+/// Writes a PNG with fast compression.
+pub fn write_png(
+    path: &Path,
+    width: usize,
+    height: usize,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) -> Result<(), TumError> {
+    let file = fs::File::create(path).map_err(io_err(path))?;
+    let mut enc = png::Encoder::new(BufWriter::new(file), width as u32, height as u32);
+    enc.set_color(color);
+    enc.set_depth(depth);
+    enc.set_compression(png::Compression::Fast);
+    let mut w = enc.write_header().map_err(|e| img_err(path, e))?;
+    w.write_image_data(data).map_err(|e| img_err(path, e))?;
+    w.finish().map_err(|e| img_err(path, e))
+}
+
+/// Depth in metres to TUM's 16-bit encoding (0 = invalid, saturating at 13.1 m).
+pub fn encode_depth(depth_m: f32) -> u16 {
+    if depth_m.is_finite() && depth_m > 0.0 {
+        (depth_m as f64 * DEPTH_FACTOR).round().min(65535.0) as u16
+    } else {
+        0
+    }
+}
+
+/// Writes frames `0..frames` of `sim` into `root` in the TUM layout. `on_frame` is
+/// called after each frame (progress reporting).
+pub fn write_sequence(
+    root: &Path,
+    sim: &mut Simulator,
+    frames: usize,
+    mut on_frame: impl FnMut(usize),
+) -> Result<(), TumError> {
+    for sub in ["rgb", "depth", "labels", "instances"] {
+        let p = root.join(sub);
+        fs::create_dir_all(&p).map_err(io_err(&p))?;
+    }
+    let cfg = *sim.config();
+    let header = |what: &str| {
+        format!(
+            "# {what}\n# simulated sequence '{}' seed {} ({}x{})\n# timestamp filename\n",
+            cfg.scene, cfg.seed, cfg.width, cfg.height
+        )
+    };
+    let (mut rgb_txt, mut depth_txt, mut labels_txt) = (
+        header("color images"),
+        header("depth maps"),
+        header("class labels"),
+    );
+    let mut gt_txt = format!(
+        "# ground truth trajectory\n# simulated sequence '{}' seed {}\n# timestamp tx ty tz qx qy qz qw\n",
+        cfg.scene, cfg.seed
+    );
+    let mut image = Image::new(cfg.width, cfg.height);
+    let mut depth16 = vec![0u8; 2 * cfg.width * cfg.height];
+    let mut inst16 = vec![0u8; 2 * cfg.width * cfg.height];
+    let (w, h) = (cfg.width, cfg.height);
+    for k in 0..frames {
+        let pose = sim.render(k, &mut image);
+        let ts = format_timestamp_us(sim.timestamp_us(k));
+        for (dst, &d) in depth16.chunks_exact_mut(2).zip(&image.depth_m) {
+            dst.copy_from_slice(&encode_depth(d).to_be_bytes());
+        }
+        for (dst, &i) in inst16.chunks_exact_mut(2).zip(&image.instance_id) {
+            dst.copy_from_slice(&i.to_be_bytes());
+        }
+        use png::{BitDepth as B, ColorType as C};
+        let name = format!("{ts}.png");
+        write_png(
+            &root.join("rgb").join(&name),
+            w,
+            h,
+            C::Rgb,
+            B::Eight,
+            &image.rgb,
+        )?;
+        write_png(
+            &root.join("depth").join(&name),
+            w,
+            h,
+            C::Grayscale,
+            B::Sixteen,
+            &depth16,
+        )?;
+        write_png(
+            &root.join("labels").join(&name),
+            w,
+            h,
+            C::Grayscale,
+            B::Eight,
+            &image.class_id,
+        )?;
+        write_png(
+            &root.join("instances").join(&name),
+            w,
+            h,
+            C::Grayscale,
+            B::Sixteen,
+            &inst16,
+        )?;
+        let _ = writeln!(rgb_txt, "{ts} rgb/{name}");
+        let _ = writeln!(depth_txt, "{ts} depth/{name}");
+        let _ = writeln!(labels_txt, "{ts} labels/{name}");
+        format_pose_line(&mut gt_txt, &ts, &pose);
+        on_frame(k);
+    }
+    let k = sim.intrinsics();
+    let classes = serde_json::json!({
+        "simulated": true,
+        "scene": cfg.scene.as_str(),
+        "classes": CLASSES.iter().map(|c| serde_json::json!({
+            "id": c.id, "name": c.name, "background": c.background,
+        })).collect::<Vec<_>>(),
+        "displaced_instance": if cfg.scene.has_displaced_object() { Some(World::DISPLACED_INSTANCE) } else { None },
+        "label_images": "labels/: 8-bit class id; instances/: 16-bit instance id",
+    });
+    let intrinsics = serde_json::json!({
+        "note": "true intrinsics of the simulated camera: for evaluation only, never an input",
+        "width": cfg.width, "height": cfg.height,
+        "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+    });
+    let files: [(&str, String); 6] = [
+        ("rgb.txt", rgb_txt),
+        ("depth.txt", depth_txt),
+        ("labels.txt", labels_txt),
+        ("groundtruth.txt", gt_txt),
+        ("classes.json", format!("{classes:#}\n")),
+        ("intrinsics_gt.json", format!("{intrinsics:#}\n")),
+    ];
+    for (name, text) in files {
+        write_atomic(&root.join(name), text.as_bytes())?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trajectory_parse_reports_line_and_cause() {
+        let p = Path::new("t.txt");
+        let ok = "# c\n\n1.0 0 0 0 0 0 0 1\n2.0\t1 2 3 0 0 0 1\n";
+        assert_eq!(parse_trajectory(ok, p).expect("valid").len(), 2);
+        let err = parse_trajectory("1.0 0 0 0 0 0 1\n", p).expect_err("7 fields");
+        assert!(
+            err.to_string().starts_with("t.txt:1: expected 8 fields"),
+            "{err}"
+        );
+        let err = parse_trajectory("# x\n1.0 0 0 nan 0 0 0 1\n", p).expect_err("nan");
+        assert!(err.to_string().contains("t.txt:2"), "{err}");
+        assert!(parse_trajectory("1 0 0 0 0 0 0 0\n", p).is_err());
+    }
+
+    #[test]
+    fn association_is_unique_and_nearest() {
+        let a = [1.0, 1.1, 1.2];
+        let b = [1.01, 1.09, 1.5];
+        assert_eq!(associate_unique(&a, &b, 0.02), vec![(0, 0), (1, 1)]);
+        // Two candidates for one stamp: the nearer wins, the other stays unmatched.
+        assert_eq!(associate_unique(&[1.0, 1.015], &[1.01], 0.02), vec![(1, 0)]);
+    }
+
+    #[test]
+    fn depth_encoding_saturates_and_marks_invalid() {
+        assert_eq!(encode_depth(1.0), 5000);
+        assert_eq!(encode_depth(100.0), 65535);
+        assert_eq!(encode_depth(f32::NAN), 0);
+        assert_eq!(encode_depth(-1.0), 0);
+    }
+}
