@@ -227,7 +227,7 @@ mod tests {
         }
 
         #[test]
-        fn exp_of_log_round_trips(xi in vec6(3.14)) {
+        fn exp_of_log_round_trips(xi in vec6(std::f64::consts::PI - 1e-3)) {
             let t = Se3::exp(&xi);
             prop_assert!(close(&Se3::exp(&t.log()), &t, 1e-9));
         }

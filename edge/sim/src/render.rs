@@ -139,8 +139,8 @@ impl Renderer {
                 let (rgb, normal, class, instance) = self.shade(world, &p, surface);
                 let lambert = 0.55 + 0.45 * normal.dot(&light).max(0.0) as f32;
                 let i = v * out.width + u;
-                for c in 0..3 {
-                    out.rgb[3 * i + c] = (rgb[c] * lambert * 255.0).clamp(0.0, 255.0) as u8;
+                for (dst, c) in out.rgb[3 * i..3 * i + 3].iter_mut().zip(rgb) {
+                    *dst = (c * lambert * 255.0).clamp(0.0, 255.0) as u8;
                 }
                 out.depth_m[i] = t as f32;
                 out.class_id[i] = class;

@@ -287,12 +287,10 @@ fn aabb(min: [f64; 3], max: [f64; 3]) -> Shape {
     }
 }
 
-/// Four legs under a rectangle `[x0, x1] × [y0, y1]` up to height `h`.
+/// Four legs of width `w` under the rectangle `[x0, x1] × [y0, y1]`, up to height `h`.
 fn legs(
-    x0: f64,
-    x1: f64,
-    y0: f64,
-    y1: f64,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
     h: f64,
     w: f64,
     texture: usize,
@@ -309,7 +307,14 @@ fn legs(
 }
 
 fn chair(x: f64, y: f64, texture: usize) -> Vec<Part> {
-    let mut p = legs(x, x + 0.45, y, y + 0.45, 0.43, 0.04, texture, class::CHAIR);
+    let mut p = legs(
+        (x, x + 0.45),
+        (y, y + 0.45),
+        0.43,
+        0.04,
+        texture,
+        class::CHAIR,
+    );
     p.push(Part {
         shape: aabb([x, y, 0.43], [x + 0.45, y + 0.45, 0.47]),
         texture,
@@ -363,7 +368,7 @@ impl World {
             instance += 1;
         };
         // Table with a monitor on it.
-        let mut table = legs(2.2, 3.8, 2.8, 3.6, 0.72, 0.06, tex::WOOD, class::TABLE);
+        let mut table = legs((2.2, 3.8), (2.8, 3.6), 0.72, 0.06, tex::WOOD, class::TABLE);
         table.push(Part {
             shape: aabb([2.2, 2.8, 0.72], [3.8, 3.6, 0.77]),
             texture: tex::WOOD,

@@ -126,7 +126,7 @@ pub fn parse_trajectory(text: &str, path: &Path) -> Result<Vec<StampedPose>, Tum
             *x = parse_f64(path, line, f)?;
         }
         let qn = (v[4] * v[4] + v[5] * v[5] + v[6] * v[6] + v[7] * v[7]).sqrt();
-        if !(qn > 1e-6) {
+        if qn.is_nan() || qn <= 1e-6 {
             return Err(TumError::Parse {
                 path: path.to_path_buf(),
                 line,

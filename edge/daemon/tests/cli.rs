@@ -1,0 +1,183 @@
+//! The `rvipe` binary: outputs, and one clear error line with a non-zero exit for bad
+//! arguments and unreadable paths.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn rvipe(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rvipe"))
+        .args(args)
+        .output()
+        .expect("binary runs")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("rvipe-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+/// Fails unless the command failed with exactly one `error:` line on stderr and nothing
+/// on stdout; returns that line.
+fn one_error_line(out: &Output) -> String {
+    assert!(!out.status.success(), "expected failure");
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "stderr: {err}");
+    assert!(lines[0].starts_with("error:"), "stderr: {err}");
+    assert!(!err.contains("panicked"));
+    assert!(out.stdout.is_empty());
+    lines[0].to_string()
+}
+
+fn evo_data(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/evo")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+#[test]
+fn bad_arguments_give_one_error_line() {
+    for args in [
+        vec!["sim", "--frames", "ten", "--out", "x"],
+        vec!["sim", "--no-such-flag"],
+        vec!["eval", "ate", "--gt", "a.txt"],
+        vec!["eval", "ate", "--gt", "a", "--est", "b", "--align", "sim4"],
+        vec!["frobnicate"],
+    ] {
+        let out = rvipe(&args);
+        one_error_line(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+    }
+}
+
+#[test]
+fn bad_values_and_unreadable_paths_give_one_error_line() {
+    let dir = scratch("bad");
+    let d = dir.display().to_string();
+    let line = one_error_line(&rvipe(&["sim", "--scene", "kitchen", "--out", &d]));
+    assert!(line.contains("unknown scene 'kitchen'"), "{line}");
+    let line = one_error_line(&rvipe(&["sim", "--width", "3", "--out", &d]));
+    assert!(line.contains("image size"), "{line}");
+    let line = one_error_line(&rvipe(&[
+        "eval",
+        "ate",
+        "--gt",
+        "/nonexistent/gt.txt",
+        "--est",
+        "x",
+    ]));
+    assert!(line.contains("/nonexistent/gt.txt"), "{line}");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let bad = dir.join("bad.txt");
+    std::fs::write(&bad, "1.0 0 0 0\n").expect("write");
+    let gt = evo_data("gt.txt");
+    let line = one_error_line(&rvipe(&[
+        "eval",
+        "ate",
+        "--gt",
+        &gt,
+        "--est",
+        &bad.display().to_string(),
+    ]));
+    assert!(
+        line.contains("bad.txt:1") && line.contains("expected 8 fields"),
+        "{line}"
+    );
+    // A file where a folder must be created.
+    let blocked = dir.join("file");
+    std::fs::write(&blocked, "x").expect("write");
+    let line = one_error_line(&rvipe(&[
+        "sim",
+        "--frames",
+        "1",
+        "--width",
+        "32",
+        "--height",
+        "32",
+        "--out",
+        &blocked.join("seq").display().to_string(),
+    ]));
+    assert!(line.contains("cannot create output folder"), "{line}");
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+#[test]
+fn eval_ate_prints_the_evo_figures_as_json() {
+    let out = rvipe(&[
+        "eval",
+        "ate",
+        "--gt",
+        &evo_data("gt.txt"),
+        "--est",
+        &evo_data("est.txt"),
+        "--align",
+        "sim3",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).expect("utf8");
+    let v: serde_json::Value = serde_json::from_str(text.trim()).expect("one JSON object");
+    for key in [
+        "ate_rmse_m",
+        "ate_mean_m",
+        "ate_median_m",
+        "ate_max_m",
+        "rpe_trans_m",
+        "rpe_rot_deg",
+        "pairs",
+        "scale",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    // evo 1.38.1: `evo_ape tum gt.txt est.txt -as --t_max_diff 0.02` → rmse 0.025965020161191052
+    let rmse = v["ate_rmse_m"].as_f64().expect("number");
+    assert!((rmse - 0.025965020161191052).abs() < 1e-6, "{rmse}");
+    assert_eq!(v["pairs"], 129);
+}
+
+#[test]
+fn sim_writes_a_sequence_and_its_ground_truth_evaluates_to_zero() {
+    let dir = scratch("sim");
+    let d = dir.display().to_string();
+    let out = rvipe(&[
+        "sim",
+        "--scene",
+        "sitting_xyz",
+        "--frames",
+        "4",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--out",
+        &d,
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "rgb.txt",
+        "depth.txt",
+        "groundtruth.txt",
+        "classes.json",
+        "intrinsics_gt.json",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    assert_eq!(std::fs::read_dir(dir.join("rgb")).expect("rgb").count(), 4);
+    let gt = dir.join("groundtruth.txt").display().to_string();
+    let out = rvipe(&["eval", "ate", "--gt", &gt, "--est", &gt, "--align", "se3"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert!(v["ate_rmse_m"].as_f64().expect("number") < 1e-12);
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
