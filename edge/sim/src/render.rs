@@ -155,6 +155,9 @@ impl Renderer {
         let camera_from_world = world_from_camera.inverse();
         let o = world_from_camera.translation;
         self.culled.clear();
+        // Sized for every primitive once, so later frames never grow them.
+        self.culled.reserve(self.prims.len());
+        self.active.reserve(self.prims.len());
         for (k, prim) in self.prims.iter().enumerate() {
             let (lo, hi) = prim.shape.bounds();
             let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
