@@ -16,6 +16,7 @@
 //! ```
 
 pub mod eval;
+pub mod kernel;
 
 /// Geometry shared with the camera models: SE(3) and the pinhole camera.
 pub mod geometry {
