@@ -3,6 +3,7 @@
 //! network so grounding and depth alignment can be exercised end to end. Everything
 //! they produce is labelled simulated; no real model is involved.
 
+use crate::render::Image;
 use crate::rng::Rng;
 use crate::scene::CLASSES;
 
@@ -54,13 +55,23 @@ pub fn grid_size(width: usize, height: usize) -> (usize, usize) {
     (width / CELL_PX, height / CELL_PX)
 }
 
-/// SIMULATED dense embeddings: each class has a unit vector; a cell's embedding is the
-/// pixel-weighted mix of its classes (boundaries mix), blurred over neighbouring cells,
-/// with Gaussian noise, L2-normalised.
+/// Spatial components of the surface-attached part of the simulated embeddings.
+const SURFACE_WAVES: usize = 8;
+
+/// SIMULATED dense embeddings: each class has a unit vector; a pixel adds a smooth,
+/// surface-attached variation (random directions modulated by waves over the surface
+/// point in its object's frame, wavelength ~0.3–0.6 m), like the part information of a
+/// real dense encoder; a cell's embedding is the pixel mix of these (boundaries mix),
+/// blurred over neighbouring cells, with Gaussian noise, L2-normalised.
 #[derive(Debug, Clone)]
 pub struct SimulatedEmbeddings {
     dim: usize,
     class_vectors: Vec<f32>,
+    /// Strength of the surface-attached variation relative to the class vector.
+    pub surface_strength: f32,
+    /// `(wave vector, phase)` and direction of each surface component.
+    waves: Vec<([f32; 3], f32)>,
+    wave_vectors: Vec<f32>,
     /// Norm of the noise added to each (unit) cell embedding before normalisation.
     pub noise_norm: f32,
     seed: u64,
@@ -76,9 +87,32 @@ impl SimulatedEmbeddings {
             row.iter_mut().for_each(|x| *x = rng.gaussian() as f32);
             normalize(row);
         }
+        let waves = (0..SURFACE_WAVES)
+            .map(|_| {
+                let dir = [rng.gaussian(), rng.gaussian(), rng.gaussian()];
+                let norm = dir.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-9);
+                let k = std::f64::consts::TAU / rng.range(0.15, 0.35);
+                (
+                    [
+                        (dir[0] / norm * k) as f32,
+                        (dir[1] / norm * k) as f32,
+                        (dir[2] / norm * k) as f32,
+                    ],
+                    rng.range(0.0, std::f64::consts::TAU) as f32,
+                )
+            })
+            .collect();
+        let mut wave_vectors = vec![0.0f32; SURFACE_WAVES * dim];
+        for row in wave_vectors.chunks_mut(dim.max(1)) {
+            row.iter_mut().for_each(|x| *x = rng.gaussian() as f32);
+            normalize(row);
+        }
         Self {
             dim,
             class_vectors: v,
+            surface_strength: 1.0,
+            waves,
+            wave_vectors,
             noise_norm: 0.2,
             seed,
             scratch: Vec::new(),
@@ -116,44 +150,71 @@ impl SimulatedEmbeddings {
         self.class_vectors.get(i * self.dim..(i + 1) * self.dim)
     }
 
-    /// Embeds a frame from its class image into `out`, laid out `dim × (h/8) × (w/8)`
+    /// Embeds a rendered frame into `out`, laid out `dim × (h/8) × (w/8)`
     /// (channel-major). `frame_index` seeds the noise.
     pub fn embed(
         &mut self,
-        class_id: &[u8],
-        width: usize,
-        height: usize,
+        image: &Image,
         frame_index: u64,
         out: &mut [f32],
     ) -> Result<(), OracleError> {
-        check_len(width, height, width * height, class_id.len())?;
-        let (gw, gh) = grid_size(width, height);
+        self.embed_cells(image, CELL_PX, frame_index, out)
+    }
+
+    /// [`Self::embed`] with cells of `cell_px × cell_px` pixels (1: one embedding per
+    /// pixel of an image that already is at grid resolution).
+    pub fn embed_cells(
+        &mut self,
+        image: &Image,
+        cell_px: usize,
+        frame_index: u64,
+        out: &mut [f32],
+    ) -> Result<(), OracleError> {
+        let (width, height) = (image.width, image.height);
+        let cell = cell_px.max(1);
+        check_len(width, height, width * height, image.class_id.len())?;
+        check_len(width, height, width * height, image.surface_m.len())?;
+        let (gw, gh) = (width / cell, height / cell);
         let cells = gw * gh;
         check_len(width, height, self.dim * cells, out.len())?;
         self.scratch.resize(self.dim * cells, 0.0);
         let mix = &mut self.scratch;
         mix.fill(0.0);
         let mut histogram = [0u16; CLASSES.len()];
+        let mut wave_mean = [0f32; SURFACE_WAVES];
+        let per_pixel = 1.0 / (cell * cell) as f32;
         for cy in 0..gh {
             for cx in 0..gw {
                 histogram.fill(0);
-                for y in cy * CELL_PX..(cy + 1) * CELL_PX {
-                    let row = &class_id[y * width + cx * CELL_PX..][..CELL_PX];
-                    for &c in row {
-                        if let Some(h) = histogram.get_mut(c as usize) {
+                wave_mean.fill(0.0);
+                for y in cy * cell..(cy + 1) * cell {
+                    let start = y * width + cx * cell;
+                    for i in start..start + cell {
+                        if let Some(h) = histogram.get_mut(image.class_id[i] as usize) {
                             *h += 1;
+                        }
+                        let p = image.surface_m[i];
+                        for (m, (k, phase)) in self.waves.iter().enumerate() {
+                            wave_mean[m] += (k[0] * p[0] + k[1] * p[1] + k[2] * p[2] + phase).sin();
                         }
                     }
                 }
-                let cell = cy * gw + cx;
+                let index = cy * gw + cx;
                 for (c, &n) in histogram.iter().enumerate() {
                     if n == 0 {
                         continue;
                     }
-                    let w = n as f32 / (CELL_PX * CELL_PX) as f32;
+                    let w = n as f32 * per_pixel;
                     let v = &self.class_vectors[c * self.dim..(c + 1) * self.dim];
                     for (k, x) in v.iter().enumerate() {
-                        mix[k * cells + cell] += w * x;
+                        mix[k * cells + index] += w * x;
+                    }
+                }
+                for (m, &a) in wave_mean.iter().enumerate() {
+                    let w = self.surface_strength * a * per_pixel;
+                    let v = &self.wave_vectors[m * self.dim..(m + 1) * self.dim];
+                    for (k, x) in v.iter().enumerate() {
+                        mix[k * cells + index] += w * x;
                     }
                 }
             }
@@ -286,14 +347,17 @@ mod tests {
     fn embeddings_follow_classes_with_blurred_boundaries() {
         let (w, h) = (64, 32);
         // Left half wall (0), right half table (3).
-        let classes: Vec<u8> = (0..w * h).map(|i| if i % w < 32 { 0 } else { 3 }).collect();
+        let mut image = Image::new(w, h);
+        image.class_id = (0..w * h).map(|i| if i % w < 32 { 0 } else { 3 }).collect();
         let mut e = SimulatedEmbeddings::random(32, 9);
+        e.surface_strength = 0.0;
         let (gw, gh) = grid_size(w, h);
         let mut out = vec![0.0; 32 * gw * gh];
-        e.embed(&classes, w, h, 0, &mut out).expect("sizes match");
-        let cell = |cx: usize, cy: usize| -> Vec<f32> {
+        e.embed(&image, 0, &mut out).expect("sizes match");
+        let at = |out: &[f32], cx: usize, cy: usize| -> Vec<f32> {
             (0..32).map(|k| out[k * gw * gh + cy * gw + cx]).collect()
         };
+        let cell = |cx, cy| at(&out, cx, cy);
         let wall = e.class_vector(0).expect("class").to_vec();
         let table = e.class_vector(3).expect("class").to_vec();
         assert!(dot(&cell(0, 1), &wall) > 0.9);
@@ -307,7 +371,15 @@ mod tests {
             dot(&edge, &table)
         );
         assert!((dot(&edge, &edge) - 1.0).abs() < 1e-5);
-        assert!(e.embed(&classes[1..], w, h, 0, &mut out).is_err());
+        assert!(e.embed(&image, 0, &mut out[1..]).is_err());
+        // The surface-attached part varies along a surface and follows it.
+        e.surface_strength = 0.6;
+        for (i, p) in image.surface_m.iter_mut().enumerate() {
+            *p = [(i % w) as f32 * 0.05, 0.0, 0.0];
+        }
+        e.embed(&image, 0, &mut out).expect("sizes match");
+        let (a, b) = (at(&out, 0, 1), at(&out, 2, 1));
+        assert!(dot(&a, &b) < 0.99, "{}", dot(&a, &b));
     }
 
     #[test]

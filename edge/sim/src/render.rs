@@ -25,6 +25,9 @@ pub struct Image {
     pub class_id: Vec<u8>,
     /// Instance id per pixel.
     pub instance_id: Vec<u16>,
+    /// The surface point in its object's own frame (metres; the world frame for the
+    /// room), so quantities attached to surfaces follow moving objects.
+    pub surface_m: Vec<[f32; 3]>,
 }
 
 impl Image {
@@ -38,6 +41,7 @@ impl Image {
             depth_m: vec![0.0; n],
             class_id: vec![0; n],
             instance_id: vec![0; n],
+            surface_m: vec![[0.0; 3]; n],
         }
     }
 }
@@ -145,6 +149,8 @@ impl Renderer {
                 out.depth_m[i] = t as f32;
                 out.class_id[i] = class;
                 out.instance_id[i] = instance;
+                let q = self.local_point(&p, surface);
+                out.surface_m[i] = [q.x as f32, q.y as f32, q.z as f32];
             }
         }
     }
@@ -332,6 +338,21 @@ impl Renderer {
             }
         }
         (best, surface)
+    }
+
+    /// World point `p` in the frame of the object it lies on.
+    #[inline]
+    fn local_point(&self, p: &Vector3<f64>, surface: Surface) -> Vector3<f64> {
+        let prim = match surface {
+            Surface::Room(_) => return *p,
+            Surface::BoxFace { prim, .. }
+            | Surface::CylinderSide(prim)
+            | Surface::CylinderCap { prim, .. }
+            | Surface::Sphere(prim) => &self.prims[prim],
+        };
+        let q = p - prim.anchor;
+        let (s, c) = prim.heading.sin_cos();
+        Vector3::new(c * q.x + s * q.y, -s * q.x + c * q.y, q.z)
     }
 
     /// Texture colour, normal and labels at world point `p` on `surface`.

@@ -536,7 +536,8 @@ impl World {
             Agents::Walking => {
                 for k in 0..2 {
                     let (pos, heading, stride) = self.walker(k, t_s);
-                    person(out, pos, heading, stride, false, 200 + k as u16, k);
+                    let instance = Self::FIRST_AGENT_INSTANCE + k as u16;
+                    person(out, pos, heading, stride, false, instance, k);
                 }
             }
             Agents::Sitting => {
@@ -558,6 +559,30 @@ impl World {
                 }
             }
         }
+    }
+
+    /// Instance ids of the people (agent `k` has `FIRST_AGENT_INSTANCE + k`).
+    pub const FIRST_AGENT_INSTANCE: u16 = 200;
+
+    /// Where the body of agent `instance` is at `t_s` (its reference point on the floor),
+    /// or `None` when no such agent exists in this world.
+    pub fn agent_position(&self, instance: u16, t_s: f64) -> Option<Vector3<f64>> {
+        let k = instance.checked_sub(Self::FIRST_AGENT_INSTANCE)? as usize;
+        if k >= 2 {
+            return None;
+        }
+        match self.agents {
+            Agents::None => None,
+            Agents::Walking => Some(self.walker(k, t_s).0),
+            Agents::Sitting => Some(self.sitter(k, t_s)),
+        }
+    }
+
+    fn sitter(&self, k: usize, t_s: f64) -> Vector3<f64> {
+        let seats = [Vector3::new(0.62, 2.7, 0.0), Vector3::new(4.42, 2.95, 0.0)];
+        let phase = self.agent_phase[k] * std::f64::consts::TAU;
+        let sway = 0.06 * (std::f64::consts::TAU * t_s / 3.0 + phase).sin();
+        seats[k] + Vector3::new(sway, 0.5 * sway, 0.0)
     }
 
     /// Position, heading and stride phase of walker `k` at `t_s`.

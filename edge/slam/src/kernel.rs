@@ -106,11 +106,16 @@ pub fn stability(similarities: impl IntoIterator<Item = f64>) -> Option<f64> {
         sum += s;
         sum2 += s * s;
     }
-    if n == 0 {
+    stability_from_moments(n, sum, sum2)
+}
+
+/// [`stability`] from the count, sum and sum of squares of the similarities.
+pub fn stability_from_moments(count: usize, sum: f64, sum_sq: f64) -> Option<f64> {
+    if count == 0 {
         return None;
     }
-    let mean = sum / n as f64;
-    let var = (sum2 / n as f64 - mean * mean).max(0.0);
+    let mean = sum / count as f64;
+    let var = (sum_sq / count as f64 - mean * mean).max(0.0);
     Some((mean * (1.0 - var)).clamp(0.0, 1.0))
 }
 

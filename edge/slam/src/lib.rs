@@ -15,6 +15,7 @@
 //! assert!(errors.ate_m.rmse < 1e-12);
 //! ```
 
+pub mod ba;
 pub mod eval;
 pub mod kernel;
 

@@ -1,0 +1,212 @@
+//! The embedding similarity term (paper Eqs. 4–7) linearised in `μ`-space.
+//!
+//! Residual (a `k`-vector): `r_e(μ) = λ · (ẑ_i − n(Ẑ_j(μ)))`, where `ẑ_i` is the unit
+//! source embedding, `Ẑ_j(μ)` the bilinear sample of the target embeddings at `μ` and
+//! `n(v) = v/‖v‖`. Its squared norm is `λ² · 2(1 − cs)`, the square of the paper's
+//! `λ·sqrt(2(1 − cs))`. With `G = ∂Ẑ_j/∂μ` (`k × 2`), `n = n(Ẑ_j)` and `P = I − n nᵀ`,
+//! `J_e = ∂r_e/∂μ = −λ P G / ‖Ẑ_j‖`, so
+//!
+//! - information `H = J_eᵀ J_e = λ²/‖Ẑ_j‖² · (GᵀG − (Gᵀn)(Gᵀn)ᵀ)` (2×2),
+//! - gradient `g = J_eᵀ r_e = −λ²/‖Ẑ_j‖ · (Gᵀẑ_i − cs · Gᵀn)` (2-vector),
+//!
+//! all from nine dot products in one pass over the `k` components: `O(k)` per pixel.
+
+/// Bilinear sample position: the top-left neighbour and the fractions, or `None` when
+/// `μ` is outside `[0, w−1] × [0, h−1]`.
+#[inline]
+pub fn bilinear_cell(
+    mu: [f64; 2],
+    width: usize,
+    height: usize,
+) -> Option<(usize, usize, f64, f64)> {
+    let (x, y) = (mu[0], mu[1]);
+    if !(x >= 0.0 && y >= 0.0 && x <= (width - 1) as f64 && y <= (height - 1) as f64)
+        || width < 2
+        || height < 2
+    {
+        return None;
+    }
+    let x0 = (x.floor() as usize).min(width - 2);
+    let y0 = (y.floor() as usize).min(height - 2);
+    Some((x0, y0, x - x0 as f64, y - y0 as f64))
+}
+
+/// The embedding term at one pixel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EmbeddingLin {
+    /// Cosine similarity `cs` between the source and the sampled target.
+    pub cosine: f64,
+    /// `‖r_e‖² = λ² · 2(1 − cs)`.
+    pub residual_sq: f64,
+    /// `H = J_eᵀ J_e` as `(h00, h01, h11)`.
+    pub information: [f64; 3],
+    /// `g = J_eᵀ r_e`.
+    pub gradient: [f64; 2],
+}
+
+/// Linearises the embedding term for source embedding `z_i` (its leading `k` values are
+/// used; it need not be normalised) against target embeddings `z_j` (pixel-major,
+/// `dim` per pixel, on a `width × height` grid) at `μ`. `None` when `μ` is outside the
+/// grid or either vector is zero.
+#[allow(clippy::too_many_arguments)]
+pub fn linearize(
+    z_i: &[f32],
+    z_j: &[f32],
+    dim: usize,
+    width: usize,
+    height: usize,
+    mu: [f64; 2],
+    k: usize,
+    lambda: f64,
+) -> Option<EmbeddingLin> {
+    let (x0, y0, ax, ay) = bilinear_cell(mu, width, height)?;
+    let k = k.min(dim).min(z_i.len());
+    let at = |x: usize, y: usize| &z_j[(y * width + x) * dim..][..k];
+    let (p00, p10, p01, p11) = (
+        at(x0, y0),
+        at(x0 + 1, y0),
+        at(x0, y0 + 1),
+        at(x0 + 1, y0 + 1),
+    );
+    let (ax, ay) = (ax as f32, ay as f32);
+    let (w00, w10, w01, w11) = (
+        (1.0 - ax) * (1.0 - ay),
+        ax * (1.0 - ay),
+        (1.0 - ax) * ay,
+        ax * ay,
+    );
+    // Accumulate in f32 lanes (vectorises), reduce in f64.
+    let (mut zz, mut vv, mut vz) = (0f32, 0f32, 0f32);
+    let (mut gxx, mut gxy, mut gyy) = (0f32, 0f32, 0f32);
+    let (mut gxv, mut gyv, mut gxz, mut gyz) = (0f32, 0f32, 0f32, 0f32);
+    for c in 0..k {
+        let (a, b, cc, d) = (p00[c], p10[c], p01[c], p11[c]);
+        let v = w00 * a + w10 * b + w01 * cc + w11 * d;
+        let gx = (1.0 - ay) * (b - a) + ay * (d - cc);
+        let gy = (1.0 - ax) * (cc - a) + ax * (d - b);
+        let z = z_i[c];
+        zz += z * z;
+        vv += v * v;
+        vz += v * z;
+        gxx += gx * gx;
+        gxy += gx * gy;
+        gyy += gy * gy;
+        gxv += gx * v;
+        gyv += gy * v;
+        gxz += gx * z;
+        gyz += gy * z;
+    }
+    let (nz, nv) = ((zz as f64).sqrt(), (vv as f64).sqrt());
+    if nz < 1e-12 || nv < 1e-12 {
+        return None;
+    }
+    let cosine = (vz as f64 / (nz * nv)).clamp(-1.0, 1.0);
+    let (gnx, gny) = (gxv as f64 / nv, gyv as f64 / nv);
+    let (gzx, gzy) = (gxz as f64 / nz, gyz as f64 / nz);
+    let l2 = lambda * lambda;
+    let s = l2 / (nv * nv);
+    Some(EmbeddingLin {
+        cosine,
+        residual_sq: l2 * 2.0 * (1.0 - cosine),
+        information: [
+            s * (gxx as f64 - gnx * gnx),
+            s * (gxy as f64 - gnx * gny),
+            s * (gyy as f64 - gny * gny),
+        ],
+        gradient: [
+            -l2 / nv * (gzx - cosine * gnx),
+            -l2 / nv * (gzy - cosine * gny),
+        ],
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The residual vector itself, for finite differences.
+    fn residual(
+        z_i: &[f32],
+        z_j: &[f32],
+        dim: usize,
+        w: usize,
+        h: usize,
+        mu: [f64; 2],
+        lambda: f64,
+    ) -> Vec<f64> {
+        let (x0, y0, ax, ay) = bilinear_cell(mu, w, h).expect("inside");
+        let at = |x: usize, y: usize, c: usize| z_j[(y * w + x) * dim + c] as f64;
+        let v: Vec<f64> = (0..dim)
+            .map(|c| {
+                (1.0 - ax) * (1.0 - ay) * at(x0, y0, c)
+                    + ax * (1.0 - ay) * at(x0 + 1, y0, c)
+                    + (1.0 - ax) * ay * at(x0, y0 + 1, c)
+                    + ax * ay * at(x0 + 1, y0 + 1, c)
+            })
+            .collect();
+        let nv = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let nz = z_i.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+        (0..dim)
+            .map(|c| lambda * (z_i[c] as f64 / nz - v[c] / nv))
+            .collect()
+    }
+
+    proptest! {
+        #[test]
+        fn information_and_gradient_match_finite_differences(
+            seed in 0u64..1000, mx in 0.2..2.8f64, my in 0.2..1.8f64) {
+            let (w, h, dim) = (4, 3, 8);
+            let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+            let mut rand = || {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) as f32
+            };
+            let z_j: Vec<f32> = (0..w * h * dim).map(|_| rand() + 0.3).collect();
+            let z_i: Vec<f32> = (0..dim).map(|_| rand() + 0.3).collect();
+            let mu = [mx, my];
+            // Stay inside one bilinear cell for the differences.
+            prop_assume!((mx.fract() - 0.5).abs() < 0.49 && (my.fract() - 0.5).abs() < 0.49);
+            let lin = linearize(&z_i, &z_j, dim, w, h, mu, dim, 2.0).expect("inside");
+            let r = residual(&z_i, &z_j, dim, w, h, mu, 2.0);
+            let hstep = 1e-4;
+            let mut jac = vec![[0.0f64; 2]; dim];
+            for axis in 0..2 {
+                let mut p = mu;
+                let mut m = mu;
+                p[axis] += hstep;
+                m[axis] -= hstep;
+                let (rp, rm) = (residual(&z_i, &z_j, dim, w, h, p, 2.0), residual(&z_i, &z_j, dim, w, h, m, 2.0));
+                for c in 0..dim {
+                    jac[c][axis] = (rp[c] - rm[c]) / (2.0 * hstep);
+                }
+            }
+            let hn = [
+                jac.iter().map(|j| j[0] * j[0]).sum::<f64>(),
+                jac.iter().map(|j| j[0] * j[1]).sum::<f64>(),
+                jac.iter().map(|j| j[1] * j[1]).sum::<f64>(),
+            ];
+            let gn = [
+                jac.iter().zip(&r).map(|(j, r)| j[0] * r).sum::<f64>(),
+                jac.iter().zip(&r).map(|(j, r)| j[1] * r).sum::<f64>(),
+            ];
+            let scale = hn.iter().chain(&gn).fold(1e-3f64, |a, b| a.max(b.abs()));
+            for (a, n) in lin.information.iter().zip(&hn).chain(lin.gradient.iter().zip(&gn)) {
+                // f32 accumulation inside: 1e-4 relative to the largest entry.
+                prop_assert!((a - n).abs() <= 1e-4 * scale, "{a} vs {n} (scale {scale})");
+            }
+            let r2: f64 = r.iter().map(|x| x * x).sum();
+            prop_assert!((lin.residual_sq - r2).abs() <= 1e-5 * (1.0 + r2));
+        }
+    }
+
+    #[test]
+    fn identical_embeddings_have_zero_residual_and_outside_is_none() {
+        let z = vec![1.0f32, 0.0, 0.0, 0.0];
+        let grid: Vec<f32> = (0..4).flat_map(|_| z.clone()).collect();
+        let lin = linearize(&z, &grid, 4, 2, 2, [0.5, 0.5], 4, 2.0).expect("inside");
+        assert!(lin.residual_sq.abs() < 1e-12 && (lin.cosine - 1.0).abs() < 1e-12);
+        assert!(linearize(&z, &grid, 4, 2, 2, [1.5, 0.5], 4, 2.0).is_none());
+        assert!(linearize(&z, &grid, 4, 2, 2, [f64::NAN, 0.5], 4, 2.0).is_none());
+    }
+}

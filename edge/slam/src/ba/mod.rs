@@ -1,0 +1,193 @@
+//! Dense bundle adjustment over poses, disparities and intrinsics (paper Sec. III-C to
+//! III-E).
+//!
+//! Energy (all terms on the `H/8 × W/8` grid):
+//!
+//! `E = γ_photo · Σ w_k · (w_x r_x² + w_y r_y²) + γ_embed · Σ w̄ · ‖r_e‖² + α_disp · Σ (d − d_prior)²
+//!      + w_pp · ((cx − cx₀)² + (cy − cy₀)²)`
+//!
+//! - flow: `r = target − μ_ij(u)`, `μ_ij(u) = Π(T_j T_i⁻¹ Π⁻¹(u, d_i(u)))`, per-axis
+//!   confidences `(w_x, w_y)` from the flow operator, robust IRLS weight `w_k` from the
+//!   chosen [`Kernel`] (ARK: shape from the stability field of keyframe `i`);
+//! - embedding: `r_e = λ (ẑ_i − normalize(Ẑ_j(μ)))` (see [`embed`]), weighted by the
+//!   pixel's mean flow confidence `w̄`;
+//! - disparity prior where a finite prior exists;
+//! - a weak prior holding the principal point near the image centre `(cx₀, cy₀)` while
+//!   intrinsics are optimised.
+//!
+//! Solver: Levenberg–Marquardt-damped Gauss–Newton. Disparities are eliminated by the
+//! Schur complement (their block is diagonal); the reduced system over the free poses
+//! (6 each, left perturbation `T ← exp(ξ)·T`) and the intrinsics (4) is solved by a
+//! dense Cholesky factorisation (faer); disparities are back-substituted and kept above
+//! `min_disparity`. The oldest `fixed_poses` keyframes fix the gauge. A step that does
+//! not lower the energy is rolled back and the damping raised.
+
+pub mod embed;
+pub mod graph;
+mod solver;
+
+pub use graph::{Edge, Embeddings, Graph, GraphError, Keyframe};
+pub use solver::BundleAdjuster;
+
+use crate::kernel::Kernel;
+
+/// Parameters of the bundle adjustment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaConfig {
+    /// Gauss–Newton iterations (linearisations) per [`BundleAdjuster::optimize`] call.
+    pub iterations: usize,
+    /// Weight of the flow term.
+    pub gamma_photo: f64,
+    /// Weight of the embedding term (0 switches it off).
+    pub gamma_embed: f64,
+    /// `λ` of the embedding residual.
+    pub embed_lambda: f64,
+    /// Leading embedding components used by BA.
+    pub embed_k: usize,
+    /// Weight of the disparity prior.
+    pub alpha_disp: f64,
+    /// Optimise `(fx, fy, cx, cy)`.
+    pub optimize_intrinsics: bool,
+    /// Weight of the prior holding the principal point at the image centre.
+    pub principal_point_prior: f64,
+    /// The oldest this many keyframes are held fixed (gauge).
+    pub fixed_poses: usize,
+    /// Robust kernel on the flow term.
+    pub kernel: Kernel,
+    /// Disparities are kept at or above this (1/m).
+    pub min_disparity: f64,
+    /// Points nearer than this (metres) in the target camera are dropped.
+    pub min_depth_m: f64,
+    /// Initial Levenberg–Marquardt damping (relative to the diagonal).
+    pub lambda_init: f64,
+    /// Smallest damping.
+    pub lambda_min: f64,
+    /// Largest damping; reaching it ends the solve.
+    pub lambda_max: f64,
+    /// Run the per-pixel work in parallel over source keyframes (rayon's current pool).
+    pub parallel: bool,
+}
+
+impl Default for BaConfig {
+    fn default() -> Self {
+        Self {
+            iterations: 4,
+            gamma_photo: 1.0,
+            gamma_embed: 0.1,
+            embed_lambda: 2.0,
+            embed_k: 64,
+            alpha_disp: 1.0,
+            optimize_intrinsics: false,
+            principal_point_prior: 1e-2,
+            fixed_poses: 1,
+            kernel: Kernel::Off,
+            min_disparity: 1e-3,
+            min_depth_m: 0.1,
+            lambda_init: 1e-4,
+            lambda_min: 1e-7,
+            lambda_max: 1e4,
+            parallel: true,
+        }
+    }
+}
+
+/// What a solve did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BaReport {
+    /// Linearisations performed.
+    pub linearizations: usize,
+    /// Steps accepted.
+    pub accepted: usize,
+    /// Steps rolled back.
+    pub rejected: usize,
+    /// Energy at the start.
+    pub initial_energy: f64,
+    /// Energy at the end (with the last linearisation's robust weights).
+    pub final_energy: f64,
+    /// Damping at the end.
+    pub lambda: f64,
+    /// Pixel–edge flow residuals used in the last linearisation.
+    pub residuals: usize,
+}
+
+/// Why a solve failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BaError {
+    /// The graph is inconsistent.
+    #[error(transparent)]
+    Graph(#[from] GraphError),
+    /// Nothing to optimise: every pose fixed and intrinsics off, or no residuals.
+    #[error("nothing to optimise ({free_poses} free poses, {residuals} residuals)")]
+    Empty {
+        /// Free poses.
+        free_poses: usize,
+        /// Residuals.
+        residuals: usize,
+    },
+    /// The reduced system could not be factorised even with the largest damping.
+    #[error("reduced camera system is not positive definite")]
+    NotPositiveDefinite,
+    /// A non-finite value appeared in the state or the system.
+    #[error("non-finite value in the {0}")]
+    NonFinite(&'static str),
+}
+
+/// The temporal stability field `S_i(u)` of every keyframe (paper Eq. 8) under the
+/// current estimate, from the cosine similarities over the keyframe's outgoing edges
+/// (pixels without a correspondence in an edge do not count for it).
+/// Pixels with no valid edge get 0.5 (unknown), as do keyframes without embeddings.
+pub fn stability_field(graph: &Graph, config: &BaConfig) -> Vec<Vec<f64>> {
+    let n = graph.pixels();
+    let mut sum = vec![vec![0.0; n]; graph.keyframes.len()];
+    let mut sum2 = vec![vec![0.0; n]; graph.keyframes.len()];
+    let mut count = vec![vec![0u32; n]; graph.keyframes.len()];
+    for e in &graph.edges {
+        let (Some(zi), Some(zj)) = (
+            &graph.keyframes[e.i].embeddings,
+            &graph.keyframes[e.j].embeddings,
+        ) else {
+            continue;
+        };
+        let tji = graph.relative_pose(e);
+        let disp = &graph.keyframes[e.i].disparity;
+        for u in 0..n {
+            let [wx, wy] = e.weight[u];
+            if !(wx > 0.0 || wy > 0.0) {
+                continue; // no correspondence: occluded or out of view in j
+            }
+            let uv = nalgebra::Vector2::new((u % graph.width) as f64, (u / graph.width) as f64);
+            let Some(r) = rvipe_calib::reproject(&graph.intrinsics, &tji, &uv, disp[u]) else {
+                continue;
+            };
+            let lin = embed::linearize(
+                &zi.data[u * zi.dim..(u + 1) * zi.dim],
+                &zj.data,
+                zj.dim,
+                graph.width,
+                graph.height,
+                [r.uv_in_j.x, r.uv_in_j.y],
+                config.embed_k,
+                config.embed_lambda,
+            );
+            if let Some(lin) = lin {
+                sum[e.i][u] += lin.cosine;
+                sum2[e.i][u] += lin.cosine * lin.cosine;
+                count[e.i][u] += 1;
+            }
+        }
+    }
+    (0..graph.keyframes.len())
+        .map(|k| {
+            (0..n)
+                .map(|u| {
+                    crate::kernel::stability_from_moments(
+                        count[k][u] as usize,
+                        sum[k][u],
+                        sum2[k][u],
+                    )
+                    .unwrap_or(0.5)
+                })
+                .collect()
+        })
+        .collect()
+}

@@ -1,0 +1,753 @@
+//! Linearisation, Schur complement, damped Cholesky solve and the Levenberg–Marquardt
+//! loop of dense bundle adjustment. All scratch space lives in [`BundleAdjuster`] and
+//! is sized when the graph's structure changes, so steady-state iterations only reuse
+//! it.
+
+use super::graph::{Graph, Keyframe};
+use super::{BaConfig, BaError, BaReport, embed, stability_field};
+use crate::kernel::Kernel;
+use faer::linalg::solvers::Solve;
+use nalgebra::{Vector2, Vector6};
+use rayon::prelude::*;
+use rvipe_calib::{Pinhole, Se3, reproject};
+
+/// Local parameter layout of one edge: `ξ_i` (0..6), `ξ_j` (6..12), intrinsics (12..16).
+const LOCAL: usize = 16;
+/// Absolute damping added to every diagonal entry, so unobserved directions stay
+/// solvable.
+const DIAGONAL_FLOOR: f64 = 1e-6;
+
+#[derive(Debug, Clone)]
+struct EdgeLin {
+    edge: usize,
+    j: usize,
+    h: [f64; LOCAL * LOCAL],
+    g: [f64; LOCAL],
+    /// `Jᵀ A J_d` per source pixel: the coupling of `d_i(u)` with the local parameters.
+    coupling: Vec<[f64; LOCAL]>,
+    /// Robust weight per pixel, frozen for the energy evaluation of a step; negative
+    /// where the pixel had no residual.
+    kernel_weight: Vec<f32>,
+    /// Energy per pixel at linearisation, used if the pixel becomes invalid in a step.
+    energy_at: Vec<f32>,
+    residuals: usize,
+}
+
+#[derive(Debug, Clone, Default)]
+struct KeyframeLin {
+    edges: Vec<EdgeLin>,
+    hdd: Vec<f64>,
+    gd: Vec<f64>,
+    inv: Vec<f64>,
+    delta_d: Vec<f64>,
+    prior_energy: f64,
+    /// Local Schur block over `[ξ_i, ξ_j per edge, K]` and its right-hand side.
+    schur: Vec<f64>,
+    schur_rhs: Vec<f64>,
+    coupling_scratch: Vec<f64>,
+    backup_disparity: Vec<f64>,
+}
+
+/// Dense bundle adjustment with reusable scratch space.
+#[derive(Debug, Clone)]
+pub struct BundleAdjuster {
+    config: BaConfig,
+    pose_slot: Vec<Option<usize>>,
+    k_slot: Option<usize>,
+    n_c: usize,
+    structure: Vec<(usize, usize)>,
+    pixels: usize,
+    kf: Vec<KeyframeLin>,
+    h: Vec<f64>,
+    g: Vec<f64>,
+    s: faer::Mat<f64>,
+    rhs: faer::Mat<f64>,
+    delta_c: Vec<f64>,
+    stability: Option<Vec<Vec<f64>>>,
+    /// A stability field given by the caller, used instead of the embedding-based one.
+    given_stability: Option<Vec<Vec<f64>>>,
+    backup_poses: Vec<Se3>,
+    backup_k: Pinhole,
+    principal_centre: (f64, f64),
+}
+
+/// Where local parameter `p` of an edge lands in the camera vector.
+#[inline]
+fn local_slot(p: usize, si: Option<usize>, sj: Option<usize>, sk: Option<usize>) -> Option<usize> {
+    match p {
+        0..6 => si.map(|s| s + p),
+        6..12 => sj.map(|s| s + p - 6),
+        _ => sk.map(|s| s + p - 12),
+    }
+}
+
+struct PixelContext<'a> {
+    graph: &'a Graph,
+    config: &'a BaConfig,
+    /// Stability fields of every keyframe (ARK only).
+    stability: Option<&'a [Vec<f64>]>,
+}
+
+impl BundleAdjuster {
+    /// An adjuster for `config`; scratch space is sized on first use.
+    pub fn new(config: BaConfig) -> Self {
+        Self {
+            config,
+            pose_slot: Vec::new(),
+            k_slot: None,
+            n_c: 0,
+            structure: Vec::new(),
+            pixels: 0,
+            kf: Vec::new(),
+            h: Vec::new(),
+            g: Vec::new(),
+            s: faer::Mat::zeros(0, 0),
+            rhs: faer::Mat::zeros(0, 1),
+            delta_c: Vec::new(),
+            stability: None,
+            given_stability: None,
+            backup_poses: Vec::new(),
+            backup_k: Pinhole::new(1.0, 1.0, 0.0, 0.0),
+            principal_centre: (0.0, 0.0),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &BaConfig {
+        &self.config
+    }
+
+    /// Replaces the configuration (the scratch space is kept).
+    pub fn set_config(&mut self, config: BaConfig) {
+        self.config = config;
+        self.structure.clear();
+    }
+
+    /// Uses `field` (per keyframe, per grid pixel, in `[0, 1]`) as the ARK stability
+    /// instead of computing it from the embeddings; `None` returns to the embeddings.
+    pub fn set_stability(&mut self, field: Option<Vec<Vec<f64>>>) {
+        self.given_stability = field;
+    }
+
+    /// Dimension of the reduced camera system (6 per free pose, 4 for intrinsics).
+    pub fn reduced_dimension(&self) -> usize {
+        self.n_c
+    }
+
+    /// Sizes the layout and scratch space for `graph` when its structure changed.
+    fn prepare(&mut self, graph: &Graph) -> Result<(), BaError> {
+        graph.validate()?;
+        let structure: Vec<(usize, usize)> = graph.edges.iter().map(|e| (e.i, e.j)).collect();
+        let n = graph.pixels();
+        if structure == self.structure
+            && n == self.pixels
+            && self.pose_slot.len() == graph.keyframes.len()
+        {
+            return Ok(());
+        }
+        let nk = graph.keyframes.len();
+        self.pose_slot = (0..nk)
+            .map(|k| {
+                (k >= self.config.fixed_poses)
+                    .then_some(6 * (k.saturating_sub(self.config.fixed_poses)))
+            })
+            .collect();
+        let free = nk.saturating_sub(self.config.fixed_poses);
+        self.k_slot = self.config.optimize_intrinsics.then_some(6 * free);
+        self.n_c = 6 * free
+            + if self.config.optimize_intrinsics {
+                4
+            } else {
+                0
+            };
+        self.h = vec![0.0; self.n_c * self.n_c];
+        self.g = vec![0.0; self.n_c];
+        self.s = faer::Mat::zeros(self.n_c, self.n_c);
+        self.rhs = faer::Mat::zeros(self.n_c, 1);
+        self.delta_c = vec![0.0; self.n_c];
+        self.kf = (0..nk)
+            .map(|i| {
+                let edges: Vec<EdgeLin> = graph
+                    .edges
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, e)| e.i == i)
+                    .map(|(k, e)| EdgeLin {
+                        edge: k,
+                        j: e.j,
+                        h: [0.0; LOCAL * LOCAL],
+                        g: [0.0; LOCAL],
+                        coupling: vec![[0.0; LOCAL]; n],
+                        kernel_weight: vec![0.0; n],
+                        energy_at: vec![0.0; n],
+                        residuals: 0,
+                    })
+                    .collect();
+                let l = 10 + 6 * edges.len();
+                KeyframeLin {
+                    edges,
+                    hdd: vec![0.0; n],
+                    gd: vec![0.0; n],
+                    inv: vec![0.0; n],
+                    delta_d: vec![0.0; n],
+                    prior_energy: 0.0,
+                    schur: vec![0.0; l * l],
+                    schur_rhs: vec![0.0; l],
+                    coupling_scratch: vec![0.0; l],
+                    backup_disparity: vec![0.0; n],
+                }
+            })
+            .collect();
+        self.backup_poses = vec![Se3::identity(); nk];
+        self.structure = structure;
+        self.pixels = n;
+        self.principal_centre = (
+            0.5 * (graph.width as f64 - 1.0),
+            0.5 * (graph.height as f64 - 1.0),
+        );
+        Ok(())
+    }
+
+    /// Linearises every term at the current estimate; returns the energy. Robust weights
+    /// are recomputed here (IRLS) and frozen until the next call.
+    pub fn linearize(&mut self, graph: &Graph) -> Result<f64, BaError> {
+        self.prepare(graph)?;
+        let config = self.config;
+        let stability = self.stability.as_deref();
+        let work = |(i, kl): (usize, &mut KeyframeLin)| {
+            let ctx = PixelContext {
+                graph,
+                config: &config,
+                stability,
+            };
+            linearize_keyframe(&ctx, i, kl)
+        };
+        let energy: f64 = if config.parallel {
+            self.kf.par_iter_mut().enumerate().map(work).sum()
+        } else {
+            self.kf.iter_mut().enumerate().map(work).sum()
+        };
+        // Assemble the camera system from the edges' local blocks.
+        self.h.fill(0.0);
+        self.g.fill(0.0);
+        let n_c = self.n_c;
+        for (i, kl) in self.kf.iter().enumerate() {
+            for el in &kl.edges {
+                let (si, sj, sk) = (self.pose_slot[i], self.pose_slot[el.j], self.k_slot);
+                for p in 0..LOCAL {
+                    let Some(a) = local_slot(p, si, sj, sk) else {
+                        continue;
+                    };
+                    self.g[a] += el.g[p];
+                    for q in 0..LOCAL {
+                        if let Some(b) = local_slot(q, si, sj, sk) {
+                            self.h[a * n_c + b] += el.h[p * LOCAL + q];
+                        }
+                    }
+                }
+            }
+        }
+        let mut energy = energy + self.kf.iter().map(|k| k.prior_energy).sum::<f64>();
+        if let Some(sk) = self.k_slot {
+            let w = config.principal_point_prior;
+            let (cx0, cy0) = self.principal_centre;
+            let k = graph.intrinsics;
+            for (off, value, centre) in [(2, k.cx, cx0), (3, k.cy, cy0)] {
+                let a = sk + off;
+                self.h[a * n_c + a] += w;
+                self.g[a] += w * (centre - value);
+                energy += w * (value - centre).powi(2);
+            }
+        }
+        if !energy.is_finite() || self.h.iter().any(|x| !x.is_finite()) {
+            return Err(BaError::NonFinite("linearised system"));
+        }
+        Ok(energy)
+    }
+
+    /// Pixel–edge flow residuals used by the last linearisation.
+    pub fn residual_count(&self) -> usize {
+        self.kf
+            .iter()
+            .flat_map(|k| k.edges.iter())
+            .map(|e| e.residuals)
+            .sum()
+    }
+
+    /// Eliminates the disparities (Schur complement), solves the damped reduced system
+    /// by Cholesky and back-substitutes: the step is kept for [`Self::apply_step`].
+    pub fn solve_step(&mut self, lambda: f64) -> Result<(), BaError> {
+        let n_c = self.n_c;
+        for a in 0..n_c {
+            for b in 0..n_c {
+                self.s[(a, b)] = self.h[a * n_c + b];
+            }
+            self.s[(a, a)] += lambda * self.h[a * n_c + a] + DIAGONAL_FLOOR;
+            self.rhs[(a, 0)] = self.g[a];
+        }
+        let schur = |kl: &mut KeyframeLin| schur_keyframe(kl, lambda);
+        if self.config.parallel {
+            self.kf.par_iter_mut().for_each(schur);
+        } else {
+            self.kf.iter_mut().for_each(schur);
+        }
+        let pose_slot = &self.pose_slot;
+        let k_slot = self.k_slot;
+        for (i, kl) in self.kf.iter().enumerate() {
+            let slots = block_slots(i, kl, pose_slot, k_slot);
+            let l = kl.schur_rhs.len();
+            for (p, sp) in slots.clone().enumerate() {
+                let Some(a) = sp else { continue };
+                self.rhs[(a, 0)] -= kl.schur_rhs[p];
+                for (q, sq) in slots.clone().enumerate() {
+                    if let Some(b) = sq {
+                        self.s[(a, b)] -= kl.schur[p * l + q];
+                    }
+                }
+            }
+        }
+        if n_c > 0 {
+            let llt = self
+                .s
+                .llt(faer::Side::Lower)
+                .map_err(|_| BaError::NotPositiveDefinite)?;
+            llt.solve_in_place(self.rhs.as_mut());
+            for a in 0..n_c {
+                self.delta_c[a] = self.rhs[(a, 0)];
+            }
+            if self.delta_c.iter().any(|x| !x.is_finite()) {
+                return Err(BaError::NonFinite("camera step"));
+            }
+        }
+        let delta_c = &self.delta_c;
+        let back =
+            |(i, kl): (usize, &mut KeyframeLin)| back_substitute(i, kl, delta_c, pose_slot, k_slot);
+        if self.config.parallel {
+            self.kf.par_iter_mut().enumerate().for_each(back);
+        } else {
+            self.kf.iter_mut().enumerate().for_each(back);
+        }
+        Ok(())
+    }
+
+    /// Applies the last solved step to `graph` (saving the state for a rollback).
+    pub fn apply_step(&mut self, graph: &mut Graph) {
+        self.backup_k = graph.intrinsics;
+        for (k, kf) in graph.keyframes.iter_mut().enumerate() {
+            self.backup_poses[k] = kf.camera_from_world;
+            let kl = &mut self.kf[k];
+            kl.backup_disparity.copy_from_slice(&kf.disparity);
+            if let Some(s) = self.pose_slot[k] {
+                let xi = Vector6::from_column_slice(&self.delta_c[s..s + 6]);
+                kf.camera_from_world = Se3::exp(&xi) * kf.camera_from_world;
+            }
+            for (d, dd) in kf.disparity.iter_mut().zip(&kl.delta_d) {
+                *d = (*d + dd).max(self.config.min_disparity);
+            }
+        }
+        if let Some(s) = self.k_slot {
+            let mut k = graph.intrinsics.to_array();
+            k.iter_mut()
+                .zip(&self.delta_c[s..s + 4])
+                .for_each(|(k, d)| *k += d);
+            graph.intrinsics = Pinhole::from_array(k);
+        }
+    }
+
+    /// Undoes the last [`Self::apply_step`].
+    pub fn rollback(&self, graph: &mut Graph) {
+        graph.intrinsics = self.backup_k;
+        for (k, kf) in graph.keyframes.iter_mut().enumerate() {
+            kf.camera_from_world = self.backup_poses[k];
+            kf.disparity.copy_from_slice(&self.kf[k].backup_disparity);
+        }
+    }
+
+    /// The energy of the current state with the robust weights of the last
+    /// linearisation.
+    pub fn energy(&self, graph: &Graph) -> f64 {
+        let config = self.config;
+        let work = |(i, kl): (usize, &KeyframeLin)| energy_keyframe(graph, &config, i, kl);
+        let mut e: f64 = if config.parallel {
+            self.kf.par_iter().enumerate().map(work).sum()
+        } else {
+            self.kf.iter().enumerate().map(work).sum()
+        };
+        if self.k_slot.is_some() {
+            let (cx0, cy0) = self.principal_centre;
+            let k = graph.intrinsics;
+            e += config.principal_point_prior * ((k.cx - cx0).powi(2) + (k.cy - cy0).powi(2));
+        }
+        e
+    }
+
+    /// Runs damped Gauss–Newton for `config.iterations` linearisations, rolling back
+    /// steps that raise the energy.
+    pub fn optimize(&mut self, graph: &mut Graph) -> Result<BaReport, BaError> {
+        self.prepare(graph)?;
+        self.stability = match self.config.kernel {
+            Kernel::Ark(_) => Some(match &self.given_stability {
+                Some(field) => field.clone(),
+                None => stability_field(graph, &self.config),
+            }),
+            _ => None,
+        };
+        let mut report = BaReport::default();
+        let mut e0 = self.linearize(graph)?;
+        report.linearizations = 1;
+        report.initial_energy = e0;
+        report.residuals = self.residual_count();
+        if report.residuals == 0 {
+            return Err(BaError::Empty {
+                free_poses: self.pose_slot.iter().flatten().count(),
+                residuals: 0,
+            });
+        }
+        let mut lambda = self.config.lambda_init;
+        'outer: for it in 0..self.config.iterations {
+            if e0 <= 1e-15 * report.initial_energy {
+                break; // converged to rounding
+            }
+            loop {
+                match self.solve_step(lambda) {
+                    Ok(()) => {}
+                    Err(BaError::NotPositiveDefinite) => {
+                        lambda *= 4.0;
+                        if lambda > self.config.lambda_max {
+                            break 'outer;
+                        }
+                        continue;
+                    }
+                    Err(e) => return Err(e),
+                }
+                self.apply_step(graph);
+                let e1 = self.energy(graph);
+                if e1.is_finite() && e1 < e0 {
+                    report.accepted += 1;
+                    lambda = if e1 < 0.999 * e0 {
+                        (lambda * 0.5).max(self.config.lambda_min)
+                    } else {
+                        (lambda * 3.0).min(self.config.lambda_max)
+                    };
+                    e0 = e1;
+                    break;
+                }
+                self.rollback(graph);
+                report.rejected += 1;
+                lambda *= 4.0;
+                if lambda > self.config.lambda_max {
+                    break 'outer;
+                }
+            }
+            if it + 1 < self.config.iterations {
+                e0 = self.linearize(graph)?;
+                report.linearizations += 1;
+                report.residuals = self.residual_count();
+            }
+        }
+        report.final_energy = e0;
+        report.lambda = lambda;
+        Ok(report)
+    }
+}
+
+/// The camera-vector slots of keyframe `i`'s local Schur blocks `[ξ_i, ξ_j…, K]`,
+/// element by element.
+fn block_slots<'a>(
+    i: usize,
+    kl: &'a KeyframeLin,
+    pose_slot: &'a [Option<usize>],
+    k_slot: Option<usize>,
+) -> impl Iterator<Item = Option<usize>> + Clone + 'a {
+    let own = (0..6).map(move |p| pose_slot[i].map(|s| s + p));
+    let targets = kl
+        .edges
+        .iter()
+        .flat_map(move |el| (0..6).map(move |p| pose_slot[el.j].map(|s| s + p)));
+    let k = (0..4).map(move |p| k_slot.map(|s| s + p));
+    own.chain(targets).chain(k)
+}
+
+/// Gathers the coupling vector of pixel `u` into `c` (layout `[ξ_i, ξ_j…, K]`).
+#[inline]
+fn gather_coupling(kl_edges: &[EdgeLin], u: usize, c: &mut [f64]) {
+    c.fill(0.0);
+    let m = kl_edges.len();
+    let k_off = 6 + 6 * m;
+    for (e, el) in kl_edges.iter().enumerate() {
+        let cu = &el.coupling[u];
+        for p in 0..6 {
+            c[p] += cu[p];
+            c[6 + 6 * e + p] = cu[6 + p];
+        }
+        for p in 0..4 {
+            c[k_off + p] += cu[12 + p];
+        }
+    }
+}
+
+fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
+    let l = kl.schur_rhs.len();
+    kl.schur.fill(0.0);
+    kl.schur_rhs.fill(0.0);
+    let mut c = std::mem::take(&mut kl.coupling_scratch);
+    for u in 0..kl.hdd.len() {
+        let hdd = kl.hdd[u];
+        if hdd <= 0.0 {
+            kl.inv[u] = 0.0;
+            continue;
+        }
+        let inv = 1.0 / (hdd * (1.0 + lambda) + DIAGONAL_FLOOR);
+        kl.inv[u] = inv;
+        gather_coupling(&kl.edges, u, &mut c);
+        let gd = kl.gd[u];
+        for p in 0..l {
+            let cp = c[p] * inv;
+            if cp == 0.0 {
+                continue;
+            }
+            kl.schur_rhs[p] += cp * gd;
+            let row = &mut kl.schur[p * l..(p + 1) * l];
+            for (r, cq) in row.iter_mut().zip(&c) {
+                *r += cp * cq;
+            }
+        }
+    }
+    kl.coupling_scratch = c;
+}
+
+fn back_substitute(
+    i: usize,
+    kl: &mut KeyframeLin,
+    delta_c: &[f64],
+    pose_slot: &[Option<usize>],
+    k_slot: Option<usize>,
+) {
+    let mut c = std::mem::take(&mut kl.coupling_scratch);
+    // The camera step restricted to this keyframe's blocks.
+    let mut local = std::mem::take(&mut kl.schur_rhs);
+    for (p, slot) in block_slots(i, kl, pose_slot, k_slot).enumerate() {
+        local[p] = slot.map_or(0.0, |s| delta_c[s]);
+    }
+    for u in 0..kl.hdd.len() {
+        let inv = kl.inv[u];
+        if inv == 0.0 {
+            kl.delta_d[u] = 0.0;
+            continue;
+        }
+        gather_coupling(&kl.edges, u, &mut c);
+        let dot: f64 = c.iter().zip(&local).map(|(a, b)| a * b).sum();
+        kl.delta_d[u] = inv * (kl.gd[u] - dot);
+    }
+    kl.coupling_scratch = c;
+    kl.schur_rhs = local;
+}
+
+/// `μ` and validity for the energy evaluation (no Jacobians).
+#[inline]
+fn project(
+    k: &Pinhole,
+    tji: &Se3,
+    uv: &Vector2<f64>,
+    d: f64,
+    min_depth: f64,
+) -> Option<Vector2<f64>> {
+    let y = tji.act_homogeneous(&k.unproject(uv, d));
+    if y.z <= min_depth * d.max(0.0) || y.z <= 0.0 {
+        return None;
+    }
+    k.project(&y)
+}
+
+fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) -> f64 {
+    let graph = ctx.graph;
+    let cfg = ctx.config;
+    let kf: &Keyframe = &graph.keyframes[i];
+    kl.hdd.fill(0.0);
+    kl.gd.fill(0.0);
+    let w = graph.width;
+    let mut energy = 0.0;
+    for el in kl.edges.iter_mut() {
+        let edge = &graph.edges[el.edge];
+        let tji = graph.relative_pose(edge);
+        let target_kf = &graph.keyframes[edge.j];
+        let embeddings = match (&kf.embeddings, &target_kf.embeddings) {
+            (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b)),
+            _ => None,
+        };
+        el.h.fill(0.0);
+        el.g.fill(0.0);
+        el.residuals = 0;
+        for u in 0..graph.pixels() {
+            el.coupling[u] = [0.0; LOCAL];
+            el.kernel_weight[u] = -1.0;
+            el.energy_at[u] = 0.0;
+            let [wx, wy] = edge.weight[u];
+            if !(wx > 0.0 || wy > 0.0) {
+                continue;
+            }
+            let uv = Vector2::new((u % w) as f64, (u / w) as f64);
+            let d = kf.disparity[u];
+            let Some(r) = reproject(&graph.intrinsics, &tji, &uv, d) else {
+                continue;
+            };
+            if r.point_in_j.z <= cfg.min_depth_m * d.max(0.0) {
+                continue;
+            }
+            let t = edge.target[u];
+            let res = [t[0] as f64 - r.uv_in_j.x, t[1] as f64 - r.uv_in_j.y];
+            let rn = (res[0] * res[0] + res[1] * res[1]).sqrt();
+            // An edge is as stable as the less stable of its two ends (the target end
+            // read at the nearest pixel to μ).
+            let s = ctx.stability.map_or(0.5, |field| {
+                let (x, y) = (r.uv_in_j.x.round(), r.uv_in_j.y.round());
+                let target =
+                    if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < graph.height {
+                        field[edge.j][y as usize * w + x as usize]
+                    } else {
+                        0.5
+                    };
+                field[i][u].min(target)
+            });
+            let kw = cfg.kernel.weight(rn, s);
+            let (ax, ay) = (
+                cfg.gamma_photo * kw * wx as f64,
+                cfg.gamma_photo * kw * wy as f64,
+            );
+            // μ-space information A (symmetric 2×2) and right-hand side b.
+            let mut a = [ax, 0.0, ay];
+            let mut b = [ax * res[0], ay * res[1]];
+            let mut e_px = ax * res[0] * res[0] + ay * res[1] * res[1];
+            if let Some((zi, zj)) = embeddings
+                && let Some(lin) = embed::linearize(
+                    &zi.data[u * zi.dim..(u + 1) * zi.dim],
+                    &zj.data,
+                    zj.dim,
+                    graph.width,
+                    graph.height,
+                    [r.uv_in_j.x, r.uv_in_j.y],
+                    cfg.embed_k,
+                    cfg.embed_lambda,
+                )
+            {
+                let we = cfg.gamma_embed * 0.5 * (wx + wy) as f64;
+                a[0] += we * lin.information[0];
+                a[1] += we * lin.information[1];
+                a[2] += we * lin.information[2];
+                b[0] -= we * lin.gradient[0];
+                b[1] -= we * lin.gradient[1];
+                e_px += we * lin.residual_sq;
+            }
+            el.kernel_weight[u] = kw as f32;
+            el.energy_at[u] = e_px as f32;
+            energy += e_px;
+            el.residuals += 1;
+
+            let mut j0 = [0.0; LOCAL];
+            let mut j1 = [0.0; LOCAL];
+            for p in 0..6 {
+                j0[p] = r.d_uv_d_pose_i[(0, p)];
+                j1[p] = r.d_uv_d_pose_i[(1, p)];
+                j0[6 + p] = r.d_uv_d_pose_j[(0, p)];
+                j1[6 + p] = r.d_uv_d_pose_j[(1, p)];
+            }
+            for p in 0..4 {
+                j0[12 + p] = r.d_uv_d_intrinsics[(0, p)];
+                j1[12 + p] = r.d_uv_d_intrinsics[(1, p)];
+            }
+            let jd = [r.d_uv_d_disparity.x, r.d_uv_d_disparity.y];
+            let ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
+            let coupling = &mut el.coupling[u];
+            for p in 0..LOCAL {
+                let (aj0, aj1) = (a[0] * j0[p] + a[1] * j1[p], a[1] * j0[p] + a[2] * j1[p]);
+                let row = &mut el.h[p * LOCAL..(p + 1) * LOCAL];
+                for q in 0..LOCAL {
+                    row[q] += aj0 * j0[q] + aj1 * j1[q];
+                }
+                el.g[p] += j0[p] * b[0] + j1[p] * b[1];
+                coupling[p] = j0[p] * ajd[0] + j1[p] * ajd[1];
+            }
+            kl.hdd[u] += jd[0] * ajd[0] + jd[1] * ajd[1];
+            kl.gd[u] += jd[0] * b[0] + jd[1] * b[1];
+        }
+    }
+    kl.prior_energy = 0.0;
+    if let Some(prior) = &kf.disparity_prior
+        && cfg.alpha_disp > 0.0
+    {
+        let cells = kl.hdd.iter_mut().zip(kl.gd.iter_mut());
+        for ((hdd, gd), (p, d)) in cells.zip(prior.iter().zip(&kf.disparity)) {
+            if p.is_finite() {
+                let diff = d - p;
+                *hdd += cfg.alpha_disp;
+                *gd -= cfg.alpha_disp * diff;
+                kl.prior_energy += cfg.alpha_disp * diff * diff;
+            }
+        }
+    }
+    energy
+}
+
+fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) -> f64 {
+    let kf = &graph.keyframes[i];
+    let w = graph.width;
+    let mut energy = 0.0;
+    for el in &kl.edges {
+        let edge = &graph.edges[el.edge];
+        let tji = graph.relative_pose(edge);
+        let embeddings = match (&kf.embeddings, &graph.keyframes[edge.j].embeddings) {
+            (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b)),
+            _ => None,
+        };
+        for u in 0..graph.pixels() {
+            let kw = el.kernel_weight[u] as f64;
+            if kw < 0.0 {
+                continue;
+            }
+            let uv = Vector2::new((u % w) as f64, (u / w) as f64);
+            let Some(mu) = project(
+                &graph.intrinsics,
+                &tji,
+                &uv,
+                kf.disparity[u],
+                cfg.min_depth_m,
+            ) else {
+                energy += el.energy_at[u] as f64;
+                continue;
+            };
+            let [wx, wy] = edge.weight[u];
+            let t = edge.target[u];
+            let (rx, ry) = (t[0] as f64 - mu.x, t[1] as f64 - mu.y);
+            let mut e_px = cfg.gamma_photo * kw * (wx as f64 * rx * rx + wy as f64 * ry * ry);
+            if let Some((zi, zj)) = embeddings {
+                match embed::linearize(
+                    &zi.data[u * zi.dim..(u + 1) * zi.dim],
+                    &zj.data,
+                    zj.dim,
+                    graph.width,
+                    graph.height,
+                    [mu.x, mu.y],
+                    cfg.embed_k,
+                    cfg.embed_lambda,
+                ) {
+                    Some(lin) => e_px += cfg.gamma_embed * 0.5 * (wx + wy) as f64 * lin.residual_sq,
+                    None => {
+                        energy += el.energy_at[u] as f64;
+                        continue;
+                    }
+                }
+            }
+            energy += e_px;
+        }
+    }
+    if let Some(prior) = &kf.disparity_prior
+        && cfg.alpha_disp > 0.0
+    {
+        for (d, p) in kf.disparity.iter().zip(prior) {
+            if p.is_finite() {
+                energy += cfg.alpha_disp * (d - p).powi(2);
+            }
+        }
+    }
+    energy
+}

@@ -1,0 +1,248 @@
+//! Dense BA on correspondences generated from simulator ground truth.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
+
+mod support;
+
+use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph, stability_field};
+use rvipe_slam::kernel::{ArkConfig, Kernel};
+use support::{Setup, add_target_noise, build, disparity_error, perturb, pose_error};
+
+fn config() -> BaConfig {
+    BaConfig {
+        iterations: 15,
+        fixed_poses: 2,
+        gamma_embed: 0.0,
+        parallel: false,
+        ..BaConfig::default()
+    }
+}
+
+#[test]
+fn noise_free_converges_to_ground_truth() {
+    let truth = build(&Setup::default());
+    let mut graph = truth.graph.clone();
+    perturb(&mut graph, 2, 0.02, 0.1, 5);
+    let (t0, r0) = pose_error(&graph, &truth.poses);
+    let mut ba = BundleAdjuster::new(config());
+    let report = ba.optimize(&mut graph).expect("solves");
+    let (t, r) = pose_error(&graph, &truth.poses);
+    let d = disparity_error(&graph, &truth.disparity);
+    eprintln!(
+        "{report:?}\nbefore {t0:.3e} m {r0:.3e}°, after {t:.3e} m {r:.3e}°, disparity {d:.3e}"
+    );
+    assert!(t < 1e-6 && r < 1e-4, "pose error {t} m, {r}°");
+    assert!(d < 1e-5, "disparity error {d}");
+    assert!(report.final_energy < 1e-8 * report.initial_energy.max(1.0));
+}
+
+#[test]
+fn half_pixel_noise_stays_bounded() {
+    // The working grid of a 640×480 stream.
+    let truth = build(&Setup {
+        width: 80,
+        height: 60,
+        ..Setup::default()
+    });
+    let mut graph = truth.graph.clone();
+    perturb(&mut graph, 2, 0.02, 0.1, 6);
+    // Noise in grid pixels, and the stated bounds on the largest pose error: 0.5 px at
+    // full resolution (1/16 grid px) and 0.5 grid px (4 px at full resolution).
+    for (sigma, max_m, max_deg) in [(0.5 / 8.0, 1.5e-3, 0.02), (0.5, 1e-2, 0.1)] {
+        let mut noisy = graph.clone();
+        add_target_noise(&mut noisy, sigma, 7);
+        let mut ba = BundleAdjuster::new(config());
+        ba.optimize(&mut noisy).expect("solves");
+        let (t, r) = pose_error(&noisy, &truth.poses);
+        eprintln!("{sigma} grid px noise: {t:.5} m, {r:.5}°");
+        assert!(
+            t < max_m && r < max_deg,
+            "σ {sigma}: pose error {t} m, {r}°"
+        );
+    }
+}
+
+#[test]
+fn intrinsics_recovered_from_a_focal_length_twenty_percent_off() {
+    let truth = build(&Setup {
+        scene: rvipe_sim::SceneName::WalkingHalfsphere,
+        keyframes: 8,
+        stride: 10,
+        drop_dynamic: true,
+        ..Setup::default()
+    });
+    let mut graph = truth.graph.clone();
+    let k = truth.intrinsics;
+    graph.intrinsics = rvipe_calib::Pinhole::new(k.fx * 1.2, k.fy * 1.2, k.cx, k.cy);
+    perturb(&mut graph, 2, 0.01, 0.05, 8);
+    let mut ba = BundleAdjuster::new(BaConfig {
+        optimize_intrinsics: true,
+        iterations: 30,
+        ..config()
+    });
+    let report = ba.optimize(&mut graph).expect("solves");
+    let got = graph.intrinsics;
+    let fx_err = (got.fx / k.fx - 1.0).abs();
+    let fy_err = (got.fy / k.fy - 1.0).abs();
+    eprintln!(
+        "{report:?}\nfx {} vs {} ({fx_err:.2e}), fy {} vs {} ({fy_err:.2e}), cx {} vs {}, cy {} vs {}",
+        got.fx, k.fx, got.fy, k.fy, got.cx, k.cx, got.cy, k.cy
+    );
+    assert!(
+        fx_err < 0.01 && fy_err < 0.01,
+        "focal error {fx_err} {fy_err}"
+    );
+}
+
+/// A walking scene: people's pixels follow the people (35% of the weighted
+/// correspondences), embeddings are the simulator's SIMULATED oracle (64-d).
+fn walking() -> (support::Truth, support::Truth) {
+    let setup = Setup {
+        scene: rvipe_sim::SceneName::WalkingXyz,
+        keyframes: 6,
+        stride: 12,
+        first: 10,
+        embed_dim: 64,
+        width: 80,
+        height: 60,
+        ..Setup::default()
+    };
+    let truth = build(&setup);
+    let clean = build(&Setup {
+        drop_dynamic: true,
+        ..setup
+    });
+    assert!(truth.dynamic_share >= 0.2, "share {}", truth.dynamic_share);
+    (truth, clean)
+}
+
+/// Pixel–edges of `truth` on people: weighted there, absent from `clean`.
+fn person_mask(truth: &Graph, clean: &Graph) -> Vec<Vec<bool>> {
+    let mut mask = vec![vec![false; truth.pixels()]; truth.keyframes.len()];
+    for (e, ec) in truth.edges.iter().zip(&clean.edges) {
+        for u in 0..truth.pixels() {
+            mask[e.i][u] |= e.weight[u][0] > 0.0 && ec.weight[u][0] == 0.0;
+        }
+    }
+    mask
+}
+
+/// Pose error after three IRLS rounds from a perturbed start with 1/16 px noise.
+fn solve_walking(
+    graph: &Graph,
+    truth: &support::Truth,
+    kernel: Kernel,
+    field: Option<Vec<Vec<f64>>>,
+) -> f64 {
+    let mut g = graph.clone();
+    perturb(&mut g, 2, 0.01, 0.05, 9);
+    add_target_noise(&mut g, 0.5 / 8.0, 10);
+    let mut ba = BundleAdjuster::new(BaConfig {
+        kernel,
+        iterations: 20,
+        ..config()
+    });
+    ba.set_stability(field);
+    for _ in 0..3 {
+        ba.optimize(&mut g).expect("solves");
+    }
+    pose_error(&g, &truth.poses).0
+}
+
+const ARK: ArkConfig = ArkConfig {
+    theta_s: 0.75,
+    theta_m: 0.35,
+    alpha_dyn: -2.0,
+    scale_px: 0.25,
+    epsilon: 1e-6,
+};
+
+#[test]
+fn ark_with_a_known_stability_field_keeps_people_out_of_the_poses() {
+    // Stability from the simulator's labels (SIMULATED: 0 on people, 1 elsewhere), to
+    // test the kernel and the IRLS loop apart from the stability estimate.
+    let (truth, clean) = walking();
+    let people = person_mask(&truth.graph, &clean.graph);
+    let field: Vec<Vec<f64>> = people
+        .iter()
+        .map(|m| m.iter().map(|&p| if p { 0.0 } else { 1.0 }).collect())
+        .collect();
+    let l2 = Kernel::L2 {
+        scale_px: ARK.scale_px,
+    };
+    let e_clean = solve_walking(&clean.graph, &truth, l2, None);
+    let e_l2 = solve_walking(&truth.graph, &truth, l2, None);
+    let e_gm = solve_walking(&truth.graph, &truth, Kernel::Ark(ARK), Some(field.clone()));
+    let e_cauchy = solve_walking(
+        &truth.graph,
+        &truth,
+        Kernel::Ark(ArkConfig {
+            alpha_dyn: 0.0,
+            ..ARK
+        }),
+        Some(field),
+    );
+    eprintln!(
+        "clean {e_clean:.5} m, l2 {e_l2:.5} m, ark α_dyn=-2 {e_gm:.5} m, α_dyn=0 {e_cauchy:.5} m"
+    );
+    assert!(e_gm <= 2.0 * e_clean, "ark {e_gm} vs clean {e_clean}");
+    assert!(e_l2 >= 100.0 * e_gm, "l2 {e_l2} vs ark {e_gm}");
+}
+
+#[test]
+fn embedding_stability_separates_people_from_static_surfaces() {
+    let (truth, clean) = walking();
+    let people = person_mask(&truth.graph, &clean.graph);
+    let s = stability_field(&truth.graph, &config());
+    let mut observed = vec![vec![false; truth.graph.pixels()]; s.len()];
+    for e in &clean.graph.edges {
+        for (u, w) in e.weight.iter().enumerate() {
+            observed[e.i][u] |= w[0] > 0.0;
+        }
+    }
+    let (mut sp, mut np, mut ss, mut ns) = (0.0, 0, 0.0, 0);
+    for k in 0..s.len() {
+        for u in 0..s[k].len() {
+            if people[k][u] {
+                sp += s[k][u];
+                np += 1;
+            } else if observed[k][u] {
+                ss += s[k][u];
+                ns += 1;
+            }
+        }
+    }
+    let (sp, ss) = (sp / np as f64, ss / ns as f64);
+    eprintln!("mean stability: people {sp:.3} ({np} px), static {ss:.3} ({ns} px)");
+    assert!(sp < 0.3 && ss > 0.8, "people {sp}, static {ss}");
+}
+
+#[test]
+fn ark_with_embedding_stability_beats_l2_on_people() {
+    // The end-to-end case: stability from the SIMULATED embeddings. Measured: clean
+    // 0.5 mm, l2 0.80 m, ark 0.076 m (α_dyn = −2), 0.11 m (α_dyn = 0). ARK is ten times
+    // better than l2 here but far from the clean case: people whose static reprojection
+    // lands on another part of a person keep a middling stability (see the notes of the
+    // dense-BA issue).
+    let (truth, clean) = walking();
+    let l2 = Kernel::L2 {
+        scale_px: ARK.scale_px,
+    };
+    let e_clean = solve_walking(&clean.graph, &truth, l2, None);
+    let e_l2 = solve_walking(&truth.graph, &truth, l2, None);
+    let e_gm = solve_walking(&truth.graph, &truth, Kernel::Ark(ARK), None);
+    let e_cauchy = solve_walking(
+        &truth.graph,
+        &truth,
+        Kernel::Ark(ArkConfig {
+            alpha_dyn: 0.0,
+            ..ARK
+        }),
+        None,
+    );
+    eprintln!(
+        "clean {e_clean:.5} m, l2 {e_l2:.5} m, ark α_dyn=-2 {e_gm:.5} m, α_dyn=0 {e_cauchy:.5} m"
+    );
+    assert!(e_l2 >= 5.0 * e_gm, "l2 {e_l2} vs ark {e_gm}");
+    assert!(e_l2 >= 3.0 * e_cauchy, "l2 {e_l2} vs ark-cauchy {e_cauchy}");
+}
