@@ -1,1 +1,3 @@
-//! Cross-crate tests live in `tests/`; this library is empty.
+//! Shared fixtures for the cross-crate tests in `tests/` and the benchmarks.
+
+pub mod fixtures;

@@ -2,11 +2,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
-mod support;
-
 use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph, stability_field};
 use rvipe_slam::kernel::{ArkConfig, Kernel};
-use support::{Setup, add_target_noise, build, disparity_error, perturb, pose_error};
+use rvipe_tests::fixtures::{Setup, add_target_noise, build, disparity_error, perturb, pose_error};
 
 fn config() -> BaConfig {
     BaConfig {
@@ -20,7 +18,7 @@ fn config() -> BaConfig {
 
 #[test]
 fn noise_free_converges_to_ground_truth() {
-    let truth = build(&Setup::default());
+    let truth = build(&Setup::default()).unwrap();
     let mut graph = truth.graph.clone();
     perturb(&mut graph, 2, 0.02, 0.1, 5);
     let (t0, r0) = pose_error(&graph, &truth.poses);
@@ -43,7 +41,8 @@ fn half_pixel_noise_stays_bounded() {
         width: 80,
         height: 60,
         ..Setup::default()
-    });
+    })
+    .unwrap();
     let mut graph = truth.graph.clone();
     perturb(&mut graph, 2, 0.02, 0.1, 6);
     // Noise in grid pixels, and the stated bounds on the largest pose error: 0.5 px at
@@ -70,7 +69,8 @@ fn intrinsics_recovered_from_a_focal_length_twenty_percent_off() {
         stride: 10,
         drop_dynamic: true,
         ..Setup::default()
-    });
+    })
+    .unwrap();
     let mut graph = truth.graph.clone();
     let k = truth.intrinsics;
     graph.intrinsics = rvipe_calib::Pinhole::new(k.fx * 1.2, k.fy * 1.2, k.cx, k.cy);
@@ -96,7 +96,7 @@ fn intrinsics_recovered_from_a_focal_length_twenty_percent_off() {
 
 /// A walking scene: people's pixels follow the people (35% of the weighted
 /// correspondences), embeddings are the simulator's SIMULATED oracle (64-d).
-fn walking() -> (support::Truth, support::Truth) {
+fn walking() -> (rvipe_tests::fixtures::Truth, rvipe_tests::fixtures::Truth) {
     let setup = Setup {
         scene: rvipe_sim::SceneName::WalkingXyz,
         keyframes: 6,
@@ -107,11 +107,12 @@ fn walking() -> (support::Truth, support::Truth) {
         height: 60,
         ..Setup::default()
     };
-    let truth = build(&setup);
+    let truth = build(&setup).unwrap();
     let clean = build(&Setup {
         drop_dynamic: true,
         ..setup
-    });
+    })
+    .unwrap();
     assert!(truth.dynamic_share >= 0.2, "share {}", truth.dynamic_share);
     (truth, clean)
 }
@@ -130,7 +131,7 @@ fn person_mask(truth: &Graph, clean: &Graph) -> Vec<Vec<bool>> {
 /// Pose error after three IRLS rounds from a perturbed start with 1/16 px noise.
 fn solve_walking(
     graph: &Graph,
-    truth: &support::Truth,
+    truth: &rvipe_tests::fixtures::Truth,
     kernel: Kernel,
     field: Option<Vec<Vec<f64>>>,
 ) -> f64 {

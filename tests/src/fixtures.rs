@@ -1,8 +1,7 @@
 //! Factor graphs built from simulator ground truth: true poses, disparities and
 //! intrinsics, and edges whose targets are the true correspondences (people's pixels
-//! follow the people; occluded pixels get zero weight).
-
-#![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
+//! follow the people; occluded pixels get zero weight). Used by the BA tests and the
+//! `rvipe-bench ba` benchmark.
 
 use nalgebra::{Vector2, Vector6};
 use rvipe_calib::{Pinhole, Se3};
@@ -12,24 +11,42 @@ use rvipe_sim::scene::class;
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
 use rvipe_slam::ba::{Edge, Embeddings, Graph, Keyframe};
 
+/// A graph at the ground truth and the truth itself.
 pub struct Truth {
+    /// The graph, every variable at its true value.
     pub graph: Graph,
+    /// True `camera_from_world` per keyframe.
     pub poses: Vec<Se3>,
+    /// True disparity per keyframe.
     pub disparity: Vec<Vec<f64>>,
+    /// True intrinsics at grid scale.
     pub intrinsics: Pinhole,
     /// Share of weighted correspondences on people.
     pub dynamic_share: f64,
 }
 
+/// What graph to build.
+#[derive(Debug, Clone, Copy)]
 pub struct Setup {
+    /// Simulated scene.
     pub scene: SceneName,
+    /// Keyframe count.
     pub keyframes: usize,
+    /// Frames between keyframes (30 FPS).
     pub stride: usize,
+    /// Frame of the first keyframe.
     pub first: usize,
+    /// Grid width (the simulator renders at grid resolution).
     pub width: usize,
+    /// Grid height.
     pub height: usize,
+    /// Edges link keyframes at most this far apart.
     pub radius: usize,
+    /// At most this many edges (nearest pairs first).
+    pub max_edges: usize,
+    /// Stored embedding components (0: no embeddings).
     pub embed_dim: usize,
+    /// Simulator seed.
     pub seed: u64,
     /// Give people's pixels zero weight.
     pub drop_dynamic: bool,
@@ -45,6 +62,7 @@ impl Default for Setup {
             width: 48,
             height: 36,
             radius: 2,
+            max_edges: usize::MAX,
             embed_dim: 0,
             seed: 1,
             drop_dynamic: false,
@@ -52,7 +70,8 @@ impl Default for Setup {
     }
 }
 
-pub fn build(s: &Setup) -> Truth {
+/// Renders the keyframes and builds the graph at the ground truth.
+pub fn build(s: &Setup) -> Result<Truth, Box<dyn std::error::Error + Send + Sync>> {
     let frames = s.first + s.keyframes * s.stride + 1;
     let config = SimConfig {
         width: s.width,
@@ -61,7 +80,7 @@ pub fn build(s: &Setup) -> Truth {
         seed: s.seed,
         ..SimConfig::new(s.scene)
     };
-    let mut sim = Simulator::new(config).unwrap();
+    let mut sim = Simulator::new(config)?;
     let k = sim.intrinsics();
     let mut images = Vec::new();
     let mut poses = Vec::new();
@@ -76,40 +95,43 @@ pub fn build(s: &Setup) -> Truth {
     }
     let n = s.width * s.height;
     let mut oracle = SimulatedEmbeddings::random(s.embed_dim.max(1), s.seed);
-    let keyframes: Vec<Keyframe> = images
-        .iter()
-        .enumerate()
-        .map(|(f, img)| {
-            let embeddings = (s.embed_dim > 0).then(|| {
-                let mut chw = vec![0.0; s.embed_dim * n];
-                oracle.embed_cells(img, 1, f as u64, &mut chw).unwrap();
-                // Channel-major to pixel-major.
-                let mut hwc = vec![0.0; s.embed_dim * n];
-                for c in 0..s.embed_dim {
-                    for u in 0..n {
-                        hwc[u * s.embed_dim + c] = chw[c * n + u];
-                    }
+    let mut keyframes: Vec<Keyframe> = Vec::new();
+    for (f, img) in images.iter().enumerate() {
+        let embeddings = if s.embed_dim > 0 {
+            let mut chw = vec![0.0; s.embed_dim * n];
+            oracle.embed_cells(img, 1, f as u64, &mut chw)?;
+            // Channel-major to pixel-major.
+            let mut hwc = vec![0.0; s.embed_dim * n];
+            for c in 0..s.embed_dim {
+                for u in 0..n {
+                    hwc[u * s.embed_dim + c] = chw[c * n + u];
                 }
-                Embeddings {
-                    dim: s.embed_dim,
-                    data: hwc,
-                }
-            });
-            Keyframe {
-                camera_from_world: poses[f],
-                disparity: img.depth_m.iter().map(|&d| 1.0 / d as f64).collect(),
-                disparity_prior: None,
-                embeddings,
             }
-        })
-        .collect();
+            Some(Embeddings {
+                dim: s.embed_dim,
+                data: hwc,
+            })
+        } else {
+            None
+        };
+        keyframes.push(Keyframe {
+            camera_from_world: poses[f],
+            disparity: img.depth_m.iter().map(|&d| 1.0 / d as f64).collect(),
+            disparity_prior: None,
+            embeddings,
+        });
+    }
     let mut edges = Vec::new();
     let (mut weighted, mut dynamic) = (0usize, 0usize);
-    for i in 0..s.keyframes {
-        for j in 0..s.keyframes {
-            if i == j || i.abs_diff(j) > s.radius {
-                continue;
-            }
+    let mut pairs: Vec<(usize, usize)> = (0..s.keyframes)
+        .flat_map(|i| (0..s.keyframes).map(move |j| (i, j)))
+        .filter(|&(i, j)| i != j && i.abs_diff(j) <= s.radius)
+        .collect();
+    pairs.sort_by_key(|&(i, j)| (i.abs_diff(j), i, j));
+    pairs.truncate(s.max_edges);
+    pairs.sort();
+    for (i, j) in pairs {
+        {
             let mut target = vec![[0.0f32; 2]; n];
             let mut weight = vec![[0.0f32; 2]; n];
             let camera_from_world_i = poses[i];
@@ -167,7 +189,7 @@ pub fn build(s: &Setup) -> Truth {
         }
     }
     let disparity = keyframes.iter().map(|k| k.disparity.clone()).collect();
-    Truth {
+    Ok(Truth {
         graph: Graph {
             width: s.width,
             height: s.height,
@@ -179,7 +201,7 @@ pub fn build(s: &Setup) -> Truth {
         disparity,
         intrinsics: k,
         dynamic_share: dynamic as f64 / weighted.max(1) as f64,
-    }
+    })
 }
 
 /// Perturbs every pose but the first `fixed` and every disparity.
