@@ -1,6 +1,8 @@
 //! `rvipe-bench`: end-to-end benchmarks. Each subcommand prints human-readable lines
 //! and, as its last line, one JSON object with the numbers.
 
+mod ba;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
@@ -33,6 +35,33 @@ enum Command {
         /// Image height.
         #[arg(long, default_value_t = 480)]
         height: usize,
+    },
+    /// Dense BA: one GN iteration and one full solve per embedding size and thread count.
+    Ba {
+        /// Keyframes in the window.
+        #[arg(long, default_value_t = 16)]
+        keyframes: usize,
+        /// Edges in the window.
+        #[arg(long, default_value_t = 48)]
+        edges: usize,
+        /// Grid width.
+        #[arg(long, default_value_t = 80)]
+        width: usize,
+        /// Grid height.
+        #[arg(long, default_value_t = 60)]
+        height: usize,
+        /// Embedding components used by BA (comma separated; 0 = no embedding term).
+        #[arg(long, value_delimiter = ',', default_value = "64,256")]
+        k: Vec<usize>,
+        /// Thread counts (comma separated).
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        threads: Vec<usize>,
+        /// Timed iterations per configuration (median reported).
+        #[arg(long, default_value_t = 5)]
+        iterations: usize,
+        /// Robust kernel: off, l2, huber, ark, ark-cauchy.
+        #[arg(long, default_value = "ark")]
+        kernel: String,
     },
 }
 
@@ -84,6 +113,38 @@ fn bench_sim(scene: &str, frames: usize, width: usize, height: usize) -> Result<
     Ok(())
 }
 
+fn bench_ba(b: ba::BaBench) -> Result<()> {
+    let rows = ba::run(&b)?;
+    let target = |k: usize, threads: usize| {
+        if threads == 1 {
+            (k == 64).then_some(20.0)
+        } else {
+            (k == 64).then_some(12.0)
+        }
+    };
+    for row in rows.as_array().into_iter().flatten() {
+        let (k, t) = (
+            row["k"].as_u64().unwrap_or(0) as usize,
+            row["threads"].as_u64().unwrap_or(0) as usize,
+        );
+        if let (Some(limit), Some(ms)) = (target(k, t), row["iteration_ms"].as_f64()) {
+            println!(
+                "k={k} threads={t}: target {limit} ms per iteration, ratio {:.2}",
+                ms / limit
+            );
+        }
+    }
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "ba", "keyframes": b.keyframes, "edges": b.edges, "grid": [b.width, b.height],
+            "kernel": b.kernel, "runs": rows,
+            "targets_ms": {"k64_1_thread": 20.0, "k64_2_threads": 12.0},
+        })
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -99,6 +160,25 @@ fn main() -> ExitCode {
             width,
             height,
         } => bench_sim(&scene, frames, width, height),
+        Command::Ba {
+            keyframes,
+            edges,
+            width,
+            height,
+            k,
+            threads,
+            iterations,
+            kernel,
+        } => bench_ba(ba::BaBench {
+            keyframes,
+            edges,
+            width,
+            height,
+            ks: k,
+            threads,
+            iterations: iterations.max(1),
+            kernel,
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

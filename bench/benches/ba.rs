@@ -1,0 +1,40 @@
+//! Criterion: one dense-BA Gauss–Newton iteration (linearise + Schur solve) on a
+//! 16-keyframe, 48-edge window at 80×60, embeddings k = 64, one thread.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use rvipe_slam::ba::{BaConfig, BundleAdjuster};
+use rvipe_slam::kernel::Kernel;
+use rvipe_tests::fixtures::{Setup, build, perturb};
+
+fn gn_iteration(c: &mut Criterion) {
+    let Ok(truth) = build(&Setup {
+        scene: rvipe_sim::SceneName::WalkingXyz,
+        keyframes: 16,
+        stride: 4,
+        width: 80,
+        height: 60,
+        radius: 4,
+        max_edges: 48,
+        embed_dim: 64,
+        ..Setup::default()
+    }) else {
+        return;
+    };
+    let mut graph = truth.graph;
+    perturb(&mut graph, 1, 0.01, 0.05, 3);
+    let mut ba = BundleAdjuster::new(BaConfig {
+        kernel: Kernel::parse("ark").unwrap_or(Kernel::Off),
+        parallel: false,
+        ..BaConfig::default()
+    });
+    c.bench_function("ba_gn_iteration_k64_1thread", |b| {
+        b.iter(|| {
+            let e = ba.linearize(&graph).map(|e| e.to_bits()).unwrap_or(0);
+            let ok = ba.solve_step(1e-4).is_ok();
+            (e, ok)
+        })
+    });
+}
+
+criterion_group!(benches, gn_iteration);
+criterion_main!(benches);

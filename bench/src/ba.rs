@@ -1,0 +1,123 @@
+//! `rvipe-bench ba`: one Gauss–Newton iteration and one full solve of dense BA on a
+//! window built from simulator ground truth.
+
+use anyhow::{Result, anyhow};
+use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph};
+use rvipe_slam::kernel::Kernel;
+use rvipe_tests::fixtures::{Setup, add_target_noise, build, perturb};
+use std::time::Instant;
+
+/// What `rvipe-bench ba` measures.
+#[derive(Debug, Clone)]
+pub struct BaBench {
+    /// Keyframes in the window.
+    pub keyframes: usize,
+    /// Edges.
+    pub edges: usize,
+    /// Grid width.
+    pub width: usize,
+    /// Grid height.
+    pub height: usize,
+    /// Embedding components used by BA, one run each.
+    pub ks: Vec<usize>,
+    /// Thread counts, one run each.
+    pub threads: Vec<usize>,
+    /// Timed iterations per run.
+    pub iterations: usize,
+    /// Kernel name (`off | l2 | huber | ark | ark-cauchy`).
+    pub kernel: String,
+}
+
+/// The window: a simulated walk with people, perturbed and with 1/16 px target noise.
+pub fn window(b: &BaBench, embed_dim: usize) -> Result<Graph> {
+    let truth = build(&Setup {
+        scene: rvipe_sim::SceneName::WalkingXyz,
+        keyframes: b.keyframes,
+        stride: 4,
+        width: b.width,
+        height: b.height,
+        radius: 4,
+        max_edges: b.edges,
+        embed_dim,
+        ..Setup::default()
+    })
+    .map_err(|e| anyhow!("building the window: {e}"))?;
+    let mut g = truth.graph;
+    perturb(&mut g, 1, 0.01, 0.05, 3);
+    add_target_noise(&mut g, 1.0 / 16.0, 4);
+    Ok(g)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Runs every `(k, threads)` combination; prints one line each and returns the JSON rows.
+pub fn run(b: &BaBench) -> Result<serde_json::Value> {
+    let kernel =
+        Kernel::parse(&b.kernel).ok_or_else(|| anyhow!("unknown kernel '{}'", b.kernel))?;
+    let embed_dim = b.ks.iter().copied().max().unwrap_or(0);
+    let graph = window(b, embed_dim)?;
+    let mut rows = Vec::new();
+    for &k in &b.ks {
+        for &threads in &b.threads {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .map_err(|e| anyhow!("thread pool: {e}"))?;
+            let config = BaConfig {
+                embed_k: k,
+                gamma_embed: if k > 0 { 0.1 } else { 0.0 },
+                kernel,
+                parallel: threads > 1,
+                fixed_poses: 1,
+                ..BaConfig::default()
+            };
+            let row = pool.install(|| -> Result<serde_json::Value> {
+                let mut g = graph.clone();
+                let mut ba = BundleAdjuster::new(config);
+                // Warm-up: sizes every buffer.
+                ba.linearize(&g)?;
+                ba.solve_step(1e-4)?;
+                let (mut lin, mut solve, mut update) = (Vec::new(), Vec::new(), Vec::new());
+                for _ in 0..b.iterations {
+                    let t0 = Instant::now();
+                    ba.linearize(&g)?;
+                    let t1 = Instant::now();
+                    ba.solve_step(1e-4)?;
+                    let t2 = Instant::now();
+                    ba.apply_step(&mut g);
+                    let _ = ba.energy(&g);
+                    ba.rollback(&mut g);
+                    let t3 = Instant::now();
+                    lin.push((t1 - t0).as_secs_f64() * 1e3);
+                    solve.push((t2 - t1).as_secs_f64() * 1e3);
+                    update.push((t3 - t2).as_secs_f64() * 1e3);
+                }
+                let residuals = ba.residual_count();
+                let (lin, solve, update) = (median(&mut lin), median(&mut solve), median(&mut update));
+                let total = lin + solve + update;
+                let mut g = graph.clone();
+                let mut full = BundleAdjuster::new(config);
+                let t = Instant::now();
+                let report = full.optimize(&mut g)?;
+                let full_ms = t.elapsed().as_secs_f64() * 1e3;
+                println!(
+                    "ba k={k} threads={threads}: iteration {total:.1} ms (linearise {lin:.1}, solve {solve:.1}, step+energy {update:.1}); \
+                     full solve ({} linearisations) {full_ms:.1} ms; {residuals} residuals",
+                    report.linearizations
+                );
+                Ok(serde_json::json!({
+                    "k": k, "threads": threads, "iteration_ms": total, "linearize_ms": lin,
+                    "solve_ms": solve, "step_energy_ms": update,
+                    "linearize_share": lin / total, "solve_share": solve / total,
+                    "full_solve_ms": full_ms, "full_solve_linearizations": report.linearizations,
+                    "residuals": residuals, "reduced_dimension": ba.reduced_dimension(),
+                }))
+            })?;
+            rows.push(row);
+        }
+    }
+    Ok(serde_json::Value::Array(rows))
+}
