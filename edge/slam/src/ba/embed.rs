@@ -62,62 +62,117 @@ pub fn linearize(
     let (x0, y0, ax, ay) = bilinear_cell(mu, width, height)?;
     let k = k.min(dim).min(z_i.len());
     let at = |x: usize, y: usize| &z_j[(y * width + x) * dim..][..k];
-    let (p00, p10, p01, p11) = (
+    let corners = [
         at(x0, y0),
         at(x0 + 1, y0),
         at(x0, y0 + 1),
         at(x0 + 1, y0 + 1),
-    );
-    let (ax, ay) = (ax as f32, ay as f32);
-    let (w00, w10, w01, w11) = (
-        (1.0 - ax) * (1.0 - ay),
-        ax * (1.0 - ay),
-        (1.0 - ax) * ay,
-        ax * ay,
-    );
-    // Accumulate in f32 lanes (vectorises), reduce in f64.
-    let (mut zz, mut vv, mut vz) = (0f32, 0f32, 0f32);
-    let (mut gxx, mut gxy, mut gyy) = (0f32, 0f32, 0f32);
-    let (mut gxv, mut gyv, mut gxz, mut gyz) = (0f32, 0f32, 0f32, 0f32);
-    for c in 0..k {
-        let (a, b, cc, d) = (p00[c], p10[c], p01[c], p11[c]);
-        let v = w00 * a + w10 * b + w01 * cc + w11 * d;
-        let gx = (1.0 - ay) * (b - a) + ay * (d - cc);
-        let gy = (1.0 - ax) * (cc - a) + ax * (d - b);
-        let z = z_i[c];
-        zz += z * z;
-        vv += v * v;
-        vz += v * z;
-        gxx += gx * gx;
-        gxy += gx * gy;
-        gyy += gy * gy;
-        gxv += gx * v;
-        gyv += gy * v;
-        gxz += gx * z;
-        gyz += gy * z;
-    }
-    let (nz, nv) = ((zz as f64).sqrt(), (vv as f64).sqrt());
+    ];
+    let m = moments::<true>(&z_i[..k], corners, ax as f32, ay as f32);
+    let [zz, vv, vz, gxx, gxy, gyy, gxv, gyv, gxz, gyz] = m;
+    let (nz, nv) = (zz.sqrt(), vv.sqrt());
     if nz < 1e-12 || nv < 1e-12 {
         return None;
     }
-    let cosine = (vz as f64 / (nz * nv)).clamp(-1.0, 1.0);
-    let (gnx, gny) = (gxv as f64 / nv, gyv as f64 / nv);
-    let (gzx, gzy) = (gxz as f64 / nz, gyz as f64 / nz);
+    let cosine = (vz / (nz * nv)).clamp(-1.0, 1.0);
+    let (gnx, gny) = (gxv / nv, gyv / nv);
+    let (gzx, gzy) = (gxz / nz, gyz / nz);
     let l2 = lambda * lambda;
     let s = l2 / (nv * nv);
     Some(EmbeddingLin {
         cosine,
         residual_sq: l2 * 2.0 * (1.0 - cosine),
         information: [
-            s * (gxx as f64 - gnx * gnx),
-            s * (gxy as f64 - gnx * gny),
-            s * (gyy as f64 - gny * gny),
+            s * (gxx - gnx * gnx),
+            s * (gxy - gnx * gny),
+            s * (gyy - gny * gny),
         ],
         gradient: [
             -l2 / nv * (gzx - cosine * gnx),
             -l2 / nv * (gzy - cosine * gny),
         ],
     })
+}
+
+/// Lanes of the f32 accumulators: wide enough for 256-bit SIMD, which LLVM uses for the
+/// fixed-size lane loops below.
+const LANES: usize = 8;
+
+/// The dot products of the embedding term over `k` components, accumulated in f32
+/// lanes and reduced in f64: `[z·z, v·v, v·z]` and, with `GRADIENT`,
+/// `[gx·gx, gx·gy, gy·gy, gx·v, gy·v, gx·z, gy·z]` (zero otherwise), where `v` is the
+/// bilinear sample and `gx`, `gy` its derivatives.
+#[inline]
+fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) -> [f64; 10] {
+    let (w00, w10, w01, w11) = (
+        (1.0 - ax) * (1.0 - ay),
+        ax * (1.0 - ay),
+        (1.0 - ax) * ay,
+        ax * ay,
+    );
+    let k = z.len();
+    let mut acc = [[0f32; LANES]; 10];
+    let full = k / LANES * LANES;
+    let step = |acc: &mut [[f32; LANES]; 10], l: usize, z: f32, a: f32, b: f32, cc: f32, d: f32| {
+        let v = w00 * a + w10 * b + w01 * cc + w11 * d;
+        acc[0][l] += z * z;
+        acc[1][l] += v * v;
+        acc[2][l] += v * z;
+        if GRADIENT {
+            let gx = (1.0 - ay) * (b - a) + ay * (d - cc);
+            let gy = (1.0 - ax) * (cc - a) + ax * (d - b);
+            acc[3][l] += gx * gx;
+            acc[4][l] += gx * gy;
+            acc[5][l] += gy * gy;
+            acc[6][l] += gx * v;
+            acc[7][l] += gy * v;
+            acc[8][l] += gx * z;
+            acc[9][l] += gy * z;
+        }
+    };
+    fn lanes(x: &[f32], full: usize) -> std::slice::ChunksExact<'_, f32> {
+        x[..full].chunks_exact(LANES)
+    }
+    let chunks = lanes(z, full)
+        .zip(lanes(c[0], full))
+        .zip(lanes(c[1], full))
+        .zip(lanes(c[2], full))
+        .zip(lanes(c[3], full));
+    for ((((zc, a), b), cc), d) in chunks {
+        for l in 0..LANES {
+            step(&mut acc, l, zc[l], a[l], b[l], cc[l], d[l]);
+        }
+    }
+    for i in full..k {
+        step(&mut acc, 0, z[i], c[0][i], c[1][i], c[2][i], c[3][i]);
+    }
+    acc.map(|lanes| lanes.iter().map(|&x| x as f64).sum())
+}
+
+/// The cosine similarity `cs` between `z_i` (leading `k`) and the bilinear sample of
+/// `z_j` at `μ`, without derivatives (three dot products).
+#[allow(clippy::too_many_arguments)]
+pub fn cosine(
+    z_i: &[f32],
+    z_j: &[f32],
+    dim: usize,
+    width: usize,
+    height: usize,
+    mu: [f64; 2],
+    k: usize,
+) -> Option<f64> {
+    let (x0, y0, ax, ay) = bilinear_cell(mu, width, height)?;
+    let k = k.min(dim).min(z_i.len());
+    let at = |x: usize, y: usize| &z_j[(y * width + x) * dim..][..k];
+    let corners = [
+        at(x0, y0),
+        at(x0 + 1, y0),
+        at(x0, y0 + 1),
+        at(x0 + 1, y0 + 1),
+    ];
+    let [zz, vv, vz, ..] = moments::<false>(&z_i[..k], corners, ax as f32, ay as f32);
+    let n = (zz * vv).sqrt();
+    (n > 1e-24).then(|| (vz / n).clamp(-1.0, 1.0))
 }
 
 #[cfg(test)]

@@ -24,6 +24,7 @@
 
 pub mod embed;
 pub mod graph;
+mod project;
 mod solver;
 
 pub use graph::{Edge, Embeddings, Graph, GraphError, Keyframe};
@@ -159,7 +160,7 @@ pub fn stability_field(graph: &Graph, config: &BaConfig) -> Vec<Vec<f64>> {
             let Some(r) = rvipe_calib::reproject(&graph.intrinsics, &tji, &uv, disp[u]) else {
                 continue;
             };
-            let lin = embed::linearize(
+            let cs = embed::cosine(
                 &zi.data[u * zi.dim..(u + 1) * zi.dim],
                 &zj.data,
                 zj.dim,
@@ -167,11 +168,10 @@ pub fn stability_field(graph: &Graph, config: &BaConfig) -> Vec<Vec<f64>> {
                 graph.height,
                 [r.uv_in_j.x, r.uv_in_j.y],
                 config.embed_k,
-                config.embed_lambda,
             );
-            if let Some(lin) = lin {
-                sum[e.i][u] += lin.cosine;
-                sum2[e.i][u] += lin.cosine * lin.cosine;
+            if let Some(cs) = cs {
+                sum[e.i][u] += cs;
+                sum2[e.i][u] += cs * cs;
                 count[e.i][u] += 1;
             }
         }

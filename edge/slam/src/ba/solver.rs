@@ -4,12 +4,13 @@
 //! it.
 
 use super::graph::{Graph, Keyframe};
+use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
 use super::{BaConfig, BaError, BaReport, embed, stability_field};
 use crate::kernel::Kernel;
 use faer::linalg::solvers::Solve;
-use nalgebra::{Vector2, Vector6};
+use nalgebra::Vector6;
 use rayon::prelude::*;
-use rvipe_calib::{Pinhole, Se3, reproject};
+use rvipe_calib::{Pinhole, Se3};
 
 /// Local parameter layout of one edge: `ξ_i` (0..6), `ξ_j` (6..12), intrinsics (12..16).
 const LOCAL: usize = 16;
@@ -241,7 +242,8 @@ impl BundleAdjuster {
                     self.g[a] += el.g[p];
                     for q in 0..LOCAL {
                         if let Some(b) = local_slot(q, si, sj, sk) {
-                            self.h[a * n_c + b] += el.h[p * LOCAL + q];
+                            let (lo, hi) = if p <= q { (p, q) } else { (q, p) };
+                            self.h[a * n_c + b] += el.h[lo * LOCAL + hi];
                         }
                     }
                 }
@@ -543,22 +545,6 @@ fn back_substitute(
     kl.schur_rhs = local;
 }
 
-/// `μ` and validity for the energy evaluation (no Jacobians).
-#[inline]
-fn project(
-    k: &Pinhole,
-    tji: &Se3,
-    uv: &Vector2<f64>,
-    d: f64,
-    min_depth: f64,
-) -> Option<Vector2<f64>> {
-    let y = tji.act_homogeneous(&k.unproject(uv, d));
-    if y.z <= min_depth * d.max(0.0) || y.z <= 0.0 {
-        return None;
-    }
-    k.project(&y)
-}
-
 fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) -> f64 {
     let graph = ctx.graph;
     let cfg = ctx.config;
@@ -569,8 +555,10 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
     let mut energy = 0.0;
     for el in kl.edges.iter_mut() {
         let edge = &graph.edges[el.edge];
-        let tji = graph.relative_pose(edge);
+        let frame = EdgeFrame::new(&graph.relative_pose(edge));
         let target_kf = &graph.keyframes[edge.j];
+        // Local parameters in use: poses, and intrinsics only when optimised.
+        let nl = if cfg.optimize_intrinsics { LOCAL } else { 12 };
         let embeddings = match (&kf.embeddings, &target_kf.embeddings) {
             (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b)),
             _ => None,
@@ -586,21 +574,20 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
             if !(wx > 0.0 || wy > 0.0) {
                 continue;
             }
-            let uv = Vector2::new((u % w) as f64, (u / w) as f64);
+            let (x, y) = ((u % w) as f64, (u / w) as f64);
             let d = kf.disparity[u];
-            let Some(r) = reproject(&graph.intrinsics, &tji, &uv, d) else {
+            let Some(r) =
+                reproject_with_jacobians(&graph.intrinsics, &frame, x, y, d, cfg.min_depth_m)
+            else {
                 continue;
             };
-            if r.point_in_j.z <= cfg.min_depth_m * d.max(0.0) {
-                continue;
-            }
             let t = edge.target[u];
-            let res = [t[0] as f64 - r.uv_in_j.x, t[1] as f64 - r.uv_in_j.y];
+            let res = [t[0] as f64 - r.mu[0], t[1] as f64 - r.mu[1]];
             let rn = (res[0] * res[0] + res[1] * res[1]).sqrt();
             // An edge is as stable as the less stable of its two ends (the target end
             // read at the nearest pixel to μ).
             let s = ctx.stability.map_or(0.5, |field| {
-                let (x, y) = (r.uv_in_j.x.round(), r.uv_in_j.y.round());
+                let (x, y) = (r.mu[0].round(), r.mu[1].round());
                 let target =
                     if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < graph.height {
                         field[edge.j][y as usize * w + x as usize]
@@ -625,7 +612,7 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
                     zj.dim,
                     graph.width,
                     graph.height,
-                    [r.uv_in_j.x, r.uv_in_j.y],
+                    r.mu,
                     cfg.embed_k,
                     cfg.embed_lambda,
                 )
@@ -645,23 +632,20 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
 
             let mut j0 = [0.0; LOCAL];
             let mut j1 = [0.0; LOCAL];
-            for p in 0..6 {
-                j0[p] = r.d_uv_d_pose_i[(0, p)];
-                j1[p] = r.d_uv_d_pose_i[(1, p)];
-                j0[6 + p] = r.d_uv_d_pose_j[(0, p)];
-                j1[6 + p] = r.d_uv_d_pose_j[(1, p)];
-            }
-            for p in 0..4 {
-                j0[12 + p] = r.d_uv_d_intrinsics[(0, p)];
-                j1[12 + p] = r.d_uv_d_intrinsics[(1, p)];
-            }
-            let jd = [r.d_uv_d_disparity.x, r.d_uv_d_disparity.y];
+            j0[..6].copy_from_slice(&r.ji[0]);
+            j1[..6].copy_from_slice(&r.ji[1]);
+            j0[6..12].copy_from_slice(&r.jj[0]);
+            j1[6..12].copy_from_slice(&r.jj[1]);
+            j0[12..].copy_from_slice(&r.jk[0]);
+            j1[12..].copy_from_slice(&r.jk[1]);
+            let jd = r.jd;
             let ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
             let coupling = &mut el.coupling[u];
-            for p in 0..LOCAL {
+            for p in 0..nl {
                 let (aj0, aj1) = (a[0] * j0[p] + a[1] * j1[p], a[1] * j0[p] + a[2] * j1[p]);
+                // Upper triangle only; the scatter mirrors it.
                 let row = &mut el.h[p * LOCAL..(p + 1) * LOCAL];
-                for q in 0..LOCAL {
+                for q in p..nl {
                     row[q] += aj0 * j0[q] + aj1 * j1[q];
                 }
                 el.g[p] += j0[p] * b[0] + j1[p] * b[1];
@@ -694,7 +678,7 @@ fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) ->
     let mut energy = 0.0;
     for el in &kl.edges {
         let edge = &graph.edges[el.edge];
-        let tji = graph.relative_pose(edge);
+        let frame = EdgeFrame::new(&graph.relative_pose(edge));
         let embeddings = match (&kf.embeddings, &graph.keyframes[edge.j].embeddings) {
             (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b)),
             _ => None,
@@ -704,11 +688,12 @@ fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) ->
             if kw < 0.0 {
                 continue;
             }
-            let uv = Vector2::new((u % w) as f64, (u / w) as f64);
-            let Some(mu) = project(
+            let (x, y) = ((u % w) as f64, (u / w) as f64);
+            let Some(mu) = reproject_point(
                 &graph.intrinsics,
-                &tji,
-                &uv,
+                &frame,
+                x,
+                y,
                 kf.disparity[u],
                 cfg.min_depth_m,
             ) else {
@@ -717,25 +702,24 @@ fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) ->
             };
             let [wx, wy] = edge.weight[u];
             let t = edge.target[u];
-            let (rx, ry) = (t[0] as f64 - mu.x, t[1] as f64 - mu.y);
+            let (rx, ry) = (t[0] as f64 - mu[0], t[1] as f64 - mu[1]);
             let mut e_px = cfg.gamma_photo * kw * (wx as f64 * rx * rx + wy as f64 * ry * ry);
             if let Some((zi, zj)) = embeddings {
-                match embed::linearize(
+                let cs = embed::cosine(
                     &zi.data[u * zi.dim..(u + 1) * zi.dim],
                     &zj.data,
                     zj.dim,
                     graph.width,
                     graph.height,
-                    [mu.x, mu.y],
+                    mu,
                     cfg.embed_k,
-                    cfg.embed_lambda,
-                ) {
-                    Some(lin) => e_px += cfg.gamma_embed * 0.5 * (wx + wy) as f64 * lin.residual_sq,
-                    None => {
-                        energy += el.energy_at[u] as f64;
-                        continue;
-                    }
-                }
+                );
+                let Some(cs) = cs else {
+                    energy += el.energy_at[u] as f64;
+                    continue;
+                };
+                let residual_sq = cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs);
+                e_px += cfg.gamma_embed * 0.5 * (wx + wy) as f64 * residual_sq;
             }
             energy += e_px;
         }
