@@ -247,3 +247,98 @@ fn ark_with_embedding_stability_beats_l2_on_people() {
     assert!(e_l2 >= 5.0 * e_gm, "l2 {e_l2} vs ark {e_gm}");
     assert!(e_l2 >= 3.0 * e_cauchy, "l2 {e_l2} vs ark-cauchy {e_cauchy}");
 }
+
+#[test]
+fn assembled_gradient_matches_finite_differences_of_the_energy() {
+    // Every term on: flow with ARK weights, embeddings, a disparity prior, intrinsics
+    // with the principal-point prior.
+    let truth = build(&Setup {
+        scene: rvipe_sim::SceneName::WalkingXyz,
+        keyframes: 4,
+        embed_dim: 16,
+        ..Setup::default()
+    })
+    .unwrap();
+    let mut graph = truth.graph.clone();
+    for (kf, d) in graph.keyframes.iter_mut().zip(&truth.disparity) {
+        kf.disparity_prior = Some(d.iter().map(|x| x * 1.05).collect());
+    }
+    perturb(&mut graph, 1, 0.01, 0.05, 21);
+    add_target_noise(&mut graph, 0.3, 22);
+    let cfg = BaConfig {
+        fixed_poses: 1,
+        optimize_intrinsics: true,
+        gamma_embed: 0.5,
+        kernel: Kernel::parse("ark").unwrap(),
+        ..config()
+    };
+    let mut ba = BundleAdjuster::new(cfg);
+    ba.linearize(&graph).unwrap();
+    let g = ba.camera_gradient().to_vec();
+    assert_eq!(g.len(), 6 * 3 + 4);
+    // Small steps: the bilinear embedding samples have kinks at grid lines, which a
+    // wide step would straddle.
+    let h = 1e-6;
+    let mut worst = 0.0f64;
+    let scale = g.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+    for (a, &ga) in g.iter().enumerate() {
+        let energy_at = |step: f64| {
+            let mut p = graph.clone();
+            if a < 18 {
+                let mut xi = nalgebra::Vector6::zeros();
+                xi[a % 6] = step;
+                let kf = &mut p.keyframes[1 + a / 6];
+                kf.camera_from_world = rvipe_calib::Se3::exp(&xi) * kf.camera_from_world;
+            } else {
+                let mut k = p.intrinsics.to_array();
+                k[a - 18] += step;
+                p.intrinsics = rvipe_calib::Pinhole::from_array(k);
+            }
+            ba.energy(&p)
+        };
+        let numeric = -(energy_at(h) - energy_at(-h)) / (4.0 * h);
+        worst = worst.max((numeric - ga).abs() / scale);
+    }
+    // Its dot products run in f32: 1e-4 of the largest entry.
+    eprintln!("worst relative gradient error {worst:.2e}");
+    assert!(worst < 1e-4, "worst relative gradient error {worst}");
+}
+
+#[test]
+fn metric_disparity_prior_fixes_the_scale() {
+    let truth = build(&Setup::default()).unwrap();
+    let mut graph = truth.graph.clone();
+    // SIMULATED metric depth prior: the true disparity with 2% noise.
+    let mut rng = rvipe_sim::rng::Rng::new(31);
+    for (kf, d) in graph.keyframes.iter_mut().zip(&truth.disparity) {
+        kf.disparity_prior = Some(
+            d.iter()
+                .map(|x| x * (1.0 + 0.02 * rng.gaussian()))
+                .collect(),
+        );
+    }
+    // Start from a 30% scale error: only one pose fixed, so nothing else pins scale.
+    for kf in graph.keyframes.iter_mut().skip(1) {
+        let c = kf.camera_from_world.inverse();
+        let origin = truth.poses[0].inverse().translation;
+        let moved = rvipe_calib::Se3::new(c.rotation, origin + (c.translation - origin) * 0.7);
+        kf.camera_from_world = moved.inverse();
+    }
+    for kf in graph.keyframes.iter_mut() {
+        kf.disparity.iter_mut().for_each(|d| *d /= 0.7);
+    }
+    let mut ba = BundleAdjuster::new(BaConfig {
+        fixed_poses: 1,
+        iterations: 30,
+        ..config()
+    });
+    ba.optimize(&mut graph).unwrap();
+    let (t, r) = pose_error(&graph, &truth.poses);
+    let path: f64 = truth
+        .poses
+        .windows(2)
+        .map(|w| (w[1].inverse().translation - w[0].inverse().translation).norm())
+        .sum();
+    eprintln!("with prior: {t:.5} m, {r:.4}° over a {path:.3} m path");
+    assert!(t < 0.01 * path, "pose error {t} m over {path} m");
+}

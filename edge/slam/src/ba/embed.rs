@@ -265,3 +265,40 @@ mod tests {
         assert!(linearize(&z, &grid, 4, 2, 2, [f64::NAN, 0.5], 4, 2.0).is_none());
     }
 }
+
+#[cfg(test)]
+mod energy_tests {
+    use super::*;
+
+    #[test]
+    fn gradient_is_half_the_derivative_of_the_squared_residual() {
+        let (w, h, dim) = (4, 3, 16);
+        let mut state = 12345u64;
+        let mut rand = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) as f32
+        };
+        let z_j: Vec<f32> = (0..w * h * dim).map(|_| rand() + 0.3).collect();
+        let z_i: Vec<f32> = (0..dim).map(|_| rand() + 0.3).collect();
+        for mu in [[1.3, 0.7], [0.4, 1.6], [2.2, 1.1]] {
+            let lin = linearize(&z_i, &z_j, dim, w, h, mu, dim, 2.0).expect("inside");
+            let e =
+                |m: [f64; 2]| 8.0 * (1.0 - cosine(&z_i, &z_j, dim, w, h, m, dim).expect("inside"));
+            // Smooth inside a bilinear cell; a wide step keeps f32 rounding out of it.
+            let step = 1e-2;
+            for axis in 0..2 {
+                let (mut p, mut m) = (mu, mu);
+                p[axis] += step;
+                m[axis] -= step;
+                let numeric = (e(p) - e(m)) / (2.0 * step);
+                assert!(
+                    (numeric - 2.0 * lin.gradient[axis]).abs() < 1e-3 * (1.0 + numeric.abs()),
+                    "μ {mu:?} axis {axis}: numeric {numeric}, 2g {}",
+                    2.0 * lin.gradient[axis]
+                );
+            }
+        }
+    }
+}

@@ -31,6 +31,8 @@ struct EdgeLin {
     kernel_weight: Vec<f32>,
     /// Energy per pixel at linearisation, used if the pixel becomes invalid in a step.
     energy_at: Vec<f32>,
+    /// The embedding part of it; NaN where the pixel had no embedding term.
+    embed_at: Vec<f32>,
     residuals: usize,
 }
 
@@ -181,6 +183,7 @@ impl BundleAdjuster {
                         coupling: vec![[0.0; LOCAL]; n],
                         kernel_weight: vec![0.0; n],
                         energy_at: vec![0.0; n],
+                        embed_at: vec![f32::NAN; n],
                         residuals: 0,
                     })
                     .collect();
@@ -265,6 +268,13 @@ impl BundleAdjuster {
             return Err(BaError::NonFinite("linearised system"));
         }
         Ok(energy)
+    }
+
+    /// The camera-block gradient `Jᵀ W r` of the last linearisation (layout: 6 per
+    /// free pose, oldest first, then `fx, fy, cx, cy` when optimised). It equals
+    /// `−½ ∂E/∂δ` of [`Self::energy`] for left pose perturbations `δ`.
+    pub fn camera_gradient(&self) -> &[f64] {
+        &self.g
     }
 
     /// Pixel–edge flow residuals used by the last linearisation.
@@ -570,6 +580,7 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
             el.coupling[u] = [0.0; LOCAL];
             el.kernel_weight[u] = -1.0;
             el.energy_at[u] = 0.0;
+            el.embed_at[u] = f32::NAN;
             let [wx, wy] = edge.weight[u];
             if !(wx > 0.0 || wy > 0.0) {
                 continue;
@@ -624,6 +635,7 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
                 b[0] -= we * lin.gradient[0];
                 b[1] -= we * lin.gradient[1];
                 e_px += we * lin.residual_sq;
+                el.embed_at[u] = (we * lin.residual_sq) as f32;
             }
             el.kernel_weight[u] = kw as f32;
             el.energy_at[u] = e_px as f32;
@@ -704,7 +716,12 @@ fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) ->
             let t = edge.target[u];
             let (rx, ry) = (t[0] as f64 - mu[0], t[1] as f64 - mu[1]);
             let mut e_px = cfg.gamma_photo * kw * (wx as f64 * rx * rx + wy as f64 * ry * ry);
-            if let Some((zi, zj)) = embeddings {
+            // The embedding part counts where it counted at linearisation; if its sample
+            // left the grid, its linearisation value stands in.
+            let embed_at = el.embed_at[u];
+            if let Some((zi, zj)) = embeddings
+                && !embed_at.is_nan()
+            {
                 let cs = embed::cosine(
                     &zi.data[u * zi.dim..(u + 1) * zi.dim],
                     &zj.data,
@@ -714,12 +731,13 @@ fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) ->
                     mu,
                     cfg.embed_k,
                 );
-                let Some(cs) = cs else {
-                    energy += el.energy_at[u] as f64;
-                    continue;
+                e_px += match cs {
+                    Some(cs) => {
+                        let residual_sq = cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs);
+                        cfg.gamma_embed * 0.5 * (wx + wy) as f64 * residual_sq
+                    }
+                    None => embed_at as f64,
                 };
-                let residual_sq = cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs);
-                e_px += cfg.gamma_embed * 0.5 * (wx + wy) as f64 * residual_sq;
             }
             energy += e_px;
         }
