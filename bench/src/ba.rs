@@ -30,6 +30,11 @@ pub struct BaBench {
 
 /// The window: a simulated walk with people, perturbed and with 1/16 px target noise.
 pub fn window(b: &BaBench, embed_dim: usize) -> Result<Graph> {
+    Ok(window_with_truth(b, embed_dim)?.0)
+}
+
+/// [`window`] and the true `camera_from_world` poses.
+fn window_with_truth(b: &BaBench, embed_dim: usize) -> Result<(Graph, Vec<rvipe_calib::Se3>)> {
     let truth = build(&Setup {
         scene: rvipe_sim::SceneName::WalkingXyz,
         keyframes: b.keyframes,
@@ -45,7 +50,46 @@ pub fn window(b: &BaBench, embed_dim: usize) -> Result<Graph> {
     let mut g = truth.graph;
     perturb(&mut g, 1, 0.01, 0.05, 3);
     add_target_noise(&mut g, 1.0 / 16.0, 4);
-    Ok(g)
+    Ok((g, truth.poses))
+}
+
+/// Largest camera-centre error (m) of `graph` against `truth`.
+fn centre_error(graph: &Graph, truth: &[rvipe_calib::Se3]) -> f64 {
+    graph
+        .keyframes
+        .iter()
+        .zip(truth)
+        .map(|(k, t)| (k.camera_from_world.inverse().translation - t.inverse().translation).norm())
+        .fold(0.0, f64::max)
+}
+
+/// Pose accuracy of every kernel on the window (people included), three IRLS rounds of
+/// `iterations` linearisations each, embeddings k = 64 (SIMULATED oracle).
+pub fn kernel_accuracy(b: &BaBench) -> Result<serde_json::Value> {
+    let (graph, truth) = window_with_truth(b, 64)?;
+    let mut rows = Vec::new();
+    for name in ["off", "l2", "huber", "ark", "ark-cauchy"] {
+        let Some(mut kernel) = Kernel::parse(name) else { continue };
+        if let Kernel::Ark(cfg) = &mut kernel {
+            cfg.scale_px = 0.25;
+        }
+        let mut g = graph.clone();
+        let mut ba = BundleAdjuster::new(BaConfig {
+            kernel,
+            fixed_poses: 1,
+            gamma_embed: 0.0,
+            iterations: 10,
+            ..BaConfig::default()
+        });
+        let before = centre_error(&g, &truth);
+        for _ in 0..3 {
+            ba.optimize(&mut g)?;
+        }
+        let after = centre_error(&g, &truth);
+        println!("kernel {name}: largest camera-centre error {before:.4} m -> {after:.4} m");
+        rows.push(serde_json::json!({"kernel": name, "error_before_m": before, "error_after_m": after}));
+    }
+    Ok(serde_json::Value::Array(rows))
 }
 
 fn median(v: &mut [f64]) -> f64 {

@@ -115,6 +115,7 @@ fn bench_sim(scene: &str, frames: usize, width: usize, height: usize) -> Result<
 
 fn bench_ba(b: ba::BaBench) -> Result<()> {
     let rows = ba::run(&b)?;
+    let accuracy = ba::kernel_accuracy(&b)?;
     let target = |k: usize, threads: usize| {
         if threads == 1 {
             (k == 64).then_some(20.0)
@@ -138,7 +139,7 @@ fn bench_ba(b: ba::BaBench) -> Result<()> {
         "{}",
         serde_json::json!({
             "bench": "ba", "keyframes": b.keyframes, "edges": b.edges, "grid": [b.width, b.height],
-            "kernel": b.kernel, "runs": rows,
+            "kernel": b.kernel, "runs": rows, "kernel_accuracy": accuracy,
             "targets_ms": {"k64_1_thread": 20.0, "k64_2_threads": 12.0},
         })
     );
