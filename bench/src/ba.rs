@@ -69,7 +69,9 @@ pub fn kernel_accuracy(b: &BaBench) -> Result<serde_json::Value> {
     let (graph, truth) = window_with_truth(b, 64)?;
     let mut rows = Vec::new();
     for name in ["off", "l2", "huber", "ark", "ark-cauchy"] {
-        let Some(mut kernel) = Kernel::parse(name) else { continue };
+        let Some(mut kernel) = Kernel::parse(name) else {
+            continue;
+        };
         if let Kernel::Ark(cfg) = &mut kernel {
             cfg.scale_px = 0.25;
         }
@@ -87,7 +89,9 @@ pub fn kernel_accuracy(b: &BaBench) -> Result<serde_json::Value> {
         }
         let after = centre_error(&g, &truth);
         println!("kernel {name}: largest camera-centre error {before:.4} m -> {after:.4} m");
-        rows.push(serde_json::json!({"kernel": name, "error_before_m": before, "error_after_m": after}));
+        rows.push(
+            serde_json::json!({"kernel": name, "error_before_m": before, "error_after_m": after}),
+        );
     }
     Ok(serde_json::Value::Array(rows))
 }

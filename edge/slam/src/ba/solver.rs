@@ -44,10 +44,17 @@ struct KeyframeLin {
     inv: Vec<f64>,
     delta_d: Vec<f64>,
     prior_energy: f64,
-    /// Local Schur block over `[ξ_i, ξ_j per edge, K]` and its right-hand side.
+    /// The free entries of the local layout `[ξ_i, ξ_j per edge, K]`: `(local index,
+    /// camera-vector slot)`.
+    active: Vec<(usize, usize)>,
+    /// Local Schur block over the free entries (upper triangle) and its right-hand side.
     schur: Vec<f64>,
     schur_rhs: Vec<f64>,
+    /// The full local coupling vector of one pixel, and its free entries.
     coupling_scratch: Vec<f64>,
+    compact_scratch: Vec<f64>,
+    /// The camera step on the free entries.
+    local_step: Vec<f64>,
     backup_disparity: Vec<f64>,
 }
 
@@ -188,18 +195,31 @@ impl BundleAdjuster {
                     })
                     .collect();
                 let l = 10 + 6 * edges.len();
-                KeyframeLin {
+                let mut kl = KeyframeLin {
                     edges,
                     hdd: vec![0.0; n],
                     gd: vec![0.0; n],
                     inv: vec![0.0; n],
                     delta_d: vec![0.0; n],
                     prior_energy: 0.0,
-                    schur: vec![0.0; l * l],
-                    schur_rhs: vec![0.0; l],
+                    active: Vec::new(),
+                    schur: Vec::new(),
+                    schur_rhs: Vec::new(),
                     coupling_scratch: vec![0.0; l],
+                    compact_scratch: Vec::new(),
+                    local_step: Vec::new(),
                     backup_disparity: vec![0.0; n],
-                }
+                };
+                kl.active = block_slots(i, &kl, &self.pose_slot, self.k_slot)
+                    .enumerate()
+                    .filter_map(|(p, slot)| slot.map(|s| (p, s)))
+                    .collect();
+                let a = kl.active.len();
+                kl.schur = vec![0.0; a * a];
+                kl.schur_rhs = vec![0.0; a];
+                kl.compact_scratch = vec![0.0; a];
+                kl.local_step = vec![0.0; a];
+                kl
             })
             .collect();
         self.backup_poses = vec![Se3::identity(); nk];
@@ -303,17 +323,15 @@ impl BundleAdjuster {
         } else {
             self.kf.iter_mut().for_each(schur);
         }
-        let pose_slot = &self.pose_slot;
-        let k_slot = self.k_slot;
-        for (i, kl) in self.kf.iter().enumerate() {
-            let slots = block_slots(i, kl, pose_slot, k_slot);
-            let l = kl.schur_rhs.len();
-            for (p, sp) in slots.clone().enumerate() {
-                let Some(a) = sp else { continue };
+        for kl in &self.kf {
+            let l = kl.active.len();
+            for (p, &(_, a)) in kl.active.iter().enumerate() {
                 self.rhs[(a, 0)] -= kl.schur_rhs[p];
-                for (q, sq) in slots.clone().enumerate() {
-                    if let Some(b) = sq {
-                        self.s[(a, b)] -= kl.schur[p * l + q];
+                for (q, &(_, b)) in kl.active.iter().enumerate().skip(p) {
+                    let v = kl.schur[p * l + q];
+                    self.s[(a, b)] -= v;
+                    if q != p {
+                        self.s[(b, a)] -= v;
                     }
                 }
             }
@@ -332,12 +350,11 @@ impl BundleAdjuster {
             }
         }
         let delta_c = &self.delta_c;
-        let back =
-            |(i, kl): (usize, &mut KeyframeLin)| back_substitute(i, kl, delta_c, pose_slot, k_slot);
+        let back = |kl: &mut KeyframeLin| back_substitute(kl, delta_c);
         if self.config.parallel {
-            self.kf.par_iter_mut().enumerate().for_each(back);
+            self.kf.par_iter_mut().for_each(back);
         } else {
-            self.kf.iter_mut().enumerate().for_each(back);
+            self.kf.iter_mut().for_each(back);
         }
         Ok(())
     }
@@ -498,11 +515,19 @@ fn gather_coupling(kl_edges: &[EdgeLin], u: usize, c: &mut [f64]) {
     }
 }
 
+/// The free entries of pixel `u`'s coupling vector, into `kl.compact_scratch`.
+#[inline]
+fn gather_active(kl: &mut KeyframeLin, u: usize) {
+    gather_coupling(&kl.edges, u, &mut kl.coupling_scratch);
+    for (c, &(p, _)) in kl.compact_scratch.iter_mut().zip(&kl.active) {
+        *c = kl.coupling_scratch[p];
+    }
+}
+
 fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
-    let l = kl.schur_rhs.len();
+    let l = kl.active.len();
     kl.schur.fill(0.0);
     kl.schur_rhs.fill(0.0);
-    let mut c = std::mem::take(&mut kl.coupling_scratch);
     for u in 0..kl.hdd.len() {
         let hdd = kl.hdd[u];
         if hdd <= 0.0 {
@@ -511,35 +536,29 @@ fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
         }
         let inv = 1.0 / (hdd * (1.0 + lambda) + DIAGONAL_FLOOR);
         kl.inv[u] = inv;
-        gather_coupling(&kl.edges, u, &mut c);
+        if l == 0 {
+            continue;
+        }
+        gather_active(kl, u);
         let gd = kl.gd[u];
+        let c = &kl.compact_scratch;
         for p in 0..l {
             let cp = c[p] * inv;
             if cp == 0.0 {
                 continue;
             }
             kl.schur_rhs[p] += cp * gd;
-            let row = &mut kl.schur[p * l..(p + 1) * l];
-            for (r, cq) in row.iter_mut().zip(&c) {
+            let row = &mut kl.schur[p * l + p..(p + 1) * l];
+            for (r, cq) in row.iter_mut().zip(&c[p..]) {
                 *r += cp * cq;
             }
         }
     }
-    kl.coupling_scratch = c;
 }
 
-fn back_substitute(
-    i: usize,
-    kl: &mut KeyframeLin,
-    delta_c: &[f64],
-    pose_slot: &[Option<usize>],
-    k_slot: Option<usize>,
-) {
-    let mut c = std::mem::take(&mut kl.coupling_scratch);
-    // The camera step restricted to this keyframe's blocks.
-    let mut local = std::mem::take(&mut kl.schur_rhs);
-    for (p, slot) in block_slots(i, kl, pose_slot, k_slot).enumerate() {
-        local[p] = slot.map_or(0.0, |s| delta_c[s]);
+fn back_substitute(kl: &mut KeyframeLin, delta_c: &[f64]) {
+    for (x, &(_, slot)) in kl.local_step.iter_mut().zip(&kl.active) {
+        *x = delta_c[slot];
     }
     for u in 0..kl.hdd.len() {
         let inv = kl.inv[u];
@@ -547,12 +566,15 @@ fn back_substitute(
             kl.delta_d[u] = 0.0;
             continue;
         }
-        gather_coupling(&kl.edges, u, &mut c);
-        let dot: f64 = c.iter().zip(&local).map(|(a, b)| a * b).sum();
+        gather_active(kl, u);
+        let dot: f64 = kl
+            .compact_scratch
+            .iter()
+            .zip(&kl.local_step)
+            .map(|(a, b)| a * b)
+            .sum();
         kl.delta_d[u] = inv * (kl.gd[u] - dot);
     }
-    kl.coupling_scratch = c;
-    kl.schur_rhs = local;
 }
 
 fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) -> f64 {
