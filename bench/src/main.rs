@@ -62,6 +62,9 @@ enum Command {
         /// Robust kernel: off, l2, huber, ark, ark-cauchy.
         #[arg(long, default_value = "ark")]
         kernel: String,
+        /// Skip the pose-accuracy comparison of the kernels (timing only).
+        #[arg(long)]
+        no_accuracy: bool,
     },
 }
 
@@ -113,9 +116,13 @@ fn bench_sim(scene: &str, frames: usize, width: usize, height: usize) -> Result<
     Ok(())
 }
 
-fn bench_ba(b: ba::BaBench) -> Result<()> {
+fn bench_ba(no_accuracy: bool, b: ba::BaBench) -> Result<()> {
     let rows = ba::run(&b)?;
-    let accuracy = ba::kernel_accuracy(&b)?;
+    let accuracy = if no_accuracy {
+        serde_json::Value::Null
+    } else {
+        ba::kernel_accuracy(&b)?
+    };
     let target = |k: usize, threads: usize| {
         if threads == 1 {
             (k == 64).then_some(20.0)
@@ -170,16 +177,20 @@ fn main() -> ExitCode {
             threads,
             iterations,
             kernel,
-        } => bench_ba(ba::BaBench {
-            keyframes,
-            edges,
-            width,
-            height,
-            ks: k,
-            threads,
-            iterations: iterations.max(1),
-            kernel,
-        }),
+            no_accuracy,
+        } => bench_ba(
+            no_accuracy,
+            ba::BaBench {
+                keyframes,
+                edges,
+                width,
+                height,
+                ks: k,
+                threads,
+                iterations: iterations.max(1),
+                kernel,
+            },
+        ),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

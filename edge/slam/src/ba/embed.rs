@@ -68,7 +68,7 @@ pub fn linearize(
         at(x0, y0 + 1),
         at(x0 + 1, y0 + 1),
     ];
-    let m = moments::<true>(&z_i[..k], corners, ax as f32, ay as f32);
+    let m = moments::<true, 8>(&z_i[..k], corners, ax as f32, ay as f32);
     let [zz, vv, vz, gxx, gxy, gyy, gxv, gyv, gxz, gyz] = m;
     let (nz, nv) = (zz.sqrt(), vv.sqrt());
     if nz < 1e-12 || nv < 1e-12 {
@@ -94,16 +94,18 @@ pub fn linearize(
     })
 }
 
-/// Lanes of the f32 accumulators: wide enough for 256-bit SIMD, which LLVM uses for the
-/// fixed-size lane loops below.
-const LANES: usize = 8;
-
 /// The dot products of the embedding term over `k` components, accumulated in f32
-/// lanes and reduced in f64: `[z·z, v·v, v·z]` and, with `GRADIENT`,
-/// `[gx·gx, gx·gy, gy·gy, gx·v, gy·v, gx·z, gy·z]` (zero otherwise), where `v` is the
-/// bilinear sample and `gx`, `gy` its derivatives.
-#[inline]
-fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) -> [f64; 10] {
+/// lanes (`L` wide, which LLVM turns into SIMD registers) and reduced in f64:
+/// `[z·z, v·v, v·z]` and, with `GRADIENT`, `[gx·gx, gx·gy, gy·gy, gx·v, gy·v, gx·z,
+/// gy·z]` (zero otherwise), where `v` is the bilinear sample and `gx`, `gy` its
+/// derivatives.
+#[inline(always)]
+fn moments<const GRADIENT: bool, const L: usize>(
+    z: &[f32],
+    c: [&[f32]; 4],
+    ax: f32,
+    ay: f32,
+) -> [f64; 10] {
     let (w00, w10, w01, w11) = (
         (1.0 - ax) * (1.0 - ay),
         ax * (1.0 - ay),
@@ -111,42 +113,60 @@ fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) ->
         ax * ay,
     );
     let k = z.len();
-    let mut acc = [[0f32; LANES]; 10];
-    let full = k / LANES * LANES;
-    let step = |acc: &mut [[f32; LANES]; 10], l: usize, z: f32, a: f32, b: f32, cc: f32, d: f32| {
-        let v = w00 * a + w10 * b + w01 * cc + w11 * d;
-        acc[0][l] += z * z;
-        acc[1][l] += v * v;
-        acc[2][l] += v * z;
-        if GRADIENT {
-            let gx = (1.0 - ay) * (b - a) + ay * (d - cc);
-            let gy = (1.0 - ax) * (cc - a) + ax * (d - b);
-            acc[3][l] += gx * gx;
-            acc[4][l] += gx * gy;
-            acc[5][l] += gy * gy;
-            acc[6][l] += gx * v;
-            acc[7][l] += gy * v;
-            acc[8][l] += gx * z;
-            acc[9][l] += gy * z;
-        }
-    };
-    fn lanes(x: &[f32], full: usize) -> std::slice::ChunksExact<'_, f32> {
-        x[..full].chunks_exact(LANES)
-    }
-    let chunks = lanes(z, full)
-        .zip(lanes(c[0], full))
-        .zip(lanes(c[1], full))
-        .zip(lanes(c[2], full))
-        .zip(lanes(c[3], full));
+    let full = k / L * L;
+    let (mut zz, mut vv, mut vz) = ([0f32; L], [0f32; L], [0f32; L]);
+    let (mut gxx, mut gxy, mut gyy) = ([0f32; L], [0f32; L], [0f32; L]);
+    let (mut gxv, mut gyv, mut gxz, mut gyz) = ([0f32; L], [0f32; L], [0f32; L], [0f32; L]);
+    let chunks = z[..full]
+        .chunks_exact(L)
+        .zip(c[0][..full].chunks_exact(L))
+        .zip(c[1][..full].chunks_exact(L))
+        .zip(c[2][..full].chunks_exact(L))
+        .zip(c[3][..full].chunks_exact(L));
     for ((((zc, a), b), cc), d) in chunks {
-        for l in 0..LANES {
-            step(&mut acc, l, zc[l], a[l], b[l], cc[l], d[l]);
+        for l in 0..L {
+            let v = w00 * a[l] + w10 * b[l] + w01 * cc[l] + w11 * d[l];
+            zz[l] += zc[l] * zc[l];
+            vv[l] += v * v;
+            vz[l] += v * zc[l];
+            if GRADIENT {
+                let gx = (1.0 - ay) * (b[l] - a[l]) + ay * (d[l] - cc[l]);
+                let gy = (1.0 - ax) * (cc[l] - a[l]) + ax * (d[l] - b[l]);
+                gxx[l] += gx * gx;
+                gxy[l] += gx * gy;
+                gyy[l] += gy * gy;
+                gxv[l] += gx * v;
+                gyv[l] += gy * v;
+                gxz[l] += gx * zc[l];
+                gyz[l] += gy * zc[l];
+            }
         }
     }
+    let mut out = [zz, vv, vz, gxx, gxy, gyy, gxv, gyv, gxz, gyz]
+        .map(|lanes| lanes.iter().map(|&x| x as f64).sum::<f64>());
     for i in full..k {
-        step(&mut acc, 0, z[i], c[0][i], c[1][i], c[2][i], c[3][i]);
+        let (a, b, cc, d, zc) = (c[0][i], c[1][i], c[2][i], c[3][i], z[i]);
+        let v = w00 * a + w10 * b + w01 * cc + w11 * d;
+        let gx = (1.0 - ay) * (b - a) + ay * (d - cc);
+        let gy = (1.0 - ax) * (cc - a) + ax * (d - b);
+        let terms = [
+            zc * zc,
+            v * v,
+            v * zc,
+            gx * gx,
+            gx * gy,
+            gy * gy,
+            gx * v,
+            gy * v,
+            gx * zc,
+            gy * zc,
+        ];
+        let n = if GRADIENT { 10 } else { 3 };
+        for (o, t) in out.iter_mut().zip(terms).take(n) {
+            *o += t as f64;
+        }
     }
-    acc.map(|lanes| lanes.iter().map(|&x| x as f64).sum())
+    out
 }
 
 /// The cosine similarity `cs` between `z_i` (leading `k`) and the bilinear sample of
@@ -170,7 +190,7 @@ pub fn cosine(
         at(x0, y0 + 1),
         at(x0 + 1, y0 + 1),
     ];
-    let [zz, vv, vz, ..] = moments::<false>(&z_i[..k], corners, ax as f32, ay as f32);
+    let [zz, vv, vz, ..] = moments::<false, 8>(&z_i[..k], corners, ax as f32, ay as f32);
     let n = (zz * vv).sqrt();
     (n > 1e-24).then(|| (vz / n).clamp(-1.0, 1.0))
 }
