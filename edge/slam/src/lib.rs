@@ -17,6 +17,7 @@
 
 pub mod ba;
 pub mod eval;
+pub mod flow;
 pub mod kernel;
 
 /// Geometry shared with the camera models: SE(3) and the pinhole camera.

@@ -1,0 +1,288 @@
+//! Dense correspondence on the flow grid: the [`FlowOperator`] trait and the built-in
+//! classical operator, coarse-to-fine inverse-compositional alignment of the patch
+//! behind each grid cell ([`PatchAligner`]).
+//!
+//! Grid convention: grid pixel `(x, y)` is the cell whose centre is full-resolution
+//! pixel `(c·x + (c−1)/2, c·y + (c−1)/2)` for cells of `c` pixels (as
+//! [`rvipe_calib::Pinhole::scaled`] places it); targets are in grid pixels of the
+//! destination frame.
+
+mod pyramid;
+
+pub use pyramid::{GrayLevel, GrayPyramid, PyramidError};
+
+/// Targets and per-axis confidences for every grid pixel of a source frame.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FlowField {
+    /// Grid width.
+    pub width: usize,
+    /// Grid height.
+    pub height: usize,
+    /// Where each source cell is seen in the destination, grid pixels.
+    pub target: Vec<[f32; 2]>,
+    /// Confidence per axis in `[0, 1]` (0: no correspondence).
+    pub weight: Vec<[f32; 2]>,
+}
+
+impl FlowField {
+    /// A field for a `width × height` grid (zero weights).
+    pub fn new(width: usize, height: usize) -> Self {
+        Self {
+            width,
+            height,
+            target: vec![[0.0; 2]; width * height],
+            weight: vec![[0.0; 2]; width * height],
+        }
+    }
+}
+
+/// Why a flow computation cannot run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FlowError {
+    /// Source and destination pyramids differ in size or depth.
+    #[error("source and destination pyramids differ ({0})")]
+    Mismatch(&'static str),
+    /// The prior or output does not match the grid of the source image.
+    #[error("{what} has {got} cells, the {width}×{height} grid needs {expected}")]
+    BadGrid {
+        /// Which buffer.
+        what: &'static str,
+        /// Cells given.
+        got: usize,
+        /// Cells needed.
+        expected: usize,
+        /// Grid width.
+        width: usize,
+        /// Grid height.
+        height: usize,
+    },
+}
+
+/// Computes dense correspondences between two frames, started from a prior.
+pub trait FlowOperator {
+    /// For every grid cell of `src`, where it is seen in `dst`, starting from
+    /// `prior` (a target per cell, grid pixels); writes `out` (resized as needed).
+    fn flow(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        prior: &[[f32; 2]],
+        out: &mut FlowField,
+    ) -> Result<(), FlowError>;
+}
+
+/// Parameters of [`PatchAligner`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AlignerConfig {
+    /// Cell side at full resolution, pixels (8: the H/8 grid).
+    pub cell_px: usize,
+    /// Patch side in samples at every pyramid level.
+    pub patch: usize,
+    /// Coarsest pyramid level used (0 = full resolution only).
+    pub top_level: usize,
+    /// Gauss–Newton iterations per level.
+    pub iterations: usize,
+    /// Stop a level when the update is below this (pixels of that level).
+    pub tolerance_px: f32,
+    /// Residual scale for the photometric confidence (intensity, 0–1).
+    pub residual_scale: f32,
+    /// Structure-tensor scale for the per-axis confidence (sum of squared gradients).
+    pub texture_scale: f32,
+    /// Forward–backward disagreement scale for the confidence, full-resolution pixels.
+    pub fb_scale_px: f32,
+}
+
+impl Default for AlignerConfig {
+    fn default() -> Self {
+        Self {
+            cell_px: 8,
+            patch: 8,
+            top_level: 3,
+            iterations: 12,
+            tolerance_px: 0.01,
+            residual_scale: 0.05,
+            texture_scale: 0.003,
+            fb_scale_px: 1.0,
+        }
+    }
+}
+
+/// The built-in flow operator: per cell, translation-only inverse-compositional
+/// Lucas–Kanade of the `patch × patch` samples around the cell centre, coarse to fine
+/// from the prior; confidence from the final residual, the patch's structure tensor
+/// (per axis) and a forward–backward check.
+#[derive(Debug, Clone, Default)]
+pub struct PatchAligner {
+    /// Parameters.
+    pub config: AlignerConfig,
+    template: Vec<[f32; 3]>,
+}
+
+/// Result of aligning one patch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Aligned {
+    /// Position in the destination, full-resolution pixels.
+    position: [f32; 2],
+    /// RMS intensity residual at level 0.
+    residual: f32,
+    /// Structure tensor diagonal at level 0 `(Σgx², Σgy²)`.
+    texture: [f32; 2],
+}
+
+impl PatchAligner {
+    /// An aligner with `config`.
+    pub fn new(config: AlignerConfig) -> Self {
+        Self {
+            config,
+            template: Vec::new(),
+        }
+    }
+
+    /// Aligns the patch around full-resolution point `p` of `src` into `dst`, starting
+    /// at `q` (full resolution). `None` when the patch leaves the image or the system
+    /// is degenerate.
+    fn align(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        p: [f32; 2],
+        q: [f32; 2],
+    ) -> Option<Aligned> {
+        let cfg = self.config;
+        let top = cfg.top_level.min(src.levels.len() - 1);
+        self.template.resize(cfg.patch * cfg.patch, [0.0; 3]);
+        // Level l coordinates: x_l = (x_0 + 0.5) / 2^l − 0.5.
+        let to_level = |v: f32, l: usize| (v + 0.5) / (1 << l) as f32 - 0.5;
+        let mut q_l = [to_level(q[0], top), to_level(q[1], top)];
+        let mut result = None;
+        for l in (0..=top).rev() {
+            match self.align_level(src, dst, l, [to_level(p[0], l), to_level(p[1], l)], q_l) {
+                Some(a) if l == 0 => result = Some(a),
+                Some(a) => q_l = a.position,
+                // A coarse level that does not fit (image border) is skipped.
+                None if l > 0 => {}
+                None => return None,
+            }
+            if l > 0 {
+                q_l = [2.0 * (q_l[0] + 0.5) - 0.5, 2.0 * (q_l[1] + 0.5) - 0.5];
+            }
+        }
+        result
+    }
+
+    /// Gauss–Newton at one level from `q` (level coordinates).
+    fn align_level(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        l: usize,
+        pl: [f32; 2],
+        q: [f32; 2],
+    ) -> Option<Aligned> {
+        let cfg = self.config;
+        let half = (cfg.patch as f32 - 1.0) * 0.5;
+        let n = cfg.patch * cfg.patch;
+        let (ls, ld) = (&src.levels[l], &dst.levels[l]);
+        // Template and its gradients; Hessian of the translation warp.
+        let (mut hxx, mut hxy, mut hyy) = (0f32, 0f32, 0f32);
+        for k in 0..n {
+            let (ox, oy) = ((k % cfg.patch) as f32 - half, (k / cfg.patch) as f32 - half);
+            let (x, y) = (pl[0] + ox, pl[1] + oy);
+            let v = ls.sample(&ls.data, x, y)?;
+            let gx = ls.sample(&ls.gx, x, y)?;
+            let gy = ls.sample(&ls.gy, x, y)?;
+            self.template[k] = [v, gx, gy];
+            hxx += gx * gx;
+            hxy += gx * gy;
+            hyy += gy * gy;
+        }
+        let det = hxx * hyy - hxy * hxy;
+        if det.is_nan() || det <= 1e-12 {
+            return None;
+        }
+        let (ixx, ixy, iyy) = (hyy / det, -hxy / det, hxx / det);
+        let mut q = q;
+        let mut residual = f32::INFINITY;
+        for _ in 0..cfg.iterations {
+            let (mut bx, mut by, mut r2) = (0f32, 0f32, 0f32);
+            for (k, t) in self.template.iter().enumerate() {
+                let (ox, oy) = ((k % cfg.patch) as f32 - half, (k / cfg.patch) as f32 - half);
+                let e = ld.sample(&ld.data, q[0] + ox, q[1] + oy)? - t[0];
+                bx += t[1] * e;
+                by += t[2] * e;
+                r2 += e * e;
+            }
+            residual = (r2 / n as f32).sqrt();
+            let (dx, dy) = (ixx * bx + ixy * by, ixy * bx + iyy * by);
+            q = [q[0] - dx, q[1] - dy];
+            if dx * dx + dy * dy < cfg.tolerance_px * cfg.tolerance_px {
+                break;
+            }
+        }
+        Some(Aligned {
+            position: q,
+            residual,
+            texture: [hxx, hyy],
+        })
+    }
+}
+
+impl FlowOperator for PatchAligner {
+    fn flow(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        prior: &[[f32; 2]],
+        out: &mut FlowField,
+    ) -> Result<(), FlowError> {
+        let (Some(s0), Some(d0)) = (src.levels.first(), dst.levels.first()) else {
+            return Err(FlowError::Mismatch("empty pyramid"));
+        };
+        if s0.width != d0.width || s0.height != d0.height {
+            return Err(FlowError::Mismatch("image size"));
+        }
+        if src.levels.len() != dst.levels.len() {
+            return Err(FlowError::Mismatch("level count"));
+        }
+        let c = self.config.cell_px.max(1);
+        let (gw, gh) = (s0.width / c, s0.height / c);
+        if prior.len() != gw * gh {
+            return Err(FlowError::BadGrid {
+                what: "prior",
+                got: prior.len(),
+                expected: gw * gh,
+                width: gw,
+                height: gh,
+            });
+        }
+        if out.width != gw || out.height != gh || out.target.len() != gw * gh {
+            *out = FlowField::new(gw, gh);
+        }
+        let offset = (c as f32 - 1.0) * 0.5;
+        let to_full = |g: f32| g * c as f32 + offset;
+        let to_grid = |f: f32| (f - offset) / c as f32;
+        let cfg = self.config;
+        for (cell, start) in prior.iter().enumerate() {
+            let p = [to_full((cell % gw) as f32), to_full((cell / gw) as f32)];
+            let q0 = [to_full(start[0]), to_full(start[1])];
+            out.target[cell] = *start;
+            out.weight[cell] = [0.0, 0.0];
+            let Some(fwd) = self.align(src, dst, p, q0) else {
+                continue;
+            };
+            let Some(back) = self.align(dst, src, fwd.position, p) else {
+                continue;
+            };
+            let fb = ((back.position[0] - p[0]).powi(2) + (back.position[1] - p[1]).powi(2)).sqrt();
+            let photo = 1.0 / (1.0 + (fwd.residual / cfg.residual_scale).powi(2));
+            let agree = (-(fb / cfg.fb_scale_px).powi(2)).exp();
+            let texture = |h: f32| h / (h + cfg.texture_scale);
+            out.target[cell] = [to_grid(fwd.position[0]), to_grid(fwd.position[1])];
+            out.weight[cell] = [
+                photo * agree * texture(fwd.texture[0]),
+                photo * agree * texture(fwd.texture[1]),
+            ];
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,184 @@
+//! Grey image pyramids with gradients, built into reused buffers.
+
+/// One grey level: intensity in `[0, 1]` and central-difference gradients.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GrayLevel {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Intensity, row-major.
+    pub data: Vec<f32>,
+    /// `∂I/∂x`.
+    pub gx: Vec<f32>,
+    /// `∂I/∂y`.
+    pub gy: Vec<f32>,
+}
+
+impl GrayLevel {
+    fn resize(&mut self, width: usize, height: usize) {
+        let n = width * height;
+        self.width = width;
+        self.height = height;
+        self.data.resize(n, 0.0);
+        self.gx.resize(n, 0.0);
+        self.gy.resize(n, 0.0);
+    }
+
+    fn gradients(&mut self) {
+        let (w, h) = (self.width, self.height);
+        for y in 0..h {
+            let (ym, yp) = (y.saturating_sub(1), (y + 1).min(h - 1));
+            for x in 0..w {
+                let (xm, xp) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                let i = y * w + x;
+                self.gx[i] = 0.5 * (self.data[y * w + xp] - self.data[y * w + xm]);
+                self.gy[i] = 0.5 * (self.data[yp * w + x] - self.data[ym * w + x]);
+            }
+        }
+    }
+
+    /// Bilinear sample with clamped borders; `None` outside `[0, w−1] × [0, h−1]`.
+    #[inline]
+    pub fn sample(&self, img: &[f32], x: f32, y: f32) -> Option<f32> {
+        if !(x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f32 && y <= (self.height - 1) as f32)
+        {
+            return None;
+        }
+        let x0 = (x as usize).min(self.width.saturating_sub(2));
+        let y0 = (y as usize).min(self.height.saturating_sub(2));
+        let (ax, ay) = (x - x0 as f32, y - y0 as f32);
+        let w = self.width;
+        let i = y0 * w + x0;
+        let top = img[i] + ax * (img[i + 1] - img[i]);
+        let bottom = img[i + w] + ax * (img[i + w + 1] - img[i + w]);
+        Some(top + ay * (bottom - top))
+    }
+}
+
+/// Why an image cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PyramidError {
+    /// The pixel buffer does not match the stated size.
+    #[error("image buffer of {got} bytes for {width}×{height}×{channels}")]
+    BadBuffer {
+        /// Width.
+        width: usize,
+        /// Height.
+        height: usize,
+        /// Channels expected.
+        channels: usize,
+        /// Bytes given.
+        got: usize,
+    },
+    /// Too small for the requested levels.
+    #[error("{width}×{height} is too small for {levels} pyramid levels")]
+    TooSmall {
+        /// Width.
+        width: usize,
+        /// Height.
+        height: usize,
+        /// Levels asked for.
+        levels: usize,
+    },
+}
+
+/// A pyramid: level 0 is the full image, each next level half the size (2×2 mean).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GrayPyramid {
+    /// Levels, finest first.
+    pub levels: Vec<GrayLevel>,
+}
+
+impl GrayPyramid {
+    /// An empty pyramid; buffers grow on the first build and are reused after.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Builds `levels` levels from interleaved 8-bit RGB (`3·w·h` bytes) or grey
+    /// (`w·h` bytes).
+    pub fn build(
+        &mut self,
+        pixels: &[u8],
+        width: usize,
+        height: usize,
+        levels: usize,
+    ) -> Result<(), PyramidError> {
+        let channels = if pixels.len() == 3 * width * height {
+            3
+        } else if pixels.len() == width * height {
+            1
+        } else {
+            return Err(PyramidError::BadBuffer {
+                width,
+                height,
+                channels: 3,
+                got: pixels.len(),
+            });
+        };
+        let levels = levels.max(1);
+        if (width >> (levels - 1)) < 4 || (height >> (levels - 1)) < 4 {
+            return Err(PyramidError::TooSmall {
+                width,
+                height,
+                levels,
+            });
+        }
+        self.levels.resize_with(levels, GrayLevel::default);
+        let base = &mut self.levels[0];
+        base.resize(width, height);
+        if channels == 3 {
+            for (d, p) in base.data.iter_mut().zip(pixels.chunks_exact(3)) {
+                *d = (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0;
+            }
+        } else {
+            for (d, &p) in base.data.iter_mut().zip(pixels) {
+                *d = p as f32 / 255.0;
+            }
+        }
+        base.gradients();
+        for l in 1..levels {
+            let (fine, coarse) = self.levels.split_at_mut(l);
+            let fine = &fine[l - 1];
+            let coarse = &mut coarse[0];
+            let (w, h) = (fine.width / 2, fine.height / 2);
+            coarse.resize(w, h);
+            for y in 0..h {
+                for x in 0..w {
+                    let i = 2 * y * fine.width + 2 * x;
+                    coarse.data[y * w + x] = 0.25
+                        * (fine.data[i]
+                            + fine.data[i + 1]
+                            + fine.data[i + fine.width]
+                            + fine.data[i + fine.width + 1]);
+                }
+            }
+            coarse.gradients();
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn levels_halve_and_gradients_follow_a_ramp() {
+        let (w, h) = (64, 32);
+        let pixels: Vec<u8> = (0..w * h).map(|i| ((i % w) * 2) as u8).collect();
+        let mut p = GrayPyramid::new();
+        p.build(&pixels, w, h, 3).expect("builds");
+        assert_eq!((p.levels[2].width, p.levels[2].height), (16, 8));
+        let l0 = &p.levels[0];
+        assert!((l0.gx[5 * w + 10] - 2.0 / 255.0).abs() < 1e-6);
+        assert!(l0.gy[5 * w + 10].abs() < 1e-6);
+        assert!((p.levels[1].gx[3 * 32 + 10] - 4.0 / 255.0).abs() < 1e-6);
+        let v = l0.sample(&l0.data, 10.5, 3.0).expect("inside");
+        assert!((v - 21.0 / 255.0).abs() < 1e-6);
+        assert!(l0.sample(&l0.data, -0.1, 3.0).is_none());
+        assert!(p.build(&pixels[1..], w, h, 3).is_err());
+        assert!(p.build(&pixels, w, h, 5).is_err());
+    }
+}
