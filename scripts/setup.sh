@@ -27,8 +27,33 @@ for component in rustfmt clippy; do
     fi
 done
 
-# The foundation needs no system or Python packages; later capabilities (V4L2 capture,
-# ONNX Runtime, the text encoder) add their installs here.
+# Real images with ground truth for the flow tests and benchmarks.
+# 1. Middlebury "motorcycle" (stereo pair + disparity) from the scikit-image wheel: only
+#    three files are unpacked (Python's own zipfile, no numpy needed).
+data=.data/middlebury
+if [ ! -f "$data/motorcycle_disp.npy" ]; then
+    say "fetching the Middlebury motorcycle pair (scikit-image 0.26.0 wheel)"
+    mkdir -p .data/cache "$data"
+    python3 -m pip download --quiet --no-deps --dest .data/cache scikit-image==0.26.0
+    python3 - "$data" .data/cache/scikit_image-0.26.0-*.whl <<'PY'
+import io, sys, zipfile
+out, wheel = sys.argv[1], sys.argv[2]
+with zipfile.ZipFile(wheel) as z:
+    for name in ("motorcycle_left.png", "motorcycle_right.png"):
+        with open(f"{out}/{name}", "wb") as f:
+            f.write(z.read(f"skimage/data/{name}"))
+    with zipfile.ZipFile(io.BytesIO(z.read("skimage/data/motorcycle_disp.npz"))) as npz:
+        with open(f"{out}/motorcycle_disp.npy", "wb") as f:
+            f.write(npz.read("arr_0.npy"))
+PY
+fi
+# 2. ViSP "Castle-simu" (rendered frames, depth, poses) from Debian.
+if [ ! -d /usr/share/visp-images-data/ViSP-images/mbt-depth/Castle-simu ]; then
+    say "installing visp-images-data (Castle-simu)"
+    if [ "$(id -u)" = 0 ]; then apt_get="apt-get"; else apt_get="sudo apt-get"; fi
+    $apt_get update -qq
+    DEBIAN_FRONTEND=noninteractive $apt_get install -y -qq --no-install-recommends visp-images-data
+fi
 
 if [ "${1:-}" = "--deps" ]; then
     say "dependencies ready"

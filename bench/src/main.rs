@@ -2,6 +2,7 @@
 //! and, as its last line, one JSON object with the numbers.
 
 mod ba;
+mod flow;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -35,6 +36,12 @@ enum Command {
         /// Image height.
         #[arg(long, default_value_t = 480)]
         height: usize,
+    },
+    /// Flow operator end-point error on Castle-simu 10→12 and Middlebury motorcycle.
+    Flow {
+        /// Pyramid levels.
+        #[arg(long, default_value_t = 5)]
+        levels: usize,
     },
     /// Dense BA: one GN iteration and one full solve per embedding size and thread count.
     Ba {
@@ -168,6 +175,7 @@ fn main() -> ExitCode {
             width,
             height,
         } => bench_sim(&scene, frames, width, height),
+        Command::Flow { levels } => flow::run(levels.max(1)).map(|json| println!("{json}")),
         Command::Ba {
             keyframes,
             edges,

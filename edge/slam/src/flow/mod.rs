@@ -90,6 +90,9 @@ pub struct AlignerConfig {
     pub texture_scale: f32,
     /// Forward–backward disagreement scale for the confidence, full-resolution pixels.
     pub fb_scale_px: f32,
+    /// Cells below this confidence are re-aligned from the median of their confident
+    /// neighbours (within `fill_radius` cells); 0 switches that pass off.
+    pub fill_radius: usize,
 }
 
 impl Default for AlignerConfig {
@@ -103,6 +106,7 @@ impl Default for AlignerConfig {
             residual_scale: 0.05,
             texture_scale: 0.003,
             fb_scale_px: 1.0,
+            fill_radius: 2,
         }
     }
 }
@@ -116,7 +120,12 @@ pub struct PatchAligner {
     /// Parameters.
     pub config: AlignerConfig,
     template: Vec<[f32; 3]>,
+    confident: Vec<bool>,
+    neighbours: Vec<f32>,
 }
+
+/// Confidence above which a cell seeds its neighbours.
+const SEED_CONFIDENCE: f32 = 0.5;
 
 /// Result of aligning one patch.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -134,7 +143,7 @@ impl PatchAligner {
     pub fn new(config: AlignerConfig) -> Self {
         Self {
             config,
-            template: Vec::new(),
+            ..Self::default()
         }
     }
 
@@ -227,6 +236,93 @@ impl PatchAligner {
     }
 }
 
+impl PatchAligner {
+    /// Aligns one cell centred at full-resolution `p` from `q0`: its target (grid
+    /// pixels) and per-axis confidence, or `None` when alignment fails.
+    fn cell(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        p: [f32; 2],
+        q0: [f32; 2],
+    ) -> Option<([f32; 2], [f32; 2])> {
+        let cfg = self.config;
+        let c = cfg.cell_px.max(1) as f32;
+        let offset = (c - 1.0) * 0.5;
+        let fwd = self.align(src, dst, p, q0)?;
+        let back = self.align(dst, src, fwd.position, p)?;
+        let fb = ((back.position[0] - p[0]).powi(2) + (back.position[1] - p[1]).powi(2)).sqrt();
+        let photo = 1.0 / (1.0 + (fwd.residual / cfg.residual_scale).powi(2));
+        let agree = (-(fb / cfg.fb_scale_px).powi(2)).exp();
+        let texture = |h: f32| h / (h + cfg.texture_scale);
+        Some((
+            [
+                (fwd.position[0] - offset) / c,
+                (fwd.position[1] - offset) / c,
+            ],
+            [
+                photo * agree * texture(fwd.texture[0]),
+                photo * agree * texture(fwd.texture[1]),
+            ],
+        ))
+    }
+
+    /// Re-aligns unconfident cells from the median displacement of their confident
+    /// neighbours; a cell keeps the better of the two results, and without a confident
+    /// result it still takes the neighbours' displacement (at its low confidence).
+    fn fill(&mut self, src: &GrayPyramid, dst: &GrayPyramid, out: &mut FlowField) {
+        let r = self.config.fill_radius as isize;
+        if r == 0 {
+            return;
+        }
+        let (gw, gh) = (out.width as isize, out.height as isize);
+        let c = self.config.cell_px.max(1) as f32;
+        let offset = (c - 1.0) * 0.5;
+        self.confident.clear();
+        self.confident
+            .extend(out.weight.iter().map(|w| w[0].min(w[1]) > SEED_CONFIDENCE));
+        for cell in 0..out.target.len() {
+            if self.confident[cell] {
+                continue;
+            }
+            let (x, y) = ((cell as isize) % gw, (cell as isize) / gw);
+            let mut median = [0.0f32; 2];
+            let mut found = 0;
+            for (axis, m) in median.iter_mut().enumerate() {
+                self.neighbours.clear();
+                for ny in (y - r).max(0)..(y + r + 1).min(gh) {
+                    for nx in (x - r).max(0)..(x + r + 1).min(gw) {
+                        let n = (ny * gw + nx) as usize;
+                        if self.confident[n] {
+                            let origin = if axis == 0 { nx } else { ny } as f32;
+                            self.neighbours.push(out.target[n][axis] - origin);
+                        }
+                    }
+                }
+                if self.neighbours.is_empty() {
+                    break;
+                }
+                self.neighbours.sort_by(f32::total_cmp);
+                *m = self.neighbours[self.neighbours.len() / 2];
+                found += 1;
+            }
+            if found < 2 {
+                continue;
+            }
+            let start = [x as f32 + median[0], y as f32 + median[1]];
+            let p = [x as f32 * c + offset, y as f32 * c + offset];
+            let q0 = [start[0] * c + offset, start[1] * c + offset];
+            match self.cell(src, dst, p, q0) {
+                Some((t, w)) if w[0].min(w[1]) > out.weight[cell][0].min(out.weight[cell][1]) => {
+                    out.target[cell] = t;
+                    out.weight[cell] = w;
+                }
+                _ => out.target[cell] = start,
+            }
+        }
+    }
+}
+
 impl FlowOperator for PatchAligner {
     fn flow(
         &mut self,
@@ -260,29 +356,14 @@ impl FlowOperator for PatchAligner {
         }
         let offset = (c as f32 - 1.0) * 0.5;
         let to_full = |g: f32| g * c as f32 + offset;
-        let to_grid = |f: f32| (f - offset) / c as f32;
-        let cfg = self.config;
         for (cell, start) in prior.iter().enumerate() {
             let p = [to_full((cell % gw) as f32), to_full((cell / gw) as f32)];
             let q0 = [to_full(start[0]), to_full(start[1])];
-            out.target[cell] = *start;
-            out.weight[cell] = [0.0, 0.0];
-            let Some(fwd) = self.align(src, dst, p, q0) else {
-                continue;
-            };
-            let Some(back) = self.align(dst, src, fwd.position, p) else {
-                continue;
-            };
-            let fb = ((back.position[0] - p[0]).powi(2) + (back.position[1] - p[1]).powi(2)).sqrt();
-            let photo = 1.0 / (1.0 + (fwd.residual / cfg.residual_scale).powi(2));
-            let agree = (-(fb / cfg.fb_scale_px).powi(2)).exp();
-            let texture = |h: f32| h / (h + cfg.texture_scale);
-            out.target[cell] = [to_grid(fwd.position[0]), to_grid(fwd.position[1])];
-            out.weight[cell] = [
-                photo * agree * texture(fwd.texture[0]),
-                photo * agree * texture(fwd.texture[1]),
-            ];
+            let (target, weight) = self.cell(src, dst, p, q0).unwrap_or((*start, [0.0; 2]));
+            out.target[cell] = target;
+            out.weight[cell] = weight;
         }
+        self.fill(src, dst, out);
         Ok(())
     }
 }

@@ -1,0 +1,64 @@
+//! `rvipe-bench flow`: the built-in flow operator on real pairs with ground truth.
+
+use anyhow::{Result, anyhow};
+use rvipe_slam::flow::{AlignerConfig, FlowField, FlowOperator, GrayPyramid, PatchAligner};
+use rvipe_tests::datasets::{FlowPair, castle_simu, middlebury_motorcycle, score};
+use std::time::Instant;
+
+/// OpenCV's DIS on Castle-simu 10 → 12: median end-point error (px), the reference.
+pub const DIS_CASTLE_MEDIAN_PX: f64 = 0.76;
+
+/// Runs the operator on `pair` from a zero-flow prior; returns the JSON row.
+pub fn run_pair(pair: &FlowPair, levels: usize) -> Result<serde_json::Value> {
+    let (mut a, mut b) = (GrayPyramid::new(), GrayPyramid::new());
+    a.build(&pair.src, pair.width, pair.height, levels)?;
+    b.build(&pair.dst, pair.width, pair.height, levels)?;
+    let (gw, gh) = (pair.width / 8, pair.height / 8);
+    let prior: Vec<[f32; 2]> = (0..gw * gh)
+        .map(|c| [(c % gw) as f32, (c / gw) as f32])
+        .collect();
+    let mut op = PatchAligner::new(AlignerConfig {
+        top_level: levels - 1,
+        ..AlignerConfig::default()
+    });
+    let mut field = FlowField::default();
+    op.flow(&a, &b, &prior, &mut field)?; // warm-up
+    let t = Instant::now();
+    op.flow(&a, &b, &prior, &mut field)?;
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    let s = score(pair, &field.target, &field.weight);
+    println!(
+        "flow {}: {} cells (mean motion {:.1} px): median EPE {:.3} px, mean {:.3} px; confident {} cells: median {:.3}, mean {:.3}; {ms:.1} ms",
+        pair.name,
+        s.cells,
+        s.mean_motion_px,
+        s.median_px,
+        s.mean_px,
+        s.confident,
+        s.confident_median_px,
+        s.confident_mean_px
+    );
+    Ok(serde_json::json!({
+        "pair": pair.name, "cells": s.cells, "mean_motion_px": s.mean_motion_px,
+        "median_epe_px": s.median_px, "mean_epe_px": s.mean_px,
+        "confident_cells": s.confident, "confident_median_epe_px": s.confident_median_px,
+        "confident_mean_epe_px": s.confident_mean_px, "ms": ms, "levels": levels,
+    }))
+}
+
+/// Both pairs.
+pub fn run(levels: usize) -> Result<serde_json::Value> {
+    let castle = castle_simu(10, 12).map_err(|e| anyhow!("{e}"))?;
+    let moto = middlebury_motorcycle().map_err(|e| anyhow!("{e}"))?;
+    let c = run_pair(&castle, levels)?;
+    let m = run_pair(&moto, levels)?;
+    if let Some(median) = c["median_epe_px"].as_f64() {
+        println!(
+            "castle-simu 10->12 vs OpenCV DIS ({DIS_CASTLE_MEDIAN_PX} px median): ratio {:.2}",
+            median / DIS_CASTLE_MEDIAN_PX
+        );
+    }
+    Ok(
+        serde_json::json!({"bench": "flow", "pairs": [c, m], "dis_castle_median_px": DIS_CASTLE_MEDIAN_PX}),
+    )
+}
