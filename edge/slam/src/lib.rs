@@ -16,6 +16,7 @@
 //! ```
 
 pub mod ba;
+pub mod descriptor;
 pub mod eval;
 pub mod flow;
 pub mod kernel;
