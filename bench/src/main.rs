@@ -3,6 +3,7 @@
 
 mod ba;
 mod flow;
+mod models;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -42,6 +43,18 @@ enum Command {
         /// Pyramid levels.
         #[arg(long, default_value_t = 5)]
         levels: usize,
+    },
+    /// Model latencies (none yet) and PCA fit time on 12 keyframes of SIMULATED embeddings.
+    Models {
+        /// Embedding dimensions C (comma separated).
+        #[arg(long, value_delimiter = ',', default_value = "384,1024")]
+        dims: Vec<usize>,
+        /// Components D (capped at C).
+        #[arg(long, default_value_t = 256)]
+        components: usize,
+        /// Samples used for the fit, at most (evenly strided).
+        #[arg(long, default_value_t = 16384)]
+        max_samples: usize,
     },
     /// Dense BA: one GN iteration and one full solve per embedding size and thread count.
     Ba {
@@ -175,6 +188,11 @@ fn main() -> ExitCode {
             width,
             height,
         } => bench_sim(&scene, frames, width, height),
+        Command::Models {
+            dims,
+            components,
+            max_samples,
+        } => models::run(&dims, components, max_samples).map(|json| println!("{json}")),
         Command::Flow { levels } => flow::run(levels.max(1)).map(|json| println!("{json}")),
         Command::Ba {
             keyframes,

@@ -20,6 +20,7 @@ pub mod descriptor;
 pub mod eval;
 pub mod flow;
 pub mod kernel;
+pub mod pca;
 
 /// Geometry shared with the camera models: SE(3) and the pinhole camera.
 pub mod geometry {
