@@ -128,7 +128,7 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                 // Warm-up: sizes every buffer.
                 ba.linearize(&g)?;
                 ba.solve_step(1e-4)?;
-                let (mut lin, mut solve, mut update) = (Vec::new(), Vec::new(), Vec::new());
+                let (mut lin, mut solve, mut update, mut check) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
                 for _ in 0..b.iterations {
                     let t0 = Instant::now();
                     ba.linearize(&g)?;
@@ -136,15 +136,20 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                     ba.solve_step(1e-4)?;
                     let t2 = Instant::now();
                     ba.apply_step(&mut g);
-                    let _ = ba.energy(&g);
-                    ba.rollback(&mut g);
                     let t3 = Instant::now();
+                    let _ = ba.energy(&g);
+                    let t4 = Instant::now();
+                    ba.rollback(&mut g);
                     lin.push((t1 - t0).as_secs_f64() * 1e3);
                     solve.push((t2 - t1).as_secs_f64() * 1e3);
                     update.push((t3 - t2).as_secs_f64() * 1e3);
+                    check.push((t4 - t3).as_secs_f64() * 1e3);
                 }
                 let residuals = ba.residual_count();
-                let (lin, solve, update) = (median(&mut lin), median(&mut solve), median(&mut update));
+                let (lin, solve, update, check) =
+                    (median(&mut lin), median(&mut solve), median(&mut update), median(&mut check));
+                // In `optimize` a step is judged while re-linearising; only the last
+                // iteration of a solve pays for the separate energy pass.
                 let total = lin + solve + update;
                 let mut g = graph.clone();
                 let mut full = BundleAdjuster::new(config);
@@ -152,13 +157,13 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                 let report = full.optimize(&mut g)?;
                 let full_ms = t.elapsed().as_secs_f64() * 1e3;
                 println!(
-                    "ba k={k} threads={threads}: iteration {total:.1} ms (linearise {lin:.1}, solve {solve:.1}, step+energy {update:.1}); \
-                     full solve ({} linearisations) {full_ms:.1} ms; {residuals} residuals",
+                    "ba k={k} threads={threads}: iteration {total:.1} ms (linearise {lin:.1}, solve {solve:.1}, step {update:.1}); \
+                     last-iteration energy check {check:.1} ms; full solve ({} linearisations) {full_ms:.1} ms; {residuals} residuals",
                     report.linearizations
                 );
                 Ok(serde_json::json!({
                     "k": k, "threads": threads, "iteration_ms": total, "linearize_ms": lin,
-                    "solve_ms": solve, "step_energy_ms": update,
+                    "solve_ms": solve, "step_ms": update, "energy_check_ms": check,
                     "linearize_share": lin / total, "solve_share": solve / total,
                     "full_solve_ms": full_ms, "full_solve_linearizations": report.linearizations,
                     "residuals": residuals, "reduced_dimension": ba.reduced_dimension(),

@@ -235,6 +235,13 @@ impl BundleAdjuster {
     /// Linearises every term at the current estimate; returns the energy. Robust weights
     /// are recomputed here (IRLS) and frozen until the next call.
     pub fn linearize(&mut self, graph: &Graph) -> Result<f64, BaError> {
+        self.linearize_both(graph).map(|(now, _)| now)
+    }
+
+    /// [`Self::linearize`], also returning the energy of the current state under the
+    /// previous linearisation's robust weights — what [`Self::energy`] would have
+    /// returned before this call — so a step can be judged without a separate pass.
+    fn linearize_both(&mut self, graph: &Graph) -> Result<(f64, f64), BaError> {
         self.prepare(graph)?;
         let config = self.config;
         let stability = self.stability.as_deref();
@@ -246,10 +253,19 @@ impl BundleAdjuster {
             };
             linearize_keyframe(&ctx, i, kl)
         };
-        let energy: f64 = if config.parallel {
-            self.kf.par_iter_mut().enumerate().map(work).sum()
+        let add = |a: (f64, f64), b: (f64, f64)| (a.0 + b.0, a.1 + b.1);
+        let (energy, mut previous) = if config.parallel {
+            self.kf
+                .par_iter_mut()
+                .enumerate()
+                .map(work)
+                .reduce(|| (0.0, 0.0), add)
         } else {
-            self.kf.iter_mut().enumerate().map(work).sum()
+            self.kf
+                .iter_mut()
+                .enumerate()
+                .map(work)
+                .fold((0.0, 0.0), add)
         };
         // Assemble the camera system from the edges' local blocks.
         self.h.fill(0.0);
@@ -282,12 +298,13 @@ impl BundleAdjuster {
                 self.h[a * n_c + a] += w;
                 self.g[a] += w * (centre - value);
                 energy += w * (value - centre).powi(2);
+                previous += w * (value - centre).powi(2);
             }
         }
         if !energy.is_finite() || self.h.iter().any(|x| !x.is_finite()) {
             return Err(BaError::NonFinite("linearised system"));
         }
-        Ok(energy)
+        Ok((energy, previous))
     }
 
     /// The camera-block gradient `Jᵀ W r` of the last linearisation (layout: 6 per
@@ -437,6 +454,7 @@ impl BundleAdjuster {
             if e0 <= 1e-15 * report.initial_energy {
                 break; // converged to rounding
             }
+            let last = it + 1 == self.config.iterations;
             loop {
                 match self.solve_step(lambda) {
                     Ok(()) => {}
@@ -450,7 +468,15 @@ impl BundleAdjuster {
                     Err(e) => return Err(e),
                 }
                 self.apply_step(graph);
-                let e1 = self.energy(graph);
+                // Judge the step by its energy under the current robust weights: on the
+                // last iteration by a separate pass, otherwise while re-linearising.
+                let (e1, relinearized) = if last {
+                    (self.energy(graph), None)
+                } else {
+                    let (now, under_previous) = self.linearize_both(graph)?;
+                    report.linearizations += 1;
+                    (under_previous, Some(now))
+                };
                 if e1.is_finite() && e1 < e0 {
                     report.accepted += 1;
                     lambda = if e1 < 0.999 * e0 {
@@ -458,20 +484,21 @@ impl BundleAdjuster {
                     } else {
                         (lambda * 3.0).min(self.config.lambda_max)
                     };
-                    e0 = e1;
+                    e0 = relinearized.unwrap_or(e1);
+                    report.residuals = self.residual_count();
                     break;
                 }
                 self.rollback(graph);
                 report.rejected += 1;
+                if relinearized.is_some() {
+                    // The linearisation was of the rejected state: redo it here.
+                    e0 = self.linearize(graph)?;
+                    report.linearizations += 1;
+                }
                 lambda *= 4.0;
                 if lambda > self.config.lambda_max {
                     break 'outer;
                 }
-            }
-            if it + 1 < self.config.iterations {
-                e0 = self.linearize(graph)?;
-                report.linearizations += 1;
-                report.residuals = self.residual_count();
             }
         }
         report.final_energy = e0;
@@ -577,7 +604,7 @@ fn back_substitute(kl: &mut KeyframeLin, delta_c: &[f64]) {
     }
 }
 
-fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) -> f64 {
+fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) -> (f64, f64) {
     let graph = ctx.graph;
     let cfg = ctx.config;
     let kf: &Keyframe = &graph.keyframes[i];
@@ -585,6 +612,7 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
     kl.gd.fill(0.0);
     let w = graph.width;
     let mut energy = 0.0;
+    let mut previous = 0.0;
     for el in kl.edges.iter_mut() {
         let edge = &graph.edges[el.edge];
         let frame = EdgeFrame::new(&graph.relative_pose(edge));
@@ -599,6 +627,10 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
         el.g.fill(0.0);
         el.residuals = 0;
         for u in 0..graph.pixels() {
+            // The previous linearisation's per-pixel state, for the energy of this state
+            // under the previous robust weights (what `energy` would compute).
+            let (kw_prev, energy_prev, embed_prev) =
+                (el.kernel_weight[u], el.energy_at[u], el.embed_at[u]);
             el.coupling[u] = [0.0; LOCAL];
             el.kernel_weight[u] = -1.0;
             el.energy_at[u] = 0.0;
@@ -612,10 +644,16 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
             let Some(r) =
                 reproject_with_jacobians(&graph.intrinsics, &frame, x, y, d, cfg.min_depth_m)
             else {
+                if kw_prev >= 0.0 {
+                    previous += energy_prev as f64;
+                }
                 continue;
             };
             let t = edge.target[u];
             let res = [t[0] as f64 - r.mu[0], t[1] as f64 - r.mu[1]];
+            let flow_sq = |kw: f64| {
+                cfg.gamma_photo * kw * (wx as f64 * res[0] * res[0] + wy as f64 * res[1] * res[1])
+            };
             let rn = (res[0] * res[0] + res[1] * res[1]).sqrt();
             // An edge is as stable as the less stable of its two ends (the target end
             // read at the nearest pixel to μ).
@@ -629,7 +667,8 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
                     };
                 field[i][u].min(target)
             });
-            let kw = cfg.kernel.weight(rn, s);
+            // Rounded as stored, so this energy and later evaluations agree exactly.
+            let kw = cfg.kernel.weight(rn, s) as f32 as f64;
             let (ax, ay) = (
                 cfg.gamma_photo * kw * wx as f64,
                 cfg.gamma_photo * kw * wy as f64,
@@ -638,6 +677,7 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
             let mut a = [ax, 0.0, ay];
             let mut b = [ax * res[0], ay * res[1]];
             let mut e_px = ax * res[0] * res[0] + ay * res[1] * res[1];
+            let mut embed_now = None;
             if let Some((zi, zj)) = embeddings
                 && let Some(lin) = embed::linearize(
                     &zi.data[u * zi.dim..(u + 1) * zi.dim],
@@ -658,6 +698,13 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
                 b[1] -= we * lin.gradient[1];
                 e_px += we * lin.residual_sq;
                 el.embed_at[u] = (we * lin.residual_sq) as f32;
+                embed_now = Some(we * lin.residual_sq);
+            }
+            if kw_prev >= 0.0 {
+                previous += flow_sq(kw_prev as f64);
+                if !embed_prev.is_nan() {
+                    previous += embed_now.unwrap_or(embed_prev as f64);
+                }
             }
             el.kernel_weight[u] = kw as f32;
             el.energy_at[u] = e_px as f32;
@@ -703,7 +750,7 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
             }
         }
     }
-    energy
+    (energy, previous + kl.prior_energy)
 }
 
 fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) -> f64 {
