@@ -1,8 +1,10 @@
 //! `rvipe-bench flow`: the built-in flow operator on real pairs with ground truth.
 
 use anyhow::{Result, anyhow};
-use rvipe_slam::flow::{AlignerConfig, FlowField, FlowOperator, GrayPyramid, PatchAligner};
-use rvipe_tests::datasets::{FlowPair, castle_simu, middlebury_motorcycle, score};
+use rvipe_slam::flow::{AlignerConfig, FlowField, FlowOperator, PatchAligner};
+use rvipe_tests::datasets::{
+    FlowPair, castle_simu, middlebury_motorcycle, pyramids_and_prior, score,
+};
 use std::time::Instant;
 
 /// OpenCV's DIS on Castle-simu 10 → 12: median end-point error (px), the reference.
@@ -10,13 +12,7 @@ pub const DIS_CASTLE_MEDIAN_PX: f64 = 0.76;
 
 /// Runs the operator on `pair` from a zero-flow prior; returns the JSON row.
 pub fn run_pair(pair: &FlowPair, levels: usize) -> Result<serde_json::Value> {
-    let (mut a, mut b) = (GrayPyramid::new(), GrayPyramid::new());
-    a.build(&pair.src, pair.width, pair.height, levels)?;
-    b.build(&pair.dst, pair.width, pair.height, levels)?;
-    let (gw, gh) = (pair.width / 8, pair.height / 8);
-    let prior: Vec<[f32; 2]> = (0..gw * gh)
-        .map(|c| [(c % gw) as f32, (c / gw) as f32])
-        .collect();
+    let (a, b, prior) = pyramids_and_prior(pair, levels).map_err(|e| anyhow!("{e}"))?;
     let mut op = PatchAligner::new(AlignerConfig {
         top_level: levels - 1,
         ..AlignerConfig::default()

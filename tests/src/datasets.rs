@@ -348,3 +348,28 @@ pub fn score(pair: &FlowPair, target: &[[f32; 2]], weight: &[[f32; 2]]) -> FlowS
         mean_motion_px: motion / cells.max(1) as f64,
     }
 }
+
+/// The pair's pyramids (`levels` deep) and the zero-motion prior on its cell grid.
+pub fn pyramids_and_prior(
+    pair: &FlowPair,
+    levels: usize,
+) -> Result<
+    (
+        rvipe_slam::flow::GrayPyramid,
+        rvipe_slam::flow::GrayPyramid,
+        Vec<[f32; 2]>,
+    ),
+    DataError,
+> {
+    let (mut a, mut b) = (
+        rvipe_slam::flow::GrayPyramid::new(),
+        rvipe_slam::flow::GrayPyramid::new(),
+    );
+    a.build(&pair.src, pair.width, pair.height, levels)?;
+    b.build(&pair.dst, pair.width, pair.height, levels)?;
+    let (gw, gh) = (pair.width / CELL, pair.height / CELL);
+    let prior = (0..gw * gh)
+        .map(|c| [(c % gw) as f32, (c / gw) as f32])
+        .collect();
+    Ok((a, b, prior))
+}

@@ -5,18 +5,14 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use rvipe_slam::flow::{AlignerConfig, FlowField, FlowOperator, GrayPyramid, PatchAligner};
-use rvipe_tests::datasets::{FlowPair, FlowScore, castle_simu, middlebury_motorcycle, score};
+use rvipe_slam::flow::{AlignerConfig, FlowField, FlowOperator, PatchAligner};
+use rvipe_tests::datasets::{
+    FlowPair, FlowScore, castle_simu, middlebury_motorcycle, pyramids_and_prior, score,
+};
 
 fn run(pair: &FlowPair) -> FlowScore {
     let levels = 5;
-    let (mut a, mut b) = (GrayPyramid::new(), GrayPyramid::new());
-    a.build(&pair.src, pair.width, pair.height, levels).unwrap();
-    b.build(&pair.dst, pair.width, pair.height, levels).unwrap();
-    let (gw, gh) = (pair.width / 8, pair.height / 8);
-    let prior: Vec<[f32; 2]> = (0..gw * gh)
-        .map(|c| [(c % gw) as f32, (c / gw) as f32])
-        .collect();
+    let (a, b, prior) = pyramids_and_prior(pair, levels).unwrap();
     let mut op = PatchAligner::new(AlignerConfig {
         top_level: levels - 1,
         ..AlignerConfig::default()

@@ -44,54 +44,75 @@ pub struct EmbeddingLin {
     pub gradient: [f64; 2],
 }
 
-/// Linearises the embedding term for source embedding `z_i` (its leading `k` values are
-/// used; it need not be normalised) against target embeddings `z_j` (pixel-major,
-/// `dim` per pixel, on a `width × height` grid) at `μ`. `None` when `μ` is outside the
-/// grid or either vector is zero.
-#[allow(clippy::too_many_arguments)]
-pub fn linearize(
-    z_i: &[f32],
-    z_j: &[f32],
-    dim: usize,
-    width: usize,
-    height: usize,
-    mu: [f64; 2],
-    k: usize,
-    lambda: f64,
-) -> Option<EmbeddingLin> {
-    let (x0, y0, ax, ay) = bilinear_cell(mu, width, height)?;
-    let k = k.min(dim).min(z_i.len());
-    let at = |x: usize, y: usize| &z_j[(y * width + x) * dim..][..k];
-    let corners = [
-        at(x0, y0),
-        at(x0 + 1, y0),
-        at(x0, y0 + 1),
-        at(x0 + 1, y0 + 1),
-    ];
-    let m = moments::<true, 8>(&z_i[..k], corners, ax as f32, ay as f32);
-    let [zz, vv, vz, gxx, gxy, gyy, gxv, gyv, gxz, gyz] = m;
-    let (nz, nv) = (zz.sqrt(), vv.sqrt());
-    if nz < 1e-12 || nv < 1e-12 {
-        return None;
+/// Target embeddings on the grid: pixel-major, `dim` values per pixel.
+#[derive(Debug, Clone, Copy)]
+pub struct EmbeddingGrid<'a> {
+    /// `width · height · dim` values.
+    pub data: &'a [f32],
+    /// Values per pixel.
+    pub dim: usize,
+    /// Grid width.
+    pub width: usize,
+    /// Grid height.
+    pub height: usize,
+}
+
+impl<'a> EmbeddingGrid<'a> {
+    /// The four bilinear neighbours of `μ` (leading `k` values each) and the fractions.
+    #[inline]
+    fn corners(&self, mu: [f64; 2], k: usize) -> Option<([&'a [f32]; 4], f32, f32)> {
+        let (x0, y0, ax, ay) = bilinear_cell(mu, self.width, self.height)?;
+        let (data, dim, width) = (self.data, self.dim, self.width);
+        let at = |x: usize, y: usize| &data[(y * width + x) * dim..][..k];
+        Some((
+            [
+                at(x0, y0),
+                at(x0 + 1, y0),
+                at(x0, y0 + 1),
+                at(x0 + 1, y0 + 1),
+            ],
+            ax as f32,
+            ay as f32,
+        ))
     }
-    let cosine = (vz / (nz * nv)).clamp(-1.0, 1.0);
-    let (gnx, gny) = (gxv / nv, gyv / nv);
-    let (gzx, gzy) = (gxz / nz, gyz / nz);
-    let l2 = lambda * lambda;
-    let s = l2 / (nv * nv);
-    Some(EmbeddingLin {
-        cosine,
-        residual_sq: l2 * 2.0 * (1.0 - cosine),
-        information: [
-            s * (gxx - gnx * gnx),
-            s * (gxy - gnx * gny),
-            s * (gyy - gny * gny),
-        ],
-        gradient: [
-            -l2 / nv * (gzx - cosine * gnx),
-            -l2 / nv * (gzy - cosine * gny),
-        ],
-    })
+
+    /// Linearises the embedding term for source embedding `z_i` (its leading `k` values
+    /// are used; it need not be normalised) at `μ`. `None` when `μ` is outside the grid
+    /// or either vector is zero.
+    pub fn linearize(
+        &self,
+        z_i: &[f32],
+        mu: [f64; 2],
+        k: usize,
+        lambda: f64,
+    ) -> Option<EmbeddingLin> {
+        let k = k.min(self.dim).min(z_i.len());
+        let (corners, ax, ay) = self.corners(mu, k)?;
+        let m = moments::<true, 8>(&z_i[..k], corners, ax, ay);
+        let [zz, vv, vz, gxx, gxy, gyy, gxv, gyv, gxz, gyz] = m;
+        let (nz, nv) = (zz.sqrt(), vv.sqrt());
+        if nz < 1e-12 || nv < 1e-12 {
+            return None;
+        }
+        let cosine = (vz / (nz * nv)).clamp(-1.0, 1.0);
+        let (gnx, gny) = (gxv / nv, gyv / nv);
+        let (gzx, gzy) = (gxz / nz, gyz / nz);
+        let l2 = lambda * lambda;
+        let s = l2 / (nv * nv);
+        Some(EmbeddingLin {
+            cosine,
+            residual_sq: l2 * 2.0 * (1.0 - cosine),
+            information: [
+                s * (gxx - gnx * gnx),
+                s * (gxy - gnx * gny),
+                s * (gyy - gny * gny),
+            ],
+            gradient: [
+                -l2 / nv * (gzx - cosine * gnx),
+                -l2 / nv * (gzy - cosine * gny),
+            ],
+        })
+    }
 }
 
 /// The dot products of the embedding term over `k` components, accumulated in f32
@@ -169,30 +190,16 @@ fn moments<const GRADIENT: bool, const L: usize>(
     out
 }
 
-/// The cosine similarity `cs` between `z_i` (leading `k`) and the bilinear sample of
-/// `z_j` at `μ`, without derivatives (three dot products).
-#[allow(clippy::too_many_arguments)]
-pub fn cosine(
-    z_i: &[f32],
-    z_j: &[f32],
-    dim: usize,
-    width: usize,
-    height: usize,
-    mu: [f64; 2],
-    k: usize,
-) -> Option<f64> {
-    let (x0, y0, ax, ay) = bilinear_cell(mu, width, height)?;
-    let k = k.min(dim).min(z_i.len());
-    let at = |x: usize, y: usize| &z_j[(y * width + x) * dim..][..k];
-    let corners = [
-        at(x0, y0),
-        at(x0 + 1, y0),
-        at(x0, y0 + 1),
-        at(x0 + 1, y0 + 1),
-    ];
-    let [zz, vv, vz, ..] = moments::<false, 8>(&z_i[..k], corners, ax as f32, ay as f32);
-    let n = (zz * vv).sqrt();
-    (n > 1e-24).then(|| (vz / n).clamp(-1.0, 1.0))
+impl EmbeddingGrid<'_> {
+    /// The cosine similarity `cs` between `z_i` (leading `k`) and the bilinear sample at
+    /// `μ`, without derivatives (three dot products).
+    pub fn cosine(&self, z_i: &[f32], mu: [f64; 2], k: usize) -> Option<f64> {
+        let k = k.min(self.dim).min(z_i.len());
+        let (corners, ax, ay) = self.corners(mu, k)?;
+        let [zz, vv, vz, ..] = moments::<false, 8>(&z_i[..k], corners, ax, ay);
+        let n = (zz * vv).sqrt();
+        (n > 1e-24).then(|| (vz / n).clamp(-1.0, 1.0))
+    }
 }
 
 #[cfg(test)]
@@ -242,7 +249,8 @@ mod tests {
             let mu = [mx, my];
             // Stay inside one bilinear cell for the differences.
             prop_assume!((mx.fract() - 0.5).abs() < 0.49 && (my.fract() - 0.5).abs() < 0.49);
-            let lin = linearize(&z_i, &z_j, dim, w, h, mu, dim, 2.0).expect("inside");
+            let grid = EmbeddingGrid { data: &z_j, dim, width: w, height: h };
+            let lin = grid.linearize(&z_i, mu, dim, 2.0).expect("inside");
             let r = residual(&z_i, &z_j, dim, w, h, mu, 2.0);
             let hstep = 1e-4;
             let mut jac = vec![[0.0f64; 2]; dim];
@@ -279,10 +287,16 @@ mod tests {
     fn identical_embeddings_have_zero_residual_and_outside_is_none() {
         let z = vec![1.0f32, 0.0, 0.0, 0.0];
         let grid: Vec<f32> = (0..4).flat_map(|_| z.clone()).collect();
-        let lin = linearize(&z, &grid, 4, 2, 2, [0.5, 0.5], 4, 2.0).expect("inside");
+        let g = EmbeddingGrid {
+            data: &grid,
+            dim: 4,
+            width: 2,
+            height: 2,
+        };
+        let lin = g.linearize(&z, [0.5, 0.5], 4, 2.0).expect("inside");
         assert!(lin.residual_sq.abs() < 1e-12 && (lin.cosine - 1.0).abs() < 1e-12);
-        assert!(linearize(&z, &grid, 4, 2, 2, [1.5, 0.5], 4, 2.0).is_none());
-        assert!(linearize(&z, &grid, 4, 2, 2, [f64::NAN, 0.5], 4, 2.0).is_none());
+        assert!(g.linearize(&z, [1.5, 0.5], 4, 2.0).is_none());
+        assert!(g.linearize(&z, [f64::NAN, 0.5], 4, 2.0).is_none());
     }
 }
 
@@ -303,9 +317,14 @@ mod energy_tests {
         let z_j: Vec<f32> = (0..w * h * dim).map(|_| rand() + 0.3).collect();
         let z_i: Vec<f32> = (0..dim).map(|_| rand() + 0.3).collect();
         for mu in [[1.3, 0.7], [0.4, 1.6], [2.2, 1.1]] {
-            let lin = linearize(&z_i, &z_j, dim, w, h, mu, dim, 2.0).expect("inside");
-            let e =
-                |m: [f64; 2]| 8.0 * (1.0 - cosine(&z_i, &z_j, dim, w, h, m, dim).expect("inside"));
+            let grid = EmbeddingGrid {
+                data: &z_j,
+                dim,
+                width: w,
+                height: h,
+            };
+            let lin = grid.linearize(&z_i, mu, dim, 2.0).expect("inside");
+            let e = |m: [f64; 2]| 8.0 * (1.0 - grid.cosine(&z_i, m, dim).expect("inside"));
             // Smooth inside a bilinear cell; a wide step keeps f32 rounding out of it.
             let step = 1e-2;
             for axis in 0..2 {

@@ -15,6 +15,18 @@ pub struct Embeddings {
     pub data: Vec<f32>,
 }
 
+impl Embeddings {
+    /// These embeddings as a sampling grid of `graph`'s size.
+    pub fn grid<'a>(&'a self, graph: &Graph) -> super::embed::EmbeddingGrid<'a> {
+        super::embed::EmbeddingGrid {
+            data: &self.data,
+            dim: self.dim,
+            width: graph.width,
+            height: graph.height,
+        }
+    }
+}
+
 /// One keyframe.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Keyframe {

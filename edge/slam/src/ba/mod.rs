@@ -160,12 +160,8 @@ pub fn stability_field(graph: &Graph, config: &BaConfig) -> Vec<Vec<f64>> {
             let Some(r) = rvipe_calib::reproject(&graph.intrinsics, &tji, &uv, disp[u]) else {
                 continue;
             };
-            let cs = embed::cosine(
+            let cs = zj.grid(graph).cosine(
                 &zi.data[u * zi.dim..(u + 1) * zi.dim],
-                &zj.data,
-                zj.dim,
-                graph.width,
-                graph.height,
                 [r.uv_in_j.x, r.uv_in_j.y],
                 config.embed_k,
             );

@@ -5,7 +5,7 @@
 
 use super::graph::{Graph, Keyframe};
 use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
-use super::{BaConfig, BaError, BaReport, embed, stability_field};
+use super::{BaConfig, BaError, BaReport, stability_field};
 use crate::kernel::Kernel;
 use faer::linalg::solvers::Solve;
 use nalgebra::Vector6;
@@ -620,7 +620,7 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
         // Local parameters in use: poses, and intrinsics only when optimised.
         let nl = if cfg.optimize_intrinsics { LOCAL } else { 12 };
         let embeddings = match (&kf.embeddings, &target_kf.embeddings) {
-            (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b)),
+            (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b.grid(graph))),
             _ => None,
         };
         el.h.fill(0.0);
@@ -679,12 +679,8 @@ fn linearize_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &mut KeyframeLin) ->
             let mut e_px = ax * res[0] * res[0] + ay * res[1] * res[1];
             let mut embed_now = None;
             if let Some((zi, zj)) = embeddings
-                && let Some(lin) = embed::linearize(
+                && let Some(lin) = zj.linearize(
                     &zi.data[u * zi.dim..(u + 1) * zi.dim],
-                    &zj.data,
-                    zj.dim,
-                    graph.width,
-                    graph.height,
                     r.mu,
                     cfg.embed_k,
                     cfg.embed_lambda,
@@ -761,7 +757,7 @@ fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) ->
         let edge = &graph.edges[el.edge];
         let frame = EdgeFrame::new(&graph.relative_pose(edge));
         let embeddings = match (&kf.embeddings, &graph.keyframes[edge.j].embeddings) {
-            (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b)),
+            (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b.grid(graph))),
             _ => None,
         };
         for u in 0..graph.pixels() {
@@ -791,15 +787,7 @@ fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) ->
             if let Some((zi, zj)) = embeddings
                 && !embed_at.is_nan()
             {
-                let cs = embed::cosine(
-                    &zi.data[u * zi.dim..(u + 1) * zi.dim],
-                    &zj.data,
-                    zj.dim,
-                    graph.width,
-                    graph.height,
-                    mu,
-                    cfg.embed_k,
-                );
+                let cs = zj.cosine(&zi.data[u * zi.dim..(u + 1) * zi.dim], mu, cfg.embed_k);
                 e_px += match cs {
                     Some(cs) => {
                         let residual_sq = cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs);
