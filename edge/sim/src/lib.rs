@@ -18,8 +18,10 @@
 //! # let _ = world_from_camera;
 //! ```
 
+mod furniture;
 pub mod motion;
 pub mod oracle;
+mod people;
 pub mod render;
 pub mod rng;
 pub mod scene;

@@ -4,6 +4,8 @@
 //! World frame: `x` along the room's width, `y` into the room (away from the default
 //! camera position), `z` up; metres.
 
+use crate::furniture::{Object, furniture};
+use crate::people::person;
 use crate::rng::Rng;
 use crate::texture::{Pattern, Texture};
 use nalgebra::Vector3;
@@ -227,24 +229,8 @@ pub enum Agents {
     Sitting,
 }
 
-#[derive(Debug, Clone)]
-struct Part {
-    shape: Shape,
-    texture: usize,
-    class: u8,
-}
-
-/// A furniture object made of parts that move together.
-#[derive(Debug, Clone)]
-struct Object {
-    parts: Vec<Part>,
-    instance: u16,
-    /// Moved to `position + displacement` around the sequence midpoint.
-    displacement: Option<Vector3<f64>>,
-}
-
 /// Texture indices of the world's looks.
-mod tex {
+pub(crate) mod tex {
     pub const WALL_A: usize = 0;
     pub const WALL_B: usize = 1;
     pub const FLOOR: usize = 2;
@@ -280,54 +266,6 @@ pub struct World {
     agent_phase: [f64; 2],
 }
 
-fn aabb(min: [f64; 3], max: [f64; 3]) -> Shape {
-    Shape::Aabb {
-        min: Vector3::from(min),
-        max: Vector3::from(max),
-    }
-}
-
-/// Four legs of width `w` under the rectangle `[x0, x1] × [y0, y1]`, up to height `h`.
-fn legs(
-    (x0, x1): (f64, f64),
-    (y0, y1): (f64, f64),
-    h: f64,
-    w: f64,
-    texture: usize,
-    class: u8,
-) -> Vec<Part> {
-    [(x0, y0), (x1 - w, y0), (x0, y1 - w), (x1 - w, y1 - w)]
-        .iter()
-        .map(|&(x, y)| Part {
-            shape: aabb([x, y, 0.0], [x + w, y + w, h]),
-            texture,
-            class,
-        })
-        .collect()
-}
-
-fn chair(x: f64, y: f64, texture: usize) -> Vec<Part> {
-    let mut p = legs(
-        (x, x + 0.45),
-        (y, y + 0.45),
-        0.43,
-        0.04,
-        texture,
-        class::CHAIR,
-    );
-    p.push(Part {
-        shape: aabb([x, y, 0.43], [x + 0.45, y + 0.45, 0.47]),
-        texture,
-        class: class::CHAIR,
-    });
-    p.push(Part {
-        shape: aabb([x, y + 0.41, 0.47], [x + 0.45, y + 0.45, 0.95]),
-        texture,
-        class: class::CHAIR,
-    });
-    p
-}
-
 impl World {
     /// Builds the world for a sequence of `duration_s` seconds; `seed` varies textures
     /// and the people's phases.
@@ -357,108 +295,7 @@ impl World {
             .map(|&(p, c)| Texture::generate(p, c, &mut rng))
             .collect();
 
-        let mut objects = Vec::new();
-        let mut instance = 10u16;
-        let mut add = |parts: Vec<Part>, displacement: Option<Vector3<f64>>| {
-            objects.push(Object {
-                parts,
-                instance,
-                displacement,
-            });
-            instance += 1;
-        };
-        // Table with a monitor on it.
-        let mut table = legs((2.2, 3.8), (2.8, 3.6), 0.72, 0.06, tex::WOOD, class::TABLE);
-        table.push(Part {
-            shape: aabb([2.2, 2.8, 0.72], [3.8, 3.6, 0.77]),
-            texture: tex::WOOD,
-            class: class::TABLE,
-        });
-        add(table, None);
-        add(
-            vec![
-                Part {
-                    shape: aabb([2.65, 3.30, 0.85], [3.35, 3.36, 1.25]),
-                    texture: tex::SCREEN,
-                    class: class::MONITOR,
-                },
-                Part {
-                    shape: aabb([2.95, 3.36, 0.77], [3.05, 3.42, 0.85]),
-                    texture: tex::SCREEN,
-                    class: class::MONITOR,
-                },
-            ],
-            None,
-        );
-        // The chair that is moved halfway through, and one that stays.
-        add(
-            chair(1.5, 2.2, tex::CHAIR),
-            Some(Vector3::new(-0.55, -0.6, 0.0)),
-        );
-        add(chair(4.2, 2.9, tex::CHAIR), None);
-        // Sofa along the left wall.
-        let sofa = vec![
-            Part {
-                shape: aabb([0.02, 1.8, 0.0], [0.95, 3.8, 0.45]),
-                texture: tex::FABRIC,
-                class: class::SOFA,
-            },
-            Part {
-                shape: aabb([0.02, 1.8, 0.45], [0.3, 3.8, 0.95]),
-                texture: tex::FABRIC,
-                class: class::SOFA,
-            },
-            Part {
-                shape: aabb([0.3, 1.8, 0.45], [0.95, 2.0, 0.65]),
-                texture: tex::FABRIC,
-                class: class::SOFA,
-            },
-            Part {
-                shape: aabb([0.3, 3.6, 0.45], [0.95, 3.8, 0.65]),
-                texture: tex::FABRIC,
-                class: class::SOFA,
-            },
-        ];
-        add(sofa, None);
-        add(
-            vec![Part {
-                shape: aabb([0.6, 4.62, 0.0], [1.8, 4.98, 2.0]),
-                texture: tex::BOOKS,
-                class: class::BOOKSHELF,
-            }],
-            None,
-        );
-        add(
-            vec![Part {
-                shape: aabb([5.4, 2.4, 0.0], [5.98, 3.7, 0.9]),
-                texture: tex::CABINET,
-                class: class::CABINET,
-            }],
-            None,
-        );
-        add(
-            vec![
-                Part {
-                    shape: Shape::Cylinder {
-                        center: Vector3::new(4.9, 4.5, 0.0),
-                        radius: 0.18,
-                        z0: 0.0,
-                        z1: 0.4,
-                    },
-                    texture: tex::POT,
-                    class: class::PLANT,
-                },
-                Part {
-                    shape: Shape::Sphere {
-                        center: Vector3::new(4.9, 4.5, 0.78),
-                        radius: 0.4,
-                    },
-                    texture: tex::FOLIAGE,
-                    class: class::PLANT,
-                },
-            ],
-            None,
-        );
+        let objects = furniture();
 
         let posters = vec![
             Poster {
@@ -541,21 +378,11 @@ impl World {
                 }
             }
             Agents::Sitting => {
-                let seats = [Vector3::new(0.62, 2.7, 0.0), Vector3::new(4.42, 2.95, 0.0)];
                 let headings = [0.0, std::f64::consts::PI];
-                for k in 0..2 {
-                    let phase = self.agent_phase[k] * std::f64::consts::TAU;
-                    let sway = 0.06 * (std::f64::consts::TAU * t_s / 3.0 + phase).sin();
-                    let lean = Vector3::new(sway, 0.5 * sway, 0.0);
-                    person(
-                        out,
-                        seats[k] + lean,
-                        headings[k],
-                        0.0,
-                        true,
-                        200 + k as u16,
-                        k,
-                    );
+                for (k, heading) in headings.into_iter().enumerate() {
+                    let pos = self.sitter(k, t_s);
+                    let instance = Self::FIRST_AGENT_INSTANCE + k as u16;
+                    person(out, pos, heading, 0.0, true, instance, k);
                 }
             }
         }
@@ -610,86 +437,6 @@ impl World {
             (pos, heading, t_s * speed / 0.6 * tau)
         }
     }
-}
-
-/// Appends a person standing (or sitting) at `pos` facing `heading`.
-fn person(
-    out: &mut Vec<Primitive>,
-    pos: Vector3<f64>,
-    heading: f64,
-    stride: f64,
-    sitting: bool,
-    instance: u16,
-    look: usize,
-) {
-    let forward = Vector3::new(heading.cos(), heading.sin(), 0.0);
-    let side = Vector3::new(-heading.sin(), heading.cos(), 0.0);
-    let cloth = if look == 0 {
-        tex::CLOTH_A
-    } else {
-        tex::CLOTH_B
-    };
-    let mut push = |shape: Shape, texture: usize| {
-        out.push(Primitive {
-            shape,
-            texture,
-            anchor: pos,
-            heading,
-            class: class::PERSON,
-            instance,
-        })
-    };
-    let cyl = |c: Vector3<f64>, radius: f64, z0: f64, z1: f64| Shape::Cylinder {
-        center: c,
-        radius,
-        z0,
-        z1,
-    };
-    let hip = if sitting { 0.48 } else { 0.85 };
-    if sitting {
-        // Thighs forward on the seat, shins down.
-        for s in [-1.0, 1.0] {
-            let knee = pos + forward * 0.42 + side * (0.1 * s);
-            push(
-                cyl(pos + forward * 0.2 + side * (0.1 * s), 0.08, 0.42, 0.55),
-                cloth,
-            );
-            push(cyl(knee, 0.07, 0.0, 0.5), cloth);
-        }
-    } else {
-        for s in [-1.0, 1.0] {
-            let swing = 0.16 * (stride + if s > 0.0 { 0.0 } else { std::f64::consts::PI }).sin();
-            push(
-                cyl(pos + forward * swing + side * (0.1 * s), 0.075, 0.0, hip),
-                cloth,
-            );
-        }
-    }
-    let top = hip + 0.6;
-    push(cyl(pos, 0.19, hip, top), cloth);
-    for s in [-1.0, 1.0] {
-        let swing = if sitting {
-            0.0
-        } else {
-            -0.1 * (stride + if s > 0.0 { 0.0 } else { std::f64::consts::PI }).sin()
-        };
-        push(
-            cyl(
-                pos + forward * swing + side * (0.25 * s),
-                0.05,
-                top - 0.55,
-                top - 0.05,
-            ),
-            tex::SKIN,
-        );
-    }
-    push(
-        Shape::Sphere {
-            center: pos + Vector3::new(0.0, 0.0, top + 0.16),
-            radius: 0.12,
-        },
-        tex::SKIN,
-    );
 }
 
 #[cfg(test)]

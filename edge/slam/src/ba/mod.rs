@@ -24,6 +24,7 @@
 
 pub mod embed;
 pub mod graph;
+mod pixels;
 mod project;
 mod solver;
 

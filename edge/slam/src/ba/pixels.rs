@@ -1,0 +1,368 @@
+//! The per-pixel work of dense BA: the scratch each source keyframe owns, its
+//! linearisation and energy, and its part of the Schur complement. Each function works
+//! on one source keyframe, so the solver runs them in parallel over keyframes.
+
+use super::BaConfig;
+use super::graph::{Graph, Keyframe};
+use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
+
+/// Local parameter layout of one edge: `ξ_i` (0..6), `ξ_j` (6..12), intrinsics (12..16).
+pub(super) const LOCAL: usize = 16;
+/// Absolute damping added to every diagonal entry, so unobserved directions stay
+/// solvable.
+pub(super) const DIAGONAL_FLOOR: f64 = 1e-6;
+
+#[derive(Debug, Clone)]
+pub(super) struct EdgeLin {
+    pub(super) edge: usize,
+    pub(super) j: usize,
+    pub(super) h: [f64; LOCAL * LOCAL],
+    pub(super) g: [f64; LOCAL],
+    /// `Jᵀ A J_d` per source pixel: the coupling of `d_i(u)` with the local parameters.
+    pub(super) coupling: Vec<[f64; LOCAL]>,
+    /// Robust weight per pixel, frozen for the energy evaluation of a step; negative
+    /// where the pixel had no residual.
+    pub(super) kernel_weight: Vec<f32>,
+    /// Energy per pixel at linearisation, used if the pixel becomes invalid in a step.
+    pub(super) energy_at: Vec<f32>,
+    /// The embedding part of it; NaN where the pixel had no embedding term.
+    pub(super) embed_at: Vec<f32>,
+    pub(super) residuals: usize,
+}
+
+#[derive(Debug, Clone, Default)]
+pub(super) struct KeyframeLin {
+    pub(super) edges: Vec<EdgeLin>,
+    pub(super) hdd: Vec<f64>,
+    pub(super) gd: Vec<f64>,
+    pub(super) inv: Vec<f64>,
+    pub(super) delta_d: Vec<f64>,
+    pub(super) prior_energy: f64,
+    /// The free entries of the local layout `[ξ_i, ξ_j per edge, K]`: `(local index,
+    /// camera-vector slot)`.
+    pub(super) active: Vec<(usize, usize)>,
+    /// Local Schur block over the free entries (upper triangle) and its right-hand side.
+    pub(super) schur: Vec<f64>,
+    pub(super) schur_rhs: Vec<f64>,
+    /// The full local coupling vector of one pixel, and its free entries.
+    pub(super) coupling_scratch: Vec<f64>,
+    pub(super) compact_scratch: Vec<f64>,
+    /// The camera step on the free entries.
+    pub(super) local_step: Vec<f64>,
+    pub(super) backup_disparity: Vec<f64>,
+}
+
+pub(super) struct PixelContext<'a> {
+    pub(super) graph: &'a Graph,
+    pub(super) config: &'a BaConfig,
+    /// Stability fields of every keyframe (ARK only).
+    pub(super) stability: Option<&'a [Vec<f64>]>,
+}
+
+/// The camera-vector slots of keyframe `i`'s local Schur blocks `[ξ_i, ξ_j…, K]`,
+/// element by element.
+pub(super) fn block_slots<'a>(
+    i: usize,
+    kl: &'a KeyframeLin,
+    pose_slot: &'a [Option<usize>],
+    k_slot: Option<usize>,
+) -> impl Iterator<Item = Option<usize>> + Clone + 'a {
+    let own = (0..6).map(move |p| pose_slot[i].map(|s| s + p));
+    let targets = kl
+        .edges
+        .iter()
+        .flat_map(move |el| (0..6).map(move |p| pose_slot[el.j].map(|s| s + p)));
+    let k = (0..4).map(move |p| k_slot.map(|s| s + p));
+    own.chain(targets).chain(k)
+}
+
+/// Gathers the coupling vector of pixel `u` into `c` (layout `[ξ_i, ξ_j…, K]`).
+#[inline]
+fn gather_coupling(kl_edges: &[EdgeLin], u: usize, c: &mut [f64]) {
+    c.fill(0.0);
+    let m = kl_edges.len();
+    let k_off = 6 + 6 * m;
+    for (e, el) in kl_edges.iter().enumerate() {
+        let cu = &el.coupling[u];
+        for p in 0..6 {
+            c[p] += cu[p];
+            c[6 + 6 * e + p] = cu[6 + p];
+        }
+        for p in 0..4 {
+            c[k_off + p] += cu[12 + p];
+        }
+    }
+}
+
+/// The free entries of pixel `u`'s coupling vector, into `kl.compact_scratch`.
+#[inline]
+fn gather_active(kl: &mut KeyframeLin, u: usize) {
+    gather_coupling(&kl.edges, u, &mut kl.coupling_scratch);
+    for (c, &(p, _)) in kl.compact_scratch.iter_mut().zip(&kl.active) {
+        *c = kl.coupling_scratch[p];
+    }
+}
+
+pub(super) fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
+    let l = kl.active.len();
+    kl.schur.fill(0.0);
+    kl.schur_rhs.fill(0.0);
+    for u in 0..kl.hdd.len() {
+        let hdd = kl.hdd[u];
+        if hdd <= 0.0 {
+            kl.inv[u] = 0.0;
+            continue;
+        }
+        let inv = 1.0 / (hdd * (1.0 + lambda) + DIAGONAL_FLOOR);
+        kl.inv[u] = inv;
+        if l == 0 {
+            continue;
+        }
+        gather_active(kl, u);
+        let gd = kl.gd[u];
+        let c = &kl.compact_scratch;
+        for p in 0..l {
+            let cp = c[p] * inv;
+            if cp == 0.0 {
+                continue;
+            }
+            kl.schur_rhs[p] += cp * gd;
+            let row = &mut kl.schur[p * l + p..(p + 1) * l];
+            for (r, cq) in row.iter_mut().zip(&c[p..]) {
+                *r += cp * cq;
+            }
+        }
+    }
+}
+
+pub(super) fn back_substitute(kl: &mut KeyframeLin, delta_c: &[f64]) {
+    for (x, &(_, slot)) in kl.local_step.iter_mut().zip(&kl.active) {
+        *x = delta_c[slot];
+    }
+    for u in 0..kl.hdd.len() {
+        let inv = kl.inv[u];
+        if inv == 0.0 {
+            kl.delta_d[u] = 0.0;
+            continue;
+        }
+        gather_active(kl, u);
+        let dot: f64 = kl
+            .compact_scratch
+            .iter()
+            .zip(&kl.local_step)
+            .map(|(a, b)| a * b)
+            .sum();
+        kl.delta_d[u] = inv * (kl.gd[u] - dot);
+    }
+}
+
+pub(super) fn linearize_keyframe(
+    ctx: &PixelContext<'_>,
+    i: usize,
+    kl: &mut KeyframeLin,
+) -> (f64, f64) {
+    let graph = ctx.graph;
+    let cfg = ctx.config;
+    let kf: &Keyframe = &graph.keyframes[i];
+    kl.hdd.fill(0.0);
+    kl.gd.fill(0.0);
+    let w = graph.width;
+    let mut energy = 0.0;
+    let mut previous = 0.0;
+    for el in kl.edges.iter_mut() {
+        let edge = &graph.edges[el.edge];
+        let frame = EdgeFrame::new(&graph.relative_pose(edge));
+        let target_kf = &graph.keyframes[edge.j];
+        // Local parameters in use: poses, and intrinsics only when optimised.
+        let nl = if cfg.optimize_intrinsics { LOCAL } else { 12 };
+        let embeddings = match (&kf.embeddings, &target_kf.embeddings) {
+            (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b.grid(graph))),
+            _ => None,
+        };
+        el.h.fill(0.0);
+        el.g.fill(0.0);
+        el.residuals = 0;
+        for u in 0..graph.pixels() {
+            // The previous linearisation's per-pixel state, for the energy of this state
+            // under the previous robust weights (what `energy` would compute).
+            let (kw_prev, energy_prev, embed_prev) =
+                (el.kernel_weight[u], el.energy_at[u], el.embed_at[u]);
+            el.coupling[u] = [0.0; LOCAL];
+            el.kernel_weight[u] = -1.0;
+            el.energy_at[u] = 0.0;
+            el.embed_at[u] = f32::NAN;
+            let [wx, wy] = edge.weight[u];
+            if !(wx > 0.0 || wy > 0.0) {
+                continue;
+            }
+            let (x, y) = ((u % w) as f64, (u / w) as f64);
+            let d = kf.disparity[u];
+            let Some(r) =
+                reproject_with_jacobians(&graph.intrinsics, &frame, x, y, d, cfg.min_depth_m)
+            else {
+                if kw_prev >= 0.0 {
+                    previous += energy_prev as f64;
+                }
+                continue;
+            };
+            let t = edge.target[u];
+            let res = [t[0] as f64 - r.mu[0], t[1] as f64 - r.mu[1]];
+            let flow_sq = |kw: f64| {
+                cfg.gamma_photo * kw * (wx as f64 * res[0] * res[0] + wy as f64 * res[1] * res[1])
+            };
+            let rn = (res[0] * res[0] + res[1] * res[1]).sqrt();
+            // An edge is as stable as the less stable of its two ends (the target end
+            // read at the nearest pixel to μ).
+            let s = ctx.stability.map_or(0.5, |field| {
+                let (x, y) = (r.mu[0].round(), r.mu[1].round());
+                let target =
+                    if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < graph.height {
+                        field[edge.j][y as usize * w + x as usize]
+                    } else {
+                        0.5
+                    };
+                field[i][u].min(target)
+            });
+            // Rounded as stored, so this energy and later evaluations agree exactly.
+            let kw = cfg.kernel.weight(rn, s) as f32 as f64;
+            let (ax, ay) = (
+                cfg.gamma_photo * kw * wx as f64,
+                cfg.gamma_photo * kw * wy as f64,
+            );
+            // μ-space information A (symmetric 2×2) and right-hand side b.
+            let mut a = [ax, 0.0, ay];
+            let mut b = [ax * res[0], ay * res[1]];
+            let mut e_px = ax * res[0] * res[0] + ay * res[1] * res[1];
+            let mut embed_now = None;
+            if let Some((zi, zj)) = embeddings
+                && let Some(lin) = zj.linearize(
+                    &zi.data[u * zi.dim..(u + 1) * zi.dim],
+                    r.mu,
+                    cfg.embed_k,
+                    cfg.embed_lambda,
+                )
+            {
+                let we = cfg.gamma_embed * 0.5 * (wx + wy) as f64;
+                a[0] += we * lin.information[0];
+                a[1] += we * lin.information[1];
+                a[2] += we * lin.information[2];
+                b[0] -= we * lin.gradient[0];
+                b[1] -= we * lin.gradient[1];
+                e_px += we * lin.residual_sq;
+                el.embed_at[u] = (we * lin.residual_sq) as f32;
+                embed_now = Some(we * lin.residual_sq);
+            }
+            if kw_prev >= 0.0 {
+                previous += flow_sq(kw_prev as f64);
+                if !embed_prev.is_nan() {
+                    previous += embed_now.unwrap_or(embed_prev as f64);
+                }
+            }
+            el.kernel_weight[u] = kw as f32;
+            el.energy_at[u] = e_px as f32;
+            energy += e_px;
+            el.residuals += 1;
+
+            let mut j0 = [0.0; LOCAL];
+            let mut j1 = [0.0; LOCAL];
+            j0[..6].copy_from_slice(&r.ji[0]);
+            j1[..6].copy_from_slice(&r.ji[1]);
+            j0[6..12].copy_from_slice(&r.jj[0]);
+            j1[6..12].copy_from_slice(&r.jj[1]);
+            j0[12..].copy_from_slice(&r.jk[0]);
+            j1[12..].copy_from_slice(&r.jk[1]);
+            let jd = r.jd;
+            let ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
+            let coupling = &mut el.coupling[u];
+            for p in 0..nl {
+                let (aj0, aj1) = (a[0] * j0[p] + a[1] * j1[p], a[1] * j0[p] + a[2] * j1[p]);
+                // Upper triangle only; the scatter mirrors it.
+                let row = &mut el.h[p * LOCAL..(p + 1) * LOCAL];
+                for q in p..nl {
+                    row[q] += aj0 * j0[q] + aj1 * j1[q];
+                }
+                el.g[p] += j0[p] * b[0] + j1[p] * b[1];
+                coupling[p] = j0[p] * ajd[0] + j1[p] * ajd[1];
+            }
+            kl.hdd[u] += jd[0] * ajd[0] + jd[1] * ajd[1];
+            kl.gd[u] += jd[0] * b[0] + jd[1] * b[1];
+        }
+    }
+    kl.prior_energy = 0.0;
+    if let Some(prior) = &kf.disparity_prior
+        && cfg.alpha_disp > 0.0
+    {
+        let cells = kl.hdd.iter_mut().zip(kl.gd.iter_mut());
+        for ((hdd, gd), (p, d)) in cells.zip(prior.iter().zip(&kf.disparity)) {
+            if p.is_finite() {
+                let diff = d - p;
+                *hdd += cfg.alpha_disp;
+                *gd -= cfg.alpha_disp * diff;
+                kl.prior_energy += cfg.alpha_disp * diff * diff;
+            }
+        }
+    }
+    (energy, previous + kl.prior_energy)
+}
+
+pub(super) fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &KeyframeLin) -> f64 {
+    let kf = &graph.keyframes[i];
+    let w = graph.width;
+    let mut energy = 0.0;
+    for el in &kl.edges {
+        let edge = &graph.edges[el.edge];
+        let frame = EdgeFrame::new(&graph.relative_pose(edge));
+        let embeddings = match (&kf.embeddings, &graph.keyframes[edge.j].embeddings) {
+            (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b.grid(graph))),
+            _ => None,
+        };
+        for u in 0..graph.pixels() {
+            let kw = el.kernel_weight[u] as f64;
+            if kw < 0.0 {
+                continue;
+            }
+            let (x, y) = ((u % w) as f64, (u / w) as f64);
+            let Some(mu) = reproject_point(
+                &graph.intrinsics,
+                &frame,
+                x,
+                y,
+                kf.disparity[u],
+                cfg.min_depth_m,
+            ) else {
+                energy += el.energy_at[u] as f64;
+                continue;
+            };
+            let [wx, wy] = edge.weight[u];
+            let t = edge.target[u];
+            let (rx, ry) = (t[0] as f64 - mu[0], t[1] as f64 - mu[1]);
+            let mut e_px = cfg.gamma_photo * kw * (wx as f64 * rx * rx + wy as f64 * ry * ry);
+            // The embedding part counts where it counted at linearisation; if its sample
+            // left the grid, its linearisation value stands in.
+            let embed_at = el.embed_at[u];
+            if let Some((zi, zj)) = embeddings
+                && !embed_at.is_nan()
+            {
+                let cs = zj.cosine(&zi.data[u * zi.dim..(u + 1) * zi.dim], mu, cfg.embed_k);
+                e_px += match cs {
+                    Some(cs) => {
+                        let residual_sq = cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs);
+                        cfg.gamma_embed * 0.5 * (wx + wy) as f64 * residual_sq
+                    }
+                    None => embed_at as f64,
+                };
+            }
+            energy += e_px;
+        }
+    }
+    if let Some(prior) = &kf.disparity_prior
+        && cfg.alpha_disp > 0.0
+    {
+        for (d, p) in kf.disparity.iter().zip(prior) {
+            if p.is_finite() {
+                energy += cfg.alpha_disp * (d - p).powi(2);
+            }
+        }
+    }
+    energy
+}
