@@ -1,7 +1,8 @@
 //! The built-in flow operator on real pairs with ground truth (installed by
 //! `scripts/setup.sh --deps`): Castle-simu 10 → 12 and Middlebury motorcycle.
-//! Measured: Castle-simu median end-point error 0.92 px (OpenCV's DIS: 0.76 px),
-//! Middlebury 0.70 px; on the cells the operator is confident about, 0.29 px on both.
+//! Measured: Castle-simu median end-point error 0.90 px, mean 1.6 px (OpenCV's DIS:
+//! 0.76 px, 1.41 px), Middlebury 0.70 px; on the cells the operator is confident
+//! about, 0.29 px on both.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -31,7 +32,7 @@ fn castle_simu_end_point_error() {
         s.cells > 500 && (s.mean_motion_px - 12.4).abs() < 1.0,
         "{s:?}"
     );
-    assert!(s.median_px < 1.1, "median {}", s.median_px);
+    assert!(s.median_px < 1.0 && s.mean_px < 2.0, "{s:?}");
     assert!(s.confident > 100 && s.confident_median_px < 0.4, "{s:?}");
 }
 
