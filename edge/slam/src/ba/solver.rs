@@ -10,10 +10,38 @@ use super::pixels::{
 };
 use super::{BaConfig, BaError, BaReport, stability_field};
 use crate::kernel::Kernel;
-use faer::linalg::solvers::Solve;
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt;
 use nalgebra::Vector6;
 use rayon::prelude::*;
 use rvipe_calib::{Pinhole, Se3};
+
+/// A faer scratch buffer that remembers its size (so the adjuster can be cloned).
+struct Scratch {
+    request: StackReq,
+    buffer: MemBuffer,
+}
+
+impl Scratch {
+    fn new(request: StackReq) -> Self {
+        Self {
+            request,
+            buffer: MemBuffer::new(request),
+        }
+    }
+}
+
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Self::new(self.request)
+    }
+}
+
+impl std::fmt::Debug for Scratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Scratch({:?})", self.request)
+    }
+}
 
 /// Dense bundle adjustment with reusable scratch space.
 #[derive(Debug, Clone)]
@@ -29,6 +57,8 @@ pub struct BundleAdjuster {
     g: Vec<f64>,
     s: faer::Mat<f64>,
     rhs: faer::Mat<f64>,
+    /// Scratch of the in-place Cholesky factorisation and solve.
+    cholesky_scratch: Scratch,
     delta_c: Vec<f64>,
     stability: Option<Vec<Vec<f64>>>,
     /// A stability field given by the caller, used instead of the embedding-based one.
@@ -63,6 +93,7 @@ impl BundleAdjuster {
             g: Vec::new(),
             s: faer::Mat::zeros(0, 0),
             rhs: faer::Mat::zeros(0, 1),
+            cholesky_scratch: Scratch::new(StackReq::EMPTY),
             delta_c: Vec::new(),
             stability: None,
             given_stability: None,
@@ -97,12 +128,14 @@ impl BundleAdjuster {
     /// Sizes the layout and scratch space for `graph` when its structure changed.
     fn prepare(&mut self, graph: &Graph) -> Result<(), BaError> {
         graph.validate()?;
-        let structure: Vec<(usize, usize)> = graph.edges.iter().map(|e| (e.i, e.j)).collect();
         let n = graph.pixels();
-        if structure == self.structure
-            && n == self.pixels
-            && self.pose_slot.len() == graph.keyframes.len()
-        {
+        let same_edges = self.structure.len() == graph.edges.len()
+            && self
+                .structure
+                .iter()
+                .zip(&graph.edges)
+                .all(|(s, e)| *s == (e.i, e.j));
+        if same_edges && n == self.pixels && self.pose_slot.len() == graph.keyframes.len() {
             return Ok(());
         }
         let nk = graph.keyframes.len();
@@ -124,6 +157,11 @@ impl BundleAdjuster {
         self.g = vec![0.0; self.n_c];
         self.s = faer::Mat::zeros(self.n_c, self.n_c);
         self.rhs = faer::Mat::zeros(self.n_c, 1);
+        let par = faer::Par::Seq;
+        self.cholesky_scratch = Scratch::new(
+            llt::factor::cholesky_in_place_scratch::<f64>(self.n_c, par, Default::default())
+                .or(llt::solve::solve_in_place_scratch::<f64>(self.n_c, 1, par)),
+        );
         self.delta_c = vec![0.0; self.n_c];
         self.kf = (0..nk)
             .map(|i| {
@@ -173,7 +211,7 @@ impl BundleAdjuster {
             })
             .collect();
         self.backup_poses = vec![Se3::identity(); nk];
-        self.structure = structure;
+        self.structure = graph.edges.iter().map(|e| (e.i, e.j)).collect();
         self.pixels = n;
         self.principal_centre = (
             0.5 * (graph.width as f64 - 1.0),
@@ -304,11 +342,25 @@ impl BundleAdjuster {
             }
         }
         if n_c > 0 {
-            let llt = self
-                .s
-                .llt(faer::Side::Lower)
-                .map_err(|_| BaError::NotPositiveDefinite)?;
-            llt.solve_in_place(self.rhs.as_mut());
+            // In place, in preallocated scratch: no allocation per iteration.
+            let par = faer::Par::Seq;
+            let stack = MemStack::new(&mut self.cholesky_scratch.buffer);
+            llt::factor::cholesky_in_place(
+                self.s.as_mut(),
+                Default::default(),
+                par,
+                stack,
+                Default::default(),
+            )
+            .map_err(|_| BaError::NotPositiveDefinite)?;
+            let stack = MemStack::new(&mut self.cholesky_scratch.buffer);
+            llt::solve::solve_in_place_with_conj(
+                self.s.as_ref(),
+                faer::Conj::No,
+                self.rhs.as_mut(),
+                par,
+                stack,
+            );
             for a in 0..n_c {
                 self.delta_c[a] = self.rhs[(a, 0)];
             }
