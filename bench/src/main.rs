@@ -3,6 +3,7 @@
 
 mod ba;
 mod flow;
+mod ipc;
 mod models;
 
 use anyhow::Result;
@@ -43,6 +44,12 @@ enum Command {
         /// Pyramid levels.
         #[arg(long, default_value_t = 5)]
         levels: usize,
+    },
+    /// Frame transport latency: iceoryx2 and the in-process twin, 640×480 RGB.
+    Ipc {
+        /// Frames to time.
+        #[arg(long, default_value_t = 500)]
+        frames: usize,
     },
     /// Model latencies (none yet) and PCA fit time on 12 keyframes of SIMULATED embeddings.
     Models {
@@ -188,6 +195,7 @@ fn main() -> ExitCode {
             width,
             height,
         } => bench_sim(&scene, frames, width, height),
+        Command::Ipc { frames } => ipc::run(frames.max(1)).map(|json| println!("{json}")),
         Command::Models {
             dims,
             components,
