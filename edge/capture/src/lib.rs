@@ -1,2 +1,271 @@
-//! Frame sources behind one interface: V4L2 cameras, image folders, TUM RGB-D
-//! sequences and the built-in simulator. Filled by the edge-daemon issue.
+//! Frame sources behind one interface: the built-in simulator, folders of PNG images and
+//! TUM RGB-D sequences (V4L2 cameras join with the edge-daemon work). A source writes
+//! each frame's RGB pixels into a buffer the caller owns — typically a loaned
+//! shared-memory sample — and reports its sequence number and timestamp.
+//!
+//! ```
+//! use rvipe_capture::open;
+//! let mut source = open("sim:static_xyz:64x48").unwrap();
+//! let (w, h) = source.frame_size();
+//! let mut pixels = vec![0u8; 3 * w * h];
+//! let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+//! assert_eq!(meta.seq, 0);
+//! ```
+
+use rvipe_sim::tum;
+use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
+use std::path::{Path, PathBuf};
+
+/// Why a source cannot be opened or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureError {
+    /// The `--input` specification is not understood.
+    #[error("unknown input '{0}' (expected sim:SCENE[:WxH], images:DIR or tum:DIR)")]
+    BadSpec(String),
+    /// The simulator refused the scene or size.
+    #[error(transparent)]
+    Sim(#[from] rvipe_sim::SimError),
+    /// A file could not be read or decoded.
+    #[error(transparent)]
+    Tum(#[from] tum::TumError),
+    /// A folder could not be listed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The folder.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The source holds no frames.
+    #[error("{0}: no frames")]
+    Empty(String),
+    /// A frame's size differs from the first frame's.
+    #[error("{path}: {got_w}×{got_h}, but the sequence is {w}×{h}")]
+    SizeChanged {
+        /// The offending image.
+        path: PathBuf,
+        /// Its width.
+        got_w: usize,
+        /// Its height.
+        got_h: usize,
+        /// The sequence's width.
+        w: usize,
+        /// The sequence's height.
+        h: usize,
+    },
+    /// The destination buffer does not fit the frame.
+    #[error("destination holds {got} bytes, a frame needs {expected}")]
+    BadBuffer {
+        /// Bytes needed.
+        expected: usize,
+        /// Bytes given.
+        got: usize,
+    },
+}
+
+/// What a source says about the frame it just wrote.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameMeta {
+    /// Frame number, from 0.
+    pub seq: u64,
+    /// Source timestamp, seconds (the file's stamp, or `seq / rate`).
+    pub timestamp_s: f64,
+}
+
+/// A source of RGB frames of one fixed size.
+pub trait FrameSource: Send + std::fmt::Debug {
+    /// `(width, height)` of every frame.
+    fn frame_size(&self) -> (usize, usize);
+    /// Writes the next frame (`3·w·h` bytes of RGB) into `dst`; `None` at the end.
+    fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError>;
+}
+
+fn check_dst(dst: &[u8], w: usize, h: usize) -> Result<(), CaptureError> {
+    if dst.len() == 3 * w * h {
+        Ok(())
+    } else {
+        Err(CaptureError::BadBuffer {
+            expected: 3 * w * h,
+            got: dst.len(),
+        })
+    }
+}
+
+/// Opens `spec`: `sim:SCENE[:WxH]` (endless), `images:DIR` (PNG files in name order, 30
+/// FPS timestamps) or `tum:DIR` (`rgb.txt` and its images only — no calibration, depth
+/// or ground truth is read).
+pub fn open(spec: &str) -> Result<Box<dyn FrameSource>, CaptureError> {
+    let bad = || CaptureError::BadSpec(spec.to_string());
+    let (kind, rest) = spec.split_once(':').ok_or_else(bad)?;
+    match kind {
+        "sim" => {
+            let mut parts = rest.split(':');
+            let scene: SceneName = parts.next().ok_or_else(bad)?.parse()?;
+            let (width, height) = match parts.next() {
+                None => (640, 480),
+                Some(size) => {
+                    let (w, h) = size.split_once('x').ok_or_else(bad)?;
+                    (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?)
+                }
+            };
+            Ok(Box::new(SimSource::new(SimConfig {
+                width,
+                height,
+                ..SimConfig::new(scene)
+            })?))
+        }
+        "images" => Ok(Box::new(ImageFolder::open(Path::new(rest))?)),
+        "tum" => Ok(Box::new(TumSource::open(Path::new(rest))?)),
+        _ => Err(bad()),
+    }
+}
+
+/// The simulator as an endless camera.
+#[derive(Debug)]
+pub struct SimSource {
+    sim: Simulator,
+    image: Image,
+    seq: u64,
+}
+
+impl SimSource {
+    /// A camera on the simulated `config`.
+    pub fn new(config: SimConfig) -> Result<Self, CaptureError> {
+        let sim = Simulator::new(config)?;
+        Ok(Self {
+            image: Image::new(config.width, config.height),
+            sim,
+            seq: 0,
+        })
+    }
+}
+
+impl FrameSource for SimSource {
+    fn frame_size(&self) -> (usize, usize) {
+        (self.image.width, self.image.height)
+    }
+
+    fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError> {
+        check_dst(dst, self.image.width, self.image.height)?;
+        let k = self.seq as usize;
+        self.sim.render(k, &mut self.image);
+        dst.copy_from_slice(&self.image.rgb);
+        let meta = FrameMeta {
+            seq: self.seq,
+            timestamp_s: self.sim.timestamp_us(k) as f64 * 1e-6,
+        };
+        self.seq += 1;
+        Ok(Some(meta))
+    }
+}
+
+/// Frames from a list of image files with timestamps.
+#[derive(Debug)]
+struct FileFrames {
+    files: Vec<(f64, PathBuf)>,
+    size: (usize, usize),
+    next: usize,
+}
+
+impl FileFrames {
+    fn new(files: Vec<(f64, PathBuf)>, name: &Path) -> Result<Self, CaptureError> {
+        let first = files
+            .first()
+            .ok_or_else(|| CaptureError::Empty(name.display().to_string()))?;
+        let img = tum::read_rgb(&first.1)?;
+        Ok(Self {
+            size: (img.width, img.height),
+            files,
+            next: 0,
+        })
+    }
+
+    fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError> {
+        let (w, h) = self.size;
+        check_dst(dst, w, h)?;
+        let Some((t, path)) = self.files.get(self.next) else {
+            return Ok(None);
+        };
+        let img = tum::read_rgb(path)?;
+        if (img.width, img.height) != (w, h) {
+            return Err(CaptureError::SizeChanged {
+                path: path.clone(),
+                got_w: img.width,
+                got_h: img.height,
+                w,
+                h,
+            });
+        }
+        dst.copy_from_slice(&img.data);
+        let meta = FrameMeta {
+            seq: self.next as u64,
+            timestamp_s: *t,
+        };
+        self.next += 1;
+        Ok(Some(meta))
+    }
+}
+
+/// PNG images of a folder, in file-name order, at 30 frames per second.
+#[derive(Debug)]
+pub struct ImageFolder(FileFrames);
+
+impl ImageFolder {
+    /// Lists `dir`'s `.png` files (other files are ignored).
+    pub fn open(dir: &Path) -> Result<Self, CaptureError> {
+        let io = |source| CaptureError::Io {
+            path: dir.to_path_buf(),
+            source,
+        };
+        let mut names: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(io)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
+            .collect();
+        names.sort();
+        let files = names
+            .into_iter()
+            .enumerate()
+            .map(|(k, p)| (k as f64 / 30.0, p))
+            .collect();
+        Ok(Self(FileFrames::new(files, dir)?))
+    }
+}
+
+impl FrameSource for ImageFolder {
+    fn frame_size(&self) -> (usize, usize) {
+        self.0.size
+    }
+    fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError> {
+        self.0.next_frame(dst)
+    }
+}
+
+/// The colour frames of a TUM RGB-D sequence.
+#[derive(Debug)]
+pub struct TumSource(FileFrames);
+
+impl TumSource {
+    /// Reads `dir/rgb.txt` and nothing else of the sequence.
+    pub fn open(dir: &Path) -> Result<Self, CaptureError> {
+        let list = dir.join("rgb.txt");
+        let text = std::fs::read_to_string(&list).map_err(|source| CaptureError::Io {
+            path: list.clone(),
+            source,
+        })?;
+        let files = tum::parse_file_list(&text, &list)?
+            .into_iter()
+            .map(|(t, name)| (t, dir.join(name)))
+            .collect();
+        Ok(Self(FileFrames::new(files, dir)?))
+    }
+}
+
+impl FrameSource for TumSource {
+    fn frame_size(&self) -> (usize, usize) {
+        self.0.size
+    }
+    fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError> {
+        self.0.next_frame(dst)
+    }
+}
