@@ -24,6 +24,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Track a video: keyframe trajectory, intrinsics and a report into `--out`.
+    Run(RunArgs),
     /// Render a simulated sequence into the TUM RGB-D layout.
     Sim(SimArgs),
     /// Evaluate estimates against ground truth.
@@ -52,6 +54,22 @@ struct SimArgs {
     /// Seed of textures, motion phases and noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// sim:SCENE[:WxH], images:DIR or tum:DIR.
+    #[arg(long)]
+    input: String,
+    /// Output folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// Stop after this many frames (simulated inputs are endless; default 300 for them).
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Robust kernel: off, l2, huber, ark, ark-cauchy.
+    #[arg(long, default_value = "huber")]
+    kernel: String,
 }
 
 #[derive(Subcommand, Debug)]
@@ -112,6 +130,100 @@ fn sim(args: &SimArgs) -> Result<()> {
     Ok(())
 }
 
+fn run(args: &RunArgs) -> Result<()> {
+    use rvipe_slam::tracker::{Tracker, TrackerConfig};
+    let mut source = rvipe_capture::open(&args.input)?;
+    let kernel = rvipe_slam::kernel::Kernel::parse(&args.kernel).with_context(|| {
+        format!(
+            "unknown kernel '{}' (off, l2, huber, ark, ark-cauchy)",
+            args.kernel
+        )
+    })?;
+    let simulated = args.input.starts_with("sim:");
+    let limit = args
+        .frames
+        .unwrap_or(if simulated { 300 } else { usize::MAX });
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
+    let (w, h) = source.frame_size();
+    let mut tracker = Tracker::new(
+        TrackerConfig {
+            kernel,
+            ..TrackerConfig::default()
+        },
+        w,
+        h,
+    );
+    let mut pixels = vec![0u8; 3 * w * h];
+    let mut stamps = Vec::new();
+    let start = std::time::Instant::now();
+    while stamps.len() < limit {
+        let Some(meta) = source.next_frame(&mut pixels)? else {
+            break;
+        };
+        tracker.process(&pixels, meta.timestamp_s)?;
+        stamps.push(meta.timestamp_s);
+        if stamps.len() % 50 == 0 {
+            eprintln!(
+                "{} frames, {} keyframes",
+                stamps.len(),
+                tracker.keyframe_count()
+            );
+        }
+    }
+    if stamps.is_empty() {
+        bail!("{}: no frames", args.input);
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let trajectory = tracker.keyframe_trajectory();
+    rvipe_sim::tum::write_trajectory(&args.out.join("trajectory.txt"), &trajectory)?;
+    let keyframes: String = trajectory
+        .iter()
+        .map(|p| format!("{:.6}\n", p.timestamp_s))
+        .collect();
+    rvipe_sim::tum::write_atomic(&args.out.join("keyframes.txt"), keyframes.as_bytes())?;
+    let k = tracker.intrinsics();
+    let intrinsics = serde_json::json!({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": w, "height": h});
+    rvipe_sim::tum::write_atomic(
+        &args.out.join("intrinsics.json"),
+        format!("{intrinsics:#}\n").as_bytes(),
+    )?;
+    if simulated {
+        // The simulator's true poses of the processed frames, for `rvipe eval ate`.
+        let spec: Vec<&str> = args.input.split(':').collect();
+        let scene: SceneName = spec[1].parse()?;
+        let sim = Simulator::new(SimConfig {
+            width: w,
+            height: h,
+            ..SimConfig::new(scene)
+        })?;
+        let truth: Vec<rvipe_calib::StampedPose> = (0..stamps.len())
+            .map(|k| rvipe_calib::StampedPose {
+                timestamp_s: stamps[k],
+                world_from_camera: sim.world_from_camera(k),
+            })
+            .collect();
+        rvipe_sim::tum::write_trajectory(&args.out.join("groundtruth.txt"), &truth)?;
+    }
+    let report = serde_json::json!({
+        "input": args.input, "frames": stamps.len(), "keyframes": trajectory.len(),
+        "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": args.kernel,
+        "trajectory": "keyframes only (camera-to-world)",
+    });
+    rvipe_sim::tum::write_atomic(
+        &args.out.join("report.json"),
+        format!("{report:#}\n").as_bytes(),
+    )?;
+    eprintln!(
+        "tracked {} frames ({} keyframes) at {:.1} FPS into {}",
+        stamps.len(),
+        trajectory.len(),
+        stamps.len() as f64 / seconds,
+        args.out.display()
+    );
+    Ok(())
+}
+
 fn eval_ate(args: &AteArgs) -> Result<()> {
     if !(args.max_diff.is_finite() && args.max_diff >= 0.0) {
         bail!("--max-diff must be a non-negative number of seconds");
@@ -160,6 +272,7 @@ fn main() -> ExitCode {
         }
     };
     let result = match &cli.command {
+        Command::Run(args) => run(args),
         Command::Sim(args) => sim(args),
         Command::Eval(EvalCommand::Ate(args)) => eval_ate(args),
     };

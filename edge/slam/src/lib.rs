@@ -21,6 +21,7 @@ pub mod eval;
 pub mod flow;
 pub mod kernel;
 pub mod pca;
+pub mod tracker;
 
 /// Geometry shared with the camera models: SE(3) and the pinhole camera.
 pub mod geometry {
