@@ -63,6 +63,26 @@ fn bad_values_and_unreadable_paths_give_one_error_line() {
     assert!(line.contains("unknown scene 'kitchen'"), "{line}");
     let line = one_error_line(&rvipe(&["sim", "--width", "3", "--out", &d]));
     assert!(line.contains("image size"), "{line}");
+    let line = one_error_line(&rvipe(&["run", "--input", "webcam", "--out", &d]));
+    assert!(line.contains("unknown input 'webcam'"), "{line}");
+    let line = one_error_line(&rvipe(&[
+        "run",
+        "--input",
+        "tum:/nonexistent/seq",
+        "--out",
+        &d,
+    ]));
+    assert!(line.contains("/nonexistent/seq"), "{line}");
+    let line = one_error_line(&rvipe(&[
+        "run",
+        "--input",
+        "sim:static_xyz:64x48",
+        "--kernel",
+        "fancy",
+        "--out",
+        &d,
+    ]));
+    assert!(line.contains("unknown kernel 'fancy'"), "{line}");
     let line = one_error_line(&rvipe(&[
         "eval",
         "ate",
