@@ -91,6 +91,8 @@ pub struct Tracker {
     retired: Vec<(f64, Se3)>,
     scratch: GrayPyramid,
     aligner: PatchAligner,
+    /// A cheaper aligner for the per-frame motion check (no forward–backward, no fill).
+    motion: PatchAligner,
     field: FlowField,
     prior: Vec<[f32; 2]>,
     ba: BundleAdjuster,
@@ -123,6 +125,12 @@ impl Tracker {
             scratch: GrayPyramid::new(),
             aligner: PatchAligner::new(AlignerConfig {
                 top_level: config.levels - 1,
+                ..AlignerConfig::default()
+            }),
+            motion: PatchAligner::new(AlignerConfig {
+                top_level: config.levels - 1,
+                forward_backward: false,
+                fill_radius: 0,
                 ..AlignerConfig::default()
             }),
             field: FlowField::default(),
@@ -243,7 +251,7 @@ impl Tracker {
         for (u, p) in self.prior.iter_mut().enumerate() {
             *p = [(u % gw) as f32, (u / gw) as f32];
         }
-        self.aligner.flow(
+        self.motion.flow(
             &self.pyramids[last],
             &self.scratch,
             &self.prior,

@@ -90,6 +90,9 @@ pub struct AlignerConfig {
     pub texture_scale: f32,
     /// Forward–backward disagreement scale for the confidence, full-resolution pixels.
     pub fb_scale_px: f32,
+    /// Run the forward–backward check (off: half the work, confidence from the
+    /// residual and texture only).
+    pub forward_backward: bool,
     /// Cells below this confidence are re-aligned from the median of their confident
     /// neighbours (within `fill_radius` cells); 0 switches that pass off.
     pub fill_radius: usize,
@@ -106,6 +109,7 @@ impl Default for AlignerConfig {
             residual_scale: 0.05,
             texture_scale: 0.003,
             fb_scale_px: 1.0,
+            forward_backward: true,
             fill_radius: 2,
         }
     }
@@ -251,10 +255,14 @@ impl PatchAligner {
         let c = cfg.cell_px.max(1) as f32;
         let offset = (c - 1.0) * 0.5;
         let fwd = self.align(src, dst, p, q0)?;
-        let back = self.align(dst, src, fwd.position, p)?;
-        let fb = ((back.position[0] - p[0]).powi(2) + (back.position[1] - p[1]).powi(2)).sqrt();
+        let agree = if cfg.forward_backward {
+            let back = self.align(dst, src, fwd.position, p)?;
+            let fb = ((back.position[0] - p[0]).powi(2) + (back.position[1] - p[1]).powi(2)).sqrt();
+            (-(fb / cfg.fb_scale_px).powi(2)).exp()
+        } else {
+            1.0
+        };
         let photo = 1.0 / (1.0 + (fwd.residual / cfg.residual_scale).powi(2));
-        let agree = (-(fb / cfg.fb_scale_px).powi(2)).exp();
         let texture = |h: f32| h / (h + cfg.texture_scale);
         Some((
             [
