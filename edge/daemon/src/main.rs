@@ -156,12 +156,24 @@ fn run(args: &RunArgs) -> Result<()> {
     );
     let mut pixels = vec![0u8; 3 * w * h];
     let mut stamps = Vec::new();
+    // Per-frame latency (ms) of reading the frame and of tracking it, split by whether
+    // the frame became a keyframe.
+    let (mut read_ms, mut frame_ms, mut keyframe_ms) = (Vec::new(), Vec::new(), Vec::new());
     let start = std::time::Instant::now();
     while stamps.len() < limit {
+        let t0 = std::time::Instant::now();
         let Some(meta) = source.next_frame(&mut pixels)? else {
             break;
         };
-        tracker.process(&pixels, meta.timestamp_s)?;
+        let t1 = std::time::Instant::now();
+        let result = tracker.process(&pixels, meta.timestamp_s)?;
+        let ms = t1.elapsed().as_secs_f64() * 1e3;
+        read_ms.push((t1 - t0).as_secs_f64() * 1e3);
+        if result.keyframe {
+            keyframe_ms.push(ms);
+        } else {
+            frame_ms.push(ms);
+        }
         stamps.push(meta.timestamp_s);
         if stamps.len() % 50 == 0 {
             eprintln!(
@@ -205,9 +217,23 @@ fn run(args: &RunArgs) -> Result<()> {
             .collect();
         rvipe_sim::tum::write_trajectory(&args.out.join("groundtruth.txt"), &truth)?;
     }
+    let percentiles = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            v.get(((v.len() as f64 * q) as usize).min(v.len().saturating_sub(1)))
+                .copied()
+        };
+        serde_json::json!({"count": v.len(), "p50_ms": at(0.5), "p99_ms": at(0.99)})
+    };
     let report = serde_json::json!({
         "input": args.input, "frames": stamps.len(), "keyframes": trajectory.len(),
         "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": args.kernel,
+        "dropped_frames": 0,
+        "latency": {
+            "read": percentiles(&mut read_ms),
+            "track_non_keyframe": percentiles(&mut frame_ms),
+            "track_keyframe": percentiles(&mut keyframe_ms),
+        },
         "trajectory": "keyframes only (camera-to-world)",
     });
     rvipe_sim::tum::write_atomic(
