@@ -61,12 +61,7 @@ impl FramePublisher for LocalPublisher {
         fill: &mut dyn FnMut(&mut [u8]),
     ) -> Result<(), IpcError> {
         let len = header.payload_len();
-        if len > self.max_len {
-            return Err(IpcError::TooLarge {
-                len,
-                max: self.max_len,
-            });
-        }
+        IpcError::check_len(len, self.max_len)?;
         let mut s = lock(&self.shared);
         let slot = s.next;
         s.next = (slot + 1) % s.buffers.len();

@@ -108,12 +108,7 @@ impl FramePublisher for ShmFramePublisher {
         fill: &mut dyn FnMut(&mut [u8]),
     ) -> Result<(), IpcError> {
         let len = header.payload_len();
-        if len > self.max_len {
-            return Err(IpcError::TooLarge {
-                len,
-                max: self.max_len,
-            });
-        }
+        IpcError::check_len(len, self.max_len)?;
         let mut sample = self.publisher.loan_slice(len).map_err(shm("loan"))?;
         *sample.user_header_mut() = header;
         fill(sample.payload_mut());

@@ -31,6 +31,17 @@ pub enum IpcError {
     Shm(String),
 }
 
+impl IpcError {
+    /// `Err(TooLarge)` when a `len`-byte frame does not fit `max` bytes.
+    pub fn check_len(len: usize, max: usize) -> Result<(), IpcError> {
+        if len > max {
+            Err(IpcError::TooLarge { len, max })
+        } else {
+            Ok(())
+        }
+    }
+}
+
 /// Publishes frames.
 pub trait FramePublisher {
     /// Loans `header.payload_len()` bytes, lets `fill` write the pixels into them and

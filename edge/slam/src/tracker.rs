@@ -7,13 +7,13 @@
 //!
 //! Pure: frames (RGB) and timestamps in, poses out.
 
+use crate::ba::project::{EdgeFrame, reproject_point};
 use crate::ba::{BaConfig, BaError, BundleAdjuster, Edge, Graph, Keyframe};
 use crate::flow::{
     AlignerConfig, FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner, PyramidError,
 };
 use crate::kernel::Kernel;
-use nalgebra::Vector2;
-use rvipe_calib::{Pinhole, Se3, StampedPose, reproject};
+use rvipe_calib::{Pinhole, Se3, StampedPose};
 
 /// Parameters of the [`Tracker`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -180,12 +180,21 @@ impl Tracker {
     /// The prior for edge `i → j` under the current estimate: each cell's reprojection.
     fn reprojection_prior(&mut self, i: usize, j: usize) {
         let g = &self.graph;
-        let tji = g.keyframes[j].camera_from_world * g.keyframes[i].camera_from_world.inverse();
+        let frame = EdgeFrame::new(
+            &(g.keyframes[j].camera_from_world * g.keyframes[i].camera_from_world.inverse()),
+        );
         for (u, p) in self.prior.iter_mut().enumerate() {
-            let uv = Vector2::new((u % g.width) as f64, (u / g.width) as f64);
-            *p = match reproject(&g.intrinsics, &tji, &uv, g.keyframes[i].disparity[u]) {
-                Some(r) => [r.uv_in_j.x as f32, r.uv_in_j.y as f32],
-                None => [uv.x as f32, uv.y as f32],
+            let (x, y) = ((u % g.width) as f64, (u / g.width) as f64);
+            *p = match reproject_point(
+                &g.intrinsics,
+                &frame,
+                x,
+                y,
+                g.keyframes[i].disparity[u],
+                0.0,
+            ) {
+                Some(mu) => [mu[0] as f32, mu[1] as f32],
+                None => [x as f32, y as f32],
             };
         }
     }

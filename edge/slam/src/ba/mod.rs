@@ -25,7 +25,7 @@
 pub mod embed;
 pub mod graph;
 mod pixels;
-mod project;
+pub(crate) mod project;
 mod solver;
 
 pub use graph::{Edge, Embeddings, Graph, GraphError, Keyframe};

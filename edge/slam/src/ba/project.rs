@@ -57,6 +57,13 @@ pub(crate) struct PixelJacobians {
     pub jk: [[f64; 4]; 2],
 }
 
+/// Whether a point with homogeneous depth `z` and disparity `d` lies more than
+/// `min_depth_m` in front of the camera.
+#[inline]
+fn in_front(z: f64, d: f64, min_depth_m: f64) -> bool {
+    z > 0.0 && z > min_depth_m * d.max(0.0)
+}
+
 /// Grid pixel `(u, v)` with disparity `d` into camera `j`: `None` unless the point
 /// lies more than `min_depth_m` in front of camera `j`.
 #[inline]
@@ -70,7 +77,7 @@ pub(crate) fn reproject_point(
 ) -> Option<[f64; 2]> {
     let (x, y) = ((u - k.cx) / k.fx, (v - k.cy) / k.fy);
     let p = f.apply(x, y, d);
-    if p[2] <= 0.0 || p[2] <= min_depth_m * d.max(0.0) {
+    if !in_front(p[2], d, min_depth_m) {
         return None;
     }
     let iz = 1.0 / p[2];
@@ -90,7 +97,7 @@ pub(crate) fn reproject_with_jacobians(
     let (ifx, ify) = (1.0 / k.fx, 1.0 / k.fy);
     let (x, y) = ((u - k.cx) * ifx, (v - k.cy) * ify);
     let [px, py, pz] = f.apply(x, y, d);
-    if pz <= 0.0 || pz <= min_depth_m * d.max(0.0) {
+    if !in_front(pz, d, min_depth_m) {
         return None;
     }
     let iz = 1.0 / pz;
