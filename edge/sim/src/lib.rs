@@ -22,6 +22,7 @@ mod furniture;
 pub mod motion;
 pub mod oracle;
 mod people;
+pub mod photos;
 pub mod render;
 pub mod rng;
 pub mod scene;

@@ -139,6 +139,24 @@ impl SimulatedEmbeddings {
         Ok(s)
     }
 
+    /// Class vectors from a text encoder: `encode(names, out)` writes one `dim`-vector
+    /// per class name of [`CLASSES`] (in id order) into `out`. With a real text encoder
+    /// (MiniLM) queries through the same encoder behave like language over these
+    /// SIMULATED embeddings: "couch" finds the sofa, "kitten" the cat poster.
+    pub fn from_class_names<E>(
+        dim: usize,
+        seed: u64,
+        encode: impl FnOnce(&[&str], &mut [f32]) -> Result<(), E>,
+    ) -> Result<Self, E>
+    where
+        E: From<OracleError>,
+    {
+        let names: Vec<&str> = CLASSES.iter().map(|c| c.name).collect();
+        let mut vectors = vec![0.0f32; names.len() * dim];
+        encode(&names, &mut vectors)?;
+        Ok(Self::from_class_vectors(dim, vectors, seed)?)
+    }
+
     /// Embedding dimension.
     pub fn dim(&self) -> usize {
         self.dim

@@ -6,6 +6,7 @@
 
 use crate::furniture::{Object, furniture};
 use crate::people::person;
+use crate::photos::photo;
 use crate::rng::Rng;
 use crate::texture::{Pattern, Texture};
 use nalgebra::Vector3;
@@ -25,7 +26,7 @@ pub struct ClassInfo {
 }
 
 /// Every class the simulator renders, indexed by id.
-pub const CLASSES: [ClassInfo; 12] = [
+pub const CLASSES: [ClassInfo; 15] = [
     ClassInfo {
         id: 0,
         name: "wall",
@@ -86,6 +87,21 @@ pub const CLASSES: [ClassInfo; 12] = [
         name: "poster",
         background: false,
     },
+    ClassInfo {
+        id: 12,
+        name: "astronaut",
+        background: false,
+    },
+    ClassInfo {
+        id: 13,
+        name: "cat",
+        background: false,
+    },
+    ClassInfo {
+        id: 14,
+        name: "coffee",
+        background: false,
+    },
 ];
 
 /// Class ids by name, for readable scene code.
@@ -103,6 +119,9 @@ pub mod class {
     pub const PLANT: u8 = 9;
     pub const PERSON: u8 = 10;
     pub const POSTER: u8 = 11;
+    pub const ASTRONAUT: u8 = 12;
+    pub const CAT: u8 = 13;
+    pub const COFFEE: u8 = 14;
 }
 
 /// Geometry of one primitive, in world coordinates.
@@ -245,9 +264,12 @@ pub(crate) mod tex {
     pub const SKIN: usize = 11;
     pub const CLOTH_A: usize = 12;
     pub const CLOTH_B: usize = 13;
-    pub const PICTURE_A: usize = 14;
+    // 14: a second procedural picture, generated but no longer hung.
     pub const PICTURE_B: usize = 15;
     pub const CHAIR: usize = 16;
+    pub const PHOTO_ASTRONAUT: usize = 17;
+    pub const PHOTO_CAT: usize = 18;
+    pub const PHOTO_COFFEE: usize = 19;
 }
 
 /// The world: static layout, textures and the motion of people and moved objects.
@@ -290,33 +312,74 @@ impl World {
             (Pattern::Picture, [0.2, 0.5, 0.9]),
             (Pattern::Wood, [0.35, 0.22, 0.12]),
         ];
-        let textures = looks
+        let mut textures: Vec<Texture> = looks
             .iter()
             .map(|&(p, c)| Texture::generate(p, c, &mut rng))
             .collect();
 
         let objects = furniture();
 
-        let posters = vec![
-            Poster {
-                wall_axis: 1,
-                far_side: true,
-                h_range: (2.3, 3.5),
-                z_range: (1.35, 2.15),
-                texture: tex::PICTURE_A,
-                class: class::POSTER,
-                instance: 100,
-            },
-            Poster {
-                wall_axis: 0,
-                far_side: true,
-                h_range: (1.2, 2.2),
-                z_range: (1.2, 1.9),
-                texture: tex::PICTURE_B,
-                class: class::POSTER,
-                instance: 101,
-            },
+        let poster = |axis, far, h_range, z_range, texture, class, instance| Poster {
+            wall_axis: axis,
+            far_side: far,
+            h_range,
+            z_range,
+            texture,
+            class,
+            instance,
+        };
+        // One procedural picture (class "poster"); PICTURE_A stays generated so the
+        // random stream of the other textures does not change.
+        let mut posters = vec![poster(
+            0,
+            true,
+            (1.2, 2.2),
+            (1.2, 1.9),
+            tex::PICTURE_B,
+            class::POSTER,
+            101,
+        )];
+        // Real photos (3:2) whose class names say what they show. The far wall's `u` (x)
+        // runs left to right as seen from the room, the +x wall's (y) right to left.
+        let photos = [
+            (
+                "astronaut",
+                tex::PHOTO_ASTRONAUT,
+                class::ASTRONAUT,
+                1,
+                (2.0, 3.2),
+                (1.35, 2.15),
+                100,
+            ),
+            (
+                "cat",
+                tex::PHOTO_CAT,
+                class::CAT,
+                1,
+                (3.6, 4.65),
+                (1.45, 2.15),
+                102,
+            ),
+            (
+                "coffee",
+                tex::PHOTO_COFFEE,
+                class::COFFEE,
+                0,
+                (2.6, 3.5),
+                (1.3, 1.9),
+                103,
+            ),
         ];
+        for (name, texture, class, axis, h, z, instance) in photos {
+            let size = [h.1 - h.0, z.1 - z.0];
+            let look = match photo(name) {
+                Some(p) => Texture::from_photo(&p.rgb, p.width, p.height, size, axis == 0),
+                None => Texture::generate(Pattern::Picture, [0.5, 0.5, 0.5], &mut rng),
+            };
+            debug_assert_eq!(textures.len(), texture);
+            textures.push(look);
+            posters.push(poster(axis, true, h, z, texture, class, instance));
+        }
         let mid = 0.5 * duration_s;
         Self {
             textures,

@@ -40,6 +40,8 @@ pub enum Pattern {
 #[derive(Debug, Clone)]
 pub struct Texture {
     rgb: Vec<[f32; 3]>,
+    /// Texels per metre along `u` and `v`.
+    texels_per_m: [f64; 2],
 }
 
 /// Periodic value noise over the tile with lattice spacing `spacing` texels, in [-1, 1].
@@ -169,14 +171,55 @@ impl Texture {
                 rgb[i] = c;
             }
         }
-        Self { rgb }
+        Self {
+            rgb,
+            texels_per_m: [TEXELS_PER_M; 2],
+        }
+    }
+
+    /// A photo (RGB8, row-major, top row first) stretched over a `width_m × height_m`
+    /// rectangle whose `v` runs upwards (posters: `v` is height above the bottom edge);
+    /// `mirror` flips it left–right (for walls whose `u` runs right to left as seen from
+    /// the room). The photo is resampled to the tile; outside the rectangle it wraps.
+    pub fn from_photo(
+        rgb8: &[u8],
+        width: usize,
+        height: usize,
+        [width_m, height_m]: [f64; 2],
+        mirror: bool,
+    ) -> Self {
+        let n = TEXTURE_SIZE;
+        let mut rgb = vec![[0.0f32; 3]; n * n];
+        if width > 0 && height > 0 && rgb8.len() == width * height * 3 {
+            for (i, texel) in rgb.iter_mut().enumerate() {
+                let (tx, ty) = (if mirror { n - 1 - i % n } else { i % n }, i / n);
+                // Texel rows run upwards, photo rows downwards.
+                let sx = ((tx as f64 + 0.5) * width as f64 / n as f64 - 0.5)
+                    .clamp(0.0, (width - 1) as f64);
+                let sy = ((n - 1 - ty) as f64 + 0.5) * height as f64 / n as f64 - 0.5;
+                let sy = sy.clamp(0.0, (height - 1) as f64);
+                let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
+                let (x1, y1) = ((x0 + 1).min(width - 1), (y0 + 1).min(height - 1));
+                let (fx, fy) = ((sx - x0 as f64) as f32, (sy - y0 as f64) as f32);
+                for (c, out) in texel.iter_mut().enumerate() {
+                    let at = |x: usize, y: usize| rgb8[(y * width + x) * 3 + c] as f32 / 255.0;
+                    let top = at(x0, y0) + (at(x1, y0) - at(x0, y0)) * fx;
+                    let bottom = at(x0, y1) + (at(x1, y1) - at(x0, y1)) * fx;
+                    *out = top + (bottom - top) * fy;
+                }
+            }
+        }
+        Self {
+            rgb,
+            texels_per_m: [n as f64 / width_m.max(1e-6), n as f64 / height_m.max(1e-6)],
+        }
     }
 
     /// Bilinear, wrapping lookup at surface coordinates in metres; returns linear RGB.
     #[inline]
     pub fn sample(&self, u_m: f64, v_m: f64) -> [f32; 3] {
-        let fx = u_m * TEXELS_PER_M;
-        let fy = v_m * TEXELS_PER_M;
+        let fx = u_m * self.texels_per_m[0];
+        let fy = v_m * self.texels_per_m[1];
         let (x0, y0) = (fx.floor(), fy.floor());
         let (tx, ty) = ((fx - x0) as f32, (fy - y0) as f32);
         let (x0, y0) = (x0 as i64, y0 as i64);
