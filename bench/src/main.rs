@@ -62,6 +62,13 @@ enum Command {
         /// Samples used for the fit, at most (evenly strided).
         #[arg(long, default_value_t = 16384)]
         max_samples: usize,
+        /// A models.toml whose models are timed too (the built-in MiniLM and the tiny
+        /// test models always are).
+        #[arg(long)]
+        manifest: Option<std::path::PathBuf>,
+        /// Timed runs per model.
+        #[arg(long, default_value_t = 20)]
+        runs: usize,
     },
     /// Dense BA: one GN iteration and one full solve per embedding size and thread count.
     Ba {
@@ -200,7 +207,16 @@ fn main() -> ExitCode {
             dims,
             components,
             max_samples,
-        } => models::run(&dims, components, max_samples).map(|json| println!("{json}")),
+            manifest,
+            runs,
+        } => models::run(
+            &dims,
+            components,
+            max_samples,
+            manifest.as_deref(),
+            runs.max(1),
+        )
+        .map(|json| println!("{json}")),
         Command::Flow { levels } => flow::run(levels.max(1)).map(|json| println!("{json}")),
         Command::Ba {
             keyframes,

@@ -278,3 +278,70 @@ fn an_empty_manifest_falls_back_and_says_so() {
     assert!(m.notes[0].contains("built-in descriptor"));
     assert!(m.notes.iter().any(|n| n.contains("no depth prior")));
 }
+
+#[test]
+fn a_manifest_file_opens_every_role() {
+    let tiny = models_dir().join("tiny");
+    let minilm = models_dir().join("minilm");
+    let dir = std::env::temp_dir().join(format!("rvipe-manifest-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = format!(
+        r#"
+[runtime]
+threads = 1
+
+[embeddings]
+file = "{t}/embed.onnx"
+input_size = [64, 48]
+mean = [0.5, 0.5, 0.5]
+std = [0.25, 0.25, 0.25]
+
+[language_adaptor]
+file = "{t}/adaptor.onnx"
+
+[text_encoder]
+file = "{m}/text_encoder.onnx"
+tokenizer = "{m}/tokenizer.json"
+output = "embedding"
+
+[depth]
+file = "{t}/depth.onnx"
+input_size = [64, 48]
+kind = "inverse"
+
+[flow]
+file = "raft.onnx"
+"#,
+        t = tiny.display(),
+        m = minilm.display()
+    );
+    let path = dir.join("models.toml");
+    std::fs::write(&path, text).unwrap();
+    let manifest = Manifest::load(&path).unwrap();
+    let mut m = Models::open(&manifest).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(m.embeddings.as_ref().unwrap().dim(), 16);
+    assert_eq!(m.adaptor.as_ref().unwrap().out_dim(), 8);
+    assert_eq!(m.text.as_ref().unwrap().dim(), 384);
+    assert_eq!(m.depth.as_ref().unwrap().kind(), DepthKind::Inverse);
+    assert!(
+        m.notes
+            .iter()
+            .any(|n| n.contains("raft.onnx") && n.contains("no flow adapter"))
+    );
+    // The opened embedder works at another frame size.
+    let mut out = vec![0.0; 16 * 12 * 16];
+    m.embeddings
+        .as_mut()
+        .unwrap()
+        .embed(&test_image(128, 96), 128, 96, &mut out)
+        .unwrap();
+    // A manifest naming a file that is not there fails at open, naming it.
+    let bad = Manifest::parse(
+        "[depth]\nfile = \"nope.onnx\"\ninput_size = [8, 8]\nkind = \"metric\"\n",
+        &dir,
+    )
+    .unwrap();
+    let err = Models::open(&bad).unwrap_err();
+    assert!(err.to_string().contains("nope.onnx"), "{err}");
+}
