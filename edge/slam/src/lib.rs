@@ -20,6 +20,7 @@ pub mod descriptor;
 pub mod eval;
 pub mod flow;
 pub mod kernel;
+pub mod map;
 pub mod pca;
 pub mod tracker;
 

@@ -39,6 +39,37 @@ pub struct Pca {
 }
 
 impl Pca {
+    /// A PCA from its stored parts (as [`crate::map::VoxelMap::save`] writes them):
+    /// `basis` is `variance.len() × mean.len()`.
+    pub fn from_parts(
+        mean: Vec<f32>,
+        basis: Vec<f32>,
+        variance: Vec<f64>,
+        total_variance: f64,
+        samples_used: usize,
+    ) -> Result<Self, PcaError> {
+        let (c, d) = (mean.len(), variance.len());
+        if c == 0 || d == 0 || d > c || basis.len() != c * d {
+            return Err(PcaError::Shape(format!(
+                "{} basis values for {d} components of {c}-d data",
+                basis.len()
+            )));
+        }
+        let mean_projection = basis
+            .chunks_exact(c)
+            .map(|row| row.iter().zip(&mean).map(|(a, b)| a * b).sum())
+            .collect();
+        Ok(Self {
+            input_dim: c,
+            mean,
+            basis,
+            variance,
+            total_variance,
+            samples_used,
+            mean_projection,
+        })
+    }
+
     /// Fits `components` principal components to `samples` (`n × input_dim`,
     /// row-major), using at most `max_samples` of them (evenly strided, deterministic).
     pub fn fit(
@@ -91,19 +122,7 @@ impl Pca {
             }
         }
         let mean: Vec<f32> = mean.iter().map(|&m| m as f32).collect();
-        let mean_projection = basis
-            .chunks_exact(input_dim)
-            .map(|b| b.iter().zip(&mean).map(|(b, m)| b * m).sum())
-            .collect();
-        Ok(Self {
-            input_dim,
-            mean,
-            basis,
-            variance,
-            total_variance,
-            samples_used: n,
-            mean_projection,
-        })
+        Self::from_parts(mean, basis, variance, total_variance, n)
     }
 
     /// Number of components.

@@ -5,14 +5,25 @@
 //! disparities at a constant, and the intrinsics at a 60° horizontal field of view,
 //! refined by BA during the warm-up and fixed after it.
 //!
+//! Dense features (a model's embeddings, or SIMULATED ones) may be handed in for the
+//! frames that become keyframes ([`Tracker::process_with`]): they are kept raw through
+//! the warm-up, a PCA is fitted on them when the warm-up solve runs, and from then on
+//! every keyframe stores them compressed (leading components first). With them the ARK
+//! kernel gets its stability signal. Keyframes leaving the window are handed out
+//! ([`Tracker::take_retired`]) with disparity, colour, features and stability, for the
+//! map.
+//!
 //! Pure: frames (RGB) and timestamps in, poses out.
 
 use crate::ba::project::{EdgeFrame, reproject_point};
-use crate::ba::{BaConfig, BaError, BundleAdjuster, Edge, Graph, Keyframe};
+use crate::ba::{
+    BaConfig, BaError, BundleAdjuster, Edge, Embeddings, Graph, Keyframe, stability_field,
+};
 use crate::flow::{
     AlignerConfig, FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner, PyramidError,
 };
 use crate::kernel::Kernel;
+use crate::pca::{Pca, PcaError};
 use rvipe_calib::{Pinhole, Se3, StampedPose};
 
 /// Parameters of the [`Tracker`].
@@ -37,6 +48,13 @@ pub struct TrackerConfig {
     pub kernel: Kernel,
     /// GN iterations per solve after the warm-up.
     pub iterations: usize,
+    /// PCA components stored per keyframe (capped at the features' dimension).
+    pub feature_components: usize,
+    /// Samples the PCA fit uses at most.
+    pub pca_samples: usize,
+    /// Weight γ_embed of the BA's embedding term (0: features feed the stability and
+    /// the map only).
+    pub embed_weight: f64,
 }
 
 impl Default for TrackerConfig {
@@ -51,6 +69,9 @@ impl Default for TrackerConfig {
             initial_disparity: 0.5,
             kernel: Kernel::Huber { delta_px: 0.5 },
             iterations: 6,
+            feature_components: 256,
+            pca_samples: 16384,
+            embed_weight: 0.0,
         }
     }
 }
@@ -67,6 +88,32 @@ pub enum TrackError {
     /// BA failed.
     #[error(transparent)]
     Ba(#[from] BaError),
+    /// The PCA of the warm-up features failed.
+    #[error("PCA of the keyframe features: {0}")]
+    Pca(#[from] PcaError),
+}
+
+/// Computes a keyframe's dense features: fills the buffer with `dim` values per grid
+/// cell (pixel-major, `width/8 · height/8` cells) and returns `dim`, or says why not.
+pub type FeatureFn<'a> = &'a mut dyn FnMut(&mut Vec<f32>) -> Result<usize, String>;
+
+/// A keyframe that left the window, with what a map needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RetiredKeyframe {
+    /// Timestamp, seconds.
+    pub timestamp_s: f64,
+    /// Final pose estimate.
+    pub world_from_camera: Se3,
+    /// Cells per grid row.
+    pub grid_width: usize,
+    /// Disparity per grid cell (1/m in the map's units), row-major.
+    pub disparity: Vec<f64>,
+    /// Mean RGB of each grid cell.
+    pub colour: Vec<[u8; 3]>,
+    /// Features per cell: PCA-compressed once the PCA exists (see [`Tracker::pca`]).
+    pub features: Option<Embeddings>,
+    /// Stability `S(u)` per cell (paper Eq. 8); 0.5 where unknown.
+    pub stability: Vec<f64>,
 }
 
 /// What happened to one frame.
@@ -98,6 +145,12 @@ pub struct Tracker {
     ba: BundleAdjuster,
     initialised: bool,
     frames: usize,
+    /// Mean RGB per grid cell of each window keyframe.
+    colours: Vec<Vec<[u8; 3]>>,
+    feature_buf: Vec<f32>,
+    pca: Option<Pca>,
+    retired_out: Vec<RetiredKeyframe>,
+    feature_failures: usize,
 }
 
 impl Tracker {
@@ -138,10 +191,21 @@ impl Tracker {
             ba: BundleAdjuster::new(BaConfig::default()),
             initialised: false,
             frames: 0,
+            colours: Vec::new(),
+            feature_buf: Vec::new(),
+            pca: None,
+            retired_out: Vec::new(),
+            feature_failures: 0,
             config,
             width,
             height,
         }
+    }
+
+    /// The current intrinsics at the grid's resolution (cell `(x, y)` at pixel `(x, y)`),
+    /// as BA and the map use them.
+    pub fn grid_intrinsics(&self) -> Pinhole {
+        self.graph.intrinsics
     }
 
     /// The current intrinsics at full resolution.
@@ -152,6 +216,56 @@ impl Tracker {
     /// Frames processed.
     pub fn frames(&self) -> usize {
         self.frames
+    }
+
+    /// The PCA of the keyframe features, once fitted (end of the warm-up).
+    pub fn pca(&self) -> Option<&Pca> {
+        self.pca.as_ref()
+    }
+
+    /// Keyframes whose features could not be computed or were rejected (kept without).
+    pub fn feature_failures(&self) -> usize {
+        self.feature_failures
+    }
+
+    /// Keyframes that left the window since the last call, oldest first.
+    pub fn take_retired(&mut self) -> Vec<RetiredKeyframe> {
+        std::mem::take(&mut self.retired_out)
+    }
+
+    /// Retires every keyframe still in the window (end of the sequence); they come out
+    /// of the next [`Self::take_retired`]. The trajectory keeps them.
+    pub fn finish(&mut self) {
+        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
+        for (k, s) in stability
+            .into_iter()
+            .enumerate()
+            .take(self.graph.keyframes.len())
+        {
+            let out = self.retired_record(k, s);
+            self.retired_out.push(out);
+        }
+        for (k, kf) in self.graph.keyframes.drain(..).enumerate() {
+            self.retired
+                .push((self.timestamps[k], kf.camera_from_world));
+        }
+        self.graph.edges.clear();
+        self.pyramids.clear();
+        self.timestamps.clear();
+        self.colours.clear();
+    }
+
+    fn retired_record(&self, k: usize, stability: Vec<f64>) -> RetiredKeyframe {
+        let kf = &self.graph.keyframes[k];
+        RetiredKeyframe {
+            timestamp_s: self.timestamps[k],
+            world_from_camera: kf.camera_from_world.inverse(),
+            grid_width: self.graph.width,
+            disparity: kf.disparity.clone(),
+            colour: self.colours[k].clone(),
+            features: kf.embeddings.clone(),
+            stability,
+        }
     }
 
     /// Keyframes so far.
@@ -220,35 +334,138 @@ impl Tracker {
         Ok(())
     }
 
+    fn ba_config(&self, iterations: usize, optimize_intrinsics: bool, fixed: usize) -> BaConfig {
+        BaConfig {
+            iterations,
+            optimize_intrinsics,
+            fixed_poses: fixed,
+            gamma_embed: self.config.embed_weight,
+            kernel: self.config.kernel,
+            ..BaConfig::default()
+        }
+    }
+
     fn solve(
         &mut self,
         iterations: usize,
         optimize_intrinsics: bool,
         fixed: usize,
     ) -> Result<(), TrackError> {
-        self.ba.set_config(BaConfig {
-            iterations,
-            optimize_intrinsics,
-            fixed_poses: fixed,
-            gamma_embed: 0.0,
-            kernel: self.config.kernel,
-            ..BaConfig::default()
-        });
+        self.ba
+            .set_config(self.ba_config(iterations, optimize_intrinsics, fixed));
         self.ba.optimize(&mut self.graph)?;
         Ok(())
     }
 
-    /// Processes one RGB frame.
+    /// Processes one RGB frame without features.
     pub fn process(&mut self, rgb: &[u8], timestamp_s: f64) -> Result<FrameResult, TrackError> {
+        self.process_with(rgb, timestamp_s, None)
+    }
+
+    /// The newest keyframe's features from `features`: compressed when the PCA exists.
+    /// A failure or a bad buffer is counted and the keyframe goes on without.
+    fn keyframe_features(&mut self, features: Option<FeatureFn>) -> Option<Embeddings> {
+        let f = features?;
+        let n = self.graph.pixels();
+        let dim = match f(&mut self.feature_buf) {
+            Ok(dim) if dim > 0 && self.feature_buf.len() == n * dim => dim,
+            _ => {
+                self.feature_failures += 1;
+                return None;
+            }
+        };
+        if self.feature_buf.iter().any(|v| !v.is_finite()) {
+            self.feature_failures += 1;
+            return None;
+        }
+        match &self.pca {
+            Some(pca) if pca.input_dim == dim => {
+                let mut data = vec![0.0; n * pca.components()];
+                match pca.compress_all(&self.feature_buf, &mut data) {
+                    Ok(()) => Some(Embeddings {
+                        dim: pca.components(),
+                        data,
+                    }),
+                    Err(_) => {
+                        self.feature_failures += 1;
+                        None
+                    }
+                }
+            }
+            Some(_) => {
+                self.feature_failures += 1;
+                None
+            }
+            None => Some(Embeddings {
+                dim,
+                data: self.feature_buf.clone(),
+            }),
+        }
+    }
+
+    /// Fits the PCA on the raw features of the window's keyframes (those of the most
+    /// common dimension) and compresses them in place; the others lose theirs.
+    fn fit_pca(&mut self) -> Result<(), TrackError> {
+        let dims: Vec<usize> = self
+            .graph
+            .keyframes
+            .iter()
+            .filter_map(|k| k.embeddings.as_ref().map(|e| e.dim))
+            .collect();
+        let Some(&dim) = dims
+            .iter()
+            .max_by_key(|&&d| dims.iter().filter(|&&x| x == d).count())
+        else {
+            return Ok(());
+        };
+        let samples: Vec<f32> = self
+            .graph
+            .keyframes
+            .iter()
+            .filter_map(|k| k.embeddings.as_ref().filter(|e| e.dim == dim))
+            .flat_map(|e| e.data.iter().copied())
+            .collect();
+        let d = self.config.feature_components.clamp(1, dim);
+        let pca = Pca::fit(&samples, dim, d, self.config.pca_samples)?;
+        let n = self.graph.pixels();
+        for kf in self.graph.keyframes.iter_mut() {
+            kf.embeddings = match kf.embeddings.take() {
+                Some(e) if e.dim == dim => {
+                    let mut data = vec![0.0; n * d];
+                    pca.compress_all(&e.data, &mut data)?;
+                    Some(Embeddings { dim: d, data })
+                }
+                Some(_) => {
+                    self.feature_failures += 1;
+                    None
+                }
+                None => None,
+            };
+        }
+        self.pca = Some(pca);
+        Ok(())
+    }
+
+    /// Processes one RGB frame; `features` is asked for the dense features of the frame
+    /// only when it becomes a keyframe.
+    pub fn process_with(
+        &mut self,
+        rgb: &[u8],
+        timestamp_s: f64,
+        features: Option<FeatureFn>,
+    ) -> Result<FrameResult, TrackError> {
         self.scratch
             .build(rgb, self.width, self.height, self.config.levels)?;
         self.frames += 1;
         let n = self.graph.pixels();
         let Some(last) = self.pyramids.len().checked_sub(1) else {
+            let embeddings = self.keyframe_features(features);
             self.push_keyframe(
                 Se3::identity(),
                 vec![self.config.initial_disparity; n],
                 timestamp_s,
+                rgb,
+                embeddings,
             );
             return Ok(FrameResult {
                 keyframe: true,
@@ -282,7 +499,8 @@ impl Tracker {
         }
         let kf = &self.graph.keyframes[last];
         let (pose, disparity) = (kf.camera_from_world, kf.disparity.clone());
-        self.push_keyframe(pose, disparity, timestamp_s);
+        let embeddings = self.keyframe_features(features);
+        self.push_keyframe(pose, disparity, timestamp_s, rgb, embeddings);
         let newest = self.graph.keyframes.len() - 1;
         for back in 1..=self.config.neighbours.min(newest) {
             let other = newest - back;
@@ -302,6 +520,7 @@ impl Tracker {
                     self.refresh_edges(0)?;
                     self.solve(30, true, 1)?;
                 }
+                self.fit_pca()?;
                 self.initialised = true;
             } else {
                 self.refresh_edges(newest)?;
@@ -319,15 +538,24 @@ impl Tracker {
         })
     }
 
-    fn push_keyframe(&mut self, camera_from_world: Se3, disparity: Vec<f64>, timestamp_s: f64) {
+    fn push_keyframe(
+        &mut self,
+        camera_from_world: Se3,
+        disparity: Vec<f64>,
+        timestamp_s: f64,
+        rgb: &[u8],
+        embeddings: Option<Embeddings>,
+    ) {
         self.graph.keyframes.push(Keyframe {
             camera_from_world,
             disparity,
             disparity_prior: None,
-            embeddings: None,
+            embeddings,
         });
         self.pyramids.push(self.scratch.clone());
         self.timestamps.push(timestamp_s);
+        self.colours
+            .push(cell_colours(rgb, self.width, self.height));
     }
 
     /// Retires the oldest keyframe once the window is full (after the warm-up).
@@ -335,8 +563,12 @@ impl Tracker {
         if !self.initialised || self.graph.keyframes.len() <= self.config.window {
             return;
         }
+        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
+        let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default());
+        self.retired_out.push(out);
         let kf = self.graph.keyframes.remove(0);
         self.pyramids.remove(0);
+        self.colours.remove(0);
         let t = self.timestamps.remove(0);
         self.retired.push((t, kf.camera_from_world));
         self.graph.edges.retain(|e| e.i != 0 && e.j != 0);
@@ -345,4 +577,24 @@ impl Tracker {
             e.j -= 1;
         }
     }
+}
+
+/// Mean RGB of every 8×8 cell of an RGB8 frame (the frame was checked by the pyramid).
+fn cell_colours(rgb: &[u8], width: usize, height: usize) -> Vec<[u8; 3]> {
+    let (gw, gh) = (width / 8, height / 8);
+    let mut out = vec![[0u8; 3]; gw * gh];
+    if rgb.len() < width * height * 3 {
+        return out;
+    }
+    for (c, cell) in out.iter_mut().enumerate() {
+        let (cx, cy) = (c % gw * 8, c / gw * 8);
+        let mut sum = [0u32; 3];
+        for y in cy..cy + 8 {
+            for px in rgb[(y * width + cx) * 3..(y * width + cx + 8) * 3].chunks_exact(3) {
+                sum.iter_mut().zip(px).for_each(|(s, &v)| *s += v as u32);
+            }
+        }
+        *cell = sum.map(|s| (s / 64) as u8);
+    }
+    out
 }

@@ -1,0 +1,703 @@
+//! The fused semantic map: a sparse voxel grid that keyframes leaving the BA window are
+//! fused into (paper Sec. III-A item 8). Each voxel keeps the running sums of its
+//! points' positions, colours, stabilities and (PCA-compressed) features, and how many
+//! points and keyframes saw it. Points of low stability (ARK `S < θ_m`: people, moved
+//! objects) are not fused.
+//!
+//! Persistence: [`VoxelMap::save`] writes a little-endian binary file (`map.bin`: the
+//! voxels and the PCA needed to decode their features) and [`VoxelMap::write_ply`] an
+//! ASCII PLY (xyz, rgb, optionally a per-voxel score), both through a temporary file
+//! renamed into place, so a reader never sees half a file.
+
+use crate::pca::Pca;
+use crate::tracker::RetiredKeyframe;
+use rvipe_calib::Pinhole;
+use std::collections::HashMap;
+use std::io::{Read, Write};
+use std::path::Path;
+
+/// Parameters of the fusion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapConfig {
+    /// Voxel side, in the map's units (metres for metric poses).
+    pub voxel: f64,
+    /// Points with stability below this (ARK's θ_m) are not fused.
+    pub min_stability: f64,
+    /// Points farther than this (map units) are not fused.
+    pub max_depth: f64,
+    /// Points nearer than this are not fused.
+    pub min_depth: f64,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        Self {
+            voxel: 0.05,
+            min_stability: 0.35,
+            max_depth: 8.0,
+            min_depth: 0.1,
+        }
+    }
+}
+
+/// Errors of map input and persistence.
+#[derive(Debug, thiserror::Error)]
+pub enum MapError {
+    /// A keyframe whose buffers do not fit the grid or the map's feature dimension.
+    #[error("keyframe at {timestamp_s:.6} s: {detail}")]
+    Keyframe {
+        /// The keyframe's timestamp.
+        timestamp_s: f64,
+        /// What does not fit.
+        detail: String,
+    },
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// A map file that is not one, or is damaged.
+    #[error("{path}: not a radio-vipe map ({detail})")]
+    Format {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+/// One voxel as read out (means of what was fused into it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Voxel {
+    /// Integer voxel coordinates.
+    pub key: [i32; 3],
+    /// Mean position of its points.
+    pub position: [f32; 3],
+    /// Mean colour.
+    pub colour: [u8; 3],
+    /// Points fused.
+    pub points: u32,
+    /// Distinct keyframes that contributed.
+    pub keyframes: u32,
+    /// Mean stability of its points.
+    pub stability: f32,
+}
+
+/// The voxel map. Storage is structure-of-arrays, indexed by voxel number.
+#[derive(Debug, Clone, Default)]
+pub struct VoxelMap {
+    config: MapConfig,
+    dim: usize,
+    index: HashMap<[i32; 3], u32>,
+    keys: Vec<[i32; 3]>,
+    position_sum: Vec<[f32; 3]>,
+    colour_sum: Vec<[u32; 3]>,
+    points: Vec<u32>,
+    keyframes: Vec<u32>,
+    last_keyframe: Vec<u32>,
+    stability_sum: Vec<f32>,
+    feature_sum: Vec<f32>,
+    pca: Option<Pca>,
+    fused_keyframes: u32,
+    skipped_unstable: u64,
+}
+
+const MAGIC: &[u8; 8] = b"RVIPEMAP";
+const VERSION: u32 = 1;
+
+impl VoxelMap {
+    /// An empty map whose voxels carry `dim` feature values (0: none).
+    pub fn new(config: MapConfig, dim: usize) -> Self {
+        Self {
+            config,
+            dim,
+            ..Self::default()
+        }
+    }
+
+    /// The fusion parameters.
+    pub fn config(&self) -> &MapConfig {
+        &self.config
+    }
+
+    /// Feature values per voxel.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Voxels in the map.
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+
+    /// Whether the map has no voxels.
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+
+    /// Keyframes fused so far.
+    pub fn fused_keyframes(&self) -> u32 {
+        self.fused_keyframes
+    }
+
+    /// Points not fused because of low stability.
+    pub fn skipped_unstable(&self) -> u64 {
+        self.skipped_unstable
+    }
+
+    /// The PCA that decodes the voxel features, when they are compressed.
+    pub fn pca(&self) -> Option<&Pca> {
+        self.pca.as_ref()
+    }
+
+    /// Sets the PCA the features are compressed with (kept in the saved map).
+    pub fn set_pca(&mut self, pca: Option<Pca>) {
+        self.pca = pca;
+    }
+
+    /// Heap bytes held by the map (capacity, not length).
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.index.capacity() * (size_of::<[i32; 3]>() + size_of::<u32>() + 8)
+            + self.keys.capacity() * size_of::<[i32; 3]>()
+            + self.position_sum.capacity() * size_of::<[f32; 3]>()
+            + self.colour_sum.capacity() * size_of::<[u32; 3]>()
+            + (self.points.capacity() + self.keyframes.capacity() + self.last_keyframe.capacity())
+                * size_of::<u32>()
+            + self.stability_sum.capacity() * size_of::<f32>()
+            + self.feature_sum.capacity() * size_of::<f32>()
+            + self.pca.as_ref().map_or(0, |p| {
+                (p.mean.len() + p.basis.len()) * 4 + p.variance.len() * 8
+            })
+    }
+
+    /// Fuses a keyframe: every grid cell with a depth in range and enough stability
+    /// becomes a point `world_from_camera · depth · K⁻¹ (x, y, 1)`, with `intrinsics`
+    /// at the grid's resolution (cell `(x, y)` at pixel `(x, y)`). Returns the points
+    /// fused.
+    pub fn fuse(&mut self, kf: &RetiredKeyframe, intrinsics: &Pinhole) -> Result<usize, MapError> {
+        let n = kf.disparity.len();
+        let bad = |detail: String| MapError::Keyframe {
+            timestamp_s: kf.timestamp_s,
+            detail,
+        };
+        if kf.colour.len() != n || kf.stability.len() != n {
+            return Err(bad(format!(
+                "{n} disparities, {} colours, {} stabilities",
+                kf.colour.len(),
+                kf.stability.len()
+            )));
+        }
+        let features = match (&kf.features, self.dim) {
+            (_, 0) => None,
+            (Some(f), d) if f.dim >= d && f.data.len() == n * f.dim => Some(f),
+            (Some(f), d) => {
+                return Err(bad(format!(
+                    "features of {} values ({}-d), the map keeps {d}-d",
+                    f.data.len(),
+                    f.dim
+                )));
+            }
+            (None, _) => None,
+        };
+        let width = kf.grid_width;
+        if width == 0 || !n.is_multiple_of(width) {
+            return Err(bad(format!("{n} cells do not make rows of {width}")));
+        }
+        let frame = self.fused_keyframes + 1;
+        let mut fused = 0;
+        for u in 0..n {
+            let d = kf.disparity[u];
+            if !(d.is_finite() && d > 0.0) {
+                continue;
+            }
+            let z = 1.0 / d;
+            if !(self.config.min_depth..=self.config.max_depth).contains(&z) {
+                continue;
+            }
+            let s = kf.stability[u];
+            if s.is_nan() || s < self.config.min_stability {
+                self.skipped_unstable += 1;
+                continue;
+            }
+            let (x, y) = ((u % width) as f64, (u / width) as f64);
+            let p_cam = nalgebra::Vector3::new(
+                (x - intrinsics.cx) / intrinsics.fx * z,
+                (y - intrinsics.cy) / intrinsics.fy * z,
+                z,
+            );
+            let p = kf.world_from_camera.transform_point(&p_cam);
+            if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+                continue;
+            }
+            let key = [
+                (p.x / self.config.voxel).floor() as i32,
+                (p.y / self.config.voxel).floor() as i32,
+                (p.z / self.config.voxel).floor() as i32,
+            ];
+            let v = self.voxel_index(key);
+            let sum = &mut self.position_sum[v];
+            sum[0] += p.x as f32;
+            sum[1] += p.y as f32;
+            sum[2] += p.z as f32;
+            let c = &mut self.colour_sum[v];
+            c.iter_mut()
+                .zip(kf.colour[u])
+                .for_each(|(a, b)| *a += b as u32);
+            self.points[v] += 1;
+            self.stability_sum[v] += s as f32;
+            if self.last_keyframe[v] != frame {
+                self.last_keyframe[v] = frame;
+                self.keyframes[v] += 1;
+            }
+            if let Some(f) = features {
+                let src = &f.data[u * f.dim..][..self.dim];
+                let dst = &mut self.feature_sum[v * self.dim..][..self.dim];
+                dst.iter_mut().zip(src).for_each(|(a, b)| *a += b);
+            }
+            fused += 1;
+        }
+        self.fused_keyframes = frame;
+        Ok(fused)
+    }
+
+    fn voxel_index(&mut self, key: [i32; 3]) -> usize {
+        if let Some(&v) = self.index.get(&key) {
+            return v as usize;
+        }
+        let v = self.keys.len();
+        self.index.insert(key, v as u32);
+        self.keys.push(key);
+        self.position_sum.push([0.0; 3]);
+        self.colour_sum.push([0; 3]);
+        self.points.push(0);
+        self.keyframes.push(0);
+        self.last_keyframe.push(0);
+        self.stability_sum.push(0.0);
+        self.feature_sum
+            .resize(self.feature_sum.len() + self.dim, 0.0);
+        v
+    }
+
+    /// Voxel `v` (0-based, `< len()`).
+    pub fn voxel(&self, v: usize) -> Voxel {
+        let n = self.points[v].max(1) as f32;
+        let p = self.position_sum[v];
+        let c = self.colour_sum[v];
+        Voxel {
+            key: self.keys[v],
+            position: [p[0] / n, p[1] / n, p[2] / n],
+            colour: c.map(|x| (x as f32 / n).round().min(255.0) as u8),
+            points: self.points[v],
+            keyframes: self.keyframes[v],
+            stability: self.stability_sum[v] / n,
+        }
+    }
+
+    /// Every voxel.
+    pub fn voxels(&self) -> impl Iterator<Item = Voxel> + '_ {
+        (0..self.len()).map(|v| self.voxel(v))
+    }
+
+    /// The voxel at integer coordinates `key`, if any.
+    pub fn find(&self, key: [i32; 3]) -> Option<usize> {
+        self.index.get(&key).map(|&v| v as usize)
+    }
+
+    /// Voxel `v`'s mean feature (compressed when the map has a PCA) into `out` (`dim`).
+    pub fn feature(&self, v: usize, out: &mut [f32]) {
+        let n = self.points[v].max(1) as f32;
+        for (o, s) in out
+            .iter_mut()
+            .zip(&self.feature_sum[v * self.dim..][..self.dim])
+        {
+            *o = s / n;
+        }
+    }
+
+    /// Writes the map to `path` (binary, atomic).
+    pub fn save(&self, path: &Path) -> Result<(), MapError> {
+        let mut b = Vec::with_capacity(64 + self.len() * (48 + 4 * self.dim));
+        b.extend_from_slice(MAGIC);
+        put_u32(&mut b, VERSION);
+        for x in [
+            self.config.voxel,
+            self.config.min_stability,
+            self.config.max_depth,
+            self.config.min_depth,
+        ] {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+        put_u32(&mut b, self.dim as u32);
+        put_u32(&mut b, self.fused_keyframes);
+        b.extend_from_slice(&self.skipped_unstable.to_le_bytes());
+        match &self.pca {
+            Some(p) => {
+                put_u32(&mut b, p.input_dim as u32);
+                put_u32(&mut b, p.components() as u32);
+                b.extend_from_slice(&p.total_variance.to_le_bytes());
+                put_u32(&mut b, p.samples_used as u32);
+                p.mean
+                    .iter()
+                    .for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
+                p.basis
+                    .iter()
+                    .for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
+                p.variance
+                    .iter()
+                    .for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
+            }
+            None => {
+                put_u32(&mut b, 0);
+                put_u32(&mut b, 0);
+            }
+        }
+        put_u32(&mut b, self.len() as u32);
+        for v in 0..self.len() {
+            self.keys[v]
+                .iter()
+                .for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
+            self.position_sum[v]
+                .iter()
+                .for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
+            self.colour_sum[v].iter().for_each(|&x| put_u32(&mut b, x));
+            put_u32(&mut b, self.points[v]);
+            put_u32(&mut b, self.keyframes[v]);
+            b.extend_from_slice(&self.stability_sum[v].to_le_bytes());
+            self.feature_sum[v * self.dim..][..self.dim]
+                .iter()
+                .for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
+        }
+        write_atomic(path, &b)
+    }
+
+    /// Reads a map written by [`Self::save`].
+    pub fn load(path: &Path) -> Result<Self, MapError> {
+        let name = path.display().to_string();
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|mut f| f.read_to_end(&mut bytes))
+            .map_err(|source| MapError::Io {
+                path: name.clone(),
+                source,
+            })?;
+        let format = |detail: &str| MapError::Format {
+            path: name.clone(),
+            detail: detail.to_string(),
+        };
+        let mut r = Reader { b: &bytes, at: 0 };
+        if r.take(8).ok_or_else(|| format("too short"))? != MAGIC {
+            return Err(format("wrong magic"));
+        }
+        let version = r.u32().ok_or_else(|| format("truncated header"))?;
+        if version != VERSION {
+            return Err(format(&format!(
+                "version {version}, this build reads {VERSION}"
+            )));
+        }
+        let trunc = || format("truncated");
+        let config = MapConfig {
+            voxel: r.f64().ok_or_else(trunc)?,
+            min_stability: r.f64().ok_or_else(trunc)?,
+            max_depth: r.f64().ok_or_else(trunc)?,
+            min_depth: r.f64().ok_or_else(trunc)?,
+        };
+        if !(config.voxel.is_finite() && config.voxel > 0.0) {
+            return Err(format("voxel size not positive"));
+        }
+        let dim = r.u32().ok_or_else(trunc)? as usize;
+        let mut map = Self::new(config, dim);
+        map.fused_keyframes = r.u32().ok_or_else(trunc)?;
+        map.skipped_unstable = r.u64().ok_or_else(trunc)?;
+        let (input_dim, components) = (
+            r.u32().ok_or_else(trunc)? as usize,
+            r.u32().ok_or_else(trunc)? as usize,
+        );
+        if components > 0 {
+            let total = r.f64().ok_or_else(trunc)?;
+            let used = r.u32().ok_or_else(trunc)? as usize;
+            if input_dim.saturating_mul(components) > bytes.len() {
+                return Err(format("PCA larger than the file"));
+            }
+            let mean = r.f32s(input_dim).ok_or_else(trunc)?;
+            let basis = r.f32s(input_dim * components).ok_or_else(trunc)?;
+            let variance = (0..components)
+                .map(|_| r.f64())
+                .collect::<Option<Vec<_>>>()
+                .ok_or_else(trunc)?;
+            map.pca = Some(
+                Pca::from_parts(mean, basis, variance, total, used)
+                    .map_err(|e| format(&e.to_string()))?,
+            );
+        }
+        let count = r.u32().ok_or_else(trunc)? as usize;
+        if count.saturating_mul(48 + 4 * dim) > bytes.len() {
+            return Err(format("more voxels than the file holds"));
+        }
+        for _ in 0..count {
+            let key = [
+                r.i32().ok_or_else(trunc)?,
+                r.i32().ok_or_else(trunc)?,
+                r.i32().ok_or_else(trunc)?,
+            ];
+            let v = map.voxel_index(key);
+            if v + 1 != map.len() {
+                return Err(format("duplicate voxel"));
+            }
+            let p = r.f32s(3).ok_or_else(trunc)?;
+            map.position_sum[v] = [p[0], p[1], p[2]];
+            for c in 0..3 {
+                map.colour_sum[v][c] = r.u32().ok_or_else(trunc)?;
+            }
+            map.points[v] = r.u32().ok_or_else(trunc)?;
+            map.keyframes[v] = r.u32().ok_or_else(trunc)?;
+            map.stability_sum[v] = r.f32().ok_or_else(trunc)?;
+            let f = r.f32s(dim).ok_or_else(trunc)?;
+            map.feature_sum[v * dim..][..dim].copy_from_slice(&f);
+        }
+        if r.at != bytes.len() {
+            return Err(format("trailing bytes"));
+        }
+        Ok(map)
+    }
+
+    /// Writes an ASCII PLY of the voxels (mean position and colour) with an optional
+    /// per-voxel `score` property (atomic).
+    pub fn write_ply(&self, path: &Path, scores: Option<&[f32]>) -> Result<(), MapError> {
+        let mut s = String::with_capacity(64 * self.len() + 256);
+        s.push_str("ply\nformat ascii 1.0\ncomment radio-vipe voxel map\n");
+        s.push_str(&format!("element vertex {}\n", self.len()));
+        s.push_str("property float x\nproperty float y\nproperty float z\n");
+        s.push_str("property uchar red\nproperty uchar green\nproperty uchar blue\n");
+        if scores.is_some() {
+            s.push_str("property float score\n");
+        }
+        s.push_str("end_header\n");
+        for v in 0..self.len() {
+            let vx = self.voxel(v);
+            let [x, y, z] = vx.position;
+            let [r, g, b] = vx.colour;
+            s.push_str(&format!("{x} {y} {z} {r} {g} {b}"));
+            if let Some(sc) = scores {
+                s.push_str(&format!(" {}", sc.get(v).copied().unwrap_or(0.0)));
+            }
+            s.push('\n');
+        }
+        write_atomic(path, s.as_bytes())
+    }
+}
+
+fn put_u32(b: &mut Vec<u8>, x: u32) {
+    b.extend_from_slice(&x.to_le_bytes());
+}
+
+struct Reader<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl Reader<'_> {
+    fn take(&mut self, n: usize) -> Option<&[u8]> {
+        let s = self.b.get(self.at..self.at.checked_add(n)?)?;
+        self.at += n;
+        Some(s)
+    }
+    fn arr<const N: usize>(&mut self) -> Option<[u8; N]> {
+        self.take(N).and_then(|s| s.try_into().ok())
+    }
+    fn u32(&mut self) -> Option<u32> {
+        self.arr().map(u32::from_le_bytes)
+    }
+    fn i32(&mut self) -> Option<i32> {
+        self.arr().map(i32::from_le_bytes)
+    }
+    fn u64(&mut self) -> Option<u64> {
+        self.arr().map(u64::from_le_bytes)
+    }
+    fn f32(&mut self) -> Option<f32> {
+        self.arr().map(f32::from_le_bytes)
+    }
+    fn f64(&mut self) -> Option<f64> {
+        self.arr().map(f64::from_le_bytes)
+    }
+    fn f32s(&mut self, n: usize) -> Option<Vec<f32>> {
+        let s = self.take(n.checked_mul(4)?)?;
+        Some(
+            s.chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+        )
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), MapError> {
+    let io = |source| MapError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    let mut f = std::fs::File::create(&tmp).map_err(io)?;
+    f.write_all(bytes).and_then(|()| f.sync_all()).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use crate::ba::Embeddings;
+    use rvipe_calib::Se3;
+
+    const W: usize = 8;
+    const H: usize = 6;
+
+    fn keyframe(pose: Se3, disparity: f64, stability: f64, feature: f32) -> RetiredKeyframe {
+        RetiredKeyframe {
+            timestamp_s: 1.0,
+            world_from_camera: pose,
+            grid_width: W,
+            disparity: vec![disparity; W * H],
+            colour: vec![[200, 100, 50]; W * H],
+            features: Some(Embeddings {
+                dim: 2,
+                data: (0..W * H).flat_map(|_| [feature, 1.0]).collect(),
+            }),
+            stability: vec![stability; W * H],
+        }
+    }
+
+    fn k() -> Pinhole {
+        Pinhole::new(4.0, 4.0, 3.5, 2.5)
+    }
+
+    #[test]
+    fn a_fronto_parallel_plane_lands_at_its_depth() {
+        let mut map = VoxelMap::new(MapConfig::default(), 2);
+        let fused = map
+            .fuse(&keyframe(Se3::identity(), 0.5, 1.0, 0.0), &k())
+            .unwrap();
+        assert_eq!(fused, W * H);
+        for v in map.voxels() {
+            assert!((v.position[2] - 2.0).abs() < 1e-5);
+            assert_eq!(v.key[2], 40);
+            assert_eq!(v.colour, [200, 100, 50]);
+            assert_eq!(v.keyframes, 1);
+        }
+        // Cell (0, 0) at x = (0 − 3.5) / 4 · 2 = −1.75.
+        let corner = map.find([-35, -25, 40]).unwrap();
+        assert!((map.voxel(corner).position[0] + 1.75).abs() < 1e-5);
+        // Seen again from a camera 1 m back, in a map of 1 m voxels: the plane again,
+        // voxels shared by both keyframes, features averaged over their points.
+        let back = Se3::new(
+            nalgebra::UnitQuaternion::identity(),
+            nalgebra::Vector3::new(0.0, 0.0, -1.0),
+        );
+        let mut coarse = VoxelMap::new(
+            MapConfig {
+                voxel: 1.0,
+                ..MapConfig::default()
+            },
+            2,
+        );
+        coarse
+            .fuse(&keyframe(Se3::identity(), 0.5, 1.0, 0.0), &k())
+            .unwrap();
+        let first: Vec<u32> = coarse.voxels().map(|v| v.points).collect();
+        coarse
+            .fuse(&keyframe(back, 1.0 / 3.0, 1.0, 2.0), &k())
+            .unwrap();
+        assert!(coarse.voxels().all(|v| (v.position[2] - 2.0).abs() < 1e-5));
+        let shared = (0..first.len())
+            .find(|&v| coarse.voxel(v).keyframes == 2)
+            .expect("a voxel seen from both cameras");
+        let (p1, all) = (first[shared] as f32, coarse.voxel(shared).points as f32);
+        let mut f = [0.0; 2];
+        coarse.feature(shared, &mut f);
+        assert!((f[0] - 2.0 * (all - p1) / all).abs() < 1e-6 && f[1] == 1.0);
+        assert!(map.memory_bytes() > map.len() * 40);
+    }
+
+    #[test]
+    fn unstable_and_out_of_range_points_are_not_fused() {
+        let mut map = VoxelMap::new(MapConfig::default(), 0);
+        assert_eq!(
+            map.fuse(&keyframe(Se3::identity(), 0.5, 0.2, 0.0), &k())
+                .unwrap(),
+            0
+        );
+        assert_eq!(map.skipped_unstable(), (W * H) as u64);
+        assert_eq!(
+            map.fuse(&keyframe(Se3::identity(), 0.01, 1.0, 0.0), &k())
+                .unwrap(),
+            0
+        );
+        let mut kf = keyframe(Se3::identity(), 0.5, 1.0, 0.0);
+        kf.disparity[3] = f64::NAN;
+        assert_eq!(map.fuse(&kf, &k()).unwrap(), W * H - 1);
+        kf.colour.pop();
+        assert!(matches!(
+            map.fuse(&kf, &k()),
+            Err(MapError::Keyframe { .. })
+        ));
+    }
+
+    #[test]
+    fn save_and_load_round_trip_and_damage_is_an_error() {
+        let mut map = VoxelMap::new(MapConfig::default(), 2);
+        map.fuse(&keyframe(Se3::identity(), 0.5, 0.9, 3.0), &k())
+            .unwrap();
+        map.set_pca(Some(
+            Pca::from_parts(
+                vec![0.5, 0.5, 0.0],
+                vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+                vec![2.0, 1.0],
+                3.5,
+                10,
+            )
+            .unwrap(),
+        ));
+        let dir = std::env::temp_dir().join(format!("rvipe-map-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("map.bin");
+        map.save(&path).unwrap();
+        let back = VoxelMap::load(&path).unwrap();
+        assert_eq!(back.len(), map.len());
+        assert_eq!(back.pca(), map.pca());
+        assert_eq!(back.fused_keyframes(), 1);
+        for v in 0..map.len() {
+            assert_eq!(back.voxel(v), map.voxel(v));
+            let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+            map.feature(v, &mut a);
+            back.feature(v, &mut b);
+            assert_eq!(a, b);
+        }
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
+        assert!(matches!(
+            VoxelMap::load(&path),
+            Err(MapError::Format { .. })
+        ));
+        std::fs::write(&path, b"not a map at all").unwrap();
+        assert!(
+            VoxelMap::load(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("magic")
+        );
+        // PLY with scores.
+        let ply = dir.join("map.ply");
+        map.write_ply(&ply, Some(&vec![0.25; map.len()])).unwrap();
+        let text = std::fs::read_to_string(&ply).unwrap();
+        assert!(text.contains(&format!("element vertex {}\n", map.len())));
+        assert!(text.contains("property float score"));
+        assert_eq!(text.lines().count(), 12 + map.len());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
