@@ -22,6 +22,7 @@ pub mod flow;
 pub mod kernel;
 pub mod map;
 pub mod pca;
+pub mod query;
 pub mod tracker;
 
 /// Geometry shared with the camera models: SE(3) and the pinhole camera.

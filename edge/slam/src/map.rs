@@ -101,6 +101,7 @@ pub struct VoxelMap {
     stability_sum: Vec<f32>,
     feature_sum: Vec<f32>,
     pca: Option<Pca>,
+    features: String,
     fused_keyframes: u32,
     skipped_unstable: u64,
 }
@@ -151,6 +152,17 @@ impl VoxelMap {
     /// The PCA that decodes the voxel features, when they are compressed.
     pub fn pca(&self) -> Option<&Pca> {
         self.pca.as_ref()
+    }
+
+    /// What the voxel features are (e.g. "SIMULATED MiniLM class embeddings",
+    /// "built-in descriptor": not language-aligned, "model: radio.onnx").
+    pub fn features(&self) -> &str {
+        &self.features
+    }
+
+    /// Names what the voxel features are (kept in the saved map).
+    pub fn set_features(&mut self, what: &str) {
+        self.features = what.to_string();
     }
 
     /// Sets the PCA the features are compressed with (kept in the saved map).
@@ -332,6 +344,8 @@ impl VoxelMap {
             b.extend_from_slice(&x.to_le_bytes());
         }
         put_u32(&mut b, self.dim as u32);
+        put_u32(&mut b, self.features.len() as u32);
+        b.extend_from_slice(self.features.as_bytes());
         put_u32(&mut b, self.fused_keyframes);
         b.extend_from_slice(&self.skipped_unstable.to_le_bytes());
         match &self.pca {
@@ -410,6 +424,9 @@ impl VoxelMap {
         }
         let dim = r.u32().ok_or_else(trunc)? as usize;
         let mut map = Self::new(config, dim);
+        let label_len = r.u32().ok_or_else(trunc)? as usize;
+        map.features = String::from_utf8(r.take(label_len).ok_or_else(trunc)?.to_vec())
+            .map_err(|_| format("feature label is not UTF-8"))?;
         map.fused_keyframes = r.u32().ok_or_else(trunc)?;
         map.skipped_unstable = r.u64().ok_or_else(trunc)?;
         let (input_dim, components) = (
@@ -671,6 +688,7 @@ mod tests {
         assert_eq!(back.len(), map.len());
         assert_eq!(back.pca(), map.pca());
         assert_eq!(back.fused_keyframes(), 1);
+        assert_eq!(back.features(), "test features");
         for v in 0..map.len() {
             assert_eq!(back.voxel(v), map.voxel(v));
             let (mut a, mut b) = ([0.0; 2], [0.0; 2]);

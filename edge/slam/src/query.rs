@@ -1,0 +1,350 @@
+//! Open-vocabulary grounding over the voxel map (paper Sec. III-A item 8): voxel
+//! features are decoded from the PCA, projected into the text space (the language
+//! adaptor, or as they are), normalised once into a [`LanguageField`]; a query vector
+//! (a text embedding, or the feature of an example) is scored against every voxel —
+//! plain cosine, or LERF's relevancy against canonical negatives ("object", "things",
+//! "stuff", "texture"): `min_k σ((s_q − s_k) / τ)` — and the voxels above a threshold
+//! are grouped into 26-connected clusters, ranked by their best score.
+
+use crate::map::VoxelMap;
+use rayon::prelude::*;
+use std::collections::{HashMap, VecDeque};
+
+/// The canonical negatives of LERF / RayFronts.
+pub const CANONICAL_NEGATIVES: [&str; 4] = ["object", "things", "stuff", "texture"];
+
+/// Unit vectors in the query space, one per voxel.
+#[derive(Debug, Clone, Default)]
+pub struct LanguageField {
+    /// Values per voxel.
+    pub dim: usize,
+    /// `voxels × dim`, each row unit length (zero rows for voxels without features).
+    pub vectors: Vec<f32>,
+}
+
+/// A projection of decoded features into the query space: reads `rows × C` values and
+/// fills the output with `rows × D`, returning `D`.
+pub type Projection<'a> = &'a mut dyn FnMut(&[f32], &mut Vec<f32>) -> Result<usize, String>;
+
+impl LanguageField {
+    /// Decodes every voxel's feature through the map's PCA (when it has one), maps the
+    /// decoded rows through `project` (batches of 4096; `None`: as they are) and
+    /// normalises them.
+    pub fn build(map: &VoxelMap, mut project: Option<Projection>) -> Result<Self, String> {
+        let (n, dim) = (map.len(), map.dim());
+        if dim == 0 {
+            return Err("the map has no features".into());
+        }
+        let c = map.pca().map_or(dim, |p| p.input_dim);
+        let mut field = Self::default();
+        let (mut compressed, mut decoded, mut projected) = (vec![0.0; dim], Vec::new(), Vec::new());
+        for start in (0..n).step_by(4096) {
+            let rows = (n - start).min(4096);
+            decoded.resize(rows * c, 0.0);
+            for r in 0..rows {
+                map.feature(start + r, &mut compressed);
+                let out = &mut decoded[r * c..(r + 1) * c];
+                match map.pca() {
+                    Some(p) => p.decode(&compressed, out).map_err(|e| e.to_string())?,
+                    None => out.copy_from_slice(&compressed),
+                }
+            }
+            let (values, d) = match project.as_mut() {
+                Some(f) => {
+                    let d = f(&decoded, &mut projected)?;
+                    if d == 0 || projected.len() != rows * d {
+                        return Err(format!(
+                            "projection gave {} values for {rows} rows",
+                            projected.len()
+                        ));
+                    }
+                    (&projected, d)
+                }
+                None => (&decoded, c),
+            };
+            if field.dim != 0 && field.dim != d {
+                return Err(format!("projection changed dimension {} → {d}", field.dim));
+            }
+            field.dim = d;
+            field.vectors.extend_from_slice(values);
+        }
+        for row in field.vectors.chunks_mut(field.dim.max(1)) {
+            let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt();
+            let inv = if norm > 1e-12 && norm.is_finite() {
+                1.0 / norm
+            } else {
+                0.0
+            };
+            row.iter_mut().for_each(|v| *v *= inv);
+        }
+        Ok(field)
+    }
+
+    /// Voxels in the field.
+    pub fn len(&self) -> usize {
+        self.vectors.len() / self.dim.max(1)
+    }
+
+    /// Whether the field is empty.
+    pub fn is_empty(&self) -> bool {
+        self.vectors.is_empty()
+    }
+}
+
+/// Parameters of a query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QueryConfig {
+    /// Temperature τ of the relevancy against negatives.
+    pub temperature: f32,
+    /// Voxels scoring at least this join clusters (relevancy: 0.5 is "no preference").
+    pub threshold: f32,
+    /// Clusters smaller than this are dropped.
+    pub min_voxels: usize,
+    /// Voxels seen by fewer keyframes are ignored (transients).
+    pub min_keyframes: u32,
+    /// Hits returned at most.
+    pub top_k: usize,
+}
+
+impl Default for QueryConfig {
+    fn default() -> Self {
+        Self {
+            temperature: 0.05,
+            threshold: 0.9,
+            min_voxels: 3,
+            min_keyframes: 1,
+            top_k: 5,
+        }
+    }
+}
+
+/// One grounded answer: a cluster of connected voxels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hit {
+    /// Best voxel score.
+    pub score: f32,
+    /// Mean voxel score.
+    pub mean_score: f32,
+    /// Mean voxel position.
+    pub centroid: [f32; 3],
+    /// Lower corner of the voxel positions.
+    pub min: [f32; 3],
+    /// Upper corner.
+    pub max: [f32; 3],
+    /// Voxel indices.
+    pub voxels: Vec<usize>,
+}
+
+#[inline]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            lanes[k] += x[k] * y[k];
+        }
+    }
+    lanes.iter().sum::<f32>() + tail
+}
+
+/// Scores every voxel of `field` against the unit query `q` into `out`: the cosine, or,
+/// with `negatives` (`m × dim` unit rows), `min_k σ((cos_q − cos_k) / τ)`.
+pub fn score(
+    field: &LanguageField,
+    q: &[f32],
+    negatives: &[f32],
+    temperature: f32,
+    out: &mut [f32],
+) -> Result<(), String> {
+    let d = field.dim;
+    if q.len() != d || !negatives.len().is_multiple_of(d.max(1)) || out.len() != field.len() {
+        return Err(format!(
+            "query of {} values, {} negative values, {} outputs for a {d}-d field of {}",
+            q.len(),
+            negatives.len(),
+            out.len(),
+            field.len()
+        ));
+    }
+    let tau = temperature.max(1e-6);
+    out.par_iter_mut()
+        .zip(field.vectors.par_chunks(d.max(1)))
+        .with_min_len(1024)
+        .for_each(|(o, v)| {
+            let s = dot(v, q);
+            *o = if negatives.is_empty() {
+                s
+            } else {
+                negatives
+                    .chunks_exact(d)
+                    .map(|n| 1.0 / (1.0 + ((dot(v, n) - s) / tau).exp()))
+                    .fold(1.0, f32::min)
+            };
+        });
+    Ok(())
+}
+
+/// Groups the voxels scoring at least `config.threshold` (and seen by enough keyframes)
+/// into 26-connected clusters of at least `config.min_voxels`, best first, at most
+/// `config.top_k`.
+pub fn clusters(map: &VoxelMap, scores: &[f32], config: &QueryConfig) -> Vec<Hit> {
+    let keep = |v: usize| {
+        scores.get(v).is_some_and(|s| *s >= config.threshold)
+            && map.voxel(v).keyframes >= config.min_keyframes
+    };
+    let mut seen: HashMap<usize, bool> = HashMap::new();
+    let mut hits = Vec::new();
+    let mut queue = VecDeque::new();
+    for start in 0..map.len().min(scores.len()) {
+        if !keep(start) || seen.contains_key(&start) {
+            continue;
+        }
+        seen.insert(start, true);
+        queue.push_back(start);
+        let mut members = Vec::new();
+        while let Some(v) = queue.pop_front() {
+            members.push(v);
+            let [x, y, z] = map.voxel(v).key;
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        if let Some(nb) = map.find([x + dx, y + dy, z + dz])
+                            && keep(nb)
+                            && !seen.contains_key(&nb)
+                        {
+                            seen.insert(nb, true);
+                            queue.push_back(nb);
+                        }
+                    }
+                }
+            }
+        }
+        if members.len() >= config.min_voxels {
+            hits.push(hit(map, scores, members));
+        }
+    }
+    hits.sort_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then(b.voxels.len().cmp(&a.voxels.len()))
+    });
+    hits.truncate(config.top_k);
+    hits
+}
+
+fn hit(map: &VoxelMap, scores: &[f32], voxels: Vec<usize>) -> Hit {
+    let (mut min, mut max, mut sum) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3], [0.0f32; 3]);
+    let (mut best, mut total) = (f32::NEG_INFINITY, 0.0f32);
+    for &v in &voxels {
+        let p = map.voxel(v).position;
+        for k in 0..3 {
+            min[k] = min[k].min(p[k]);
+            max[k] = max[k].max(p[k]);
+            sum[k] += p[k];
+        }
+        best = best.max(scores[v]);
+        total += scores[v];
+    }
+    let n = voxels.len() as f32;
+    Hit {
+        score: best,
+        mean_score: total / n,
+        centroid: sum.map(|s| s / n),
+        min,
+        max,
+        voxels,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use crate::ba::Embeddings;
+    use crate::map::MapConfig;
+    use crate::tracker::RetiredKeyframe;
+    use rvipe_calib::{Pinhole, Se3};
+
+    /// A 16×4 grid at 2 m: the left half has feature e0, the right half e1.
+    fn map() -> VoxelMap {
+        let (w, h) = (16, 4);
+        let mut map = VoxelMap::new(MapConfig::default(), 3);
+        let kf = RetiredKeyframe {
+            timestamp_s: 0.0,
+            world_from_camera: Se3::identity(),
+            grid_width: w,
+            disparity: vec![0.5; w * h],
+            colour: vec![[9, 9, 9]; w * h],
+            features: Some(Embeddings {
+                dim: 3,
+                data: (0..w * h)
+                    .flat_map(|u| {
+                        if u % w < w / 2 {
+                            [1.0, 0.0, 0.1]
+                        } else {
+                            [0.0, 1.0, 0.1]
+                        }
+                    })
+                    .collect(),
+            }),
+            stability: vec![1.0; w * h],
+        };
+        // f = 40 px at 2 m: cells 5 cm apart, one voxel each, neighbours touching.
+        map.fuse(&kf, &Pinhole::new(40.0, 40.0, 7.5, 1.5)).unwrap();
+        map
+    }
+
+    #[test]
+    fn a_query_finds_its_half_as_one_cluster() {
+        let map = map();
+        let field = LanguageField::build(&map, None).unwrap();
+        assert_eq!((field.dim, field.len()), (3, 64));
+        let q = [1.0, 0.0, 0.0];
+        let mut s = vec![0.0; field.len()];
+        score(&field, &q, &[], 1.0, &mut s).unwrap();
+        let config = QueryConfig {
+            threshold: 0.9,
+            ..QueryConfig::default()
+        };
+        let hits = clusters(&map, &s, &config);
+        assert_eq!(hits.len(), 1);
+        assert_eq!(hits[0].voxels.len(), 32);
+        assert!(hits[0].centroid[0] < 0.0 && hits[0].max[0] < 0.0);
+        // Relevancy against a negative equal to the other half's feature.
+        let neg = [0.0, 1.0, 0.0];
+        score(&field, &q, &neg, 0.05, &mut s).unwrap();
+        let hits = clusters(&map, &s, &config);
+        assert_eq!(hits[0].voxels.len(), 32);
+        assert!(hits[0].score > 0.99);
+        assert!(s.iter().filter(|v| **v < 0.01).count() == 32);
+        // Wrong sizes are errors.
+        assert!(score(&field, &q[..2], &[], 1.0, &mut s).is_err());
+    }
+
+    #[test]
+    fn a_projection_maps_features_into_the_query_space() {
+        let map = map();
+        // Swap the two axes and drop the third.
+        let mut swap = |rows: &[f32], out: &mut Vec<f32>| -> Result<usize, String> {
+            out.clear();
+            out.extend(rows.chunks(3).flat_map(|r| [r[1], r[0]]));
+            Ok(2)
+        };
+        let field = LanguageField::build(&map, Some(&mut swap)).unwrap();
+        let mut s = vec![0.0; field.len()];
+        score(&field, &[1.0, 0.0], &[], 1.0, &mut s).unwrap();
+        let hits = clusters(&map, &s, &QueryConfig::default());
+        assert!(hits[0].centroid[0] > 0.0, "the right half now answers");
+        let mut bad = |_: &[f32], out: &mut Vec<f32>| -> Result<usize, String> {
+            out.clear();
+            Ok(2)
+        };
+        assert!(LanguageField::build(&map, Some(&mut bad)).is_err());
+    }
+}
