@@ -667,8 +667,8 @@ mod tests {
 
     #[test]
     fn save_and_load_round_trip_and_damage_is_an_error() {
-        map.set_features("test features");
         let mut map = VoxelMap::new(MapConfig::default(), 2);
+        map.set_features("test features");
         map.fuse(&keyframe(Se3::identity(), 0.5, 0.9, 3.0), &k())
             .unwrap();
         map.set_pca(Some(
