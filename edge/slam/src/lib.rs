@@ -23,6 +23,7 @@ pub mod kernel;
 pub mod map;
 pub mod pca;
 pub mod query;
+pub mod semantic;
 pub mod tracker;
 
 /// Geometry shared with the camera models: SE(3) and the pinhole camera.

@@ -205,7 +205,7 @@ impl VoxelMap {
         }
         let features = match (&kf.features, self.dim) {
             (_, 0) => None,
-            (Some(f), d) if f.dim >= d && f.data.len() == n * f.dim => Some(f),
+            (Some(f), d) if f.dim == d && f.data.len() == n * d => Some(f),
             (Some(f), d) => {
                 return Err(bad(format!(
                     "features of {} values ({}-d), the map keeps {d}-d",
