@@ -1,8 +1,9 @@
 //! `rvipe`: the radio-vipe command line.
 //!
-//! Subcommands: `sim` (write a simulated sequence in the TUM layout) and `eval ate`
-//! (trajectory error against ground truth). Every failure prints one `error:` line and
-//! exits non-zero.
+//! Subcommands: `run` (track a video, build the map), `query` (ground text or an example
+//! in a saved map), `sim` (write a simulated sequence in the TUM layout), `eval ate`
+//! (trajectory error) and `eval semantic` (map against labels). Every failure prints one
+//! `error:` line and exits non-zero.
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -24,8 +25,11 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Track a video: keyframe trajectory, intrinsics and a report into `--out`.
+    /// Track a video: keyframe trajectory, intrinsics, the fused map and a report into
+    /// `--out`.
     Run(RunArgs),
+    /// Ground a text (or an example point) in a saved map; prints one JSON object.
+    Query(QueryArgs),
     /// Render a simulated sequence into the TUM RGB-D layout.
     Sim(SimArgs),
     /// Evaluate estimates against ground truth.
@@ -70,6 +74,48 @@ struct RunArgs {
     /// Robust kernel: off, l2, huber, ark, ark-cauchy.
     #[arg(long, default_value = "huber")]
     kernel: String,
+    /// Keyframe features: auto (the manifest's model; SIMULATED oracle embeddings for
+    /// sim: inputs; else the built-in descriptor), oracle, descriptor, model, none.
+    #[arg(long, default_value = "auto")]
+    features: String,
+    /// Model manifest (models.toml).
+    #[arg(long)]
+    models: Option<PathBuf>,
+    /// Map voxel side in map units (default: 2.5% of the first keyframe's median depth).
+    #[arg(long)]
+    voxel: Option<f64>,
+    /// Write map.bin / map.ply after this many fused keyframes (0: only at the end).
+    #[arg(long, default_value_t = 10)]
+    save_every: usize,
+}
+
+#[derive(clap::Args, Debug)]
+struct QueryArgs {
+    /// The run's output folder (or its map.bin).
+    #[arg(long)]
+    map: PathBuf,
+    /// Text to ground.
+    #[arg(long, conflicts_with = "example")]
+    text: Option<String>,
+    /// Query by example: the voxel nearest this map point, "X,Y,Z".
+    #[arg(long)]
+    example: Option<String>,
+    /// Hits returned at most.
+    #[arg(long, default_value_t = 5)]
+    top_k: usize,
+    /// Voxels scoring at least this form clusters (relevancy in [0, 1], or cosine with
+    /// --no-negatives / --example).
+    #[arg(long)]
+    threshold: Option<f32>,
+    /// Score by plain cosine instead of relevancy against the canonical negatives.
+    #[arg(long)]
+    no_negatives: bool,
+    /// Model manifest (text encoder, language adaptor); the built-in MiniLM otherwise.
+    #[arg(long)]
+    models: Option<PathBuf>,
+    /// Also write the map as PLY with every voxel's score.
+    #[arg(long)]
+    ply: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -77,6 +123,22 @@ enum EvalCommand {
     /// Absolute trajectory error (and RPE) after Umeyama alignment; prints one JSON
     /// object. Agrees with `evo_ape tum GT EST -a` (se3) / `-as` (sim3).
     Ate(AteArgs),
+    /// Semantic map metrics (RayFronts protocol: mIoU, f-mIoU, Acc, with and without
+    /// background) of a run's map against a labelled sequence; prints one JSON object.
+    Semantic(SemanticArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct SemanticArgs {
+    /// Labelled sequence (as `rvipe sim` writes it).
+    #[arg(long)]
+    seq: PathBuf,
+    /// The run's output folder (map.bin, trajectory.txt).
+    #[arg(long)]
+    map: PathBuf,
+    /// Model manifest (text encoder, language adaptor).
+    #[arg(long)]
+    models: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -131,122 +193,80 @@ fn sim(args: &SimArgs) -> Result<()> {
 }
 
 fn run(args: &RunArgs) -> Result<()> {
-    use rvipe_slam::tracker::{Tracker, TrackerConfig};
-    let mut source = rvipe_capture::open(&args.input)?;
-    let kernel = rvipe_slam::kernel::Kernel::parse(&args.kernel).with_context(|| {
-        format!(
-            "unknown kernel '{}' (off, l2, huber, ark, ark-cauchy)",
-            args.kernel
-        )
-    })?;
-    let simulated = args.input.starts_with("sim:");
-    let limit = args
-        .frames
-        .unwrap_or(if simulated { 300 } else { usize::MAX });
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
-    let (w, h) = source.frame_size();
-    let mut tracker = Tracker::new(
-        TrackerConfig {
-            kernel,
-            ..TrackerConfig::default()
-        },
-        w,
-        h,
-    );
-    let mut pixels = vec![0u8; 3 * w * h];
-    let mut stamps = Vec::new();
-    // Per-frame latency (ms) of reading the frame and of tracking it, split by whether
-    // the frame became a keyframe.
-    let (mut read_ms, mut frame_ms, mut keyframe_ms) = (Vec::new(), Vec::new(), Vec::new());
-    let start = std::time::Instant::now();
-    while stamps.len() < limit {
-        let t0 = std::time::Instant::now();
-        let Some(meta) = source.next_frame(&mut pixels)? else {
-            break;
-        };
-        let t1 = std::time::Instant::now();
-        let result = tracker.process(&pixels, meta.timestamp_s)?;
-        let ms = t1.elapsed().as_secs_f64() * 1e3;
-        read_ms.push((t1 - t0).as_secs_f64() * 1e3);
-        if result.keyframe {
-            keyframe_ms.push(ms);
-        } else {
-            frame_ms.push(ms);
-        }
-        stamps.push(meta.timestamp_s);
-        if stamps.len() % 50 == 0 {
-            eprintln!(
-                "{} frames, {} keyframes",
-                stamps.len(),
-                tracker.keyframe_count()
-            );
-        }
-    }
-    if stamps.is_empty() {
-        bail!("{}: no frames", args.input);
-    }
-    let seconds = start.elapsed().as_secs_f64();
-    let trajectory = tracker.keyframe_trajectory();
-    rvipe_sim::tum::write_trajectory(&args.out.join("trajectory.txt"), &trajectory)?;
-    let keyframes: String = trajectory
-        .iter()
-        .map(|p| format!("{:.6}\n", p.timestamp_s))
-        .collect();
-    rvipe_sim::tum::write_atomic(&args.out.join("keyframes.txt"), keyframes.as_bytes())?;
-    let k = tracker.intrinsics();
-    let intrinsics = serde_json::json!({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": w, "height": h});
-    rvipe_sim::tum::write_atomic(
-        &args.out.join("intrinsics.json"),
-        format!("{intrinsics:#}\n").as_bytes(),
-    )?;
-    if simulated {
-        // The simulator's true poses of the processed frames, for `rvipe eval ate`.
-        let spec: Vec<&str> = args.input.split(':').collect();
-        let scene: SceneName = spec[1].parse()?;
-        let sim = Simulator::new(SimConfig {
-            width: w,
-            height: h,
-            ..SimConfig::new(scene)
-        })?;
-        let truth: Vec<rvipe_calib::StampedPose> = (0..stamps.len())
-            .map(|k| rvipe_calib::StampedPose {
-                timestamp_s: stamps[k],
-                world_from_camera: sim.world_from_camera(k),
-            })
-            .collect();
-        rvipe_sim::tum::write_trajectory(&args.out.join("groundtruth.txt"), &truth)?;
-    }
-    let percentiles = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        let at = |q: f64| {
-            v.get(((v.len() as f64 * q) as usize).min(v.len().saturating_sub(1)))
-                .copied()
-        };
-        serde_json::json!({"count": v.len(), "p50_ms": at(0.5), "p99_ms": at(0.99)})
+    use rvipe_daemon::pipeline::{RunOptions, run};
+    let opts = RunOptions {
+        frames: args.frames,
+        kernel: args.kernel.clone(),
+        features: args.features.parse()?,
+        models: args.models.clone(),
+        voxel: args.voxel,
+        save_every: args.save_every,
+        ..RunOptions::new(&args.input, &args.out)
     };
-    let report = serde_json::json!({
-        "input": args.input, "frames": stamps.len(), "keyframes": trajectory.len(),
-        "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": args.kernel,
-        "dropped_frames": 0,
-        "latency": {
-            "read": percentiles(&mut read_ms),
-            "track_non_keyframe": percentiles(&mut frame_ms),
-            "track_keyframe": percentiles(&mut keyframe_ms),
-        },
-        "trajectory": "keyframes only (camera-to-world)",
+    run(&opts).map(|_| ())
+}
+
+fn parse_point(s: &str) -> Result<[f32; 3]> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--example '{s}': expected X,Y,Z"))?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => bail!("--example '{s}': expected three numbers X,Y,Z"),
+    }
+}
+
+fn query(args: &QueryArgs) -> Result<()> {
+    use rvipe_daemon::grounding::{Grounder, hits_json};
+    use rvipe_slam::query::QueryConfig;
+    let t0 = std::time::Instant::now();
+    let mut g = Grounder::open(&args.map, args.models.as_deref())?;
+    let load_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let negatives = !args.no_negatives && args.example.is_none();
+    let mut config = QueryConfig {
+        top_k: args.top_k,
+        ..QueryConfig::default()
+    };
+    config.threshold = args
+        .threshold
+        .unwrap_or(if negatives { config.threshold } else { 0.8 });
+    let t1 = std::time::Instant::now();
+    let (what, scores) = match (&args.text, &args.example) {
+        (Some(text), None) => (
+            serde_json::json!({"text": text}),
+            g.text_scores(text, &config, negatives)?,
+        ),
+        (None, Some(p)) => {
+            let p = parse_point(p)?;
+            (serde_json::json!({"example": p}), g.example_scores(p)?)
+        }
+        _ => bail!("give --text or --example"),
+    };
+    let hits = g.hits(&scores, &config);
+    let query_ms = t1.elapsed().as_secs_f64() * 1e3;
+    if let Some(ply) = &args.ply {
+        g.map.write_ply(ply, Some(&scores))?;
+    }
+    let json = serde_json::json!({
+        "query": what, "scoring": if negatives { "relevancy vs canonical negatives" } else { "cosine" },
+        "threshold": config.threshold, "hits": hits_json(&hits), "map_voxels": g.map.len(),
+        "features": g.map.features(), "load_ms": load_ms, "query_ms": query_ms,
     });
-    rvipe_sim::tum::write_atomic(
-        &args.out.join("report.json"),
-        format!("{report:#}\n").as_bytes(),
+    println!("{json}");
+    Ok(())
+}
+
+fn eval_semantic(args: &SemanticArgs) -> Result<()> {
+    let params = rvipe_daemon::semantic_eval::EvalParams::default();
+    let json = rvipe_daemon::semantic_eval::evaluate_run(
+        &args.seq,
+        &args.map,
+        args.models.as_deref(),
+        &params,
     )?;
-    eprintln!(
-        "tracked {} frames ({} keyframes) at {:.1} FPS into {}",
-        stamps.len(),
-        trajectory.len(),
-        stamps.len() as f64 / seconds,
-        args.out.display()
-    );
+    println!("{json}");
     Ok(())
 }
 
@@ -299,8 +319,10 @@ fn main() -> ExitCode {
     };
     let result = match &cli.command {
         Command::Run(args) => run(args),
+        Command::Query(args) => query(args),
         Command::Sim(args) => sim(args),
         Command::Eval(EvalCommand::Ate(args)) => eval_ate(args),
+        Command::Eval(EvalCommand::Semantic(args)) => eval_semantic(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,189 @@
+//! Where keyframe features come from: a dense ONNX model named by the manifest, the
+//! SIMULATED oracle (for `sim:` inputs: the real MiniLM embeddings of the class names,
+//! plus surface variation, noise and blur), the built-in descriptor (not
+//! language-aligned), or nothing.
+
+use anyhow::{Context, Result, bail};
+use rvipe_models::{DenseEmbedder, TextEncoder};
+use rvipe_sim::oracle::SimulatedEmbeddings;
+use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
+use rvipe_slam::descriptor::{DESCRIPTOR_DIM, describe};
+use rvipe_slam::flow::GrayPyramid;
+
+/// What the user asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FeatureChoice {
+    /// The manifest's model if any; the oracle for simulated input when MiniLM is
+    /// installed; the built-in descriptor otherwise.
+    Auto,
+    /// SIMULATED oracle embeddings (simulated input only).
+    Oracle,
+    /// The built-in descriptor.
+    Descriptor,
+    /// The manifest's dense model.
+    Model,
+    /// None: no map features (geometry and colour only).
+    None,
+}
+
+impl std::str::FromStr for FeatureChoice {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Ok(match s {
+            "auto" => Self::Auto,
+            "oracle" => Self::Oracle,
+            "descriptor" => Self::Descriptor,
+            "model" => Self::Model,
+            "none" => Self::None,
+            _ => bail!("unknown features '{s}' (auto, oracle, descriptor, model, none)"),
+        })
+    }
+}
+
+/// Label of the oracle's features (kept in maps and reports).
+pub const ORACLE_LABEL: &str = "SIMULATED oracle: MiniLM class-name embeddings";
+/// Label of the built-in descriptor.
+pub const DESCRIPTOR_LABEL: &str = "built-in descriptor (not language-aligned)";
+
+/// A source of per-keyframe features.
+#[derive(Debug)]
+pub enum FeatureSource {
+    /// No features.
+    None,
+    /// The built-in 40-d descriptor.
+    Descriptor(Box<GrayPyramid>),
+    /// SIMULATED embeddings of the simulator's own frame `index`.
+    Oracle(Box<Oracle>),
+    /// An ONNX dense model.
+    Model(Box<DenseEmbedder>, String),
+}
+
+/// The simulator and oracle re-rendering a keyframe for its SIMULATED embeddings.
+#[derive(Debug)]
+pub struct Oracle {
+    sim: Simulator,
+    embeddings: SimulatedEmbeddings,
+    image: Image,
+    channel_major: Vec<f32>,
+}
+
+impl FeatureSource {
+    /// The SIMULATED oracle for `config`'s scene, its class vectors from `text`.
+    pub fn oracle(config: SimConfig, text: &mut TextEncoder) -> Result<Self> {
+        let dim = text.dim();
+        let embeddings =
+            SimulatedEmbeddings::from_class_names(dim, config.seed + 11, |names, out| {
+                text.encode(names, out).map_err(anyhow::Error::from)
+            })?;
+        Ok(Self::Oracle(Box::new(Oracle {
+            sim: Simulator::new(config)?,
+            embeddings,
+            image: Image::new(config.width, config.height),
+            channel_major: Vec::new(),
+        })))
+    }
+
+    /// Resolves `choice` for `input` (`sim:SCENE[:WxH]`, ...) at `width × height`.
+    pub fn choose(
+        choice: FeatureChoice,
+        input: &str,
+        width: usize,
+        height: usize,
+        models: &mut rvipe_models::Models,
+        model_name: Option<String>,
+    ) -> Result<Self> {
+        let sim_scene = input
+            .strip_prefix("sim:")
+            .map(|s| s.split(':').next().unwrap_or(s).parse::<SceneName>())
+            .transpose()?;
+        let oracle = |models: &mut rvipe_models::Models| -> Result<Self> {
+            let scene = sim_scene.context("oracle features need a sim: input")?;
+            let text = models
+                .text
+                .as_mut()
+                .context("oracle features need the text encoder (bash scripts/setup.sh --deps)")?;
+            Self::oracle(
+                SimConfig {
+                    width,
+                    height,
+                    ..SimConfig::new(scene)
+                },
+                text,
+            )
+        };
+        Ok(match choice {
+            FeatureChoice::None => Self::None,
+            FeatureChoice::Descriptor => Self::Descriptor(Box::new(GrayPyramid::new())),
+            FeatureChoice::Oracle => oracle(models)?,
+            FeatureChoice::Model => match models.embeddings.take() {
+                Some(e) => Self::Model(Box::new(e), model_name.unwrap_or_default()),
+                None => bail!("--features model needs a manifest with [embeddings]"),
+            },
+            FeatureChoice::Auto => match models.embeddings.take() {
+                Some(e) => Self::Model(Box::new(e), model_name.unwrap_or_default()),
+                None if sim_scene.is_some() && models.text.is_some() => oracle(models)?,
+                None => Self::Descriptor(Box::new(GrayPyramid::new())),
+            },
+        })
+    }
+
+    /// What these features are, for maps and reports.
+    pub fn label(&self) -> String {
+        match self {
+            Self::None => "none".into(),
+            Self::Descriptor(_) => DESCRIPTOR_LABEL.into(),
+            Self::Oracle(_) => ORACLE_LABEL.into(),
+            Self::Model(_, name) => format!("model: {name}"),
+        }
+    }
+
+    /// Whether there are features at all.
+    pub fn is_some(&self) -> bool {
+        !matches!(self, Self::None)
+    }
+
+    /// Features of frame `index` (`rgb`, `width × height`) into `out`, pixel-major on
+    /// the 8-pixel grid; returns the dimension.
+    pub fn compute(
+        &mut self,
+        rgb: &[u8],
+        width: usize,
+        height: usize,
+        index: usize,
+        out: &mut Vec<f32>,
+    ) -> Result<usize, String> {
+        let cells = (width / 8) * (height / 8);
+        match self {
+            Self::None => Err("no features".into()),
+            Self::Descriptor(pyramid) => {
+                pyramid
+                    .build(rgb, width, height, 1)
+                    .map_err(|e| e.to_string())?;
+                out.resize(cells * DESCRIPTOR_DIM, 0.0);
+                describe(rgb, &pyramid.levels[0], 8, out).map_err(|e| e.to_string())?;
+                Ok(DESCRIPTOR_DIM)
+            }
+            Self::Oracle(o) => {
+                let dim = o.embeddings.dim();
+                o.sim.render(index, &mut o.image);
+                o.channel_major.resize(dim * cells, 0.0);
+                o.embeddings
+                    .embed(&o.image, index as u64, &mut o.channel_major)
+                    .map_err(|e| e.to_string())?;
+                out.resize(dim * cells, 0.0);
+                for c in 0..cells {
+                    for k in 0..dim {
+                        out[c * dim + k] = o.channel_major[k * cells + c];
+                    }
+                }
+                Ok(dim)
+            }
+            Self::Model(e, _) => {
+                out.resize(cells * e.dim(), 0.0);
+                e.embed(rgb, width, height, out)
+                    .map_err(|e| e.to_string())?;
+                Ok(e.dim())
+            }
+        }
+    }
+}

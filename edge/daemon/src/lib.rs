@@ -1,0 +1,9 @@
+//! The radio-vipe pipeline behind the `rvipe` command: tracking with keyframe features
+//! ([`features`]), the fused map ([`mapping`]), grounding queries ([`grounding`]) and
+//! the semantic map metrics ([`semantic_eval`]).
+
+pub mod features;
+pub mod grounding;
+pub mod mapping;
+pub mod pipeline;
+pub mod semantic_eval;

@@ -1,0 +1,119 @@
+//! Building the fused map from the tracker's retired keyframes, and writing it.
+
+use anyhow::Result;
+use rvipe_slam::map::{MapConfig, VoxelMap};
+use rvipe_slam::tracker::{RetiredKeyframe, Tracker};
+use std::path::{Path, PathBuf};
+
+/// Voxel side as a fraction of the first fused keyframe's median depth, when not given
+/// (the monocular map's scale is arbitrary: 2.5% of the median depth is 5 cm at 2 m).
+pub const VOXEL_OF_MEDIAN_DEPTH: f64 = 0.025;
+
+/// Collects retired keyframes into a [`VoxelMap`] and writes it periodically.
+#[derive(Debug)]
+pub struct MapBuilder {
+    map: Option<VoxelMap>,
+    voxel: Option<f64>,
+    label: String,
+    out: PathBuf,
+    /// Save after this many fused keyframes (0: only at the end).
+    pub save_every: usize,
+    since_save: usize,
+    /// Keyframes whose fusion failed (counted, logged, skipped).
+    pub failures: usize,
+}
+
+fn median_depth(kf: &RetiredKeyframe) -> Option<f64> {
+    let mut z: Vec<f64> = kf
+        .disparity
+        .iter()
+        .filter(|d| d.is_finite() && **d > 0.0)
+        .map(|d| 1.0 / d)
+        .collect();
+    if z.is_empty() {
+        return None;
+    }
+    z.sort_by(f64::total_cmp);
+    Some(z[z.len() / 2])
+}
+
+impl MapBuilder {
+    /// A builder writing into `out`; `voxel` fixes the voxel side (map units).
+    pub fn new(out: &Path, voxel: Option<f64>, label: &str, save_every: usize) -> Self {
+        Self {
+            map: None,
+            voxel,
+            label: label.to_string(),
+            out: out.to_path_buf(),
+            save_every,
+            since_save: 0,
+            failures: 0,
+        }
+    }
+
+    /// The map so far.
+    pub fn map(&self) -> Option<&VoxelMap> {
+        self.map.as_ref()
+    }
+
+    /// Fuses one keyframe with `intrinsics` at grid resolution and the tracker's PCA.
+    pub fn fuse(
+        &mut self,
+        kf: &RetiredKeyframe,
+        intrinsics: &rvipe_calib::Pinhole,
+        pca: Option<&rvipe_slam::pca::Pca>,
+    ) -> Result<()> {
+        if self.map.is_none() {
+            let voxel = match self.voxel {
+                Some(v) => v,
+                None => VOXEL_OF_MEDIAN_DEPTH * median_depth(kf).unwrap_or(2.0),
+            };
+            let dim = pca
+                .map(|p| p.components())
+                .or(kf.features.as_ref().map(|f| f.dim))
+                .unwrap_or(0);
+            let mut map = VoxelMap::new(
+                MapConfig {
+                    voxel,
+                    ..MapConfig::default()
+                },
+                dim,
+            );
+            map.set_pca(pca.cloned());
+            map.set_features(&self.label);
+            self.map = Some(map);
+        }
+        let Some(map) = self.map.as_mut() else {
+            return Ok(());
+        };
+        if let Err(e) = map.fuse(kf, intrinsics) {
+            self.failures += 1;
+            eprintln!("map: keyframe skipped: {e}");
+        }
+        self.since_save += 1;
+        if self.save_every > 0 && self.since_save >= self.save_every {
+            self.save()?;
+        }
+        Ok(())
+    }
+
+    /// Fuses everything the tracker retired since the last call.
+    pub fn fuse_retired(&mut self, tracker: &mut Tracker) -> Result<()> {
+        let k = tracker.grid_intrinsics();
+        for kf in tracker.take_retired() {
+            let pca = tracker.pca().cloned();
+            self.fuse(&kf, &k, pca.as_ref())?;
+        }
+        Ok(())
+    }
+
+    /// Writes `map.bin` and `map.ply` (atomic renames).
+    pub fn save(&mut self) -> Result<()> {
+        self.since_save = 0;
+        if let Some(map) = &self.map {
+            map.save(&self.out.join("map.bin"))?;
+            map.write_ply(&self.out.join("map.ply"), None)?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,225 @@
+//! `rvipe run`: frames from a source through the tracker, keyframe features, the fused
+//! map; trajectory, intrinsics, map and a report written into the output folder.
+
+use crate::features::{FeatureChoice, FeatureSource};
+use crate::mapping::MapBuilder;
+use anyhow::{Context, Result, bail};
+use rvipe_sim::{SceneName, SimConfig, Simulator};
+use rvipe_slam::kernel::Kernel;
+use rvipe_slam::tracker::{Tracker, TrackerConfig};
+use std::path::{Path, PathBuf};
+
+/// Everything `rvipe run` takes.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// `sim:SCENE[:WxH]`, `images:DIR` or `tum:DIR`.
+    pub input: String,
+    /// Output folder (created).
+    pub out: PathBuf,
+    /// Frame limit (simulated inputs default to 300).
+    pub frames: Option<usize>,
+    /// Robust kernel name.
+    pub kernel: String,
+    /// Keyframe features.
+    pub features: FeatureChoice,
+    /// `models.toml`, when given.
+    pub models: Option<PathBuf>,
+    /// Voxel side (map units); by default a fraction of the first keyframe's depth.
+    pub voxel: Option<f64>,
+    /// Save the map after this many fused keyframes (0: only at the end).
+    pub save_every: usize,
+    /// Tracker parameters (the kernel is set from `kernel`).
+    pub tracker: TrackerConfig,
+}
+
+impl RunOptions {
+    /// Defaults for `input` into `out`.
+    pub fn new(input: &str, out: &Path) -> Self {
+        Self {
+            input: input.to_string(),
+            out: out.to_path_buf(),
+            frames: None,
+            kernel: "huber".into(),
+            features: FeatureChoice::Auto,
+            models: None,
+            voxel: None,
+            save_every: 10,
+            tracker: TrackerConfig::default(),
+        }
+    }
+}
+
+fn percentiles(v: &mut [f64]) -> serde_json::Value {
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        v.get(((v.len() as f64 * q) as usize).min(v.len().saturating_sub(1)))
+            .copied()
+    };
+    serde_json::json!({"count": v.len(), "p50_ms": at(0.5), "p99_ms": at(0.99)})
+}
+
+/// Runs the pipeline; returns the report (also written to `OUT/report.json`).
+pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
+    let mut source = rvipe_capture::open(&opts.input)?;
+    let kernel = Kernel::parse(&opts.kernel).with_context(|| {
+        format!(
+            "unknown kernel '{}' (off, l2, huber, ark, ark-cauchy)",
+            opts.kernel
+        )
+    })?;
+    let simulated = opts.input.starts_with("sim:");
+    let limit = opts
+        .frames
+        .unwrap_or(if simulated { 300 } else { usize::MAX });
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("cannot create output folder {}", opts.out.display()))?;
+    let (w, h) = source.frame_size();
+
+    let manifest = match &opts.models {
+        Some(path) => rvipe_models::Manifest::load(path)?,
+        None => rvipe_models::Manifest::default(),
+    };
+    let mut models = rvipe_models::Models::open(&manifest)?;
+    for note in &models.notes {
+        eprintln!("models: {note}");
+    }
+    let model_name = manifest
+        .embeddings
+        .as_ref()
+        .map(|e| e.file.display().to_string());
+    let mut features =
+        FeatureSource::choose(opts.features, &opts.input, w, h, &mut models, model_name)?;
+    let label = features.label();
+    eprintln!("features: {label}");
+
+    let mut tracker = Tracker::new(
+        TrackerConfig {
+            kernel,
+            ..opts.tracker
+        },
+        w,
+        h,
+    );
+    let mut builder = MapBuilder::new(&opts.out, opts.voxel, &label, opts.save_every);
+    let wanted = features.is_some();
+    let mut pixels = vec![0u8; 3 * w * h];
+    let mut stamps = Vec::new();
+    // Per-frame latency (ms) of reading, tracking (keyframes apart) and features.
+    let (mut read_ms, mut frame_ms, mut keyframe_ms, mut feature_ms) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let start = std::time::Instant::now();
+    while stamps.len() < limit {
+        let t0 = std::time::Instant::now();
+        let Some(meta) = source.next_frame(&mut pixels)? else {
+            break;
+        };
+        let t1 = std::time::Instant::now();
+        let index = stamps.len();
+        let mut spent = 0.0;
+        let mut compute = |out: &mut Vec<f32>| {
+            let t = std::time::Instant::now();
+            let r = features.compute(&pixels, w, h, index, out);
+            spent = t.elapsed().as_secs_f64() * 1e3;
+            r
+        };
+        let with = if wanted {
+            Some(&mut compute as rvipe_slam::tracker::FeatureFn)
+        } else {
+            None
+        };
+        let result = tracker.process_with(&pixels, meta.timestamp_s, with)?;
+        let ms = t1.elapsed().as_secs_f64() * 1e3;
+        read_ms.push((t1 - t0).as_secs_f64() * 1e3);
+        if result.keyframe {
+            keyframe_ms.push(ms);
+            if spent > 0.0 {
+                feature_ms.push(spent);
+            }
+        } else {
+            frame_ms.push(ms);
+        }
+        builder.fuse_retired(&mut tracker)?;
+        stamps.push(meta.timestamp_s);
+        if stamps.len() % 50 == 0 {
+            eprintln!(
+                "{} frames, {} keyframes",
+                stamps.len(),
+                tracker.keyframe_count()
+            );
+        }
+    }
+    if stamps.is_empty() {
+        bail!("{}: no frames", opts.input);
+    }
+    tracker.finish();
+    builder.fuse_retired(&mut tracker)?;
+    builder.save()?;
+    let seconds = start.elapsed().as_secs_f64();
+
+    let trajectory = tracker.keyframe_trajectory();
+    rvipe_sim::tum::write_trajectory(&opts.out.join("trajectory.txt"), &trajectory)?;
+    let keyframes: String = trajectory
+        .iter()
+        .map(|p| format!("{:.6}\n", p.timestamp_s))
+        .collect();
+    rvipe_sim::tum::write_atomic(&opts.out.join("keyframes.txt"), keyframes.as_bytes())?;
+    let k = tracker.intrinsics();
+    let intrinsics = serde_json::json!({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": w, "height": h});
+    rvipe_sim::tum::write_atomic(
+        &opts.out.join("intrinsics.json"),
+        format!("{intrinsics:#}\n").as_bytes(),
+    )?;
+    if simulated {
+        // The simulator's true poses of the processed frames, for `rvipe eval ate`.
+        let spec: Vec<&str> = opts.input.split(':').collect();
+        let scene: SceneName = spec[1].parse()?;
+        let sim = Simulator::new(SimConfig {
+            width: w,
+            height: h,
+            ..SimConfig::new(scene)
+        })?;
+        let truth: Vec<rvipe_calib::StampedPose> = (0..stamps.len())
+            .map(|k| rvipe_calib::StampedPose {
+                timestamp_s: stamps[k],
+                world_from_camera: sim.world_from_camera(k),
+            })
+            .collect();
+        rvipe_sim::tum::write_trajectory(&opts.out.join("groundtruth.txt"), &truth)?;
+    }
+    let map = builder.map();
+    let report = serde_json::json!({
+        "input": opts.input, "frames": stamps.len(), "keyframes": trajectory.len(),
+        "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": opts.kernel,
+        "dropped_frames": 0,
+        "features": label,
+        "feature_failures": tracker.feature_failures(),
+        "pca": tracker.pca().map(|p| serde_json::json!({
+            "input_dim": p.input_dim, "components": p.components(), "explained": p.explained(),
+        })),
+        "map": map.map(|m| serde_json::json!({
+            "voxels": m.len(), "voxel_size": m.config().voxel, "fused_keyframes": m.fused_keyframes(),
+            "skipped_unstable_points": m.skipped_unstable(), "memory_bytes": m.memory_bytes(),
+            "failed_keyframes": builder.failures,
+        })),
+        "latency": {
+            "read": percentiles(&mut read_ms),
+            "track_non_keyframe": percentiles(&mut frame_ms),
+            "track_keyframe": percentiles(&mut keyframe_ms),
+            "features": percentiles(&mut feature_ms),
+        },
+        "trajectory": "keyframes only (camera-to-world)",
+    });
+    rvipe_sim::tum::write_atomic(
+        &opts.out.join("report.json"),
+        format!("{report:#}\n").as_bytes(),
+    )?;
+    eprintln!(
+        "tracked {} frames ({} keyframes) at {:.1} FPS into {}; map: {} voxels",
+        stamps.len(),
+        trajectory.len(),
+        stamps.len() as f64 / seconds,
+        opts.out.display(),
+        map.map_or(0, |m| m.len())
+    );
+    Ok(report)
+}

@@ -1,0 +1,241 @@
+//! `rvipe eval semantic`: a map against a labelled sequence (the simulator writes
+//! `labels/`, `depth/`, `groundtruth.txt`, `classes.json`, `intrinsics_gt.json`),
+//! following the RayFronts protocol (see `rvipe_slam::semantic`).
+//!
+//! Ground truth: every `frame_stride`-th frame's depth back-projected with the true
+//! intrinsics and pose (every `pixel_stride`-th pixel), voxelised at `voxel` m by
+//! majority label. Predictions: each map voxel, moved into the ground-truth frame by the
+//! Sim(3) alignment of the map's keyframe trajectory to the ground truth, takes the
+//! class whose prompt-averaged text embedding it scores highest; `k` nearest predictions
+//! within `radius` vote onto each ground-truth voxel.
+
+use crate::grounding::Grounder;
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector3;
+use rvipe_slam::eval::{Alignment, Similarity, evaluate};
+use rvipe_slam::semantic::{LabelledVoxel, SemanticMetrics, knn_vote, metrics, voxelize_majority};
+use std::path::Path;
+
+/// Prompt templates averaged per class (prompt denoising).
+pub const TEMPLATES: [&str; 4] = [
+    "{}",
+    "a photo of a {}.",
+    "a {} in a room.",
+    "there is a {} in the scene.",
+];
+
+/// One class of a labelled sequence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClassSpec {
+    /// Label value.
+    pub id: u8,
+    /// Name queried.
+    pub name: String,
+    /// Wall, floor, ceiling.
+    pub background: bool,
+}
+
+/// Protocol parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalParams {
+    /// Ground-truth voxel side, metres.
+    pub voxel: f64,
+    /// Every n-th frame is used for the ground truth.
+    pub frame_stride: usize,
+    /// Every n-th pixel (both axes).
+    pub pixel_stride: usize,
+    /// Neighbours voting.
+    pub k: usize,
+    /// Neighbour search radius, metres.
+    pub radius: f32,
+}
+
+impl Default for EvalParams {
+    fn default() -> Self {
+        Self {
+            voxel: 0.05,
+            frame_stride: 5,
+            pixel_stride: 4,
+            k: 5,
+            radius: 0.1,
+        }
+    }
+}
+
+/// Classes from `classes.json`.
+pub fn read_classes(seq: &Path) -> Result<Vec<ClassSpec>> {
+    let path = seq.join("classes.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text)?;
+    v["classes"]
+        .as_array()
+        .context("classes.json: no \"classes\" list")?
+        .iter()
+        .map(|c| {
+            Ok(ClassSpec {
+                id: c["id"].as_u64().context("class without id")? as u8,
+                name: c["name"]
+                    .as_str()
+                    .context("class without name")?
+                    .to_string(),
+                background: c["background"].as_bool().unwrap_or(false),
+            })
+        })
+        .collect()
+}
+
+/// The voxelised ground truth of a labelled sequence.
+pub fn gt_voxels(seq: &Path, params: &EvalParams, classes: usize) -> Result<Vec<LabelledVoxel>> {
+    let k_path = seq.join("intrinsics_gt.json");
+    let k: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&k_path).with_context(|| format!("{}", k_path.display()))?,
+    )?;
+    let f = |key: &str| {
+        k[key]
+            .as_f64()
+            .with_context(|| format!("intrinsics_gt.json: no {key}"))
+    };
+    let (fx, fy, cx, cy) = (f("fx")?, f("fy")?, f("cx")?, f("cy")?);
+    let sequence = rvipe_sim::tum::TumSequence::open(seq)?;
+    let mut points = Vec::new();
+    let frames = sequence.frames(0.02);
+    for frame in frames.iter().step_by(params.frame_stride.max(1)) {
+        let (Some(d), Some(l), Some(pose)) = (&frame.depth, &frame.labels, frame.world_from_camera)
+        else {
+            continue;
+        };
+        let depth = rvipe_sim::tum::read_depth(d)?;
+        let labels = rvipe_sim::tum::read_u8(l)?;
+        if (depth.width, depth.height) != (labels.width, labels.height) {
+            bail!("{}: depth and labels differ in size", d.display());
+        }
+        let s = params.pixel_stride.max(1);
+        for y in (0..depth.height).step_by(s) {
+            for x in (0..depth.width).step_by(s) {
+                let z = depth.data[y * depth.width + x] as f64;
+                if !(z.is_finite() && z > 0.0) {
+                    continue;
+                }
+                let p = Vector3::new((x as f64 - cx) / fx * z, (y as f64 - cy) / fy * z, z);
+                let w = pose.transform_point(&p);
+                points.push(([w.x, w.y, w.z], labels.data[y * labels.width + x]));
+            }
+        }
+    }
+    if points.is_empty() {
+        bail!("{}: no frames with depth, labels and pose", seq.display());
+    }
+    Ok(voxelize_majority(points, params.voxel, classes))
+}
+
+/// Each map voxel's class (highest cosine to the prompt-averaged class embedding),
+/// positioned by `align`.
+pub fn predicted_voxels(
+    g: &mut Grounder,
+    classes: &[ClassSpec],
+    align: &Similarity,
+) -> Result<Vec<LabelledVoxel>> {
+    let d = g.field.dim;
+    let mut class_vectors = vec![0.0f32; classes.len() * d];
+    for (c, spec) in classes.iter().enumerate() {
+        let prompts: Vec<String> = TEMPLATES
+            .iter()
+            .map(|t| t.replace("{}", &spec.name))
+            .collect();
+        let prompts: Vec<&str> = prompts.iter().map(String::as_str).collect();
+        let e = g.embed_texts(&prompts)?;
+        let row = &mut class_vectors[c * d..(c + 1) * d];
+        for p in e.chunks(d) {
+            row.iter_mut().zip(p).for_each(|(a, b)| *a += b);
+        }
+        let n = row.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
+        row.iter_mut().for_each(|v| *v /= n);
+    }
+    Ok((0..g.map.len())
+        .map(|v| {
+            let f = &g.field.vectors[v * d..(v + 1) * d];
+            let best = (0..classes.len())
+                .max_by(|&a, &b| {
+                    let s = |c: usize| {
+                        f.iter()
+                            .zip(&class_vectors[c * d..(c + 1) * d])
+                            .map(|(x, y)| x * y)
+                            .sum::<f32>()
+                    };
+                    s(a).total_cmp(&s(b))
+                })
+                .unwrap_or(0);
+            let p = g.map.voxel(v).position;
+            let q = align.apply(&Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            LabelledVoxel {
+                position: [q.x as f32, q.y as f32, q.z as f32],
+                class: classes[best].id,
+            }
+        })
+        .collect())
+}
+
+fn metrics_json(m: &SemanticMetrics, classes: &[ClassSpec]) -> serde_json::Value {
+    serde_json::json!({
+        "miou": m.miou, "fmiou": m.fmiou, "acc": m.accuracy, "voxels": m.voxels,
+        "per_class": m.per_class.iter().map(|(c, iou, n)| serde_json::json!({
+            "class": classes.iter().find(|s| s.id == *c).map_or("?", |s| s.name.as_str()),
+            "iou": iou, "gt_voxels": n,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// Scores predicted voxels against ground-truth voxels: all classes and without the
+/// background ones.
+pub fn score_maps(
+    truth: &[LabelledVoxel],
+    predicted: &[LabelledVoxel],
+    classes: &[ClassSpec],
+    params: &EvalParams,
+) -> (SemanticMetrics, SemanticMetrics, serde_json::Value) {
+    let votes = knn_vote(truth, predicted, params.k, params.radius);
+    let all: Vec<u8> = classes.iter().map(|c| c.id).collect();
+    let objects: Vec<u8> = classes
+        .iter()
+        .filter(|c| !c.background)
+        .map(|c| c.id)
+        .collect();
+    let (a, o) = (
+        metrics(truth, &votes, &all),
+        metrics(truth, &votes, &objects),
+    );
+    let json = serde_json::json!({
+        "with_background": metrics_json(&a, classes),
+        "without_background": metrics_json(&o, classes),
+        "gt_voxels": truth.len(), "predicted_voxels": predicted.len(),
+    });
+    (a, o, json)
+}
+
+/// The whole protocol for a sequence folder and a run's output folder.
+pub fn evaluate_run(
+    seq: &Path,
+    out: &Path,
+    manifest: Option<&Path>,
+    params: &EvalParams,
+) -> Result<serde_json::Value> {
+    let classes = read_classes(seq)?;
+    let truth = gt_voxels(
+        seq,
+        params,
+        classes.iter().map(|c| c.id as usize + 1).max().unwrap_or(0),
+    )?;
+    let gt_traj = rvipe_sim::tum::read_trajectory(&seq.join("groundtruth.txt"))?;
+    let est_traj = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;
+    let e = evaluate(&gt_traj, &est_traj, Alignment::Sim3, 0.02)?;
+    let mut g = Grounder::open(out, manifest)?;
+    let predicted = predicted_voxels(&mut g, &classes, &e.alignment)?;
+    let (_, _, mut json) = score_maps(&truth, &predicted, &classes, params);
+    json["alignment"] = serde_json::json!({"scale": e.alignment.scale, "ate_rmse_m": e.ate_m.rmse, "pairs": e.pairs});
+    json["features"] = serde_json::json!(g.map.features());
+    json["protocol"] = serde_json::json!({
+        "gt_voxel_m": params.voxel, "frame_stride": params.frame_stride, "pixel_stride": params.pixel_stride,
+        "k": params.k, "radius_m": params.radius, "templates": TEMPLATES,
+    });
+    Ok(json)
+}
