@@ -5,6 +5,7 @@ mod ba;
 mod flow;
 mod ipc;
 mod models;
+mod semantic;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -24,6 +25,56 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Semantic map accuracy: GT-pose vs estimated-pose maps (SIMULATED oracle
+    /// embeddings), RayFronts protocol, per scene.
+    Semantic {
+        /// Scenes (comma separated).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "static_xyz,sitting_xyz,walking_xyz,walking_static,walking_rpy,walking_halfsphere"
+        )]
+        scenes: Vec<String>,
+        /// Frames per scene.
+        #[arg(long, default_value_t = 150)]
+        frames: usize,
+        /// Image width.
+        #[arg(long, default_value_t = 640)]
+        width: usize,
+        /// Image height.
+        #[arg(long, default_value_t = 480)]
+        height: usize,
+    },
+    /// Query latency on a synthetic map.
+    Query {
+        /// Voxels, at least.
+        #[arg(long, default_value_t = 100_000)]
+        voxels: usize,
+        /// Feature dimension C before PCA.
+        #[arg(long, default_value_t = 384)]
+        dim: usize,
+        /// Stored PCA components D.
+        #[arg(long, default_value_t = 256)]
+        components: usize,
+        /// Timed queries.
+        #[arg(long, default_value_t = 20)]
+        runs: usize,
+    },
+    /// Map memory over a long simulated run.
+    MapMemory {
+        /// Minutes.
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        /// Frames per second.
+        #[arg(long, default_value_t = 10.0)]
+        fps: f64,
+        /// A keyframe every n frames.
+        #[arg(long, default_value_t = 5)]
+        keyframe_every: usize,
+        /// Stored feature components.
+        #[arg(long, default_value_t = 256)]
+        components: usize,
+    },
     /// Simulator render rate, single thread.
     Sim {
         /// Scene to render.
@@ -217,6 +268,25 @@ fn main() -> ExitCode {
             runs.max(1),
         )
         .map(|json| println!("{json}")),
+        Command::Semantic {
+            scenes,
+            frames,
+            width,
+            height,
+        } => semantic::semantic(&scenes, frames, width, height).map(|json| println!("{json}")),
+        Command::Query {
+            voxels,
+            dim,
+            components,
+            runs,
+        } => semantic::query(voxels, dim, components, runs).map(|json| println!("{json}")),
+        Command::MapMemory {
+            minutes,
+            fps,
+            keyframe_every,
+            components,
+        } => semantic::map_memory(minutes, fps, keyframe_every, components)
+            .map(|json| println!("{json}")),
         Command::Flow { levels } => flow::run(levels.max(1)).map(|json| println!("{json}")),
         Command::Ba {
             keyframes,

@@ -4,7 +4,9 @@
 use anyhow::{Context, Result, bail};
 use rvipe_models::{Manifest, Models, TextEncoder};
 use rvipe_slam::map::VoxelMap;
-use rvipe_slam::query::{CANONICAL_NEGATIVES, Hit, LanguageField, QueryConfig, clusters, score};
+use rvipe_slam::query::{
+    CANONICAL_NEGATIVES, Hit, LanguageField, QueryConfig, Scoring, clusters, score,
+};
 use std::path::{Path, PathBuf};
 
 /// The map file inside an output folder, or the file itself.
@@ -24,7 +26,6 @@ pub struct Grounder {
     /// Voxel features in the query space.
     pub field: LanguageField,
     text: Option<TextEncoder>,
-    negatives: Vec<f32>,
     /// What runs, for logs.
     pub notes: Vec<String>,
 }
@@ -71,7 +72,6 @@ impl Grounder {
             map,
             field,
             text: models.text.take(),
-            negatives: Vec::new(),
             notes,
         };
         if let Some(t) = g.text.as_mut()
@@ -79,7 +79,7 @@ impl Grounder {
         {
             let mut neg = vec![0.0; CANONICAL_NEGATIVES.len() * t.dim()];
             t.encode(&CANONICAL_NEGATIVES, &mut neg)?;
-            g.negatives = neg;
+            g.field.set_negatives(&neg).map_err(anyhow::Error::msg)?;
         }
         Ok(g)
     }
@@ -125,12 +125,14 @@ impl Grounder {
     ) -> Result<Vec<f32>> {
         let q = self.embed_texts(&[text])?;
         let mut s = vec![0.0; self.field.len()];
-        let neg = if negatives {
-            &self.negatives[..]
+        let scoring = if negatives {
+            Scoring::Relevancy {
+                temperature: config.temperature,
+            }
         } else {
-            &[][..]
+            Scoring::Cosine
         };
-        score(&self.field, &q, neg, config.temperature, &mut s).map_err(anyhow::Error::msg)?;
+        score(&self.field, &q, scoring, &mut s).map_err(anyhow::Error::msg)?;
         Ok(s)
     }
 
@@ -151,9 +153,10 @@ impl Grounder {
             .map(|(i, _)| i)
             .context("empty map")?;
         let d = self.field.dim;
-        let q = self.field.vectors[nearest * d..(nearest + 1) * d].to_vec();
+        let mut q = vec![0.0; d];
+        self.field.vector(nearest, &mut q);
         let mut s = vec![0.0; self.field.len()];
-        score(&self.field, &q, &[], 1.0, &mut s).map_err(anyhow::Error::msg)?;
+        score(&self.field, &q, Scoring::Cosine, &mut s).map_err(anyhow::Error::msg)?;
         Ok(s)
     }
 

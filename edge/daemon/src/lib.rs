@@ -4,6 +4,7 @@
 
 pub mod features;
 pub mod grounding;
+pub mod gt_map;
 pub mod mapping;
 pub mod pipeline;
 pub mod semantic_eval;

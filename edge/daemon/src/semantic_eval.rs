@@ -151,19 +151,18 @@ pub fn predicted_voxels(
         let n = row.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
         row.iter_mut().for_each(|v| *v /= n);
     }
+    let mut f = vec![0.0f32; d];
     Ok((0..g.map.len())
         .map(|v| {
-            let f = &g.field.vectors[v * d..(v + 1) * d];
+            g.field.vector(v, &mut f);
+            let cos = |c: usize| -> f32 {
+                f.iter()
+                    .zip(&class_vectors[c * d..(c + 1) * d])
+                    .map(|(x, y)| x * y)
+                    .sum()
+            };
             let best = (0..classes.len())
-                .max_by(|&a, &b| {
-                    let s = |c: usize| {
-                        f.iter()
-                            .zip(&class_vectors[c * d..(c + 1) * d])
-                            .map(|(x, y)| x * y)
-                            .sum::<f32>()
-                    };
-                    s(a).total_cmp(&s(b))
-                })
+                .max_by(|&a, &b| cos(a).total_cmp(&cos(b)))
                 .unwrap_or(0);
             let p = g.map.voxel(v).position;
             let q = align.apply(&Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
@@ -231,6 +230,18 @@ pub fn evaluate_run(
     let mut g = Grounder::open(out, manifest)?;
     let predicted = predicted_voxels(&mut g, &classes, &e.alignment)?;
     let (_, _, mut json) = score_maps(&truth, &predicted, &classes, params);
+    // Share of the map's voxels given each class (e.g. how much "person" was fused).
+    let share: serde_json::Map<String, serde_json::Value> = classes
+        .iter()
+        .map(|c| {
+            let n = predicted.iter().filter(|p| p.class == c.id).count();
+            (
+                c.name.clone(),
+                serde_json::json!(n as f64 / predicted.len().max(1) as f64),
+            )
+        })
+        .collect();
+    json["predicted_share"] = serde_json::Value::Object(share);
     json["alignment"] = serde_json::json!({"scale": e.alignment.scale, "ate_rmse_m": e.ate_m.rmse, "pairs": e.pairs});
     json["features"] = serde_json::json!(g.map.features());
     json["protocol"] = serde_json::json!({
