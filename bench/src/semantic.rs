@@ -59,7 +59,9 @@ pub fn semantic(
             m(&g, "without_background"),
             m(&e, "without_background"),
             100.0 * person,
-            e["alignment"]["ate_rmse_m"].as_f64().unwrap_or(f64::NAN),
+            e["alignment"]["trajectory_ate_rmse_m"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
         );
         rows.push(
             serde_json::json!({"scene": name, "gt_poses": g, "estimated": e, "ratio_miou": ratio}),

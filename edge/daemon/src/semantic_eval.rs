@@ -5,14 +5,17 @@
 //! Ground truth: every `frame_stride`-th frame's depth back-projected with the true
 //! intrinsics and pose (every `pixel_stride`-th pixel), voxelised at `voxel` m by
 //! majority label. Predictions: each map voxel, moved into the ground-truth frame by the
-//! Sim(3) alignment of the map's keyframe trajectory to the ground truth, takes the
-//! class whose prompt-averaged text embedding it scores highest; `k` nearest predictions
-//! within `radius` vote onto each ground-truth voxel.
+//! similarity that best maps the map's keyframe poses onto the true ones (rotation from
+//! the orientations — a short trajectory's positions alone leave it ill-conditioned —,
+//! then scale and translation from the positions), takes the class whose
+//! prompt-averaged text embedding it scores highest; `k` nearest predictions within
+//! `radius` vote onto each ground-truth voxel.
 
 use crate::grounding::Grounder;
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
-use rvipe_slam::eval::{Alignment, Similarity, evaluate};
+use rvipe_calib::StampedPose;
+use rvipe_slam::eval::{Alignment, Similarity, associate, evaluate};
 use rvipe_slam::semantic::{LabelledVoxel, SemanticMetrics, knn_vote, metrics, voxelize_majority};
 use std::path::Path;
 
@@ -128,6 +131,52 @@ pub fn gt_voxels(seq: &Path, params: &EvalParams, classes: usize) -> Result<Vec<
     Ok(voxelize_majority(points, params.voxel, classes))
 }
 
+/// The similarity `gt ≈ s·R·est + t` from associated keyframe poses: `R` the rotation
+/// nearest `Σ R_gt R_estᵀ`, then `s`, `t` by least squares on the positions.
+pub fn pose_alignment(
+    gt: &[StampedPose],
+    est: &[StampedPose],
+    max_diff_s: f64,
+) -> Result<Similarity> {
+    let stamps = |t: &[StampedPose]| t.iter().map(|p| p.timestamp_s).collect::<Vec<_>>();
+    let pairs = associate(&stamps(gt), &stamps(est), max_diff_s);
+    if pairs.len() < 2 {
+        bail!("{} associated poses: too few to align the map", pairs.len());
+    }
+    let mut m = nalgebra::Matrix3::zeros();
+    let (mut ma, mut mb) = (Vector3::zeros(), Vector3::zeros());
+    for &(i, j) in &pairs {
+        m += gt[i].world_from_camera.rotation_matrix()
+            * est[j].world_from_camera.rotation_matrix().transpose();
+        ma += est[j].world_from_camera.translation;
+        mb += gt[i].world_from_camera.translation;
+    }
+    let n = pairs.len() as f64;
+    (ma, mb) = (ma / n, mb / n);
+    let svd = m.svd(true, true);
+    let (u, v_t) = (svd.u.context("SVD")?, svd.v_t.context("SVD")?);
+    let mut d = nalgebra::Matrix3::identity();
+    if (u * v_t).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let rotation = u * d * v_t;
+    let (mut num, mut den) = (0.0, 0.0);
+    for &(i, j) in &pairs {
+        let a = rotation * (est[j].world_from_camera.translation - ma);
+        num += (gt[i].world_from_camera.translation - mb).dot(&a);
+        den += a.norm_squared();
+    }
+    if den < 1e-12 {
+        bail!("the keyframes did not move: the map's scale cannot be aligned");
+    }
+    let scale = num / den;
+    Ok(Similarity {
+        rotation,
+        translation: mb - scale * rotation * ma,
+        scale,
+    })
+}
+
 /// Each map voxel's class (highest cosine to the prompt-averaged class embedding),
 /// positioned by `align`.
 pub fn predicted_voxels(
@@ -227,8 +276,9 @@ pub fn evaluate_run(
     let gt_traj = rvipe_sim::tum::read_trajectory(&seq.join("groundtruth.txt"))?;
     let est_traj = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;
     let e = evaluate(&gt_traj, &est_traj, Alignment::Sim3, 0.02)?;
+    let align = pose_alignment(&gt_traj, &est_traj, 0.02)?;
     let mut g = Grounder::open(out, manifest)?;
-    let predicted = predicted_voxels(&mut g, &classes, &e.alignment)?;
+    let predicted = predicted_voxels(&mut g, &classes, &align)?;
     let (_, _, mut json) = score_maps(&truth, &predicted, &classes, params);
     // Share of the map's voxels given each class (e.g. how much "person" was fused).
     let share: serde_json::Map<String, serde_json::Value> = classes
@@ -242,7 +292,10 @@ pub fn evaluate_run(
         })
         .collect();
     json["predicted_share"] = serde_json::Value::Object(share);
-    json["alignment"] = serde_json::json!({"scale": e.alignment.scale, "ate_rmse_m": e.ate_m.rmse, "pairs": e.pairs});
+    json["alignment"] = serde_json::json!({
+        "map_scale": align.scale, "trajectory_ate_rmse_m": e.ate_m.rmse, "pairs": e.pairs,
+        "method": "rotation from orientations, scale and translation from positions",
+    });
     json["features"] = serde_json::json!(g.map.features());
     json["protocol"] = serde_json::json!({
         "gt_voxel_m": params.voxel, "frame_stride": params.frame_stride, "pixel_stride": params.pixel_stride,
