@@ -48,7 +48,18 @@ pub fn semantic(
         run(&opts)?;
         let params = EvalParams::default();
         let g = evaluate_run(&seq, &gt, None, &params)?;
-        let e = evaluate_run(&seq, &est, None, &params)?;
+        let e = match evaluate_run(&seq, &est, None, &params) {
+            Ok(e) => e,
+            Err(err) => {
+                // A still camera gives one keyframe: no map scale, no alignment.
+                println!(
+                    "{name:<20} {:>8.3}       n/a   ({err:#})",
+                    g["with_background"]["miou"].as_f64().unwrap_or(0.0)
+                );
+                rows.push(serde_json::json!({"scene": name, "gt_poses": g, "estimated": null, "error": format!("{err:#}")}));
+                continue;
+            }
+        };
         let m = |v: &serde_json::Value, k: &str| v[k]["miou"].as_f64().unwrap_or(0.0);
         let ratio = m(&e, "with_background") / m(&g, "with_background").max(1e-9);
         let person = e["predicted_share"]["person"].as_f64().unwrap_or(0.0);

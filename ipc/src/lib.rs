@@ -15,6 +15,7 @@
 
 pub mod local;
 pub mod messages;
+pub mod query;
 pub mod shm;
 pub mod transport;
 

@@ -2,7 +2,7 @@
 //! manifest has one, the language adaptor) or an example point (its voxel's feature).
 
 use anyhow::{Context, Result, bail};
-use rvipe_models::{Manifest, Models, TextEncoder};
+use rvipe_models::{LanguageAdaptor, Manifest, Models, TextEncoder};
 use rvipe_slam::map::VoxelMap;
 use rvipe_slam::query::{
     CANONICAL_NEGATIVES, Hit, LanguageField, QueryConfig, Scoring, clusters, score,
@@ -26,6 +26,7 @@ pub struct Grounder {
     /// Voxel features in the query space.
     pub field: LanguageField,
     text: Option<TextEncoder>,
+    adaptor: Option<LanguageAdaptor>,
     /// What runs, for logs.
     pub notes: Vec<String>,
 }
@@ -36,9 +37,11 @@ impl Grounder {
     pub fn open(map: &Path, manifest: Option<&Path>) -> Result<Self> {
         let file = map_file(map);
         let map = VoxelMap::load(&file)?;
-        if map.dim() == 0 || map.is_empty() {
-            bail!("{}: the map has no features to query", file.display());
-        }
+        Self::from_map(map, manifest).with_context(|| file.display().to_string())
+    }
+
+    /// A grounder over an in-memory map.
+    pub fn from_map(map: VoxelMap, manifest: Option<&Path>) -> Result<Self> {
         let manifest = match manifest {
             Some(p) => Manifest::load(p)?,
             None => Manifest::default(),
@@ -48,8 +51,23 @@ impl Grounder {
             depth: None,
             ..manifest
         })?;
-        let mut notes = std::mem::take(&mut models.notes);
-        let field = match models.adaptor.as_mut() {
+        let mut g = Self {
+            map: VoxelMap::default(),
+            field: LanguageField::default(),
+            text: models.text.take(),
+            adaptor: models.adaptor.take(),
+            notes: std::mem::take(&mut models.notes),
+        };
+        g.set_map(map)?;
+        Ok(g)
+    }
+
+    /// Replaces the map (the models stay): rebuilds the query field and the negatives.
+    pub fn set_map(&mut self, map: VoxelMap) -> Result<()> {
+        if map.dim() == 0 || map.is_empty() {
+            bail!("the map has no features to query");
+        }
+        let field = match self.adaptor.as_mut() {
             Some(adaptor) => {
                 let mut project = |rows: &[f32], out: &mut Vec<f32>| -> Result<usize, String> {
                     let d = adaptor.out_dim();
@@ -62,26 +80,21 @@ impl Grounder {
             None => LanguageField::build(&map, None),
         }
         .map_err(anyhow::Error::msg)?;
-        notes.push(format!(
+        self.notes.push(format!(
             "map: {} voxels, features: {}, query space {}-d",
             map.len(),
             map.features(),
             field.dim
         ));
-        let mut g = Self {
-            map,
-            field,
-            text: models.text.take(),
-            notes,
-        };
-        if let Some(t) = g.text.as_mut()
-            && t.dim() == g.field.dim
+        (self.map, self.field) = (map, field);
+        if let Some(t) = self.text.as_mut()
+            && t.dim() == self.field.dim
         {
             let mut neg = vec![0.0; CANONICAL_NEGATIVES.len() * t.dim()];
             t.encode(&CANONICAL_NEGATIVES, &mut neg)?;
-            g.field.set_negatives(&neg).map_err(anyhow::Error::msg)?;
+            self.field.set_negatives(&neg).map_err(anyhow::Error::msg)?;
         }
-        Ok(g)
+        Ok(())
     }
 
     /// Whether text queries make sense: language-aligned features of the text
@@ -178,4 +191,100 @@ pub fn hits_json(hits: &[Hit]) -> serde_json::Value {
             })
             .collect(),
     )
+}
+
+/// One query: a text or an example point, and how to answer it.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QueryRequest {
+    /// Text to ground.
+    pub text: Option<String>,
+    /// Query by example: the voxel nearest this map point.
+    pub example: Option<[f32; 3]>,
+    /// Hits returned at most.
+    #[serde(default = "default_top_k")]
+    pub top_k: usize,
+    /// Cluster threshold (default: 0.9 for relevancy, 0.8 for cosine).
+    pub threshold: Option<f32>,
+    /// Plain cosine instead of relevancy against the canonical negatives.
+    #[serde(default)]
+    pub no_negatives: bool,
+}
+
+fn default_top_k() -> usize {
+    5
+}
+
+/// Answers `request` over `g`: the JSON object `rvipe query` prints, and every voxel's
+/// score.
+pub fn answer(g: &mut Grounder, request: &QueryRequest) -> Result<(serde_json::Value, Vec<f32>)> {
+    let negatives = !request.no_negatives && request.example.is_none();
+    let mut config = QueryConfig {
+        top_k: request.top_k,
+        ..QueryConfig::default()
+    };
+    config.threshold = request
+        .threshold
+        .unwrap_or(if negatives { config.threshold } else { 0.8 });
+    let t = std::time::Instant::now();
+    let (what, scores) = match (&request.text, request.example) {
+        (Some(text), None) => (
+            serde_json::json!({"text": text}),
+            g.text_scores(text, &config, negatives)?,
+        ),
+        (None, Some(p)) => (serde_json::json!({"example": p}), g.example_scores(p)?),
+        _ => bail!("give a text or an example point"),
+    };
+    let hits = g.hits(&scores, &config);
+    let json = serde_json::json!({
+        "query": what, "scoring": if negatives { "relevancy vs canonical negatives" } else { "cosine" },
+        "threshold": config.threshold, "hits": hits_json(&hits), "map_voxels": g.map.len(),
+        "features": g.map.features(), "query_ms": t.elapsed().as_secs_f64() * 1e3,
+    });
+    Ok((json, scores))
+}
+
+/// Answers live requests (JSON bytes) over a map that grows: the grounder is made on
+/// the first request and its map refreshed when more keyframes were fused.
+#[derive(Debug, Default)]
+pub struct LiveAnswerer {
+    grounder: Option<Grounder>,
+    fused: u32,
+    manifest: Option<PathBuf>,
+    /// Requests answered.
+    pub answered: usize,
+}
+
+impl LiveAnswerer {
+    /// Answers with the models of `manifest` (the built-in MiniLM when `None`).
+    pub fn new(manifest: Option<PathBuf>) -> Self {
+        Self {
+            manifest,
+            ..Self::default()
+        }
+    }
+
+    /// The JSON answer to `request` over `map` (an `{"error": ...}` object on failure).
+    pub fn reply(&mut self, request: &[u8], map: Option<&VoxelMap>) -> Vec<u8> {
+        self.answered += 1;
+        let result = (|| -> Result<serde_json::Value> {
+            let req: QueryRequest = serde_json::from_slice(request).context("request")?;
+            let map = map.context("no map yet: keyframes are fused once they leave the window")?;
+            match self.grounder.as_mut() {
+                Some(_) if self.fused == map.fused_keyframes() => {}
+                Some(g) => g.set_map(map.clone())?,
+                None => {
+                    self.grounder = Some(Grounder::from_map(map.clone(), self.manifest.as_deref())?)
+                }
+            }
+            self.fused = map.fused_keyframes();
+            let g = self.grounder.as_mut().context("grounder")?;
+            let (mut json, _) = answer(g, &req)?;
+            json["live"] = serde_json::json!(true);
+            json["fused_keyframes"] = serde_json::json!(self.fused);
+            Ok(json)
+        })();
+        let json = result.unwrap_or_else(|e| serde_json::json!({"error": format!("{e:#}")}));
+        json.to_string().into_bytes()
+    }
 }

@@ -87,13 +87,26 @@ struct RunArgs {
     /// Write map.bin / map.ply after this many fused keyframes (0: only at the end).
     #[arg(long, default_value_t = 10)]
     save_every: usize,
+    /// Answer `rvipe query --live PREFIX` over iceoryx2 while running.
+    #[arg(long)]
+    live: Option<String>,
+    /// Keyframe when the mean confident flow exceeds this many grid pixels (default 2 at
+    /// 640 px width; halve it at half the width).
+    #[arg(long)]
+    keyframe_flow: Option<f32>,
 }
 
 #[derive(clap::Args, Debug)]
 struct QueryArgs {
     /// The run's output folder (or its map.bin).
-    #[arg(long)]
-    map: PathBuf,
+    #[arg(long, required_unless_present = "live")]
+    map: Option<PathBuf>,
+    /// Ask a running `rvipe run --live PREFIX` over iceoryx2 instead.
+    #[arg(long, conflicts_with = "map")]
+    live: Option<String>,
+    /// Seconds to wait for a live answer.
+    #[arg(long, default_value_t = 10.0)]
+    timeout: f64,
     /// Text to ground.
     #[arg(long, conflicts_with = "example")]
     text: Option<String>,
@@ -194,15 +207,22 @@ fn sim(args: &SimArgs) -> Result<()> {
 
 fn run(args: &RunArgs) -> Result<()> {
     use rvipe_daemon::pipeline::{RunOptions, run};
-    let opts = RunOptions {
+    let mut opts = RunOptions {
         frames: args.frames,
         kernel: args.kernel.clone(),
         features: args.features.parse()?,
         models: args.models.clone(),
         voxel: args.voxel,
         save_every: args.save_every,
+        live: args.live.clone(),
         ..RunOptions::new(&args.input, &args.out)
     };
+    if let Some(f) = args.keyframe_flow {
+        if !(f.is_finite() && f > 0.0) {
+            bail!("--keyframe-flow must be a positive number of grid pixels");
+        }
+        opts.tracker.keyframe_flow = f;
+    }
     run(&opts).map(|_| ())
 }
 
@@ -219,41 +239,54 @@ fn parse_point(s: &str) -> Result<[f32; 3]> {
 }
 
 fn query(args: &QueryArgs) -> Result<()> {
-    use rvipe_daemon::grounding::{Grounder, hits_json};
-    use rvipe_slam::query::QueryConfig;
-    let t0 = std::time::Instant::now();
-    let mut g = Grounder::open(&args.map, args.models.as_deref())?;
-    let load_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let negatives = !args.no_negatives && args.example.is_none();
-    let mut config = QueryConfig {
+    use rvipe_daemon::grounding::{Grounder, QueryRequest, answer};
+    let request = QueryRequest {
+        text: args.text.clone(),
+        example: args.example.as_deref().map(parse_point).transpose()?,
         top_k: args.top_k,
-        ..QueryConfig::default()
+        threshold: args.threshold,
+        no_negatives: args.no_negatives,
     };
-    config.threshold = args
-        .threshold
-        .unwrap_or(if negatives { config.threshold } else { 0.8 });
-    let t1 = std::time::Instant::now();
-    let (what, scores) = match (&args.text, &args.example) {
-        (Some(text), None) => (
-            serde_json::json!({"text": text}),
-            g.text_scores(text, &config, negatives)?,
-        ),
-        (None, Some(p)) => {
-            let p = parse_point(p)?;
-            (serde_json::json!({"example": p}), g.example_scores(p)?)
+    if request.text.is_none() == request.example.is_none() {
+        bail!("give --text or --example");
+    }
+    if let Some(prefix) = &args.live {
+        if args.ply.is_some() {
+            bail!("--ply needs --map");
         }
-        _ => bail!("give --text or --example"),
-    };
-    let hits = g.hits(&scores, &config);
-    let query_ms = t1.elapsed().as_secs_f64() * 1e3;
+        let mut body =
+            serde_json::json!({"top_k": request.top_k, "no_negatives": request.no_negatives});
+        if let Some(t) = &request.text {
+            body["text"] = serde_json::json!(t);
+        }
+        if let Some(p) = request.example {
+            body["example"] = serde_json::json!(p);
+        }
+        if let Some(t) = request.threshold {
+            body["threshold"] = serde_json::json!(t);
+        }
+        let mut client = rvipe_ipc::query::QueryClient::create(prefix)?;
+        let timeout = std::time::Duration::from_secs_f64(args.timeout.max(0.0));
+        let reply = client
+            .ask(body.to_string().as_bytes(), timeout)?
+            .with_context(|| format!("no answer on {prefix}/query within {:.1} s (is `rvipe run --live {prefix}` running?)", args.timeout))?;
+        let json: serde_json::Value =
+            serde_json::from_slice(&reply).context("live answer is not JSON")?;
+        if let Some(e) = json.get("error") {
+            bail!("live backend: {}", e.as_str().unwrap_or("error"));
+        }
+        println!("{json}");
+        return Ok(());
+    }
+    let map = args.map.as_deref().context("give --map or --live")?;
+    let t0 = std::time::Instant::now();
+    let mut g = Grounder::open(map, args.models.as_deref())?;
+    let load_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let (mut json, scores) = answer(&mut g, &request)?;
+    json["load_ms"] = serde_json::json!(load_ms);
     if let Some(ply) = &args.ply {
         g.map.write_ply(ply, Some(&scores))?;
     }
-    let json = serde_json::json!({
-        "query": what, "scoring": if negatives { "relevancy vs canonical negatives" } else { "cosine" },
-        "threshold": config.threshold, "hits": hits_json(&hits), "map_voxels": g.map.len(),
-        "features": g.map.features(), "load_ms": load_ms, "query_ms": query_ms,
-    });
     println!("{json}");
     Ok(())
 }

@@ -28,6 +28,8 @@ pub struct RunOptions {
     pub voxel: Option<f64>,
     /// Save the map after this many fused keyframes (0: only at the end).
     pub save_every: usize,
+    /// Answer queries over iceoryx2 on `{live}/query` while running.
+    pub live: Option<String>,
     /// Tracker parameters (the kernel is set from `kernel`).
     pub tracker: TrackerConfig,
 }
@@ -44,6 +46,7 @@ impl RunOptions {
             models: None,
             voxel: None,
             save_every: 10,
+            live: None,
             tracker: TrackerConfig::default(),
         }
     }
@@ -102,6 +105,16 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     );
     let mut builder = MapBuilder::new(&opts.out, opts.voxel, &label, opts.save_every);
     let wanted = features.is_some();
+    let mut live = match &opts.live {
+        Some(prefix) => {
+            eprintln!("answering queries on {prefix}/query");
+            Some((
+                rvipe_ipc::query::QueryServer::create(prefix)?,
+                crate::grounding::LiveAnswerer::new(opts.models.clone()),
+            ))
+        }
+        None => None,
+    };
     let mut pixels = vec![0u8; 3 * w * h];
     let mut stamps = Vec::new();
     // Per-frame latency (ms) of reading, tracking (keyframes apart) and features.
@@ -139,6 +152,9 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             frame_ms.push(ms);
         }
         builder.fuse_retired(&mut tracker)?;
+        if let Some((server, answerer)) = live.as_mut() {
+            server.serve(&mut |req| answerer.reply(req, builder.map()))?;
+        }
         stamps.push(meta.timestamp_s);
         if stamps.len() % 50 == 0 {
             eprintln!(
@@ -208,6 +224,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             "features": percentiles(&mut feature_ms),
         },
         "trajectory": "keyframes only (camera-to-world)",
+        "live_queries_answered": live.as_ref().map(|(_, a)| a.answered),
     });
     rvipe_sim::tum::write_atomic(
         &opts.out.join("report.json"),
