@@ -44,6 +44,9 @@ enum Command {
         /// Image height.
         #[arg(long, default_value_t = 480)]
         height: usize,
+        /// Map voxels seen by fewer keyframes are left out of the evaluation.
+        #[arg(long, default_value_t = 1)]
+        min_keyframes: u32,
     },
     /// Query latency on a synthetic map.
     Query {
@@ -273,7 +276,9 @@ fn main() -> ExitCode {
             frames,
             width,
             height,
-        } => semantic::semantic(&scenes, frames, width, height).map(|json| println!("{json}")),
+            min_keyframes,
+        } => semantic::semantic(&scenes, frames, width, height, min_keyframes)
+            .map(|json| println!("{json}")),
         Command::Query {
             voxels,
             dim,

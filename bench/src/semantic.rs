@@ -19,13 +19,14 @@ pub fn semantic(
     frames: usize,
     width: usize,
     height: usize,
+    min_keyframes: u32,
 ) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-semantic-{}", std::process::id()));
     let mut text =
         rvipe_models::TextEncoder::minilm().context("MiniLM: bash scripts/setup.sh --deps")?;
     let mut rows = Vec::new();
     println!(
-        "scene                 mIoU GT   mIoU est  ratio  (w/o bg: GT / est)   person share est   ATE est"
+        "scene                 mIoU GT   mIoU est  ratio  (w/o bg: GT / est)   person share GT / est   ATE est"
     );
     for name in scenes {
         let scene: SceneName = name.parse()?;
@@ -46,7 +47,10 @@ pub fn semantic(
         opts.frames = Some(frames);
         opts.tracker.keyframe_flow = 2.0 * width as f32 / 640.0;
         run(&opts)?;
-        let params = EvalParams::default();
+        let params = EvalParams {
+            min_keyframes,
+            ..EvalParams::default()
+        };
         let g = evaluate_run(&seq, &gt, None, &params)?;
         let e = match evaluate_run(&seq, &est, None, &params) {
             Ok(e) => e,
@@ -63,12 +67,14 @@ pub fn semantic(
         let m = |v: &serde_json::Value, k: &str| v[k]["miou"].as_f64().unwrap_or(0.0);
         let ratio = m(&e, "with_background") / m(&g, "with_background").max(1e-9);
         let person = e["predicted_share"]["person"].as_f64().unwrap_or(0.0);
+        let person_gt = g["predicted_share"]["person"].as_f64().unwrap_or(0.0);
         println!(
-            "{name:<20} {:>8.3} {:>9.3} {ratio:>6.2}   ({:.3} / {:.3})        {:>6.2}%         {:.3} m",
+            "{name:<20} {:>8.3} {:>9.3} {ratio:>6.2}   ({:.3} / {:.3})     {:>5.2}% / {:>5.2}%     {:.3} m",
             m(&g, "with_background"),
             m(&e, "with_background"),
             m(&g, "without_background"),
             m(&e, "without_background"),
+            100.0 * person_gt,
             100.0 * person,
             e["alignment"]["trajectory_ate_rmse_m"]
                 .as_f64()
@@ -81,7 +87,7 @@ pub fn semantic(
     let _ = std::fs::remove_dir_all(&root);
     Ok(serde_json::json!({
         "bench": "semantic", "embeddings": "SIMULATED oracle (MiniLM class-name vectors)",
-        "frames": frames, "size": [width, height], "targets": {"ratio_miou": 0.9, "person_share": 0.01},
+        "frames": frames, "size": [width, height], "min_keyframes": min_keyframes, "targets": {"ratio_miou": 0.9, "person_share": 0.01},
         "scenes": rows,
     }))
 }

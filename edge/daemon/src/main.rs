@@ -152,6 +152,9 @@ struct SemanticArgs {
     /// Model manifest (text encoder, language adaptor).
     #[arg(long)]
     models: Option<PathBuf>,
+    /// Leave out map voxels seen by fewer keyframes.
+    #[arg(long, default_value_t = 1)]
+    min_keyframes: u32,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -292,7 +295,10 @@ fn query(args: &QueryArgs) -> Result<()> {
 }
 
 fn eval_semantic(args: &SemanticArgs) -> Result<()> {
-    let params = rvipe_daemon::semantic_eval::EvalParams::default();
+    let params = rvipe_daemon::semantic_eval::EvalParams {
+        min_keyframes: args.min_keyframes,
+        ..Default::default()
+    };
     let json = rvipe_daemon::semantic_eval::evaluate_run(
         &args.seq,
         &args.map,

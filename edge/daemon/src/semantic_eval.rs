@@ -51,6 +51,9 @@ pub struct EvalParams {
     pub k: usize,
     /// Neighbour search radius, metres.
     pub radius: f32,
+    /// Map voxels seen by fewer keyframes are left out (transients: a walking person's
+    /// voxels are seen from one keyframe each, the room's from many).
+    pub min_keyframes: u32,
 }
 
 impl Default for EvalParams {
@@ -61,6 +64,7 @@ impl Default for EvalParams {
             pixel_stride: 4,
             k: 5,
             radius: 0.1,
+            min_keyframes: 1,
         }
     }
 }
@@ -278,7 +282,16 @@ pub fn evaluate_run(
     let e = evaluate(&gt_traj, &est_traj, Alignment::Sim3, 0.02)?;
     let align = pose_alignment(&gt_traj, &est_traj, 0.02)?;
     let mut g = Grounder::open(out, manifest)?;
-    let predicted = predicted_voxels(&mut g, &classes, &align)?;
+    let mut predicted = predicted_voxels(&mut g, &classes, &align)?;
+    if params.min_keyframes > 1 {
+        let keep: Vec<bool> = g
+            .map
+            .voxels()
+            .map(|v| v.keyframes >= params.min_keyframes)
+            .collect();
+        let mut k = keep.iter();
+        predicted.retain(|_| *k.next().unwrap_or(&false));
+    }
     let (_, _, mut json) = score_maps(&truth, &predicted, &classes, params);
     // Share of the map's voxels given each class (e.g. how much "person" was fused).
     let share: serde_json::Map<String, serde_json::Value> = classes
@@ -300,6 +313,7 @@ pub fn evaluate_run(
     json["protocol"] = serde_json::json!({
         "gt_voxel_m": params.voxel, "frame_stride": params.frame_stride, "pixel_stride": params.pixel_stride,
         "k": params.k, "radius_m": params.radius, "templates": TEMPLATES,
+        "min_keyframes": params.min_keyframes,
     });
     Ok(json)
 }
