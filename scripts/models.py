@@ -11,8 +11,8 @@ Writes, under OUT_DIR:
   last hidden states, for adapters that pool themselves). Plus tokenizer.json, LICENSE.
 - minilm/reference.json: sentences, their token ids (Python `tokenizers`) and embeddings
   from a float64 numpy implementation of the same BERT: a second, independent path.
-- tiny/*.onnx: small random-weight models for every adapter role (dense embeddings,
-  language adaptor, depth, a model that emits NaN on dark frames), and tiny/reference.json with their
+- tiny/*.onnx: small models for every adapter role (dense embeddings, language
+  adaptor, depth, flow, intrinsics, a model that emits NaN on dark frames), and tiny/reference.json with their
   outputs on fixed inputs computed by numpy.
 
 Needs only onnx, numpy, safetensors and tokenizers (no torch). Deterministic.
@@ -304,6 +304,43 @@ def build_tiny(out):
             for dx in range(3):
                 conv += wd32[0, c, dy, dx] * xp[c, dy : dy + TINY_H, dx : dx + TINY_W]
     ref["depth"] = {"depth": np.log1p(np.exp(conv)).ravel().tolist()}
+
+    # Flow: two frames -> [1, 2, H, W] = mean over channels of (image1 - image0) times
+    # (1, 0.5), in model-input pixels.
+    image1 = helper.make_tensor_value_info("image1", TensorProto.FLOAT, [1, 3, "height", "width"])
+    nodes = [
+        helper.make_node("Sub", ["image1", "image"], ["diff"]),
+        helper.make_node("ReduceMean", ["diff"], ["m"], axes=[1], keepdims=1),
+        helper.make_node("Mul", ["m", "gain"], ["flow"]),
+    ]
+    tiny_model(
+        "tiny_flow",
+        nodes,
+        [image, image1],
+        [helper.make_tensor_value_info("flow", TensorProto.FLOAT, [1, 2, "height", "width"])],
+        {"gain": np.array([1.0, 0.5]).reshape(1, 2, 1, 1)},
+        os.path.join(d, "flow.onnx"),
+    )
+    x1 = nchw(255 - test_image())
+    m = (x1 - x).mean(axis=1)[0]
+    ref["flow"] = {"flow": np.stack([m, 0.5 * m]).ravel().tolist()}
+
+    # Intrinsics: a constant normalised pinhole (fx/w, fy/h, cx/w, cy/h) = (0.8, 1.1, 0.52,
+    # 0.47), computed from the image so the graph has a real input.
+    nodes = [
+        helper.make_node("ReduceMean", ["image"], ["mm"], keepdims=0),
+        helper.make_node("Mul", ["mm", "zero"], ["z"]),
+        helper.make_node("Add", ["z", "k"], ["pinhole"]),
+    ]
+    tiny_model(
+        "tiny_intrinsics",
+        nodes,
+        [image],
+        [helper.make_tensor_value_info("pinhole", TensorProto.FLOAT, [4])],
+        {"zero": np.array(0.0), "k": np.array([0.8, 1.1, 0.52, 0.47])},
+        os.path.join(d, "intrinsics.onnx"),
+    )
+    ref["intrinsics"] = {"normalised": [0.8, 1.1, 0.52, 0.47]}
 
     with open(os.path.join(d, "reference.json"), "w") as f:
         json.dump(ref, f)

@@ -95,14 +95,12 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     let label = features.label();
     eprintln!("features: {label}");
 
-    let mut tracker = Tracker::new(
-        TrackerConfig {
-            kernel,
-            ..opts.tracker
-        },
-        w,
-        h,
-    );
+    let mut tracker_config = TrackerConfig {
+        kernel,
+        ..opts.tracker
+    };
+    let mut tracker = Tracker::new(tracker_config, w, h);
+    let mut seeded_fov = None;
     let mut builder = MapBuilder::new(&opts.out, opts.voxel, &label, opts.save_every);
     let wanted = features.is_some();
     let mut live = match &opts.live {
@@ -128,6 +126,21 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         };
         let t1 = std::time::Instant::now();
         let index = stamps.len();
+        if index == 0
+            && let Some(m) = models.intrinsics.as_mut()
+        {
+            // An intrinsics model seeds the field of view BA starts from.
+            match m.estimate(&pixels, w, h) {
+                Ok([fx, ..]) => {
+                    let fov = 2.0 * (0.5 * w as f64 / fx).atan().to_degrees();
+                    tracker_config.initial_fov_deg = fov;
+                    tracker = Tracker::new(tracker_config, w, h);
+                    seeded_fov = Some(fov);
+                    eprintln!("intrinsics: seeded fx {fx:.1} px ({fov:.1}° horizontal)");
+                }
+                Err(e) => eprintln!("intrinsics: model failed on the first frame ({e}); 60° guess"),
+            }
+        }
         let mut spent = 0.0;
         let mut compute = |out: &mut Vec<f32>| {
             let t = std::time::Instant::now();
@@ -208,6 +221,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": opts.kernel,
         "dropped_frames": 0,
         "features": label,
+        "seeded_fov_deg": seeded_fov,
         "feature_failures": tracker.feature_failures(),
         "pca": tracker.pca().map(|p| serde_json::json!({
             "input_dim": p.input_dim, "components": p.components(), "explained": p.explained(),

@@ -15,7 +15,9 @@ mod adaptor;
 mod dense;
 mod depth;
 mod error;
+mod flow;
 mod image;
+mod intrinsics;
 mod manifest;
 mod models;
 pub mod runtime;
@@ -26,10 +28,12 @@ pub use adaptor::LanguageAdaptor;
 pub use dense::DenseEmbedder;
 pub use depth::{DepthKind, DepthModel};
 pub use error::ModelError;
+pub use flow::FlowModel;
 pub use image::{resample_channels, resize_normalize_nchw};
+pub use intrinsics::IntrinsicsModel;
 pub use manifest::{
-    AdaptorSpec, DenseLayout, DenseSpec, DepthSpec, FileSpec, Manifest, Pooling, RuntimeSpec,
-    TextSpec,
+    AdaptorSpec, DenseLayout, DenseSpec, DepthSpec, FlowSpec, IntrinsicsKind, IntrinsicsSpec,
+    Manifest, Pooling, RuntimeSpec, TextSpec,
 };
 pub use models::Models;
 pub use text::TextEncoder;

@@ -28,8 +28,15 @@
 //! input_size = [518, 392]
 //! kind = "metric"                  # metres; "relative" depth; "inverse" (disparity-like)
 //!
-//! [flow]                           # parsed and reported; the built-in flow still runs
+//! [flow]                           # two frames → [1, 2, h, w] flow in input pixels
 //! file = "raft.onnx"
+//! input_size = [512, 384]
+//! confidence = "confidence"        # optional [1, 1|2, h, w] output in [0, 1]
+//!
+//! [intrinsics]                     # one frame → the camera
+//! file = "geocalib.onnx"
+//! input_size = [320, 240]
+//! kind = "normalised"              # [fx/W, fy/H, cx/W, cy/H]; "vfov_deg": one value
 //! ```
 
 use crate::ModelError;
@@ -165,12 +172,61 @@ pub struct DepthSpec {
     pub output: String,
 }
 
-/// A role that is named and reported but has no adapter yet (flow network, intrinsics).
+/// `[flow]`: a learned flow network; inputs two `[1, 3, H, W]` frames (inputs named
+/// `image0`/`image1`, or the first two inputs), output `[1, 2, H', W']`: forward flow in
+/// pixels of the model input (x, y); optional `confidence` output `[1, 1 or 2, H', W']`
+/// in `[0, 1]`.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct FileSpec {
+pub struct FlowSpec {
     /// ONNX file.
     pub file: PathBuf,
+    /// `[width, height]` the model runs at.
+    pub input_size: [usize; 2],
+    /// Per-channel mean on RGB in `[0, 1]`.
+    #[serde(default = "imagenet_mean")]
+    pub mean: [f32; 3],
+    /// Per-channel standard deviation.
+    #[serde(default = "imagenet_std")]
+    pub std: [f32; 3],
+    /// Flow output name; the first output when empty.
+    #[serde(default)]
+    pub output: String,
+    /// Confidence output name, if the model has one.
+    #[serde(default)]
+    pub confidence: String,
+}
+
+/// What an intrinsics model's output means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IntrinsicsKind {
+    /// `[fx/W, fy/H, cx/W, cy/H]` of the model input.
+    Normalised,
+    /// One value: the vertical field of view, degrees (square pixels, centred).
+    VfovDeg,
+}
+
+/// `[intrinsics]`: a single-image camera estimator (GeoCalib-style), input
+/// `[1, 3, H, W]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntrinsicsSpec {
+    /// ONNX file.
+    pub file: PathBuf,
+    /// `[width, height]` the model runs at.
+    pub input_size: [usize; 2],
+    /// Per-channel mean on RGB in `[0, 1]`.
+    #[serde(default = "imagenet_mean")]
+    pub mean: [f32; 3],
+    /// Per-channel standard deviation.
+    #[serde(default = "imagenet_std")]
+    pub std: [f32; 3],
+    /// What the output means.
+    pub kind: IntrinsicsKind,
+    /// Output name; the first output when empty.
+    #[serde(default)]
+    pub output: String,
 }
 
 /// The whole manifest. Every role is optional.
@@ -188,10 +244,10 @@ pub struct Manifest {
     pub text_encoder: Option<TextSpec>,
     /// Monocular depth.
     pub depth: Option<DepthSpec>,
-    /// Learned flow (not run yet: reported).
-    pub flow: Option<FileSpec>,
-    /// Intrinsics estimator (not run yet: reported).
-    pub intrinsics: Option<FileSpec>,
+    /// Learned flow.
+    pub flow: Option<FlowSpec>,
+    /// Intrinsics estimator.
+    pub intrinsics: Option<IntrinsicsSpec>,
     /// Directory relative paths are resolved against.
     #[serde(skip)]
     pub dir: PathBuf,
@@ -305,6 +361,11 @@ mod tests {
             kind = "inverse"
             [flow]
             file = "raft.onnx"
+            input_size = [512, 384]
+            [intrinsics]
+            file = "calib.onnx"
+            input_size = [320, 240]
+            kind = "vfov_deg"
         "#;
         let m = Manifest::parse(text, Path::new("/models")).unwrap();
         assert_eq!(m.runtime.threads, 2);
@@ -317,7 +378,8 @@ mod tests {
         let d = m.depth.as_ref().unwrap();
         assert_eq!(d.kind, DepthKind::Inverse);
         assert_eq!(m.resolve(&d.file), Path::new("/abs/depth.onnx"));
-        assert!(m.flow.is_some() && m.intrinsics.is_none());
+        assert_eq!(m.flow.as_ref().unwrap().input_size, [512, 384]);
+        assert_eq!(m.intrinsics.as_ref().unwrap().kind, IntrinsicsKind::VfovDeg);
     }
 
     #[test]

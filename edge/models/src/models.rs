@@ -1,4 +1,7 @@
-use crate::{DenseEmbedder, DepthModel, LanguageAdaptor, Manifest, ModelError, TextEncoder};
+use crate::{
+    DenseEmbedder, DepthModel, FlowModel, IntrinsicsModel, LanguageAdaptor, Manifest, ModelError,
+    TextEncoder,
+};
 
 /// Every model a manifest names, opened, with one line per role saying what runs.
 #[derive(Debug, Default)]
@@ -11,6 +14,10 @@ pub struct Models {
     pub text: Option<TextEncoder>,
     /// Monocular depth; `None`: no depth prior.
     pub depth: Option<DepthModel>,
+    /// Learned flow; `None`: the built-in flow operator.
+    pub flow: Option<FlowModel>,
+    /// Intrinsics estimator; `None`: BA from a 60° field-of-view guess.
+    pub intrinsics: Option<IntrinsicsModel>,
     /// What runs for each role, for the start-up log.
     pub notes: Vec<String>,
 }
@@ -82,17 +89,27 @@ impl Models {
                 .notes
                 .push("depth: none configured, no depth prior".into()),
         }
-        for (role, spec) in [
-            ("flow", &manifest.flow),
-            ("intrinsics", &manifest.intrinsics),
-        ] {
-            m.notes.push(match spec {
-                Some(s) => format!(
-                    "{role}: {} named, but this version has no {role} adapter yet: built-in {role} runs",
-                    s.file.display()
-                ),
-                None => format!("{role}: built-in"),
-            });
+        match &manifest.flow {
+            Some(spec) => {
+                m.flow = Some(FlowModel::open(spec, manifest)?);
+                m.notes.push(format!(
+                    "flow: {} (opened; the tracker still runs the built-in operator)",
+                    spec.file.display()
+                ));
+            }
+            None => m.notes.push("flow: built-in".into()),
+        }
+        match &manifest.intrinsics {
+            Some(spec) => {
+                m.intrinsics = Some(IntrinsicsModel::open(spec, manifest)?);
+                m.notes.push(format!(
+                    "intrinsics: {} seeds the camera, BA refines it",
+                    spec.file.display()
+                ));
+            }
+            None => m
+                .notes
+                .push("intrinsics: none, BA from a 60° field-of-view guess".into()),
         }
         Ok(m)
     }

@@ -3,8 +3,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rvipe_models::{
-    AdaptorSpec, DenseLayout, DenseSpec, DepthKind, DepthSpec, LanguageAdaptor, Manifest,
-    ModelError, Models, Pooling, TextEncoder, TextSpec, runtime,
+    AdaptorSpec, DenseLayout, DenseSpec, DepthKind, DepthSpec, FlowModel, FlowSpec, IntrinsicsKind,
+    IntrinsicsModel, IntrinsicsSpec, LanguageAdaptor, Manifest, ModelError, Models, Pooling,
+    TextEncoder, TextSpec, runtime,
 };
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -310,7 +311,13 @@ input_size = [64, 48]
 kind = "inverse"
 
 [flow]
-file = "raft.onnx"
+file = "{t}/flow.onnx"
+input_size = [64, 48]
+
+[intrinsics]
+file = "{t}/intrinsics.onnx"
+input_size = [64, 48]
+kind = "normalised"
 "#,
         t = tiny.display(),
         m = minilm.display()
@@ -324,11 +331,8 @@ file = "raft.onnx"
     assert_eq!(m.adaptor.as_ref().unwrap().out_dim(), 8);
     assert_eq!(m.text.as_ref().unwrap().dim(), 384);
     assert_eq!(m.depth.as_ref().unwrap().kind(), DepthKind::Inverse);
-    assert!(
-        m.notes
-            .iter()
-            .any(|n| n.contains("raft.onnx") && n.contains("no flow adapter"))
-    );
+    assert!(m.flow.is_some() && m.intrinsics.is_some());
+    assert!(m.notes.iter().any(|n| n.contains("flow.onnx")));
     // The opened embedder works at another frame size.
     let mut out = vec![0.0; 16 * 12 * 16];
     m.embeddings
@@ -344,4 +348,87 @@ file = "raft.onnx"
     .unwrap();
     let err = Models::open(&bad).unwrap_err();
     assert!(err.to_string().contains("nope.onnx"), "{err}");
+}
+
+#[test]
+fn flow_gives_grid_targets_from_the_model_flow() {
+    let r = reference("tiny/reference.json");
+    let spec = FlowSpec {
+        file: "flow.onnx".into(),
+        input_size: [64, 48],
+        mean: [0.5; 3],
+        std: [0.25; 3],
+        output: String::new(),
+        confidence: String::new(),
+    };
+    let mut f = FlowModel::open(&spec, &tiny_manifest()).unwrap();
+    let a = test_image(64, 48);
+    let b: Vec<u8> = a.iter().map(|v| 255 - v).collect();
+    // A frame twice the model's size: flow in model pixels doubles in frame pixels.
+    let up = |img: &[u8]| -> Vec<u8> {
+        let mut out = vec![0u8; 128 * 96 * 3];
+        for y in 0..96 {
+            for x in 0..128 {
+                for c in 0..3 {
+                    out[(y * 128 + x) * 3 + c] = img[((y / 2) * 64 + x / 2) * 3 + c];
+                }
+            }
+        }
+        out
+    };
+    let (mut t, mut w) = (vec![[0.0; 2]; 16 * 12], vec![[0.0; 2]; 16 * 12]);
+    f.flow(&up(&a), &up(&b), 128, 96, &mut t, &mut w).unwrap();
+    assert!(w.iter().all(|w| *w == [1.0, 1.0]));
+    // At the model's own size, against numpy: a cell centre (8x + 3.5, 8y + 3.5) samples
+    // the four model pixels around it; grid targets move by flow / 8.
+    let (mut t1, mut w1) = (vec![[0.0; 2]; 8 * 6], vec![[0.0; 2]; 8 * 6]);
+    f.flow(&a, &b, 64, 48, &mut t1, &mut w1).unwrap();
+    let flow = floats(&r["flow"]["flow"]);
+    for (u, t) in t1.iter().enumerate() {
+        let (x, y) = (u % 8, u / 8);
+        let at = |c: usize| {
+            [(3, 3), (4, 3), (3, 4), (4, 4)]
+                .iter()
+                .map(|(dx, dy)| flow[c * 64 * 48 + (8 * y + dy) * 64 + 8 * x + dx])
+                .sum::<f32>()
+                / 4.0
+        };
+        assert!((t[0] - (x as f32 + at(0) / 8.0)).abs() < 1e-4, "cell {u}");
+        assert!((t[1] - (y as f32 + at(1) / 8.0)).abs() < 1e-4, "cell {u}");
+    }
+    // Twice the frame size: finite, and the model's y flow is half its x flow.
+    for (u, t) in t.iter().enumerate() {
+        let (dx, dy) = (t[0] - (u % 16) as f32, t[1] - (u / 16) as f32);
+        assert!(dx.is_finite() && (dy - 0.5 * dx).abs() < 1e-4);
+    }
+    assert!(f.flow(&a, &b, 64, 48, &mut t, &mut w).is_err());
+}
+
+#[test]
+fn intrinsics_come_out_in_frame_pixels() {
+    let r = reference("tiny/reference.json");
+    let k = floats(&r["intrinsics"]["normalised"]);
+    let spec = IntrinsicsSpec {
+        file: "intrinsics.onnx".into(),
+        input_size: [64, 48],
+        mean: [0.5; 3],
+        std: [0.25; 3],
+        kind: IntrinsicsKind::Normalised,
+        output: String::new(),
+    };
+    let mut m = IntrinsicsModel::open(&spec, &tiny_manifest()).unwrap();
+    let est = m.estimate(&test_image(128, 96), 128, 96).unwrap();
+    let want = [k[0] * 128.0, k[1] * 96.0, k[2] * 128.0, k[3] * 96.0];
+    for (a, b) in est.iter().zip(want) {
+        assert!((*a as f32 - b).abs() < 1e-3, "{est:?} vs {want:?}");
+    }
+    // The same model read as a field of view is a shape error, not a wrong camera.
+    let vfov = IntrinsicsSpec {
+        kind: IntrinsicsKind::VfovDeg,
+        ..spec
+    };
+    assert!(matches!(
+        IntrinsicsModel::open(&vfov, &tiny_manifest()),
+        Err(ModelError::Shape { .. })
+    ));
 }
