@@ -17,12 +17,7 @@ impl LanguageAdaptor {
     /// Loads the model; its input must be `[N, C]` with a fixed `C`. One warm-up run
     /// learns `D`.
     pub fn open(spec: &AdaptorSpec, manifest: &Manifest) -> Result<Self, ModelError> {
-        let model = Model::open(
-            "language_adaptor",
-            &manifest.resolve(&spec.file),
-            manifest.runtime.threads,
-            manifest.runtime.library.as_deref(),
-        )?;
+        let model = Model::from_manifest("language_adaptor", manifest, &spec.file)?;
         let output = model.output_index(&spec.output)?;
         let shape = model
             .session

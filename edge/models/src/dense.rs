@@ -40,12 +40,7 @@ impl DenseEmbedder {
     /// Loads the model named by `spec` and runs it once on a grey frame to learn its
     /// output depth and grid (and to warm it up).
     pub fn open(spec: &DenseSpec, manifest: &Manifest) -> Result<Self, ModelError> {
-        let model = Model::open(
-            "embeddings",
-            &manifest.resolve(&spec.file),
-            manifest.runtime.threads,
-            manifest.runtime.library.as_deref(),
-        )?;
+        let model = Model::from_manifest("embeddings", manifest, &spec.file)?;
         let output = model.output_index(&spec.output)?;
         let [w, h] = spec.input_size;
         let mut e = Self {

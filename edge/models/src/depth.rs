@@ -39,12 +39,7 @@ fn depth_grid(shape: &[i64]) -> Result<(usize, usize), ModelError> {
 impl DepthModel {
     /// Loads the model named by `spec` and runs it once (warm-up, shape check).
     pub fn open(spec: &DepthSpec, manifest: &Manifest) -> Result<Self, ModelError> {
-        let model = Model::open(
-            "depth",
-            &manifest.resolve(&spec.file),
-            manifest.runtime.threads,
-            manifest.runtime.library.as_deref(),
-        )?;
+        let model = Model::from_manifest("depth", manifest, &spec.file)?;
         let output = model.output_index(&spec.output)?;
         let [w, h] = spec.input_size;
         let mut d = Self {

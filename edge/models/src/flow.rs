@@ -34,12 +34,7 @@ impl FlowModel {
     /// Loads the model; it must take two image inputs. One warm-up run checks the
     /// output shapes.
     pub fn open(spec: &FlowSpec, manifest: &Manifest) -> Result<Self, ModelError> {
-        let model = Model::open(
-            "flow",
-            &manifest.resolve(&spec.file),
-            manifest.runtime.threads,
-            manifest.runtime.library.as_deref(),
-        )?;
+        let model = Model::from_manifest("flow", manifest, &spec.file)?;
         if model.inputs.len() != 2 {
             return Err(ModelError::runtime(
                 "flow",

@@ -15,12 +15,7 @@ pub struct IntrinsicsModel {
 impl IntrinsicsModel {
     /// Loads the model and runs it once (warm-up, shape check).
     pub fn open(spec: &IntrinsicsSpec, manifest: &Manifest) -> Result<Self, ModelError> {
-        let model = Model::open(
-            "intrinsics",
-            &manifest.resolve(&spec.file),
-            manifest.runtime.threads,
-            manifest.runtime.library.as_deref(),
-        )?;
+        let model = Model::from_manifest("intrinsics", manifest, &spec.file)?;
         let output = model.output_index(&spec.output)?;
         let [w, h] = spec.input_size;
         let mut m = Self {

@@ -60,6 +60,21 @@ impl Model {
         })
     }
 
+    /// Loads `file` (relative to the manifest) for `role` with the manifest's runtime
+    /// settings.
+    pub(crate) fn from_manifest(
+        role: &'static str,
+        manifest: &crate::Manifest,
+        file: &Path,
+    ) -> Result<Self, ModelError> {
+        Self::open(
+            role,
+            &manifest.resolve(file),
+            manifest.runtime.threads,
+            manifest.runtime.library.as_deref(),
+        )
+    }
+
     /// The output called `name`, or the first one when `name` is empty.
     pub(crate) fn output_index(&self, name: &str) -> Result<usize, ModelError> {
         if name.is_empty() {

@@ -35,12 +35,7 @@ impl TextEncoder {
                 ..TruncationParams::default()
             }))
             .map_err(|e| ModelError::Tokenizer(e.to_string()))?;
-        let model = Model::open(
-            "text_encoder",
-            &manifest.resolve(&spec.file),
-            manifest.runtime.threads,
-            manifest.runtime.library.as_deref(),
-        )?;
+        let model = Model::from_manifest("text_encoder", manifest, &spec.file)?;
         let output = model.output_index(&spec.output)?;
         for name in ["input_ids", "attention_mask"] {
             if !model.inputs.iter().any(|i| i == name) {
