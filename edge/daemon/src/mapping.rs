@@ -100,9 +100,9 @@ impl MapBuilder {
     /// Fuses everything the tracker retired since the last call.
     pub fn fuse_retired(&mut self, tracker: &mut Tracker) -> Result<()> {
         let k = tracker.grid_intrinsics();
-        for kf in tracker.take_retired() {
-            let pca = tracker.pca().cloned();
-            self.fuse(&kf, &k, pca.as_ref())?;
+        let retired = tracker.take_retired();
+        for kf in &retired {
+            self.fuse(kf, &k, tracker.pca())?;
         }
         Ok(())
     }
