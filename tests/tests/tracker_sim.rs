@@ -28,15 +28,50 @@ fn tracks_static_xyz_from_no_calibration() {
     );
     let mut pixels = vec![0u8; 3 * w * h];
     let mut truth = Vec::new();
+    // Keyframe features: the built-in descriptor, except a NaN-filled one and a
+    // wrong-sized one, which must be counted and skipped, not break tracking.
+    let mut asked = 0usize;
+    let mut pyramid = rvipe_slam::flow::GrayPyramid::new();
+    let mut retired = Vec::new();
     for k in 0..120 {
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-        tracker.process(&pixels, meta.timestamp_s).unwrap();
+        let frame = pixels.clone();
+        let mut features = |out: &mut Vec<f32>| -> Result<usize, String> {
+            asked += 1;
+            let dim = rvipe_slam::descriptor::DESCRIPTOR_DIM;
+            out.resize((w / 8) * (h / 8) * dim, 0.0);
+            pyramid.build(&frame, w, h, 1).map_err(|e| e.to_string())?;
+            rvipe_slam::descriptor::describe(&frame, &pyramid.levels[0], 8, out)
+                .map_err(|e| e.to_string())?;
+            match asked {
+                3 => out.fill(f32::NAN),
+                4 => out.truncate(10),
+                _ => {}
+            }
+            Ok(dim)
+        };
+        tracker
+            .process_with(&pixels, meta.timestamp_s, Some(&mut features))
+            .unwrap();
+        retired.extend(tracker.take_retired());
         truth.push(rvipe_calib::StampedPose {
             timestamp_s: meta.timestamp_s,
             world_from_camera: sim.world_from_camera(k),
         });
     }
     let est = tracker.keyframe_trajectory();
+    assert_eq!(tracker.feature_failures(), 2);
+    let pca = tracker.pca().expect("PCA fitted at the warm-up");
+    assert_eq!((pca.input_dim, pca.components()), (40, 40));
+    tracker.finish();
+    retired.extend(tracker.take_retired());
+    assert_eq!(retired.len(), est.len(), "every keyframe comes out once");
+    assert_eq!(tracker.keyframe_trajectory().len(), est.len());
+    assert_eq!(retired.iter().filter(|r| r.features.is_none()).count(), 2);
+    for r in &retired {
+        assert_eq!(r.features.as_ref().map_or(40, |f| f.dim), 40);
+        assert!(r.stability.iter().all(|s| (0.0..=1.0).contains(s)));
+    }
     let e = evaluate(&truth, &est, Alignment::Sim3, 1e-6).unwrap();
     let k = tracker.intrinsics();
     let fx_err = (k.fx / sim.intrinsics().fx - 1.0).abs();
