@@ -4,7 +4,9 @@
 //!
 //! Ground truth: every `frame_stride`-th frame's depth back-projected with the true
 //! intrinsics and pose (every `pixel_stride`-th pixel), voxelised at `voxel` m by
-//! majority label. Predictions: each map voxel, moved into the ground-truth frame by the
+//! majority label; people are left out of it (they are not part of the map: a map
+//! that holds them is penalised where they vote onto the room, and their share of the
+//! map is reported apart). Predictions: each map voxel, moved into the ground-truth frame by the
 //! similarity that best maps the map's keyframe poses onto the true ones (rotation from
 //! the orientations — a short trajectory's positions alone leave it ill-conditioned —,
 //! then scale and translation from the positions), takes the class whose
@@ -92,7 +94,12 @@ pub fn read_classes(seq: &Path) -> Result<Vec<ClassSpec>> {
 }
 
 /// The voxelised ground truth of a labelled sequence.
-pub fn gt_voxels(seq: &Path, params: &EvalParams, classes: usize) -> Result<Vec<LabelledVoxel>> {
+pub fn gt_voxels(
+    seq: &Path,
+    params: &EvalParams,
+    classes: usize,
+    transient: &[u8],
+) -> Result<Vec<LabelledVoxel>> {
     let k_path = seq.join("intrinsics_gt.json");
     let k: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(&k_path).with_context(|| format!("{}", k_path.display()))?,
@@ -125,7 +132,10 @@ pub fn gt_voxels(seq: &Path, params: &EvalParams, classes: usize) -> Result<Vec<
                 }
                 let p = Vector3::new((x as f64 - cx) / fx * z, (y as f64 - cy) / fy * z, z);
                 let w = pose.transform_point(&p);
-                points.push(([w.x, w.y, w.z], labels.data[y * labels.width + x]));
+                let label = labels.data[y * labels.width + x];
+                if !transient.contains(&label) {
+                    points.push(([w.x, w.y, w.z], label));
+                }
             }
         }
     }
@@ -272,10 +282,16 @@ pub fn evaluate_run(
     params: &EvalParams,
 ) -> Result<serde_json::Value> {
     let classes = read_classes(seq)?;
+    let people: Vec<u8> = classes
+        .iter()
+        .filter(|c| c.name == "person")
+        .map(|c| c.id)
+        .collect();
     let truth = gt_voxels(
         seq,
         params,
         classes.iter().map(|c| c.id as usize + 1).max().unwrap_or(0),
+        &people,
     )?;
     let gt_traj = rvipe_sim::tum::read_trajectory(&seq.join("groundtruth.txt"))?;
     let est_traj = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;
@@ -283,15 +299,15 @@ pub fn evaluate_run(
     let align = pose_alignment(&gt_traj, &est_traj, 0.02)?;
     let mut g = Grounder::open(out, manifest)?;
     let mut predicted = predicted_voxels(&mut g, &classes, &align)?;
-    if params.min_keyframes > 1 {
-        let keep: Vec<bool> = g
-            .map
-            .voxels()
-            .map(|v| v.keyframes >= params.min_keyframes)
-            .collect();
-        let mut k = keep.iter();
-        predicted.retain(|_| *k.next().unwrap_or(&false));
-    }
+    // Transient voxels (carved by later keyframes) and rarely seen ones are left out.
+    let keep: Vec<bool> = g
+        .map
+        .voxels()
+        .map(|v| v.keyframes >= params.min_keyframes && !v.is_transient())
+        .collect();
+    let mut k = keep.iter();
+    predicted.retain(|_| *k.next().unwrap_or(&false));
+    let transient = g.map.voxels().filter(|v| v.is_transient()).count();
     let (_, _, mut json) = score_maps(&truth, &predicted, &classes, params);
     // Share of the map's voxels given each class (e.g. how much "person" was fused).
     let share: serde_json::Map<String, serde_json::Value> = classes
@@ -305,6 +321,7 @@ pub fn evaluate_run(
         })
         .collect();
     json["predicted_share"] = serde_json::Value::Object(share);
+    json["transient_voxels"] = serde_json::json!(transient);
     json["alignment"] = serde_json::json!({
         "map_scale": align.scale, "trajectory_ate_rmse_m": e.ate_m.rmse, "pairs": e.pairs,
         "method": "rotation from orientations, scale and translation from positions",
@@ -314,6 +331,7 @@ pub fn evaluate_run(
         "gt_voxel_m": params.voxel, "frame_stride": params.frame_stride, "pixel_stride": params.pixel_stride,
         "k": params.k, "radius_m": params.radius, "templates": TEMPLATES,
         "min_keyframes": params.min_keyframes,
+        "ground_truth_leaves_out": "person (transient)",
     });
     Ok(json)
 }

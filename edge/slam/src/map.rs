@@ -2,7 +2,10 @@
 //! fused into (paper Sec. III-A item 8). Each voxel keeps the running sums of its
 //! points' positions, colours, stabilities and (PCA-compressed) features, and how many
 //! points and keyframes saw it. Points of low stability (ARK `S < θ_m`: people, moved
-//! objects) are not fused.
+//! objects) are not fused. Each new keyframe also carves: a voxel that lies clearly in
+//! front of what the keyframe sees along its ray (free space) gets a miss; voxels with
+//! more misses than observing keyframes are transient (a person who walked on, a chair
+//! that was moved) and are left out of queries and metrics.
 //!
 //! Persistence: [`VoxelMap::save`] writes a little-endian binary file (`map.bin`: the
 //! voxels and the PCA needed to decode their features) and [`VoxelMap::write_ply`] an
@@ -27,6 +30,9 @@ pub struct MapConfig {
     pub max_depth: f64,
     /// Points nearer than this are not fused.
     pub min_depth: f64,
+    /// A voxel is carved by a keyframe when it lies nearer than `(1 − carve_margin)` of
+    /// the depth the keyframe sees along its ray, minus one voxel.
+    pub carve_margin: f64,
 }
 
 impl Default for MapConfig {
@@ -36,6 +42,7 @@ impl Default for MapConfig {
             min_stability: 0.35,
             max_depth: 8.0,
             min_depth: 0.1,
+            carve_margin: 0.15,
         }
     }
 }
@@ -84,6 +91,15 @@ pub struct Voxel {
     pub keyframes: u32,
     /// Mean stability of its points.
     pub stability: f32,
+    /// Keyframes that saw through it (free space where it is).
+    pub misses: u32,
+}
+
+impl Voxel {
+    /// Seen through more often than seen: a transient.
+    pub fn is_transient(&self) -> bool {
+        self.misses > self.keyframes
+    }
 }
 
 /// The voxel map. Storage is structure-of-arrays, indexed by voxel number.
@@ -98,6 +114,7 @@ pub struct VoxelMap {
     points: Vec<u32>,
     keyframes: Vec<u32>,
     last_keyframe: Vec<u32>,
+    misses: Vec<u32>,
     stability_sum: Vec<f32>,
     feature_sum: Vec<f32>,
     pca: Option<Pca>,
@@ -107,7 +124,7 @@ pub struct VoxelMap {
 }
 
 const MAGIC: &[u8; 8] = b"RVIPEMAP";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
 
 impl VoxelMap {
     /// An empty map whose voxels carry `dim` feature values (0: none).
@@ -177,7 +194,10 @@ impl VoxelMap {
             + self.keys.capacity() * size_of::<[i32; 3]>()
             + self.position_sum.capacity() * size_of::<[f32; 3]>()
             + self.colour_sum.capacity() * size_of::<[u32; 3]>()
-            + (self.points.capacity() + self.keyframes.capacity() + self.last_keyframe.capacity())
+            + (self.points.capacity()
+                + self.keyframes.capacity()
+                + self.last_keyframe.capacity()
+                + self.misses.capacity())
                 * size_of::<u32>()
             + self.stability_sum.capacity() * size_of::<f32>()
             + self.feature_sum.capacity() * size_of::<f32>()
@@ -220,6 +240,7 @@ impl VoxelMap {
             return Err(bad(format!("{n} cells do not make rows of {width}")));
         }
         let frame = self.fused_keyframes + 1;
+        self.carve(kf, intrinsics, width);
         let mut fused = 0;
         for u in 0..n {
             let d = kf.disparity[u];
@@ -288,6 +309,7 @@ impl VoxelMap {
         self.points.push(0);
         self.keyframes.push(0);
         self.last_keyframe.push(0);
+        self.misses.push(0);
         self.stability_sum.push(0.0);
         self.feature_sum
             .resize(self.feature_sum.len() + self.dim, 0.0);
@@ -306,6 +328,49 @@ impl VoxelMap {
             points: self.points[v],
             keyframes: self.keyframes[v],
             stability: self.stability_sum[v] / n,
+            misses: self.misses[v],
+        }
+    }
+
+    /// Free-space carving by keyframe `kf`: every voxel projecting into its grid clearly
+    /// in front of the depth seen there gets a miss.
+    fn carve(&mut self, kf: &RetiredKeyframe, k: &Pinhole, width: usize) {
+        let height = kf.disparity.len() / width;
+        let camera_from_world = kf.world_from_camera.inverse();
+        let margin = self.config.carve_margin;
+        for v in 0..self.keys.len() {
+            let n = self.points[v].max(1) as f64;
+            let s = self.position_sum[v];
+            let p = nalgebra::Vector3::new(s[0] as f64 / n, s[1] as f64 / n, s[2] as f64 / n);
+            let q = camera_from_world.transform_point(&p);
+            if q.z < self.config.min_depth {
+                continue;
+            }
+            let (x, y) = (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy);
+            let (xi, yi) = (x.round(), y.round());
+            if xi < 0.0 || yi < 0.0 || xi >= width as f64 || yi >= height as f64 {
+                continue;
+            }
+            // The nearest trustworthy surface seen in the 3×3 cells around the
+            // projection: a voxel at an object's edge must not be carved by the
+            // background beside it.
+            let (xc, yc) = (xi as usize, yi as usize);
+            let mut nearest = f64::INFINITY;
+            for yy in yc.saturating_sub(1)..(yc + 2).min(height) {
+                for xx in xc.saturating_sub(1)..(xc + 2).min(width) {
+                    let u = yy * width + xx;
+                    let (d, st) = (kf.disparity[u], kf.stability[u]);
+                    if !(d.is_finite() && d > 0.0) || st.is_nan() || st < self.config.min_stability
+                    {
+                        nearest = 0.0; // unknown or unstable there: do not carve
+                    } else {
+                        nearest = nearest.min(1.0 / d);
+                    }
+                }
+            }
+            if q.z < nearest * (1.0 - margin) - self.config.voxel {
+                self.misses[v] += 1;
+            }
         }
     }
 
@@ -340,6 +405,7 @@ impl VoxelMap {
             self.config.min_stability,
             self.config.max_depth,
             self.config.min_depth,
+            self.config.carve_margin,
         ] {
             b.extend_from_slice(&x.to_le_bytes());
         }
@@ -380,6 +446,7 @@ impl VoxelMap {
             self.colour_sum[v].iter().for_each(|&x| put_u32(&mut b, x));
             put_u32(&mut b, self.points[v]);
             put_u32(&mut b, self.keyframes[v]);
+            put_u32(&mut b, self.misses[v]);
             b.extend_from_slice(&self.stability_sum[v].to_le_bytes());
             self.feature_sum[v * self.dim..][..self.dim]
                 .iter()
@@ -418,6 +485,7 @@ impl VoxelMap {
             min_stability: r.f64().ok_or_else(trunc)?,
             max_depth: r.f64().ok_or_else(trunc)?,
             min_depth: r.f64().ok_or_else(trunc)?,
+            carve_margin: r.f64().ok_or_else(trunc)?,
         };
         if !(config.voxel.is_finite() && config.voxel > 0.0) {
             return Err(format("voxel size not positive"));
@@ -451,7 +519,7 @@ impl VoxelMap {
             );
         }
         let count = r.u32().ok_or_else(trunc)? as usize;
-        if count.saturating_mul(48 + 4 * dim) > bytes.len() {
+        if count.saturating_mul(52 + 4 * dim) > bytes.len() {
             return Err(format("more voxels than the file holds"));
         }
         for _ in 0..count {
@@ -471,6 +539,7 @@ impl VoxelMap {
             }
             map.points[v] = r.u32().ok_or_else(trunc)?;
             map.keyframes[v] = r.u32().ok_or_else(trunc)?;
+            map.misses[v] = r.u32().ok_or_else(trunc)?;
             map.stability_sum[v] = r.f32().ok_or_else(trunc)?;
             let f = r.f32s(dim).ok_or_else(trunc)?;
             map.feature_sum[v * dim..][..dim].copy_from_slice(&f);
@@ -718,5 +787,38 @@ mod tests {
         assert!(text.contains("property float score"));
         assert_eq!(text.lines().count(), 12 + map.len());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn free_space_carves_what_walked_away() {
+        let mut map = VoxelMap::new(MapConfig::default(), 0);
+        // Keyframe 1: the wall at 2 m, a "person" at 1 m over the middle cells.
+        let mut with_person = keyframe(Se3::identity(), 0.5, 1.0, 0.0);
+        for u in [19, 20, 27, 28] {
+            with_person.disparity[u] = 1.0;
+        }
+        map.fuse(&with_person, &k()).unwrap();
+        let person: Vec<usize> = (0..map.len())
+            .filter(|&v| map.voxel(v).position[2] < 1.5)
+            .collect();
+        assert_eq!(person.len(), 4);
+        // Two more keyframes see the wall through where the person stood.
+        for _ in 0..2 {
+            map.fuse(&keyframe(Se3::identity(), 0.5, 1.0, 0.0), &k())
+                .unwrap();
+        }
+        for v in 0..map.len() {
+            let vx = map.voxel(v);
+            assert_eq!(vx.is_transient(), person.contains(&v), "{vx:?}");
+        }
+        // Unstable cells carve nothing: they may be the transient themselves.
+        let mut shaky = VoxelMap::new(MapConfig::default(), 0);
+        shaky.fuse(&with_person, &k()).unwrap();
+        for _ in 0..2 {
+            shaky
+                .fuse(&keyframe(Se3::identity(), 0.5, 0.1, 0.0), &k())
+                .unwrap();
+        }
+        assert!(shaky.voxels().all(|v| !v.is_transient()));
     }
 }

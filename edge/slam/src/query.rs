@@ -311,13 +311,16 @@ pub fn score(
     }
 }
 
-/// Groups the voxels scoring at least `config.threshold` (and seen by enough keyframes)
+/// Groups the voxels scoring at least `config.threshold` (seen by enough keyframes, not
+/// transient)
 /// into 26-connected clusters of at least `config.min_voxels`, best first, at most
 /// `config.top_k`.
 pub fn clusters(map: &VoxelMap, scores: &[f32], config: &QueryConfig) -> Vec<Hit> {
     let keep = |v: usize| {
+        let vx = map.voxel(v);
         scores.get(v).is_some_and(|s| *s >= config.threshold)
-            && map.voxel(v).keyframes >= config.min_keyframes
+            && vx.keyframes >= config.min_keyframes
+            && !vx.is_transient()
     };
     let mut seen: HashMap<usize, bool> = HashMap::new();
     let mut hits = Vec::new();
