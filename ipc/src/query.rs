@@ -5,16 +5,13 @@
 //! deadline. Requests and responses are at most [`MAX_MESSAGE`] bytes (segments of a
 //! fixed size: a response that outgrows its segment would not reach the client).
 
+use crate::shm::{node, shm};
 use crate::transport::IpcError;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
-
-fn shm<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
-    move |e| IpcError::Shm(format!("{what}: {e:?}"))
-}
 
 /// Largest request or response, bytes.
 pub const MAX_MESSAGE: usize = 1 << 20;
@@ -38,13 +35,6 @@ fn open(node: &Node<ipc::Service>, prefix: &str) -> Result<QueryService, IpcErro
         .max_servers(1)
         .open_or_create()
         .map_err(shm("query service"))
-}
-
-fn node() -> Result<Node<ipc::Service>, IpcError> {
-    set_log_level_from_env_or(LogLevel::Error);
-    NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(shm("node"))
 }
 
 /// Answers queries on `{prefix}/query`.

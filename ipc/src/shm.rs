@@ -8,7 +8,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-fn shm<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
+pub(crate) fn shm<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
     move |e| IpcError::Shm(format!("{what}: {e:?}"))
 }
 
@@ -41,7 +41,7 @@ type FrameService = iceoryx2::service::port_factory::publish_subscribe::PortFact
 
 /// The node of a port. iceoryx2 logs at `Error` unless `IOX2_LOG_LEVEL` says otherwise
 /// (without a config file it would warn on every start).
-fn node() -> Result<Node<ipc::Service>, IpcError> {
+pub(crate) fn node() -> Result<Node<ipc::Service>, IpcError> {
     set_log_level_from_env_or(LogLevel::Error);
     NodeBuilder::new()
         .create::<ipc::Service>()

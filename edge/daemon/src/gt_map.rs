@@ -10,7 +10,7 @@ use rvipe_models::TextEncoder;
 use rvipe_sim::{Image, SimConfig, Simulator};
 use rvipe_slam::ba::Embeddings;
 use rvipe_slam::pca::Pca;
-use rvipe_slam::tracker::RetiredKeyframe;
+use rvipe_slam::tracker::{RetiredKeyframe, cell_colours};
 use std::path::Path;
 
 /// Keyframes whose raw features the PCA is fitted on (as the tracker's warm-up).
@@ -35,29 +35,21 @@ pub fn gt_map(
     let mut keyframes = Vec::new();
     for index in (0..frames).step_by(stride.max(1)) {
         sim.render(index, &mut image);
-        let mut disparity = vec![0.0; gw * gh];
-        let mut colour = vec![[0u8; 3]; gw * gh];
-        for (c, (d, rgb)) in disparity.iter_mut().zip(colour.iter_mut()).enumerate() {
-            let (x0, y0) = (c % gw * 8, c / gw * 8);
-            let mut z = 0.0;
-            for (dx, dy) in [(3, 3), (4, 3), (3, 4), (4, 4)] {
-                z += image.depth_m[(y0 + dy) * w + x0 + dx] as f64 / 4.0;
-            }
-            *d = if z > 0.0 && z.is_finite() {
-                1.0 / z
-            } else {
-                0.0
-            };
-            let mut sum = [0u32; 3];
-            for y in y0..y0 + 8 {
-                for x in x0..x0 + 8 {
-                    for (k, s) in sum.iter_mut().enumerate() {
-                        *s += image.rgb[(y * w + x) * 3 + k] as u32;
-                    }
+        let disparity: Vec<f64> = (0..gw * gh)
+            .map(|c| {
+                let (x0, y0) = (c % gw * 8, c / gw * 8);
+                let z: f64 = [(3, 3), (4, 3), (3, 4), (4, 4)]
+                    .iter()
+                    .map(|(dx, dy)| image.depth_m[(y0 + dy) * w + x0 + dx] as f64 / 4.0)
+                    .sum();
+                if z > 0.0 && z.is_finite() {
+                    1.0 / z
+                } else {
+                    0.0
                 }
-            }
-            *rgb = sum.map(|s| (s / 64) as u8);
-        }
+            })
+            .collect();
+        let colour = cell_colours(&image.rgb, w, h);
         let mut raw = Vec::new();
         let dim = features
             .compute(&image.rgb, w, h, index, &mut raw)

@@ -579,8 +579,8 @@ impl Tracker {
     }
 }
 
-/// Mean RGB of every 8×8 cell of an RGB8 frame (the frame was checked by the pyramid).
-fn cell_colours(rgb: &[u8], width: usize, height: usize) -> Vec<[u8; 3]> {
+/// Mean RGB of every 8×8 cell of an RGB8 frame (all zero when the buffer is short).
+pub fn cell_colours(rgb: &[u8], width: usize, height: usize) -> Vec<[u8; 3]> {
     let (gw, gh) = (width / 8, height / 8);
     let mut out = vec![[0u8; 3]; gw * gh];
     if rgb.len() < width * height * 3 {
