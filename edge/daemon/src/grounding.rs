@@ -46,9 +46,12 @@ impl Grounder {
             Some(p) => Manifest::load(p)?,
             None => Manifest::default(),
         };
+        // Only the text side is needed here.
         let mut models = Models::open(&Manifest {
             embeddings: None,
             depth: None,
+            flow: None,
+            intrinsics: None,
             ..manifest
         })?;
         let mut g = Self {
@@ -80,6 +83,7 @@ impl Grounder {
             None => LanguageField::build(&map, None),
         }
         .map_err(anyhow::Error::msg)?;
+        self.notes.retain(|n| !n.starts_with("map: "));
         self.notes.push(format!(
             "map: {} voxels, features: {}, query space {}-d",
             map.len(),
@@ -100,7 +104,7 @@ impl Grounder {
     /// Whether text queries make sense: language-aligned features of the text
     /// encoder's dimension.
     pub fn text_ready(&self) -> Result<()> {
-        if self.map.features().starts_with("built-in descriptor") {
+        if self.map.features() == crate::features::DESCRIPTOR_LABEL {
             bail!(
                 "the map's features are the built-in descriptor, which is not language-aligned: query by example (--example X,Y,Z) or map with a language-aligned model"
             );
