@@ -3,7 +3,7 @@
 
 use anyhow::{Result, anyhow};
 use rvipe_ipc::shm::{FrameServiceConfig, ShmFramePublisher, ShmFrameSubscriber};
-use rvipe_ipc::{FrameHeader, FramePublisher, FrameSubscriber, local, pixel_format};
+use rvipe_ipc::{FrameHeader, FramePublisher, FrameSubscriber, Header, local, pixel_format};
 use std::time::Instant;
 
 fn measure(

@@ -3,7 +3,7 @@
 //! the same interface ([`local`]) for single-process runs and tests.
 //!
 //! ```
-//! use rvipe_ipc::{FrameHeader, FramePublisher, FrameSubscriber, local, pixel_format};
+//! use rvipe_ipc::{FrameHeader, SlicePublisher, SliceSubscriber, local, pixel_format};
 //!
 //! let (mut tx, mut rx) = local::channel(4 * 2 * 3, 2);
 //! let header = FrameHeader { seq: 7, width: 4, height: 2, stride: 12, pixel_format: pixel_format::RGB8, ..Default::default() };
@@ -13,11 +13,18 @@
 //! assert_eq!(seen, 7 + 9 * 24);
 //! ```
 
+pub mod clock;
 pub mod local;
 pub mod messages;
 pub mod query;
 pub mod shm;
 pub mod transport;
 
-pub use messages::{FrameHeader, PoseMessage, pixel_format, tracking_state};
-pub use transport::{FramePublisher, FrameSubscriber, IpcError};
+pub use messages::{
+    FeaturesHeader, FrameHeader, Header, PoseMessage, StatsMessage, feature_status, pixel_format,
+    tracking_state,
+};
+pub use transport::{
+    FeaturesPublisher, FeaturesSubscriber, FramePublisher, FrameSubscriber, IpcError,
+    MessagePublisher, MessageSubscriber, SlicePublisher, SliceSubscriber,
+};

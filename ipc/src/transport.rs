@@ -1,38 +1,44 @@
-//! Frame transport behind one interface, with two implementations: iceoryx2 shared
-//! memory between processes ([`crate::shm`]) and an in-process twin ([`crate::local`]).
+//! Transports behind one interface, with two implementations: iceoryx2 shared memory
+//! between processes ([`crate::shm`]) and an in-process twin ([`crate::local`]).
 //!
-//! Producers write pixels straight into the transport's buffer (`fill` receives the
-//! loaned memory); consumers read the newest frame in place. Frames are latest-wins:
-//! a slow consumer skips frames instead of queueing them.
+//! Slice messages (frames, features) are a [`Header`] plus a slice payload. Producers
+//! write straight into the transport's buffer (`fill` receives the loaned memory);
+//! consumers read in place, either the newest message (frames: a slow consumer skips
+//! frames instead of queueing them) or the oldest one still held (features: a small
+//! ordered queue whose oldest entry is overwritten when it is full). A message whose
+//! header does not describe its payload is dropped and counted ([`SliceSubscriber::rejected`]).
 
-use crate::messages::FrameHeader;
+use crate::messages::{FeaturesHeader, FrameHeader};
 
 /// Why a transport operation failed.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
-    /// A frame larger than the transport was set up for.
-    #[error("frame of {len} bytes exceeds the transport's {max} bytes")]
+    /// A message larger than the transport was set up for.
+    #[error("message of {len} elements exceeds the transport's {max}")]
     TooLarge {
-        /// Bytes asked for.
+        /// Elements asked for.
         len: usize,
-        /// Bytes available.
+        /// Elements available.
         max: usize,
     },
     /// The header's size does not match the payload length.
-    #[error("header describes {expected} bytes, payload has {got}")]
+    #[error("header describes {expected} elements, payload has {got}")]
     HeaderMismatch {
         /// From the header.
         expected: usize,
         /// Payload length.
         got: usize,
     },
+    /// A header that is not self-consistent.
+    #[error("malformed message: {0}")]
+    Rejected(String),
     /// The shared-memory layer failed (service creation, loan, send, receive).
     #[error("shared memory: {0}")]
     Shm(String),
 }
 
 impl IpcError {
-    /// `Err(TooLarge)` when a `len`-byte frame does not fit `max` bytes.
+    /// `Err(TooLarge)` when a `len`-element message does not fit `max` elements.
     pub fn check_len(len: usize, max: usize) -> Result<(), IpcError> {
         if len > max {
             Err(IpcError::TooLarge { len, max })
@@ -42,23 +48,51 @@ impl IpcError {
     }
 }
 
-/// Publishes frames.
-pub trait FramePublisher {
-    /// Loans `header.payload_len()` bytes, lets `fill` write the pixels into them and
-    /// publishes the frame.
-    fn publish(
-        &mut self,
-        header: FrameHeader,
-        fill: &mut dyn FnMut(&mut [u8]),
-    ) -> Result<(), IpcError>;
+/// Publishes header + slice messages.
+pub trait SlicePublisher<H, E> {
+    /// Loans `header.payload_len()` elements, lets `fill` write them and publishes the
+    /// message.
+    fn publish(&mut self, header: H, fill: &mut dyn FnMut(&mut [E])) -> Result<(), IpcError>;
 }
 
-/// Receives frames, newest first.
-pub trait FrameSubscriber {
-    /// Calls `read` with the newest frame that arrived since the last call, skipping
-    /// older ones; returns how many frames were skipped, or `None` when none arrived.
-    fn newest(
-        &mut self,
-        read: &mut dyn FnMut(&FrameHeader, &[u8]),
-    ) -> Result<Option<usize>, IpcError>;
+/// Receives header + slice messages.
+pub trait SliceSubscriber<H, E> {
+    /// Calls `read` with the newest valid message that arrived since the last call,
+    /// skipping older ones; returns how many were skipped, or `None` when none arrived.
+    fn newest(&mut self, read: &mut dyn FnMut(&H, &[E])) -> Result<Option<usize>, IpcError>;
+
+    /// Calls `read` with the oldest valid message still held; `false` when none is.
+    fn next(&mut self, read: &mut dyn FnMut(&H, &[E])) -> Result<bool, IpcError>;
+
+    /// Messages dropped because their header did not describe their payload.
+    fn rejected(&self) -> u64;
+}
+
+/// Publishes frames.
+pub trait FramePublisher: SlicePublisher<FrameHeader, u8> {}
+impl<T: SlicePublisher<FrameHeader, u8> + ?Sized> FramePublisher for T {}
+
+/// Receives frames.
+pub trait FrameSubscriber: SliceSubscriber<FrameHeader, u8> {}
+impl<T: SliceSubscriber<FrameHeader, u8> + ?Sized> FrameSubscriber for T {}
+
+/// Publishes features.
+pub trait FeaturesPublisher: SlicePublisher<FeaturesHeader, f32> {}
+impl<T: SlicePublisher<FeaturesHeader, f32> + ?Sized> FeaturesPublisher for T {}
+
+/// Receives features.
+pub trait FeaturesSubscriber: SliceSubscriber<FeaturesHeader, f32> {}
+impl<T: SliceSubscriber<FeaturesHeader, f32> + ?Sized> FeaturesSubscriber for T {}
+
+/// Publishes fixed-size messages (poses, stats).
+pub trait MessagePublisher<T> {
+    /// Sends a copy of `message`.
+    fn send(&mut self, message: &T) -> Result<(), IpcError>;
+}
+
+/// Receives fixed-size messages in order.
+pub trait MessageSubscriber<T> {
+    /// Calls `read` with every message that arrived since the last call, oldest first;
+    /// returns how many.
+    fn drain(&mut self, read: &mut dyn FnMut(&T)) -> Result<usize, IpcError>;
 }

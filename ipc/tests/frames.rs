@@ -3,8 +3,15 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, unsafe_code)]
 
-use rvipe_ipc::shm::{FrameServiceConfig, ShmFramePublisher, ShmFrameSubscriber};
-use rvipe_ipc::{FrameHeader, FramePublisher, FrameSubscriber, IpcError, local, pixel_format};
+use rvipe_ipc::shm::{
+    FrameServiceConfig, ShmFeaturesPublisher, ShmFeaturesSubscriber, ShmFramePublisher,
+    ShmFrameSubscriber, ShmMessagePublisher, ShmMessageSubscriber, SliceServiceConfig,
+};
+use rvipe_ipc::{
+    FeaturesHeader, FrameHeader, Header, IpcError, MessagePublisher, MessageSubscriber,
+    PoseMessage, SlicePublisher, SliceSubscriber, StatsMessage, feature_status, local,
+    pixel_format,
+};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::time::{Duration, Instant};
@@ -33,6 +40,7 @@ fn header(seq: u64) -> FrameHeader {
     FrameHeader {
         seq,
         capture_time_ns: seq * 33_333_333,
+        timestamp_s: seq as f64 / 30.0,
         width: W,
         height: H,
         pixel_format: pixel_format::RGB8,
@@ -201,4 +209,164 @@ fn frames_cross_process_boundaries() {
     assert!(child.wait().unwrap().success());
     assert_eq!(last, Some(39), "the newest frame arrives");
     assert!(frames >= 5, "only {frames} frames seen");
+}
+
+fn features_header(seq: u64) -> FeaturesHeader {
+    FeaturesHeader {
+        seq,
+        width: W,
+        height: H,
+        dim: 4,
+        status: feature_status::OK,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn headers_reject_what_they_do_not_describe() {
+    let h = header(0);
+    assert!(h.validate(h.payload_len()).is_ok());
+    assert!(matches!(
+        h.validate(h.payload_len() - 1),
+        Err(IpcError::HeaderMismatch { .. })
+    ));
+    let bad = [
+        FrameHeader {
+            pixel_format: 77,
+            ..h
+        },
+        FrameHeader { stride: W, ..h },
+        FrameHeader { width: 0, ..h },
+        FrameHeader {
+            height: 100_000,
+            ..h
+        },
+    ];
+    for b in bad {
+        assert!(b.validate(b.payload_len()).is_err(), "{b:?} accepted");
+    }
+    let f = features_header(0);
+    assert_eq!(f.payload_len(), (W * H) as usize + 48 * 3 + 48 * 4);
+    assert!(f.validate(f.payload_len()).is_ok());
+    for b in [
+        FeaturesHeader { dim: 0, ..f },
+        FeaturesHeader {
+            status: feature_status::NONE,
+            ..f
+        },
+        FeaturesHeader { status: 9, ..f },
+        FeaturesHeader { width: 4, ..f },
+        FeaturesHeader { dim: 1 << 20, ..f },
+    ] {
+        assert!(b.validate(b.payload_len()).is_err(), "{b:?} accepted");
+    }
+    let none = FeaturesHeader {
+        dim: 0,
+        status: feature_status::NONE,
+        ..f
+    };
+    assert!(none.validate(none.payload_len()).is_ok());
+}
+
+/// Publishes seq 0..5 (seq 2 malformed) and checks oldest-first reads over `rx`.
+fn ordered_with_one_rogue(
+    send: &mut dyn FnMut(FeaturesHeader, usize, &mut dyn FnMut(&mut [f32])),
+    rx: &mut dyn SliceSubscriber<FeaturesHeader, f32>,
+) {
+    for seq in 0..5 {
+        let h = features_header(seq);
+        let len = if seq == 2 {
+            h.payload_len() - 3
+        } else {
+            h.payload_len()
+        };
+        send(h, len, &mut |p| {
+            let (intensity, _, features) = h.parts_mut(p);
+            intensity.fill(seq as f32);
+            features.fill(-(seq as f32));
+        });
+    }
+    let mut seen = Vec::new();
+    while rx
+        .next(&mut |h, p| {
+            assert_eq!(h.intensity(p)[7], h.seq as f32);
+            assert_eq!(h.features(p)[0], -(h.seq as f32));
+            seen.push(h.seq);
+        })
+        .unwrap()
+    {}
+    // The queue holds four: seq 0 was overwritten; seq 2 was rejected.
+    assert_eq!(seen, vec![1, 3, 4]);
+    assert_eq!(rx.rejected(), 1);
+}
+
+#[test]
+fn local_features_queue_in_order_and_reject_garbage() {
+    let max = features_header(0).payload_len();
+    let (mut tx, mut rx) = local::slice_channel::<FeaturesHeader, f32>(max, 4);
+    ordered_with_one_rogue(
+        &mut |h, len, fill| tx.publish_unchecked(h, len, fill).unwrap(),
+        &mut rx,
+    );
+}
+
+#[test]
+fn shared_memory_features_queue_in_order_and_reject_garbage() {
+    let cfg = SliceServiceConfig {
+        max_len: features_header(0).payload_len(),
+        subscriber_buffer: 4,
+        max_ports: 4,
+    };
+    let p = prefix("features");
+    let mut rx = ShmFeaturesSubscriber::create(&p, cfg).unwrap();
+    let mut tx = ShmFeaturesPublisher::create(&p, cfg).unwrap();
+    ordered_with_one_rogue(
+        &mut |h, len, fill| tx.publish_unchecked(h, len, fill).unwrap(),
+        &mut rx,
+    );
+    // A rogue frame publisher: wrong length and an unknown pixel format are rejected.
+    let fcfg = FrameServiceConfig {
+        max_len: 3 * (W * H) as usize,
+        subscriber_buffer: 4,
+        ..FrameServiceConfig::default()
+    };
+    let mut frx = ShmFrameSubscriber::create(&p, fcfg).unwrap();
+    let mut ftx = ShmFramePublisher::create(&p, fcfg).unwrap();
+    ftx.publish(header(0), &mut |px| px.fill(1)).unwrap();
+    ftx.publish_unchecked(header(1), 10, &mut |_| {}).unwrap();
+    let odd = FrameHeader {
+        pixel_format: 99,
+        ..header(2)
+    };
+    ftx.publish_unchecked(odd, odd.payload_len(), &mut |_| {})
+        .unwrap();
+    let mut got = None;
+    frx.newest(&mut |h, _| got = Some(h.seq)).unwrap();
+    assert_eq!((got, frx.rejected()), (Some(0), 2));
+}
+
+#[test]
+fn poses_and_stats_pass_in_order() {
+    let p = prefix("messages");
+    let mut poses = ShmMessageSubscriber::<PoseMessage>::create(&p).unwrap();
+    let mut tx = ShmMessagePublisher::<PoseMessage>::create(&p).unwrap();
+    for seq in 0..3 {
+        tx.send(&PoseMessage {
+            seq,
+            ..Default::default()
+        })
+        .unwrap();
+    }
+    let mut seqs = Vec::new();
+    assert_eq!(poses.drain(&mut |m| seqs.push(m.seq)).unwrap(), 3);
+    assert_eq!(seqs, vec![0, 1, 2]);
+
+    let (mut stx, mut srx) = local::message_channel::<StatsMessage>(2);
+    for name in ["capture", "infer", "a-very-long-stage-name"] {
+        stx.send(&StatsMessage::named(name)).unwrap();
+    }
+    let mut names = Vec::new();
+    srx.drain(&mut |m| names.push(m.stage_name().to_string()))
+        .unwrap();
+    assert_eq!(names, vec!["infer", "a-very-long-stag"]);
 }
