@@ -268,11 +268,10 @@ fn headers_reject_what_they_do_not_describe() {
     assert!(none.validate(none.payload_len()).is_ok());
 }
 
+type SendUnchecked<'a> = &'a mut dyn FnMut(FeaturesHeader, usize, &mut dyn FnMut(&mut [f32]));
+
 /// Publishes seq 0..5 (seq 2 malformed) and checks oldest-first reads over `rx`.
-fn ordered_with_one_rogue(
-    send: &mut dyn FnMut(FeaturesHeader, usize, &mut dyn FnMut(&mut [f32])),
-    rx: &mut dyn SliceSubscriber<FeaturesHeader, f32>,
-) {
+fn ordered_with_one_rogue(send: SendUnchecked, rx: &mut dyn SliceSubscriber<FeaturesHeader, f32>) {
     for seq in 0..5 {
         let h = features_header(seq);
         let len = if seq == 2 {
