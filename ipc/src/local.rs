@@ -84,24 +84,53 @@ impl<H: Header, E: Copy> LocalPublisher<H, E> {
         len: usize,
         fill: &mut dyn FnMut(&mut [E]),
     ) -> Result<(), IpcError> {
+        self.send(len, false, &mut |payload| {
+            fill(payload);
+            Some(header)
+        })
+        .map(|_| ())
+    }
+
+    fn send(
+        &mut self,
+        len: usize,
+        check: bool,
+        fill: &mut dyn FnMut(&mut [E]) -> Option<H>,
+    ) -> Result<bool, IpcError> {
         IpcError::check_len(len, self.max_len)?;
         let mut r = lock(&self.shared);
         let slots = r.buffers.len() as u64;
         let slot = (r.written % slots) as usize;
-        fill(&mut r.buffers[slot][..len]);
+        // The slot may hold the oldest unread message: `fill` overwrites it either way.
+        let Some(header) = fill(&mut r.buffers[slot][..len]) else {
+            if r.written - r.read == slots {
+                r.read += 1;
+            }
+            return Ok(false);
+        };
+        if check && header.payload_len() != len {
+            return Err(IpcError::HeaderMismatch {
+                expected: header.payload_len(),
+                got: len,
+            });
+        }
         r.headers[slot] = header;
         r.lens[slot] = len;
         r.written += 1;
         if r.written - r.read > slots {
             r.read = r.written - slots;
         }
-        Ok(())
+        Ok(true)
     }
 }
 
 impl<H: Header, E: Copy> SlicePublisher<H, E> for LocalPublisher<H, E> {
-    fn publish(&mut self, header: H, fill: &mut dyn FnMut(&mut [E])) -> Result<(), IpcError> {
-        self.publish_unchecked(header, header.payload_len(), fill)
+    fn publish_with(
+        &mut self,
+        len: usize,
+        fill: &mut dyn FnMut(&mut [E]) -> Option<H>,
+    ) -> Result<bool, IpcError> {
+        self.send(len, true, fill)
     }
 }
 

@@ -191,12 +191,33 @@ where
         len: usize,
         fill: &mut dyn FnMut(&mut [E]),
     ) -> Result<(), IpcError> {
+        self.send(len, false, &mut |payload| {
+            fill(payload);
+            Some(header)
+        })
+        .map(|_| ())
+    }
+
+    fn send(
+        &mut self,
+        len: usize,
+        check: bool,
+        fill: &mut dyn FnMut(&mut [E]) -> Option<H>,
+    ) -> Result<bool, IpcError> {
         IpcError::check_len(len, self.max_len)?;
         let mut sample = self.publisher.loan_slice(len).map_err(shm("loan"))?;
+        let Some(header) = fill(sample.payload_mut()) else {
+            return Ok(false);
+        };
+        if check && header.payload_len() != len {
+            return Err(IpcError::HeaderMismatch {
+                expected: header.payload_len(),
+                got: len,
+            });
+        }
         *sample.user_header_mut() = header;
-        fill(sample.payload_mut());
         sample.send().map_err(shm("send"))?;
-        Ok(())
+        Ok(true)
     }
 }
 
@@ -205,8 +226,12 @@ where
     H: Header + Topic,
     E: Debug + ZeroCopySend + Default + Copy + 'static,
 {
-    fn publish(&mut self, header: H, fill: &mut dyn FnMut(&mut [E])) -> Result<(), IpcError> {
-        self.publish_unchecked(header, header.payload_len(), fill)
+    fn publish_with(
+        &mut self,
+        len: usize,
+        fill: &mut dyn FnMut(&mut [E]) -> Option<H>,
+    ) -> Result<bool, IpcError> {
+        self.send(len, true, fill)
     }
 }
 

@@ -8,7 +8,7 @@
 //! ordered queue whose oldest entry is overwritten when it is full). A message whose
 //! header does not describe its payload is dropped and counted ([`SliceSubscriber::rejected`]).
 
-use crate::messages::{FeaturesHeader, FrameHeader};
+use crate::messages::{FeaturesHeader, FrameHeader, Header};
 
 /// Why a transport operation failed.
 #[derive(Debug, thiserror::Error)]
@@ -49,10 +49,26 @@ impl IpcError {
 }
 
 /// Publishes header + slice messages.
-pub trait SlicePublisher<H, E> {
+pub trait SlicePublisher<H: Header, E> {
+    /// Loans `len` elements and lets `fill` write them and return their header (`None`:
+    /// nothing to send, the loan is given back); publishes the message when the header
+    /// describes `len` elements (else `HeaderMismatch`, nothing sent). Returns whether
+    /// a message was sent.
+    fn publish_with(
+        &mut self,
+        len: usize,
+        fill: &mut dyn FnMut(&mut [E]) -> Option<H>,
+    ) -> Result<bool, IpcError>;
+
     /// Loans `header.payload_len()` elements, lets `fill` write them and publishes the
     /// message.
-    fn publish(&mut self, header: H, fill: &mut dyn FnMut(&mut [E])) -> Result<(), IpcError>;
+    fn publish(&mut self, header: H, fill: &mut dyn FnMut(&mut [E])) -> Result<(), IpcError> {
+        self.publish_with(header.payload_len(), &mut |payload| {
+            fill(payload);
+            Some(header)
+        })
+        .map(|_| ())
+    }
 }
 
 /// Receives header + slice messages.

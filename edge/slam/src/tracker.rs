@@ -456,6 +456,34 @@ impl Tracker {
     ) -> Result<FrameResult, TrackError> {
         self.scratch
             .build(rgb, self.width, self.height, self.config.levels)?;
+        let (w, h) = (self.width, self.height);
+        self.track(timestamp_s, &mut || cell_colours(rgb, w, h), features)
+    }
+
+    /// Processes one frame given as what [`GrayPyramid::build`] makes of its pixels
+    /// (intensity in `[0, 1]`, `width·height` values) and its mean colour per grid cell
+    /// (asked for only when it becomes a keyframe): the same result as
+    /// [`Tracker::process_with`] on the pixels, for a backend that receives the frame
+    /// prepared by another process.
+    pub fn process_intensity(
+        &mut self,
+        intensity: &[f32],
+        timestamp_s: f64,
+        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
+        features: Option<FeatureFn>,
+    ) -> Result<FrameResult, TrackError> {
+        self.scratch
+            .build_from_intensity(intensity, self.width, self.height, self.config.levels)?;
+        self.track(timestamp_s, colours, features)
+    }
+
+    /// The frame in `scratch` against the last keyframe.
+    fn track(
+        &mut self,
+        timestamp_s: f64,
+        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
+        features: Option<FeatureFn>,
+    ) -> Result<FrameResult, TrackError> {
         self.frames += 1;
         let n = self.graph.pixels();
         let Some(last) = self.pyramids.len().checked_sub(1) else {
@@ -464,7 +492,7 @@ impl Tracker {
                 Se3::identity(),
                 vec![self.config.initial_disparity; n],
                 timestamp_s,
-                rgb,
+                colours(),
                 embeddings,
             );
             return Ok(FrameResult {
@@ -500,7 +528,7 @@ impl Tracker {
         let kf = &self.graph.keyframes[last];
         let (pose, disparity) = (kf.camera_from_world, kf.disparity.clone());
         let embeddings = self.keyframe_features(features);
-        self.push_keyframe(pose, disparity, timestamp_s, rgb, embeddings);
+        self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
         let newest = self.graph.keyframes.len() - 1;
         for back in 1..=self.config.neighbours.min(newest) {
             let other = newest - back;
@@ -543,7 +571,7 @@ impl Tracker {
         camera_from_world: Se3,
         disparity: Vec<f64>,
         timestamp_s: f64,
-        rgb: &[u8],
+        colours: Vec<[u8; 3]>,
         embeddings: Option<Embeddings>,
     ) {
         self.graph.keyframes.push(Keyframe {
@@ -554,8 +582,7 @@ impl Tracker {
         });
         self.pyramids.push(self.scratch.clone());
         self.timestamps.push(timestamp_s);
-        self.colours
-            .push(cell_colours(rgb, self.width, self.height));
+        self.colours.push(colours);
     }
 
     /// Retires the oldest keyframe once the window is full (after the warm-up).

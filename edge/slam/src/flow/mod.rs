@@ -9,7 +9,7 @@
 
 mod pyramid;
 
-pub use pyramid::{GrayLevel, GrayPyramid, PyramidError};
+pub use pyramid::{GrayLevel, GrayPyramid, PyramidError, rgb_to_intensity};
 
 /// Targets and per-axis confidences for every grid pixel of a source frame.
 #[derive(Debug, Clone, Default, PartialEq)]

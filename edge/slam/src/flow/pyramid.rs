@@ -83,6 +83,14 @@ pub enum PyramidError {
     },
 }
 
+/// Intensity in `[0, 1]` of interleaved 8-bit RGB (BT.601 luma), one value per pixel,
+/// as far as both buffers reach: what [`GrayPyramid::build`] puts into level 0.
+pub fn rgb_to_intensity(rgb: &[u8], out: &mut [f32]) {
+    for (d, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
+        *d = (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0;
+    }
+}
+
 /// A pyramid: level 0 is the full image, each next level half the size (2×2 mean).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct GrayPyramid {
@@ -117,6 +125,43 @@ impl GrayPyramid {
                 got: pixels.len(),
             });
         };
+        self.prepare(width, height, levels)?;
+        let base = &mut self.levels[0];
+        if channels == 3 {
+            rgb_to_intensity(pixels, &mut base.data);
+        } else {
+            for (d, &p) in base.data.iter_mut().zip(pixels) {
+                *d = p as f32 / 255.0;
+            }
+        }
+        self.finish();
+        Ok(())
+    }
+
+    /// Builds `levels` levels from an intensity image in `[0, 1]` (`w·h` values, what
+    /// [`GrayPyramid::build`] makes of RGB): the same pyramid as from the pixels.
+    pub fn build_from_intensity(
+        &mut self,
+        intensity: &[f32],
+        width: usize,
+        height: usize,
+        levels: usize,
+    ) -> Result<(), PyramidError> {
+        if intensity.len() != width * height {
+            return Err(PyramidError::BadBuffer {
+                width,
+                height,
+                channels: 1,
+                got: intensity.len(),
+            });
+        }
+        self.prepare(width, height, levels)?;
+        self.levels[0].data.copy_from_slice(intensity);
+        self.finish();
+        Ok(())
+    }
+
+    fn prepare(&mut self, width: usize, height: usize, levels: usize) -> Result<(), PyramidError> {
         let levels = levels.max(1);
         if (width >> (levels - 1)) < 4 || (height >> (levels - 1)) < 4 {
             return Err(PyramidError::TooSmall {
@@ -126,17 +171,14 @@ impl GrayPyramid {
             });
         }
         self.levels.resize_with(levels, GrayLevel::default);
+        self.levels[0].resize(width, height);
+        Ok(())
+    }
+
+    /// Gradients of level 0, then the coarser levels.
+    fn finish(&mut self) {
+        let levels = self.levels.len();
         let base = &mut self.levels[0];
-        base.resize(width, height);
-        if channels == 3 {
-            for (d, p) in base.data.iter_mut().zip(pixels.chunks_exact(3)) {
-                *d = (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0;
-            }
-        } else {
-            for (d, &p) in base.data.iter_mut().zip(pixels) {
-                *d = p as f32 / 255.0;
-            }
-        }
         base.gradients();
         for l in 1..levels {
             let (fine, coarse) = self.levels.split_at_mut(l);
@@ -156,7 +198,6 @@ impl GrayPyramid {
             }
             coarse.gradients();
         }
-        Ok(())
     }
 }
 
@@ -180,5 +221,9 @@ mod tests {
         assert!(l0.sample(&l0.data, -0.1, 3.0).is_none());
         assert!(p.build(&pixels[1..], w, h, 3).is_err());
         assert!(p.build(&pixels, w, h, 5).is_err());
+        let mut q = GrayPyramid::new();
+        q.build_from_intensity(&p.levels[0].data, w, h, 3).expect("builds");
+        assert_eq!(p, q);
+        assert!(q.build_from_intensity(&p.levels[0].data[1..], w, h, 3).is_err());
     }
 }
