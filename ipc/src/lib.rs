@@ -21,8 +21,8 @@ pub mod shm;
 pub mod transport;
 
 pub use messages::{
-    FeaturesHeader, FrameHeader, Header, PoseMessage, StatsMessage, feature_status, pixel_format,
-    tracking_state,
+    FeaturesHeader, FrameHeader, Header, PoseMessage, StatsMessage, feature_source, feature_status,
+    pixel_format, tracking_state,
 };
 pub use transport::{
     FeaturesPublisher, FeaturesSubscriber, FramePublisher, FrameSubscriber, IpcError,

@@ -112,6 +112,19 @@ pub mod feature_status {
     pub const FAILED: u32 = 2;
 }
 
+/// What made a [`FeaturesHeader`]'s features (maps keep it: text queries need
+/// language-aligned features).
+pub mod feature_source {
+    /// No features.
+    pub const NONE: u32 = 0;
+    /// The built-in descriptor (not language-aligned).
+    pub const DESCRIPTOR: u32 = 1;
+    /// SIMULATED oracle embeddings.
+    pub const ORACLE: u32 = 2;
+    /// A dense model named by the inference stage's manifest.
+    pub const MODEL: u32 = 3;
+}
+
 /// What the inference stage derived from one frame: the tracking image at the working
 /// size and, per 8×8 cell, the mean colour and the dense features. The payload is
 /// `[f32]`: intensity (`width·height`, in `[0, 1]`), colours (`3·cells`, 0–255), then
@@ -136,8 +149,8 @@ pub struct FeaturesHeader {
     pub status: u32,
     /// Time the inference stage spent on the frame, milliseconds.
     pub infer_ms: f32,
-    /// Zero.
-    pub reserved: u32,
+    /// What made the features: one of [`feature_source`].
+    pub source: u32,
 }
 
 impl FeaturesHeader {

@@ -137,6 +137,16 @@ impl FeatureSource {
         }
     }
 
+    /// Values per cell (0 without features).
+    pub fn dim(&self) -> usize {
+        match self {
+            Self::None => 0,
+            Self::Descriptor(_) => DESCRIPTOR_DIM,
+            Self::Oracle(o) => o.embeddings.dim(),
+            Self::Model(e, _) => e.dim(),
+        }
+    }
+
     /// Whether there are features at all.
     pub fn is_some(&self) -> bool {
         !matches!(self, Self::None)

@@ -6,5 +6,7 @@ pub mod features;
 pub mod grounding;
 pub mod gt_map;
 pub mod mapping;
+pub mod outputs;
 pub mod pipeline;
 pub mod semantic_eval;
+pub mod stages;

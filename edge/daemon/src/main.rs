@@ -2,7 +2,8 @@
 //!
 //! Subcommands: `run` (track a video, build the map), `query` (ground text or an example
 //! in a saved map), `sim` (write a simulated sequence in the TUM layout), `eval ate`
-//! (trajectory error) and `eval semantic` (map against labels). Every failure prints one
+//! (trajectory error), `eval semantic` (map against labels), and the edge daemon's
+//! `capture`, `infer`, `backend` and `stats`. Every failure prints one
 //! `error:` line and exits non-zero.
 
 use anyhow::{Context, Result, bail};
@@ -11,6 +12,8 @@ use rvipe_sim::{SceneName, SimConfig, Simulator};
 use rvipe_slam::eval::{Alignment, evaluate};
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+mod daemon_cli;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -35,6 +38,16 @@ enum Command {
     /// Evaluate estimates against ground truth.
     #[command(subcommand)]
     Eval(EvalCommand),
+    /// Edge daemon: publish frames from a source on `{prefix}/frames`.
+    Capture(daemon_cli::CaptureArgs),
+    /// Edge daemon: newest frame → tracking image, cell colours and dense features on
+    /// `{prefix}/features`.
+    Infer(daemon_cli::InferArgs),
+    /// Edge daemon: features → tracking, map, poses on `{prefix}/poses`, queries on
+    /// `{prefix}/query`, outputs into `--out`.
+    Backend(daemon_cli::BackendArgs),
+    /// Edge daemon: every stage's counters and latencies, refreshing.
+    Stats(daemon_cli::StatsArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -362,6 +375,10 @@ fn main() -> ExitCode {
         Command::Sim(args) => sim(args),
         Command::Eval(EvalCommand::Ate(args)) => eval_ate(args),
         Command::Eval(EvalCommand::Semantic(args)) => eval_semantic(args),
+        Command::Capture(args) => daemon_cli::capture(args),
+        Command::Infer(args) => daemon_cli::infer(args),
+        Command::Backend(args) => daemon_cli::backend(args),
+        Command::Stats(args) => daemon_cli::stats(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,8 +3,10 @@
 
 use crate::features::{FeatureChoice, FeatureSource};
 use crate::mapping::MapBuilder;
+use crate::outputs::{
+    percentiles, write_groundtruth, write_intrinsics, write_keyframe_trajectory, write_report,
+};
 use anyhow::{Context, Result, bail};
-use rvipe_sim::{SceneName, SimConfig, Simulator};
 use rvipe_slam::kernel::Kernel;
 use rvipe_slam::tracker::{Tracker, TrackerConfig};
 use std::path::{Path, PathBuf};
@@ -50,15 +52,6 @@ impl RunOptions {
             tracker: TrackerConfig::default(),
         }
     }
-}
-
-fn percentiles(v: &mut [f64]) -> serde_json::Value {
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| {
-        v.get(((v.len() as f64 * q) as usize).min(v.len().saturating_sub(1)))
-            .copied()
-    };
-    serde_json::json!({"count": v.len(), "p50_ms": at(0.5), "p99_ms": at(0.99)})
 }
 
 /// Runs the pipeline; returns the report (also written to `OUT/report.json`).
@@ -185,39 +178,17 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     builder.save()?;
     let seconds = start.elapsed().as_secs_f64();
 
-    let trajectory = tracker.keyframe_trajectory();
-    rvipe_sim::tum::write_trajectory(&opts.out.join("trajectory.txt"), &trajectory)?;
-    let keyframes: String = trajectory
+    let keyframes = write_keyframe_trajectory(&opts.out, &tracker)?;
+    write_intrinsics(&opts.out, &tracker, w, h)?;
+    let frames: Vec<(u64, f64)> = stamps
         .iter()
-        .map(|p| format!("{:.6}\n", p.timestamp_s))
+        .enumerate()
+        .map(|(k, &t)| (k as u64, t))
         .collect();
-    rvipe_sim::tum::write_atomic(&opts.out.join("keyframes.txt"), keyframes.as_bytes())?;
-    let k = tracker.intrinsics();
-    let intrinsics = serde_json::json!({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": w, "height": h});
-    rvipe_sim::tum::write_atomic(
-        &opts.out.join("intrinsics.json"),
-        format!("{intrinsics:#}\n").as_bytes(),
-    )?;
-    if simulated {
-        // The simulator's true poses of the processed frames, for `rvipe eval ate`.
-        let spec: Vec<&str> = opts.input.split(':').collect();
-        let scene: SceneName = spec[1].parse()?;
-        let sim = Simulator::new(SimConfig {
-            width: w,
-            height: h,
-            ..SimConfig::new(scene)
-        })?;
-        let truth: Vec<rvipe_calib::StampedPose> = (0..stamps.len())
-            .map(|k| rvipe_calib::StampedPose {
-                timestamp_s: stamps[k],
-                world_from_camera: sim.world_from_camera(k),
-            })
-            .collect();
-        rvipe_sim::tum::write_trajectory(&opts.out.join("groundtruth.txt"), &truth)?;
-    }
+    write_groundtruth(&opts.out, &opts.input, w, h, &frames)?;
     let map = builder.map();
     let report = serde_json::json!({
-        "input": opts.input, "frames": stamps.len(), "keyframes": trajectory.len(),
+        "input": opts.input, "frames": stamps.len(), "keyframes": keyframes,
         "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": opts.kernel,
         "dropped_frames": 0,
         "features": label,
@@ -240,14 +211,11 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "trajectory": "keyframes only (camera-to-world)",
         "live_queries_answered": live.as_ref().map(|(_, a)| a.answered),
     });
-    rvipe_sim::tum::write_atomic(
-        &opts.out.join("report.json"),
-        format!("{report:#}\n").as_bytes(),
-    )?;
+    write_report(&opts.out, &report)?;
     eprintln!(
         "tracked {} frames ({} keyframes) at {:.1} FPS into {}; map: {} voxels",
         stamps.len(),
-        trajectory.len(),
+        keyframes,
         stamps.len() as f64 / seconds,
         opts.out.display(),
         map.map_or(0, |m| m.len())

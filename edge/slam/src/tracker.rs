@@ -472,8 +472,12 @@ impl Tracker {
         colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
         features: Option<FeatureFn>,
     ) -> Result<FrameResult, TrackError> {
-        self.scratch
-            .build_from_intensity(intensity, self.width, self.height, self.config.levels)?;
+        self.scratch.build_from_intensity(
+            intensity,
+            self.width,
+            self.height,
+            self.config.levels,
+        )?;
         self.track(timestamp_s, colours, features)
     }
 

@@ -222,8 +222,12 @@ mod tests {
         assert!(p.build(&pixels[1..], w, h, 3).is_err());
         assert!(p.build(&pixels, w, h, 5).is_err());
         let mut q = GrayPyramid::new();
-        q.build_from_intensity(&p.levels[0].data, w, h, 3).expect("builds");
+        q.build_from_intensity(&p.levels[0].data, w, h, 3)
+            .expect("builds");
         assert_eq!(p, q);
-        assert!(q.build_from_intensity(&p.levels[0].data[1..], w, h, 3).is_err());
+        assert!(
+            q.build_from_intensity(&p.levels[0].data[1..], w, h, 3)
+                .is_err()
+        );
     }
 }
