@@ -306,6 +306,8 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
     let mut queries = QueryServer::create(&prefix)?;
     let mut notifier = Notifier::from_env();
     notifier.ready("waiting for features");
+    // A first report at once: `rvipe stats` (and a supervisor) see the stage is up.
+    stats.send(&backend.meter.snapshot())?;
     eprintln!("backend: on {prefix}/features → {prefix}/poses, queries on {prefix}/query");
     let mut last_input = Instant::now();
     while backend.processed() < limit {

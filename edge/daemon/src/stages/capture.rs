@@ -48,6 +48,8 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
     let mut meter = Meter::new("capture");
     let mut notifier = Notifier::from_env();
     notifier.ready(&format!("capturing {} at {w}×{h}", opts.input));
+    // A first report at once: `rvipe stats` (and a supervisor) see the stage is up.
+    stats.send(&meter.snapshot())?;
     eprintln!(
         "capture: {} ({w}×{h}) on {}/frames at {}",
         opts.input,

@@ -257,6 +257,8 @@ pub fn run(opts: InferOptions) -> Result<serde_json::Value> {
     };
     let mut notifier = Notifier::from_env();
     notifier.ready("waiting for frames");
+    // A first report at once: `rvipe stats` (and a supervisor) see the stage is up.
+    stats.send(&infer.meter.snapshot())?;
     eprintln!("infer: on {prefix}/frames → {prefix}/features");
     loop {
         let worked = infer.step(&mut frames, &mut out)?;

@@ -1,0 +1,284 @@
+//! The edge daemon as three processes (`rvipe capture | infer | backend`) on a
+//! simulated stream: poses arrive, the trajectory matches the single-process run,
+//! every frame is accounted for; a SIGKILLed inference process is restarted without
+//! restarting the others; malformed messages from a rogue publisher are rejected and
+//! counted; SIGTERM drains and exits cleanly.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use rvipe_ipc::shm::{ShmFeaturesPublisher, ShmMessageSubscriber, SliceServiceConfig};
+use rvipe_ipc::{
+    FeaturesHeader, Header, MessageSubscriber, PoseMessage, StatsMessage, feature_status,
+};
+use rvipe_slam::eval::{Alignment, evaluate};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const INPUT: &str = "sim:static_xyz:320x240";
+
+fn rvipe(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rvipe"));
+    c.args(args).stdout(Stdio::null()).stderr(Stdio::null());
+    c
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rvipe-3p-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn backend(prefix: &str, out: &Path, idle_exit: &str) -> Child {
+    rvipe(&[
+        "backend",
+        "--prefix",
+        prefix,
+        "--input",
+        INPUT,
+        "--keyframe-flow",
+        "1",
+    ])
+    .args(["--idle-exit", idle_exit, "--save-every", "2", "--out"])
+    .arg(out)
+    .spawn()
+    .unwrap()
+}
+
+fn infer(prefix: &str) -> Child {
+    rvipe(&["infer", "--prefix", prefix, "--features", "descriptor"])
+        .spawn()
+        .unwrap()
+}
+
+/// Waits until every stage in `stages` has published its first stats message.
+fn wait_for(prefix: &str, stages: &[&str]) {
+    let mut rx = ShmMessageSubscriber::<StatsMessage>::create(prefix).unwrap();
+    let mut seen: Vec<String> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !stages.iter().all(|s| seen.iter().any(|x| x == s)) {
+        assert!(Instant::now() < deadline, "stages up: {seen:?}");
+        rx.drain(&mut |m| seen.push(m.stage_name().to_string()))
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn wait_exit(child: &mut Child, seconds: u64) -> std::process::ExitStatus {
+    let deadline = Instant::now() + Duration::from_secs(seconds);
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("process did not exit within {seconds} s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn terminate(child: &mut Child) -> std::process::ExitStatus {
+    let ok = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    wait_exit(child, 20)
+}
+
+fn ate(out: &Path) -> (f64, usize) {
+    let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt")).unwrap();
+    let est = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt")).unwrap();
+    let e = evaluate(&gt, &est, Alignment::Sim3, 1e-6).unwrap();
+    (e.ate_m.rmse, est.len())
+}
+
+fn report(out: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn three_processes_track_like_one() {
+    let prefix = format!("rvipe-3p-{}-match", std::process::id());
+    let (out, single) = (temp("match"), temp("single"));
+    let frames = 90;
+    let mut poses = ShmMessageSubscriber::<PoseMessage>::create(&prefix).unwrap();
+    // Any start order: the consumers first here, so that no frame is lost.
+    let mut back = backend(&prefix, &out, "4");
+    let mut inf = infer(&prefix);
+    wait_for(&prefix, &["backend", "infer"]);
+    let mut cap = rvipe(&[
+        "capture", "--prefix", &prefix, "--input", INPUT, "--rate", "5",
+    ])
+    .args(["--frames", &frames.to_string()])
+    .spawn()
+    .unwrap();
+    let mut received = Vec::new();
+    while back.try_wait().unwrap().is_none() {
+        poses.drain(&mut |p| received.push(*p)).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    poses.drain(&mut |p| received.push(*p)).unwrap();
+    assert!(wait_exit(&mut cap, 10).success());
+    assert!(terminate(&mut inf).success(), "infer drains on SIGTERM");
+    let r = report(&out);
+    let processed = r["frames"].as_u64().unwrap();
+    let accounted =
+        processed + r["dropped_frames"].as_u64().unwrap() + r["skipped_stale"].as_u64().unwrap();
+    eprintln!("three processes: {r:#}");
+    assert_eq!(accounted, frames, "every frame processed or counted");
+    // The pose subscriber holds 16: a slow test thread may lose some, never most.
+    assert!(
+        received.len() as u64 >= processed / 2,
+        "{} poses of {processed}",
+        received.len()
+    );
+    assert!(
+        received.windows(2).all(|w| w[0].seq < w[1].seq),
+        "poses in order"
+    );
+    assert!(received.iter().any(|p| p.keyframe >= 0));
+
+    let status = rvipe(&[
+        "run",
+        "--input",
+        INPUT,
+        "--features",
+        "descriptor",
+        "--keyframe-flow",
+        "1",
+    ])
+    .args(["--frames", &frames.to_string(), "--out"])
+    .arg(&single)
+    .status()
+    .unwrap();
+    assert!(status.success());
+    let ((a3, k3), (a1, k1)) = (ate(&out), ate(&single));
+    eprintln!("ATE sim3: three processes {a3:.4} m ({k3} keyframes), one {a1:.4} m ({k1})");
+    assert!(
+        k3 >= 6 && a3 < 0.02,
+        "three-process ATE {a3} over {k3} keyframes"
+    );
+    assert!((a3 - a1).abs() < 0.005, "{a3} vs {a1}");
+    if r["dropped_frames"] == 0 && r["skipped_stale"] == 0 {
+        // The same frames in: the same keyframes out.
+        assert_eq!(k3, k1);
+    }
+    for d in [out, single] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
+    let prefix = format!("rvipe-3p-{}-kill", std::process::id());
+    let out = temp("kill");
+    let mut poses = ShmMessageSubscriber::<PoseMessage>::create(&prefix).unwrap();
+    let mut back = backend(&prefix, &out, "6");
+    let mut inf = infer(&prefix);
+    wait_for(&prefix, &["backend", "infer"]);
+    let mut cap = rvipe(&[
+        "capture", "--prefix", &prefix, "--input", INPUT, "--rate", "8",
+    ])
+    .args(["--frames", "160"])
+    .spawn()
+    .unwrap();
+    let newest = |poses: &mut ShmMessageSubscriber<PoseMessage>, last: &mut u64| {
+        poses.drain(&mut |p| *last = (*last).max(p.seq)).unwrap();
+    };
+    let mut last = 0;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while last < 30 {
+        assert!(Instant::now() < deadline, "no poses");
+        newest(&mut poses, &mut last);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    inf.kill().unwrap(); // SIGKILL
+    inf.wait().unwrap();
+    let killed_at = last;
+    // While inference is gone the backend's files stay valid.
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt")).is_ok());
+
+    // A rogue publisher on the features service: wrong lengths, nonsense fields.
+    let probe = FeaturesHeader {
+        width: 320,
+        height: 240,
+        dim: 40,
+        status: feature_status::OK,
+        ..Default::default()
+    };
+    let mut rogue = ShmFeaturesPublisher::create(
+        &prefix,
+        SliceServiceConfig {
+            max_len: probe.payload_len(),
+            subscriber_buffer: 4,
+            max_ports: 4,
+        },
+    )
+    .unwrap();
+    rogue
+        .publish_unchecked(
+            FeaturesHeader {
+                seq: 1_000_000,
+                ..probe
+            },
+            17,
+            &mut |p| p.fill(f32::NAN),
+        )
+        .unwrap();
+    rogue
+        .publish_unchecked(
+            FeaturesHeader {
+                seq: 1_000_001,
+                status: 9,
+                ..probe
+            },
+            probe.payload_len(),
+            &mut |_| {},
+        )
+        .unwrap();
+    rogue
+        .publish_unchecked(
+            FeaturesHeader {
+                seq: 1_000_002,
+                width: 4,
+                ..probe
+            },
+            probe.payload_len(),
+            &mut |_| {},
+        )
+        .unwrap();
+    drop(rogue);
+
+    let mut inf = infer(&prefix);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while last < killed_at + 20 {
+        assert!(
+            Instant::now() < deadline,
+            "poses did not resume after the restart ({last})"
+        );
+        newest(&mut poses, &mut last);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(wait_exit(&mut cap, 60).success());
+    assert!(wait_exit(&mut back, 60).success());
+    assert!(terminate(&mut inf).success());
+    let r = report(&out);
+    eprintln!("after the restart: {r:#}");
+    assert_eq!(r["rejected"], 3, "the rogue's three messages");
+    assert!(
+        r["dropped_frames"].as_u64().unwrap() > 0,
+        "frames lost while inference was down are counted"
+    );
+    assert!(r["frames"].as_u64().unwrap() > killed_at + 20);
+    assert!(
+        rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))
+            .unwrap()
+            .len()
+            >= 6
+    );
+    assert!(out.join("map.bin").exists());
+    let _ = std::fs::remove_dir_all(out);
+}
