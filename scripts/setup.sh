@@ -54,6 +54,13 @@ if [ ! -d /usr/share/visp-images-data/ViSP-images/mbt-depth/Castle-simu ]; then
     $apt_get update -qq
     DEBIAN_FRONTEND=noninteractive $apt_get install -y -qq --no-install-recommends visp-images-data
 fi
+# systemd-analyze checks the daemon's units (systemd/verify.sh).
+if ! command -v systemd-analyze >/dev/null; then
+    say "installing systemd (systemd-analyze for the unit checks)"
+    if [ "$(id -u)" = 0 ]; then apt_get="apt-get"; else apt_get="sudo apt-get"; fi
+    $apt_get update -qq
+    DEBIAN_FRONTEND=noninteractive $apt_get install -y -qq --no-install-recommends systemd
+fi
 
 # 3. ONNX Runtime (the shared library the model adapters load) and the Python packages
 #    that build the models, in a virtual environment of the project's own.
