@@ -5,6 +5,7 @@ mod ba;
 mod flow;
 mod ipc;
 mod models;
+mod pipeline;
 mod semantic;
 
 use anyhow::Result;
@@ -99,11 +100,27 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         levels: usize,
     },
-    /// Frame transport latency: iceoryx2 and the in-process twin, 640×480 RGB.
+    /// Frame hand-off latency: iceoryx2 against a Unix socket at 640×480, 1280×720, 1920×1080.
     Ipc {
         /// Frames to time.
         #[arg(long, default_value_t = 500)]
         frames: usize,
+    },
+    /// The three daemon processes at each input rate: tracked frames, drops, capture →
+    /// pose latency; and the single-process FPS on the same input.
+    Pipeline {
+        /// Input.
+        #[arg(long, default_value = "sim:walking_xyz")]
+        input: String,
+        /// Features (as for `rvipe infer`).
+        #[arg(long, default_value = "descriptor")]
+        features: String,
+        /// Frames per run.
+        #[arg(long, default_value_t = 150)]
+        frames: usize,
+        /// Input rates, frames per second (comma separated).
+        #[arg(long, value_delimiter = ',', default_value = "10,30")]
+        rates: Vec<f64>,
     },
     /// Model latencies (none yet) and PCA fit time on 12 keyframes of SIMULATED embeddings.
     Models {
@@ -257,6 +274,12 @@ fn main() -> ExitCode {
             height,
         } => bench_sim(&scene, frames, width, height),
         Command::Ipc { frames } => ipc::run(frames.max(1)).map(|json| println!("{json}")),
+        Command::Pipeline {
+            input,
+            features,
+            frames,
+            rates,
+        } => pipeline::run(&input, &features, frames.max(1), &rates).map(|json| println!("{json}")),
         Command::Models {
             dims,
             components,
