@@ -54,6 +54,13 @@ if [ ! -d /usr/share/visp-images-data/ViSP-images/mbt-depth/Castle-simu ]; then
     $apt_get update -qq
     DEBIAN_FRONTEND=noninteractive $apt_get install -y -qq --no-install-recommends visp-images-data
 fi
+# libclang: the v4l crate's build generates its kernel bindings with bindgen.
+if ! ls /usr/lib/*/libclang-[0-9]*.so* /usr/lib/llvm-*/lib/libclang.so* >/dev/null 2>&1; then
+    say "installing libclang1-14 (bindgen for the V4L2 bindings)"
+    if [ "$(id -u)" = 0 ]; then apt_get="apt-get"; else apt_get="sudo apt-get"; fi
+    $apt_get update -qq
+    DEBIAN_FRONTEND=noninteractive $apt_get install -y -qq --no-install-recommends libclang1-14
+fi
 # systemd-analyze checks the daemon's units (systemd/verify.sh).
 if ! command -v systemd-analyze >/dev/null; then
     say "installing systemd (systemd-analyze for the unit checks)"

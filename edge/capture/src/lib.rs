@@ -1,5 +1,5 @@
-//! Frame sources behind one interface: the built-in simulator, folders of PNG images and
-//! TUM RGB-D sequences (V4L2 cameras join with the edge-daemon work). A source writes
+//! Frame sources behind one interface: the built-in simulator, folders of PNG images,
+//! TUM RGB-D sequences and V4L2 cameras ([`camera`]). A source writes
 //! each frame's RGB pixels into a buffer the caller owns — typically a loaned
 //! shared-memory sample — and reports its sequence number and timestamp.
 //!
@@ -12,6 +12,8 @@
 //! assert_eq!(meta.seq, 0);
 //! ```
 
+pub mod camera;
+
 use rvipe_sim::tum;
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
 use std::path::{Path, PathBuf};
@@ -20,7 +22,9 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum CaptureError {
     /// The `--input` specification is not understood.
-    #[error("unknown input '{0}' (expected sim:SCENE[:WxH], images:DIR or tum:DIR)")]
+    #[error(
+        "unknown input '{0}' (expected sim:SCENE[:WxH], images:DIR, tum:DIR or v4l2:/dev/videoN[:WxH[@FPS]])"
+    )]
     BadSpec(String),
     /// The simulator refused the scene or size.
     #[error(transparent)]
@@ -53,9 +57,35 @@ pub enum CaptureError {
         /// The sequence's height.
         h: usize,
     },
+    /// A camera cannot be used (absent at start, no usable format, changed its size).
+    #[error("camera {device}: {source}")]
+    Camera {
+        /// The device node.
+        device: String,
+        /// What it said.
+        source: camera::DeviceError,
+    },
+    /// A camera that streamed is gone for now; the source keeps trying (transient).
+    #[error("camera {device} unavailable ({reason}); waited {waited:?}, trying again")]
+    CameraUnavailable {
+        /// The device node.
+        device: String,
+        /// Why.
+        reason: String,
+        /// How long this attempt waited before trying.
+        waited: std::time::Duration,
+    },
+    /// One camera buffer did not convert; it is skipped (transient).
+    #[error("camera {device}: buffer skipped: {source}")]
+    BadBuffer {
+        /// The device node.
+        device: String,
+        /// Why.
+        source: camera::ConvertError,
+    },
     /// The destination buffer does not fit the frame.
     #[error("destination holds {got} bytes, a frame needs {expected}")]
-    BadBuffer {
+    BadDestination {
         /// Bytes needed.
         expected: usize,
         /// Bytes given.
@@ -80,11 +110,22 @@ pub trait FrameSource: Send + std::fmt::Debug {
     fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError>;
 }
 
-fn check_dst(dst: &[u8], w: usize, h: usize) -> Result<(), CaptureError> {
+impl CaptureError {
+    /// Whether the source may give frames again after this error (a camera reconnecting,
+    /// one bad buffer): the caller counts it and reads on.
+    pub fn is_transient(&self) -> bool {
+        matches!(
+            self,
+            Self::CameraUnavailable { .. } | Self::BadBuffer { .. }
+        )
+    }
+}
+
+pub(crate) fn check_dst(dst: &[u8], w: usize, h: usize) -> Result<(), CaptureError> {
     if dst.len() == 3 * w * h {
         Ok(())
     } else {
-        Err(CaptureError::BadBuffer {
+        Err(CaptureError::BadDestination {
             expected: 3 * w * h,
             got: dst.len(),
         })
@@ -92,8 +133,9 @@ fn check_dst(dst: &[u8], w: usize, h: usize) -> Result<(), CaptureError> {
 }
 
 /// Opens `spec`: `sim:SCENE[:WxH]` (endless), `images:DIR` (PNG files in name order, 30
-/// FPS timestamps) or `tum:DIR` (`rgb.txt` and its images only — no calibration, depth
-/// or ground truth is read).
+/// FPS timestamps), `tum:DIR` (`rgb.txt` and its images only — no calibration, depth
+/// or ground truth is read) or `v4l2:/dev/videoN[:WxH[@FPS]]` (a live camera, default
+/// 640×480 at 30 FPS; it must start now, and is restarted with back-off if lost later).
 pub fn open(spec: &str) -> Result<Box<dyn FrameSource>, CaptureError> {
     let bad = || CaptureError::BadSpec(spec.to_string());
     let (kind, rest) = spec.split_once(':').ok_or_else(bad)?;
@@ -116,6 +158,7 @@ pub fn open(spec: &str) -> Result<Box<dyn FrameSource>, CaptureError> {
         }
         "images" => Ok(Box::new(ImageFolder::open(Path::new(rest))?)),
         "tum" => Ok(Box::new(TumSource::open(Path::new(rest))?)),
+        "v4l2" => Ok(Box::new(camera::open_v4l2(rest)?)),
         _ => Err(bad()),
     }
 }

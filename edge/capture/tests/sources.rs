@@ -33,7 +33,7 @@ fn sim_source_is_the_simulator() {
     }
     assert!(matches!(
         source.next_frame(&mut pixels[1..]),
-        Err(CaptureError::BadBuffer { .. })
+        Err(CaptureError::BadDestination { .. })
     ));
 }
 

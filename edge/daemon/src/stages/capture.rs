@@ -17,11 +17,13 @@ pub struct CaptureOptions {
     pub input: String,
     /// Service prefix.
     pub prefix: String,
-    /// Frames per second (0: as fast as the source gives them).
+    /// Frames per second (0: as fast as the source gives them; a camera always sets its
+    /// own pace).
     pub rate: f64,
     /// Stop after this many frames.
     pub frames: Option<usize>,
-    /// Consecutive read failures after which the stage gives up.
+    /// Consecutive read failures after which the stage gives up (a camera that is
+    /// reconnecting and skipped buffers do not count).
     pub max_failures: usize,
 }
 
@@ -45,6 +47,10 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
         },
     )?;
     let mut stats = ShmMessagePublisher::<StatsMessage>::create(&opts.prefix)?;
+    // A camera sets its own pace (`v4l2:DEV:WxH@FPS`): reading it slower would only serve
+    // frames that waited in the driver's queue.
+    let live = opts.input.starts_with("v4l2:");
+    let period = (opts.rate > 0.0 && !live).then(|| Duration::from_secs_f64(1.0 / opts.rate));
     let mut meter = Meter::new("capture");
     let mut notifier = Notifier::from_env();
     notifier.ready(&format!("capturing {} at {w}×{h}", opts.input));
@@ -54,15 +60,15 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
         "capture: {} ({w}×{h}) on {}/frames at {}",
         opts.input,
         opts.prefix,
-        if opts.rate > 0.0 {
-            format!("{} FPS", opts.rate)
+        if let Some(p) = period {
+            format!("{:.1} FPS", 1.0 / p.as_secs_f64())
         } else {
             "the source's pace".into()
         }
     );
-    let period = (opts.rate > 0.0).then(|| Duration::from_secs_f64(1.0 / opts.rate));
     let mut next_due = Instant::now();
     let mut failures = 0usize;
+    let mut transient = 0u64;
     let limit = opts.frames.unwrap_or(usize::MAX);
     let mut ended = false;
     while (meter.counts().processed as usize) < limit {
@@ -87,17 +93,30 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
             })
             .context("publishing a frame")?;
         if let Some(e) = error {
-            failures += 1;
             meter.counts().errors += 1;
-            eprintln!("capture: frame not read ({e}); {failures} in a row");
-            if failures >= opts.max_failures {
-                anyhow::bail!("capture: {failures} failed reads in a row, giving up: {e}");
+            if e.is_transient() {
+                // A camera reconnecting (the source backs off) or one bad buffer: never
+                // fatal, logged at 1, 2, 4, ... in a row so a long outage does not flood.
+                transient += 1;
+                if transient.is_power_of_two() {
+                    eprintln!("capture: {e} ({transient} in a row)");
+                }
+            } else {
+                failures += 1;
+                eprintln!("capture: frame not read ({e}); {failures} in a row");
+                if failures >= opts.max_failures {
+                    anyhow::bail!("capture: {failures} failed reads in a row, giving up: {e}");
+                }
             }
         } else if !sent {
             ended = true;
             break;
         } else {
+            if transient > 0 {
+                eprintln!("capture: frames again after {transient} transient failure(s)");
+            }
             failures = 0;
+            transient = 0;
             meter.processed(t0.elapsed().as_secs_f64() * 1e3, 0.0);
         }
         if let Some(s) = meter.due() {
