@@ -35,6 +35,38 @@ fn noise_free_converges_to_ground_truth() {
 }
 
 #[test]
+fn a_spent_budget_stops_after_one_iteration_and_keeps_the_progress() {
+    let truth = build(&Setup::default()).unwrap();
+    let mut start = truth.graph.clone();
+    perturb(&mut start, 2, 0.02, 0.1, 5);
+    let mut ba = BundleAdjuster::new(config());
+    let (mut cut, mut full) = (start.clone(), start.clone());
+    let mut asked = 0;
+    let short = ba
+        .optimize_within(&mut cut, &mut || {
+            asked += 1;
+            asked >= 2
+        })
+        .unwrap();
+    let whole = ba.optimize(&mut full).unwrap();
+    eprintln!("cut {short:?}\nwhole {whole:?}");
+    assert!(short.cut && !whole.cut);
+    assert_eq!(asked, 2, "asked before the 2nd and 3rd iterations only");
+    assert!(short.accepted <= 2 && whole.accepted > short.accepted);
+    assert!(
+        short.final_energy < short.initial_energy,
+        "the iterations done count"
+    );
+    let (t_start, _) = pose_error(&start, &truth.poses);
+    let (t_cut, _) = pose_error(&cut, &truth.poses);
+    let (t_full, _) = pose_error(&full, &truth.poses);
+    assert!(
+        t_full < t_cut && t_cut < t_start,
+        "{t_full} < {t_cut} < {t_start}"
+    );
+}
+
+#[test]
 fn half_pixel_noise_stays_bounded() {
     // The working grid of a 640×480 stream.
     let truth = build(&Setup {

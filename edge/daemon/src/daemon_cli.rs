@@ -84,6 +84,10 @@ pub struct BackendArgs {
     /// Keyframe when the mean confident flow exceeds this many grid pixels.
     #[arg(long)]
     keyframe_flow: Option<f32>,
+    /// Time box of each keyframe's BA, milliseconds from the start of its processing
+    /// (at least one flow refresh and one GN iteration always run; 0: none).
+    #[arg(long, default_value_t = 250.0)]
+    ba_budget_ms: f64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -130,6 +134,9 @@ pub fn backend(args: &BackendArgs) -> Result<()> {
         }
         tracker.keyframe_flow = f;
     }
+    if !(args.ba_budget_ms.is_finite() && args.ba_budget_ms >= 0.0) {
+        bail!("--ba-budget-ms must be a non-negative number of milliseconds");
+    }
     backend::run(backend::BackendOptions {
         prefix: args.prefix.clone(),
         out: args.out.clone(),
@@ -142,6 +149,7 @@ pub fn backend(args: &BackendArgs) -> Result<()> {
         models: args.models.clone(),
         frames: args.frames,
         idle_exit_s: args.idle_exit,
+        ba_budget_ms: args.ba_budget_ms,
     })
     .map(|_| ())
 }

@@ -29,7 +29,9 @@ fn temp(name: &str) -> PathBuf {
     d
 }
 
-fn backend(prefix: &str, out: &Path, idle_exit: &str) -> Child {
+/// The backend; `ba_budget_ms` "0" runs every BA iteration (the single process's
+/// result is only reproducible without a time box, whose cuts depend on the machine).
+fn backend(prefix: &str, out: &Path, idle_exit: &str, ba_budget_ms: &str) -> Child {
     rvipe(&[
         "backend",
         "--prefix",
@@ -39,7 +41,8 @@ fn backend(prefix: &str, out: &Path, idle_exit: &str) -> Child {
         "--keyframe-flow",
         "1",
     ])
-    .args(["--idle-exit", idle_exit, "--save-every", "2", "--out"])
+    .args(["--idle-exit", idle_exit, "--save-every", "2"])
+    .args(["--ba-budget-ms", ba_budget_ms, "--out"])
     .arg(out)
     .spawn()
     .unwrap()
@@ -105,7 +108,7 @@ fn three_processes_track_like_one() {
     let frames = 90;
     let mut poses = ShmMessageSubscriber::<PoseMessage>::create(&prefix).unwrap();
     // Any start order: the consumers first here, so that no frame is lost.
-    let mut back = backend(&prefix, &out, "4");
+    let mut back = backend(&prefix, &out, "4", "0");
     let mut inf = infer(&prefix);
     wait_for(&prefix, &["backend", "infer"]);
     let mut cap = rvipe(&[
@@ -175,7 +178,9 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
     let prefix = format!("rvipe-3p-{}-kill", std::process::id());
     let out = temp("kill");
     let mut poses = ShmMessageSubscriber::<PoseMessage>::create(&prefix).unwrap();
-    let mut back = backend(&prefix, &out, "6");
+    // A 1 ms time box: every keyframe after the warm-up runs one refresh and one GN
+    // iteration only, and the trajectory stays valid.
+    let mut back = backend(&prefix, &out, "6", "1");
     let mut inf = infer(&prefix);
     wait_for(&prefix, &["backend", "infer"]);
     let mut cap = rvipe(&[
@@ -280,5 +285,11 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
             >= 6
     );
     assert!(out.join("map.bin").exists());
+    let cut = r["ba_cut_keyframes"].as_u64().unwrap();
+    let keyframes = r["keyframes"].as_u64().unwrap();
+    assert!(
+        cut > 0 && cut < keyframes,
+        "{cut} of {keyframes} keyframes cut"
+    );
     let _ = std::fs::remove_dir_all(out);
 }

@@ -116,6 +116,18 @@ pub struct RetiredKeyframe {
     pub stability: Vec<f64>,
 }
 
+/// Says when the caller's time for the current keyframe's BA is spent (the backend
+/// checks a clock; the tracker itself has none). Asked before every GN iteration after
+/// a solve's first and before the second flow refresh of a keyframe, so each keyframe
+/// gets at least one refresh and one iteration. The warm-up solve is never cut.
+pub struct BaBudget(pub Box<dyn FnMut() -> bool + Send>);
+
+impl std::fmt::Debug for BaBudget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("BaBudget(..)")
+    }
+}
+
 /// What happened to one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameResult {
@@ -151,6 +163,8 @@ pub struct Tracker {
     pca: Option<Pca>,
     retired_out: Vec<RetiredKeyframe>,
     feature_failures: usize,
+    budget: Option<BaBudget>,
+    ba_cut: usize,
 }
 
 impl Tracker {
@@ -196,6 +210,8 @@ impl Tracker {
             pca: None,
             retired_out: Vec::new(),
             feature_failures: 0,
+            budget: None,
+            ba_cut: 0,
             config,
             width,
             height,
@@ -345,16 +361,33 @@ impl Tracker {
         }
     }
 
+    /// One BA solve; `budgeted` lets [`BaBudget`] stop it. Returns whether it was cut.
     fn solve(
         &mut self,
         iterations: usize,
         optimize_intrinsics: bool,
         fixed: usize,
-    ) -> Result<(), TrackError> {
+        budgeted: bool,
+    ) -> Result<bool, TrackError> {
         self.ba
             .set_config(self.ba_config(iterations, optimize_intrinsics, fixed));
-        self.ba.optimize(&mut self.graph)?;
-        Ok(())
+        let report = match (&mut self.budget, budgeted) {
+            (Some(BaBudget(exhausted)), true) => self
+                .ba
+                .optimize_within(&mut self.graph, exhausted.as_mut())?,
+            _ => self.ba.optimize(&mut self.graph)?,
+        };
+        Ok(report.cut)
+    }
+
+    /// Sets (or removes) the time box of each keyframe's BA.
+    pub fn set_ba_budget(&mut self, budget: Option<BaBudget>) {
+        self.budget = budget;
+    }
+
+    /// Keyframes whose BA the budget cut short.
+    pub fn ba_cut_keyframes(&self) -> usize {
+        self.ba_cut
     }
 
     /// Processes one RGB frame without features.
@@ -550,7 +583,7 @@ impl Tracker {
                 // Initialise: alternate flow re-linearisation and BA, intrinsics free.
                 for _ in 0..4 {
                     self.refresh_edges(0)?;
-                    self.solve(30, true, 1)?;
+                    self.solve(30, true, 1, false)?;
                 }
                 self.fit_pca()?;
                 self.initialised = true;
@@ -558,10 +591,16 @@ impl Tracker {
                 self.refresh_edges(newest)?;
             }
         } else {
-            for _ in 0..2 {
+            let mut cut = false;
+            for round in 0..2 {
+                if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
+                    cut = true;
+                    break;
+                }
                 self.refresh_edges(newest.saturating_sub(1))?;
-                self.solve(self.config.iterations, false, 2)?;
+                cut |= self.solve(self.config.iterations, false, 2, true)?;
             }
+            self.ba_cut += usize::from(cut);
         }
         self.slide();
         Ok(FrameResult {

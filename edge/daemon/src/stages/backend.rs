@@ -13,6 +13,7 @@ use crate::outputs::{
     write_groundtruth, write_intrinsics, write_keyframe_trajectory, write_report,
 };
 use anyhow::{Context, Result};
+use rvipe_ipc::clock::monotonic_ns;
 use rvipe_ipc::query::QueryServer;
 use rvipe_ipc::shm::{ShmFeaturesSubscriber, ShmMessagePublisher, ShmNode, SliceServiceConfig};
 use rvipe_ipc::{
@@ -20,8 +21,10 @@ use rvipe_ipc::{
     feature_source, feature_status, tracking_state,
 };
 use rvipe_slam::kernel::Kernel;
-use rvipe_slam::tracker::{Tracker, TrackerConfig};
+use rvipe_slam::tracker::{BaBudget, Tracker, TrackerConfig};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// What `rvipe backend` takes.
@@ -49,6 +52,9 @@ pub struct BackendOptions {
     pub frames: Option<usize>,
     /// Stop after this many seconds without input, once input was seen (0: never).
     pub idle_exit_s: f64,
+    /// Time box of each keyframe's BA from the start of its processing, milliseconds
+    /// (0: none); see [`rvipe_slam::tracker::BaBudget`].
+    pub ba_budget_ms: f64,
 }
 
 fn label_of(source: u32) -> &'static str {
@@ -73,6 +79,8 @@ pub struct Backend {
     last_seq: Option<u64>,
     feature_failures_in: u64,
     rejected_local: u64,
+    /// The current frame's BA deadline, monotonic nanoseconds (read by the tracker's budget).
+    deadline_ns: Arc<AtomicU64>,
     /// Counters and latencies.
     pub meter: Meter,
 }
@@ -98,6 +106,7 @@ impl Backend {
             last_seq: None,
             feature_failures_in: 0,
             rejected_local: 0,
+            deadline_ns: Arc::new(AtomicU64::new(u64::MAX)),
             meter: Meter::new("backend"),
         })
     }
@@ -138,7 +147,14 @@ impl Backend {
                 kernel: self.kernel,
                 ..self.opts.tracker
             };
-            self.tracker = Some(Tracker::new(config, h.width as usize, h.height as usize));
+            let mut tracker = Tracker::new(config, h.width as usize, h.height as usize);
+            if self.opts.ba_budget_ms > 0.0 {
+                let deadline = Arc::clone(&self.deadline_ns);
+                tracker.set_ba_budget(Some(BaBudget(Box::new(move || {
+                    monotonic_ns() >= deadline.load(Ordering::Relaxed)
+                }))));
+            }
+            self.tracker = Some(tracker);
             self.size = (h.width, h.height);
             self.builder = Some(MapBuilder::new(
                 &self.opts.out,
@@ -180,6 +196,9 @@ impl Backend {
             self.feature_failures_in += 1;
         }
         let tracker = self.tracker.as_mut().context("tracker")?;
+        let budget_ns = (self.opts.ba_budget_ms * 1e6) as u64;
+        self.deadline_ns
+            .store(monotonic_ns().saturating_add(budget_ns), Ordering::Relaxed);
         let colours = h.colours(payload);
         let mut cell_colours = || {
             colours
@@ -270,6 +289,8 @@ impl Backend {
             "rejected": s.rejected, "errors": s.errors,
             "feature_failures_upstream": self.feature_failures_in,
             "feature_failures": self.tracker.as_ref().map(|t| t.feature_failures()),
+            "ba_budget_ms": self.opts.ba_budget_ms,
+            "ba_cut_keyframes": self.tracker.as_ref().map(|t| t.ba_cut_keyframes()),
             "map": map.map(|m| serde_json::json!({"voxels": m.len(), "fused_keyframes": m.fused_keyframes()})),
             "latency": self.meter.report(),
             "trajectory": "keyframes only (camera-to-world)",

@@ -110,6 +110,8 @@ pub struct BaReport {
     pub lambda: f64,
     /// Pixel–edge flow residuals used in the last linearisation.
     pub residuals: usize,
+    /// Whether the budget of [`BundleAdjuster::optimize_within`] stopped it early.
+    pub cut: bool,
 }
 
 /// Why a solve failed.

@@ -432,6 +432,17 @@ impl BundleAdjuster {
     /// Runs damped Gauss–Newton for `config.iterations` linearisations, rolling back
     /// steps that raise the energy.
     pub fn optimize(&mut self, graph: &mut Graph) -> Result<BaReport, BaError> {
+        self.optimize_within(graph, &mut || false)
+    }
+
+    /// [`Self::optimize`], stopping before any iteration after the first once
+    /// `exhausted()` says the caller's time (or other budget) is spent; the state is
+    /// then the last accepted one, consistently linearised (`BaReport::cut`).
+    pub fn optimize_within(
+        &mut self,
+        graph: &mut Graph,
+        exhausted: &mut dyn FnMut() -> bool,
+    ) -> Result<BaReport, BaError> {
         self.prepare(graph)?;
         self.stability = match self.config.kernel {
             Kernel::Ark(_) => Some(match &self.given_stability {
@@ -455,6 +466,10 @@ impl BundleAdjuster {
         'outer: for it in 0..self.config.iterations {
             if e0 <= 1e-15 * report.initial_energy {
                 break; // converged to rounding
+            }
+            if it > 0 && exhausted() {
+                report.cut = true;
+                break;
             }
             let last = it + 1 == self.config.iterations;
             loop {
