@@ -19,11 +19,13 @@ use std::time::{Duration, Instant};
 struct Counting;
 thread_local! {
     static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+    static ALLOCATED_BYTES: Cell<usize> = const { Cell::new(0) };
 }
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
+// SAFETY: forwards to the system allocator unchanged; only counts calls and bytes.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        let _ = ALLOCATED_BYTES.try_with(|c| c.set(c.get() + layout.size()));
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -122,6 +124,73 @@ fn local_steady_state_allocates_nothing() {
         round(seq);
     }
     assert_eq!(ALLOCATIONS.with(Cell::get) - before, 0);
+}
+
+#[test]
+fn shared_memory_1080p_frames_are_written_once_and_never_copied_to_the_heap() {
+    let (w, h) = (1920u32, 1080u32);
+    let len = 3 * (w * h) as usize;
+    let cfg = FrameServiceConfig {
+        max_len: len,
+        ..FrameServiceConfig::default()
+    };
+    let p = prefix("written-once");
+    let mut rx = ShmFrameSubscriber::create(&p, cfg).unwrap();
+    let mut tx = ShmFramePublisher::create(&p, cfg).unwrap();
+    let (mut fills, mut bytes_written) = (0usize, 0usize);
+    let mut round = |seq: u64, fills: &mut usize, written: &mut usize| {
+        let hdr = FrameHeader {
+            width: w,
+            height: h,
+            stride: 3 * w,
+            ..header(seq)
+        };
+        tx.publish(hdr, &mut |px| {
+            // The only writer of the frame's bytes, straight into the loaned sample.
+            *fills += 1;
+            *written += px.len();
+            px.iter_mut()
+                .enumerate()
+                .for_each(|(i, p)| *p = pattern(seq, i))
+        })
+        .unwrap();
+        let mut seen = false;
+        rx.newest(&mut |got, px| {
+            assert_eq!((got.seq, px.len()), (seq, len));
+            assert!(
+                px.iter()
+                    .step_by(997)
+                    .enumerate()
+                    .all(|(k, &v)| v == pattern(seq, k * 997)),
+                "the reader sees the writer's bytes in place"
+            );
+            seen = true;
+        })
+        .unwrap();
+        assert!(seen);
+    };
+    for seq in 0..3 {
+        round(seq, &mut fills, &mut bytes_written);
+    }
+    let (calls, bytes) = (ALLOCATIONS.with(Cell::get), ALLOCATED_BYTES.with(Cell::get));
+    let rounds = 30;
+    for seq in 3..3 + rounds {
+        round(seq, &mut fills, &mut bytes_written);
+    }
+    let (calls, bytes) = (
+        ALLOCATIONS.with(Cell::get) - calls,
+        ALLOCATED_BYTES.with(Cell::get) - bytes,
+    );
+    eprintln!("{rounds} frames of {len} B: {calls} allocations, {bytes} B on the heap");
+    // Each frame's bytes were written exactly once (by the fill) ...
+    assert_eq!(fills, 3 + rounds as usize);
+    assert_eq!(bytes_written, fills * len);
+    // ... and no frame-sized buffer came from the heap on either side: nothing copied
+    // the pixels out of shared memory.
+    assert!(
+        bytes < len / 100,
+        "{bytes} B allocated over {rounds} frames"
+    );
 }
 
 #[test]
