@@ -115,18 +115,24 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
         let out = base.join(format!("rate{rate}"));
         let r = three_processes(&bin, input, features, rate, frames, &out)?;
         let age = &r["latency"]["age"];
-        let fps = r["fps"].as_f64().unwrap_or(0.0);
+        // Poses per second of input: the stream lasts frames / rate seconds.
+        let tracked = r["frames"].as_f64().unwrap_or(0.0);
+        let fps = tracked * rate / frames as f64;
         let (p50, p99) = (
             age["p50_ms"].as_f64().unwrap_or(0.0),
             age["p99_ms"].as_f64().unwrap_or(0.0),
         );
         println!(
-            "pipeline {input} at {rate} FPS in: backend tracked {} of {frames} frames ({} dropped, {} stale), capture->pose p50 {p50:.0} ms p99 {p99:.0} ms",
-            r["frames"], r["dropped_frames"], r["skipped_stale"]
+            "pipeline {input} at {rate} FPS in: {fps:.2} poses/s, tracked {} of {frames} frames ({} dropped, {} stale), capture->pose p50 {p50:.0} ms p99 {p99:.0} ms, BA cut on {} of {} keyframes",
+            r["frames"],
+            r["dropped_frames"],
+            r["skipped_stale"],
+            r["ba_cut_keyframes"],
+            r["keyframes"]
         );
         rows.push(serde_json::json!({
             "rate": rate, "tracked": r["frames"], "dropped": r["dropped_frames"], "stale": r["skipped_stale"],
-            "backend_fps_over_uptime": fps, "capture_to_pose_p50_ms": p50, "capture_to_pose_p99_ms": p99,
+            "poses_per_s": fps, "ba_cut_keyframes": r["ba_cut_keyframes"], "keyframes": r["keyframes"], "capture_to_pose_p50_ms": p50, "capture_to_pose_p99_ms": p99,
             "work": r["latency"]["work"],
         }));
     }
