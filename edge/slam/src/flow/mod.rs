@@ -123,7 +123,10 @@ impl Default for AlignerConfig {
 pub struct PatchAligner {
     /// Parameters.
     pub config: AlignerConfig,
-    template: Vec<[f32; 3]>,
+    /// Template intensity, x and y gradients, one block each (`patch²`).
+    template: [Vec<f32>; 3],
+    /// The destination's samples at the current estimate.
+    warped: Vec<f32>,
     confident: Vec<bool>,
     neighbours: Vec<f32>,
     scratch: Vec<f32>,
@@ -164,7 +167,11 @@ impl PatchAligner {
     ) -> Option<Aligned> {
         let cfg = self.config;
         let top = cfg.top_level.min(src.levels.len() - 1);
-        self.template.resize(cfg.patch * cfg.patch, [0.0; 3]);
+        let n = cfg.patch * cfg.patch;
+        for t in &mut self.template {
+            t.resize(n, 0.0);
+        }
+        self.warped.resize(n, 0.0);
         // Level l coordinates: x_l = (x_0 + 0.5) / 2^l − 0.5.
         let to_level = |v: f32, l: usize| (v + 0.5) / (1 << l) as f32 - 0.5;
         let mut q_l = [to_level(q[0], top), to_level(q[1], top)];
@@ -197,15 +204,25 @@ impl PatchAligner {
         let half = (cfg.patch as f32 - 1.0) * 0.5;
         let n = cfg.patch * cfg.patch;
         let (ls, ld) = (&src.levels[l], &dst.levels[l]);
-        // Template and its gradients; Hessian of the translation warp.
+        let side = cfg.patch;
+        // Template and its gradients: one block each inside the image, else point by
+        // point (None when a sample leaves the image).
+        let [tv, tgx, tgy] = &mut self.template;
+        let (x0, y0) = (pl[0] - half, pl[1] - half);
+        let inside = ls.sample_block(&ls.data, x0, y0, side, tv)
+            && ls.sample_block(&ls.gx, x0, y0, side, tgx)
+            && ls.sample_block(&ls.gy, x0, y0, side, tgy);
+        if !inside {
+            for k in 0..n {
+                let (x, y) = (x0 + (k % side) as f32, y0 + (k / side) as f32);
+                tv[k] = ls.sample(&ls.data, x, y)?;
+                tgx[k] = ls.sample(&ls.gx, x, y)?;
+                tgy[k] = ls.sample(&ls.gy, x, y)?;
+            }
+        }
+        // Hessian of the translation warp.
         let (mut hxx, mut hxy, mut hyy) = (0f32, 0f32, 0f32);
-        for k in 0..n {
-            let (ox, oy) = ((k % cfg.patch) as f32 - half, (k / cfg.patch) as f32 - half);
-            let (x, y) = (pl[0] + ox, pl[1] + oy);
-            let v = ls.sample(&ls.data, x, y)?;
-            let gx = ls.sample(&ls.gx, x, y)?;
-            let gy = ls.sample(&ls.gy, x, y)?;
-            self.template[k] = [v, gx, gy];
+        for (gx, gy) in tgx.iter().zip(tgy.iter()) {
             hxx += gx * gx;
             hxy += gx * gy;
             hyy += gy * gy;
@@ -218,12 +235,17 @@ impl PatchAligner {
         let mut q = q;
         let mut residual = f32::INFINITY;
         for _ in 0..cfg.iterations {
+            let (qx, qy) = (q[0] - half, q[1] - half);
+            if !ld.sample_block(&ld.data, qx, qy, side, &mut self.warped) {
+                for (k, v) in self.warped.iter_mut().enumerate() {
+                    *v = ld.sample(&ld.data, qx + (k % side) as f32, qy + (k / side) as f32)?;
+                }
+            }
             let (mut bx, mut by, mut r2) = (0f32, 0f32, 0f32);
-            for (k, t) in self.template.iter().enumerate() {
-                let (ox, oy) = ((k % cfg.patch) as f32 - half, (k / cfg.patch) as f32 - half);
-                let e = ld.sample(&ld.data, q[0] + ox, q[1] + oy)? - t[0];
-                bx += t[1] * e;
-                by += t[2] * e;
+            for k in 0..n {
+                let e = self.warped[k] - tv[k];
+                bx += tgx[k] * e;
+                by += tgy[k] * e;
                 r2 += e * e;
             }
             residual = (r2 / n as f32).sqrt();

@@ -56,6 +56,36 @@ impl GrayLevel {
     }
 }
 
+impl GrayLevel {
+    /// Bilinear samples of the `n × n` block whose first sample is at `(x, y)` (unit
+    /// spacing, row-major into `out`): what [`Self::sample`] gives at each of those points,
+    /// computed with one interpolation weight pair for the whole block. `false` (and
+    /// `out` untouched) when the block is not strictly inside the image; the caller then
+    /// samples point by point.
+    #[inline]
+    pub fn sample_block(&self, img: &[f32], x: f32, y: f32, n: usize, out: &mut [f32]) -> bool {
+        let (w, h) = (self.width, self.height);
+        if !(x >= 0.0 && y >= 0.0) || out.len() < n * n {
+            return false;
+        }
+        let (x0, y0) = (x as usize, y as usize);
+        if x0 + n >= w || y0 + n >= h {
+            return false;
+        }
+        let (ax, ay) = (x - x0 as f32, y - y0 as f32);
+        for (r, o) in out.chunks_exact_mut(n).take(n).enumerate() {
+            let i = (y0 + r) * w + x0;
+            let (a, b) = (&img[i..i + n + 1], &img[i + w..i + w + n + 1]);
+            for c in 0..n {
+                let top = a[c] + ax * (a[c + 1] - a[c]);
+                let bottom = b[c] + ax * (b[c + 1] - b[c]);
+                o[c] = top + ay * (bottom - top);
+            }
+        }
+        true
+    }
+}
+
 /// Why an image cannot be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PyramidError {
