@@ -55,6 +55,9 @@ pub struct TrackerConfig {
     /// Weight γ_embed of the BA's embedding term (0: features feed the stability and
     /// the map only).
     pub embed_weight: f64,
+    /// The per-frame motion check aligns every `motion_stride`-th cell in each direction
+    /// (its mean flow needs no dense field; 1: every cell).
+    pub motion_stride: usize,
 }
 
 impl Default for TrackerConfig {
@@ -72,6 +75,7 @@ impl Default for TrackerConfig {
             feature_components: 256,
             pca_samples: 16384,
             embed_weight: 0.0,
+            motion_stride: 2,
         }
     }
 }
@@ -128,6 +132,69 @@ impl std::fmt::Debug for BaBudget {
     }
 }
 
+/// One edge being refreshed: its targets and weights, moved out of the graph meanwhile.
+#[derive(Debug)]
+struct FlowJob {
+    edge: usize,
+    i: usize,
+    j: usize,
+    target: Vec<[f32; 2]>,
+    weight: Vec<[f32; 2]>,
+}
+
+/// A flow operator with its own prior and output buffers.
+#[derive(Debug, Clone)]
+struct FlowWorker {
+    aligner: PatchAligner,
+    prior: Vec<[f32; 2]>,
+    field: FlowField,
+}
+
+impl FlowWorker {
+    /// Each job's flow from the reprojection prior under the current estimate.
+    fn run(
+        &mut self,
+        graph: &Graph,
+        pyramids: &[GrayPyramid],
+        jobs: &mut [FlowJob],
+    ) -> Result<(), FlowError> {
+        for job in jobs {
+            reprojection_prior(graph, job.i, job.j, &mut self.prior);
+            self.aligner.flow(
+                &pyramids[job.i],
+                &pyramids[job.j],
+                &self.prior,
+                &mut self.field,
+            )?;
+            job.target.copy_from_slice(&self.field.target);
+            job.weight.copy_from_slice(&self.field.weight);
+        }
+        Ok(())
+    }
+}
+
+/// The prior for edge `i → j` under the current estimate: each cell's reprojection
+/// (the cell itself where it does not reproject).
+fn reprojection_prior(g: &Graph, i: usize, j: usize, prior: &mut [[f32; 2]]) {
+    let frame = EdgeFrame::new(
+        &(g.keyframes[j].camera_from_world * g.keyframes[i].camera_from_world.inverse()),
+    );
+    for (u, p) in prior.iter_mut().enumerate() {
+        let (x, y) = ((u % g.width) as f64, (u / g.width) as f64);
+        *p = match reproject_point(
+            &g.intrinsics,
+            &frame,
+            x,
+            y,
+            g.keyframes[i].disparity[u],
+            0.0,
+        ) {
+            Some(mu) => [mu[0] as f32, mu[1] as f32],
+            None => [x as f32, y as f32],
+        };
+    }
+}
+
 /// What happened to one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameResult {
@@ -149,7 +216,10 @@ pub struct Tracker {
     /// Keyframes that left the window: `(timestamp, camera_from_world)`.
     retired: Vec<(f64, Se3)>,
     scratch: GrayPyramid,
-    aligner: PatchAligner,
+    /// Two flow workers: the edges of a refresh are split between them.
+    workers: [FlowWorker; 2],
+    /// Edges being refreshed, their targets and weights moved out of the graph meanwhile.
+    jobs: Vec<FlowJob>,
     /// A cheaper aligner for the per-frame motion check (no forward–backward, no fill).
     motion: PatchAligner,
     field: FlowField,
@@ -190,14 +260,20 @@ impl Tracker {
             timestamps: Vec::new(),
             retired: Vec::new(),
             scratch: GrayPyramid::new(),
-            aligner: PatchAligner::new(AlignerConfig {
-                top_level: config.levels - 1,
-                ..AlignerConfig::default()
+            workers: std::array::from_fn(|_| FlowWorker {
+                aligner: PatchAligner::new(AlignerConfig {
+                    top_level: config.levels - 1,
+                    ..AlignerConfig::default()
+                }),
+                prior: vec![[0.0; 2]; gw * gh],
+                field: FlowField::default(),
             }),
+            jobs: Vec::new(),
             motion: PatchAligner::new(AlignerConfig {
                 top_level: config.levels - 1,
                 forward_backward: false,
                 fill_radius: 0,
+                cell_stride: config.motion_stride,
                 ..AlignerConfig::default()
             }),
             field: FlowField::default(),
@@ -307,46 +383,35 @@ impl Tracker {
             .collect()
     }
 
-    /// The prior for edge `i → j` under the current estimate: each cell's reprojection.
-    fn reprojection_prior(&mut self, i: usize, j: usize) {
-        let g = &self.graph;
-        let frame = EdgeFrame::new(
-            &(g.keyframes[j].camera_from_world * g.keyframes[i].camera_from_world.inverse()),
-        );
-        for (u, p) in self.prior.iter_mut().enumerate() {
-            let (x, y) = ((u % g.width) as f64, (u / g.width) as f64);
-            *p = match reproject_point(
-                &g.intrinsics,
-                &frame,
-                x,
-                y,
-                g.keyframes[i].disparity[u],
-                0.0,
-            ) {
-                Some(mu) => [mu[0] as f32, mu[1] as f32],
-                None => [x as f32, y as f32],
-            };
-        }
-    }
-
-    /// Recomputes the targets of every edge touching keyframe `k` or later.
+    /// Recomputes the targets of every edge touching keyframe `from` or later, the edges
+    /// split between two workers run side by side (each edge's flow is independent of the
+    /// others, so the result is the same as one after the other).
     fn refresh_edges(&mut self, from: usize) -> Result<(), TrackError> {
-        for e in 0..self.graph.edges.len() {
-            let (i, j) = (self.graph.edges[e].i, self.graph.edges[e].j);
-            if i.max(j) < from {
-                continue;
+        for (e, edge) in self.graph.edges.iter_mut().enumerate() {
+            if edge.i.max(edge.j) >= from {
+                self.jobs.push(FlowJob {
+                    edge: e,
+                    i: edge.i,
+                    j: edge.j,
+                    target: std::mem::take(&mut edge.target),
+                    weight: std::mem::take(&mut edge.weight),
+                });
             }
-            self.reprojection_prior(i, j);
-            self.aligner.flow(
-                &self.pyramids[i],
-                &self.pyramids[j],
-                &self.prior,
-                &mut self.field,
-            )?;
-            let edge = &mut self.graph.edges[e];
-            edge.target.copy_from_slice(&self.field.target);
-            edge.weight.copy_from_slice(&self.field.weight);
         }
+        let (graph, pyramids) = (&self.graph, &self.pyramids);
+        let [w0, w1] = &mut self.workers;
+        let half = self.jobs.len().div_ceil(2);
+        let (left, right) = self.jobs.split_at_mut(half);
+        let (a, b) = rayon::join(
+            || w0.run(graph, pyramids, left),
+            || w1.run(graph, pyramids, right),
+        );
+        for job in self.jobs.drain(..) {
+            let edge = &mut self.graph.edges[job.edge];
+            edge.target = job.target;
+            edge.weight = job.weight;
+        }
+        a.and(b)?;
         Ok(())
     }
 

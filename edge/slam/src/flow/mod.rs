@@ -96,6 +96,9 @@ pub struct AlignerConfig {
     /// Cells below this confidence are re-aligned from the median of their confident
     /// neighbours (within `fill_radius` cells); 0 switches that pass off.
     pub fill_radius: usize,
+    /// Align only every `cell_stride`-th cell in each direction (the others keep their
+    /// prior with zero weight): for a motion estimate that needs no dense field.
+    pub cell_stride: usize,
 }
 
 impl Default for AlignerConfig {
@@ -111,6 +114,7 @@ impl Default for AlignerConfig {
             fb_scale_px: 1.0,
             forward_backward: true,
             fill_radius: 2,
+            cell_stride: 1,
         }
     }
 }
@@ -439,7 +443,13 @@ impl FlowOperator for PatchAligner {
         }
         let offset = (c as f32 - 1.0) * 0.5;
         let to_full = |g: f32| g * c as f32 + offset;
+        let stride = self.config.cell_stride.max(1);
         for (cell, start) in prior.iter().enumerate() {
+            if stride > 1 && ((cell % gw) % stride != 0 || (cell / gw) % stride != 0) {
+                out.target[cell] = *start;
+                out.weight[cell] = [0.0; 2];
+                continue;
+            }
             let p = [to_full((cell % gw) as f32), to_full((cell / gw) as f32)];
             let q0 = [to_full(start[0]), to_full(start[1])];
             let (target, weight) = self.cell(src, dst, p, q0).unwrap_or((*start, [0.0; 2]));
