@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Runs the three daemon processes on a simulated stream for a while and samples each
+# process's resident memory, to show that nothing grows without bound.
+#
+#   scripts/soak.sh [SECONDS=600] [RATE=10] [INPUT=sim:walking_xyz]
+#
+# Prints one line per sample (seconds, RSS of capture / infer / backend in MiB) and a
+# JSON summary last (first and last sample after the warm-up, growth per minute).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+secs=${1:-600}
+rate=${2:-10}
+input=${3:-sim:walking_xyz}
+bin=./target/release/rvipe
+[ -x "$bin" ] || { echo "soak: build first (cargo build --release -p rvipe)" >&2; exit 1; }
+prefix="rvipe-soak-$$"
+out=$(mktemp -d)
+cap='' inf='' back=''
+trap 'kill -TERM $cap $inf $back 2>/dev/null || true; wait 2>/dev/null || true; rm -rf "$out"' EXIT
+"$bin" backend --prefix "$prefix" --input "$input" --out "$out" 2>/dev/null &
+back=$!
+"$bin" infer --prefix "$prefix" --features descriptor 2>/dev/null &
+inf=$!
+sleep 2
+"$bin" capture --prefix "$prefix" --input "$input" --rate "$rate" 2>/dev/null &
+cap=$!
+rss() { awk '/^VmRSS/ { printf "%.1f", $2 / 1024 }' "/proc/$1/status" 2>/dev/null || echo nan; }
+samples=()
+for ((t = 10; t <= secs; t += 10)); do
+    sleep 10
+    line="$t $(rss $cap) $(rss $inf) $(rss $back)"
+    echo "$line"
+    samples+=("$line")
+done
+printf '%s\n' "${samples[@]}" | python3 -c '
+import json, sys
+rows = [list(map(float, l.split())) for l in sys.stdin if l.strip()]
+warm = [r for r in rows if r[0] >= 60] or rows
+first, last = warm[0], warm[-1]
+minutes = max((last[0] - first[0]) / 60.0, 1e-9)
+names = ["capture", "infer", "backend"]
+print(json.dumps({"soak_s": rows[-1][0], "after_s": first[0],
+    "rss_mib_first": dict(zip(names, first[1:])), "rss_mib_last": dict(zip(names, last[1:])),
+    "rss_mib_max": {n: max(r[i + 1] for r in warm) for i, n in enumerate(names)},
+    "growth_mib_per_min": {n: (last[i + 1] - first[i + 1]) / minutes for i, n in enumerate(names)}}))
+'
