@@ -15,7 +15,6 @@
 //!
 //! Pure: frames (RGB) and timestamps in, poses out.
 
-use crate::ba::project::{EdgeFrame, reproject_point};
 use crate::ba::{
     BaConfig, BaError, BundleAdjuster, Edge, Embeddings, Graph, Keyframe, stability_field,
 };
@@ -25,6 +24,12 @@ use crate::flow::{
 use crate::kernel::Kernel;
 use crate::pca::{Pca, PcaError};
 use rvipe_calib::{Pinhole, Se3, StampedPose};
+
+mod features;
+mod refresh;
+
+pub use features::cell_colours;
+use refresh::{FlowJob, FlowWorker};
 
 /// Parameters of the [`Tracker`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -132,69 +137,6 @@ impl std::fmt::Debug for BaBudget {
     }
 }
 
-/// One edge being refreshed: its targets and weights, moved out of the graph meanwhile.
-#[derive(Debug)]
-struct FlowJob {
-    edge: usize,
-    i: usize,
-    j: usize,
-    target: Vec<[f32; 2]>,
-    weight: Vec<[f32; 2]>,
-}
-
-/// A flow operator with its own prior and output buffers.
-#[derive(Debug, Clone)]
-struct FlowWorker {
-    aligner: PatchAligner,
-    prior: Vec<[f32; 2]>,
-    field: FlowField,
-}
-
-impl FlowWorker {
-    /// Each job's flow from the reprojection prior under the current estimate.
-    fn run(
-        &mut self,
-        graph: &Graph,
-        pyramids: &[GrayPyramid],
-        jobs: &mut [FlowJob],
-    ) -> Result<(), FlowError> {
-        for job in jobs {
-            reprojection_prior(graph, job.i, job.j, &mut self.prior);
-            self.aligner.flow(
-                &pyramids[job.i],
-                &pyramids[job.j],
-                &self.prior,
-                &mut self.field,
-            )?;
-            job.target.copy_from_slice(&self.field.target);
-            job.weight.copy_from_slice(&self.field.weight);
-        }
-        Ok(())
-    }
-}
-
-/// The prior for edge `i → j` under the current estimate: each cell's reprojection
-/// (the cell itself where it does not reproject).
-fn reprojection_prior(g: &Graph, i: usize, j: usize, prior: &mut [[f32; 2]]) {
-    let frame = EdgeFrame::new(
-        &(g.keyframes[j].camera_from_world * g.keyframes[i].camera_from_world.inverse()),
-    );
-    for (u, p) in prior.iter_mut().enumerate() {
-        let (x, y) = ((u % g.width) as f64, (u / g.width) as f64);
-        *p = match reproject_point(
-            &g.intrinsics,
-            &frame,
-            x,
-            y,
-            g.keyframes[i].disparity[u],
-            0.0,
-        ) {
-            Some(mu) => [mu[0] as f32, mu[1] as f32],
-            None => [x as f32, y as f32],
-        };
-    }
-}
-
 /// What happened to one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameResult {
@@ -260,13 +202,12 @@ impl Tracker {
             timestamps: Vec::new(),
             retired: Vec::new(),
             scratch: GrayPyramid::new(),
-            workers: std::array::from_fn(|_| FlowWorker {
-                aligner: PatchAligner::new(AlignerConfig {
+            workers: std::array::from_fn(|_| {
+                let aligner = PatchAligner::new(AlignerConfig {
                     top_level: config.levels - 1,
                     ..AlignerConfig::default()
-                }),
-                prior: vec![[0.0; 2]; gw * gh],
-                field: FlowField::default(),
+                });
+                FlowWorker::new(aligner, gw * gh)
             }),
             jobs: Vec::new(),
             motion: PatchAligner::new(AlignerConfig {
@@ -383,38 +324,6 @@ impl Tracker {
             .collect()
     }
 
-    /// Recomputes the targets of every edge touching keyframe `from` or later, the edges
-    /// split between two workers run side by side (each edge's flow is independent of the
-    /// others, so the result is the same as one after the other).
-    fn refresh_edges(&mut self, from: usize) -> Result<(), TrackError> {
-        for (e, edge) in self.graph.edges.iter_mut().enumerate() {
-            if edge.i.max(edge.j) >= from {
-                self.jobs.push(FlowJob {
-                    edge: e,
-                    i: edge.i,
-                    j: edge.j,
-                    target: std::mem::take(&mut edge.target),
-                    weight: std::mem::take(&mut edge.weight),
-                });
-            }
-        }
-        let (graph, pyramids) = (&self.graph, &self.pyramids);
-        let [w0, w1] = &mut self.workers;
-        let half = self.jobs.len().div_ceil(2);
-        let (left, right) = self.jobs.split_at_mut(half);
-        let (a, b) = rayon::join(
-            || w0.run(graph, pyramids, left),
-            || w1.run(graph, pyramids, right),
-        );
-        for job in self.jobs.drain(..) {
-            let edge = &mut self.graph.edges[job.edge];
-            edge.target = job.target;
-            edge.weight = job.weight;
-        }
-        a.and(b)?;
-        Ok(())
-    }
-
     fn ba_config(&self, iterations: usize, optimize_intrinsics: bool, fixed: usize) -> BaConfig {
         BaConfig {
             iterations,
@@ -458,90 +367,6 @@ impl Tracker {
     /// Processes one RGB frame without features.
     pub fn process(&mut self, rgb: &[u8], timestamp_s: f64) -> Result<FrameResult, TrackError> {
         self.process_with(rgb, timestamp_s, None)
-    }
-
-    /// The newest keyframe's features from `features`: compressed when the PCA exists.
-    /// A failure or a bad buffer is counted and the keyframe goes on without.
-    fn keyframe_features(&mut self, features: Option<FeatureFn>) -> Option<Embeddings> {
-        let f = features?;
-        let n = self.graph.pixels();
-        let dim = match f(&mut self.feature_buf) {
-            Ok(dim) if dim > 0 && self.feature_buf.len() == n * dim => dim,
-            _ => {
-                self.feature_failures += 1;
-                return None;
-            }
-        };
-        if self.feature_buf.iter().any(|v| !v.is_finite()) {
-            self.feature_failures += 1;
-            return None;
-        }
-        match &self.pca {
-            Some(pca) if pca.input_dim == dim => {
-                let mut data = vec![0.0; n * pca.components()];
-                match pca.compress_all(&self.feature_buf, &mut data) {
-                    Ok(()) => Some(Embeddings {
-                        dim: pca.components(),
-                        data,
-                    }),
-                    Err(_) => {
-                        self.feature_failures += 1;
-                        None
-                    }
-                }
-            }
-            Some(_) => {
-                self.feature_failures += 1;
-                None
-            }
-            None => Some(Embeddings {
-                dim,
-                data: self.feature_buf.clone(),
-            }),
-        }
-    }
-
-    /// Fits the PCA on the raw features of the window's keyframes (those of the most
-    /// common dimension) and compresses them in place; the others lose theirs.
-    fn fit_pca(&mut self) -> Result<(), TrackError> {
-        let dims: Vec<usize> = self
-            .graph
-            .keyframes
-            .iter()
-            .filter_map(|k| k.embeddings.as_ref().map(|e| e.dim))
-            .collect();
-        let Some(&dim) = dims
-            .iter()
-            .max_by_key(|&&d| dims.iter().filter(|&&x| x == d).count())
-        else {
-            return Ok(());
-        };
-        let samples: Vec<f32> = self
-            .graph
-            .keyframes
-            .iter()
-            .filter_map(|k| k.embeddings.as_ref().filter(|e| e.dim == dim))
-            .flat_map(|e| e.data.iter().copied())
-            .collect();
-        let d = self.config.feature_components.clamp(1, dim);
-        let pca = Pca::fit(&samples, dim, d, self.config.pca_samples)?;
-        let n = self.graph.pixels();
-        for kf in self.graph.keyframes.iter_mut() {
-            kf.embeddings = match kf.embeddings.take() {
-                Some(e) if e.dim == dim => {
-                    let mut data = vec![0.0; n * d];
-                    pca.compress_all(&e.data, &mut data)?;
-                    Some(Embeddings { dim: d, data })
-                }
-                Some(_) => {
-                    self.feature_failures += 1;
-                    None
-                }
-                None => None,
-            };
-        }
-        self.pca = Some(pca);
-        Ok(())
     }
 
     /// Processes one RGB frame; `features` is asked for the dense features of the frame
@@ -712,24 +537,4 @@ impl Tracker {
             e.j -= 1;
         }
     }
-}
-
-/// Mean RGB of every 8×8 cell of an RGB8 frame (all zero when the buffer is short).
-pub fn cell_colours(rgb: &[u8], width: usize, height: usize) -> Vec<[u8; 3]> {
-    let (gw, gh) = (width / 8, height / 8);
-    let mut out = vec![[0u8; 3]; gw * gh];
-    if rgb.len() < width * height * 3 {
-        return out;
-    }
-    for (c, cell) in out.iter_mut().enumerate() {
-        let (cx, cy) = (c % gw * 8, c / gw * 8);
-        let mut sum = [0u32; 3];
-        for y in cy..cy + 8 {
-            for px in rgb[(y * width + cx) * 3..(y * width + cx + 8) * 3].chunks_exact(3) {
-                sum.iter_mut().zip(px).for_each(|(s, &v)| *s += v as u32);
-            }
-        }
-        *cell = sum.map(|s| (s / 64) as u8);
-    }
-    out
 }

@@ -1,0 +1,113 @@
+//! The flow refresh of a keyframe's edges: each edge's targets recomputed from the
+//! reprojection under the current estimate, the edges split between two workers.
+
+use super::{TrackError, Tracker};
+use crate::ba::Graph;
+use crate::ba::project::{EdgeFrame, reproject_point};
+use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner};
+
+/// One edge being refreshed: its targets and weights, moved out of the graph meanwhile.
+#[derive(Debug)]
+pub(super) struct FlowJob {
+    edge: usize,
+    i: usize,
+    j: usize,
+    target: Vec<[f32; 2]>,
+    weight: Vec<[f32; 2]>,
+}
+
+/// A flow operator with its own prior and output buffers.
+#[derive(Debug, Clone)]
+pub(super) struct FlowWorker {
+    aligner: PatchAligner,
+    prior: Vec<[f32; 2]>,
+    field: FlowField,
+}
+
+impl FlowWorker {
+    /// A worker with `aligner` for grids of `cells` cells.
+    pub(super) fn new(aligner: PatchAligner, cells: usize) -> Self {
+        Self {
+            aligner,
+            prior: vec![[0.0; 2]; cells],
+            field: FlowField::default(),
+        }
+    }
+
+    /// Each job's flow from the reprojection prior under the current estimate.
+    fn run(
+        &mut self,
+        graph: &Graph,
+        pyramids: &[GrayPyramid],
+        jobs: &mut [FlowJob],
+    ) -> Result<(), FlowError> {
+        for job in jobs {
+            reprojection_prior(graph, job.i, job.j, &mut self.prior);
+            self.aligner.flow(
+                &pyramids[job.i],
+                &pyramids[job.j],
+                &self.prior,
+                &mut self.field,
+            )?;
+            job.target.copy_from_slice(&self.field.target);
+            job.weight.copy_from_slice(&self.field.weight);
+        }
+        Ok(())
+    }
+}
+
+/// The prior for edge `i → j` under the current estimate: each cell's reprojection
+/// (the cell itself where it does not reproject).
+fn reprojection_prior(g: &Graph, i: usize, j: usize, prior: &mut [[f32; 2]]) {
+    let frame = EdgeFrame::new(
+        &(g.keyframes[j].camera_from_world * g.keyframes[i].camera_from_world.inverse()),
+    );
+    for (u, p) in prior.iter_mut().enumerate() {
+        let (x, y) = ((u % g.width) as f64, (u / g.width) as f64);
+        *p = match reproject_point(
+            &g.intrinsics,
+            &frame,
+            x,
+            y,
+            g.keyframes[i].disparity[u],
+            0.0,
+        ) {
+            Some(mu) => [mu[0] as f32, mu[1] as f32],
+            None => [x as f32, y as f32],
+        };
+    }
+}
+
+impl Tracker {
+    /// Recomputes the targets of every edge touching keyframe `from` or later, the edges
+    /// split between two workers run side by side (each edge's flow is independent of the
+    /// others, so the result is the same as one after the other).
+    pub(super) fn refresh_edges(&mut self, from: usize) -> Result<(), TrackError> {
+        for (e, edge) in self.graph.edges.iter_mut().enumerate() {
+            if edge.i.max(edge.j) >= from {
+                self.jobs.push(FlowJob {
+                    edge: e,
+                    i: edge.i,
+                    j: edge.j,
+                    target: std::mem::take(&mut edge.target),
+                    weight: std::mem::take(&mut edge.weight),
+                });
+            }
+        }
+        let (graph, pyramids) = (&self.graph, &self.pyramids);
+        let [w0, w1] = &mut self.workers;
+        let half = self.jobs.len().div_ceil(2);
+        let (left, right) = self.jobs.split_at_mut(half);
+        let (a, b) = rayon::join(
+            || w0.run(graph, pyramids, left),
+            || w1.run(graph, pyramids, right),
+        );
+        for job in self.jobs.drain(..) {
+            let edge = &mut self.graph.edges[job.edge];
+            edge.target = job.target;
+            edge.weight = job.weight;
+        }
+        a.and(b)?;
+        Ok(())
+    }
+}
