@@ -108,6 +108,12 @@ pub trait FrameSource: Send + std::fmt::Debug {
     fn frame_size(&self) -> (usize, usize);
     /// Writes the next frame (`3·w·h` bytes of RGB) into `dst`; `None` at the end.
     fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError>;
+    /// Whether the source delivers frames at its own pace (a camera): a consumer then
+    /// reads as fast as frames come instead of pacing it, which would only serve frames
+    /// that waited in the driver's queue.
+    fn paces_itself(&self) -> bool {
+        false
+    }
 }
 
 impl CaptureError {

@@ -43,6 +43,9 @@ pub enum ConvertError {
         /// Stream height.
         height: usize,
     },
+    /// The device handed over no buffer.
+    #[error("the device gave no buffer")]
+    NoBuffer,
     /// The destination is not `3·w·h` bytes.
     #[error("destination holds {got} bytes, a frame needs {expected}")]
     Destination {

@@ -260,6 +260,10 @@ impl<D: CameraDevice> FrameSource for CameraSource<D> {
         (self.format.width, self.format.height)
     }
 
+    fn paces_itself(&self) -> bool {
+        true
+    }
+
     fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError> {
         crate::check_dst(dst, self.format.width, self.format.height)?;
         if !self.streaming {
@@ -296,22 +300,13 @@ impl<D: CameraDevice> FrameSource for CameraSource<D> {
             }
             Ok(()) => {}
         }
-        match converted {
-            Some(Ok(())) => {}
-            Some(Err(e)) => {
-                self.counts.bad_buffers += 1;
-                return Err(CaptureError::BadBuffer {
-                    device: self.name.clone(),
-                    source: e,
-                });
-            }
-            None => {
-                self.counts.bad_buffers += 1;
-                return Err(CaptureError::BadBuffer {
-                    device: self.name.clone(),
-                    source: ConvertError::Jpeg("the device gave no buffer".into()),
-                });
-            }
+        // A read that handed over no buffer counts as an empty one.
+        if let Err(e) = converted.unwrap_or(Err(ConvertError::NoBuffer)) {
+            self.counts.bad_buffers += 1;
+            return Err(CaptureError::BadBuffer {
+                device: self.name.clone(),
+                source: e,
+            });
         }
         // The driver's clock when it has one (monotonic, survives restarts), else ours.
         let t = stamp.unwrap_or_else(|| self.opened.elapsed().as_secs_f64());

@@ -47,10 +47,8 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
         },
     )?;
     let mut stats = ShmMessagePublisher::<StatsMessage>::create(&opts.prefix)?;
-    // A camera sets its own pace (`v4l2:DEV:WxH@FPS`): reading it slower would only serve
-    // frames that waited in the driver's queue.
-    let live = opts.input.starts_with("v4l2:");
-    let period = (opts.rate > 0.0 && !live).then(|| Duration::from_secs_f64(1.0 / opts.rate));
+    let period = (opts.rate > 0.0 && !source.paces_itself())
+        .then(|| Duration::from_secs_f64(1.0 / opts.rate));
     let mut meter = Meter::new("capture");
     let mut notifier = Notifier::from_env();
     notifier.ready(&format!("capturing {} at {w}×{h}", opts.input));
