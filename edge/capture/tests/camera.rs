@@ -54,8 +54,15 @@ fn yuyv_frames_arrive_in_order_and_bad_buffers_are_skipped() {
     let mut source =
         CameraSource::open(FakeCamera::yuyv(W, H, buffers, script), spec(), fast()).unwrap();
     assert_eq!(source.frame_size(), (W, H));
-    assert!(source.paces_itself(), "a camera sets the pace, not the reader");
-    assert!(!rvipe_capture::open("sim:static_xyz:64x48").unwrap().paces_itself());
+    assert!(
+        source.paces_itself(),
+        "a camera sets the pace, not the reader"
+    );
+    assert!(
+        !rvipe_capture::open("sim:static_xyz:64x48")
+            .unwrap()
+            .paces_itself()
+    );
     let mut dst = vec![0u8; 3 * W * H];
     let m = source.next_frame(&mut dst).unwrap().unwrap();
     assert_eq!(m.seq, 0);
