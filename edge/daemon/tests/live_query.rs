@@ -17,9 +17,11 @@ fn a_running_pipeline_answers_queries() {
             "--input",
             "sim:static_xyz:320x240",
             "--frames",
-            "200",
+            "400",
         ])
-        .args(["--keyframe-flow", "1.0", "--live", &prefix, "--out"])
+        // Small keyframe steps: keyframes leave the 25-keyframe window, and are fused,
+        // well before the run ends.
+        .args(["--keyframe-flow", "0.5", "--live", &prefix, "--out"])
         .arg(&out)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -29,7 +31,8 @@ fn a_running_pipeline_answers_queries() {
     let (mut early_error, mut hits) = (false, None);
     let request = br#"{"text": "chair", "top_k": 3}"#;
     while child.try_wait().unwrap().is_none() {
-        if let Some(reply) = client.ask(request, Duration::from_secs(5)).unwrap() {
+        // A request sent before the server exists is lost: ask again after a second.
+        if let Some(reply) = client.ask(request, Duration::from_secs(1)).unwrap() {
             let json: serde_json::Value = serde_json::from_slice(&reply).unwrap();
             match json.get("error") {
                 Some(e) => {
