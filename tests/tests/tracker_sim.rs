@@ -21,6 +21,7 @@ fn tracks_static_xyz_from_no_calibration() {
     let mut tracker = Tracker::new(
         TrackerConfig {
             keyframe_flow: 1.0,
+            motion_stride: 1,
             ..TrackerConfig::default()
         },
         w,
@@ -81,6 +82,30 @@ fn tracks_static_xyz_from_no_calibration() {
         e.ate_m.rmse,
         k.fx,
         sim.intrinsics().fx
+    );
+    // The full-rate trajectory: every frame, as accurate as the keyframes.
+    let full = tracker.trajectory();
+    assert_eq!(tracker.unposed_frames(), 0);
+    assert_eq!(full.len(), truth.len(), "one pose per frame");
+    assert!(full.windows(2).all(|p| p[0].timestamp_s < p[1].timestamp_s));
+    let f = evaluate(&truth, &full, Alignment::Sim3, 1e-6).unwrap();
+    eprintln!("full rate: ATE sim3 {:.4} m", f.ate_m.rmse);
+    let kts: Vec<f64> = est.iter().map(|p| p.timestamp_s).collect();
+    for (p, t) in full.iter().zip(&truth) {
+        let q = f.alignment.apply(&p.world_from_camera.translation);
+        let err = (q - t.world_from_camera.translation).norm();
+        eprintln!(
+            "DBG {:.3} {} {:.4}",
+            p.timestamp_s,
+            kts.contains(&p.timestamp_s),
+            err
+        );
+    }
+    assert!(
+        f.ate_m.rmse <= 1.2 * e.ate_m.rmse,
+        "full-rate ATE {} vs keyframes {}",
+        f.ate_m.rmse,
+        e.ate_m.rmse
     );
     assert!(est.len() >= 6, "{} keyframes", est.len());
     assert!(e.ate_m.rmse < 0.02, "ATE {}", e.ate_m.rmse);

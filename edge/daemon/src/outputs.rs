@@ -17,17 +17,17 @@ pub fn percentiles(v: &mut [f64]) -> serde_json::Value {
     serde_json::json!({"count": v.len(), "p50_ms": at(0.5), "p99_ms": at(0.99)})
 }
 
-/// `trajectory.txt` (keyframes, TUM, camera-to-world) and `keyframes.txt`; returns how
-/// many keyframes.
-pub fn write_keyframe_trajectory(out: &Path, tracker: &Tracker) -> Result<usize> {
-    let trajectory = tracker.keyframe_trajectory();
-    write_trajectory(&out.join("trajectory.txt"), &trajectory)?;
-    let keyframes: String = trajectory
+/// `trajectory.txt` (every frame with a pose, TUM, camera-to-world) and
+/// `keyframes.txt` (the keyframes' stamps); returns how many keyframes.
+pub fn write_trajectories(out: &Path, tracker: &Tracker) -> Result<usize> {
+    write_trajectory(&out.join("trajectory.txt"), &tracker.trajectory())?;
+    let keyframes = tracker.keyframe_trajectory();
+    let stamps: String = keyframes
         .iter()
         .map(|p| format!("{:.6}\n", p.timestamp_s))
         .collect();
-    write_atomic(&out.join("keyframes.txt"), keyframes.as_bytes())?;
-    Ok(trajectory.len())
+    write_atomic(&out.join("keyframes.txt"), stamps.as_bytes())?;
+    Ok(keyframes.len())
 }
 
 /// `intrinsics.json`: the tracker's current estimate at `width × height`.

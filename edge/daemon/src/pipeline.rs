@@ -4,7 +4,7 @@
 use crate::features::{FeatureChoice, FeatureSource};
 use crate::mapping::MapBuilder;
 use crate::outputs::{
-    percentiles, write_groundtruth, write_intrinsics, write_keyframe_trajectory, write_report,
+    percentiles, write_groundtruth, write_intrinsics, write_report, write_trajectories,
 };
 use anyhow::{Context, Result, bail};
 use rvipe_slam::kernel::Kernel;
@@ -178,7 +178,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     builder.save()?;
     let seconds = start.elapsed().as_secs_f64();
 
-    let keyframes = write_keyframe_trajectory(&opts.out, &tracker)?;
+    let keyframes = write_trajectories(&opts.out, &tracker)?;
     write_intrinsics(&opts.out, &tracker, w, h)?;
     let frames: Vec<(u64, f64)> = stamps
         .iter()

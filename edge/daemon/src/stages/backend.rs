@@ -9,9 +9,7 @@ use super::{Meter, too_old};
 use crate::features::{DESCRIPTOR_LABEL, ORACLE_LABEL};
 use crate::grounding::LiveAnswerer;
 use crate::mapping::MapBuilder;
-use crate::outputs::{
-    write_groundtruth, write_intrinsics, write_keyframe_trajectory, write_report,
-};
+use crate::outputs::{write_groundtruth, write_intrinsics, write_report, write_trajectories};
 use anyhow::{Context, Result};
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_ipc::query::QueryServer;
@@ -227,12 +225,12 @@ impl Backend {
         self.frames.push((h.seq, h.timestamp_s));
         if result.keyframe {
             self.meter.counts().keyframes += 1;
-            write_keyframe_trajectory(&self.opts.out, tracker)?;
+            write_trajectories(&self.opts.out, tracker)?;
             if let Some(b) = self.builder.as_mut() {
                 b.fuse_retired(tracker)?;
             }
         }
-        let newest = tracker.keyframe_trajectory().pop();
+        let newest = tracker.latest_pose();
         let mut pose = PoseMessage {
             seq: h.seq,
             capture_time_ns: h.capture_time_ns,
@@ -273,7 +271,7 @@ impl Backend {
                 b.fuse_retired(tracker)?;
                 b.save()?;
             }
-            keyframes = write_keyframe_trajectory(&out, tracker)?;
+            keyframes = write_trajectories(&out, tracker)?;
             write_intrinsics(&out, tracker, w, h)?;
             if let Some(input) = &self.opts.input {
                 write_groundtruth(&out, input, w, h, &self.frames)?;

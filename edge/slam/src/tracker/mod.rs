@@ -26,9 +26,11 @@ use crate::pca::{Pca, PcaError};
 use rvipe_calib::{Pinhole, Se3, StampedPose};
 
 mod features;
+mod frames;
 mod refresh;
 
 pub use features::cell_colours;
+use frames::FrameObservation;
 use refresh::{FlowJob, FlowWorker};
 
 /// Parameters of the [`Tracker`].
@@ -63,6 +65,8 @@ pub struct TrackerConfig {
     /// The per-frame motion check aligns every `motion_stride`-th cell in each direction
     /// (its mean flow needs no dense field; 1: every cell).
     pub motion_stride: usize,
+    /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
+    pub frame_delta_px: f64,
 }
 
 impl Default for TrackerConfig {
@@ -81,6 +85,7 @@ impl Default for TrackerConfig {
             pca_samples: 16384,
             embed_weight: 0.0,
             motion_stride: 2,
+            frame_delta_px: 0.5,
         }
     }
 }
@@ -177,6 +182,11 @@ pub struct Tracker {
     feature_failures: usize,
     budget: Option<BaBudget>,
     ba_cut: usize,
+    /// Frames between keyframes whose keyframe is still in the window, in time order.
+    pending_frames: Vec<FrameObservation>,
+    /// Final poses of the frames whose keyframe left the window.
+    finished_frames: Vec<StampedPose>,
+    unposed_frames: usize,
 }
 
 impl Tracker {
@@ -229,6 +239,9 @@ impl Tracker {
             feature_failures: 0,
             budget: None,
             ba_cut: 0,
+            pending_frames: Vec::new(),
+            finished_frames: Vec::new(),
+            unposed_frames: 0,
             config,
             width,
             height,
@@ -277,6 +290,9 @@ impl Tracker {
         {
             let out = self.retired_record(k, s);
             self.retired_out.push(out);
+        }
+        for k in 0..self.graph.keyframes.len() {
+            self.finish_frames_of(k);
         }
         for (k, kf) in self.graph.keyframes.drain(..).enumerate() {
             self.retired
@@ -447,6 +463,17 @@ impl Tracker {
         }
         let mean_flow = if count > 0 { sum / count as f32 } else { 0.0 };
         if mean_flow < self.config.keyframe_flow {
+            let number = self.retired.len() + last;
+            let mut frame = FrameObservation::from_field(timestamp_s, number, &self.field, 0.5);
+            if self.initialised {
+                let previous = self
+                    .pending_frames
+                    .last()
+                    .filter(|f| f.keyframe == number)
+                    .and_then(|f| f.relative);
+                self.solve_frame(&mut frame, previous);
+            }
+            self.pending_frames.push(frame);
             return Ok(FrameResult {
                 keyframe: false,
                 mean_flow,
@@ -477,6 +504,7 @@ impl Tracker {
                 }
                 self.fit_pca()?;
                 self.initialised = true;
+                self.solve_unsolved_frames();
             } else {
                 self.refresh_edges(newest)?;
             }
@@ -526,6 +554,7 @@ impl Tracker {
         let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
         let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default());
         self.retired_out.push(out);
+        self.finish_frames_of(0);
         let kf = self.graph.keyframes.remove(0);
         self.pyramids.remove(0);
         self.colours.remove(0);
