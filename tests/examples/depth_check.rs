@@ -39,7 +39,7 @@ fn main() {
         });
         retired.extend(tracker.take_retired());
     }
-    tracker.finish();
+    tracker.finish().unwrap();
     retired.extend(tracker.take_retired());
     let e = evaluate(
         &truth,

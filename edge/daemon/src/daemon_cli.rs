@@ -84,6 +84,10 @@ pub struct BackendArgs {
     /// Keyframe when the mean confident flow exceeds this many grid pixels.
     #[arg(long)]
     keyframe_flow: Option<f32>,
+    /// Known intrinsics `fx,fy,cx,cy` in pixels of the input frames: used as given, no
+    /// calibration.
+    #[arg(long)]
+    intrinsics: Option<String>,
     /// Time box of each keyframe's BA, milliseconds from the start of its processing
     /// (at least one flow refresh and one GN iteration always run; 0: none).
     #[arg(long, default_value_t = 250.0)]
@@ -99,6 +103,35 @@ pub struct StatsArgs {
     /// and exit (instead of a refreshing table).
     #[arg(long)]
     once: Option<f64>,
+}
+
+/// The default tracker with the command line's `--keyframe-flow` and `--intrinsics`.
+pub fn tracker_config(
+    keyframe_flow: Option<f32>,
+    intrinsics: Option<&str>,
+) -> Result<rvipe_slam::tracker::TrackerConfig> {
+    let mut tracker = rvipe_slam::tracker::TrackerConfig::default();
+    if let Some(f) = keyframe_flow {
+        if !(f.is_finite() && f > 0.0) {
+            bail!("--keyframe-flow must be a positive number of grid pixels");
+        }
+        tracker.keyframe_flow = f;
+    }
+    if let Some(s) = intrinsics {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| anyhow::anyhow!("--intrinsics '{s}': {e}; expected fx,fy,cx,cy"))?;
+        let [fx, fy, cx, cy] = v[..] else {
+            bail!("--intrinsics '{s}': expected four numbers fx,fy,cx,cy");
+        };
+        if !(fx > 0.0 && fy > 0.0 && [fx, fy, cx, cy].iter().all(|v| v.is_finite())) {
+            bail!("--intrinsics '{s}': focal lengths must be positive, all values finite");
+        }
+        tracker.intrinsics = Some(rvipe_calib::Pinhole::new(fx, fy, cx, cy));
+    }
+    Ok(tracker)
 }
 
 pub fn capture(args: &CaptureArgs) -> Result<()> {
@@ -127,13 +160,7 @@ pub fn infer(args: &InferArgs) -> Result<()> {
 }
 
 pub fn backend(args: &BackendArgs) -> Result<()> {
-    let mut tracker = rvipe_slam::tracker::TrackerConfig::default();
-    if let Some(f) = args.keyframe_flow {
-        if !(f.is_finite() && f > 0.0) {
-            bail!("--keyframe-flow must be a positive number of grid pixels");
-        }
-        tracker.keyframe_flow = f;
-    }
+    let tracker = tracker_config(args.keyframe_flow, args.intrinsics.as_deref())?;
     if !(args.ba_budget_ms.is_finite() && args.ba_budget_ms >= 0.0) {
         bail!("--ba-budget-ms must be a non-negative number of milliseconds");
     }

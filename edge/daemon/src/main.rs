@@ -107,6 +107,10 @@ struct RunArgs {
     /// 640 px width; halve it at half the width).
     #[arg(long)]
     keyframe_flow: Option<f32>,
+    /// Known intrinsics `fx,fy,cx,cy` in pixels of the input frames: used as given (no
+    /// calibration, no intrinsics model).
+    #[arg(long)]
+    intrinsics: Option<String>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -233,12 +237,7 @@ fn run(args: &RunArgs) -> Result<()> {
         live: args.live.clone(),
         ..RunOptions::new(&args.input, &args.out)
     };
-    if let Some(f) = args.keyframe_flow {
-        if !(f.is_finite() && f > 0.0) {
-            bail!("--keyframe-flow must be a positive number of grid pixels");
-        }
-        opts.tracker.keyframe_flow = f;
-    }
+    opts.tracker = daemon_cli::tracker_config(args.keyframe_flow, args.intrinsics.as_deref())?;
     run(&opts).map(|_| ())
 }
 

@@ -120,6 +120,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         let t1 = std::time::Instant::now();
         let index = stamps.len();
         if index == 0
+            && tracker_config.intrinsics.is_none()
             && let Some(m) = models.intrinsics.as_mut()
         {
             // An intrinsics model seeds the field of view BA starts from.
@@ -173,7 +174,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     if stamps.is_empty() {
         bail!("{}: no frames", opts.input);
     }
-    tracker.finish();
+    tracker.finish()?;
     builder.fuse_retired(&mut tracker)?;
     builder.save()?;
     let seconds = start.elapsed().as_secs_f64();
@@ -193,6 +194,8 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "dropped_frames": 0,
         "features": label,
         "seeded_fov_deg": seeded_fov,
+        "intrinsics_given": tracker_config.intrinsics.is_some(),
+        "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
         "feature_failures": tracker.feature_failures(),
         "pca": tracker.pca().map(|p| serde_json::json!({
             "input_dim": p.input_dim, "components": p.components(), "explained": p.explained(),

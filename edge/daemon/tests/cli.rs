@@ -83,6 +83,25 @@ fn bad_values_and_unreadable_paths_give_one_error_line() {
         &d,
     ]));
     assert!(line.contains("unknown kernel 'fancy'"), "{line}");
+    for (bad, says) in [
+        ("500,500,320", "four numbers"),
+        ("a,1,2,3", "expected fx,fy,cx,cy"),
+        ("0,500,320,240", "positive"),
+    ] {
+        let line = one_error_line(&rvipe(&[
+            "run",
+            "--input",
+            "sim:static_xyz:64x48",
+            "--intrinsics",
+            bad,
+            "--out",
+            &d,
+        ]));
+        assert!(
+            line.contains("--intrinsics") && line.contains(says),
+            "{line}"
+        );
+    }
     let line = one_error_line(&rvipe(&[
         "eval",
         "ate",

@@ -266,7 +266,7 @@ impl Backend {
         let (w, h) = (self.size.0 as usize, self.size.1 as usize);
         let mut keyframes = 0;
         if let Some(tracker) = self.tracker.as_mut() {
-            tracker.finish();
+            tracker.finish()?;
             if let Some(b) = self.builder.as_mut() {
                 b.fuse_retired(tracker)?;
                 b.save()?;

@@ -1,17 +1,20 @@
 //! Poses of the frames between keyframes (the full-rate trajectory).
 //!
-//! A non-keyframe keeps the correspondences its motion check found against the last
-//! keyframe (the confident cells of the strided flow from the identity prior). Its pose
-//! alone is solved against that keyframe's fixed disparities and the current
-//! intrinsics (Gauss–Newton with LM damping, Huber-reweighted flow residuals) and kept
-//! *relative* to the keyframe, so every later BA correction of the keyframe carries the
-//! frame with it. Solved once when the frame arrives (after the warm-up; the warm-up's
-//! frames right after its solve) and again, finally, when its keyframe leaves the
-//! window with its final disparities.
+//! A non-keyframe is linked to its two nearest keyframes by edges from them: the last
+//! keyframe before it (the confident cells its motion check found, from the identity
+//! prior) and the next keyframe once that exists (flow with the forward–backward check
+//! from the reprojection under the frame's first pose; the frame's pyramid is held
+//! until then). The frames after the last keyframe of a sequence take the keyframe
+//! before their own as the second one instead. Its pose alone is solved against the keyframes' fixed poses and
+//! disparities and the current intrinsics (Gauss–Newton with LM damping,
+//! Huber-reweighted flow residuals) and kept *relative* to the first keyframe, so every
+//! later BA correction of the keyframes carries the frame with them. Solved when the
+//! frame arrives (after the warm-up; the warm-up's frames right after its solve), again
+//! with both keyframes, and finally when its keyframe leaves the window.
 
 use super::Tracker;
 use crate::ba::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
-use crate::flow::FlowField;
+use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner};
 use crate::kernel::huber_weight;
 use nalgebra::{Matrix6, Vector6};
 use rvipe_calib::{Pinhole, Se3, StampedPose};
@@ -21,6 +24,12 @@ use rvipe_calib::{Pinhole, Se3, StampedPose};
 const MIN_DEPTH: f64 = 0.05;
 /// Gauss–Newton iterations per frame solve.
 const ITERATIONS: usize = 10;
+/// Frames at most per keyframe that hold their pyramid for the second edge. When more
+/// come (a slow camera), the oldest held frame, the nearest to its keyframe, gives its
+/// pyramid up and keeps only the first edge.
+pub(super) const MAX_HELD_PYRAMIDS: usize = 16;
+/// Confidence both axes of a correspondence must exceed to be kept.
+pub(super) const MIN_WEIGHT: f32 = 0.5;
 
 /// One correspondence of a keyframe cell in a frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,123 +46,226 @@ pub(super) struct Correspondence {
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct FrameObservation {
     pub timestamp_s: f64,
-    /// The keyframe it was measured against, by its number (0: the first keyframe).
+    /// The last keyframe before it, by its number (0: the first keyframe).
     pub keyframe: usize,
+    /// Correspondences of that keyframe's cells.
     pub cells: Vec<Correspondence>,
+    /// The second keyframe (the next one, or at the end the one before), by number,
+    /// and its cells' correspondences, once measured.
+    pub second: Option<(usize, Vec<Correspondence>)>,
+    /// The frame's pyramid, held until the next keyframe's edge is measured.
+    pub pyramid: Option<GrayPyramid>,
     /// `camera_frame_from_camera_keyframe`, once solved.
     pub relative: Option<Se3>,
 }
 
-impl FrameObservation {
-    /// The confident cells (both axes above `min_weight`) of `field`.
-    pub fn from_field(
-        timestamp_s: f64,
-        keyframe: usize,
-        field: &FlowField,
-        min_weight: f32,
-    ) -> Self {
-        let cells = field
+/// The confident cells (both axes above [`MIN_WEIGHT`]) of `field`, into `out`.
+fn confident_cells(field: &FlowField, out: &mut Vec<Correspondence>) {
+    out.clear();
+    out.extend(
+        field
             .target
             .iter()
             .zip(&field.weight)
             .enumerate()
-            .filter(|(_, (_, w))| w[0].min(w[1]) > min_weight)
+            .filter(|(_, (_, w))| w[0].min(w[1]) > MIN_WEIGHT)
             .map(|(u, (t, w))| Correspondence {
                 cell: u as u32,
                 target: *t,
                 weight: *w,
-            })
-            .collect();
+            }),
+    );
+}
+
+impl FrameObservation {
+    /// The frame measured against keyframe number `keyframe` by `field`.
+    pub fn from_field(
+        timestamp_s: f64,
+        keyframe: usize,
+        field: &FlowField,
+        pyramid: Option<GrayPyramid>,
+    ) -> Self {
+        let mut cells = Vec::new();
+        confident_cells(field, &mut cells);
         Self {
             timestamp_s,
             keyframe,
             cells,
+            second: None,
+            pyramid,
             relative: None,
         }
     }
 }
 
-/// The weighted, Huber-reweighted squared flow error of `relative` and its normal
-/// equations (`H`, `g` with the step `H⁻¹g`); `None` when too few cells project.
+/// One keyframe's fixed state as a frame's pose solve sees it.
+#[derive(Debug, Clone, Copy)]
+struct Anchor<'a> {
+    camera_from_world: Se3,
+    disparity: &'a [f64],
+    cells: &'a [Correspondence],
+}
+
+/// A flow operator with its buffers, for the second keyframe's edge to held frames.
+#[derive(Debug, Clone)]
+pub(super) struct FrameWorker {
+    aligner: PatchAligner,
+    prior: Vec<[f32; 2]>,
+    field: FlowField,
+}
+
+impl FrameWorker {
+    pub(super) fn new(aligner: PatchAligner, cells: usize) -> Self {
+        Self {
+            aligner,
+            prior: vec![[0.0; 2]; cells],
+            field: FlowField::default(),
+        }
+    }
+
+    /// Measures, for every frame, the edges from its keyframe (again, now from the
+    /// reprojection prior and with the forward–backward check) and from keyframe number
+    /// `second`, each from the reprojection under the frame's `camera_from_world`.
+    fn run(
+        &mut self,
+        k: &Pinhole,
+        grid_width: usize,
+        first: KeyframeView,
+        (second, b): (usize, KeyframeView),
+        frames: &mut [(Se3, &mut FrameObservation)],
+    ) -> Result<(), FlowError> {
+        for (pose, frame) in frames.iter_mut() {
+            let Some(pyramid) = frame.pyramid.take() else {
+                continue;
+            };
+            let mut cells = std::mem::take(&mut frame.cells);
+            self.measure(k, grid_width, first, pose, &pyramid, &mut cells)?;
+            frame.cells = cells;
+            let mut cells = Vec::new();
+            self.measure(k, grid_width, b, pose, &pyramid, &mut cells)?;
+            frame.second = Some((second, cells));
+            frame.pyramid = Some(pyramid);
+        }
+        Ok(())
+    }
+
+    fn measure(
+        &mut self,
+        k: &Pinhole,
+        grid_width: usize,
+        (camera_from_world, disparity, source): KeyframeView,
+        pose: &Se3,
+        pyramid: &GrayPyramid,
+        out: &mut Vec<Correspondence>,
+    ) -> Result<(), FlowError> {
+        let edge = EdgeFrame::new(&(*pose * camera_from_world.inverse()));
+        for (u, p) in self.prior.iter_mut().enumerate() {
+            let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
+            *p = match reproject_point(k, &edge, x, y, disparity[u], 0.0) {
+                Some(mu) => [mu[0] as f32, mu[1] as f32],
+                None => [x as f32, y as f32],
+            };
+        }
+        self.aligner
+            .flow(source, pyramid, &self.prior, &mut self.field)?;
+        confident_cells(&self.field, out);
+        Ok(())
+    }
+}
+
+/// Frames measured against the same two keyframes (window indices), with their poses.
+type FrameGroup<'a> = (usize, usize, Vec<(Se3, &'a mut FrameObservation)>);
+
+/// A keyframe's pose, disparity and pyramid.
+type KeyframeView<'a> = (&'a Se3, &'a [f64], &'a GrayPyramid);
+
+/// The weighted, Huber-reweighted squared flow error of the frame pose
+/// `camera_from_world` and its normal equations (`H`, `g` with the step `H⁻¹g`, left
+/// perturbation); `None` when too few cells project.
 fn linearize(
     k: &Pinhole,
     grid_width: usize,
-    disparity: &[f64],
-    cells: &[Correspondence],
-    relative: &Se3,
+    anchors: &[Anchor],
+    camera_from_world: &Se3,
     delta_px: f64,
 ) -> Option<(f64, Matrix6<f64>, Vector6<f64>)> {
-    let frame = EdgeFrame::new(relative);
     let (mut h, mut g, mut energy, mut used) = (Matrix6::zeros(), Vector6::zeros(), 0.0, 0);
-    for c in cells {
-        let u = c.cell as usize;
-        let Some(&d) = disparity.get(u) else { continue };
-        let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
-        let Some(p) = reproject_with_jacobians(k, &frame, x, y, d, MIN_DEPTH) else {
-            continue;
-        };
-        let r = [
-            f64::from(c.target[0]) - p.mu[0],
-            f64::from(c.target[1]) - p.mu[1],
-        ];
-        let robust = huber_weight(r[0].hypot(r[1]), delta_px);
-        for axis in 0..2 {
-            let w = robust * f64::from(c.weight[axis]);
-            let j = Vector6::from_row_slice(&p.jj[axis]);
-            h += w * j * j.transpose();
-            g += w * r[axis] * j;
-            energy += w * r[axis] * r[axis];
+    for a in anchors {
+        let frame = EdgeFrame::new(&(*camera_from_world * a.camera_from_world.inverse()));
+        for c in a.cells {
+            let u = c.cell as usize;
+            let Some(&d) = a.disparity.get(u) else {
+                continue;
+            };
+            let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
+            let Some(p) = reproject_with_jacobians(k, &frame, x, y, d, MIN_DEPTH) else {
+                continue;
+            };
+            let r = [
+                f64::from(c.target[0]) - p.mu[0],
+                f64::from(c.target[1]) - p.mu[1],
+            ];
+            let robust = huber_weight(r[0].hypot(r[1]), delta_px);
+            for ((r, jacobian), weight) in r.iter().zip(&p.jj).zip(c.weight) {
+                let w = robust * f64::from(weight);
+                let j = Vector6::from_row_slice(jacobian);
+                h += w * j * j.transpose();
+                g += w * r * j;
+                energy += w * r * r;
+            }
+            used += 1;
         }
-        used += 1;
     }
     (used >= 12).then_some((energy, h, g))
 }
 
-/// The energy of `relative` with the same robust weights as [`linearize`].
+/// The energy of `camera_from_world` with the same robust weights as [`linearize`].
 fn energy(
     k: &Pinhole,
     grid_width: usize,
-    disparity: &[f64],
-    cells: &[Correspondence],
-    relative: &Se3,
+    anchors: &[Anchor],
+    camera_from_world: &Se3,
     delta_px: f64,
 ) -> f64 {
-    let frame = EdgeFrame::new(relative);
     let mut e = 0.0;
-    for c in cells {
-        let u = c.cell as usize;
-        let Some(&d) = disparity.get(u) else { continue };
-        let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
-        let Some(mu) = reproject_point(k, &frame, x, y, d, MIN_DEPTH) else {
-            // A point that leaves the frame costs what an outlier costs.
-            e += 4.0 * delta_px * delta_px;
-            continue;
-        };
-        let r = [
-            f64::from(c.target[0]) - mu[0],
-            f64::from(c.target[1]) - mu[1],
-        ];
-        let robust = huber_weight(r[0].hypot(r[1]), delta_px);
-        e += robust * (f64::from(c.weight[0]) * r[0] * r[0] + f64::from(c.weight[1]) * r[1] * r[1]);
+    for a in anchors {
+        let frame = EdgeFrame::new(&(*camera_from_world * a.camera_from_world.inverse()));
+        for c in a.cells {
+            let u = c.cell as usize;
+            let Some(&d) = a.disparity.get(u) else {
+                continue;
+            };
+            let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
+            let Some(mu) = reproject_point(k, &frame, x, y, d, MIN_DEPTH) else {
+                // A point that leaves the frame costs what an outlier costs.
+                e += 4.0 * delta_px * delta_px;
+                continue;
+            };
+            let r = [
+                f64::from(c.target[0]) - mu[0],
+                f64::from(c.target[1]) - mu[1],
+            ];
+            let robust = huber_weight(r[0].hypot(r[1]), delta_px);
+            e += robust
+                * (f64::from(c.weight[0]) * r[0] * r[0] + f64::from(c.weight[1]) * r[1] * r[1]);
+        }
     }
     e
 }
 
-/// Solves `camera_frame_from_camera_keyframe` from `start`: the correspondences of the
-/// keyframe's cells (disparity per cell, grid intrinsics `k`) in the frame. `None`
-/// when too few cells give a constraint.
-pub(super) fn solve_relative_pose(
+/// Solves a frame's `camera_from_world` from `start` against the fixed keyframes in
+/// `anchors` (grid intrinsics `k`). `None` when too few cells give a constraint.
+fn solve_pose(
     k: &Pinhole,
     grid_width: usize,
-    disparity: &[f64],
-    cells: &[Correspondence],
+    anchors: &[Anchor],
     start: Se3,
     delta_px: f64,
 ) -> Option<Se3> {
     let mut pose = start;
     let mut lambda = 1e-4;
     for _ in 0..ITERATIONS {
-        let (e0, h, g) = linearize(k, grid_width, disparity, cells, &pose, delta_px)?;
+        let (e0, h, g) = linearize(k, grid_width, anchors, &pose, delta_px)?;
         let mut accepted = false;
         for _ in 0..6 {
             let mut damped = h;
@@ -165,7 +277,7 @@ pub(super) fn solve_relative_pose(
                 continue;
             };
             let candidate = Se3::exp(&step) * pose;
-            if energy(k, grid_width, disparity, cells, &candidate, delta_px) <= e0 {
+            if energy(k, grid_width, anchors, &candidate, delta_px) <= e0 {
                 pose = candidate;
                 lambda = (lambda * 0.3).max(1e-7);
                 accepted = true;
@@ -195,24 +307,103 @@ impl Tracker {
             .filter(|&k| k < self.graph.keyframes.len())
     }
 
-    /// Solves the pose of `frame` against its keyframe (which must be in the window),
-    /// starting from its last solution, else from the previous frame's.
+    /// Solves the pose of `frame` against its keyframe (which must be in the window)
+    /// and the second one where that edge was measured and it is in the window, starting from its last solution,
+    /// else from `previous` (relative to the same keyframe), else at the keyframe.
     pub(super) fn solve_frame(&self, frame: &mut FrameObservation, previous: Option<Se3>) {
-        let Some(k) = self.window_index(frame.keyframe) else {
+        let Some(a) = self.window_index(frame.keyframe) else {
             return;
         };
-        let kf = &self.graph.keyframes[k];
+        let kf = &self.graph.keyframes[a];
+        let mut anchors = vec![Anchor {
+            camera_from_world: kf.camera_from_world,
+            disparity: &kf.disparity,
+            cells: &frame.cells,
+        }];
+        if let Some((number, cells)) = &frame.second
+            && let Some(b) = self.window_index(*number)
+        {
+            let kf = &self.graph.keyframes[b];
+            anchors.push(Anchor {
+                camera_from_world: kf.camera_from_world,
+                disparity: &kf.disparity,
+                cells,
+            });
+        }
         let start = frame.relative.or(previous).unwrap_or_else(Se3::identity);
-        if let Some(pose) = solve_relative_pose(
+        if let Some(pose) = solve_pose(
             &self.graph.intrinsics,
             self.graph.width,
-            &kf.disparity,
-            &frame.cells,
-            start,
+            &anchors,
+            start * kf.camera_from_world,
             self.config.frame_delta_px,
         ) {
-            frame.relative = Some(pose);
+            frame.relative = Some(pose * kf.camera_from_world.inverse());
         }
+    }
+
+    /// Measures the second keyframe's edge to every frame that holds its pyramid and
+    /// has a pose, where that keyframe exists: the next one, or with `at_end` (no more
+    /// keyframes will come) the one before. The frames are split between two workers;
+    /// each is solved again with both edges and its pyramid returns to the pool.
+    pub(super) fn bracket_frames(&mut self, at_end: bool) -> Result<(), FlowError> {
+        let mut frames = std::mem::take(&mut self.pending_frames);
+        let result = self.bracket(&mut frames, at_end);
+        for f in frames.iter_mut() {
+            if f.second.is_none() || f.pyramid.is_none() {
+                continue;
+            }
+            self.solve_frame(f, None);
+            if let Some(p) = f.pyramid.take() {
+                self.spare_pyramids.push(p);
+            }
+        }
+        self.pending_frames = frames;
+        result
+    }
+
+    fn bracket(&mut self, frames: &mut [FrameObservation], at_end: bool) -> Result<(), FlowError> {
+        let offset = self.retired.len();
+        let n = self.graph.keyframes.len();
+        // Frames grouped by their keyframes' window indices.
+        let mut groups: Vec<FrameGroup> = Vec::new();
+        for f in frames.iter_mut() {
+            let Some(a) = self.window_index(f.keyframe) else {
+                continue;
+            };
+            let second = if a + 1 < n {
+                a + 1
+            } else if at_end && a > 0 {
+                a - 1
+            } else {
+                continue;
+            };
+            let (Some(relative), Some(_)) = (f.relative, f.pyramid.as_ref()) else {
+                continue;
+            };
+            let pose = relative * self.graph.keyframes[a].camera_from_world;
+            match groups.last_mut() {
+                Some((first, b, g)) if (*first, *b) == (a, second) => g.push((pose, f)),
+                _ => groups.push((a, second, vec![(pose, f)])),
+            }
+        }
+        let (k, gw) = (self.graph.intrinsics, self.graph.width);
+        let [w0, w1] = &mut self.frame_workers;
+        let view = |k: usize| {
+            let kf = &self.graph.keyframes[k];
+            (&kf.camera_from_world, &kf.disparity[..], &self.pyramids[k])
+        };
+        for (a, b, group) in groups.iter_mut() {
+            let (first, anchor) = (view(*a), (offset + *b, view(*b)));
+            let half = group.len().div_ceil(2);
+            let (left, right) = group.split_at_mut(half);
+            let (x, y) = rayon::join(
+                || w0.run(&k, gw, first, anchor, left),
+                || w1.run(&k, gw, first, anchor, right),
+            );
+            x.and(y)?;
+        }
+        Ok(())
     }
 
     /// Solves every frame that has no pose yet (the warm-up's frames).
@@ -245,6 +436,9 @@ impl Tracker {
         let mut done: Vec<FrameObservation> = self.pending_frames.drain(..split).collect();
         for f in done.iter_mut() {
             self.solve_frame(f, None);
+            if let Some(p) = f.pyramid.take() {
+                self.spare_pyramids.push(p);
+            }
             match f.relative {
                 Some(relative) => self.finished_frames.push(StampedPose {
                     timestamp_s: f.timestamp_s,
@@ -308,5 +502,60 @@ impl Tracker {
     /// correspondences), left out of [`Self::trajectory`].
     pub fn unposed_frames(&self) -> usize {
         self.unposed_frames
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// Correspondences of a 40×30 grid with disparities 0.2–0.7 seen from `truth`
+    /// (`camera_from_world` of the frame; the keyframe at the identity); every 5th one
+    /// moved 6 px away when `outliers`.
+    fn cells(k: &Pinhole, disparity: &[f64], truth: &Se3, outliers: bool) -> Vec<Correspondence> {
+        let frame = EdgeFrame::new(truth);
+        (0..disparity.len())
+            .filter_map(|u| {
+                let (x, y) = ((u % 40) as f64, (u / 40) as f64);
+                let mu = reproject_point(k, &frame, x, y, disparity[u], 0.0)?;
+                let off = if outliers && u % 5 == 0 { 6.0 } else { 0.0 };
+                Some(Correspondence {
+                    cell: u as u32,
+                    target: [(mu[0] + off) as f32, mu[1] as f32],
+                    weight: [1.0, 1.0],
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_frame_pose_is_recovered_from_its_keyframes_correspondences() {
+        let k = Pinhole::new(35.0, 35.0, 19.5, 14.5);
+        let disparity: Vec<f64> = (0..1200)
+            .map(|u| 0.2 + 0.5 * ((u * 37) % 101) as f64 / 100.0)
+            .collect();
+        let truth = Se3::exp(&Vector6::new(0.05, -0.03, 0.08, 0.02, -0.03, 0.01));
+        for outliers in [false, true] {
+            let c = cells(&k, &disparity, &truth, outliers);
+            let anchors = [Anchor {
+                camera_from_world: Se3::identity(),
+                disparity: &disparity,
+                cells: &c,
+            }];
+            let pose = solve_pose(&k, 40, &anchors, Se3::identity(), 0.05).unwrap();
+            let error = (pose * truth.inverse()).log().norm();
+            // f32 targets: ~1e-6 px; outliers are held off by the Huber weights.
+            let bound = if outliers { 1e-3 } else { 1e-5 };
+            assert!(error < bound, "outliers {outliers}: error {error}");
+        }
+        // Too few cells: no pose.
+        let c = cells(&k, &disparity, &truth, false);
+        let few = [Anchor {
+            camera_from_world: Se3::identity(),
+            disparity: &disparity,
+            cells: &c[..5],
+        }];
+        assert!(solve_pose(&k, 40, &few, Se3::identity(), 0.05).is_none());
     }
 }

@@ -30,7 +30,7 @@ mod frames;
 mod refresh;
 
 pub use features::cell_colours;
-use frames::FrameObservation;
+use frames::{FrameObservation, FrameWorker, MAX_HELD_PYRAMIDS, MIN_WEIGHT};
 use refresh::{FlowJob, FlowWorker};
 
 /// Parameters of the [`Tracker`].
@@ -47,8 +47,11 @@ pub struct TrackerConfig {
     pub neighbours: usize,
     /// Keyframes collected before the first (initialising) solve.
     pub warmup: usize,
-    /// Initial horizontal field of view, degrees.
+    /// Initial horizontal field of view, degrees (principal point at the image centre).
     pub initial_fov_deg: f64,
+    /// Known intrinsics at full resolution: used as given and never optimised (the
+    /// field of view guess and the warm-up's calibration are skipped).
+    pub intrinsics: Option<Pinhole>,
     /// Initial disparity (1/m).
     pub initial_disparity: f64,
     /// Robust kernel of the BA.
@@ -78,6 +81,7 @@ impl Default for TrackerConfig {
             neighbours: 2,
             warmup: 6,
             initial_fov_deg: 60.0,
+            intrinsics: None,
             initial_disparity: 0.5,
             kernel: Kernel::Huber { delta_px: 0.5 },
             iterations: 6,
@@ -85,7 +89,7 @@ impl Default for TrackerConfig {
             pca_samples: 16384,
             embed_weight: 0.0,
             motion_stride: 2,
-            frame_delta_px: 0.5,
+            frame_delta_px: 0.05,
         }
     }
 }
@@ -187,6 +191,10 @@ pub struct Tracker {
     /// Final poses of the frames whose keyframe left the window.
     finished_frames: Vec<StampedPose>,
     unposed_frames: usize,
+    /// Two flow workers for the next keyframe's edges to the frames before it.
+    frame_workers: [FrameWorker; 2],
+    /// Pyramids frames held, for reuse.
+    spare_pyramids: Vec<GrayPyramid>,
 }
 
 impl Tracker {
@@ -194,12 +202,12 @@ impl Tracker {
     pub fn new(config: TrackerConfig, width: usize, height: usize) -> Self {
         let (gw, gh) = (width / 8, height / 8);
         let f = 0.5 * width as f64 / (0.5 * config.initial_fov_deg.to_radians()).tan();
-        let full = Pinhole::new(
+        let full = config.intrinsics.unwrap_or(Pinhole::new(
             f,
             f,
             0.5 * (width as f64 - 1.0),
             0.5 * (height as f64 - 1.0),
-        );
+        ));
         Self {
             graph: Graph {
                 width: gw,
@@ -242,6 +250,16 @@ impl Tracker {
             pending_frames: Vec::new(),
             finished_frames: Vec::new(),
             unposed_frames: 0,
+            frame_workers: std::array::from_fn(|_| {
+                let aligner = PatchAligner::new(AlignerConfig {
+                    top_level: config.levels - 1,
+                    fill_radius: 0,
+                    cell_stride: config.motion_stride,
+                    ..AlignerConfig::default()
+                });
+                FrameWorker::new(aligner, gw * gh)
+            }),
+            spare_pyramids: Vec::new(),
             config,
             width,
             height,
@@ -280,8 +298,9 @@ impl Tracker {
     }
 
     /// Retires every keyframe still in the window (end of the sequence); they come out
-    /// of the next [`Self::take_retired`]. The trajectory keeps them.
-    pub fn finish(&mut self) {
+    /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
+    /// between them gets its final pose.
+    pub fn finish(&mut self) -> Result<(), TrackError> {
         let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
         for (k, s) in stability
             .into_iter()
@@ -291,6 +310,8 @@ impl Tracker {
             let out = self.retired_record(k, s);
             self.retired_out.push(out);
         }
+        // No next keyframe will come: the last frames take the one before instead.
+        self.bracket_frames(true)?;
         for k in 0..self.graph.keyframes.len() {
             self.finish_frames_of(k);
         }
@@ -302,6 +323,7 @@ impl Tracker {
         self.pyramids.clear();
         self.timestamps.clear();
         self.colours.clear();
+        Ok(())
     }
 
     fn retired_record(&self, k: usize, stability: Vec<f64>) -> RetiredKeyframe {
@@ -456,23 +478,38 @@ impl Tracker {
         )?;
         let (mut sum, mut count) = (0f32, 0usize);
         for (u, (t, w)) in self.field.target.iter().zip(&self.field.weight).enumerate() {
-            if w[0].min(w[1]) > 0.5 {
+            if w[0].min(w[1]) > MIN_WEIGHT {
                 sum += (t[0] - (u % gw) as f32).hypot(t[1] - (u / gw) as f32);
                 count += 1;
             }
         }
         let mean_flow = if count > 0 { sum / count as f32 } else { 0.0 };
+        // The frame's own pose against the last keyframe (once the warm-up is done).
+        let number = self.retired.len() + last;
+        let mut frame = FrameObservation::from_field(timestamp_s, number, &self.field, None);
+        if self.initialised {
+            let previous = self
+                .pending_frames
+                .last()
+                .filter(|f| f.keyframe == number)
+                .and_then(|f| f.relative);
+            self.solve_frame(&mut frame, previous);
+        }
         if mean_flow < self.config.keyframe_flow {
-            let number = self.retired.len() + last;
-            let mut frame = FrameObservation::from_field(timestamp_s, number, &self.field, 0.5);
-            if self.initialised {
-                let previous = self
-                    .pending_frames
-                    .last()
-                    .filter(|f| f.keyframe == number)
-                    .and_then(|f| f.relative);
-                self.solve_frame(&mut frame, previous);
+            let mut held = self
+                .pending_frames
+                .iter_mut()
+                .filter(|f| f.keyframe == number && f.pyramid.is_some());
+            if let (Some(oldest), MAX_HELD_PYRAMIDS..) = (held.next(), 1 + held.count())
+                && let Some(p) = oldest.pyramid.take()
+            {
+                self.spare_pyramids.push(p);
             }
+            // The frame's pyramid stays for the second keyframe's edge; the scratch
+            // takes a spare one's buffers.
+            let mut kept = self.spare_pyramids.pop().unwrap_or_default();
+            std::mem::swap(&mut kept, &mut self.scratch);
+            frame.pyramid = Some(kept);
             self.pending_frames.push(frame);
             return Ok(FrameResult {
                 keyframe: false,
@@ -480,7 +517,11 @@ impl Tracker {
             });
         }
         let kf = &self.graph.keyframes[last];
-        let (pose, disparity) = (kf.camera_from_world, kf.disparity.clone());
+        // The new keyframe starts at the last one's pose (starting from the frame's own
+        // solved pose was tried: on walking_halfsphere it let a bad frame pose steer
+        // the newest keyframe, ATE 4.4 cm against 2.8 cm).
+        let pose = kf.camera_from_world;
+        let disparity = kf.disparity.clone();
         let embeddings = self.keyframe_features(features);
         self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
         let newest = self.graph.keyframes.len() - 1;
@@ -500,11 +541,13 @@ impl Tracker {
                 // Initialise: alternate flow re-linearisation and BA, intrinsics free.
                 for _ in 0..4 {
                     self.refresh_edges(0)?;
-                    self.solve(30, true, 1, false)?;
+                    let calibrate = self.config.intrinsics.is_none();
+                    self.solve(30, calibrate, 1, false)?;
                 }
                 self.fit_pca()?;
                 self.initialised = true;
                 self.solve_unsolved_frames();
+                self.bracket_frames(false)?;
             } else {
                 self.refresh_edges(newest)?;
             }
@@ -519,6 +562,7 @@ impl Tracker {
                 cut |= self.solve(self.config.iterations, false, 2, true)?;
             }
             self.ba_cut += usize::from(cut);
+            self.bracket_frames(false)?;
         }
         self.slide();
         Ok(FrameResult {
