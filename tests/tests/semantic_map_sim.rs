@@ -56,7 +56,7 @@ fn static_scene_map_answers_queries_where_the_objects_are() {
     let hits = g.hits(&scores, &QueryConfig::default());
     assert!(!hits.is_empty());
     let gt = rvipe_sim::tum::read_trajectory(&seq.join("groundtruth.txt")).unwrap();
-    let traj = rvipe_sim::tum::read_trajectory(&est.join("trajectory.txt")).unwrap();
+    let traj = rvipe_daemon::outputs::read_keyframe_trajectory(&est).unwrap();
     let align = evaluate(&gt, &traj, Alignment::Sim3, 0.02)
         .unwrap()
         .alignment;

@@ -1,7 +1,7 @@
 //! The files a run or a backend writes into its output folder, each with an atomic
 //! rename (a crash leaves the previous complete version, never a torn file).
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use rvipe_sim::tum::{write_atomic, write_trajectory};
 use rvipe_sim::{SceneName, SimConfig, Simulator};
 use rvipe_slam::tracker::Tracker;
@@ -28,6 +28,25 @@ pub fn write_trajectories(out: &Path, tracker: &Tracker) -> Result<usize> {
         .collect();
     write_atomic(&out.join("keyframes.txt"), stamps.as_bytes())?;
     Ok(keyframes.len())
+}
+
+/// The keyframes' poses of a run's output folder: the lines of `trajectory.txt` whose
+/// stamps `keyframes.txt` lists (every line where there is no `keyframes.txt`). The map
+/// was fused from the keyframes, so it is aligned by them.
+pub fn read_keyframe_trajectory(out: &Path) -> Result<Vec<rvipe_calib::StampedPose>> {
+    let mut poses = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;
+    let list = out.join("keyframes.txt");
+    if list.exists() {
+        let text = std::fs::read_to_string(&list).with_context(|| format!("{}", list.display()))?;
+        let stamps: Vec<f64> = text
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| l.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("{}: a stamp per line", list.display()))?;
+        poses.retain(|p| stamps.iter().any(|t| (t - p.timestamp_s).abs() < 1e-5));
+    }
+    Ok(poses)
 }
 
 /// `intrinsics.json`: the tracker's current estimate at `width × height`.

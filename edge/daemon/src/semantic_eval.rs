@@ -294,7 +294,7 @@ pub fn evaluate_run(
         &people,
     )?;
     let gt_traj = rvipe_sim::tum::read_trajectory(&seq.join("groundtruth.txt"))?;
-    let est_traj = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;
+    let est_traj = crate::outputs::read_keyframe_trajectory(out)?;
     let e = evaluate(&gt_traj, &est_traj, Alignment::Sim3, 0.02)?;
     let align = pose_alignment(&gt_traj, &est_traj, 0.02)?;
     let mut g = Grounder::open(out, manifest)?;
