@@ -44,6 +44,25 @@ impl Image {
             surface_m: vec![[0.0; 3]; n],
         }
     }
+
+    /// The median depth (metres) of every `cell × cell` block, row-major, into `out`
+    /// (`width/cell · height/cell` values): the SIMULATED oracle depth prior on the
+    /// tracker's grid. `scratch` holds one block.
+    pub fn grid_depth(&self, cell: usize, out: &mut Vec<f32>, scratch: &mut Vec<f32>) {
+        let (gw, gh) = (self.width / cell, self.height / cell);
+        out.clear();
+        for gy in 0..gh {
+            for gx in 0..gw {
+                scratch.clear();
+                for y in gy * cell..(gy + 1) * cell {
+                    let row = &self.depth_m[y * self.width + gx * cell..][..cell];
+                    scratch.extend_from_slice(row);
+                }
+                let mid = scratch.len() / 2;
+                out.push(*scratch.select_nth_unstable_by(mid, f32::total_cmp).1);
+            }
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]

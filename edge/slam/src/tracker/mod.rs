@@ -27,10 +27,12 @@ use rvipe_calib::{Pinhole, Se3, StampedPose};
 
 mod features;
 mod frames;
+mod prior;
 mod refresh;
 
 pub use features::cell_colours;
 use frames::{FrameObservation, FrameWorker, MAX_HELD_PYRAMIDS, MIN_WEIGHT};
+pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
 
 /// Parameters of the [`Tracker`].
@@ -68,6 +70,8 @@ pub struct TrackerConfig {
     /// The per-frame motion check aligns every `motion_stride`-th cell in each direction
     /// (its mean flow needs no dense field; 1: every cell).
     pub motion_stride: usize,
+    /// Weight α_disp of the BA's disparity prior (where keyframes have one).
+    pub prior_weight: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
 }
@@ -90,6 +94,7 @@ impl Default for TrackerConfig {
             embed_weight: 0.0,
             motion_stride: 2,
             frame_delta_px: 0.05,
+            prior_weight: 1.0,
         }
     }
 }
@@ -184,6 +189,11 @@ pub struct Tracker {
     pca: Option<Pca>,
     retired_out: Vec<RetiredKeyframe>,
     feature_failures: usize,
+    /// Keyframes whose depth prior could not be computed or was rejected (kept without).
+    prior_failures: usize,
+    prior_buf: Vec<f32>,
+    /// What the depth priors are, once one came.
+    prior_kind: Option<DepthPriorKind>,
     budget: Option<BaBudget>,
     ba_cut: usize,
     /// Frames between keyframes whose keyframe is still in the window, in time order.
@@ -245,6 +255,9 @@ impl Tracker {
             pca: None,
             retired_out: Vec::new(),
             feature_failures: 0,
+            prior_failures: 0,
+            prior_buf: Vec::new(),
+            prior_kind: None,
             budget: None,
             ba_cut: 0,
             pending_frames: Vec::new(),
@@ -368,6 +381,13 @@ impl Tracker {
             optimize_intrinsics,
             fixed_poses: fixed,
             gamma_embed: self.config.embed_weight,
+            // The warm-up calibrates without the priors (a metric prior there pulls the
+            // focal length with the scale); they are adopted after it.
+            alpha_disp: if self.initialised {
+                self.config.prior_weight
+            } else {
+                0.0
+            },
             kernel: self.config.kernel,
             ..BaConfig::default()
         }
@@ -415,10 +435,27 @@ impl Tracker {
         timestamp_s: f64,
         features: Option<FeatureFn>,
     ) -> Result<FrameResult, TrackError> {
+        self.process_with_prior(rgb, timestamp_s, features, None)
+    }
+
+    /// [`Self::process_with`] with a depth prior: `depth` is asked for the frame's depth
+    /// prediction only when it becomes a keyframe (see [`DepthPriorKind`]).
+    pub fn process_with_prior(
+        &mut self,
+        rgb: &[u8],
+        timestamp_s: f64,
+        features: Option<FeatureFn>,
+        depth: Option<DepthFn>,
+    ) -> Result<FrameResult, TrackError> {
         self.scratch
             .build(rgb, self.width, self.height, self.config.levels)?;
         let (w, h) = (self.width, self.height);
-        self.track(timestamp_s, &mut || cell_colours(rgb, w, h), features)
+        self.track(
+            timestamp_s,
+            &mut || cell_colours(rgb, w, h),
+            features,
+            depth,
+        )
     }
 
     /// Processes one frame given as what [`GrayPyramid::build`] makes of its pixels
@@ -439,7 +476,7 @@ impl Tracker {
             self.height,
             self.config.levels,
         )?;
-        self.track(timestamp_s, colours, features)
+        self.track(timestamp_s, colours, features, None)
     }
 
     /// The frame in `scratch` against the last keyframe.
@@ -448,18 +485,22 @@ impl Tracker {
         timestamp_s: f64,
         colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
         features: Option<FeatureFn>,
+        depth: Option<DepthFn>,
     ) -> Result<FrameResult, TrackError> {
         self.frames += 1;
         let n = self.graph.pixels();
         let Some(last) = self.pyramids.len().checked_sub(1) else {
             let embeddings = self.keyframe_features(features);
+            let (disparity, prior) =
+                self.keyframe_prior(depth, vec![self.config.initial_disparity; n], true);
             self.push_keyframe(
                 Se3::identity(),
-                vec![self.config.initial_disparity; n],
+                disparity,
                 timestamp_s,
                 colours(),
                 embeddings,
             );
+            self.set_newest_prior(prior);
             return Ok(FrameResult {
                 keyframe: true,
                 mean_flow: 0.0,
@@ -523,7 +564,9 @@ impl Tracker {
         let pose = kf.camera_from_world;
         let disparity = kf.disparity.clone();
         let embeddings = self.keyframe_features(features);
+        let (disparity, prior) = self.keyframe_prior(depth, disparity, false);
         self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
+        self.set_newest_prior(prior);
         let newest = self.graph.keyframes.len() - 1;
         for back in 1..=self.config.neighbours.min(newest) {
             let other = newest - back;
@@ -546,6 +589,13 @@ impl Tracker {
                 }
                 self.fit_pca()?;
                 self.initialised = true;
+                if self.adopt_priors() {
+                    // Once more with the priors, the intrinsics fixed (left free, a
+                    // metric prior pulled the focal length 7% low on sitting_xyz and
+                    // doubled it on walking_halfsphere).
+                    self.refresh_edges(0)?;
+                    self.solve(30, false, 1, false)?;
+                }
                 self.solve_unsolved_frames();
                 self.bracket_frames(false)?;
             } else {

@@ -1,0 +1,80 @@
+//! The depth prior on a simulated sequence: with the SIMULATED oracle depth (metric)
+//! as every keyframe's prior, the trajectory takes the metric scale (within 5%) and
+//! stays about as accurate as without (within 10%).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use rvipe_capture::FrameSource;
+use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
+use rvipe_slam::eval::{Alignment, evaluate};
+use rvipe_slam::tracker::{DepthPriorKind, Tracker, TrackerConfig};
+
+/// ATE (Sim(3) RMSE, SE(3) RMSE) and the Sim(3) scale of 120 frames of `scene`,
+/// with the oracle depth as the keyframes' prior when `prior`.
+fn run(scene: SceneName, prior: bool) -> (f64, f64, f64, usize) {
+    let (w, h) = (320, 240);
+    let config = SimConfig {
+        width: w,
+        height: h,
+        ..SimConfig::new(scene)
+    };
+    let mut source = rvipe_capture::SimSource::new(config).unwrap();
+    let mut oracle = Simulator::new(config).unwrap();
+    let mut tracker = Tracker::new(
+        TrackerConfig {
+            keyframe_flow: 1.0,
+            ..TrackerConfig::default()
+        },
+        w,
+        h,
+    );
+    let (mut pixels, mut image, mut block) = (vec![0u8; 3 * w * h], Image::new(w, h), Vec::new());
+    let mut truth = Vec::new();
+    for k in 0..120 {
+        let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+        let mut depth = |out: &mut Vec<f32>| -> Result<DepthPriorKind, String> {
+            oracle.render(k, &mut image);
+            image.grid_depth(8, out, &mut block);
+            Ok(DepthPriorKind::Metric)
+        };
+        let depth = prior.then_some(&mut depth as rvipe_slam::tracker::DepthFn);
+        tracker
+            .process_with_prior(&pixels, meta.timestamp_s, None, depth)
+            .unwrap();
+        truth.push(rvipe_calib::StampedPose {
+            timestamp_s: meta.timestamp_s,
+            world_from_camera: oracle.world_from_camera(k),
+        });
+    }
+    tracker.finish().unwrap();
+    assert_eq!(tracker.prior_failures(), 0);
+    let est = tracker.trajectory();
+    let sim3 = evaluate(&truth, &est, Alignment::Sim3, 1e-6).unwrap();
+    let se3 = evaluate(&truth, &est, Alignment::Se3, 1e-6).unwrap();
+    (
+        sim3.ate_m.rmse,
+        se3.ate_m.rmse,
+        sim3.alignment.scale,
+        tracker.keyframe_count(),
+    )
+}
+
+#[test]
+fn a_metric_depth_prior_gives_the_metric_scale_and_no_worse_poses() {
+    // walking_halfsphere is left out: its focal length calibrates 16% off at
+    // 320×240, and the metric prior cannot make that consistent (scale 0.68).
+    for scene in [SceneName::StaticXyz, SceneName::SittingXyz] {
+        let (sim3_free, _, scale_free, kf_free) = run(scene, false);
+        let (sim3, se3, scale, kf) = run(scene, true);
+        eprintln!(
+            "{scene:?}: without prior Sim(3) {sim3_free:.4} m (scale {scale_free:.3}, {kf_free} keyframes); \
+             with prior Sim(3) {sim3:.4} m, SE(3) {se3:.4} m, scale {scale:.3} ({kf} keyframes)"
+        );
+        assert!((scale - 1.0).abs() < 0.05, "{scene:?}: scale {scale}");
+        assert!(se3 < 2.0 * sim3 + 0.005, "{scene:?}: SE(3) ATE {se3}");
+        assert!(
+            sim3 <= 1.05 * sim3_free + 0.001,
+            "{scene:?}: {sim3} vs {sim3_free}"
+        );
+    }
+}
