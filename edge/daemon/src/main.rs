@@ -111,6 +111,10 @@ struct RunArgs {
     /// calibration, no intrinsics model).
     #[arg(long)]
     intrinsics: Option<String>,
+    /// Keyframe depth priors: none, oracle (SIMULATED metric depth, sim: inputs), model
+    /// (the manifest's [depth])
+    #[arg(long, default_value = "none")]
+    depth_prior: String,
 }
 
 #[derive(clap::Args, Debug)]
@@ -235,6 +239,7 @@ fn run(args: &RunArgs) -> Result<()> {
         voxel: args.voxel,
         save_every: args.save_every,
         live: args.live.clone(),
+        depth: args.depth_prior.parse()?,
         ..RunOptions::new(&args.input, &args.out)
     };
     opts.tracker = daemon_cli::tracker_config(args.keyframe_flow, args.intrinsics.as_deref())?;

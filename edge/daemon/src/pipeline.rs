@@ -34,6 +34,8 @@ pub struct RunOptions {
     pub live: Option<String>,
     /// Tracker parameters (the kernel is set from `kernel`).
     pub tracker: TrackerConfig,
+    /// Keyframe depth priors.
+    pub depth: crate::depth_prior::DepthChoice,
 }
 
 impl RunOptions {
@@ -50,6 +52,7 @@ impl RunOptions {
             save_every: 10,
             live: None,
             tracker: TrackerConfig::default(),
+            depth: crate::depth_prior::DepthChoice::None,
         }
     }
 }
@@ -87,6 +90,9 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         FeatureSource::choose(opts.features, &opts.input, w, h, &mut models, model_name)?;
     let label = features.label();
     eprintln!("features: {label}");
+    let mut depth =
+        crate::depth_prior::DepthSource::choose(opts.depth, &opts.input, w, h, &mut models)?;
+    eprintln!("depth prior: {}", depth.label());
 
     let mut tracker_config = TrackerConfig {
         kernel,
@@ -147,7 +153,14 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         } else {
             None
         };
-        let result = tracker.process_with(&pixels, meta.timestamp_s, with)?;
+        let has_prior = depth.is_some();
+        let mut prior = |out: &mut Vec<f32>| depth.compute(&pixels, w, h, index, out);
+        let with_prior = if has_prior {
+            Some(&mut prior as rvipe_slam::tracker::DepthFn)
+        } else {
+            None
+        };
+        let result = tracker.process_with_prior(&pixels, meta.timestamp_s, with, with_prior)?;
         let ms = t1.elapsed().as_secs_f64() * 1e3;
         read_ms.push((t1 - t0).as_secs_f64() * 1e3);
         if result.keyframe {
@@ -195,6 +208,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "features": label,
         "seeded_fov_deg": seeded_fov,
         "intrinsics_given": tracker_config.intrinsics.is_some(),
+        "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
         "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
         "feature_failures": tracker.feature_failures(),
         "pca": tracker.pca().map(|p| serde_json::json!({

@@ -83,6 +83,16 @@ fn bad_values_and_unreadable_paths_give_one_error_line() {
         &d,
     ]));
     assert!(line.contains("unknown kernel 'fancy'"), "{line}");
+    let line = one_error_line(&rvipe(&[
+        "run",
+        "--input",
+        "sim:static_xyz:64x48",
+        "--depth-prior",
+        "lidar",
+        "--out",
+        &d,
+    ]));
+    assert!(line.contains("unknown depth prior 'lidar'"), "{line}");
     for (bad, says) in [
         ("500,500,320", "four numbers"),
         ("a,1,2,3", "expected fx,fy,cx,cy"),
