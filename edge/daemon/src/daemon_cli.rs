@@ -88,6 +88,9 @@ pub struct BackendArgs {
     /// calibration.
     #[arg(long)]
     intrinsics: Option<String>,
+    /// Tracker parameters (TOML, `[tracker]`; `config/default.toml` lists them all).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
     /// Time box of each keyframe's BA, milliseconds from the start of its processing
     /// (at least one flow refresh and one GN iteration always run; 0: none).
     #[arg(long, default_value_t = 250.0)]
@@ -105,12 +108,31 @@ pub struct StatsArgs {
     once: Option<f64>,
 }
 
-/// The default tracker with the command line's `--keyframe-flow` and `--intrinsics`.
+/// A `--config` file: `[tracker]` parameters by name.
+#[derive(serde::Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct ConfigFile {
+    #[serde(default)]
+    tracker: rvipe_slam::tracker::TrackerConfig,
+}
+
+/// The tracker's parameters: defaults, then the `--config` file's `[tracker]` table,
+/// then the command line's `--keyframe-flow` and `--intrinsics`.
 pub fn tracker_config(
+    config: Option<&std::path::Path>,
     keyframe_flow: Option<f32>,
     intrinsics: Option<&str>,
 ) -> Result<rvipe_slam::tracker::TrackerConfig> {
-    let mut tracker = rvipe_slam::tracker::TrackerConfig::default();
+    let mut tracker = match config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
+            let file: ConfigFile = toml::from_str(&text)
+                .map_err(|e| anyhow::anyhow!("--config {}: {}", path.display(), e.message()))?;
+            file.tracker
+        }
+        None => rvipe_slam::tracker::TrackerConfig::default(),
+    };
     if let Some(f) = keyframe_flow {
         if !(f.is_finite() && f > 0.0) {
             bail!("--keyframe-flow must be a positive number of grid pixels");
@@ -131,6 +153,9 @@ pub fn tracker_config(
         }
         tracker.intrinsics = Some(rvipe_calib::Pinhole::new(fx, fy, cx, cy));
     }
+    tracker
+        .validate()
+        .map_err(|e| anyhow::anyhow!("tracker parameters: {e}"))?;
     Ok(tracker)
 }
 
@@ -160,7 +185,11 @@ pub fn infer(args: &InferArgs) -> Result<()> {
 }
 
 pub fn backend(args: &BackendArgs) -> Result<()> {
-    let tracker = tracker_config(args.keyframe_flow, args.intrinsics.as_deref())?;
+    let tracker = tracker_config(
+        args.config.as_deref(),
+        args.keyframe_flow,
+        args.intrinsics.as_deref(),
+    )?;
     if !(args.ba_budget_ms.is_finite() && args.ba_budget_ms >= 0.0) {
         bail!("--ba-budget-ms must be a non-negative number of milliseconds");
     }
@@ -254,5 +283,53 @@ pub fn stats(args: &StatsArgs) -> Result<()> {
             println!("(no stage has reported on {}/stats yet)", args.prefix);
         }
         std::thread::sleep(Duration::from_secs(1));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn the_shipped_config_lists_every_default() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/default.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let file: ConfigFile = toml::from_str(&text).unwrap();
+        assert_eq!(file.tracker, rvipe_slam::tracker::TrackerConfig::default());
+        // Every field is written out: TrackerConfig's 16 less the kernel and the
+        // intrinsics, which come from the command line.
+        let table: toml::Table = toml::from_str(&text).unwrap();
+        assert_eq!(table["tracker"].as_table().unwrap().len(), 14);
+        let c = tracker_config(Some(&path), Some(1.0), Some("500,500,319.5,239.5")).unwrap();
+        assert_eq!(c.keyframe_flow, 1.0);
+        assert!(c.intrinsics.is_some());
+    }
+
+    #[test]
+    fn a_bad_config_names_what_is_wrong() {
+        let dir = std::env::temp_dir().join(format!("rvipe-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (text, says) in [
+            (
+                "[tracker]\nkeyframe_flo = 2.0\n",
+                "unknown field `keyframe_flo`",
+            ),
+            ("[tracker]\nwindow = \"ten\"\n", "invalid type"),
+            ("[tracker]\nlevels = 0\n", "levels must be at least 1"),
+            ("[tracker]\nwarmup = 12\n", "window at least warmup"),
+            ("[trackers]\n", "unknown field `trackers`"),
+        ] {
+            let path = dir.join("c.toml");
+            std::fs::write(&path, text).unwrap();
+            let e = tracker_config(Some(&path), None, None)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(says), "{text:?}: {e}");
+        }
+        let e = tracker_config(Some(&dir.join("missing.toml")), None, None).unwrap_err();
+        assert!(e.to_string().contains("missing.toml"));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -115,6 +115,9 @@ struct RunArgs {
     /// (the manifest's [depth])
     #[arg(long, default_value = "none")]
     depth_prior: String,
+    /// Tracker parameters (TOML, `[tracker]`; `config/default.toml` lists them all).
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -242,7 +245,11 @@ fn run(args: &RunArgs) -> Result<()> {
         depth: args.depth_prior.parse()?,
         ..RunOptions::new(&args.input, &args.out)
     };
-    opts.tracker = daemon_cli::tracker_config(args.keyframe_flow, args.intrinsics.as_deref())?;
+    opts.tracker = daemon_cli::tracker_config(
+        args.config.as_deref(),
+        args.keyframe_flow,
+        args.intrinsics.as_deref(),
+    )?;
     run(&opts).map(|_| ())
 }
 

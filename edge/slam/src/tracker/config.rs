@@ -1,10 +1,14 @@
-//! The tracker's parameters and their defaults.
+//! The tracker's parameters and their defaults. A `[tracker]` table of a TOML file
+//! (`rvipe run --config FILE`) sets any of them by name (`config/default.toml` lists
+//! every one with its default); the kernel and known intrinsics come from the command
+//! line (`--kernel`, `--intrinsics`).
 
 use crate::kernel::Kernel;
 use rvipe_calib::Pinhole;
 
 /// Parameters of the [`Tracker`](super::Tracker).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
     /// Pyramid levels of the flow operator.
     pub levels: usize,
@@ -21,10 +25,12 @@ pub struct TrackerConfig {
     pub initial_fov_deg: f64,
     /// Known intrinsics at full resolution: used as given and never optimised (the
     /// field of view guess and the warm-up's calibration are skipped).
+    #[serde(skip)]
     pub intrinsics: Option<Pinhole>,
     /// Initial disparity (1/m).
     pub initial_disparity: f64,
     /// Robust kernel of the BA.
+    #[serde(skip)]
     pub kernel: Kernel,
     /// GN iterations per solve after the warm-up.
     pub iterations: usize,
@@ -64,5 +70,53 @@ impl Default for TrackerConfig {
             frame_delta_px: 0.05,
             prior_weight: 1.0,
         }
+    }
+}
+
+impl TrackerConfig {
+    /// Says which parameter is out of its range, if one is.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("keyframe_flow", f64::from(self.keyframe_flow)),
+            ("initial_fov_deg", self.initial_fov_deg),
+            ("initial_disparity", self.initial_disparity),
+            ("frame_delta_px", self.frame_delta_px),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be a positive number, not {v}"));
+            }
+        }
+        if !(self.initial_fov_deg < 179.0) {
+            return Err("initial_fov_deg must be below 179".into());
+        }
+        for (name, v) in [
+            ("embed_weight", self.embed_weight),
+            ("prior_weight", self.prior_weight),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} must be a non-negative number, not {v}"));
+            }
+        }
+        let counts = [
+            ("levels", self.levels),
+            ("neighbours", self.neighbours),
+            ("iterations", self.iterations),
+            ("feature_components", self.feature_components),
+            ("pca_samples", self.pca_samples),
+            ("motion_stride", self.motion_stride),
+        ];
+        for (name, v) in counts {
+            if v == 0 {
+                return Err(format!("{name} must be at least 1"));
+            }
+        }
+        if self.warmup < 2 || self.window < self.warmup.max(3) {
+            return Err(format!(
+                "warmup must be at least 2 and window at least warmup and 3 (warmup {}, window {})",
+                self.warmup, self.window
+            ));
+        }
+        Ok(())
     }
 }
