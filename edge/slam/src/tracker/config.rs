@@ -87,7 +87,7 @@ impl TrackerConfig {
                 return Err(format!("{name} must be a positive number, not {v}"));
             }
         }
-        if !(self.initial_fov_deg < 179.0) {
+        if self.initial_fov_deg >= 179.0 {
             return Err("initial_fov_deg must be below 179".into());
         }
         for (name, v) in [
