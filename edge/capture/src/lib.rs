@@ -114,6 +114,11 @@ pub trait FrameSource: Send + std::fmt::Debug {
     fn paces_itself(&self) -> bool {
         false
     }
+    /// How many frames there are in all, for a source of files (`None`: endless or
+    /// unknown, e.g. a camera or the simulator).
+    fn total_frames(&self) -> Option<usize> {
+        None
+    }
 }
 
 impl CaptureError {
@@ -288,6 +293,9 @@ impl FrameSource for ImageFolder {
     fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError> {
         self.0.next_frame(dst)
     }
+    fn total_frames(&self) -> Option<usize> {
+        Some(self.0.files.len())
+    }
 }
 
 /// The colour frames of a TUM RGB-D sequence.
@@ -316,5 +324,8 @@ impl FrameSource for TumSource {
     }
     fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError> {
         self.0.next_frame(dst)
+    }
+    fn total_frames(&self) -> Option<usize> {
+        Some(self.0.files.len())
     }
 }

@@ -118,6 +118,10 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     let (mut read_ms, mut frame_ms, mut keyframe_ms, mut feature_ms) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let start = std::time::Instant::now();
+    let progress = source
+        .total_frames()
+        .map(|n| n.min(limit))
+        .filter(|_| std::io::IsTerminal::is_terminal(&std::io::stderr()));
     while stamps.len() < limit {
         let t0 = std::time::Instant::now();
         let Some(meta) = source.next_frame(&mut pixels)? else {
@@ -176,12 +180,26 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             server.serve(&mut |req| answerer.reply(req, builder.map()))?;
         }
         stamps.push(meta.timestamp_s);
-        if stamps.len() % 50 == 0 {
-            eprintln!(
+        match progress {
+            // File input on a terminal: one line rewritten in place.
+            Some(total) if stamps.len() % 5 == 0 || stamps.len() == total => {
+                let done = stamps.len().min(total);
+                let bar = "#".repeat(30 * done / total.max(1));
+                eprint!(
+                    "\r[{bar:<30}] {done}/{total} frames, {} keyframes, {:.1} FPS ",
+                    tracker.keyframe_count(),
+                    done as f64 / start.elapsed().as_secs_f64().max(1e-9)
+                );
+                if done == total {
+                    eprintln!();
+                }
+            }
+            None if stamps.len() % 50 == 0 => eprintln!(
                 "{} frames, {} keyframes",
                 stamps.len(),
                 tracker.keyframe_count()
-            );
+            ),
+            _ => {}
         }
     }
     if stamps.is_empty() {
