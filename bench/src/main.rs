@@ -1,6 +1,7 @@
 //! `rvipe-bench`: end-to-end benchmarks. Each subcommand prints human-readable lines
 //! and, as its last line, one JSON object with the numbers.
 
+mod accuracy;
 mod ba;
 mod flow;
 mod ipc;
@@ -26,6 +27,30 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Tracking accuracy: `rvipe run` per scene and kernel (ATE of every frame and of
+    /// the keyframes, FPS, focal error), and per scene with the SIMULATED oracle depth
+    /// prior (SE(3) ATE, scale).
+    Accuracy {
+        /// Scenes (comma separated).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "walking_xyz,walking_rpy,walking_halfsphere,walking_static,sitting_xyz,static_xyz"
+        )]
+        scenes: Vec<String>,
+        /// Robust kernels (comma separated; the first one also runs with the depth prior).
+        #[arg(long, value_delimiter = ',', default_value = "huber,l2,ark")]
+        kernels: Vec<String>,
+        /// Frames per run.
+        #[arg(long, default_value_t = 300)]
+        frames: usize,
+        /// Image width.
+        #[arg(long, default_value_t = 640)]
+        width: usize,
+        /// Image height.
+        #[arg(long, default_value_t = 480)]
+        height: usize,
+    },
     /// Semantic map accuracy: GT-pose vs estimated-pose maps (SIMULATED oracle
     /// embeddings), RayFronts protocol, per scene.
     Semantic {
@@ -293,6 +318,20 @@ fn main() -> ExitCode {
             manifest.as_deref(),
             runs.max(1),
         )
+        .map(|json| println!("{json}")),
+        Command::Accuracy {
+            scenes,
+            kernels,
+            frames,
+            width,
+            height,
+        } => accuracy::accuracy(&accuracy::AccuracyBench {
+            scenes,
+            kernels,
+            frames,
+            width,
+            height,
+        })
         .map(|json| println!("{json}")),
         Command::Semantic {
             scenes,

@@ -1,0 +1,117 @@
+//! `rvipe-bench accuracy`: `rvipe run` on the simulator scenes with each robust kernel,
+//! one table. Per run: ATE (Sim(3) RMSE, the project's evaluator) of the full-rate
+//! trajectory and of its keyframes, FPS, the focal length's error against the
+//! simulator's true intrinsics; per scene one more run with the SIMULATED oracle depth
+//! as the keyframes' prior (the first kernel): SE(3) and Sim(3) ATE and the trajectory's
+//! scale against metric. Features are the pipeline's default for `sim:` inputs (the
+//! SIMULATED MiniLM oracle when installed).
+
+use anyhow::{Context, Result};
+use rvipe_daemon::depth_prior::DepthChoice;
+use rvipe_daemon::outputs::read_keyframe_trajectory;
+use rvipe_daemon::pipeline::{RunOptions, run};
+use rvipe_sim::{SceneName, SimConfig, Simulator};
+use rvipe_slam::eval::{Alignment, evaluate};
+use std::path::Path;
+
+/// What the table runs.
+#[derive(Debug, Clone)]
+pub struct AccuracyBench {
+    pub scenes: Vec<String>,
+    pub kernels: Vec<String>,
+    pub frames: usize,
+    pub width: usize,
+    pub height: usize,
+}
+
+/// One run's figures.
+struct RunFigures {
+    full: f64,
+    keyframes: f64,
+    fps: f64,
+    focal_error_pct: f64,
+    se3: f64,
+    scale: f64,
+}
+
+fn one_run(
+    b: &AccuracyBench,
+    scene: &str,
+    kernel: &str,
+    depth: DepthChoice,
+    out: &Path,
+) -> Result<RunFigures> {
+    let mut opts = RunOptions::new(&format!("sim:{scene}:{}x{}", b.width, b.height), out);
+    opts.frames = Some(b.frames);
+    opts.kernel = kernel.to_string();
+    opts.depth = depth;
+    opts.tracker.keyframe_flow = 2.0 * b.width as f32 / 640.0;
+    let report = run(&opts)?;
+    let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt"))?;
+    let full = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;
+    let keyframes = read_keyframe_trajectory(out)?;
+    let sim3 = evaluate(&gt, &full, Alignment::Sim3, 1e-4)?;
+    let se3 = evaluate(&gt, &full, Alignment::Se3, 1e-4)?;
+    let kf = evaluate(&gt, &keyframes, Alignment::Sim3, 1e-4).map_or(f64::NAN, |e| e.ate_m.rmse);
+    let intrinsics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("intrinsics.json"))?)?;
+    let truth = Simulator::new(SimConfig {
+        width: b.width,
+        height: b.height,
+        ..SimConfig::new(scene.parse::<SceneName>()?)
+    })?
+    .intrinsics();
+    let fx = intrinsics["fx"].as_f64().context("intrinsics.json: fx")?;
+    Ok(RunFigures {
+        full: sim3.ate_m.rmse,
+        keyframes: kf,
+        fps: report["fps"].as_f64().unwrap_or(f64::NAN),
+        focal_error_pct: 100.0 * (fx / truth.fx - 1.0),
+        se3: se3.ate_m.rmse,
+        scale: sim3.alignment.scale,
+    })
+}
+
+/// Runs the table; returns its JSON rows.
+pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
+    let root = std::env::temp_dir().join(format!("rvipe-bench-accuracy-{}", std::process::id()));
+    let mut rows = Vec::new();
+    println!(
+        "scene                kernel      ATE full  ATE kf   full/kf   FPS   focal err | with oracle depth: SE(3)   Sim(3)   scale"
+    );
+    for scene in &b.scenes {
+        for (k, kernel) in b.kernels.iter().enumerate() {
+            let out = root.join(scene).join(kernel);
+            let r = one_run(b, scene, kernel, DepthChoice::None, &out)?;
+            let prior = if k == 0 {
+                let out = root.join(scene).join(format!("{kernel}-depth"));
+                Some(one_run(b, scene, kernel, DepthChoice::Oracle, &out)?)
+            } else {
+                None
+            };
+            let tail = prior.as_ref().map_or(String::new(), |p| {
+                format!("{:>26.4} {:>8.4} {:>7.3}", p.se3, p.full, p.scale)
+            });
+            println!(
+                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>6.1} {:>+8.1}% |{tail}",
+                r.full,
+                r.keyframes,
+                r.full / r.keyframes,
+                r.fps,
+                r.focal_error_pct
+            );
+            rows.push(serde_json::json!({
+                "scene": scene, "kernel": kernel, "ate_sim3_m": r.full,
+                "ate_sim3_keyframes_m": r.keyframes, "fps": r.fps,
+                "focal_error_pct": r.focal_error_pct,
+                "with_oracle_depth": prior.map(|p| serde_json::json!({
+                    "ate_se3_m": p.se3, "ate_sim3_m": p.full,
+                    "sim3_scale": p.scale, "fps": p.fps,
+                    "focal_error_pct": p.focal_error_pct,
+                })),
+            }));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&root);
+    Ok(serde_json::Value::Array(rows))
+}
