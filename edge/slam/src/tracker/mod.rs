@@ -15,9 +15,7 @@
 //!
 //! Pure: frames (RGB) and timestamps in, poses out.
 
-use crate::ba::{
-    BaConfig, BaError, BundleAdjuster, Edge, Embeddings, Graph, Keyframe, stability_field,
-};
+use crate::ba::{BaConfig, BaError, BundleAdjuster, Edge, Embeddings, Graph};
 use crate::flow::{
     AlignerConfig, FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner, PyramidError,
 };
@@ -29,6 +27,7 @@ mod features;
 mod frames;
 mod prior;
 mod refresh;
+mod window;
 
 pub use config::TrackerConfig;
 pub use features::cell_colours;
@@ -131,6 +130,7 @@ pub struct Tracker {
     prior_buf: Vec<f32>,
     /// What the depth priors are, once one came.
     prior_kind: Option<DepthPriorKind>,
+    last_report: Option<crate::ba::BaReport>,
     budget: Option<BaBudget>,
     ba_cut: usize,
     /// Frames between keyframes whose keyframe is still in the window, in time order.
@@ -195,6 +195,7 @@ impl Tracker {
             prior_failures: 0,
             prior_buf: Vec::new(),
             prior_kind: None,
+            last_report: None,
             budget: None,
             ba_cut: 0,
             pending_frames: Vec::new(),
@@ -245,48 +246,6 @@ impl Tracker {
     /// Keyframes that left the window since the last call, oldest first.
     pub fn take_retired(&mut self) -> Vec<RetiredKeyframe> {
         std::mem::take(&mut self.retired_out)
-    }
-
-    /// Retires every keyframe still in the window (end of the sequence); they come out
-    /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
-    /// between them gets its final pose.
-    pub fn finish(&mut self) -> Result<(), TrackError> {
-        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
-        for (k, s) in stability
-            .into_iter()
-            .enumerate()
-            .take(self.graph.keyframes.len())
-        {
-            let out = self.retired_record(k, s);
-            self.retired_out.push(out);
-        }
-        // No next keyframe will come: the last frames take the one before instead.
-        self.bracket_frames(true)?;
-        for k in 0..self.graph.keyframes.len() {
-            self.finish_frames_of(k);
-        }
-        for (k, kf) in self.graph.keyframes.drain(..).enumerate() {
-            self.retired
-                .push((self.timestamps[k], kf.camera_from_world));
-        }
-        self.graph.edges.clear();
-        self.pyramids.clear();
-        self.timestamps.clear();
-        self.colours.clear();
-        Ok(())
-    }
-
-    fn retired_record(&self, k: usize, stability: Vec<f64>) -> RetiredKeyframe {
-        let kf = &self.graph.keyframes[k];
-        RetiredKeyframe {
-            timestamp_s: self.timestamps[k],
-            world_from_camera: kf.camera_from_world.inverse(),
-            grid_width: self.graph.width,
-            disparity: kf.disparity.clone(),
-            colour: self.colours[k].clone(),
-            features: kf.embeddings.clone(),
-            stability,
-        }
     }
 
     /// Keyframes so far.
@@ -346,12 +305,19 @@ impl Tracker {
                 .optimize_within(&mut self.graph, exhausted.as_mut())?,
             _ => self.ba.optimize(&mut self.graph)?,
         };
-        Ok(report.cut)
+        let cut = report.cut;
+        self.last_report = Some(report);
+        Ok(cut)
     }
 
     /// Sets (or removes) the time box of each keyframe's BA.
     pub fn set_ba_budget(&mut self, budget: Option<BaBudget>) {
         self.budget = budget;
+    }
+
+    /// The report of the newest BA solve.
+    pub fn last_ba_report(&self) -> Option<&crate::ba::BaReport> {
+        self.last_report.as_ref()
     }
 
     /// Keyframes whose BA the budget cut short.
@@ -556,45 +522,5 @@ impl Tracker {
             keyframe: true,
             mean_flow,
         })
-    }
-
-    fn push_keyframe(
-        &mut self,
-        camera_from_world: Se3,
-        disparity: Vec<f64>,
-        timestamp_s: f64,
-        colours: Vec<[u8; 3]>,
-        embeddings: Option<Embeddings>,
-    ) {
-        self.graph.keyframes.push(Keyframe {
-            camera_from_world,
-            disparity,
-            disparity_prior: None,
-            embeddings,
-        });
-        self.pyramids.push(self.scratch.clone());
-        self.timestamps.push(timestamp_s);
-        self.colours.push(colours);
-    }
-
-    /// Retires the oldest keyframe once the window is full (after the warm-up).
-    fn slide(&mut self) {
-        if !self.initialised || self.graph.keyframes.len() <= self.config.window {
-            return;
-        }
-        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
-        let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default());
-        self.retired_out.push(out);
-        self.finish_frames_of(0);
-        let kf = self.graph.keyframes.remove(0);
-        self.pyramids.remove(0);
-        self.colours.remove(0);
-        let t = self.timestamps.remove(0);
-        self.retired.push((t, kf.camera_from_world));
-        self.graph.edges.retain(|e| e.i != 0 && e.j != 0);
-        for e in self.graph.edges.iter_mut() {
-            e.i -= 1;
-            e.j -= 1;
-        }
     }
 }

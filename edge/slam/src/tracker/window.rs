@@ -1,0 +1,90 @@
+//! The sliding window: keyframes coming in, the oldest leaving (with what a map
+//! needs), and the end of a sequence.
+
+use super::{RetiredKeyframe, TrackError, Tracker};
+use crate::ba::{Embeddings, Keyframe, stability_field};
+use rvipe_calib::Se3;
+
+impl Tracker {
+    /// Retires every keyframe still in the window (end of the sequence); they come out
+    /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
+    /// between them gets its final pose.
+    pub fn finish(&mut self) -> Result<(), TrackError> {
+        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
+        for (k, s) in stability
+            .into_iter()
+            .enumerate()
+            .take(self.graph.keyframes.len())
+        {
+            let out = self.retired_record(k, s);
+            self.retired_out.push(out);
+        }
+        // No next keyframe will come: the last frames take the one before instead.
+        self.bracket_frames(true)?;
+        for k in 0..self.graph.keyframes.len() {
+            self.finish_frames_of(k);
+        }
+        for (k, kf) in self.graph.keyframes.drain(..).enumerate() {
+            self.retired
+                .push((self.timestamps[k], kf.camera_from_world));
+        }
+        self.graph.edges.clear();
+        self.pyramids.clear();
+        self.timestamps.clear();
+        self.colours.clear();
+        Ok(())
+    }
+
+    fn retired_record(&self, k: usize, stability: Vec<f64>) -> RetiredKeyframe {
+        let kf = &self.graph.keyframes[k];
+        RetiredKeyframe {
+            timestamp_s: self.timestamps[k],
+            world_from_camera: kf.camera_from_world.inverse(),
+            grid_width: self.graph.width,
+            disparity: kf.disparity.clone(),
+            colour: self.colours[k].clone(),
+            features: kf.embeddings.clone(),
+            stability,
+        }
+    }
+
+    pub(super) fn push_keyframe(
+        &mut self,
+        camera_from_world: Se3,
+        disparity: Vec<f64>,
+        timestamp_s: f64,
+        colours: Vec<[u8; 3]>,
+        embeddings: Option<Embeddings>,
+    ) {
+        self.graph.keyframes.push(Keyframe {
+            camera_from_world,
+            disparity,
+            disparity_prior: None,
+            embeddings,
+        });
+        self.pyramids.push(self.scratch.clone());
+        self.timestamps.push(timestamp_s);
+        self.colours.push(colours);
+    }
+
+    /// Retires the oldest keyframe once the window is full (after the warm-up).
+    pub(super) fn slide(&mut self) {
+        if !self.initialised || self.graph.keyframes.len() <= self.config.window {
+            return;
+        }
+        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
+        let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default());
+        self.retired_out.push(out);
+        self.finish_frames_of(0);
+        let kf = self.graph.keyframes.remove(0);
+        self.pyramids.remove(0);
+        self.colours.remove(0);
+        let t = self.timestamps.remove(0);
+        self.retired.push((t, kf.camera_from_world));
+        self.graph.edges.retain(|e| e.i != 0 && e.j != 0);
+        for e in self.graph.edges.iter_mut() {
+            e.i -= 1;
+            e.j -= 1;
+        }
+    }
+}
