@@ -13,8 +13,9 @@
 //! with both keyframes, and finally when its keyframe leaves the window.
 
 use super::Tracker;
+use super::refresh::FlowWorker;
 use crate::ba::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
-use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner};
+use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid};
 use crate::kernel::huber_weight;
 use nalgebra::{Matrix6, Vector6};
 use rvipe_calib::{Pinhole, Se3, StampedPose};
@@ -106,27 +107,12 @@ struct Anchor<'a> {
     cells: &'a [Correspondence],
 }
 
-/// A flow operator with its buffers, for the second keyframe's edge to held frames.
-#[derive(Debug, Clone)]
-pub(super) struct FrameWorker {
-    aligner: PatchAligner,
-    prior: Vec<[f32; 2]>,
-    field: FlowField,
-}
-
-impl FrameWorker {
-    pub(super) fn new(aligner: PatchAligner, cells: usize) -> Self {
-        Self {
-            aligner,
-            prior: vec![[0.0; 2]; cells],
-            field: FlowField::default(),
-        }
-    }
-
+/// The flow workers measure the held frames' edges too.
+impl FlowWorker {
     /// Measures, for every frame, the edges from its keyframe (again, now from the
     /// reprojection prior and with the forward–backward check) and from keyframe number
     /// `second`, each from the reprojection under the frame's `camera_from_world`.
-    fn run(
+    fn run_frames(
         &mut self,
         k: &Pinhole,
         grid_width: usize,
@@ -398,8 +384,8 @@ impl Tracker {
             let half = group.len().div_ceil(2);
             let (left, right) = group.split_at_mut(half);
             let (x, y) = rayon::join(
-                || w0.run(&k, gw, first, anchor, left),
-                || w1.run(&k, gw, first, anchor, right),
+                || w0.run_frames(&k, gw, first, anchor, left),
+                || w1.run_frames(&k, gw, first, anchor, right),
             );
             x.and(y)?;
         }

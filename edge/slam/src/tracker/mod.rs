@@ -31,7 +31,7 @@ mod window;
 
 pub use config::TrackerConfig;
 pub use features::cell_colours;
-use frames::{FrameObservation, FrameWorker, MAX_HELD_PYRAMIDS, MIN_WEIGHT};
+use frames::{FrameObservation, MAX_HELD_PYRAMIDS, MIN_WEIGHT};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
 
@@ -139,7 +139,7 @@ pub struct Tracker {
     finished_frames: Vec<StampedPose>,
     unposed_frames: usize,
     /// Two flow workers for the next keyframe's edges to the frames before it.
-    frame_workers: [FrameWorker; 2],
+    frame_workers: [FlowWorker; 2],
     /// Pyramids frames held, for reuse.
     spare_pyramids: Vec<GrayPyramid>,
 }
@@ -208,7 +208,7 @@ impl Tracker {
                     cell_stride: config.motion_stride,
                     ..AlignerConfig::default()
                 });
-                FrameWorker::new(aligner, gw * gh)
+                FlowWorker::new(aligner, gw * gh)
             }),
             spare_pyramids: Vec::new(),
             config,

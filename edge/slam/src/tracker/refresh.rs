@@ -19,9 +19,9 @@ pub(super) struct FlowJob {
 /// A flow operator with its own prior and output buffers.
 #[derive(Debug, Clone)]
 pub(super) struct FlowWorker {
-    aligner: PatchAligner,
-    prior: Vec<[f32; 2]>,
-    field: FlowField,
+    pub(super) aligner: PatchAligner,
+    pub(super) prior: Vec<[f32; 2]>,
+    pub(super) field: FlowField,
 }
 
 impl FlowWorker {
