@@ -79,21 +79,21 @@ fn confident_cells(field: &FlowField, out: &mut Vec<Correspondence>) {
 }
 
 impl FrameObservation {
-    /// The frame measured against keyframe number `keyframe` by `field`.
+    /// The frame measured against keyframe number `keyframe` by `field`; `cells` is a
+    /// buffer to fill (a finished frame's, reused).
     pub fn from_field(
         timestamp_s: f64,
         keyframe: usize,
         field: &FlowField,
-        pyramid: Option<GrayPyramid>,
+        mut cells: Vec<Correspondence>,
     ) -> Self {
-        let mut cells = Vec::new();
         confident_cells(field, &mut cells);
         Self {
             timestamp_s,
             keyframe,
             cells,
             second: None,
-            pyramid,
+            pyramid: None,
             relative: None,
         }
     }
@@ -127,7 +127,8 @@ impl FlowWorker {
             let mut cells = std::mem::take(&mut frame.cells);
             self.measure(k, grid_width, first, pose, &pyramid, &mut cells)?;
             frame.cells = cells;
-            let mut cells = Vec::new();
+            // The buffer was handed out with the frame (a finished frame's).
+            let mut cells = frame.second.take().map(|s| s.1).unwrap_or_default();
             self.measure(k, grid_width, b, pose, &pyramid, &mut cells)?;
             frame.second = Some((second, cells));
             frame.pyramid = Some(pyramid);
@@ -301,26 +302,30 @@ impl Tracker {
             return;
         };
         let kf = &self.graph.keyframes[a];
-        let mut anchors = vec![Anchor {
+        let first = Anchor {
             camera_from_world: kf.camera_from_world,
             disparity: &kf.disparity,
             cells: &frame.cells,
-        }];
+        };
+        let mut anchors = [first; 2];
+        let mut used = 1;
         if let Some((number, cells)) = &frame.second
             && let Some(b) = self.window_index(*number)
         {
             let kf = &self.graph.keyframes[b];
-            anchors.push(Anchor {
+            anchors[1] = Anchor {
                 camera_from_world: kf.camera_from_world,
                 disparity: &kf.disparity,
                 cells,
-            });
+            };
+            used = 2;
         }
+        let anchors = &anchors[..used];
         let start = frame.relative.or(previous).unwrap_or_else(Se3::identity);
         if let Some(pose) = solve_pose(
             &self.graph.intrinsics,
             self.graph.width,
-            &anchors,
+            anchors,
             start * kf.camera_from_world,
             self.config.frame_delta_px,
         ) {
@@ -368,6 +373,8 @@ impl Tracker {
                 continue;
             };
             let pose = relative * self.graph.keyframes[a].camera_from_world;
+            let buffer = self.spare_cells.pop().unwrap_or_default();
+            f.second = Some((offset + second, buffer));
             match groups.last_mut() {
                 Some((first, b, g)) if (*first, *b) == (a, second) => g.push((pose, f)),
                 _ => groups.push((a, second, vec![(pose, f)])),
@@ -431,6 +438,10 @@ impl Tracker {
                     world_from_camera: (relative * keyframe_pose).inverse(),
                 }),
                 None => self.unposed_frames += 1,
+            }
+            self.spare_cells.push(std::mem::take(&mut f.cells));
+            if let Some((_, cells)) = f.second.take() {
+                self.spare_cells.push(cells);
             }
         }
     }

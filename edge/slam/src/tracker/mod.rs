@@ -142,6 +142,8 @@ pub struct Tracker {
     frame_workers: [FlowWorker; 2],
     /// Pyramids frames held, for reuse.
     spare_pyramids: Vec<GrayPyramid>,
+    /// Correspondence buffers of finished frames, for reuse.
+    spare_cells: Vec<Vec<frames::Correspondence>>,
 }
 
 impl Tracker {
@@ -211,6 +213,7 @@ impl Tracker {
                 FlowWorker::new(aligner, gw * gh)
             }),
             spare_pyramids: Vec::new(),
+            spare_cells: Vec::new(),
             config,
             width,
             height,
@@ -430,7 +433,8 @@ impl Tracker {
         let mean_flow = if count > 0 { sum / count as f32 } else { 0.0 };
         // The frame's own pose against the last keyframe (once the warm-up is done).
         let number = self.retired.len() + last;
-        let mut frame = FrameObservation::from_field(timestamp_s, number, &self.field, None);
+        let cells = self.spare_cells.pop().unwrap_or_default();
+        let mut frame = FrameObservation::from_field(timestamp_s, number, &self.field, cells);
         if self.initialised {
             let previous = self
                 .pending_frames
