@@ -5,12 +5,13 @@
 //! prior) and the next keyframe once that exists (flow with the forward–backward check
 //! from the reprojection under the frame's first pose; the frame's pyramid is held
 //! until then). The frames after the last keyframe of a sequence take the keyframe
-//! before their own as the second one instead. Its pose alone is solved against the keyframes' fixed poses and
-//! disparities and the current intrinsics (Gauss–Newton with LM damping,
-//! Huber-reweighted flow residuals) and kept *relative* to the first keyframe, so every
-//! later BA correction of the keyframes carries the frame with them. Solved when the
-//! frame arrives (after the warm-up; the warm-up's frames right after its solve), again
-//! with both keyframes, and finally when its keyframe leaves the window.
+//! before their own as the second one instead. The frame's pose alone is solved
+//! against the keyframes' fixed poses and disparities and the current intrinsics
+//! (Gauss–Newton with LM damping, Huber-reweighted flow residuals) and kept *relative*
+//! to the first keyframe, so every later BA correction of the keyframes carries the
+//! frame with them. Solved when the frame arrives (after the warm-up; the warm-up's
+//! frames right after its solve), again with both keyframes, and finally when its
+//! keyframe leaves the window.
 
 use super::Tracker;
 use super::refresh::FlowWorker;
@@ -295,8 +296,9 @@ impl Tracker {
     }
 
     /// Solves the pose of `frame` against its keyframe (which must be in the window)
-    /// and the second one where that edge was measured and it is in the window, starting from its last solution,
-    /// else from `previous` (relative to the same keyframe), else at the keyframe.
+    /// and the second one where that edge was measured and the keyframe is in the
+    /// window, starting from its last solution, else from `previous` (relative to the
+    /// same keyframe), else at the keyframe.
     pub(super) fn solve_frame(&self, frame: &mut FrameObservation, previous: Option<Se3>) {
         let Some(a) = self.window_index(frame.keyframe) else {
             return;

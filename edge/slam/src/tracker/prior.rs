@@ -2,23 +2,23 @@
 //! the simulator's SIMULATED oracle depth) on the 8-pixel grid, turned into the BA's
 //! disparity prior `E_reg = α_disp·Σ(d − d_prior)²`.
 //!
-//! - Metric depth `z` (metres): `d_prior = 1/z`, used as given. The keyframes also
-//!   start from it, so the map and trajectory take the metric scale.
+//! - Metric depth `z` (metres): `d_prior = 1/z`, used as given; after the warm-up a
+//!   new keyframe also starts from it.
 //! - Relative depth (unknown scale): `1/z` times the scale that matches the keyframe's
 //!   current disparities (the median ratio).
 //! - Relative inverse depth (unknown scale and shift, as MiDaS / Depth Anything):
 //!   `s·v + t` fitted to the current disparities by Huber-reweighted least squares.
 //!
-//! The warm-up solve runs without the priors (with intrinsics free, a metric prior pulls
-//! the focal length along with the scale: on walking_halfsphere it doubled); after it
-//! the map is rescaled to the metric priors' scale (the median ratio of the SLAM
-//! disparities to the priors), relative priors are aligned again to the solved
-//! disparities, and from then on BA uses them and a keyframe with a metric prior starts
-//! from it. During the warm-up a relative prior is aligned to the keyframe's starting
+//! The warm-up solve runs without the priors (with intrinsics free, a metric prior
+//! pulls the focal length along with the scale: on walking_halfsphere it doubled).
+//! After it the window is rescaled to the metric priors (the median ratio of the SLAM
+//! disparities to the priors) or relative priors are aligned again to the solved
+//! disparities, one more solve runs with them (intrinsics fixed), and from then on BA
+//! uses them. During the warm-up a relative prior is aligned to the keyframe's starting
 //! disparities (the first keyframe's: scaled so its median equals the initial
-//! disparity). Cells whose value is not usable
-//! (non-positive depth, NaN) get no prior (NaN, which the BA skips); a prior with fewer
-//! than half its cells usable is rejected.
+//! disparity). Cells whose value is not usable (non-positive depth, NaN) get no prior
+//! (NaN, which the BA skips); a prior with fewer than half its cells usable is
+//! rejected.
 
 use super::Tracker;
 
