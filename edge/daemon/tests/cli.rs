@@ -230,3 +230,54 @@ fn sim_writes_a_sequence_and_its_ground_truth_evaluates_to_zero() {
     assert!(v["ate_rmse_m"].as_f64().expect("number") < 1e-12);
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
+
+#[test]
+fn a_depth_model_gives_the_keyframes_their_priors() {
+    let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.models/tiny");
+    assert!(
+        tiny.join("depth.onnx").is_file(),
+        "tiny models missing: bash scripts/setup.sh --deps"
+    );
+    let dir = scratch("depth");
+    std::fs::create_dir_all(&dir).unwrap();
+    let manifest = dir.join("models.toml");
+    std::fs::write(
+        &manifest,
+        format!(
+            "[depth]\nfile = \"{}\"\ninput_size = [64, 48]\nkind = \"inverse\"\n",
+            tiny.join("depth.onnx").display()
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let (m, o) = (manifest.display().to_string(), out.display().to_string());
+    let args = [
+        "run",
+        "--input",
+        "sim:static_xyz:160x120",
+        "--frames",
+        "60",
+        "--features",
+        "none",
+        "--keyframe-flow",
+        "0.5",
+        "--depth-prior",
+        "model",
+    ];
+    let run = rvipe(&[&args[..], &["--models", &m, "--out", &o]].concat());
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["depth_prior"], "model (inverse)");
+    assert_eq!(report["prior_failures"], 0);
+    assert_eq!(report["poses"], 60, "every frame has a pose");
+    // Without a manifest naming a depth model: a clear error, no run.
+    let run = rvipe(&[&args[..], &["--out", &o]].concat());
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("needs a manifest with [depth]"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
