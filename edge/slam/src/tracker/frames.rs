@@ -14,7 +14,7 @@
 //! keyframe leaves the window.
 
 use super::Tracker;
-use super::refresh::FlowWorker;
+use super::refresh::{FlowWorker, reproject_cells};
 use crate::ba::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
 use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid};
 use crate::kernel::huber_weight;
@@ -111,28 +111,23 @@ struct Anchor<'a> {
 /// The flow workers measure the held frames' edges too.
 impl FlowWorker {
     /// Measures, for every frame, the edges from its keyframe (again, now from the
-    /// reprojection prior and with the forward–backward check) and from keyframe number
-    /// `second`, each from the reprojection under the frame's `camera_from_world`.
+    /// reprojection prior and with the forward–backward check) and from its second
+    /// keyframe `b` (into the buffer `frame.second` was handed with), each from the
+    /// reprojection under the frame's `camera_from_world`.
     fn run_frames(
         &mut self,
         k: &Pinhole,
         grid_width: usize,
         first: KeyframeView,
-        (second, b): (usize, KeyframeView),
+        b: KeyframeView,
         frames: &mut [(Se3, &mut FrameObservation)],
     ) -> Result<(), FlowError> {
         for (pose, frame) in frames.iter_mut() {
-            let Some(pyramid) = frame.pyramid.take() else {
+            let (Some(pyramid), Some((_, second))) = (&frame.pyramid, &mut frame.second) else {
                 continue;
             };
-            let mut cells = std::mem::take(&mut frame.cells);
-            self.measure(k, grid_width, first, pose, &pyramid, &mut cells)?;
-            frame.cells = cells;
-            // The buffer was handed out with the frame (a finished frame's).
-            let mut cells = frame.second.take().map(|s| s.1).unwrap_or_default();
-            self.measure(k, grid_width, b, pose, &pyramid, &mut cells)?;
-            frame.second = Some((second, cells));
-            frame.pyramid = Some(pyramid);
+            self.measure(k, grid_width, b, pose, pyramid, second)?;
+            self.measure(k, grid_width, first, pose, pyramid, &mut frame.cells)?;
         }
         Ok(())
     }
@@ -146,14 +141,14 @@ impl FlowWorker {
         pyramid: &GrayPyramid,
         out: &mut Vec<Correspondence>,
     ) -> Result<(), FlowError> {
-        let edge = EdgeFrame::new(&(*pose * camera_from_world.inverse()));
-        for (u, p) in self.prior.iter_mut().enumerate() {
-            let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
-            *p = match reproject_point(k, &edge, x, y, disparity[u], 0.0) {
-                Some(mu) => [mu[0] as f32, mu[1] as f32],
-                None => [x as f32, y as f32],
-            };
-        }
+        let frame_from_keyframe = *pose * camera_from_world.inverse();
+        reproject_cells(
+            k,
+            grid_width,
+            &frame_from_keyframe,
+            disparity,
+            &mut self.prior,
+        );
         self.aligner
             .flow(source, pyramid, &self.prior, &mut self.field)?;
         confident_cells(&self.field, out);
@@ -167,6 +162,35 @@ type FrameGroup<'a> = (usize, usize, Vec<(Se3, &'a mut FrameObservation)>);
 /// A keyframe's pose, disparity and pyramid.
 type KeyframeView<'a> = (&'a Se3, &'a [f64], &'a GrayPyramid);
 
+/// Calls `visit` with each anchor's frame-from-keyframe transform and every
+/// correspondence whose cell has a disparity, as `(x, y, d, correspondence)`.
+fn for_each_cell(
+    grid_width: usize,
+    anchors: &[Anchor],
+    camera_from_world: &Se3,
+    mut visit: impl FnMut(&EdgeFrame, f64, f64, f64, &Correspondence),
+) {
+    for a in anchors {
+        let frame = EdgeFrame::new(&(*camera_from_world * a.camera_from_world.inverse()));
+        for c in a.cells {
+            let u = c.cell as usize;
+            if let Some(&d) = a.disparity.get(u) {
+                let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
+                visit(&frame, x, y, d, c);
+            }
+        }
+    }
+}
+
+/// The residual `target − μ` of `c` and its Huber weight.
+fn residual(c: &Correspondence, mu: [f64; 2], delta_px: f64) -> ([f64; 2], f64) {
+    let r = [
+        f64::from(c.target[0]) - mu[0],
+        f64::from(c.target[1]) - mu[1],
+    ];
+    (r, huber_weight(r[0].hypot(r[1]), delta_px))
+}
+
 /// The weighted, Huber-reweighted squared flow error of the frame pose
 /// `camera_from_world` and its normal equations (`H`, `g` with the step `H⁻¹g`, left
 /// perturbation); `None` when too few cells project.
@@ -178,22 +202,15 @@ fn linearize(
     delta_px: f64,
 ) -> Option<(f64, Matrix6<f64>, Vector6<f64>)> {
     let (mut h, mut g, mut energy, mut used) = (Matrix6::zeros(), Vector6::zeros(), 0.0, 0);
-    for a in anchors {
-        let frame = EdgeFrame::new(&(*camera_from_world * a.camera_from_world.inverse()));
-        for c in a.cells {
-            let u = c.cell as usize;
-            let Some(&d) = a.disparity.get(u) else {
-                continue;
+    for_each_cell(
+        grid_width,
+        anchors,
+        camera_from_world,
+        |frame: &EdgeFrame, x, y, d, c: &Correspondence| {
+            let Some(p) = reproject_with_jacobians(k, frame, x, y, d, MIN_DEPTH) else {
+                return;
             };
-            let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
-            let Some(p) = reproject_with_jacobians(k, &frame, x, y, d, MIN_DEPTH) else {
-                continue;
-            };
-            let r = [
-                f64::from(c.target[0]) - p.mu[0],
-                f64::from(c.target[1]) - p.mu[1],
-            ];
-            let robust = huber_weight(r[0].hypot(r[1]), delta_px);
+            let (r, robust) = residual(c, p.mu, delta_px);
             for ((r, jacobian), weight) in r.iter().zip(&p.jj).zip(c.weight) {
                 let w = robust * f64::from(weight);
                 let j = Vector6::from_row_slice(jacobian);
@@ -202,8 +219,8 @@ fn linearize(
                 energy += w * r * r;
             }
             used += 1;
-        }
-    }
+        },
+    );
     (used >= 12).then_some((energy, h, g))
 }
 
@@ -216,28 +233,21 @@ fn energy(
     delta_px: f64,
 ) -> f64 {
     let mut e = 0.0;
-    for a in anchors {
-        let frame = EdgeFrame::new(&(*camera_from_world * a.camera_from_world.inverse()));
-        for c in a.cells {
-            let u = c.cell as usize;
-            let Some(&d) = a.disparity.get(u) else {
-                continue;
-            };
-            let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
-            let Some(mu) = reproject_point(k, &frame, x, y, d, MIN_DEPTH) else {
+    for_each_cell(
+        grid_width,
+        anchors,
+        camera_from_world,
+        |frame: &EdgeFrame, x, y, d, c: &Correspondence| {
+            let Some(mu) = reproject_point(k, frame, x, y, d, MIN_DEPTH) else {
                 // A point that leaves the frame costs what an outlier costs.
                 e += 4.0 * delta_px * delta_px;
-                continue;
+                return;
             };
-            let r = [
-                f64::from(c.target[0]) - mu[0],
-                f64::from(c.target[1]) - mu[1],
-            ];
-            let robust = huber_weight(r[0].hypot(r[1]), delta_px);
+            let (r, robust) = residual(c, mu, delta_px);
             e += robust
                 * (f64::from(c.weight[0]) * r[0] * r[0] + f64::from(c.weight[1]) * r[1] * r[1]);
-        }
-    }
+        },
+    );
     e
 }
 
@@ -389,12 +399,12 @@ impl Tracker {
             (&kf.camera_from_world, &kf.disparity[..], &self.pyramids[k])
         };
         for (a, b, group) in groups.iter_mut() {
-            let (first, anchor) = (view(*a), (offset + *b, view(*b)));
+            let (first, second) = (view(*a), view(*b));
             let half = group.len().div_ceil(2);
             let (left, right) = group.split_at_mut(half);
             let (x, y) = rayon::join(
-                || w0.run_frames(&k, gw, first, anchor, left),
-                || w1.run_frames(&k, gw, first, anchor, right),
+                || w0.run_frames(&k, gw, first, second, left),
+                || w1.run_frames(&k, gw, first, second, right),
             );
             x.and(y)?;
         }

@@ -5,6 +5,7 @@ use super::{TrackError, Tracker};
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
 use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner};
+use rvipe_calib::{Pinhole, Se3};
 
 /// One edge being refreshed: its targets and weights, moved out of the graph meanwhile.
 #[derive(Debug)]
@@ -59,19 +60,31 @@ impl FlowWorker {
 /// The prior for edge `i → j` under the current estimate: each cell's reprojection
 /// (the cell itself where it does not reproject).
 fn reprojection_prior(g: &Graph, i: usize, j: usize, prior: &mut [[f32; 2]]) {
-    let frame = EdgeFrame::new(
-        &(g.keyframes[j].camera_from_world * g.keyframes[i].camera_from_world.inverse()),
+    let camera_j_from_camera_i =
+        g.keyframes[j].camera_from_world * g.keyframes[i].camera_from_world.inverse();
+    reproject_cells(
+        &g.intrinsics,
+        g.width,
+        &camera_j_from_camera_i,
+        &g.keyframes[i].disparity,
+        prior,
     );
-    for (u, p) in prior.iter_mut().enumerate() {
-        let (x, y) = ((u % g.width) as f64, (u / g.width) as f64);
-        *p = match reproject_point(
-            &g.intrinsics,
-            &frame,
-            x,
-            y,
-            g.keyframes[i].disparity[u],
-            0.0,
-        ) {
+}
+
+/// Every grid cell of a keyframe (`disparity` per cell) reprojected by
+/// `camera_j_from_camera_i`, into `prior` (the cell itself where it does not
+/// reproject): a flow operator's starting point.
+pub(super) fn reproject_cells(
+    k: &Pinhole,
+    grid_width: usize,
+    camera_j_from_camera_i: &Se3,
+    disparity: &[f64],
+    prior: &mut [[f32; 2]],
+) {
+    let frame = EdgeFrame::new(camera_j_from_camera_i);
+    for ((u, p), &d) in prior.iter_mut().enumerate().zip(disparity) {
+        let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
+        *p = match reproject_point(k, &frame, x, y, d, 0.0) {
             Some(mu) => [mu[0] as f32, mu[1] as f32],
             None => [x as f32, y as f32],
         };
