@@ -1,5 +1,8 @@
-//! Warm-up BA energy against a fixed focal length: does its minimum sit at the truth?
-//! `cargo run --release -p rvipe-tests --example focal_sweep -- SCENE [WIDTH]`
+//! The warm-up's focal sweep on simulator scenes: every candidate's score, the chosen
+//! focal length and the one after the warm-up (`refine`: with the intrinsics refined
+//! by its solves), against the truth. A scene whose camera barely moves (walking_static)
+//! may not finish a warm-up in 300 frames.
+//! `cargo run --release -p rvipe-tests --example focal_sweep -- WIDTH [refine] SCENE...`
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -9,41 +12,54 @@ use rvipe_slam::tracker::{Tracker, TrackerConfig};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let scene: SceneName = args.get(1).map_or("static_xyz", |s| s).parse().unwrap();
-    let w: usize = args.get(2).map_or(320, |s| s.parse().unwrap());
+    let w: usize = args.get(1).map_or(320, |s| s.parse().unwrap());
+    let refine = args.get(2).is_some_and(|s| s == "refine");
     let h = w * 3 / 4;
-    let config = SimConfig {
-        width: w,
-        height: h,
-        ..SimConfig::new(scene)
-    };
-    let truth = Simulator::new(config).unwrap().intrinsics();
-    let mut pixels = vec![0u8; 3 * w * h];
-    for fov in (30..=110).step_by(10) {
-        let f = 0.5 * w as f64 / (0.5 * (fov as f64).to_radians()).tan();
-        let k = rvipe_calib::Pinhole::new(f, f, 0.5 * (w as f64 - 1.0), 0.5 * (h as f64 - 1.0));
+    for name in &args[if refine { 3 } else { 2 }..] {
+        let scene: SceneName = name.parse().unwrap();
+        let config = SimConfig {
+            width: w,
+            height: h,
+            ..SimConfig::new(scene)
+        };
+        let truth = Simulator::new(config).unwrap().intrinsics();
         let mut tracker = Tracker::new(
             TrackerConfig {
                 keyframe_flow: 2.0 * w as f32 / 640.0,
-                intrinsics: Some(k),
+                refine_intrinsics: refine,
                 ..TrackerConfig::default()
             },
             w,
             h,
         );
+        let mut pixels = vec![0u8; 3 * w * h];
         let mut source = rvipe_capture::SimSource::new(config).unwrap();
-        let mut frames = 0;
-        while tracker.keyframe_count() < 6 && frames < 200 {
+        let start = std::time::Instant::now();
+        for _ in 0..300 {
+            if tracker.focal_sweep().is_some() {
+                break;
+            }
             let meta = source.next_frame(&mut pixels).unwrap().unwrap();
             tracker.process(&pixels, meta.timestamp_s).unwrap();
-            frames += 1;
         }
-        let r = tracker.last_ba_report().unwrap();
+        let Some(sweep) = tracker.focal_sweep() else {
+            println!("{name}: no warm-up in 300 frames");
+            continue;
+        };
+        let curve: Vec<String> = sweep
+            .candidates
+            .iter()
+            .map(|(f, e)| format!("{:.0}:{:.5}", f, e))
+            .collect();
         println!(
-            "fov {fov:>3}° f {f:>6.1} (true {:.1}): energy {:.4} per residual ({} residuals, {frames} frames)",
+            "{name}: true {:.1} swept {:.1} ({:+.1}%) after warm-up {:.1} ({:+.1}%), {:.1} s\n  {}",
             truth.fx,
-            r.final_energy / r.residuals.max(1) as f64,
-            r.residuals
+            sweep.focal,
+            100.0 * (sweep.focal / truth.fx - 1.0),
+            tracker.intrinsics().fx,
+            100.0 * (tracker.intrinsics().fx / truth.fx - 1.0),
+            start.elapsed().as_secs_f64(),
+            curve.join(" ")
         );
     }
 }

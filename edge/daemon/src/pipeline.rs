@@ -133,16 +133,19 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             && tracker_config.intrinsics.is_none()
             && let Some(m) = models.intrinsics.as_mut()
         {
-            // An intrinsics model seeds the field of view BA starts from.
+            // An intrinsics model gives the focal length instead of the warm-up's sweep.
             match m.estimate(&pixels, w, h) {
                 Ok([fx, ..]) => {
                     let fov = 2.0 * (0.5 * w as f64 / fx).atan().to_degrees();
                     tracker_config.initial_fov_deg = fov;
+                    tracker_config.focal_sweep = false;
                     tracker = Tracker::new(tracker_config, w, h);
                     seeded_fov = Some(fov);
                     eprintln!("intrinsics: seeded fx {fx:.1} px ({fov:.1}° horizontal)");
                 }
-                Err(e) => eprintln!("intrinsics: model failed on the first frame ({e}); 60° guess"),
+                Err(e) => {
+                    eprintln!("intrinsics: model failed on the first frame ({e}); focal sweep")
+                }
             }
         }
         let mut spent = 0.0;
@@ -226,6 +229,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "features": label,
         "seeded_fov_deg": seeded_fov,
         "intrinsics_given": tracker_config.intrinsics.is_some(),
+        "focal_sweep": tracker.focal_sweep(),
         "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
         "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
         "feature_failures": tracker.feature_failures(),
@@ -243,7 +247,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             "track_keyframe": percentiles(&mut keyframe_ms),
             "features": percentiles(&mut feature_ms),
         },
-        "trajectory": "keyframes only (camera-to-world)",
+        "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
         "live_queries_answered": live.as_ref().map(|(_, a)| a.answered),
     });
     write_report(&opts.out, &report)?;

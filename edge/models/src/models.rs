@@ -16,7 +16,7 @@ pub struct Models {
     pub depth: Option<DepthModel>,
     /// Learned flow; `None`: the built-in flow operator.
     pub flow: Option<FlowModel>,
-    /// Intrinsics estimator; `None`: BA from a 60° field-of-view guess.
+    /// Intrinsics estimator; `None`: the warm-up's focal sweep.
     pub intrinsics: Option<IntrinsicsModel>,
     /// What runs for each role, for the start-up log.
     pub notes: Vec<String>,
@@ -109,7 +109,7 @@ impl Models {
             }
             None => m
                 .notes
-                .push("intrinsics: none, BA from a 60° field-of-view guess".into()),
+                .push("intrinsics: none, focal length from the warm-up's sweep".into()),
         }
         Ok(m)
     }

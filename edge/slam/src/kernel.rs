@@ -136,6 +136,13 @@ pub enum Kernel {
     },
     /// The adaptive robust kernel: shape per pixel from the stability field.
     Ark(ArkConfig),
+    /// Barron's loss with one fixed shape `α` everywhere (`α = −2`: Geman–McClure).
+    Barron {
+        /// Shape.
+        alpha: f64,
+        /// Scale, pixels.
+        scale_px: f64,
+    },
 }
 
 impl Kernel {
@@ -147,6 +154,7 @@ impl Kernel {
             Kernel::L2 { scale_px } => 1.0 / (scale_px * scale_px),
             Kernel::Huber { delta_px } => huber_weight(r, delta_px),
             Kernel::Ark(cfg) => barron_weight(r, cfg.alpha(s), cfg.scale_px, cfg.epsilon),
+            Kernel::Barron { alpha, scale_px } => barron_weight(r, alpha, scale_px, 1e-6),
         }
     }
 

@@ -291,7 +291,8 @@ impl Backend {
             "ba_cut_keyframes": self.tracker.as_ref().map(|t| t.ba_cut_keyframes()),
             "map": map.map(|m| serde_json::json!({"voxels": m.len(), "fused_keyframes": m.fused_keyframes()})),
             "latency": self.meter.report(),
-            "trajectory": "keyframes only (camera-to-world)",
+            "focal_sweep": self.tracker.as_ref().and_then(|t| t.focal_sweep()),
+            "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
         });
         write_report(&out, &report)?;
         Ok(report)

@@ -48,6 +48,17 @@ pub struct TrackerConfig {
     pub prior_weight: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
+    /// Without known intrinsics, the warm-up first sweeps the focal length (see
+    /// [`FocalSweep`](super::FocalSweep)); off: it starts from `initial_fov_deg`.
+    pub focal_sweep: bool,
+    /// GN iterations of each candidate's solve in the focal sweep.
+    pub sweep_iterations: usize,
+    /// Scale (grid pixels) of the Geman–McClure kernel of the focal sweep's solves.
+    pub sweep_scale_px: f64,
+    /// Without known intrinsics, the warm-up's solves refine them after the sweep (off
+    /// by default: measured, the refinement moved the swept focal length 2–7% away
+    /// from the truth on the simulator's scenes, with Huber or Geman–McClure).
+    pub refine_intrinsics: bool,
 }
 
 impl Default for TrackerConfig {
@@ -69,6 +80,10 @@ impl Default for TrackerConfig {
             motion_stride: 2,
             frame_delta_px: 0.05,
             prior_weight: 1.0,
+            focal_sweep: true,
+            sweep_iterations: 10,
+            sweep_scale_px: 0.25,
+            refine_intrinsics: false,
         }
     }
 }
@@ -81,6 +96,7 @@ impl TrackerConfig {
             ("initial_fov_deg", self.initial_fov_deg),
             ("initial_disparity", self.initial_disparity),
             ("frame_delta_px", self.frame_delta_px),
+            ("sweep_scale_px", self.sweep_scale_px),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -105,6 +121,7 @@ impl TrackerConfig {
             ("feature_components", self.feature_components),
             ("pca_samples", self.pca_samples),
             ("motion_stride", self.motion_stride),
+            ("sweep_iterations", self.sweep_iterations),
         ];
         for (name, v) in counts {
             if v == 0 {

@@ -2,8 +2,8 @@
 //! sliding window of keyframes linked to their nearest neighbours, flow targets from
 //! the built-in operator started at the current reprojection, and dense BA after every
 //! new keyframe. Monocular and calibration-free: poses start at the identity,
-//! disparities at a constant, and the intrinsics at a 60° horizontal field of view,
-//! refined by BA during the warm-up and fixed after it.
+//! disparities at a constant, and the focal length comes from a sweep over the warm-up
+//! window ([`FocalSweep`]; the principal point at the image centre), fixed after it.
 //!
 //! Dense features (a model's embeddings, or SIMULATED ones) may be handed in for the
 //! frames that become keyframes ([`Tracker::process_with`]): they are kept raw through
@@ -22,6 +22,7 @@ use crate::flow::{
 use crate::pca::{Pca, PcaError};
 use rvipe_calib::{Pinhole, Se3, StampedPose};
 
+mod bootstrap;
 mod config;
 mod features;
 mod frames;
@@ -29,6 +30,7 @@ mod prior;
 mod refresh;
 mod window;
 
+pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
 pub use config::TrackerConfig;
 pub use features::cell_colours;
 use frames::{FrameObservation, MAX_HELD_PYRAMIDS, MIN_WEIGHT};
@@ -144,6 +146,8 @@ pub struct Tracker {
     spare_pyramids: Vec<GrayPyramid>,
     /// Correspondence buffers of finished frames, for reuse.
     spare_cells: Vec<Vec<frames::Correspondence>>,
+    /// The warm-up's focal sweep, once it ran.
+    sweep: Option<FocalSweep>,
 }
 
 impl Tracker {
@@ -214,6 +218,7 @@ impl Tracker {
             }),
             spare_pyramids: Vec::new(),
             spare_cells: Vec::new(),
+            sweep: None,
             config,
             width,
             height,
@@ -229,6 +234,11 @@ impl Tracker {
     /// The current intrinsics at full resolution.
     pub fn intrinsics(&self) -> Pinhole {
         self.graph.intrinsics.scaled(8.0)
+    }
+
+    /// What the warm-up's focal sweep tried and chose, once it ran.
+    pub fn focal_sweep(&self) -> Option<&FocalSweep> {
+        self.sweep.as_ref()
     }
 
     /// Frames processed.
@@ -488,10 +498,15 @@ impl Tracker {
         }
         if !self.initialised {
             if self.graph.keyframes.len() >= self.config.warmup {
-                // Initialise: alternate flow re-linearisation and BA, intrinsics free.
+                // Initialise: the focal sweep, then flow re-linearisation alternating
+                // with BA, the intrinsics refined.
+                let unknown = self.config.intrinsics.is_none();
+                if unknown && self.config.focal_sweep {
+                    self.sweep = Some(self.bootstrap_focal(self.config.sweep_iterations)?);
+                }
+                let calibrate = unknown && self.config.refine_intrinsics;
                 for _ in 0..4 {
                     self.refresh_edges(0)?;
-                    let calibrate = self.config.intrinsics.is_none();
                     self.solve(30, calibrate, 1, false)?;
                 }
                 self.fit_pca()?;

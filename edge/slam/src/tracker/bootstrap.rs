@@ -1,0 +1,235 @@
+//! The focal-length bootstrap of a calibration-free start (paper Sec. III-A item 1):
+//! with the principal point at the image centre, the warm-up window is solved at a
+//! sweep of fixed focal lengths and the one whose solution reprojects the flow best
+//! wins. Every candidate sees the same flow targets (measured from the images alone,
+//! before any pose exists), so the scores differ only by the focal length: a coarse
+//! sweep over 30°–120° of horizontal field of view on a log scale, a finer one around
+//! the best, and a parabola through the best fine point and its neighbours. The
+//! solves use a Geman–McClure kernel and the score is a trimmed mean, so that people
+//! walking through the first frames do not choose the focal length.
+
+use super::{MIN_WEIGHT, TrackError, Tracker};
+use crate::ba::Graph;
+use crate::ba::project::{EdgeFrame, reproject_point};
+use crate::kernel::Kernel;
+use rvipe_calib::{Pinhole, Se3};
+
+/// Horizontal field of view the coarse sweep covers, degrees.
+pub const SWEEP_FOV_DEG: [f64; 2] = [30.0, 120.0];
+/// Focal lengths of the coarse sweep (log-spaced over [`SWEEP_FOV_DEG`]).
+const COARSE: usize = 10;
+/// The fine sweep divides a coarse step into this many.
+const FINE: usize = 3;
+
+/// The share of the confident correspondences whose reprojection error scores a
+/// candidate (the smallest ones: moving people and bad flow fall in the rest).
+const TRIM: f64 = 0.5;
+
+/// The mean squared reprojection error (grid pixels) of the best [`TRIM`] share of the
+/// confident correspondences of every edge under the current estimate; `squares` is
+/// scratch.
+fn trimmed_error(graph: &Graph, squares: &mut Vec<f64>) -> f64 {
+    squares.clear();
+    for edge in &graph.edges {
+        let frame = EdgeFrame::new(&graph.relative_pose(edge));
+        let disparity = &graph.keyframes[edge.i].disparity;
+        for (u, (t, w)) in edge.target.iter().zip(&edge.weight).enumerate() {
+            if w[0].min(w[1]) <= MIN_WEIGHT {
+                continue;
+            }
+            let (x, y) = ((u % graph.width) as f64, (u / graph.width) as f64);
+            let r2 = match reproject_point(&graph.intrinsics, &frame, x, y, disparity[u], 0.0) {
+                Some(mu) => (f64::from(t[0]) - mu[0]).powi(2) + (f64::from(t[1]) - mu[1]).powi(2),
+                None => f64::INFINITY,
+            };
+            squares.push(r2);
+        }
+    }
+    let keep = ((squares.len() as f64 * TRIM) as usize).max(1);
+    if squares.len() < keep {
+        return f64::NAN;
+    }
+    squares.select_nth_unstable_by(keep - 1, f64::total_cmp);
+    squares[..keep].iter().sum::<f64>() / keep as f64
+}
+
+/// Every keyframe's pose and disparities.
+type State = Vec<(Se3, Vec<f64>)>;
+
+/// What the bootstrap tried and chose.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FocalSweep {
+    /// `(focal length, score)` of every candidate in the order tried: full-resolution
+    /// pixels, and the trimmed mean squared reprojection error (grid pixels²) after its
+    /// solve.
+    pub candidates: Vec<(f64, f64)>,
+    /// The chosen focal length, full-resolution pixels.
+    pub focal: f64,
+}
+
+/// The vertex of the parabola through `(-1, a)`, `(0, b)`, `(1, c)`, clamped to
+/// `[-0.5, 0.5]` (0 where the three points do not curve upwards).
+fn parabola_vertex(a: f64, b: f64, c: f64) -> f64 {
+    let curvature = a - 2.0 * b + c;
+    if curvature > 0.0 && curvature.is_finite() {
+        (0.5 * (a - c) / curvature).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    }
+}
+
+/// The index of the smallest energy (the first of equals; NaN never wins).
+fn argmin(points: &[(f64, f64)]) -> usize {
+    let mut best = 0;
+    for (k, p) in points.iter().enumerate() {
+        if p.1 < points[best].1 || points[best].1.is_nan() {
+            best = k;
+        }
+    }
+    best
+}
+
+impl Tracker {
+    /// The kernel of the sweep's solves: Geman–McClure at `sweep_scale_px` (Huber at
+    /// 0.5 px let the walking scenes' people pull the focal length 14–21% low).
+    pub(super) fn sweep_kernel(&self) -> Kernel {
+        Kernel::Barron {
+            alpha: -2.0,
+            scale_px: self.config.sweep_scale_px,
+        }
+    }
+
+    /// A warm-up solve (oldest pose fixed, never cut) with `kernel` instead of the
+    /// tracker's.
+    pub(super) fn solve_with(
+        &mut self,
+        kernel: Kernel,
+        iterations: usize,
+        optimize_intrinsics: bool,
+    ) -> Result<(), TrackError> {
+        let own = std::mem::replace(&mut self.config.kernel, kernel);
+        let result = self.solve(iterations, optimize_intrinsics, 1, false);
+        self.config.kernel = own;
+        result.map(|_| ())
+    }
+
+    /// The keyframes' poses and disparities.
+    fn snapshot(&self) -> State {
+        self.graph
+            .keyframes
+            .iter()
+            .map(|k| (k.camera_from_world, k.disparity.clone()))
+            .collect()
+    }
+
+    fn restore(&mut self, state: &State) {
+        for (k, (pose, disparity)) in self.graph.keyframes.iter_mut().zip(state) {
+            k.camera_from_world = *pose;
+            k.disparity.copy_from_slice(disparity);
+        }
+    }
+
+    /// The window solved at focal length `exp(log_f)` from `start`: its score and state.
+    fn solve_at(
+        &mut self,
+        log_f: f64,
+        start: &State,
+        iterations: usize,
+        squares: &mut Vec<f64>,
+    ) -> Result<(f64, State), TrackError> {
+        let (cx, cy) = (
+            0.5 * (self.width as f64 - 1.0),
+            0.5 * (self.height as f64 - 1.0),
+        );
+        let f = log_f.exp();
+        self.restore(start);
+        self.graph.intrinsics = Pinhole::new(f, f, cx, cy).scaled(1.0 / 8.0);
+        self.solve_with(self.sweep_kernel(), iterations, false)?;
+        Ok((trimmed_error(&self.graph, squares), self.snapshot()))
+    }
+
+    /// Sweeps the focal length over the warm-up window (see the module) and leaves the
+    /// graph at the chosen focal length's solution. Each coarse candidate is solved from
+    /// the warm-up's starting state and from the previous candidate's solution (from
+    /// the identity poses alone, walking_xyz fell into a forward-motion solution at
+    /// the true focal length), keeping the better; the fine ones start from the best
+    /// coarse solution.
+    pub(super) fn bootstrap_focal(&mut self, iterations: usize) -> Result<FocalSweep, TrackError> {
+        self.refresh_edges(0)?;
+        let start = self.snapshot();
+        let w = self.width as f64;
+        let focal_of = |fov_deg: f64| 0.5 * w / (0.5 * fov_deg.to_radians()).tan();
+        let (wide, narrow) = (focal_of(SWEEP_FOV_DEG[1]), focal_of(SWEEP_FOV_DEG[0]));
+        let step = (narrow / wide).ln() / (COARSE - 1) as f64;
+        let mut squares = Vec::new();
+        let mut points: Vec<(f64, f64)> = Vec::with_capacity(COARSE + 2 * FINE);
+        let mut states: Vec<State> = Vec::with_capacity(COARSE + 2 * FINE);
+        for k in 0..COARSE {
+            let log_f = wide.ln() + k as f64 * step;
+            let mut best = self.solve_at(log_f, &start, iterations, &mut squares)?;
+            if let Some(previous) = states.last().cloned() {
+                let warm = self.solve_at(log_f, &previous, iterations, &mut squares)?;
+                if warm.0 < best.0 || best.0.is_nan() {
+                    best = warm;
+                }
+            }
+            points.push((log_f, best.0));
+            states.push(best.1);
+        }
+        let coarse_best = argmin(&points);
+        let centre = points[coarse_best].0;
+        let from = states[coarse_best].clone();
+        let fine = step / FINE as f64;
+        for k in (1..FINE).flat_map(|k| [-(k as f64), k as f64]) {
+            let log_f = centre + k * fine;
+            let (score, state) = self.solve_at(log_f, &from, iterations, &mut squares)?;
+            points.push((log_f, score));
+            states.push(state);
+        }
+        // The best on the fine grid and its two neighbours (coarse points included).
+        let mut near: Vec<usize> = (0..points.len())
+            .filter(|&k| (points[k].0 - centre).abs() <= step + 1e-9)
+            .collect();
+        near.sort_by(|&a, &b| points[a].0.total_cmp(&points[b].0));
+        let scores: Vec<(f64, f64)> = near.iter().map(|&k| points[k]).collect();
+        let b = argmin(&scores);
+        let best = near[b];
+        let (mut focal, mut state) = (points[best].0.exp(), states[best].clone());
+        if b > 0 && b + 1 < near.len() {
+            let vertex = parabola_vertex(scores[b - 1].1, scores[b].1, scores[b + 1].1);
+            let log_f = points[best].0 + fine * vertex;
+            let (score, solved) = self.solve_at(log_f, &states[best], iterations, &mut squares)?;
+            if score <= points[best].1 {
+                (focal, state) = (log_f.exp(), solved);
+            }
+        }
+        let (cx, cy) = (0.5 * (w - 1.0), 0.5 * (self.height as f64 - 1.0));
+        self.graph.intrinsics = Pinhole::new(focal, focal, cx, cy).scaled(1.0 / 8.0);
+        self.restore(&state);
+        Ok(FocalSweep {
+            candidates: points.iter().map(|p| (p.0.exp(), p.1)).collect(),
+            focal,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_parabola_vertex_sits_at_the_minimum() {
+        // (x - 0.3)^2 at -1, 0, 1.
+        let v = parabola_vertex(1.69, 0.09, 0.49);
+        assert!((v - 0.3).abs() < 1e-12, "{v}");
+        assert_eq!(parabola_vertex(1.0, 1.0, 1.0), 0.0);
+        assert_eq!(parabola_vertex(0.0, 1.0, 0.0), 0.0);
+        assert_eq!(parabola_vertex(10.0, 0.0, 0.0), 0.5);
+    }
+
+    #[test]
+    fn argmin_skips_nan() {
+        assert_eq!(argmin(&[(0.0, f64::NAN), (1.0, 2.0), (2.0, 1.0)]), 2);
+        assert_eq!(argmin(&[(0.0, 1.0), (1.0, 1.0)]), 0);
+    }
+}
