@@ -1,7 +1,7 @@
 //! Per-frame and per-iteration work allocates nothing after warm-up: rendering, image
 //! pyramids, the flow operator, the dense descriptor and a BA iteration (linearise,
-//! Schur + Cholesky solve, step, energy, rollback). Counted per thread, so tests in
-//! this binary may run in parallel.
+//! Schur + Cholesky solve, step, energy, rollback) and the tracking of a frame between
+//! keyframes. Counted per thread, so tests in this binary may run in parallel.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, unsafe_code)]
 
@@ -128,4 +128,45 @@ fn a_ba_iteration_allocates_nothing_after_warm_up() {
         }
     });
     assert_eq!(n, 0, "{n} allocations");
+}
+
+/// A frame that does not become a keyframe (motion check, pose solve, its pyramid and
+/// correspondences held for the next keyframe's edge) reuses pooled buffers once the
+/// window is full: the first keyframe to leave returns its frames' buffers, and from
+/// then on such a frame allocates nothing on the tracking thread.
+#[test]
+fn tracking_a_frame_between_keyframes_allocates_nothing_after_warm_up() {
+    let (w, h) = (320, 240);
+    let config = SimConfig {
+        width: w,
+        height: h,
+        ..SimConfig::new(SceneName::StaticXyz)
+    };
+    let mut sim = Simulator::new(config).expect("config");
+    let mut tracker = rvipe_slam::tracker::Tracker::new(
+        rvipe_slam::tracker::TrackerConfig {
+            keyframe_flow: 1.0,
+            ..rvipe_slam::tracker::TrackerConfig::default()
+        },
+        w,
+        h,
+    );
+    let mut image = Image::new(w, h);
+    let (mut steady, mut checked, mut allocated) = (false, 0, 0);
+    for k in 0..200 {
+        sim.render(k, &mut image);
+        let mut result = None;
+        let t = k as f64 / 30.0;
+        let n = allocations(|| result = Some(tracker.process(&image.rgb, t).unwrap()));
+        steady |= !tracker.take_retired().is_empty();
+        if steady && !result.unwrap().keyframe {
+            checked += 1;
+            allocated += n;
+        }
+    }
+    assert!(checked >= 20, "{checked} frames after the window filled");
+    assert_eq!(
+        allocated, 0,
+        "{allocated} allocations over {checked} frames"
+    );
 }

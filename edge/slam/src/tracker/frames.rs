@@ -61,9 +61,11 @@ pub(super) struct FrameObservation {
     pub relative: Option<Se3>,
 }
 
-/// The confident cells (both axes above [`MIN_WEIGHT`]) of `field`, into `out`.
+/// The confident cells (both axes above [`MIN_WEIGHT`]) of `field`, into `out` (sized
+/// for every cell, so that a reused buffer never grows).
 fn confident_cells(field: &FlowField, out: &mut Vec<Correspondence>) {
     out.clear();
+    out.reserve(field.target.len());
     out.extend(
         field
             .target
