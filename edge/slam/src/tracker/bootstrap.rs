@@ -78,7 +78,7 @@ fn parabola_vertex(a: f64, b: f64, c: f64) -> f64 {
     }
 }
 
-/// The index of the smallest energy (the first of equals; NaN never wins).
+/// The index of the smallest score (the first of equals; NaN never wins).
 fn argmin(points: &[(f64, f64)]) -> usize {
     let mut best = 0;
     for (k, p) in points.iter().enumerate() {
@@ -90,27 +90,13 @@ fn argmin(points: &[(f64, f64)]) -> usize {
 }
 
 impl Tracker {
-    /// The kernel of the sweep's solves: Geman–McClure at `sweep_scale_px` (Huber at
-    /// 0.5 px let the walking scenes' people pull the focal length 14–21% low).
-    pub(super) fn sweep_kernel(&self) -> Kernel {
-        Kernel::Barron {
-            alpha: -2.0,
-            scale_px: self.config.sweep_scale_px,
-        }
-    }
-
-    /// A warm-up solve (oldest pose fixed, never cut) with `kernel` instead of the
-    /// tracker's.
-    pub(super) fn solve_with(
-        &mut self,
-        kernel: Kernel,
-        iterations: usize,
-        optimize_intrinsics: bool,
-    ) -> Result<(), TrackError> {
-        let own = std::mem::replace(&mut self.config.kernel, kernel);
-        let result = self.solve(iterations, optimize_intrinsics, 1, false);
-        self.config.kernel = own;
-        result.map(|_| ())
+    /// Focal length `f` (full-resolution pixels), the principal point at the centre.
+    fn set_focal(&mut self, f: f64) {
+        let (cx, cy) = (
+            0.5 * (self.width as f64 - 1.0),
+            0.5 * (self.height as f64 - 1.0),
+        );
+        self.graph.intrinsics = Pinhole::new(f, f, cx, cy).scaled(1.0 / 8.0);
     }
 
     /// The keyframes' poses and disparities.
@@ -137,14 +123,18 @@ impl Tracker {
         iterations: usize,
         squares: &mut Vec<f64>,
     ) -> Result<(f64, State), TrackError> {
-        let (cx, cy) = (
-            0.5 * (self.width as f64 - 1.0),
-            0.5 * (self.height as f64 - 1.0),
-        );
-        let f = log_f.exp();
         self.restore(start);
-        self.graph.intrinsics = Pinhole::new(f, f, cx, cy).scaled(1.0 / 8.0);
-        self.solve_with(self.sweep_kernel(), iterations, false)?;
+        self.set_focal(log_f.exp());
+        // Geman–McClure (Huber at 0.5 px let the walking scenes' people pull the focal
+        // length 14–21% low).
+        let sweep_kernel = Kernel::Barron {
+            alpha: -2.0,
+            scale_px: self.config.sweep_scale_px,
+        };
+        let own = std::mem::replace(&mut self.config.kernel, sweep_kernel);
+        let solved = self.solve(iterations, false, 1, false);
+        self.config.kernel = own;
+        solved?;
         Ok((trimmed_error(&self.graph, squares), self.snapshot()))
     }
 
@@ -203,8 +193,7 @@ impl Tracker {
                 (focal, state) = (log_f.exp(), solved);
             }
         }
-        let (cx, cy) = (0.5 * (w - 1.0), 0.5 * (self.height as f64 - 1.0));
-        self.graph.intrinsics = Pinhole::new(focal, focal, cx, cy).scaled(1.0 / 8.0);
+        self.set_focal(focal);
         self.restore(&state);
         Ok(FocalSweep {
             candidates: points.iter().map(|p| (p.0.exp(), p.1)).collect(),
