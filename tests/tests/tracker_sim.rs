@@ -174,3 +174,52 @@ fn full_rate_poses_are_as_accurate_as_the_keyframes_with_known_intrinsics() {
         k.ate_m.rmse
     );
 }
+
+/// A camera that stops after the warm-up: its frames keep coming and get poses, but
+/// only the newest few of them hold correspondences and pyramids.
+#[test]
+fn a_camera_standing_still_holds_bounded_buffers() {
+    let (w, h) = (320, 240);
+    let config = SimConfig {
+        width: w,
+        height: h,
+        ..SimConfig::new(SceneName::StaticXyz)
+    };
+    let mut source = rvipe_capture::SimSource::new(config).unwrap();
+    let mut tracker = Tracker::new(
+        TrackerConfig {
+            keyframe_flow: 1.0,
+            ..TrackerConfig::default()
+        },
+        w,
+        h,
+    );
+    let mut pixels = vec![0u8; 3 * w * h];
+    let mut t = 0.0;
+    while tracker.focal_sweep().is_none() {
+        let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+        t = meta.timestamp_s;
+        tracker.process(&pixels, t).unwrap();
+    }
+    let keyframes = tracker.keyframe_count();
+    let mut held = Vec::new();
+    for k in 1..=80 {
+        let r = tracker.process(&pixels, t + k as f64 * 0.033).unwrap();
+        assert!(!r.keyframe, "a still camera makes no keyframe");
+        held.push(tracker.held_frame_buffers());
+    }
+    // The window's earlier frames hold theirs until their keyframes leave; the still
+    // frames add at most 16 (the newest).
+    assert_eq!(held[19], held[79], "held buffers grew: {:?}", held[79]);
+    assert!(held[79].1 <= 16 + held[0].1, "{:?} pyramids", held[79]);
+    assert_eq!(tracker.keyframe_count(), keyframes);
+    tracker.finish().unwrap();
+    assert_eq!(tracker.unposed_frames(), 0);
+    let trajectory = tracker.trajectory();
+    assert_eq!(trajectory.len(), tracker.frames(), "every frame has a pose");
+    // The still frames sit where the last one before them does.
+    let last = trajectory.last().unwrap().world_from_camera;
+    let before = trajectory[trajectory.len() - 81].world_from_camera;
+    let moved = (last.translation - before.translation).norm();
+    assert!(moved < 1e-3, "still frames moved {moved}");
+}

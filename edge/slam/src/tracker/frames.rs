@@ -28,7 +28,8 @@ const MIN_DEPTH: f64 = 0.05;
 const ITERATIONS: usize = 10;
 /// Frames at most per keyframe that hold their pyramid for the second edge. When more
 /// come (a slow camera), the oldest held frame, the nearest to its keyframe, gives its
-/// pyramid up and keeps only the first edge.
+/// pyramid up and keeps only the first edge; after the warm-up, its pose is final then
+/// (relative to its keyframe) and its correspondences go back to the pool as well.
 pub(super) const MAX_HELD_PYRAMIDS: usize = 16;
 /// Confidence both axes of a correspondence must exceed to be kept.
 pub(super) const MIN_WEIGHT: f32 = 0.5;
@@ -453,9 +454,13 @@ impl Tracker {
                 }),
                 None => self.unposed_frames += 1,
             }
-            self.spare_cells.push(std::mem::take(&mut f.cells));
-            if let Some((_, cells)) = f.second.take() {
-                self.spare_cells.push(cells);
+            // (A frame that gave its correspondences up early has none to return.)
+            let first = std::mem::take(&mut f.cells);
+            let second = f.second.take().map(|(_, cells)| cells);
+            for cells in std::iter::once(first).chain(second) {
+                if cells.capacity() > 0 {
+                    self.spare_cells.push(cells);
+                }
             }
         }
     }
@@ -513,6 +518,14 @@ impl Tracker {
     /// correspondences), left out of [`Self::trajectory`].
     pub fn unposed_frames(&self) -> usize {
         self.unposed_frames
+    }
+
+    /// Frames between keyframes still holding correspondences, and pyramids (bounded
+    /// per keyframe once the warm-up is done, see [`MAX_HELD_PYRAMIDS`]).
+    pub fn held_frame_buffers(&self) -> (usize, usize) {
+        let cells = self.pending_frames.iter().filter(|f| !f.cells.is_empty());
+        let pyramids = self.pending_frames.iter().filter(|f| f.pyramid.is_some());
+        (cells.count(), pyramids.count())
     }
 }
 

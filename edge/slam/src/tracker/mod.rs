@@ -462,6 +462,12 @@ impl Tracker {
                 && let Some(p) = oldest.pyramid.take()
             {
                 self.spare_pyramids.push(p);
+                // Its pose, once solved, stays as it is (relative to the keyframe):
+                // its correspondences go back too, so that a camera standing still
+                // holds a bounded number of them.
+                if oldest.relative.is_some() {
+                    self.spare_cells.push(std::mem::take(&mut oldest.cells));
+                }
             }
             // The frame's pyramid stays for the second keyframe's edge; the scratch
             // takes a spare one's buffers.
