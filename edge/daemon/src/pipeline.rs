@@ -230,6 +230,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "seeded_fov_deg": seeded_fov,
         "intrinsics_given": tracker_config.intrinsics.is_some(),
         "focal_sweep": tracker.focal_sweep(),
+        "covisibility_links": tracker.covisibility_links(),
         "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
         "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
         "feature_failures": tracker.feature_failures(),

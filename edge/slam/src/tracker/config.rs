@@ -48,6 +48,16 @@ pub struct TrackerConfig {
     pub prior_weight: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
+    /// Co-visibility edges: a new keyframe is linked to older window keyframes at least
+    /// this many keyframes back whose global descriptors (normalised mean of the
+    /// features) agree with its own above `covis_threshold`.
+    pub covis_gap: usize,
+    /// Cosine of two global descriptors above which the keyframes are linked.
+    pub covis_threshold: f64,
+    /// Co-visible keyframes linked to each new keyframe at most (0: none).
+    pub covis_max: usize,
+    /// Edges in the window at most (co-visibility edges are not added past it).
+    pub max_edges: usize,
     /// Without known intrinsics, the warm-up first sweeps the focal length (see
     /// [`FocalSweep`](super::FocalSweep)); off: it starts from `initial_fov_deg`.
     pub focal_sweep: bool,
@@ -80,6 +90,10 @@ impl Default for TrackerConfig {
             motion_stride: 2,
             frame_delta_px: 0.05,
             prior_weight: 1.0,
+            covis_gap: 3,
+            covis_threshold: 0.5,
+            covis_max: 2,
+            max_edges: 48,
             focal_sweep: true,
             sweep_iterations: 10,
             sweep_scale_px: 0.25,
@@ -98,6 +112,12 @@ impl TrackerConfig {
             ("frame_delta_px", self.frame_delta_px),
             ("sweep_scale_px", self.sweep_scale_px),
         ];
+        if !(-1.0..=1.0).contains(&self.covis_threshold) {
+            return Err(format!(
+                "covis_threshold must lie in [-1, 1], not {}",
+                self.covis_threshold
+            ));
+        }
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} must be a positive number, not {v}"));

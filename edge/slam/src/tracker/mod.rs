@@ -24,6 +24,7 @@ use rvipe_calib::{Pinhole, Se3, StampedPose};
 
 mod bootstrap;
 mod config;
+mod covis;
 mod features;
 mod frames;
 mod prior;
@@ -148,6 +149,8 @@ pub struct Tracker {
     spare_cells: Vec<Vec<frames::Correspondence>>,
     /// The warm-up's focal sweep, once it ran.
     sweep: Option<FocalSweep>,
+    /// Co-visibility pairs linked so far.
+    covis_links: usize,
 }
 
 impl Tracker {
@@ -219,6 +222,7 @@ impl Tracker {
             spare_pyramids: Vec::new(),
             spare_cells: Vec::new(),
             sweep: None,
+            covis_links: 0,
             config,
             width,
             height,
@@ -239,6 +243,11 @@ impl Tracker {
     /// What the warm-up's focal sweep tried and chose, once it ran.
     pub fn focal_sweep(&self) -> Option<&FocalSweep> {
         self.sweep.as_ref()
+    }
+
+    /// Keyframe pairs linked by co-visibility so far (both ways each).
+    pub fn covisibility_links(&self) -> usize {
+        self.covis_links
     }
 
     /// Frames processed.
@@ -501,6 +510,9 @@ impl Tracker {
                     weight: vec![[0.0; 2]; n],
                 });
             }
+        }
+        if self.initialised {
+            self.covis_links += self.link_covisible();
         }
         if !self.initialised {
             if self.graph.keyframes.len() >= self.config.warmup {
