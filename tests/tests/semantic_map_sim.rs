@@ -66,13 +66,16 @@ fn static_scene_map_answers_queries_where_the_objects_are() {
         c[1] as f64,
         c[2] as f64,
     ));
+    // The chairs' footprints (rvipe_sim's furniture: 0.45 m squares from these
+    // corners); the distance from the hit to the nearest one, on the floor plane.
     let chairs = [(1.5, 2.2), (4.2, 2.9)];
+    let outside = |v: f64, lo: f64| (lo - v).max(v - (lo + 0.45)).max(0.0);
     let near = chairs
         .iter()
-        .map(|(x, y)| ((world.x - x).powi(2) + (world.y - y).powi(2)).sqrt())
+        .map(|&(x, y)| outside(world.x, x).hypot(outside(world.y, y)))
         .fold(f64::INFINITY, f64::min);
     assert!(
-        near < 0.5,
+        near < 0.25,
         "chair hit {world:?} is {near:.2} m from the nearest chair"
     );
 
