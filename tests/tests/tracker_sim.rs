@@ -8,25 +8,32 @@ use rvipe_sim::{SceneName, SimConfig};
 use rvipe_slam::eval::{Alignment, evaluate};
 use rvipe_slam::tracker::{Tracker, TrackerConfig};
 
+/// A 320×240 stream of `scene`, its simulator (for the truth) and a tracker made with
+/// `config`.
+fn setup(
+    scene: SceneName,
+    config: TrackerConfig,
+) -> (rvipe_capture::SimSource, rvipe_sim::Simulator, Tracker) {
+    let (w, h) = (320, 240);
+    let sim_config = SimConfig {
+        width: w,
+        height: h,
+        ..SimConfig::new(scene)
+    };
+    let source = rvipe_capture::SimSource::new(sim_config).unwrap();
+    let sim = rvipe_sim::Simulator::new(sim_config).unwrap();
+    (source, sim, Tracker::new(config, w, h))
+}
+
 #[test]
 fn tracks_static_xyz_from_no_calibration() {
     let (w, h) = (320, 240);
-    let config = SimConfig {
-        width: w,
-        height: h,
-        ..SimConfig::new(SceneName::StaticXyz)
-    };
-    let mut source = rvipe_capture::SimSource::new(config).unwrap();
-    let sim = rvipe_sim::Simulator::new(config).unwrap();
     // A quarter-size image moves half as many grid pixels: a lower keyframe threshold.
-    let mut tracker = Tracker::new(
-        TrackerConfig {
-            keyframe_flow: 1.0,
-            ..TrackerConfig::default()
-        },
-        w,
-        h,
-    );
+    let config = TrackerConfig {
+        keyframe_flow: 1.0,
+        ..TrackerConfig::default()
+    };
+    let (mut source, sim, mut tracker) = setup(SceneName::StaticXyz, config);
     let mut pixels = vec![0u8; 3 * w * h];
     let mut truth = Vec::new();
     // Keyframe features: the built-in descriptor, except a NaN-filled one and a
@@ -110,23 +117,13 @@ fn track(
     config: TrackerConfig,
     known: bool,
 ) -> (Tracker, Vec<rvipe_calib::StampedPose>, rvipe_calib::Pinhole) {
-    let (w, h) = (320, 240);
-    let sim_config = SimConfig {
-        width: w,
-        height: h,
-        ..SimConfig::new(scene)
+    let (mut source, sim, _) = setup(scene, config);
+    let config = TrackerConfig {
+        intrinsics: known.then(|| sim.intrinsics()),
+        ..config
     };
-    let mut source = rvipe_capture::SimSource::new(sim_config).unwrap();
-    let sim = rvipe_sim::Simulator::new(sim_config).unwrap();
-    let mut tracker = Tracker::new(
-        TrackerConfig {
-            intrinsics: known.then(|| sim.intrinsics()),
-            ..config
-        },
-        w,
-        h,
-    );
-    let mut pixels = vec![0u8; 3 * w * h];
+    let mut tracker = Tracker::new(config, 320, 240);
+    let mut pixels = vec![0u8; 3 * 320 * 240];
     let mut truth = Vec::new();
     for k in 0..120 {
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
@@ -179,22 +176,12 @@ fn full_rate_poses_are_as_accurate_as_the_keyframes_with_known_intrinsics() {
 /// only the newest few of them hold correspondences and pyramids.
 #[test]
 fn a_camera_standing_still_holds_bounded_buffers() {
-    let (w, h) = (320, 240);
-    let config = SimConfig {
-        width: w,
-        height: h,
-        ..SimConfig::new(SceneName::StaticXyz)
+    let config = TrackerConfig {
+        keyframe_flow: 1.0,
+        ..TrackerConfig::default()
     };
-    let mut source = rvipe_capture::SimSource::new(config).unwrap();
-    let mut tracker = Tracker::new(
-        TrackerConfig {
-            keyframe_flow: 1.0,
-            ..TrackerConfig::default()
-        },
-        w,
-        h,
-    );
-    let mut pixels = vec![0u8; 3 * w * h];
+    let (mut source, _, mut tracker) = setup(SceneName::StaticXyz, config);
+    let mut pixels = vec![0u8; 3 * 320 * 240];
     let mut t = 0.0;
     while tracker.focal_sweep().is_none() {
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();

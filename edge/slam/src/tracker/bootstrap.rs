@@ -157,8 +157,8 @@ impl Tracker {
         for k in 0..COARSE {
             let log_f = wide.ln() + k as f64 * step;
             let mut best = self.solve_at(log_f, &start, iterations, &mut squares)?;
-            if let Some(previous) = states.last().cloned() {
-                let warm = self.solve_at(log_f, &previous, iterations, &mut squares)?;
+            if let Some(previous) = states.last() {
+                let warm = self.solve_at(log_f, previous, iterations, &mut squares)?;
                 if warm.0 < best.0 || best.0.is_nan() {
                     best = warm;
                 }
@@ -168,14 +168,16 @@ impl Tracker {
         }
         let coarse_best = argmin(&points);
         let centre = points[coarse_best].0;
-        let from = states[coarse_best].clone();
         let fine = step / FINE as f64;
+        let mut fine_states = Vec::with_capacity(2 * FINE);
         for k in (1..FINE).flat_map(|k| [-(k as f64), k as f64]) {
             let log_f = centre + k * fine;
-            let (score, state) = self.solve_at(log_f, &from, iterations, &mut squares)?;
+            let from = &states[coarse_best];
+            let (score, state) = self.solve_at(log_f, from, iterations, &mut squares)?;
             points.push((log_f, score));
-            states.push(state);
+            fine_states.push(state);
         }
+        states.extend(fine_states);
         // The best on the fine grid and its two neighbours (coarse points included).
         let mut near: Vec<usize> = (0..points.len())
             .filter(|&k| (points[k].0 - centre).abs() <= step + 1e-9)
@@ -184,11 +186,11 @@ impl Tracker {
         let scores: Vec<(f64, f64)> = near.iter().map(|&k| points[k]).collect();
         let b = argmin(&scores);
         let best = near[b];
-        let (mut focal, mut state) = (points[best].0.exp(), states[best].clone());
+        let (mut focal, mut state) = (points[best].0.exp(), states.swap_remove(best));
         if b > 0 && b + 1 < near.len() {
             let vertex = parabola_vertex(scores[b - 1].1, scores[b].1, scores[b + 1].1);
             let log_f = points[best].0 + fine * vertex;
-            let (score, solved) = self.solve_at(log_f, &states[best], iterations, &mut squares)?;
+            let (score, solved) = self.solve_at(log_f, &state, iterations, &mut squares)?;
             if score <= points[best].1 {
                 (focal, state) = (log_f.exp(), solved);
             }
