@@ -35,6 +35,10 @@ fn barron_weight_unclamped(x: f64, alpha: f64, c: f64) -> f64 {
         2.0 / (x * x + 2.0 * c2)
     } else if alpha == f64::NEG_INFINITY {
         (-0.5 * z).exp() / c2
+    } else if (alpha + 2.0).abs() < 1e-9 {
+        // Geman–McClure (the focal sweep's kernel, ARK's moving agents): no `powf`.
+        let q = 0.25 * z + 1.0;
+        1.0 / (q * q * c2)
     } else {
         let b = (alpha - 2.0).abs();
         (z / b + 1.0).powf(0.5 * alpha - 1.0) / c2
@@ -203,6 +207,9 @@ mod tests {
                     assert!(close(w(0.0), 2.0 / (x * x + 2.0 * c * c)));
                     // Geman–McClure: ρ = 2z/(z+4) → ρ'/x = 16 / (c² (z + 4)²).
                     assert!(close(w(-2.0), 16.0 / (c * c * (z + 4.0).powi(2))));
+                    // Its own branch agrees with the general form beside it.
+                    let (a, b) = (w(-2.0), w(-2.0 + 1e-8));
+                    assert!((a - b).abs() <= 1e-6 * a.abs().max(b.abs()), "{a} vs {b}");
                     assert!(close(w(f64::NEG_INFINITY), (-0.5 * z).exp() / (c * c)));
                 }
             }
