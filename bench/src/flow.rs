@@ -10,6 +10,9 @@ use std::time::Instant;
 /// OpenCV's DIS on Castle-simu 10 → 12: median end-point error (px), the reference.
 pub const DIS_CASTLE_MEDIAN_PX: f64 = 0.76;
 
+/// Timed runs per pair (the median is reported).
+const RUNS: usize = 7;
+
 /// Runs the operator on `pair` from a zero-flow prior; returns the JSON row.
 pub fn run_pair(pair: &FlowPair, levels: usize) -> Result<serde_json::Value> {
     let (a, b, prior) = pyramids_and_prior(pair, levels).map_err(|e| anyhow!("{e}"))?;
@@ -19,9 +22,15 @@ pub fn run_pair(pair: &FlowPair, levels: usize) -> Result<serde_json::Value> {
     });
     let mut field = FlowField::default();
     op.flow(&a, &b, &prior, &mut field)?; // warm-up
-    let t = Instant::now();
-    op.flow(&a, &b, &prior, &mut field)?;
-    let ms = t.elapsed().as_secs_f64() * 1e3;
+    // The median of several runs: one run's time varies by a third on a shared machine.
+    let mut times = Vec::with_capacity(RUNS);
+    for _ in 0..RUNS {
+        let t = Instant::now();
+        op.flow(&a, &b, &prior, &mut field)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    let ms = times[RUNS / 2];
     let s = score(pair, &field.target, &field.weight);
     println!(
         "flow {}: {} cells (mean motion {:.1} px): median EPE {:.3} px, mean {:.3} px; confident {} cells: median {:.3}, mean {:.3}; {ms:.1} ms",

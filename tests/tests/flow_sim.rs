@@ -147,3 +147,51 @@ fn matches_the_true_flow_of_a_moving_camera() {
     assert!(mean_conf < 0.3, "mean of confident {mean_conf}");
     assert!(confident.len() * 2 > all.len());
 }
+
+#[test]
+fn a_refresh_keeps_the_cells_it_is_told_to_and_measures_the_rest() {
+    let (_, images) = render(SceneName::StaticXyz, &[30, 33]);
+    let (w, h) = (640, 480);
+    let (mut a, mut b) = (GrayPyramid::new(), GrayPyramid::new());
+    a.build(&images[0].rgb, w, h, LEVELS).unwrap();
+    b.build(&images[1].rgb, w, h, LEVELS).unwrap();
+    let (gw, gh) = (w / 8, h / 8);
+    let prior = identity_prior(gw, gh);
+    let mut op = PatchAligner::new(AlignerConfig::default());
+    let mut first = FlowField::default();
+    op.flow(&a, &b, &prior, &mut first).unwrap();
+    // Re-measured from its own result, with every other cell kept: the kept cells are
+    // left exactly as they were, the measured ones land where they did (the start is
+    // the converged target).
+    let keep: Vec<bool> = (0..gw * gh).map(|c| c % 2 == 0).collect();
+    let mut again = first.clone();
+    op.update(&a, &b, &first.target, &keep, &mut again).unwrap();
+    let mut moved = Vec::new();
+    for c in 0..gw * gh {
+        if keep[c] {
+            assert_eq!(again.target[c], first.target[c]);
+            assert_eq!(again.weight[c], first.weight[c]);
+        } else if first.weight[c][0].min(first.weight[c][1]) > 0.5 {
+            let (p, q) = (first.target[c], again.target[c]);
+            moved.push((p[0] - q[0]).hypot(p[1] - q[1]));
+        }
+    }
+    let m = median(moved.clone());
+    eprintln!(
+        "{} confident cells measured again: median shift {m:.4} grid px",
+        moved.len()
+    );
+    assert!(moved.len() > 500);
+    assert!(m < 0.01, "median shift {m}");
+    // Nothing kept: the same as measuring afresh.
+    let mut fresh = FlowField::default();
+    op.flow(&a, &b, &first.target, &mut fresh).unwrap();
+    let mut none = first.clone();
+    op.update(&a, &b, &first.target, &vec![false; gw * gh], &mut none)
+        .unwrap();
+    assert_eq!(none, fresh);
+    // A mask or a previous field of the wrong size is an error, not a panic.
+    assert!(op.update(&a, &b, &prior, &keep[1..], &mut none).is_err());
+    let mut small = FlowField::new(gw - 1, gh);
+    assert!(op.update(&a, &b, &prior, &keep, &mut small).is_err());
+}

@@ -107,6 +107,10 @@ fn tracks_static_xyz_from_no_calibration() {
     assert!(est.len() >= 6, "{} keyframes", est.len());
     assert!(e.ate_m.rmse < 0.02, "ATE {}", e.ate_m.rmse);
     assert!(fx_err < 0.05, "focal error {fx_err}");
+    // The refreshes measured the new edges' cells and kept some converged ones.
+    let (cells, kept) = tracker.refreshed_cells();
+    eprintln!("refreshes: {kept} of {cells} cells kept");
+    assert!(kept > 0 && kept < cells, "{kept} of {cells}");
 }
 
 /// Every frame of 120 of `scene` (320×240) through a tracker made with `config` (and

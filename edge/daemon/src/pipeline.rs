@@ -231,6 +231,8 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "intrinsics_given": tracker_config.intrinsics.is_some(),
         "focal_sweep": tracker.focal_sweep(),
         "covisibility_links": tracker.covisibility_links(),
+        "refreshed_cells": tracker.refreshed_cells().0,
+        "refresh_kept_cells": tracker.refreshed_cells().1,
         "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
         "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
         "feature_failures": tracker.feature_failures(),

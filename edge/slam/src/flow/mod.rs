@@ -69,6 +69,23 @@ pub trait FlowOperator {
         prior: &[[f32; 2]],
         out: &mut FlowField,
     ) -> Result<(), FlowError>;
+
+    /// A re-measurement of the pair `out` already holds (same grid): like
+    /// [`flow`](Self::flow), except that the cells with `keep[cell]` set may keep their
+    /// targets and weights in `out` (a caller sets it where the new prior lands on the
+    /// previous target, so measuring again would find the same). The default measures
+    /// every cell.
+    fn update(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        prior: &[[f32; 2]],
+        keep: &[bool],
+        out: &mut FlowField,
+    ) -> Result<(), FlowError> {
+        let _ = keep;
+        self.flow(src, dst, prior, out)
+    }
 }
 
 /// Parameters of [`PatchAligner`].
@@ -82,8 +99,12 @@ pub struct AlignerConfig {
     pub top_level: usize,
     /// Gauss–Newton iterations per level.
     pub iterations: usize,
-    /// Stop a level when the update is below this (pixels of that level).
+    /// Stop the finest level when the update is below this (pixels of that level).
     pub tolerance_px: f32,
+    /// The same for the coarser levels, whose result only starts the next finer one
+    /// (0.1 against 0.01 everywhere: a third less time on Castle-simu and Middlebury,
+    /// end-point errors no worse).
+    pub coarse_tolerance_px: f32,
     /// Residual scale for the photometric confidence (intensity, 0–1).
     pub residual_scale: f32,
     /// Structure-tensor scale for the per-axis confidence (sum of squared gradients).
@@ -96,6 +117,10 @@ pub struct AlignerConfig {
     /// Cells below this confidence are re-aligned from the median of their confident
     /// neighbours (within `fill_radius` cells); 0 switches that pass off.
     pub fill_radius: usize,
+    /// A cell's re-alignment is skipped when its neighbours' prediction lies within
+    /// this many grid pixels of its own prior: started there it would end where its
+    /// first alignment did (the cell still takes the prediction as its target).
+    pub fill_min_shift: f32,
     /// Align only every `cell_stride`-th cell in each direction (the others keep their
     /// prior with zero weight): for a motion estimate that needs no dense field.
     pub cell_stride: usize,
@@ -109,11 +134,13 @@ impl Default for AlignerConfig {
             top_level: 3,
             iterations: 12,
             tolerance_px: 0.01,
+            coarse_tolerance_px: 0.1,
             residual_scale: 0.05,
             texture_scale: 0.003,
             fb_scale_px: 1.0,
             forward_backward: true,
             fill_radius: 2,
+            fill_min_shift: 0.25,
             cell_stride: 1,
         }
     }
@@ -245,17 +272,16 @@ impl PatchAligner {
                     *v = ld.sample(&ld.data, qx + (k % side) as f32, qy + (k / side) as f32)?;
                 }
             }
-            let (mut bx, mut by, mut r2) = (0f32, 0f32, 0f32);
-            for k in 0..n {
-                let e = self.warped[k] - tv[k];
-                bx += tgx[k] * e;
-                by += tgy[k] * e;
-                r2 += e * e;
-            }
+            let [bx, by, r2] = steepest_descent(&self.warped, tv, tgx, tgy);
             residual = (r2 / n as f32).sqrt();
             let (dx, dy) = (ixx * bx + ixy * by, ixy * bx + iyy * by);
             q = [q[0] - dx, q[1] - dy];
-            if dx * dx + dy * dy < cfg.tolerance_px * cfg.tolerance_px {
+            let tolerance = if l > 0 {
+                cfg.coarse_tolerance_px
+            } else {
+                cfg.tolerance_px
+            };
+            if dx * dx + dy * dy < tolerance * tolerance {
                 break;
             }
         }
@@ -265,6 +291,36 @@ impl PatchAligner {
             texture: [hxx, hyy],
         })
     }
+}
+
+/// `[Σ gx·e, Σ gy·e, Σ e²]` with `e = warped − template`, accumulated in 8 lanes (which
+/// LLVM turns into SIMD registers; a single running sum it must keep scalar).
+#[inline]
+fn steepest_descent(warped: &[f32], tv: &[f32], tgx: &[f32], tgy: &[f32]) -> [f32; 3] {
+    const L: usize = 8;
+    let n = warped.len().min(tv.len()).min(tgx.len()).min(tgy.len());
+    let full = n / L * L;
+    let (mut bx, mut by, mut r2) = ([0f32; L], [0f32; L], [0f32; L]);
+    let chunks = warped[..full]
+        .chunks_exact(L)
+        .zip(tv[..full].chunks_exact(L))
+        .zip(tgx[..full].chunks_exact(L).zip(tgy[..full].chunks_exact(L)));
+    for ((w, t), (gx, gy)) in chunks {
+        for l in 0..L {
+            let e = w[l] - t[l];
+            bx[l] += gx[l] * e;
+            by[l] += gy[l] * e;
+            r2[l] += e * e;
+        }
+    }
+    let mut out = [bx, by, r2].map(|lanes| lanes.iter().sum::<f32>());
+    for k in full..n {
+        let e = warped[k] - tv[k];
+        out[0] += tgx[k] * e;
+        out[1] += tgy[k] * e;
+        out[2] += e * e;
+    }
+    out
 }
 
 impl PatchAligner {
@@ -370,7 +426,14 @@ impl PatchAligner {
     /// Re-aligns unconfident cells from the median displacement of their confident
     /// neighbours; a cell keeps the better of the two results, and without a confident
     /// result it still takes the neighbours' displacement (at its low confidence).
-    fn fill(&mut self, src: &GrayPyramid, dst: &GrayPyramid, out: &mut FlowField) {
+    fn fill(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        prior: &[[f32; 2]],
+        keep: Option<&[bool]>,
+        out: &mut FlowField,
+    ) {
         let r = self.config.fill_radius as isize;
         if r == 0 {
             return;
@@ -382,7 +445,7 @@ impl PatchAligner {
         self.confident
             .extend(out.weight.iter().map(|w| w[0].min(w[1]) > SEED_CONFIDENCE));
         for cell in 0..out.target.len() {
-            if self.confident[cell] {
+            if self.confident[cell] || keep.is_some_and(|k| k[cell]) {
                 continue;
             }
             let (x, y) = ((cell as isize) % gw, (cell as isize) / gw);
@@ -397,6 +460,11 @@ impl PatchAligner {
                 continue;
             };
             let start = [x as f32 + median[0], y as f32 + median[1]];
+            let shift = (start[0] - prior[cell][0]).hypot(start[1] - prior[cell][1]);
+            if shift < self.config.fill_min_shift {
+                out.target[cell] = start;
+                continue;
+            }
             let p = [x as f32 * c + offset, y as f32 * c + offset];
             let q0 = [start[0] * c + offset, start[1] * c + offset];
             match self.cell(src, dst, p, q0) {
@@ -410,14 +478,16 @@ impl PatchAligner {
     }
 }
 
-impl FlowOperator for PatchAligner {
-    fn flow(
-        &mut self,
+impl PatchAligner {
+    /// The grid of `src` after checking that the pyramids match and that `prior` (and
+    /// `keep`) cover it.
+    fn grid(
+        &self,
         src: &GrayPyramid,
         dst: &GrayPyramid,
         prior: &[[f32; 2]],
-        out: &mut FlowField,
-    ) -> Result<(), FlowError> {
+        keep: Option<&[bool]>,
+    ) -> Result<(usize, usize), FlowError> {
         let (Some(s0), Some(d0)) = (src.levels.first(), dst.levels.first()) else {
             return Err(FlowError::Mismatch("empty pyramid"));
         };
@@ -429,22 +499,44 @@ impl FlowOperator for PatchAligner {
         }
         let c = self.config.cell_px.max(1);
         let (gw, gh) = (s0.width / c, s0.height / c);
-        if prior.len() != gw * gh {
-            return Err(FlowError::BadGrid {
-                what: "prior",
-                got: prior.len(),
-                expected: gw * gh,
-                width: gw,
-                height: gh,
-            });
+        for (what, got) in [
+            ("prior", Some(prior.len())),
+            ("keep", keep.map(<[bool]>::len)),
+        ] {
+            match got {
+                Some(got) if got != gw * gh => {
+                    return Err(FlowError::BadGrid {
+                        what,
+                        got,
+                        expected: gw * gh,
+                        width: gw,
+                        height: gh,
+                    });
+                }
+                _ => {}
+            }
         }
-        if out.width != gw || out.height != gh || out.target.len() != gw * gh {
-            *out = FlowField::new(gw, gh);
-        }
+        Ok((gw, gh))
+    }
+
+    /// Every cell not kept, then the fill.
+    fn measure(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        prior: &[[f32; 2]],
+        keep: Option<&[bool]>,
+        gw: usize,
+        out: &mut FlowField,
+    ) {
+        let c = self.config.cell_px.max(1);
         let offset = (c as f32 - 1.0) * 0.5;
         let to_full = |g: f32| g * c as f32 + offset;
         let stride = self.config.cell_stride.max(1);
         for (cell, start) in prior.iter().enumerate() {
+            if keep.is_some_and(|k| k[cell]) {
+                continue;
+            }
             if stride > 1 && ((cell % gw) % stride != 0 || (cell / gw) % stride != 0) {
                 out.target[cell] = *start;
                 out.weight[cell] = [0.0; 2];
@@ -456,7 +548,50 @@ impl FlowOperator for PatchAligner {
             out.target[cell] = target;
             out.weight[cell] = weight;
         }
-        self.fill(src, dst, out);
+        self.fill(src, dst, prior, keep, out);
+    }
+}
+
+impl FlowOperator for PatchAligner {
+    fn flow(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        prior: &[[f32; 2]],
+        out: &mut FlowField,
+    ) -> Result<(), FlowError> {
+        let (gw, gh) = self.grid(src, dst, prior, None)?;
+        if out.width != gw || out.height != gh || out.target.len() != gw * gh {
+            *out = FlowField::new(gw, gh);
+        }
+        self.measure(src, dst, prior, None, gw, out);
+        Ok(())
+    }
+
+    fn update(
+        &mut self,
+        src: &GrayPyramid,
+        dst: &GrayPyramid,
+        prior: &[[f32; 2]],
+        keep: &[bool],
+        out: &mut FlowField,
+    ) -> Result<(), FlowError> {
+        let (gw, gh) = self.grid(src, dst, prior, Some(keep))?;
+        let cells = gw * gh;
+        if out.width != gw
+            || out.height != gh
+            || out.target.len() != cells
+            || out.weight.len() != cells
+        {
+            return Err(FlowError::BadGrid {
+                what: "previous field",
+                got: out.target.len().min(out.weight.len()),
+                expected: cells,
+                width: gw,
+                height: gh,
+            });
+        }
+        self.measure(src, dst, prior, Some(keep), gw, out);
         Ok(())
     }
 }

@@ -73,13 +73,24 @@ impl GrayLevel {
             return false;
         }
         let (ax, ay) = (x - x0 as f32, y - y0 as f32);
+        if ax == 0.0 && ay == 0.0 {
+            // On the sample grid (a cell's own patch): a copy.
+            for (r, o) in out.chunks_exact_mut(n).take(n).enumerate() {
+                let i = (y0 + r) * w + x0;
+                o.copy_from_slice(&img[i..i + n]);
+            }
+            return true;
+        }
         for (r, o) in out.chunks_exact_mut(n).take(n).enumerate() {
             let i = (y0 + r) * w + x0;
-            let (a, b) = (&img[i..i + n + 1], &img[i + w..i + w + n + 1]);
-            for c in 0..n {
-                let top = a[c] + ax * (a[c + 1] - a[c]);
-                let bottom = b[c] + ax * (b[c + 1] - b[c]);
-                o[c] = top + ay * (bottom - top);
+            // Shifted slices instead of indices, so the row vectorises.
+            let (a0, a1) = (&img[i..i + n], &img[i + 1..i + n + 1]);
+            let (b0, b1) = (&img[i + w..i + w + n], &img[i + w + 1..i + w + n + 1]);
+            let rows = a0.iter().zip(a1).zip(b0.iter().zip(b1));
+            for (o, ((&a0, &a1), (&b0, &b1))) in o.iter_mut().zip(rows) {
+                let top = a0 + ax * (a1 - a0);
+                let bottom = b0 + ax * (b1 - b0);
+                *o = top + ay * (bottom - top);
             }
         }
         true

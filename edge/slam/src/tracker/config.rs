@@ -69,6 +69,11 @@ pub struct TrackerConfig {
     /// by default: measured, the refinement moved the swept focal length 2–7% away
     /// from the truth on the simulator's scenes, with Huber or Geman–McClure).
     pub refine_intrinsics: bool,
+    /// A flow refresh keeps a cell's previous target (and weight) where the current
+    /// estimate reprojects the cell within this many grid pixels of it, instead of
+    /// aligning it again from nearly the same start (0: every refresh measures every
+    /// cell). Measured at 0.25: 40–60% of the refreshed cells kept, ATE within 1%.
+    pub refresh_keep_px: f32,
 }
 
 impl Default for TrackerConfig {
@@ -98,6 +103,7 @@ impl Default for TrackerConfig {
             sweep_iterations: 10,
             sweep_scale_px: 0.25,
             refine_intrinsics: false,
+            refresh_keep_px: 0.25,
         }
     }
 }
@@ -129,6 +135,7 @@ impl TrackerConfig {
         for (name, v) in [
             ("embed_weight", self.embed_weight),
             ("prior_weight", self.prior_weight),
+            ("refresh_keep_px", f64::from(self.refresh_keep_px)),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} must be a non-negative number, not {v}"));

@@ -251,6 +251,13 @@ impl Tracker {
         self.covis_links
     }
 
+    /// Cells the keyframe edges' flow refreshes have covered so far, and of them those
+    /// that kept their previous target (see `TrackerConfig::refresh_keep_px`).
+    pub fn refreshed_cells(&self) -> (usize, usize) {
+        let w = &self.workers;
+        (w[0].cells + w[1].cells, w[0].kept + w[1].kept)
+    }
+
     /// Frames processed.
     pub fn frames(&self) -> usize {
         self.frames

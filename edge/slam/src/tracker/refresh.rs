@@ -23,6 +23,11 @@ pub(super) struct FlowWorker {
     pub(super) aligner: PatchAligner,
     pub(super) prior: Vec<[f32; 2]>,
     pub(super) field: FlowField,
+    /// Cells whose previous measurement is kept, per edge being refreshed.
+    keep: Vec<bool>,
+    /// Cells refreshed so far, and of them those kept.
+    pub(super) cells: usize,
+    pub(super) kept: usize,
 }
 
 impl FlowWorker {
@@ -32,26 +37,51 @@ impl FlowWorker {
             aligner,
             prior: vec![[0.0; 2]; cells],
             field: FlowField::default(),
+            keep: vec![false; cells],
+            cells: 0,
+            kept: 0,
         }
     }
 
-    /// Each job's flow from the reprojection prior under the current estimate.
+    /// Each job's flow from the reprojection prior under the current estimate. A cell
+    /// whose reprojection now lands within `keep_px` grid pixels of its previous target
+    /// keeps that target and its weight: the alignment, started there, would end where
+    /// it did before, confident or not (0: every cell is measured again).
     fn run(
         &mut self,
         graph: &Graph,
         pyramids: &[GrayPyramid],
         jobs: &mut [FlowJob],
+        keep_px: f32,
     ) -> Result<(), FlowError> {
         for job in jobs {
             reprojection_prior(graph, job.i, job.j, &mut self.prior);
-            self.aligner.flow(
-                &pyramids[job.i],
-                &pyramids[job.j],
-                &self.prior,
-                &mut self.field,
-            )?;
-            job.target.copy_from_slice(&self.field.target);
-            job.weight.copy_from_slice(&self.field.weight);
+            let (src, dst) = (&pyramids[job.i], &pyramids[job.j]);
+            self.keep.resize(self.prior.len(), false);
+            let mut kept = 0;
+            // A new edge has no measurement yet (every weight zero).
+            let measured = job.weight.iter().any(|w| w[0] > 0.0 || w[1] > 0.0);
+            for ((k, p), t) in self.keep.iter_mut().zip(&self.prior).zip(&job.target) {
+                *k = measured && (p[0] - t[0]).hypot(p[1] - t[1]) < keep_px;
+                kept += usize::from(*k);
+            }
+            self.cells += self.prior.len();
+            self.kept += kept;
+            if kept > 0 {
+                std::mem::swap(&mut self.field.target, &mut job.target);
+                std::mem::swap(&mut self.field.weight, &mut job.weight);
+                (self.field.width, self.field.height) = (graph.width, graph.height);
+                let result =
+                    self.aligner
+                        .update(src, dst, &self.prior, &self.keep, &mut self.field);
+                std::mem::swap(&mut self.field.target, &mut job.target);
+                std::mem::swap(&mut self.field.weight, &mut job.weight);
+                result?;
+            } else {
+                self.aligner.flow(src, dst, &self.prior, &mut self.field)?;
+                job.target.copy_from_slice(&self.field.target);
+                job.weight.copy_from_slice(&self.field.weight);
+            }
         }
         Ok(())
     }
@@ -111,9 +141,10 @@ impl Tracker {
         let [w0, w1] = &mut self.workers;
         let half = self.jobs.len().div_ceil(2);
         let (left, right) = self.jobs.split_at_mut(half);
+        let keep_px = self.config.refresh_keep_px;
         let (a, b) = rayon::join(
-            || w0.run(graph, pyramids, left),
-            || w1.run(graph, pyramids, right),
+            || w0.run(graph, pyramids, left, keep_px),
+            || w1.run(graph, pyramids, right, keep_px),
         );
         for job in self.jobs.drain(..) {
             let edge = &mut self.graph.edges[job.edge];
