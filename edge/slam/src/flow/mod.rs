@@ -537,7 +537,9 @@ impl PatchAligner {
             if keep.is_some_and(|k| k[cell]) {
                 continue;
             }
-            if stride > 1 && ((cell % gw) % stride != 0 || (cell / gw) % stride != 0) {
+            if stride > 1
+                && (!(cell % gw).is_multiple_of(stride) || !(cell / gw).is_multiple_of(stride))
+            {
                 out.target[cell] = *start;
                 out.weight[cell] = [0.0; 2];
                 continue;
