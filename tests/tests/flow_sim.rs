@@ -167,8 +167,8 @@ fn a_refresh_keeps_the_cells_it_is_told_to_and_measures_the_rest() {
     let mut again = first.clone();
     op.update(&a, &b, &first.target, &keep, &mut again).unwrap();
     let mut moved = Vec::new();
-    for c in 0..gw * gh {
-        if keep[c] {
+    for (c, &kept) in keep.iter().enumerate() {
+        if kept {
             assert_eq!(again.target[c], first.target[c]);
             assert_eq!(again.weight[c], first.weight[c]);
         } else if first.weight[c][0].min(first.weight[c][1]) > 0.5 {
