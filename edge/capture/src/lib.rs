@@ -13,6 +13,9 @@
 //! ```
 
 pub mod camera;
+mod read_ahead;
+
+pub use read_ahead::ReadAhead;
 
 use rvipe_sim::tum;
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
@@ -83,6 +86,9 @@ pub enum CaptureError {
         /// Why.
         source: camera::ConvertError,
     },
+    /// The thread reading ahead stopped without a word (the source panicked).
+    #[error("the frame reader stopped unexpectedly")]
+    ReaderStopped,
     /// The destination buffer does not fit the frame.
     #[error("destination holds {got} bytes, a frame needs {expected}")]
     BadDestination {

@@ -59,7 +59,8 @@ impl RunOptions {
 
 /// Runs the pipeline; returns the report (also written to `OUT/report.json`).
 pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
-    let mut source = rvipe_capture::open(&opts.input)?;
+    // Read (decoded, rendered) two frames ahead on a thread of its own.
+    let mut source = rvipe_capture::ReadAhead::new(rvipe_capture::open(&opts.input)?, 2);
     let kernel = Kernel::parse(&opts.kernel).with_context(|| {
         format!(
             "unknown kernel '{}' (off, l2, huber, ark, ark-cauchy)",
@@ -114,7 +115,8 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     };
     let mut pixels = vec![0u8; 3 * w * h];
     let mut stamps = Vec::new();
-    // Per-frame latency (ms) of reading, tracking (keyframes apart) and features.
+    // Per-frame latency (ms) of waiting for the frame, tracking (keyframes apart) and
+    // features.
     let (mut read_ms, mut frame_ms, mut keyframe_ms, mut feature_ms) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let start = std::time::Instant::now();
@@ -124,7 +126,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         .filter(|_| std::io::IsTerminal::is_terminal(&std::io::stderr()));
     while stamps.len() < limit {
         let t0 = std::time::Instant::now();
-        let Some(meta) = source.next_frame(&mut pixels)? else {
+        let Some(meta) = source.next_into(&mut pixels)? else {
             break;
         };
         let t1 = std::time::Instant::now();
