@@ -214,3 +214,33 @@ fn a_camera_standing_still_holds_bounded_buffers() {
     let moved = (last.translation - before.translation).norm();
     assert!(moved < 1e-3, "still frames moved {moved}");
 }
+
+#[test]
+fn a_camera_still_from_the_start_holds_bounded_buffers_and_counts_what_it_drops() {
+    let (mut source, _, mut tracker) = setup(SceneName::StaticXyz, TrackerConfig::default());
+    let mut pixels = vec![0u8; 3 * 320 * 240];
+    let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+    let still = 300;
+    for k in 0..=still {
+        let r = tracker
+            .process(&pixels, meta.timestamp_s + k as f64 * 0.033)
+            .unwrap();
+        assert_eq!(r.keyframe, k == 0);
+        let (cells, pyramids) = tracker.held_frame_buffers();
+        assert!(
+            cells <= rvipe_slam::tracker::MAX_UNPOSED_HELD,
+            "{cells} frames hold cells"
+        );
+        assert!(pyramids <= 16, "{pyramids} pyramids");
+    }
+    assert!(tracker.focal_sweep().is_none(), "no warm-up without motion");
+    let dropped = still - rvipe_slam::tracker::MAX_UNPOSED_HELD;
+    assert_eq!(tracker.unposed_frames(), dropped);
+    tracker.finish().unwrap();
+    // Every frame is accounted for: posed (against the one keyframe) or counted.
+    assert_eq!(
+        tracker.trajectory().len() + tracker.unposed_frames(),
+        tracker.frames()
+    );
+    assert_eq!(tracker.unposed_frames(), dropped);
+}

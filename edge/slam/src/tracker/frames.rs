@@ -31,6 +31,9 @@ const ITERATIONS: usize = 10;
 /// pyramid up and keeps only the first edge; after the warm-up, its pose is final then
 /// (relative to its keyframe) and its correspondences go back to the pool as well.
 pub(super) const MAX_HELD_PYRAMIDS: usize = 16;
+/// Frames per keyframe that keep their correspondences before the warm-up's solve has
+/// posed anything (about 25 MB at 640×480); past it the oldest is given up, unposed.
+pub const MAX_UNPOSED_HELD: usize = 256;
 /// Confidence both axes of a correspondence must exceed to be kept.
 pub(super) const MIN_WEIGHT: f32 = 0.5;
 
@@ -520,8 +523,29 @@ impl Tracker {
         self.unposed_frames
     }
 
-    /// Frames between keyframes still holding correspondences, and pyramids (bounded
-    /// per keyframe once the warm-up is done, see [`MAX_HELD_PYRAMIDS`]).
+    /// Before the warm-up's solve, a frame of keyframe `number` about to be held: if
+    /// [`MAX_UNPOSED_HELD`] of them hold correspondences already (a camera standing
+    /// still from the start), the oldest is dropped and counted unposed, its buffers
+    /// kept for reuse, so memory stays bounded however long it stands.
+    pub(super) fn cap_unposed(&mut self, number: usize) {
+        let mut held =
+            self.pending_frames.iter().enumerate().filter(|(_, f)| {
+                f.keyframe == number && f.relative.is_none() && !f.cells.is_empty()
+            });
+        let (Some((oldest, _)), MAX_UNPOSED_HELD..) = (held.next(), 1 + held.count()) else {
+            return;
+        };
+        let mut f = self.pending_frames.remove(oldest);
+        self.spare_cells.push(std::mem::take(&mut f.cells));
+        if let Some(p) = f.pyramid.take() {
+            self.spare_pyramids.push(p);
+        }
+        self.unposed_frames += 1;
+    }
+
+    /// Frames between keyframes still holding correspondences (bounded per keyframe by
+    /// [`MAX_UNPOSED_HELD`] before the warm-up, by the window after it), and pyramids
+    /// (bounded per keyframe, see [`MAX_HELD_PYRAMIDS`]).
     pub fn held_frame_buffers(&self) -> (usize, usize) {
         let cells = self.pending_frames.iter().filter(|f| !f.cells.is_empty());
         let pyramids = self.pending_frames.iter().filter(|f| f.pyramid.is_some());

@@ -35,6 +35,7 @@ mod window;
 pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
 pub use config::TrackerConfig;
 pub use features::cell_colours;
+pub use frames::MAX_UNPOSED_HELD;
 use frames::{FrameObservation, MAX_HELD_PYRAMIDS, MIN_WEIGHT};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
@@ -471,6 +472,9 @@ impl Tracker {
             self.solve_frame(&mut frame, previous);
         }
         if mean_flow < self.config.keyframe_flow {
+            if !self.initialised {
+                self.cap_unposed(number);
+            }
             let mut held = self
                 .pending_frames
                 .iter_mut()
