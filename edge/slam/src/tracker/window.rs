@@ -1,6 +1,7 @@
 //! The sliding window: keyframes coming in, the oldest leaving (with what a map
-//! needs), and the end of a sequence.
+//! needs), the frames held before the warm-up, and the end of a sequence.
 
+use super::frames::MAX_UNPOSED_HELD;
 use super::{RetiredKeyframe, TrackError, Tracker};
 use crate::ba::{Embeddings, Keyframe, stability_field};
 use rvipe_calib::Se3;
@@ -86,5 +87,25 @@ impl Tracker {
             e.i -= 1;
             e.j -= 1;
         }
+    }
+
+    /// Before the warm-up's solve, a frame of keyframe `number` about to be held: if
+    /// [`MAX_UNPOSED_HELD`] of them hold correspondences already (a camera standing
+    /// still from the start), the oldest is dropped and counted unposed, its buffers
+    /// kept for reuse, so memory stays bounded however long it stands.
+    pub(super) fn cap_unposed(&mut self, number: usize) {
+        let mut held =
+            self.pending_frames.iter().enumerate().filter(|(_, f)| {
+                f.keyframe == number && f.relative.is_none() && !f.cells.is_empty()
+            });
+        let (Some((oldest, _)), MAX_UNPOSED_HELD..) = (held.next(), 1 + held.count()) else {
+            return;
+        };
+        let mut f = self.pending_frames.remove(oldest);
+        self.spare_cells.push(std::mem::take(&mut f.cells));
+        if let Some(p) = f.pyramid.take() {
+            self.spare_pyramids.push(p);
+        }
+        self.unposed_frames += 1;
     }
 }
