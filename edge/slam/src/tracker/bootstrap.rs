@@ -139,12 +139,11 @@ impl Tracker {
     }
 
     /// Sweeps the focal length over the warm-up window (see the module) and leaves the
-    /// graph at the chosen focal length's solution. The widest coarse candidate is solved
-    /// from the warm-up's starting state, each next one from the previous candidate's
-    /// solution (started from the identity poses, walking_xyz fell into a forward-motion
-    /// solution at the true focal length; solving from both and keeping the better, 24
-    /// solves against these 15, chose the same focal lengths within 0.1% on every
-    /// scene); the fine ones start from the best coarse solution.
+    /// graph at the chosen focal length's solution. Each coarse candidate is solved from
+    /// the warm-up's starting state and from the previous candidate's solution (from
+    /// the identity poses alone, walking_xyz fell into a forward-motion solution at
+    /// the true focal length), keeping the better; the fine ones start from the best
+    /// coarse solution.
     pub(super) fn bootstrap_focal(&mut self, iterations: usize) -> Result<FocalSweep, TrackError> {
         self.refresh_edges(0)?;
         let start = self.snapshot();
@@ -157,10 +156,13 @@ impl Tracker {
         let mut states: Vec<State> = Vec::with_capacity(COARSE + 2 * FINE);
         for k in 0..COARSE {
             let log_f = wide.ln() + k as f64 * step;
-            // The widest from the starting state, each next one from its neighbour's
-            // solution.
-            let from = states.last().unwrap_or(&start);
-            let best = self.solve_at(log_f, from, iterations, &mut squares)?;
+            let mut best = self.solve_at(log_f, &start, iterations, &mut squares)?;
+            if let Some(previous) = states.last() {
+                let warm = self.solve_at(log_f, previous, iterations, &mut squares)?;
+                if warm.0 < best.0 || best.0.is_nan() {
+                    best = warm;
+                }
+            }
             points.push((log_f, best.0));
             states.push(best.1);
         }
