@@ -224,6 +224,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         .collect();
     write_groundtruth(&opts.out, &opts.input, w, h, &frames)?;
     let map = builder.map();
+    let refreshed = tracker.refreshed_cells();
     let report = serde_json::json!({
         "input": opts.input, "frames": stamps.len(), "keyframes": keyframes,
         "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": opts.kernel,
@@ -233,8 +234,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "intrinsics_given": tracker_config.intrinsics.is_some(),
         "focal_sweep": tracker.focal_sweep(),
         "covisibility_links": tracker.covisibility_links(),
-        "refreshed_cells": tracker.refreshed_cells().0,
-        "refresh_kept_cells": tracker.refreshed_cells().1,
+        "refreshed_cells": refreshed.0, "refresh_kept_cells": refreshed.1,
         "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
         "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
         "feature_failures": tracker.feature_failures(),

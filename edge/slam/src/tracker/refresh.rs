@@ -67,21 +67,17 @@ impl FlowWorker {
             }
             self.cells += self.prior.len();
             self.kept += kept;
-            if kept > 0 {
-                std::mem::swap(&mut self.field.target, &mut job.target);
-                std::mem::swap(&mut self.field.weight, &mut job.weight);
-                (self.field.width, self.field.height) = (graph.width, graph.height);
-                let result =
-                    self.aligner
-                        .update(src, dst, &self.prior, &self.keep, &mut self.field);
-                std::mem::swap(&mut self.field.target, &mut job.target);
-                std::mem::swap(&mut self.field.weight, &mut job.weight);
-                result?;
-            } else {
-                self.aligner.flow(src, dst, &self.prior, &mut self.field)?;
-                job.target.copy_from_slice(&self.field.target);
-                job.weight.copy_from_slice(&self.field.weight);
-            }
+            // The edge's buffers go through the operator and back (nothing kept on a new
+            // edge: every cell measured, as `flow` would).
+            std::mem::swap(&mut self.field.target, &mut job.target);
+            std::mem::swap(&mut self.field.weight, &mut job.weight);
+            (self.field.width, self.field.height) = (graph.width, graph.height);
+            let result = self
+                .aligner
+                .update(src, dst, &self.prior, &self.keep, &mut self.field);
+            std::mem::swap(&mut self.field.target, &mut job.target);
+            std::mem::swap(&mut self.field.weight, &mut job.weight);
+            result?;
         }
         Ok(())
     }
