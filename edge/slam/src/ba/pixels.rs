@@ -1,13 +1,23 @@
 //! The per-pixel work of dense BA: the scratch each source keyframe owns, its
 //! linearisation and energy, and its part of the Schur complement. Each function works
 //! on one source keyframe, so the solver runs them in parallel over keyframes.
+//!
+//! Per pixel, only the target pose and the intrinsics are differentiated: with left
+//! perturbations `T_ji = T_j T_i⁻¹` moves by `exp(ξ_j)` on the left and by
+//! `exp(−Ad(T_ji) ξ_i)` for `ξ_i`, so `∂μ/∂ξ_i = ∂μ/∂ξ_j · M` with `M = −Ad(T_ji)`,
+//! one 6×6 matrix per edge. Hessians, couplings and Schur blocks are summed per pixel
+//! in these relative coordinates (10 parameters per edge instead of 16) and mapped to
+//! `[ξ_i, ξ_j, K]` once per edge or keyframe.
 
 use super::BaConfig;
 use super::graph::{Graph, Keyframe};
 use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
+use rvipe_calib::Se3;
 
 /// Local parameter layout of one edge: `ξ_i` (0..6), `ξ_j` (6..12), intrinsics (12..16).
 pub(super) const LOCAL: usize = 16;
+/// Relative layout of one edge's per-pixel work: `ξ_j` (0..6), intrinsics (6..10).
+pub(super) const REL: usize = 10;
 /// Absolute damping added to every diagonal entry, so unobserved directions stay
 /// solvable.
 pub(super) const DIAGONAL_FLOOR: f64 = 1e-6;
@@ -18,8 +28,11 @@ pub(super) struct EdgeLin {
     pub(super) j: usize,
     pub(super) h: [f64; LOCAL * LOCAL],
     pub(super) g: [f64; LOCAL],
-    /// `Jᵀ A J_d` per source pixel: the coupling of `d_i(u)` with the local parameters.
-    pub(super) coupling: Vec<[f64; LOCAL]>,
+    /// `M = −Ad(T_ji)` (row-major): `∂μ/∂ξ_i = ∂μ/∂ξ_j · M`.
+    pub(super) source_map: [f64; 36],
+    /// `Jᵀ A J_d` per source pixel in the relative layout: the coupling of `d_i(u)`
+    /// with `ξ_j` and the intrinsics.
+    pub(super) coupling: Vec<[f64; REL]>,
     /// Robust weight per pixel, frozen for the energy evaluation of a step; negative
     /// where the pixel had no residual.
     pub(super) kernel_weight: Vec<f32>,
@@ -41,14 +54,24 @@ pub(super) struct KeyframeLin {
     /// The free entries of the local layout `[ξ_i, ξ_j per edge, K]`: `(local index,
     /// camera-vector slot)`.
     pub(super) active: Vec<(usize, usize)>,
-    /// Local Schur block over the free entries (upper triangle) and its right-hand side.
+    /// Entries of the relative layout `[ξ_j per edge, K]` (`K` while optimised).
+    pub(super) rel_len: usize,
+    /// `B` (local × relative, row-major): a pixel's local coupling is `B` times its
+    /// relative one.
+    pub(super) basis: Vec<f64>,
+    /// Relative Schur block (upper triangle), its right-hand side, and one pixel's
+    /// relative coupling.
+    pub(super) schur_rel: Vec<f64>,
+    pub(super) schur_rhs_rel: Vec<f64>,
+    pub(super) coupling_scratch: Vec<f64>,
+    /// `B · schur_rel` (local × relative), scratch of the mapping.
+    pub(super) schur_half: Vec<f64>,
+    /// Local Schur block (full square, local × local) and its right-hand side.
     pub(super) schur: Vec<f64>,
     pub(super) schur_rhs: Vec<f64>,
-    /// The full local coupling vector of one pixel, and its free entries.
-    pub(super) coupling_scratch: Vec<f64>,
-    pub(super) compact_scratch: Vec<f64>,
-    /// The camera step on the free entries.
+    /// The camera step in the local layout (0 where fixed) and in the relative one.
     pub(super) local_step: Vec<f64>,
+    pub(super) rel_step: Vec<f64>,
     pub(super) backup_disparity: Vec<f64>,
 }
 
@@ -76,37 +99,45 @@ pub(super) fn block_slots<'a>(
     own.chain(targets).chain(k)
 }
 
-/// Gathers the coupling vector of pixel `u` into `c` (layout `[ξ_i, ξ_j…, K]`).
+/// The relative coupling vector of pixel `u` (layout `[ξ_j per edge, K]`) into `c`.
 #[inline]
 fn gather_coupling(kl_edges: &[EdgeLin], u: usize, c: &mut [f64]) {
-    c.fill(0.0);
     let m = kl_edges.len();
-    let k_off = 6 + 6 * m;
+    let k = &mut [0.0; 4][..c.len() - 6 * m];
     for (e, el) in kl_edges.iter().enumerate() {
         let cu = &el.coupling[u];
-        for p in 0..6 {
-            c[p] += cu[p];
-            c[6 + 6 * e + p] = cu[6 + p];
-        }
-        for p in 0..4 {
-            c[k_off + p] += cu[12 + p];
+        c[6 * e..6 * e + 6].copy_from_slice(&cu[..6]);
+        for (k, cu) in k.iter_mut().zip(&cu[6..]) {
+            *k += cu;
         }
     }
+    c[6 * m..].copy_from_slice(k);
 }
 
-/// The free entries of pixel `u`'s coupling vector, into `kl.compact_scratch`.
-#[inline]
-fn gather_active(kl: &mut KeyframeLin, u: usize) {
-    gather_coupling(&kl.edges, u, &mut kl.coupling_scratch);
-    for (c, &(p, _)) in kl.compact_scratch.iter_mut().zip(&kl.active) {
-        *c = kl.coupling_scratch[p];
+/// Fills `kl.basis`: the map from keyframe `i`'s relative layout `[ξ_j per edge, K]`
+/// to its local layout `[ξ_i, ξ_j per edge, K]` (rows local, columns relative).
+fn fill_basis(kl: &mut KeyframeLin) {
+    let nr = kl.rel_len;
+    let m = kl.edges.len();
+    kl.basis.fill(0.0);
+    for (e, el) in kl.edges.iter().enumerate() {
+        for a in 0..6 {
+            for b in 0..6 {
+                // Local ξ_i row a gets Mᵀ: B[a][6e + b] = M[b][a].
+                kl.basis[a * nr + 6 * e + b] = el.source_map[b * 6 + a];
+            }
+            kl.basis[(6 + 6 * e + a) * nr + 6 * e + a] = 1.0;
+        }
+    }
+    for k in 0..nr - 6 * m {
+        kl.basis[(6 + 6 * m + k) * nr + 6 * m + k] = 1.0;
     }
 }
 
 pub(super) fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
-    let l = kl.active.len();
-    kl.schur.fill(0.0);
-    kl.schur_rhs.fill(0.0);
+    let nr = kl.rel_len;
+    kl.schur_rel.fill(0.0);
+    kl.schur_rhs_rel.fill(0.0);
     for u in 0..kl.hdd.len() {
         let hdd = kl.hdd[u];
         if hdd <= 0.0 {
@@ -115,29 +146,71 @@ pub(super) fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
         }
         let inv = 1.0 / (hdd * (1.0 + lambda) + DIAGONAL_FLOOR);
         kl.inv[u] = inv;
-        if l == 0 {
+        if kl.active.is_empty() {
             continue;
         }
-        gather_active(kl, u);
+        gather_coupling(&kl.edges, u, &mut kl.coupling_scratch);
         let gd = kl.gd[u];
-        let c = &kl.compact_scratch;
-        for p in 0..l {
+        let c = &kl.coupling_scratch;
+        for p in 0..nr {
             let cp = c[p] * inv;
             if cp == 0.0 {
                 continue;
             }
-            kl.schur_rhs[p] += cp * gd;
-            let row = &mut kl.schur[p * l + p..(p + 1) * l];
+            kl.schur_rhs_rel[p] += cp * gd;
+            let row = &mut kl.schur_rel[p * nr + p..(p + 1) * nr];
             for (r, cq) in row.iter_mut().zip(&c[p..]) {
                 *r += cp * cq;
             }
         }
     }
+    if kl.active.is_empty() {
+        return;
+    }
+    // Local block B·S·Bᵀ and right-hand side B·r from the relative ones.
+    for p in 0..nr {
+        for q in 0..p {
+            kl.schur_rel[p * nr + q] = kl.schur_rel[q * nr + p];
+        }
+    }
+    let l = kl.schur_rhs.len();
+    for a in 0..l {
+        let b_row = &kl.basis[a * nr..(a + 1) * nr];
+        kl.schur_rhs[a] = dot(b_row, &kl.schur_rhs_rel);
+        for q in 0..nr {
+            let mut v = 0.0;
+            for (p, b) in b_row.iter().enumerate() {
+                v += b * kl.schur_rel[p * nr + q];
+            }
+            kl.schur_half[a * nr + q] = v;
+        }
+    }
+    for a in 0..l {
+        let half = &kl.schur_half[a * nr..(a + 1) * nr];
+        for b in a..l {
+            let v = dot(half, &kl.basis[b * nr..(b + 1) * nr]);
+            kl.schur[a * l + b] = v;
+            kl.schur[b * l + a] = v;
+        }
+    }
+}
+
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a * b).sum()
 }
 
 pub(super) fn back_substitute(kl: &mut KeyframeLin, delta_c: &[f64]) {
-    for (x, &(_, slot)) in kl.local_step.iter_mut().zip(&kl.active) {
-        *x = delta_c[slot];
+    kl.local_step.fill(0.0);
+    for &(p, slot) in &kl.active {
+        kl.local_step[p] = delta_c[slot];
+    }
+    // The relative step Bᵀ·δ: per edge ξ_j + M·ξ_i, then K.
+    let nr = kl.rel_len;
+    for q in 0..nr {
+        kl.rel_step[q] = (0..kl.local_step.len())
+            .map(|a| kl.basis[a * nr + q] * kl.local_step[a])
+            .sum();
     }
     for u in 0..kl.hdd.len() {
         let inv = kl.inv[u];
@@ -145,15 +218,58 @@ pub(super) fn back_substitute(kl: &mut KeyframeLin, delta_c: &[f64]) {
             kl.delta_d[u] = 0.0;
             continue;
         }
-        gather_active(kl, u);
-        let dot: f64 = kl
-            .compact_scratch
-            .iter()
-            .zip(&kl.local_step)
-            .map(|(a, b)| a * b)
-            .sum();
-        kl.delta_d[u] = inv * (kl.gd[u] - dot);
+        gather_coupling(&kl.edges, u, &mut kl.coupling_scratch);
+        kl.delta_d[u] = inv * (kl.gd[u] - dot(&kl.coupling_scratch, &kl.rel_step));
     }
+}
+
+/// Maps an edge's Hessian and gradient summed in the relative layout (`hr` upper
+/// triangle, first `nr` entries in use) to the local layout `[ξ_i, ξ_j, K]`.
+fn expand_edge(el: &mut EdgeLin, hr: &mut [f64; REL * REL], gr: &[f64; REL], nr: usize) {
+    for p in 0..nr {
+        for q in 0..p {
+            hr[p * REL + q] = hr[q * REL + p];
+        }
+    }
+    // Relative entry p (ξ_j, then K) is local entry 6 + p.
+    let local = |p: usize| 6 + p;
+    let m = &el.source_map;
+    el.h.fill(0.0);
+    el.g.fill(0.0);
+    for p in 0..nr {
+        el.g[local(p)] = gr[p];
+        for q in p..nr {
+            el.h[local(p) * LOCAL + local(q)] = hr[p * REL + q];
+        }
+    }
+    // x = Mᵀ·H[ξ_j, ·]: the ξ_i rows of the ξ_j and K columns.
+    let mut x = [0.0; 6 * REL];
+    for a in 0..6 {
+        for q in 0..nr {
+            x[a * REL + q] = (0..6).map(|b| m[b * 6 + a] * hr[b * REL + q]).sum();
+        }
+        el.g[a] = (0..6).map(|b| m[b * 6 + a] * gr[b]).sum();
+        for q in 0..nr {
+            el.h[a * LOCAL + local(q)] = x[a * REL + q];
+        }
+    }
+    for a in 0..6 {
+        for c in a..6 {
+            el.h[a * LOCAL + c] = (0..6).map(|b| x[a * REL + b] * m[b * 6 + c]).sum();
+        }
+    }
+}
+
+/// `M = −Ad(T_ji)` of an edge, row-major.
+fn source_map(camera_j_from_camera_i: &Se3) -> [f64; 36] {
+    let ad = camera_j_from_camera_i.adjoint();
+    let mut m = [0.0; 36];
+    for r in 0..6 {
+        for c in 0..6 {
+            m[r * 6 + c] = -ad[(r, c)];
+        }
+    }
+    m
 }
 
 pub(super) fn linearize_keyframe(
@@ -171,23 +287,25 @@ pub(super) fn linearize_keyframe(
     let mut previous = 0.0;
     for el in kl.edges.iter_mut() {
         let edge = &graph.edges[el.edge];
-        let frame = EdgeFrame::new(&graph.relative_pose(edge));
+        let relative = graph.relative_pose(edge);
+        let frame = EdgeFrame::new(&relative);
+        el.source_map = source_map(&relative);
         let target_kf = &graph.keyframes[edge.j];
-        // Local parameters in use: poses, and intrinsics only when optimised.
-        let nl = if cfg.optimize_intrinsics { LOCAL } else { 12 };
+        // Relative parameters in use: ξ_j, and intrinsics only when optimised.
+        let nr = if cfg.optimize_intrinsics { REL } else { 6 };
+        let mut hr = [0.0; REL * REL];
+        let mut gr = [0.0; REL];
         let embeddings = match (&kf.embeddings, &target_kf.embeddings) {
             (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b.grid(graph))),
             _ => None,
         };
-        el.h.fill(0.0);
-        el.g.fill(0.0);
         el.residuals = 0;
         for u in 0..graph.pixels() {
             // The previous linearisation's per-pixel state, for the energy of this state
             // under the previous robust weights (what `energy` would compute).
             let (kw_prev, energy_prev, embed_prev) =
                 (el.kernel_weight[u], el.energy_at[u], el.embed_at[u]);
-            el.coupling[u] = [0.0; LOCAL];
+            el.coupling[u] = [0.0; REL];
             el.kernel_weight[u] = -1.0;
             el.energy_at[u] = 0.0;
             el.embed_at[u] = f32::NAN;
@@ -263,31 +381,31 @@ pub(super) fn linearize_keyframe(
             energy += e_px;
             el.residuals += 1;
 
-            let mut j0 = [0.0; LOCAL];
-            let mut j1 = [0.0; LOCAL];
-            j0[..6].copy_from_slice(&r.ji[0]);
-            j1[..6].copy_from_slice(&r.ji[1]);
-            j0[6..12].copy_from_slice(&r.jj[0]);
-            j1[6..12].copy_from_slice(&r.jj[1]);
-            j0[12..].copy_from_slice(&r.jk[0]);
-            j1[12..].copy_from_slice(&r.jk[1]);
+            let mut j0 = [0.0; REL];
+            let mut j1 = [0.0; REL];
+            j0[..6].copy_from_slice(&r.jj[0]);
+            j1[..6].copy_from_slice(&r.jj[1]);
+            j0[6..].copy_from_slice(&r.jk[0]);
+            j1[6..].copy_from_slice(&r.jk[1]);
             let jd = r.jd;
             let ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
             let coupling = &mut el.coupling[u];
-            for p in 0..nl {
+            for p in 0..nr {
                 let (aj0, aj1) = (a[0] * j0[p] + a[1] * j1[p], a[1] * j0[p] + a[2] * j1[p]);
-                // Upper triangle only; the scatter mirrors it.
-                let row = &mut el.h[p * LOCAL..(p + 1) * LOCAL];
-                for q in p..nl {
+                // Upper triangle only; `expand_edge` mirrors it.
+                let row = &mut hr[p * REL..(p + 1) * REL];
+                for q in p..nr {
                     row[q] += aj0 * j0[q] + aj1 * j1[q];
                 }
-                el.g[p] += j0[p] * b[0] + j1[p] * b[1];
+                gr[p] += j0[p] * b[0] + j1[p] * b[1];
                 coupling[p] = j0[p] * ajd[0] + j1[p] * ajd[1];
             }
             kl.hdd[u] += jd[0] * ajd[0] + jd[1] * ajd[1];
             kl.gd[u] += jd[0] * b[0] + jd[1] * b[1];
         }
+        expand_edge(el, &mut hr, &gr, nr);
     }
+    fill_basis(kl);
     kl.prior_energy = 0.0;
     if let Some(prior) = &kf.disparity_prior
         && cfg.alpha_disp > 0.0

@@ -1,6 +1,7 @@
 //! The reprojection of the BA hot loop: the same `μ_ij` and Jacobians as
 //! [`rvipe_calib::reproject`], with the per-edge transform precomputed once and the
-//! pose Jacobians written out in closed form (no 6×6 adjoint per pixel).
+//! target-pose Jacobian written out in closed form. The source pose's Jacobian is
+//! `−∂μ/∂ξ_j · Ad(T_ji)`, which BA applies once per edge, not per pixel.
 
 use rvipe_calib::{Pinhole, Se3};
 
@@ -47,9 +48,7 @@ impl EdgeFrame {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct PixelJacobians {
     pub mu: [f64; 2],
-    /// `∂μ/∂ξ_i`, rows `u`, `v`.
-    pub ji: [[f64; 6]; 2],
-    /// `∂μ/∂ξ_j`.
+    /// `∂μ/∂ξ_j`, rows `u`, `v`.
     pub jj: [[f64; 6]; 2],
     /// `∂μ/∂d_i`.
     pub jd: [f64; 2],
@@ -109,7 +108,7 @@ pub(crate) fn reproject_with_jacobians(
         [a0 * d, 0.0, a2 * d, a2 * py, a0 * pz - a2 * px, -a0 * py],
         [0.0, b1 * d, b2 * d, -b1 * pz + b2 * py, -b2 * px, b1 * px],
     ];
-    // ∂p/∂ξ_i = −R·[d·I | −[x]×] with x = (x, y, 1): first M = ∂π/∂p · R.
+    // M = ∂π/∂p · R, for the unprojection's intrinsics Jacobian ∂x/∂K.
     let r = &f.r;
     let m0 = [
         a0 * r[0] + a2 * r[6],
@@ -121,17 +120,6 @@ pub(crate) fn reproject_with_jacobians(
         b1 * r[4] + b2 * r[7],
         b1 * r[5] + b2 * r[8],
     ];
-    let row_i = |m: [f64; 3]| {
-        [
-            -m[0] * d,
-            -m[1] * d,
-            -m[2] * d,
-            -(m[2] * y - m[1]),
-            -(m[0] - m[2] * x),
-            -(m[1] * x - m[0] * y),
-        ]
-    };
-    let ji = [row_i(m0), row_i(m1)];
     let t = f.t;
     let jd = [a0 * t[0] + a2 * t[2], b1 * t[1] + b2 * t[2]];
     // Intrinsics: direct through π, and through the unprojection ∂x/∂K.
@@ -151,7 +139,6 @@ pub(crate) fn reproject_with_jacobians(
     ];
     Some(PixelJacobians {
         mu: [k.fx * px * iz + k.cx, k.fy * py * iz + k.cy],
-        ji,
         jj,
         jd,
         jk,
@@ -177,11 +164,14 @@ mod tests {
             let r = reference.expect("assumed");
             let fast = reproject_with_jacobians(&k, &EdgeFrame::new(&tji), u, v, d, 0.0).expect("in front");
             let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * (1.0 + b.abs());
+            // What BA uses for the source pose: ∂μ/∂ξ_i = −∂μ/∂ξ_j · Ad(T_ji).
+            let jj = nalgebra::Matrix2x6::from_fn(|row, c| fast.jj[row][c]);
+            let ji = -jj * tji.adjoint();
             for row in 0..2 {
                 prop_assert!(close(fast.mu[row], r.uv_in_j[row]));
                 prop_assert!(close(fast.jd[row], r.d_uv_d_disparity[row]));
                 for c in 0..6 {
-                    prop_assert!(close(fast.ji[row][c], r.d_uv_d_pose_i[(row, c)]), "ji {row} {c}");
+                    prop_assert!(close(ji[(row, c)], r.d_uv_d_pose_i[(row, c)]), "ji {row} {c}");
                     prop_assert!(close(fast.jj[row][c], r.d_uv_d_pose_j[(row, c)]), "jj {row} {c}");
                 }
                 for c in 0..4 {

@@ -5,7 +5,7 @@
 
 use super::graph::Graph;
 use super::pixels::{
-    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, back_substitute, block_slots,
+    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, REL, back_substitute, block_slots,
     energy_keyframe, linearize_keyframe, schur_keyframe,
 };
 use super::{BaConfig, BaError, BaReport, stability_field};
@@ -175,7 +175,8 @@ impl BundleAdjuster {
                         j: e.j,
                         h: [0.0; LOCAL * LOCAL],
                         g: [0.0; LOCAL],
-                        coupling: vec![[0.0; LOCAL]; n],
+                        source_map: [0.0; 36],
+                        coupling: vec![[0.0; REL]; n],
                         kernel_weight: vec![0.0; n],
                         energy_at: vec![0.0; n],
                         embed_at: vec![f32::NAN; n],
@@ -183,6 +184,12 @@ impl BundleAdjuster {
                     })
                     .collect();
                 let l = 10 + 6 * edges.len();
+                let nr = 6 * edges.len()
+                    + if self.config.optimize_intrinsics {
+                        4
+                    } else {
+                        0
+                    };
                 let mut kl = KeyframeLin {
                     edges,
                     hdd: vec![0.0; n],
@@ -191,22 +198,22 @@ impl BundleAdjuster {
                     delta_d: vec![0.0; n],
                     prior_energy: 0.0,
                     active: Vec::new(),
-                    schur: Vec::new(),
-                    schur_rhs: Vec::new(),
-                    coupling_scratch: vec![0.0; l],
-                    compact_scratch: Vec::new(),
-                    local_step: Vec::new(),
+                    rel_len: nr,
+                    basis: vec![0.0; l * nr],
+                    schur_rel: vec![0.0; nr * nr],
+                    schur_rhs_rel: vec![0.0; nr],
+                    coupling_scratch: vec![0.0; nr],
+                    schur_half: vec![0.0; l * nr],
+                    schur: vec![0.0; l * l],
+                    schur_rhs: vec![0.0; l],
+                    local_step: vec![0.0; l],
+                    rel_step: vec![0.0; nr],
                     backup_disparity: vec![0.0; n],
                 };
                 kl.active = block_slots(i, &kl, &self.pose_slot, self.k_slot)
                     .enumerate()
                     .filter_map(|(p, slot)| slot.map(|s| (p, s)))
                     .collect();
-                let a = kl.active.len();
-                kl.schur = vec![0.0; a * a];
-                kl.schur_rhs = vec![0.0; a];
-                kl.compact_scratch = vec![0.0; a];
-                kl.local_step = vec![0.0; a];
                 kl
             })
             .collect();
@@ -329,15 +336,11 @@ impl BundleAdjuster {
             self.kf.iter_mut().for_each(schur);
         }
         for kl in &self.kf {
-            let l = kl.active.len();
-            for (p, &(_, a)) in kl.active.iter().enumerate() {
+            let l = kl.schur_rhs.len();
+            for &(p, a) in &kl.active {
                 self.rhs[(a, 0)] -= kl.schur_rhs[p];
-                for (q, &(_, b)) in kl.active.iter().enumerate().skip(p) {
-                    let v = kl.schur[p * l + q];
-                    self.s[(a, b)] -= v;
-                    if q != p {
-                        self.s[(b, a)] -= v;
-                    }
+                for &(q, b) in &kl.active {
+                    self.s[(a, b)] -= kl.schur[p * l + q];
                 }
             }
         }
