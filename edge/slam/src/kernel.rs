@@ -39,6 +39,11 @@ fn barron_weight_unclamped(x: f64, alpha: f64, c: f64) -> f64 {
         // Geman–McClure (the focal sweep's kernel, ARK's moving agents): no `powf`.
         let q = 0.25 * z + 1.0;
         1.0 / (q * q * c2)
+    } else if alpha >= -16.0 {
+        // Every shape ARK uses. The weights are stored as f32, and f32's power is
+        // several times cheaper than f64's (it was a fifth of a BA linearisation).
+        let b = (alpha - 2.0).abs();
+        f64::from(((z / b + 1.0) as f32).powf((0.5 * alpha - 1.0) as f32)) / c2
     } else {
         let b = (alpha - 2.0).abs();
         (z / b + 1.0).powf(0.5 * alpha - 1.0) / c2
@@ -48,7 +53,11 @@ fn barron_weight_unclamped(x: f64, alpha: f64, c: f64) -> f64 {
 /// The IRLS weight `w = ρ'_α(r) / max(r, ε)` for a residual magnitude `r ≥ 0`.
 pub fn barron_weight(r: f64, alpha: f64, c: f64, epsilon: f64) -> f64 {
     let r = r.abs();
-    barron_derivative(r, alpha, c) / r.max(epsilon)
+    if r >= epsilon {
+        barron_weight_unclamped(r, alpha, c)
+    } else {
+        barron_derivative(r, alpha, c) / epsilon
+    }
 }
 
 /// Huber's IRLS weight with threshold `delta`: 1 inside, `δ/r` outside.

@@ -59,11 +59,9 @@ pub(super) struct KeyframeLin {
     /// `B` (local × relative, row-major): a pixel's local coupling is `B` times its
     /// relative one.
     pub(super) basis: Vec<f64>,
-    /// Relative Schur block (upper triangle), its right-hand side, and one pixel's
-    /// relative coupling.
+    /// Relative Schur block (upper block triangle) and its right-hand side.
     pub(super) schur_rel: Vec<f64>,
     pub(super) schur_rhs_rel: Vec<f64>,
-    pub(super) coupling_scratch: Vec<f64>,
     /// `B · schur_rel` (local × relative), scratch of the mapping.
     pub(super) schur_half: Vec<f64>,
     /// Local Schur block (full square, local × local) and its right-hand side.
@@ -99,19 +97,34 @@ pub(super) fn block_slots<'a>(
     own.chain(targets).chain(k)
 }
 
-/// The relative coupling vector of pixel `u` (layout `[ξ_j per edge, K]`) into `c`.
+/// The intrinsics part of pixel `u`'s relative coupling: the sum over its edges.
 #[inline]
-fn gather_coupling(kl_edges: &[EdgeLin], u: usize, c: &mut [f64]) {
-    let m = kl_edges.len();
-    let k = &mut [0.0; 4][..c.len() - 6 * m];
-    for (e, el) in kl_edges.iter().enumerate() {
-        let cu = &el.coupling[u];
-        c[6 * e..6 * e + 6].copy_from_slice(&cu[..6]);
-        for (k, cu) in k.iter_mut().zip(&cu[6..]) {
-            *k += cu;
+fn intrinsics_coupling(edges: &[EdgeLin], u: usize) -> [f64; 4] {
+    let mut k = [0.0; 4];
+    for el in edges {
+        for (k, c) in k.iter_mut().zip(&el.coupling[u][6..]) {
+            *k += c;
         }
     }
-    c[6 * m..].copy_from_slice(k);
+    k
+}
+
+/// `dst[r][c] += a[r] · b[c]` for an `R × C` block at `(row, col)` of a row-major
+/// matrix with `stride` columns.
+#[inline(always)]
+fn add_outer<const R: usize, const C: usize>(
+    dst: &mut [f64],
+    stride: usize,
+    (row, col): (usize, usize),
+    a: &[f64],
+    b: &[f64],
+) {
+    for (r, &ar) in a[..R].iter().enumerate() {
+        let line = &mut dst[(row + r) * stride + col..][..C];
+        for (d, &bc) in line.iter_mut().zip(&b[..C]) {
+            *d += ar * bc;
+        }
+    }
 }
 
 /// Fills `kl.basis`: the map from keyframe `i`'s relative layout `[ξ_j per edge, K]`
@@ -136,6 +149,8 @@ fn fill_basis(kl: &mut KeyframeLin) {
 
 pub(super) fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
     let nr = kl.rel_len;
+    let m = kl.edges.len();
+    let with_k = nr > 6 * m;
     kl.schur_rel.fill(0.0);
     kl.schur_rhs_rel.fill(0.0);
     for u in 0..kl.hdd.len() {
@@ -149,19 +164,35 @@ pub(super) fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
         if kl.active.is_empty() {
             continue;
         }
-        gather_coupling(&kl.edges, u, &mut kl.coupling_scratch);
+        // Blocks of the upper triangle, edge by edge; an edge without a residual at
+        // `u` has a zero coupling there.
         let gd = kl.gd[u];
-        let c = &kl.coupling_scratch;
-        for p in 0..nr {
-            let cp = c[p] * inv;
-            if cp == 0.0 {
+        let ck = intrinsics_coupling(&kl.edges, u);
+        for (e, el) in kl.edges.iter().enumerate() {
+            if el.kernel_weight[u] < 0.0 {
                 continue;
             }
-            kl.schur_rhs_rel[p] += cp * gd;
-            let row = &mut kl.schur_rel[p * nr + p..(p + 1) * nr];
-            for (r, cq) in row.iter_mut().zip(&c[p..]) {
-                *r += cp * cq;
+            let c = &el.coupling[u];
+            let scaled: [f64; 6] = std::array::from_fn(|p| c[p] * inv);
+            for (r, s) in kl.schur_rhs_rel[6 * e..6 * e + 6].iter_mut().zip(&scaled) {
+                *r += s * gd;
             }
+            for (f, other) in kl.edges.iter().enumerate().skip(e) {
+                if other.kernel_weight[u] >= 0.0 {
+                    let at = (6 * e, 6 * f);
+                    add_outer::<6, 6>(&mut kl.schur_rel, nr, at, &scaled, &other.coupling[u]);
+                }
+            }
+            if with_k {
+                add_outer::<6, 4>(&mut kl.schur_rel, nr, (6 * e, 6 * m), &scaled, &ck);
+            }
+        }
+        if with_k {
+            let scaled: [f64; 4] = std::array::from_fn(|p| ck[p] * inv);
+            for (r, s) in kl.schur_rhs_rel[6 * m..].iter_mut().zip(&scaled) {
+                *r += s * gd;
+            }
+            add_outer::<4, 4>(&mut kl.schur_rel, nr, (6 * m, 6 * m), &scaled, &ck);
         }
     }
     if kl.active.is_empty() {
@@ -212,14 +243,21 @@ pub(super) fn back_substitute(kl: &mut KeyframeLin, delta_c: &[f64]) {
             .map(|a| kl.basis[a * nr + q] * kl.local_step[a])
             .sum();
     }
+    let m = kl.edges.len();
     for u in 0..kl.hdd.len() {
         let inv = kl.inv[u];
         if inv == 0.0 {
             kl.delta_d[u] = 0.0;
             continue;
         }
-        gather_coupling(&kl.edges, u, &mut kl.coupling_scratch);
-        kl.delta_d[u] = inv * (kl.gd[u] - dot(&kl.coupling_scratch, &kl.rel_step));
+        let mut dot_step = 0.0;
+        for (el, step) in kl.edges.iter().zip(kl.rel_step.chunks_exact(6)) {
+            dot_step += dot(&el.coupling[u][..6], step);
+        }
+        if nr > 6 * m {
+            dot_step += dot(&intrinsics_coupling(&kl.edges, u), &kl.rel_step[6 * m..]);
+        }
+        kl.delta_d[u] = inv * (kl.gd[u] - dot_step);
     }
 }
 
@@ -258,6 +296,42 @@ fn expand_edge(el: &mut EdgeLin, hr: &mut [f64; REL * REL], gr: &[f64; REL], nr:
             el.h[a * LOCAL + c] = (0..6).map(|b| x[a * REL + b] * m[b * 6 + c]).sum();
         }
     }
+}
+
+/// One pixel's Jacobian rows `∂μ/∂(ξ_j, K)`, `μ`-space information `A` (`a00, a01,
+/// a11`), right-hand side `b` and `A·∂μ/∂d`.
+struct PixelRows {
+    j0: [f64; REL],
+    j1: [f64; REL],
+    a: [f64; 3],
+    b: [f64; 2],
+    ajd: [f64; 2],
+}
+
+/// One pixel's `Jᵀ A J` (upper triangle), `Jᵀ b` and coupling `Jᵀ A J_d` over the
+/// first `N` relative parameters; `N` is a constant so the loops unroll.
+#[inline(always)]
+fn accumulate<const N: usize>(
+    PixelRows { j0, j1, a, b, ajd }: &PixelRows,
+    hr: &mut [f64; REL * REL],
+    gr: &mut [f64; REL],
+    coupling: &mut [f64; REL],
+) {
+    for p in 0..N {
+        let (aj0, aj1) = (a[0] * j0[p] + a[1] * j1[p], a[1] * j0[p] + a[2] * j1[p]);
+        // Upper triangle only; `expand_edge` mirrors it.
+        for q in p..N {
+            hr[p * REL + q] += aj0 * j0[q] + aj1 * j1[q];
+        }
+        gr[p] += j0[p] * b[0] + j1[p] * b[1];
+        coupling[p] = j0[p] * ajd[0] + j1[p] * ajd[1];
+    }
+}
+
+/// Every grid cell row by row: `(index, x, y)` (no division per pixel).
+#[inline]
+fn grid_cells(width: usize, height: usize) -> impl Iterator<Item = (usize, f64, f64)> {
+    (0..height).flat_map(move |y| (0..width).map(move |x| (y * width + x, x as f64, y as f64)))
 }
 
 /// `M = −Ad(T_ji)` of an edge, row-major.
@@ -300,7 +374,7 @@ pub(super) fn linearize_keyframe(
             _ => None,
         };
         el.residuals = 0;
-        for u in 0..graph.pixels() {
+        for (u, x, y) in grid_cells(w, graph.height) {
             // The previous linearisation's per-pixel state, for the energy of this state
             // under the previous robust weights (what `energy` would compute).
             let (kw_prev, energy_prev, embed_prev) =
@@ -313,7 +387,6 @@ pub(super) fn linearize_keyframe(
             if !(wx > 0.0 || wy > 0.0) {
                 continue;
             }
-            let (x, y) = ((u % w) as f64, (u / w) as f64);
             let d = kf.disparity[u];
             let Some(r) =
                 reproject_with_jacobians(&graph.intrinsics, &frame, x, y, d, cfg.min_depth_m)
@@ -389,16 +462,12 @@ pub(super) fn linearize_keyframe(
             j1[6..].copy_from_slice(&r.jk[1]);
             let jd = r.jd;
             let ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
+            let rows = PixelRows { j0, j1, a, b, ajd };
             let coupling = &mut el.coupling[u];
-            for p in 0..nr {
-                let (aj0, aj1) = (a[0] * j0[p] + a[1] * j1[p], a[1] * j0[p] + a[2] * j1[p]);
-                // Upper triangle only; `expand_edge` mirrors it.
-                let row = &mut hr[p * REL..(p + 1) * REL];
-                for q in p..nr {
-                    row[q] += aj0 * j0[q] + aj1 * j1[q];
-                }
-                gr[p] += j0[p] * b[0] + j1[p] * b[1];
-                coupling[p] = j0[p] * ajd[0] + j1[p] * ajd[1];
+            if nr == REL {
+                accumulate::<REL>(&rows, &mut hr, &mut gr, coupling);
+            } else {
+                accumulate::<6>(&rows, &mut hr, &mut gr, coupling);
             }
             kl.hdd[u] += jd[0] * ajd[0] + jd[1] * ajd[1];
             kl.gd[u] += jd[0] * b[0] + jd[1] * b[1];
@@ -434,12 +503,11 @@ pub(super) fn energy_keyframe(graph: &Graph, cfg: &BaConfig, i: usize, kl: &Keyf
             (Some(a), Some(b)) if cfg.gamma_embed > 0.0 => Some((a, b.grid(graph))),
             _ => None,
         };
-        for u in 0..graph.pixels() {
+        for (u, x, y) in grid_cells(w, graph.height) {
             let kw = el.kernel_weight[u] as f64;
             if kw < 0.0 {
                 continue;
             }
-            let (x, y) = ((u % w) as f64, (u / w) as f64);
             let Some(mu) = reproject_point(
                 &graph.intrinsics,
                 &frame,

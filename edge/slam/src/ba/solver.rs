@@ -202,7 +202,6 @@ impl BundleAdjuster {
                     basis: vec![0.0; l * nr],
                     schur_rel: vec![0.0; nr * nr],
                     schur_rhs_rel: vec![0.0; nr],
-                    coupling_scratch: vec![0.0; nr],
                     schur_half: vec![0.0; l * nr],
                     schur: vec![0.0; l * l],
                     schur_rhs: vec![0.0; l],
