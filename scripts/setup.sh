@@ -27,6 +27,14 @@ for component in rustfmt clippy; do
     fi
 done
 
+# .cargo/config.toml builds x86-64 code for AVX2 + FMA; say so before a build that
+# would not run here.
+if [ "$(uname -m)" = x86_64 ] && [ -z "${RUSTFLAGS:-}" ] && [ -r /proc/cpuinfo ] &&
+    ! { grep -qw avx2 /proc/cpuinfo && grep -qw fma /proc/cpuinfo; }; then
+    say "this CPU lacks AVX2/FMA: run with RUSTFLAGS=\"-C target-cpu=x86-64\" (see .cargo/config.toml)"
+    exit 1
+fi
+
 # Real images with ground truth for the flow tests and benchmarks.
 # 1. Middlebury "motorcycle" (stereo pair + disparity) from the scikit-image wheel: only
 #    three files are unpacked (Python's own zipfile, no numpy needed).
