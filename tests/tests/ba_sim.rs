@@ -94,6 +94,39 @@ fn half_pixel_noise_stays_bounded() {
 }
 
 #[test]
+fn a_converged_solve_stops_early_where_the_full_one_would_end() {
+    let truth = build(&Setup {
+        width: 80,
+        height: 60,
+        ..Setup::default()
+    })
+    .unwrap();
+    let mut graph = truth.graph.clone();
+    perturb(&mut graph, 2, 0.02, 0.1, 6);
+    add_target_noise(&mut graph, 0.5 / 8.0, 7);
+    let solve = |min_relative_decrease| {
+        let mut g = graph.clone();
+        let mut ba = BundleAdjuster::new(BaConfig {
+            iterations: 30,
+            min_relative_decrease,
+            ..config()
+        });
+        let report = ba.optimize(&mut g).expect("solves");
+        (report, pose_error(&g, &truth.poses).0)
+    };
+    let (full, full_error) = solve(0.0);
+    let (short, short_error) = solve(1e-6);
+    eprintln!(
+        "full: {} linearisations, energy {:.6e}, {full_error:.6} m; stopped: {}, {:.6e}, {short_error:.6} m",
+        full.linearizations, full.final_energy, short.linearizations, short.final_energy
+    );
+    assert!(!full.converged && short.converged);
+    assert!(short.linearizations < full.linearizations);
+    assert!(short.final_energy <= full.final_energy * (1.0 + 1e-5));
+    assert!((short_error - full_error).abs() <= 0.02 * full_error + 1e-6);
+}
+
+#[test]
 fn intrinsics_recovered_from_a_focal_length_twenty_percent_off() {
     let truth = build(&Setup {
         scene: rvipe_sim::SceneName::WalkingHalfsphere,

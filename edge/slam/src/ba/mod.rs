@@ -66,6 +66,9 @@ pub struct BaConfig {
     pub lambda_min: f64,
     /// Largest damping; reaching it ends the solve.
     pub lambda_max: f64,
+    /// An accepted step that lowers the energy by less than this fraction ends the
+    /// solve (`BaReport::converged`); 0 runs every iteration.
+    pub min_relative_decrease: f64,
     /// Run the per-pixel work in parallel over source keyframes (rayon's current pool).
     pub parallel: bool,
 }
@@ -88,6 +91,7 @@ impl Default for BaConfig {
             lambda_init: 1e-4,
             lambda_min: 1e-7,
             lambda_max: 1e4,
+            min_relative_decrease: 0.0,
             parallel: true,
         }
     }
@@ -112,6 +116,8 @@ pub struct BaReport {
     pub residuals: usize,
     /// Whether the budget of [`BundleAdjuster::optimize_within`] stopped it early.
     pub cut: bool,
+    /// Whether a step below `BaConfig::min_relative_decrease` stopped it early.
+    pub converged: bool,
 }
 
 /// Why a solve failed.

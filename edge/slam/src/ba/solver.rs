@@ -432,7 +432,8 @@ impl BundleAdjuster {
     }
 
     /// Runs damped Gauss–Newton for `config.iterations` linearisations, rolling back
-    /// steps that raise the energy.
+    /// steps that raise the energy, or until a step lowers it by less than
+    /// `config.min_relative_decrease`.
     pub fn optimize(&mut self, graph: &mut Graph) -> Result<BaReport, BaError> {
         self.optimize_within(graph, &mut || false)
     }
@@ -503,8 +504,13 @@ impl BundleAdjuster {
                     } else {
                         (lambda * 3.0).min(self.config.lambda_max)
                     };
+                    let decrease = (e0 - e1) / e0;
                     e0 = relinearized.unwrap_or(e1);
                     report.residuals = self.residual_count();
+                    if decrease < self.config.min_relative_decrease {
+                        report.converged = true;
+                        break 'outer;
+                    }
                     break;
                 }
                 self.rollback(graph);

@@ -132,8 +132,11 @@ impl Tracker {
             scale_px: self.config.sweep_scale_px,
         };
         let own = std::mem::replace(&mut self.config.kernel, sweep_kernel);
+        // Every candidate runs all its iterations, so their errors compare.
+        let min_decrease = std::mem::replace(&mut self.config.ba_min_decrease, 0.0);
         let solved = self.solve(iterations, false, 1, false);
         self.config.kernel = own;
+        self.config.ba_min_decrease = min_decrease;
         solved?;
         Ok((trimmed_error(&self.graph, squares), self.snapshot()))
     }

@@ -74,6 +74,10 @@ pub struct TrackerConfig {
     /// aligning it again from nearly the same start (0: every refresh measures every
     /// cell). Measured at 0.25: 40–60% of the refreshed cells kept, ATE within 1%.
     pub refresh_keep_px: f32,
+    /// A BA solve ends once an accepted step lowers its energy by less than this
+    /// fraction (0: every iteration runs). Not applied to the focal sweep, whose
+    /// candidates are compared after equal iterations.
+    pub ba_min_decrease: f64,
 }
 
 impl Default for TrackerConfig {
@@ -104,6 +108,7 @@ impl Default for TrackerConfig {
             sweep_scale_px: 0.25,
             refine_intrinsics: false,
             refresh_keep_px: 0.25,
+            ba_min_decrease: 1e-6,
         }
     }
 }
@@ -136,6 +141,7 @@ impl TrackerConfig {
             ("embed_weight", self.embed_weight),
             ("prior_weight", self.prior_weight),
             ("refresh_keep_px", f64::from(self.refresh_keep_px)),
+            ("ba_min_decrease", self.ba_min_decrease),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} must be a non-negative number, not {v}"));

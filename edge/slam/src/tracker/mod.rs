@@ -316,6 +316,7 @@ impl Tracker {
                 0.0
             },
             kernel: self.config.kernel,
+            min_relative_decrease: self.config.ba_min_decrease,
             ..BaConfig::default()
         }
     }
