@@ -244,3 +244,68 @@ fn a_camera_still_from_the_start_holds_bounded_buffers_and_counts_what_it_drops(
     );
     assert_eq!(tracker.unposed_frames(), dropped);
 }
+
+/// Frames with no texture (uniform grey) or nothing of the scene (noise, as if the
+/// lens were covered) in the middle of a tracked run: reported lost, never keyframes,
+/// left out of the trajectory and counted; tracking resumes on the frames after them.
+#[test]
+fn frames_with_nothing_to_track_are_lost_counted_and_survived() {
+    let config = TrackerConfig {
+        keyframe_flow: 1.0,
+        ..TrackerConfig::default()
+    };
+    let (mut source, sim, _) = setup(SceneName::StaticXyz, config);
+    let config = TrackerConfig {
+        intrinsics: Some(sim.intrinsics()),
+        ..config
+    };
+    let mut tracker = Tracker::new(config, 320, 240);
+    let mut pixels = vec![0u8; 3 * 320 * 240];
+    let mut truth = Vec::new();
+    let (grey, noise) = (60..64, 64..67);
+    let mut seed = 12345u32;
+    let mut states = Vec::new();
+    for k in 0..120 {
+        let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+        if grey.contains(&k) {
+            pixels.fill(128);
+        } else if noise.contains(&k) {
+            for p in pixels.iter_mut() {
+                seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                *p = (seed >> 24) as u8;
+            }
+        }
+        let r = tracker.process(&pixels, meta.timestamp_s).unwrap();
+        states.push((r.state, r.keyframe, r.confident_cells));
+        truth.push(rvipe_calib::StampedPose {
+            timestamp_s: meta.timestamp_s,
+            world_from_camera: sim.world_from_camera(k),
+        });
+    }
+    tracker.finish().unwrap();
+    use rvipe_slam::tracker::TrackingState::{Lost, Tracking};
+    for k in grey.clone().chain(noise.clone()) {
+        let (state, keyframe, cells) = states[k];
+        assert!(state == Lost && !keyframe, "frame {k}: {:?}", states[k]);
+        assert!(cells < 12, "frame {k}: {cells} confident cells");
+    }
+    let blanked = grey.len() + noise.len();
+    assert_eq!(tracker.lost_frames(), blanked);
+    assert!(
+        states[67..].iter().all(|s| s.0 == Tracking),
+        "tracking resumes: {:?}",
+        &states[67..]
+    );
+    assert!(states[67..].iter().any(|s| s.1), "keyframes after the gap");
+    // The blank frames have no pose; every other frame has one.
+    let trajectory = tracker.trajectory();
+    assert_eq!(tracker.unposed_frames(), blanked);
+    assert_eq!(trajectory.len() + blanked, tracker.frames());
+    let ate = evaluate(&truth, &trajectory, Alignment::Sim3, 1e-6).unwrap();
+    eprintln!(
+        "ATE {:.4} m over {} frames",
+        ate.ate_m.rmse,
+        trajectory.len()
+    );
+    assert!(ate.ate_m.rmse < 0.005, "ATE {}", ate.ate_m.rmse);
+}

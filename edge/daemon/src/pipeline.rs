@@ -237,6 +237,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "refreshed_cells": refreshed.0, "refresh_kept_cells": refreshed.1,
         "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
         "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
+        "lost_frames": tracker.lost_frames(),
         "feature_failures": tracker.feature_failures(),
         "pca": tracker.pca().map(|p| serde_json::json!({
             "input_dim": p.input_dim, "components": p.components(), "explained": p.explained(),

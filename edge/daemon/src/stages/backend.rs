@@ -19,7 +19,7 @@ use rvipe_ipc::{
     feature_source, feature_status, tracking_state,
 };
 use rvipe_slam::kernel::Kernel;
-use rvipe_slam::tracker::{BaBudget, Tracker, TrackerConfig};
+use rvipe_slam::tracker::{BaBudget, Tracker, TrackerConfig, TrackingState};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -248,9 +248,12 @@ impl Backend {
             let q = p.world_from_camera.rotation;
             pose.translation = [t.x, t.y, t.z];
             pose.rotation_xyzw = [q.i, q.j, q.k, q.w];
-            if tracker.keyframe_count() > 1 {
-                pose.state = tracking_state::TRACKING;
-            }
+            // Lost: the pose sent is the last one tracked.
+            pose.state = match result.state {
+                TrackingState::Initialising => tracking_state::INITIALISING,
+                TrackingState::Tracking => tracking_state::TRACKING,
+                TrackingState::Lost => tracking_state::LOST,
+            };
         }
         poses.send(&pose)?;
         self.meter.processed(

@@ -36,6 +36,9 @@ pub(super) const MAX_HELD_PYRAMIDS: usize = 16;
 pub const MAX_UNPOSED_HELD: usize = 256;
 /// Confidence both axes of a correspondence must exceed to be kept.
 pub(super) const MIN_WEIGHT: f32 = 0.5;
+/// Fewest confident cells a frame's pose is solved from, and that a frame needs to
+/// become a keyframe.
+pub(super) const MIN_CELLS: usize = 12;
 
 /// One correspondence of a keyframe cell in a frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -227,7 +230,7 @@ fn linearize(
             used += 1;
         },
     );
-    (used >= 12).then_some((energy, h, g))
+    (used >= MIN_CELLS).then_some((energy, h, g))
 }
 
 /// The energy of `camera_from_world` with the same robust weights as [`linearize`].
@@ -521,6 +524,13 @@ impl Tracker {
     /// correspondences), left out of [`Self::trajectory`].
     pub fn unposed_frames(&self) -> usize {
         self.unposed_frames
+    }
+
+    /// Frames reported [`TrackingState::Lost`](super::TrackingState::Lost) on arrival
+    /// (after the warm-up). The next keyframe's flow may still give one a pose; those it
+    /// cannot are in [`Self::unposed_frames`] too.
+    pub fn lost_frames(&self) -> usize {
+        self.lost_frames
     }
 
     /// Frames between keyframes still holding correspondences (bounded per keyframe by

@@ -36,7 +36,7 @@ pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
 pub use config::TrackerConfig;
 pub use features::cell_colours;
 pub use frames::MAX_UNPOSED_HELD;
-use frames::{FrameObservation, MAX_HELD_PYRAMIDS, MIN_WEIGHT};
+use frames::{FrameObservation, MAX_HELD_PYRAMIDS, MIN_CELLS, MIN_WEIGHT};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
 
@@ -92,13 +92,32 @@ impl std::fmt::Debug for BaBudget {
     }
 }
 
+/// Where tracking stands after a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrackingState {
+    /// Keyframes are being collected; no frame has a pose yet.
+    Initialising,
+    /// The frame's pose was solved against the last keyframe.
+    Tracking,
+    /// The frame's pose could not be solved (too few confident correspondences: no
+    /// texture, the view covered, motion beyond the flow's reach). It never becomes a
+    /// keyframe and is counted ([`Tracker::lost_frames`]); the next frame is tried
+    /// against the same keyframe.
+    Lost,
+}
+
 /// What happened to one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameResult {
     /// Whether it became a keyframe.
     pub keyframe: bool,
-    /// Mean flow against the last keyframe, grid pixels.
+    /// Mean flow of the confident cells against the last keyframe, grid pixels.
     pub mean_flow: f32,
+    /// Cells whose flow against the last keyframe is confident on both axes.
+    pub confident_cells: usize,
+    /// Tracking state after it.
+    pub state: TrackingState,
 }
 
 /// The keyframe-based tracker.
@@ -143,6 +162,7 @@ pub struct Tracker {
     /// Final poses of the frames whose keyframe left the window.
     finished_frames: Vec<StampedPose>,
     unposed_frames: usize,
+    lost_frames: usize,
     /// Two flow workers for the next keyframe's edges to the frames before it.
     frame_workers: [FlowWorker; 2],
     /// Pyramids frames held, for reuse.
@@ -212,6 +232,7 @@ impl Tracker {
             pending_frames: Vec::new(),
             finished_frames: Vec::new(),
             unposed_frames: 0,
+            lost_frames: 0,
             frame_workers: std::array::from_fn(|_| {
                 let aligner = PatchAligner::new(AlignerConfig {
                     top_level: config.levels - 1,
@@ -439,6 +460,8 @@ impl Tracker {
             return Ok(FrameResult {
                 keyframe: true,
                 mean_flow: 0.0,
+                confident_cells: n,
+                state: TrackingState::Initialising,
             });
         };
         // Motion against the last keyframe, from the identity prior.
@@ -464,15 +487,26 @@ impl Tracker {
         let number = self.retired.len() + last;
         let cells = self.spare_cells.pop().unwrap_or_default();
         let mut frame = FrameObservation::from_field(timestamp_s, number, &self.field, cells);
-        if self.initialised {
+        let state = if self.initialised {
             let previous = self
                 .pending_frames
                 .last()
                 .filter(|f| f.keyframe == number)
                 .and_then(|f| f.relative);
-            self.solve_frame(&mut frame, previous);
-        }
-        if mean_flow < self.config.keyframe_flow {
+            if count >= MIN_CELLS {
+                self.solve_frame(&mut frame, previous);
+            }
+            if frame.relative.is_some() {
+                TrackingState::Tracking
+            } else {
+                self.lost_frames += 1;
+                TrackingState::Lost
+            }
+        } else {
+            TrackingState::Initialising
+        };
+        let lost = count < MIN_CELLS || state == TrackingState::Lost;
+        if mean_flow < self.config.keyframe_flow || lost {
             if !self.initialised {
                 self.cap_unposed(number);
             }
@@ -500,6 +534,8 @@ impl Tracker {
             return Ok(FrameResult {
                 keyframe: false,
                 mean_flow,
+                confident_cells: count,
+                state,
             });
         }
         let kf = &self.graph.keyframes[last];
@@ -571,6 +607,12 @@ impl Tracker {
         Ok(FrameResult {
             keyframe: true,
             mean_flow,
+            confident_cells: count,
+            state: if self.initialised {
+                TrackingState::Tracking
+            } else {
+                TrackingState::Initialising
+            },
         })
     }
 }
