@@ -4,7 +4,9 @@
 
 use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph, stability_field};
 use rvipe_slam::kernel::{ArkConfig, Kernel};
-use rvipe_tests::fixtures::{Setup, add_target_noise, build, disparity_error, perturb, pose_error};
+use rvipe_tests::fixtures::{
+    Setup, Truth, add_target_noise, build, disparity_error, perturb, pose_error,
+};
 
 fn config() -> BaConfig {
     BaConfig {
@@ -66,9 +68,8 @@ fn a_spent_budget_stops_after_one_iteration_and_keeps_the_progress() {
     );
 }
 
-#[test]
-fn half_pixel_noise_stays_bounded() {
-    // The working grid of a 640×480 stream.
+/// The working grid of a 640×480 stream, its truth and a perturbed start.
+fn grid_80x60() -> (Truth, Graph) {
     let truth = build(&Setup {
         width: 80,
         height: 60,
@@ -77,6 +78,12 @@ fn half_pixel_noise_stays_bounded() {
     .unwrap();
     let mut graph = truth.graph.clone();
     perturb(&mut graph, 2, 0.02, 0.1, 6);
+    (truth, graph)
+}
+
+#[test]
+fn half_pixel_noise_stays_bounded() {
+    let (truth, graph) = grid_80x60();
     // Noise in grid pixels, and the stated bounds on the largest pose error: 0.5 px at
     // full resolution (1/16 grid px) and 0.5 grid px (4 px at full resolution).
     for (sigma, max_m, max_deg) in [(0.5 / 8.0, 1.5e-3, 0.02), (0.5, 1e-2, 0.1)] {
@@ -95,14 +102,7 @@ fn half_pixel_noise_stays_bounded() {
 
 #[test]
 fn a_converged_solve_stops_early_where_the_full_one_would_end() {
-    let truth = build(&Setup {
-        width: 80,
-        height: 60,
-        ..Setup::default()
-    })
-    .unwrap();
-    let mut graph = truth.graph.clone();
-    perturb(&mut graph, 2, 0.02, 0.1, 6);
+    let (truth, mut graph) = grid_80x60();
     add_target_noise(&mut graph, 0.5 / 8.0, 7);
     let solve = |min_relative_decrease| {
         let mut g = graph.clone();
