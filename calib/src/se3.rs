@@ -145,6 +145,13 @@ impl Se3 {
         ad
     }
 
+    /// The transform a fraction `s` (clamped to `[0, 1]`) of the way from `self` to
+    /// `other` along the geodesic, as a left increment: `exp(s · log(other · self⁻¹))`,
+    /// so that `s = 1` gives `other · self⁻¹`.
+    pub fn fraction_towards(&self, other: &Self, s: f64) -> Self {
+        Self::exp(&(s.clamp(0.0, 1.0) * (*other * self.inverse()).log()))
+    }
+
     /// Transforms a Euclidean point.
     pub fn transform_point(&self, point: &Vector3<f64>) -> Vector3<f64> {
         self.rotation * point + self.translation
@@ -214,6 +221,18 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn half_the_way_twice_is_the_whole_way(xi in vec6(2.0), d in vec6(1.0)) {
+            let a = Se3::exp(&xi);
+            let b = Se3::exp(&d) * a;
+            let close = |x: Se3, y: Se3| (x * y.inverse()).log().norm() < 1e-9;
+            prop_assert!(close(a.fraction_towards(&b, 0.0), Se3::identity()));
+            prop_assert!(close(a.fraction_towards(&b, 1.0) * a, b));
+            prop_assert!(close(a.fraction_towards(&b, 3.0), a.fraction_towards(&b, 1.0)));
+            let half = a.fraction_towards(&b, 0.5);
+            prop_assert!(close(half * half * a, b));
+        }
+
         #[test]
         fn log_of_exp_round_trips(xi in vec6(3.1)) {
             let back = Se3::exp(&xi).log();

@@ -308,7 +308,7 @@ fn solve_pose(
 
 impl Tracker {
     /// The window index of keyframe number `keyframe`, if it is still in the window.
-    fn window_index(&self, keyframe: usize) -> Option<usize> {
+    pub(super) fn window_index(&self, keyframe: usize) -> Option<usize> {
         keyframe
             .checked_sub(self.retired.len())
             .filter(|&k| k < self.graph.keyframes.len())
@@ -365,6 +365,7 @@ impl Tracker {
             if f.second.is_none() || f.pyramid.is_none() {
                 continue;
             }
+            f.relative = self.interpolated(f).or(f.relative);
             self.solve_frame(f, None);
             if let Some(p) = f.pyramid.take() {
                 self.spare_pyramids.push(p);

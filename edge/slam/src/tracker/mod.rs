@@ -30,6 +30,7 @@ mod features;
 mod frames;
 mod prior;
 mod refresh;
+mod state;
 mod window;
 
 pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
@@ -39,6 +40,7 @@ pub use frames::MAX_UNPOSED_HELD;
 use frames::{FrameObservation, MAX_HELD_PYRAMIDS, MIN_CELLS, MIN_WEIGHT};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
+pub use state::{FrameResult, TrackingState};
 
 /// Why a frame could not be processed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -90,34 +92,6 @@ impl std::fmt::Debug for BaBudget {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str("BaBudget(..)")
     }
-}
-
-/// Where tracking stands after a frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TrackingState {
-    /// Keyframes are being collected; no frame has a pose yet.
-    Initialising,
-    /// The frame's pose was solved against the last keyframe.
-    Tracking,
-    /// The frame's pose could not be solved (too few confident correspondences: no
-    /// texture, the view covered, motion beyond the flow's reach). It never becomes a
-    /// keyframe and is counted ([`Tracker::lost_frames`]); the next frame is tried
-    /// against the same keyframe.
-    Lost,
-}
-
-/// What happened to one frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameResult {
-    /// Whether it became a keyframe.
-    pub keyframe: bool,
-    /// Mean flow of the confident cells against the last keyframe, grid pixels.
-    pub mean_flow: f32,
-    /// Cells whose flow against the last keyframe is confident on both axes.
-    pub confident_cells: usize,
-    /// Tracking state after it.
-    pub state: TrackingState,
 }
 
 /// The keyframe-based tracker.

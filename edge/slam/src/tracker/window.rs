@@ -1,12 +1,27 @@
 //! The sliding window: keyframes coming in, the oldest leaving (with what a map
 //! needs), the frames held before the warm-up, and the end of a sequence.
 
-use super::frames::MAX_UNPOSED_HELD;
+use super::frames::{FrameObservation, MAX_UNPOSED_HELD};
 use super::{RetiredKeyframe, TrackError, Tracker};
 use crate::ba::{Embeddings, Keyframe, stability_field};
 use rvipe_calib::Se3;
 
 impl Tracker {
+    /// The pose of frame `f` relative to its keyframe, interpolated in time between
+    /// that keyframe and the next (on the geodesic), where both are in the window: the
+    /// start of its solve against both. (From its own earlier pose instead, the frames
+    /// of walking_halfsphere's slow orbit stayed behind their keyframes: 300-frame
+    /// ATE 2.9 cm, keyframes 1.0 cm; from this start 2.1 cm.)
+    pub(super) fn interpolated(&self, f: &FrameObservation) -> Option<Se3> {
+        let a = self.window_index(f.keyframe)?;
+        let (ta, tb) = (*self.timestamps.get(a)?, *self.timestamps.get(a + 1)?);
+        let (pa, pb) = (
+            &self.graph.keyframes.get(a)?.camera_from_world,
+            &self.graph.keyframes.get(a + 1)?.camera_from_world,
+        );
+        (tb > ta).then(|| pa.fraction_towards(pb, (f.timestamp_s - ta) / (tb - ta)))
+    }
+
     /// Retires every keyframe still in the window (end of the sequence); they come out
     /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
     /// between them gets its final pose.
