@@ -270,30 +270,25 @@ fn expand_edge(el: &mut EdgeLin, hr: &mut [f64; REL * REL], gr: &[f64; REL], nr:
         }
     }
     // Relative entry p (ξ_j, then K) is local entry 6 + p.
-    let local = |p: usize| 6 + p;
     let m = &el.source_map;
     el.h.fill(0.0);
     el.g.fill(0.0);
     for p in 0..nr {
-        el.g[local(p)] = gr[p];
+        el.g[6 + p] = gr[p];
         for q in p..nr {
-            el.h[local(p) * LOCAL + local(q)] = hr[p * REL + q];
+            el.h[(6 + p) * LOCAL + 6 + q] = hr[p * REL + q];
         }
     }
-    // x = Mᵀ·H[ξ_j, ·]: the ξ_i rows of the ξ_j and K columns.
-    let mut x = [0.0; 6 * REL];
+    // The ξ_i rows: Mᵀ·H[ξ_j, ·] beside the ξ_j and K columns, then Mᵀ·H_jj·M.
     for a in 0..6 {
         for q in 0..nr {
-            x[a * REL + q] = (0..6).map(|b| m[b * 6 + a] * hr[b * REL + q]).sum();
+            el.h[a * LOCAL + 6 + q] = (0..6).map(|b| m[b * 6 + a] * hr[b * REL + q]).sum();
         }
         el.g[a] = (0..6).map(|b| m[b * 6 + a] * gr[b]).sum();
-        for q in 0..nr {
-            el.h[a * LOCAL + local(q)] = x[a * REL + q];
-        }
     }
     for a in 0..6 {
         for c in a..6 {
-            el.h[a * LOCAL + c] = (0..6).map(|b| x[a * REL + b] * m[b * 6 + c]).sum();
+            el.h[a * LOCAL + c] = (0..6).map(|b| el.h[a * LOCAL + 6 + b] * m[b * 6 + c]).sum();
         }
     }
 }

@@ -10,8 +10,8 @@ pub enum TrackingState {
     Tracking,
     /// The frame's pose could not be solved (too few confident correspondences: no
     /// texture, the view covered, motion beyond the flow's reach). It never becomes a
-    /// keyframe and is counted ([`Tracker::lost_frames`](super::Tracker::lost_frames)); the next frame is tried
-    /// against the same keyframe.
+    /// keyframe and is counted ([`super::Tracker::lost_frames`]); the next frame is
+    /// tried against the same keyframe.
     Lost,
 }
 
