@@ -259,7 +259,7 @@ fn ark_with_a_known_stability_field_keeps_people_out_of_the_poses() {
 fn embedding_stability_separates_people_from_static_surfaces() {
     let (truth, clean) = walking();
     let people = person_mask(&truth.graph, &clean.graph);
-    let s = stability_field(&truth.graph, &config());
+    let s = stability_field(&truth.graph, &config(), true);
     let mut observed = vec![vec![false; truth.graph.pixels()]; s.len()];
     for e in &clean.graph.edges {
         for (u, w) in e.weight.iter().enumerate() {
@@ -281,6 +281,40 @@ fn embedding_stability_separates_people_from_static_surfaces() {
     let (sp, ss) = (sp / np as f64, ss / ns as f64);
     eprintln!("mean stability: people {sp:.3} ({np} px), static {ss:.3} ({ns} px)");
     assert!(sp < 0.3 && ss > 0.8, "people {sp}, static {ss}");
+}
+
+#[test]
+fn people_whose_flow_failed_still_get_a_low_stability_for_the_map() {
+    // The built-in flow's forward-backward check rejects most cells on a walking
+    // person: with no confident correspondence they count as unknown (0.5) for the BA,
+    // which would let the map fuse them. The map's field takes every reprojection.
+    let (truth, clean) = walking();
+    let people = person_mask(&truth.graph, &clean.graph);
+    let mut rejected = truth.graph.clone();
+    for e in rejected.edges.iter_mut() {
+        for (u, w) in e.weight.iter_mut().enumerate() {
+            if people[e.i][u] {
+                *w = [0.0, 0.0];
+            }
+        }
+    }
+    let mean_on_people = |s: &[Vec<f64>]| {
+        let (mut sum, mut n) = (0.0, 0);
+        for (k, row) in s.iter().enumerate() {
+            for (u, v) in row.iter().enumerate() {
+                if people[k][u] && v.is_finite() {
+                    sum += v;
+                    n += 1;
+                }
+            }
+        }
+        sum / n.max(1) as f64
+    };
+    let ba = mean_on_people(&stability_field(&rejected, &config(), true));
+    let map = mean_on_people(&stability_field(&rejected, &config(), false));
+    eprintln!("people's stability with their flow rejected: BA {ba:.3}, map {map:.3}");
+    assert!((ba - 0.5).abs() < 1e-9, "BA field {ba}");
+    assert!(map < 0.3, "map field {map}");
 }
 
 #[test]

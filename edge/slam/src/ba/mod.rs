@@ -144,9 +144,12 @@ pub enum BaError {
 
 /// The temporal stability field `S_i(u)` of every keyframe (paper Eq. 8) under the
 /// current estimate, from the cosine similarities over the keyframe's outgoing edges
-/// (pixels without a correspondence in an edge do not count for it).
-/// Pixels with no valid edge get 0.5 (unknown), as do keyframes without embeddings.
-pub fn stability_field(graph: &Graph, config: &BaConfig) -> Vec<Vec<f64>> {
+/// (with `confident_only`, pixels without a confident correspondence in an edge do not
+/// count for it: what the BA weighs; without it every pixel whose reprojection lands
+/// in the other keyframe counts, which is what a map needs to know of a person whose
+/// flow failed). Pixels with no valid edge get 0.5 (unknown), as do keyframes without
+/// embeddings.
+pub fn stability_field(graph: &Graph, config: &BaConfig, confident_only: bool) -> Vec<Vec<f64>> {
     let n = graph.pixels();
     let mut sum = vec![vec![0.0; n]; graph.keyframes.len()];
     let mut sum2 = vec![vec![0.0; n]; graph.keyframes.len()];
@@ -162,7 +165,7 @@ pub fn stability_field(graph: &Graph, config: &BaConfig) -> Vec<Vec<f64>> {
         let disp = &graph.keyframes[e.i].disparity;
         for u in 0..n {
             let [wx, wy] = e.weight[u];
-            if !(wx > 0.0 || wy > 0.0) {
+            if confident_only && !(wx > 0.0 || wy > 0.0) {
                 continue; // no correspondence: occluded or out of view in j
             }
             let uv = nalgebra::Vector2::new((u % graph.width) as f64, (u / graph.width) as f64);

@@ -450,7 +450,7 @@ impl BundleAdjuster {
         self.stability = match self.config.kernel {
             Kernel::Ark(_) => Some(match &self.given_stability {
                 Some(field) => field.clone(),
-                None => stability_field(graph, &self.config),
+                None => stability_field(graph, &self.config, true),
             }),
             _ => None,
         };

@@ -101,6 +101,7 @@ impl VoxelMap {
             max_depth: r.f64().ok_or_else(trunc)?,
             min_depth: r.f64().ok_or_else(trunc)?,
             carve_margin: r.f64().ok_or_else(trunc)?,
+            ..MapConfig::default()
         };
         if !(config.voxel.is_finite() && config.voxel > 0.0) {
             return Err(format("voxel size not positive"));

@@ -3,7 +3,9 @@
 //! points' positions, colours, stabilities and (PCA-compressed) features, and how many
 //! points and keyframes saw it. Points of low stability (ARK `S < θ_m`: people, moved
 //! objects) are not fused. Each new keyframe also carves: a voxel that lies clearly in
-//! front of what the keyframe sees along its ray (free space) gets a miss; voxels with
+//! front of what the keyframe sees along its ray (free space) gets a miss, and so do the
+//! voxels it creates that lie in front of what the latest earlier keyframes saw (a
+//! person fused now was seen through before, while standing elsewhere); voxels with
 //! more misses than observing keyframes are transient (a person who walked on, a chair
 //! that was moved) and are left out of queries and metrics.
 //!
@@ -17,7 +19,9 @@ use crate::tracker::RetiredKeyframe;
 use rvipe_calib::Pinhole;
 use std::collections::HashMap;
 
+mod carve;
 mod file;
+use carve::CarveView;
 pub use file::write_atomic;
 
 /// Parameters of the fusion.
@@ -32,8 +36,15 @@ pub struct MapConfig {
     /// Points nearer than this are not fused.
     pub min_depth: f64,
     /// A voxel is carved by a keyframe when it lies nearer than `(1 − carve_margin)` of
-    /// the depth the keyframe sees along its ray, minus one voxel.
+    /// the depth the keyframe sees along its ray, minus one voxel. (0.05: with the true
+    /// depth of the simulator's walking_xyz, 0.15 left 6.4% of the map's voxels on
+    /// people who walked through, 0.05 leaves 1.9%; the estimated maps' mIoU moved by
+    /// less than 0.01 either way.)
     pub carve_margin: f64,
+    /// How many of the latest fused keyframes a newly created voxel is also carved
+    /// against (a person fused now was seen through by the keyframes before it, while
+    /// they stood elsewhere). Fusion-time only: not kept in the saved map.
+    pub carve_history: usize,
 }
 
 impl Default for MapConfig {
@@ -43,7 +54,8 @@ impl Default for MapConfig {
             min_stability: 0.35,
             max_depth: 8.0,
             min_depth: 0.1,
-            carve_margin: 0.15,
+            carve_margin: 0.05,
+            carve_history: 32,
         }
     }
 }
@@ -122,6 +134,8 @@ pub struct VoxelMap {
     features: String,
     fused_keyframes: u32,
     skipped_unstable: u64,
+    /// The latest fused keyframes' depth, for carving voxels created after them.
+    history: std::collections::VecDeque<CarveView>,
 }
 
 impl VoxelMap {
@@ -198,6 +212,11 @@ impl VoxelMap {
                 + self.misses.capacity())
                 * size_of::<u32>()
             + self.stability_sum.capacity() * size_of::<f32>()
+            + self
+                .history
+                .iter()
+                .map(CarveView::memory_bytes)
+                .sum::<usize>()
             + self.feature_sum.capacity() * size_of::<f32>()
             + self.pca.as_ref().map_or(0, |p| {
                 (p.mean.len() + p.basis.len()) * 4 + p.variance.len() * 8
@@ -238,7 +257,11 @@ impl VoxelMap {
             return Err(bad(format!("{n} cells do not make rows of {width}")));
         }
         let frame = self.fused_keyframes + 1;
-        self.carve(kf, intrinsics, width);
+        let view = CarveView::new(kf, self.config.min_stability);
+        let existing = self.keys.len();
+        for v in 0..existing {
+            self.carve(v, &view, intrinsics);
+        }
         let mut fused = 0;
         for u in 0..n {
             let d = kf.disparity[u];
@@ -291,6 +314,22 @@ impl VoxelMap {
             }
             fused += 1;
         }
+        // The voxels this keyframe created were never tested against the keyframes
+        // before it.
+        for v in existing..self.keys.len() {
+            for i in 0..self.history.len() {
+                let earlier = &self.history[i];
+                if earlier.sees_through(self.mean_position(v), intrinsics, &self.config) {
+                    self.misses[v] += 1;
+                }
+            }
+        }
+        if self.config.carve_history > 0 {
+            if self.history.len() >= self.config.carve_history {
+                self.history.pop_front();
+            }
+            self.history.push_back(view);
+        }
         self.fused_keyframes = frame;
         Ok(fused)
     }
@@ -327,48 +366,6 @@ impl VoxelMap {
             keyframes: self.keyframes[v],
             stability: self.stability_sum[v] / n,
             misses: self.misses[v],
-        }
-    }
-
-    /// Free-space carving by keyframe `kf`: every voxel projecting into its grid clearly
-    /// in front of the depth seen there gets a miss.
-    fn carve(&mut self, kf: &RetiredKeyframe, k: &Pinhole, width: usize) {
-        let height = kf.disparity.len() / width;
-        let camera_from_world = kf.world_from_camera.inverse();
-        let margin = self.config.carve_margin;
-        for v in 0..self.keys.len() {
-            let n = self.points[v].max(1) as f64;
-            let s = self.position_sum[v];
-            let p = nalgebra::Vector3::new(s[0] as f64 / n, s[1] as f64 / n, s[2] as f64 / n);
-            let q = camera_from_world.transform_point(&p);
-            if q.z < self.config.min_depth {
-                continue;
-            }
-            let (x, y) = (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy);
-            let (xi, yi) = (x.round(), y.round());
-            if xi < 0.0 || yi < 0.0 || xi >= width as f64 || yi >= height as f64 {
-                continue;
-            }
-            // The nearest trustworthy surface seen in the 3×3 cells around the
-            // projection: a voxel at an object's edge must not be carved by the
-            // background beside it.
-            let (xc, yc) = (xi as usize, yi as usize);
-            let mut nearest = f64::INFINITY;
-            for yy in yc.saturating_sub(1)..(yc + 2).min(height) {
-                for xx in xc.saturating_sub(1)..(xc + 2).min(width) {
-                    let u = yy * width + xx;
-                    let (d, st) = (kf.disparity[u], kf.stability[u]);
-                    if !(d.is_finite() && d > 0.0) || st.is_nan() || st < self.config.min_stability
-                    {
-                        nearest = 0.0; // unknown or unstable there: do not carve
-                    } else {
-                        nearest = nearest.min(1.0 / d);
-                    }
-                }
-            }
-            if q.z < nearest * (1.0 - margin) - self.config.voxel {
-                self.misses[v] += 1;
-            }
         }
     }
 
@@ -570,6 +567,23 @@ mod tests {
         for v in 0..map.len() {
             let vx = map.voxel(v);
             assert_eq!(vx.is_transient(), person.contains(&v), "{vx:?}");
+        }
+        // A person who walks in later is carved by the keyframes that saw the wall
+        // there before (and by one after): two misses, one observation.
+        let wall = || keyframe(Se3::identity(), 0.5, 1.0, 0.0);
+        for history in [MapConfig::default().carve_history, 0] {
+            let mut late = VoxelMap::new(
+                MapConfig {
+                    carve_history: history,
+                    ..MapConfig::default()
+                },
+                0,
+            );
+            late.fuse(&wall(), &k()).unwrap();
+            late.fuse(&with_person, &k()).unwrap();
+            late.fuse(&wall(), &k()).unwrap();
+            let transient = late.voxels().filter(|v| v.is_transient()).count();
+            assert_eq!(transient, if history > 0 { 4 } else { 0 }, "{history}");
         }
         // Unstable cells carve nothing: they may be the transient themselves.
         let mut shaky = VoxelMap::new(MapConfig::default(), 0);

@@ -26,7 +26,7 @@ impl Tracker {
     /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
     /// between them gets its final pose.
     pub fn finish(&mut self) -> Result<(), TrackError> {
-        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
+        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0), false);
         for (k, s) in stability
             .into_iter()
             .enumerate()
@@ -88,7 +88,7 @@ impl Tracker {
         if !self.initialised || self.graph.keyframes.len() <= self.config.window {
             return;
         }
-        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0));
+        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0), false);
         let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default());
         self.retired_out.push(out);
         self.finish_frames_of(0);
