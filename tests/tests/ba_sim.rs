@@ -2,7 +2,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
-use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph, stability_field};
+use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph, StabilityCells, stability_field};
 use rvipe_slam::kernel::{ArkConfig, Kernel};
 use rvipe_tests::fixtures::{
     Setup, Truth, add_target_noise, build, disparity_error, perturb, pose_error,
@@ -259,7 +259,7 @@ fn ark_with_a_known_stability_field_keeps_people_out_of_the_poses() {
 fn embedding_stability_separates_people_from_static_surfaces() {
     let (truth, clean) = walking();
     let people = person_mask(&truth.graph, &clean.graph);
-    let s = stability_field(&truth.graph, &config(), true);
+    let s = stability_field(&truth.graph, &config(), StabilityCells::Confident);
     let mut observed = vec![vec![false; truth.graph.pixels()]; s.len()];
     for e in &clean.graph.edges {
         for (u, w) in e.weight.iter().enumerate() {
@@ -284,7 +284,7 @@ fn embedding_stability_separates_people_from_static_surfaces() {
 }
 
 #[test]
-fn people_whose_flow_failed_still_get_a_low_stability_for_the_map() {
+fn the_maps_stability_sees_people_whose_flow_failed_and_cells_that_disagree() {
     // The built-in flow's forward-backward check rejects most cells on a walking
     // person: with no confident correspondence they count as unknown (0.5) for the BA,
     // which would let the map fuse them. The map's field takes every reprojection.
@@ -310,11 +310,30 @@ fn people_whose_flow_failed_still_get_a_low_stability_for_the_map() {
         }
         sum / n.max(1) as f64
     };
-    let ba = mean_on_people(&stability_field(&rejected, &config(), true));
-    let map = mean_on_people(&stability_field(&rejected, &config(), false));
+    let ba = mean_on_people(&stability_field(
+        &rejected,
+        &config(),
+        StabilityCells::Confident,
+    ));
+    let map = mean_on_people(&stability_field(&rejected, &config(), StabilityCells::MAP));
     eprintln!("people's stability with their flow rejected: BA {ba:.3}, map {map:.3}");
     assert!((ba - 0.5).abs() < 1e-9, "BA field {ba}");
     assert!(map < 0.3, "map field {map}");
+    // A confident correspondence that disagrees with the reprojection (2 grid px off)
+    // makes the map's stability low; the BA's field does not look at it.
+    let mut moved = clean.graph.clone();
+    for e in moved.edges.iter_mut().filter(|e| e.i == 0) {
+        e.target.iter_mut().for_each(|t| t[0] += 2.0);
+    }
+    let mean_of_first = |s: &[Vec<f64>]| s[0].iter().sum::<f64>() / s[0].len() as f64;
+    let ba = mean_of_first(&stability_field(
+        &moved,
+        &config(),
+        StabilityCells::Confident,
+    ));
+    let map = mean_of_first(&stability_field(&moved, &config(), StabilityCells::MAP));
+    eprintln!("keyframe 0 with its correspondences 2 px off: BA {ba:.3}, map {map:.3}");
+    assert!(ba > 0.65 && map < 0.35, "BA field {ba}, map field {map}");
 }
 
 #[test]

@@ -142,14 +142,36 @@ pub enum BaError {
     NonFinite(&'static str),
 }
 
+/// Which cells of an edge count towards the stability field.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StabilityCells {
+    /// Only cells with a confident correspondence (what the BA weighs).
+    Confident,
+    /// Every cell whose reprojection lands in the other keyframe (what a map needs:
+    /// the flow's forward-backward check rejects most cells on a walking person, which
+    /// would otherwise stay unknown); a cell whose confident correspondence lies more
+    /// than `max_residual_px` grid pixels from its reprojection counts a cosine of at
+    /// most 0 for that edge: the geometry says it did not stay where it was.
+    Map {
+        /// Reprojection error (grid pixels) beyond which a correspondence disagrees.
+        max_residual_px: f64,
+    },
+}
+
+impl StabilityCells {
+    /// The map's choice. (0.5 grid px, measured with `rvipe-bench semantic`: estimated
+    /// mIoU +0.01 to +0.02 on static_xyz, sitting_xyz and walking_xyz against no
+    /// residual check; 1 and 2 px gave about half of that.)
+    pub const MAP: Self = Self::Map {
+        max_residual_px: 0.5,
+    };
+}
+
 /// The temporal stability field `S_i(u)` of every keyframe (paper Eq. 8) under the
-/// current estimate, from the cosine similarities over the keyframe's outgoing edges
-/// (with `confident_only`, pixels without a confident correspondence in an edge do not
-/// count for it: what the BA weighs; without it every pixel whose reprojection lands
-/// in the other keyframe counts, which is what a map needs to know of a person whose
-/// flow failed). Pixels with no valid edge get 0.5 (unknown), as do keyframes without
-/// embeddings.
-pub fn stability_field(graph: &Graph, config: &BaConfig, confident_only: bool) -> Vec<Vec<f64>> {
+/// current estimate, from the cosine similarities over the keyframe's outgoing edges,
+/// counting the cells `cells` says. Pixels with no valid edge get 0.5 (unknown), as do
+/// keyframes without embeddings.
+pub fn stability_field(graph: &Graph, config: &BaConfig, cells: StabilityCells) -> Vec<Vec<f64>> {
     let n = graph.pixels();
     let mut sum = vec![vec![0.0; n]; graph.keyframes.len()];
     let mut sum2 = vec![vec![0.0; n]; graph.keyframes.len()];
@@ -165,7 +187,8 @@ pub fn stability_field(graph: &Graph, config: &BaConfig, confident_only: bool) -
         let disp = &graph.keyframes[e.i].disparity;
         for u in 0..n {
             let [wx, wy] = e.weight[u];
-            if confident_only && !(wx > 0.0 || wy > 0.0) {
+            let confident = wx > 0.0 || wy > 0.0;
+            if cells == StabilityCells::Confident && !confident {
                 continue; // no correspondence: occluded or out of view in j
             }
             let uv = nalgebra::Vector2::new((u % graph.width) as f64, (u / graph.width) as f64);
@@ -177,6 +200,15 @@ pub fn stability_field(graph: &Graph, config: &BaConfig, confident_only: bool) -
                 [r.uv_in_j.x, r.uv_in_j.y],
                 config.embed_k,
             );
+            let disagrees = match cells {
+                StabilityCells::Map { max_residual_px } if confident => {
+                    let t = e.target[u];
+                    let (dx, dy) = (t[0] as f64 - r.uv_in_j.x, t[1] as f64 - r.uv_in_j.y);
+                    dx * dx + dy * dy > max_residual_px * max_residual_px
+                }
+                _ => false,
+            };
+            let cs = cs.map(|cs| if disagrees { cs.min(0.0) } else { cs });
             if let Some(cs) = cs {
                 sum[e.i][u] += cs;
                 sum2[e.i][u] += cs * cs;

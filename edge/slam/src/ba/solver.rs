@@ -8,7 +8,7 @@ use super::pixels::{
     DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, REL, back_substitute, block_slots,
     energy_keyframe, linearize_keyframe, schur_keyframe,
 };
-use super::{BaConfig, BaError, BaReport, stability_field};
+use super::{BaConfig, BaError, BaReport, StabilityCells, stability_field};
 use crate::kernel::Kernel;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt;
@@ -450,7 +450,7 @@ impl BundleAdjuster {
         self.stability = match self.config.kernel {
             Kernel::Ark(_) => Some(match &self.given_stability {
                 Some(field) => field.clone(),
-                None => stability_field(graph, &self.config, true),
+                None => stability_field(graph, &self.config, StabilityCells::Confident),
             }),
             _ => None,
         };

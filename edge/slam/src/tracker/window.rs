@@ -3,7 +3,7 @@
 
 use super::frames::{FrameObservation, MAX_UNPOSED_HELD};
 use super::{RetiredKeyframe, TrackError, Tracker};
-use crate::ba::{Embeddings, Keyframe, stability_field};
+use crate::ba::{Embeddings, Keyframe, StabilityCells, stability_field};
 use rvipe_calib::Se3;
 
 impl Tracker {
@@ -26,7 +26,11 @@ impl Tracker {
     /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
     /// between them gets its final pose.
     pub fn finish(&mut self) -> Result<(), TrackError> {
-        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0), false);
+        let stability = stability_field(
+            &self.graph,
+            &self.ba_config(0, false, 0),
+            StabilityCells::MAP,
+        );
         for (k, s) in stability
             .into_iter()
             .enumerate()
@@ -88,7 +92,11 @@ impl Tracker {
         if !self.initialised || self.graph.keyframes.len() <= self.config.window {
             return;
         }
-        let stability = stability_field(&self.graph, &self.ba_config(0, false, 0), false);
+        let stability = stability_field(
+            &self.graph,
+            &self.ba_config(0, false, 0),
+            StabilityCells::MAP,
+        );
         let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default());
         self.retired_out.push(out);
         self.finish_frames_of(0);
