@@ -146,6 +146,9 @@ fn tracking_a_frame_between_keyframes_allocates_nothing_after_warm_up() {
     let mut tracker = rvipe_slam::tracker::Tracker::new(
         rvipe_slam::tracker::TrackerConfig {
             keyframe_flow: 1.0,
+            // A short window, so that it fills (and starts handing buffers back) well
+            // within the 200 frames.
+            window: 10,
             ..rvipe_slam::tracker::TrackerConfig::default()
         },
         w,

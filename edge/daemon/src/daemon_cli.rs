@@ -318,7 +318,7 @@ mod tests {
             ),
             ("[tracker]\nwindow = \"ten\"\n", "invalid type"),
             ("[tracker]\nlevels = 0\n", "levels must be at least 1"),
-            ("[tracker]\nwarmup = 12\n", "window at least warmup"),
+            ("[tracker]\nwarmup = 20\n", "window at least warmup"),
             ("[trackers]\n", "unknown field `trackers`"),
         ] {
             let path = dir.join("c.toml");

@@ -56,7 +56,10 @@ pub struct TrackerConfig {
     pub covis_threshold: f64,
     /// Co-visible keyframes linked to each new keyframe at most (0: none).
     pub covis_max: usize,
-    /// Edges in the window at most (co-visibility edges are not added past it).
+    /// Edges in the window at most (co-visibility edges are not added past it). 80,
+    /// not DROID's 48: with 16 keyframes the neighbour edges alone take ~60, and the
+    /// co-visibility edges past them are what holds the scale over the window
+    /// (300 frames of sitting_xyz, ARK: 48 edges 2.6 cm, 80 edges 1.7 cm).
     pub max_edges: usize,
     /// Without known intrinsics, the warm-up first sweeps the focal length (see
     /// [`FocalSweep`](super::FocalSweep)); off: it starts from `initial_fov_deg`.
@@ -85,7 +88,7 @@ impl Default for TrackerConfig {
         Self {
             levels: 4,
             keyframe_flow: 2.0,
-            window: 10,
+            window: 16,
             neighbours: 2,
             warmup: 6,
             initial_fov_deg: 60.0,
@@ -101,8 +104,8 @@ impl Default for TrackerConfig {
             prior_weight: 1.0,
             covis_gap: 3,
             covis_threshold: 0.5,
-            covis_max: 2,
-            max_edges: 48,
+            covis_max: 4,
+            max_edges: 80,
             focal_sweep: true,
             sweep_iterations: 10,
             sweep_scale_px: 0.25,
