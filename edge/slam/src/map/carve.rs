@@ -69,16 +69,10 @@ impl CarveView {
 }
 
 impl VoxelMap {
+    /// Voxel `v`'s mean position.
     pub(super) fn mean_position(&self, v: usize) -> Vector3<f64> {
         let n = self.points[v].max(1) as f64;
         let s = self.position_sum[v];
         Vector3::new(s[0] as f64 / n, s[1] as f64 / n, s[2] as f64 / n)
-    }
-
-    /// Carves voxel `v` by `view`.
-    pub(super) fn carve(&mut self, v: usize, view: &CarveView, k: &Pinhole) {
-        if view.sees_through(self.mean_position(v), k, &self.config) {
-            self.misses[v] += 1;
-        }
     }
 }

@@ -260,7 +260,9 @@ impl VoxelMap {
         let view = CarveView::new(kf, self.config.min_stability);
         let existing = self.keys.len();
         for v in 0..existing {
-            self.carve(v, &view, intrinsics);
+            if view.sees_through(self.mean_position(v), intrinsics, &self.config) {
+                self.misses[v] += 1;
+            }
         }
         let mut fused = 0;
         for u in 0..n {
@@ -317,12 +319,13 @@ impl VoxelMap {
         // The voxels this keyframe created were never tested against the keyframes
         // before it.
         for v in existing..self.keys.len() {
-            for i in 0..self.history.len() {
-                let earlier = &self.history[i];
-                if earlier.sees_through(self.mean_position(v), intrinsics, &self.config) {
-                    self.misses[v] += 1;
-                }
-            }
+            let p = self.mean_position(v);
+            let seen_through = self
+                .history
+                .iter()
+                .filter(|earlier| earlier.sees_through(p, intrinsics, &self.config))
+                .count();
+            self.misses[v] += seen_through as u32;
         }
         if self.config.carve_history > 0 {
             if self.history.len() >= self.config.carve_history {
