@@ -3,8 +3,8 @@
 //! A non-keyframe is linked to its two nearest keyframes by edges from them: the last
 //! keyframe before it (the confident cells its motion check found, from the identity
 //! prior) and the next keyframe once that exists (flow with the forward–backward check
-//! from the reprojection under the frame's first pose; the frame's pyramid is held
-//! until then). The frames after the last keyframe of a sequence take the keyframe
+//! from the reprojection under the pose interpolated in time between the two
+//! keyframes; the frame's pyramid is held until then). The frames after the last keyframe of a sequence take the keyframe
 //! before their own as the second one instead. The frame's pose alone is solved
 //! against the keyframes' fixed poses and disparities and the current intrinsics
 //! (Gauss–Newton with LM damping, Huber-reweighted flow residuals) and kept *relative*
@@ -394,6 +394,9 @@ impl Tracker {
             let (Some(relative), Some(_)) = (f.relative, f.pyramid.as_ref()) else {
                 continue;
             };
+            // Not the frame's own pose, which lags on walking_halfsphere's orbit (300
+            // frames, ARK: 1.98 cm from it, 1.64 cm from the interpolated one).
+            let relative = self.interpolated(f).unwrap_or(relative);
             let pose = relative * self.graph.keyframes[a].camera_from_world;
             let buffer = self.spare_cells.pop().unwrap_or_default();
             f.second = Some((offset + second, buffer));
