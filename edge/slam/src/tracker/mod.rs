@@ -27,6 +27,7 @@ mod bootstrap;
 mod config;
 mod covis;
 mod features;
+mod frame_pose;
 mod frames;
 mod prior;
 mod refresh;
