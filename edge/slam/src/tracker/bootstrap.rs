@@ -8,7 +8,8 @@
 //! solves use a Geman–McClure kernel and the score is a trimmed mean, so that people
 //! walking through the first frames do not choose the focal length.
 
-use super::{MIN_WEIGHT, TrackError, Tracker};
+use super::frames::MIN_WEIGHT;
+use super::{TrackError, Tracker};
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
 use crate::kernel::Kernel;

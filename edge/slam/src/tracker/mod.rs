@@ -16,10 +16,8 @@
 //!
 //! Pure: frames (RGB) and timestamps in, poses out.
 
-use crate::ba::{BaConfig, BaError, BundleAdjuster, Edge, Embeddings, Graph};
-use crate::flow::{
-    AlignerConfig, FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner, PyramidError,
-};
+use crate::ba::{BaConfig, BaError, BundleAdjuster, Embeddings, Graph};
+use crate::flow::{AlignerConfig, FlowError, GrayPyramid, PatchAligner, PyramidError};
 use crate::pca::{Pca, PcaError};
 use rvipe_calib::{Pinhole, Se3, StampedPose};
 
@@ -29,6 +27,7 @@ mod covis;
 mod features;
 mod frame_pose;
 mod frames;
+mod front;
 mod prior;
 mod refresh;
 mod state;
@@ -37,8 +36,9 @@ mod window;
 pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
 pub use config::TrackerConfig;
 pub use features::cell_colours;
+use frames::FrameObservation;
 pub use frames::MAX_UNPOSED_HELD;
-use frames::{FrameObservation, MAX_HELD_PYRAMIDS, MIN_CELLS, MIN_WEIGHT};
+pub use front::{FrameBuffers, FrameFront, KeyframeSnapshot, Measurement};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
 pub use state::{FrameResult, TrackingState};
@@ -58,6 +58,17 @@ pub enum TrackError {
     /// The PCA of the warm-up features failed.
     #[error("PCA of the keyframe features: {0}")]
     Pca(#[from] PcaError),
+    /// A measured frame came after a newer keyframe than the one it was measured
+    /// against was committed, or a first frame came to a tracker that has keyframes.
+    #[error(
+        "a measured frame came out of order (measured against keyframe {measured}, newest {newest})"
+    )]
+    OutOfOrder {
+        /// The keyframe number it was measured against.
+        measured: usize,
+        /// The newest keyframe's number.
+        newest: usize,
+    },
 }
 
 /// Computes a keyframe's dense features: fills the buffer with `dim` values per grid
@@ -111,10 +122,8 @@ pub struct Tracker {
     workers: [FlowWorker; 2],
     /// Edges being refreshed, their targets and weights moved out of the graph meanwhile.
     jobs: Vec<FlowJob>,
-    /// A cheaper aligner for the per-frame motion check (no forward–backward, no fill).
-    motion: PatchAligner,
-    field: FlowField,
-    prior: Vec<[f32; 2]>,
+    /// The per-frame motion check and pose solve.
+    front: FrameFront,
     ba: BundleAdjuster,
     initialised: bool,
     frames: usize,
@@ -181,15 +190,7 @@ impl Tracker {
                 FlowWorker::new(aligner, gw * gh)
             }),
             jobs: Vec::new(),
-            motion: PatchAligner::new(AlignerConfig {
-                top_level: config.levels - 1,
-                forward_backward: false,
-                fill_radius: 0,
-                cell_stride: config.motion_stride,
-                ..AlignerConfig::default()
-            }),
-            field: FlowField::default(),
-            prior: vec![[0.0; 2]; gw * gh],
+            front: FrameFront::new(&config),
             ba: BundleAdjuster::new(BaConfig::default()),
             initialised: false,
             frames: 0,
@@ -408,186 +409,5 @@ impl Tracker {
             self.config.levels,
         )?;
         self.track(timestamp_s, colours, features, None)
-    }
-
-    /// The frame in `scratch` against the last keyframe.
-    fn track(
-        &mut self,
-        timestamp_s: f64,
-        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
-        features: Option<FeatureFn>,
-        depth: Option<DepthFn>,
-    ) -> Result<FrameResult, TrackError> {
-        self.frames += 1;
-        let n = self.graph.pixels();
-        let Some(last) = self.pyramids.len().checked_sub(1) else {
-            let embeddings = self.keyframe_features(features);
-            let (disparity, prior) =
-                self.keyframe_prior(depth, vec![self.config.initial_disparity; n], true);
-            self.push_keyframe(
-                Se3::identity(),
-                disparity,
-                timestamp_s,
-                colours(),
-                embeddings,
-            );
-            self.set_newest_prior(prior);
-            return Ok(FrameResult {
-                keyframe: true,
-                mean_flow: 0.0,
-                confident_cells: n,
-                state: TrackingState::Initialising,
-            });
-        };
-        // Motion against the last keyframe, from the identity prior.
-        let gw = self.graph.width;
-        for (u, p) in self.prior.iter_mut().enumerate() {
-            *p = [(u % gw) as f32, (u / gw) as f32];
-        }
-        self.motion.flow(
-            &self.pyramids[last],
-            &self.scratch,
-            &self.prior,
-            &mut self.field,
-        )?;
-        let (mut sum, mut count) = (0f32, 0usize);
-        for (u, (t, w)) in self.field.target.iter().zip(&self.field.weight).enumerate() {
-            if w[0].min(w[1]) > MIN_WEIGHT {
-                sum += (t[0] - (u % gw) as f32).hypot(t[1] - (u / gw) as f32);
-                count += 1;
-            }
-        }
-        let mean_flow = if count > 0 { sum / count as f32 } else { 0.0 };
-        // The frame's own pose against the last keyframe (once the warm-up is done).
-        let number = self.retired.len() + last;
-        let cells = self.spare_cells.pop().unwrap_or_default();
-        let mut frame = FrameObservation::from_field(timestamp_s, number, &self.field, cells);
-        let state = if self.initialised {
-            let previous = self
-                .pending_frames
-                .last()
-                .filter(|f| f.keyframe == number)
-                .and_then(|f| f.relative);
-            if count >= MIN_CELLS {
-                self.solve_frame(&mut frame, previous);
-            }
-            if frame.relative.is_some() {
-                TrackingState::Tracking
-            } else {
-                self.lost_frames += 1;
-                TrackingState::Lost
-            }
-        } else {
-            TrackingState::Initialising
-        };
-        let lost = count < MIN_CELLS || state == TrackingState::Lost;
-        if mean_flow < self.config.keyframe_flow || lost {
-            if !self.initialised {
-                self.cap_unposed(number);
-            }
-            let mut held = self
-                .pending_frames
-                .iter_mut()
-                .filter(|f| f.keyframe == number && f.pyramid.is_some());
-            if let (Some(oldest), MAX_HELD_PYRAMIDS..) = (held.next(), 1 + held.count())
-                && let Some(p) = oldest.pyramid.take()
-            {
-                self.spare_pyramids.push(p);
-                // Its pose, once solved, stays as it is (relative to the keyframe):
-                // its correspondences go back too, so that a camera standing still
-                // holds a bounded number of them.
-                if oldest.relative.is_some() {
-                    self.spare_cells.push(std::mem::take(&mut oldest.cells));
-                }
-            }
-            // The frame's pyramid stays for the second keyframe's edge; the scratch
-            // takes a spare one's buffers.
-            let mut kept = self.spare_pyramids.pop().unwrap_or_default();
-            std::mem::swap(&mut kept, &mut self.scratch);
-            frame.pyramid = Some(kept);
-            self.pending_frames.push(frame);
-            return Ok(FrameResult {
-                keyframe: false,
-                mean_flow,
-                confident_cells: count,
-                state,
-            });
-        }
-        let kf = &self.graph.keyframes[last];
-        // The new keyframe starts at the last one's pose (starting from the frame's own
-        // solved pose was tried: on walking_halfsphere it let a bad frame pose steer
-        // the newest keyframe, ATE 4.4 cm against 2.8 cm).
-        let pose = kf.camera_from_world;
-        let disparity = kf.disparity.clone();
-        let embeddings = self.keyframe_features(features);
-        let (disparity, prior) = self.keyframe_prior(depth, disparity, false);
-        self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
-        self.set_newest_prior(prior);
-        let newest = self.graph.keyframes.len() - 1;
-        for back in 1..=self.config.neighbours.min(newest) {
-            let other = newest - back;
-            for (i, j) in [(newest, other), (other, newest)] {
-                self.graph.edges.push(Edge {
-                    i,
-                    j,
-                    target: vec![[0.0; 2]; n],
-                    weight: vec![[0.0; 2]; n],
-                });
-            }
-        }
-        if self.initialised {
-            self.covis_links += self.link_covisible();
-        }
-        if !self.initialised {
-            if self.graph.keyframes.len() >= self.config.warmup {
-                // Initialise: the focal sweep, then flow re-linearisation alternating
-                // with BA, the intrinsics refined.
-                let unknown = self.config.intrinsics.is_none();
-                if unknown && self.config.focal_sweep {
-                    self.sweep = Some(self.bootstrap_focal(self.config.sweep_iterations)?);
-                }
-                let calibrate = unknown && self.config.refine_intrinsics;
-                for _ in 0..4 {
-                    self.refresh_edges(0)?;
-                    self.solve(30, calibrate, 1, false)?;
-                }
-                self.fit_pca()?;
-                self.initialised = true;
-                if self.adopt_priors() {
-                    // Once more with the priors, the intrinsics fixed (left free, a
-                    // metric prior pulled the focal length 7% low on sitting_xyz and
-                    // doubled it on walking_halfsphere).
-                    self.refresh_edges(0)?;
-                    self.solve(30, false, 1, false)?;
-                }
-                self.solve_unsolved_frames();
-                self.bracket_frames(false)?;
-            } else {
-                self.refresh_edges(newest)?;
-            }
-        } else {
-            let mut cut = false;
-            for round in 0..2 {
-                if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
-                    cut = true;
-                    break;
-                }
-                self.refresh_edges(newest.saturating_sub(1))?;
-                cut |= self.solve(self.config.iterations, false, 2, true)?;
-            }
-            self.ba_cut += usize::from(cut);
-            self.bracket_frames(false)?;
-        }
-        self.slide();
-        Ok(FrameResult {
-            keyframe: true,
-            mean_flow,
-            confident_cells: count,
-            state: if self.initialised {
-                TrackingState::Tracking
-            } else {
-                TrackingState::Initialising
-            },
-        })
     }
 }

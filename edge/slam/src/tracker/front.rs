@@ -1,0 +1,541 @@
+//! The frame path, apart from the keyframe work.
+//!
+//! Each frame is first *measured* against the newest keyframe ([`FrameFront::measure`]:
+//! the motion check from the identity prior, the mean flow, and after the warm-up the
+//! frame's pose against that keyframe alone) and then *committed* to the tracker
+//! ([`Tracker::commit`]): held for the full-rate trajectory, or made a keyframe, which
+//! runs the flow refresh and BA. [`Tracker::process`] does both in turn. A caller that
+//! wants a pose per frame without waiting for the keyframe work measures on its own
+//! thread against a [`KeyframeSnapshot`] and commits on another: frames measured
+//! against a keyframe that is no longer the newest when they are committed stay frames
+//! (their edge is to that keyframe; the next keyframe's edge comes as for any frame).
+
+use super::frame_pose::{Anchor, solve_pose};
+use super::frames::{Correspondence, FrameObservation, MIN_CELLS, MIN_WEIGHT};
+use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackerConfig, TrackingState};
+use crate::ba::{Edge, Graph};
+use crate::flow::{AlignerConfig, FlowField, FlowOperator, GrayPyramid, PatchAligner};
+use rvipe_calib::{Pinhole, Se3};
+
+/// What a frame is measured against: the newest keyframe, copied out of the tracker.
+#[derive(Debug, Clone)]
+pub struct KeyframeSnapshot {
+    /// Keyframe number (0: the first keyframe).
+    pub number: usize,
+    /// Its pyramid.
+    pub pyramid: GrayPyramid,
+    /// Its pose when copied.
+    pub camera_from_world: Se3,
+    /// Its disparity per grid cell when copied.
+    pub disparity: Vec<f64>,
+    /// The intrinsics at grid resolution when copied.
+    pub intrinsics: Pinhole,
+    /// Cells per grid row.
+    pub grid_width: usize,
+    /// Whether the warm-up solve had run (before it, frames get no pose).
+    pub initialised: bool,
+}
+
+/// The borrowed form of a snapshot.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct LastKeyframe<'a> {
+    pub number: usize,
+    pub pyramid: &'a GrayPyramid,
+    pub camera_from_world: Se3,
+    pub disparity: &'a [f64],
+    pub intrinsics: Pinhole,
+    pub grid_width: usize,
+    pub initialised: bool,
+}
+
+impl KeyframeSnapshot {
+    fn view(&self) -> LastKeyframe<'_> {
+        LastKeyframe {
+            number: self.number,
+            pyramid: &self.pyramid,
+            camera_from_world: self.camera_from_world,
+            disparity: &self.disparity,
+            intrinsics: self.intrinsics,
+            grid_width: self.grid_width,
+            initialised: self.initialised,
+        }
+    }
+}
+
+/// The buffers one frame takes through the tracker: its pyramid (build it with
+/// [`FrameBuffers::pyramid_mut`]) and its correspondences. [`Tracker::commit`] hands a
+/// set back for the next frame, so that nothing is allocated per frame.
+#[derive(Debug, Default)]
+pub struct FrameBuffers {
+    pyramid: GrayPyramid,
+    cells: Vec<Correspondence>,
+}
+
+impl FrameBuffers {
+    /// The pyramid, to build the next frame into.
+    pub fn pyramid_mut(&mut self) -> &mut GrayPyramid {
+        &mut self.pyramid
+    }
+}
+
+/// A frame measured against a keyframe, to be committed with [`Tracker::commit`].
+#[derive(Debug)]
+pub struct Measurement {
+    frame: FrameObservation,
+    /// The first frame of a stream: the first keyframe, nothing measured.
+    first: bool,
+    keyframe: bool,
+    mean_flow: f32,
+    count: usize,
+    state: TrackingState,
+    keyframe_pose: Se3,
+}
+
+impl Measurement {
+    /// What the frame path says of the frame: whether it will become a keyframe when
+    /// committed, its mean flow, confident cells and tracking state.
+    pub fn result(&self) -> FrameResult {
+        FrameResult {
+            keyframe: self.keyframe,
+            mean_flow: self.mean_flow,
+            confident_cells: self.count,
+            state: self.state,
+        }
+    }
+
+    /// The frame's `world_from_camera` against the keyframe as it was measured (the
+    /// committed trajectory refines it), once the warm-up is done and the pose solved.
+    pub fn world_from_camera(&self) -> Option<Se3> {
+        let relative = self.frame.relative?;
+        Some((relative * self.keyframe_pose).inverse())
+    }
+
+    /// The frame's timestamp, seconds.
+    pub fn timestamp_s(&self) -> f64 {
+        self.frame.timestamp_s
+    }
+}
+
+/// The per-frame motion check and pose solve against the newest keyframe.
+#[derive(Debug)]
+pub struct FrameFront {
+    /// A cheaper aligner than the keyframe edges' (no forward–backward, no fill).
+    motion: PatchAligner,
+    field: FlowField,
+    prior: Vec<[f32; 2]>,
+    /// The last frame's pose relative to its keyframe (by number), to start the next.
+    previous: Option<(usize, Se3)>,
+    /// The keyframe number a keyframe was last proposed against (a frame measured
+    /// against it later stays a frame).
+    proposed: Option<usize>,
+    keyframe_flow: f32,
+    frame_delta_px: f64,
+}
+
+impl FrameFront {
+    /// A frame path with the tracker's parameters.
+    pub fn new(config: &TrackerConfig) -> Self {
+        Self {
+            motion: PatchAligner::new(AlignerConfig {
+                top_level: config.levels - 1,
+                forward_backward: false,
+                fill_radius: 0,
+                cell_stride: config.motion_stride,
+                ..AlignerConfig::default()
+            }),
+            field: FlowField::default(),
+            prior: Vec::new(),
+            previous: None,
+            proposed: None,
+            keyframe_flow: config.keyframe_flow,
+            frame_delta_px: config.frame_delta_px,
+        }
+    }
+
+    /// The first frame of a stream, in `buffers`: it becomes the first keyframe.
+    pub fn first(&mut self, buffers: FrameBuffers, timestamp_s: f64) -> Measurement {
+        let mut frame =
+            FrameObservation::from_field(timestamp_s, 0, &FlowField::default(), buffers.cells);
+        frame.pyramid = Some(buffers.pyramid);
+        Measurement {
+            frame,
+            first: true,
+            keyframe: true,
+            mean_flow: 0.0,
+            count: 0,
+            state: TrackingState::Initialising,
+            keyframe_pose: Se3::identity(),
+        }
+    }
+
+    /// Measures the frame whose pyramid is in `buffers` against `keyframe`.
+    pub fn measure(
+        &mut self,
+        keyframe: &KeyframeSnapshot,
+        buffers: FrameBuffers,
+        timestamp_s: f64,
+    ) -> Result<Measurement, TrackError> {
+        self.measure_against(keyframe.view(), buffers, timestamp_s)
+    }
+
+    pub(super) fn measure_against(
+        &mut self,
+        kf: LastKeyframe,
+        buffers: FrameBuffers,
+        timestamp_s: f64,
+    ) -> Result<Measurement, TrackError> {
+        let gw = kf.grid_width;
+        self.prior.resize(kf.disparity.len(), [0.0; 2]);
+        for (u, p) in self.prior.iter_mut().enumerate() {
+            *p = [(u % gw) as f32, (u / gw) as f32];
+        }
+        self.motion
+            .flow(kf.pyramid, &buffers.pyramid, &self.prior, &mut self.field)?;
+        let (mut sum, mut count) = (0f32, 0usize);
+        for (u, (t, w)) in self.field.target.iter().zip(&self.field.weight).enumerate() {
+            if w[0].min(w[1]) > MIN_WEIGHT {
+                sum += (t[0] - (u % gw) as f32).hypot(t[1] - (u / gw) as f32);
+                count += 1;
+            }
+        }
+        let mean_flow = if count > 0 { sum / count as f32 } else { 0.0 };
+        let mut frame =
+            FrameObservation::from_field(timestamp_s, kf.number, &self.field, buffers.cells);
+        // The frame's own pose against the keyframe (once the warm-up is done).
+        let state = if kf.initialised {
+            if count >= MIN_CELLS {
+                let anchor = Anchor {
+                    camera_from_world: kf.camera_from_world,
+                    disparity: kf.disparity,
+                    cells: &frame.cells,
+                };
+                let start = self
+                    .previous
+                    .filter(|p| p.0 == kf.number)
+                    .map_or_else(Se3::identity, |p| p.1);
+                frame.relative = solve_pose(
+                    &kf.intrinsics,
+                    gw,
+                    &[anchor],
+                    start * kf.camera_from_world,
+                    self.frame_delta_px,
+                )
+                .map(|pose| pose * kf.camera_from_world.inverse());
+            }
+            if frame.relative.is_some() {
+                TrackingState::Tracking
+            } else {
+                TrackingState::Lost
+            }
+        } else {
+            TrackingState::Initialising
+        };
+        self.previous = frame.relative.map(|r| (kf.number, r));
+        let lost = count < MIN_CELLS || state == TrackingState::Lost;
+        let keyframe = !lost && mean_flow >= self.keyframe_flow && self.proposed != Some(kf.number);
+        if keyframe {
+            self.proposed = Some(kf.number);
+        }
+        frame.pyramid = Some(buffers.pyramid);
+        Ok(Measurement {
+            frame,
+            first: false,
+            keyframe,
+            mean_flow,
+            count,
+            state,
+            keyframe_pose: kf.camera_from_world,
+        })
+    }
+}
+
+impl Tracker {
+    /// A copy of what the frame path needs of the newest keyframe (none before the
+    /// first frame is committed).
+    pub fn keyframe_snapshot(&self) -> Option<KeyframeSnapshot> {
+        let kf = last_keyframe(
+            &self.graph,
+            &self.pyramids,
+            self.retired.len(),
+            self.initialised,
+        )?;
+        Some(KeyframeSnapshot {
+            number: kf.number,
+            pyramid: kf.pyramid.clone(),
+            camera_from_world: kf.camera_from_world,
+            disparity: kf.disparity.to_vec(),
+            intrinsics: kf.intrinsics,
+            grid_width: kf.grid_width,
+            initialised: kf.initialised,
+        })
+    }
+
+    /// The frame in `scratch`, measured and committed.
+    pub(super) fn track(
+        &mut self,
+        timestamp_s: f64,
+        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
+        features: Option<FeatureFn>,
+        depth: Option<DepthFn>,
+    ) -> Result<FrameResult, TrackError> {
+        let buffers = FrameBuffers {
+            pyramid: std::mem::take(&mut self.scratch),
+            cells: self.spare_cells.pop().unwrap_or_default(),
+        };
+        let newest = last_keyframe(
+            &self.graph,
+            &self.pyramids,
+            self.retired.len(),
+            self.initialised,
+        );
+        let measured = match newest {
+            None => Ok(self.front.first(buffers, timestamp_s)),
+            Some(kf) => self.front.measure_against(kf, buffers, timestamp_s),
+        };
+        let (result, back) = self.commit(measured?, colours, features, depth)?;
+        self.scratch = back.pyramid;
+        if back.cells.capacity() > 0 {
+            self.spare_cells.push(back.cells);
+        }
+        Ok(result)
+    }
+
+    /// Takes a measured frame in: held as a frame between keyframes, or made a keyframe
+    /// (its features and depth prior are asked for then) with the flow refresh and BA.
+    /// Hands back buffers for the next frame. Frames must come in time order, each
+    /// measured against the newest keyframe or an older one.
+    pub fn commit(
+        &mut self,
+        mut m: Measurement,
+        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
+        features: Option<FeatureFn>,
+        depth: Option<DepthFn>,
+    ) -> Result<(FrameResult, FrameBuffers), TrackError> {
+        self.frames += 1;
+        // The frame's pyramid becomes the scratch; the old scratch a spare.
+        let mut pyramid = m.frame.pyramid.take().unwrap_or_default();
+        std::mem::swap(&mut pyramid, &mut self.scratch);
+        if !pyramid.levels.is_empty() {
+            self.spare_pyramids.push(pyramid);
+        }
+        let result = self.commit_scratch(m, colours, features, depth)?;
+        let back = FrameBuffers {
+            pyramid: std::mem::take(&mut self.scratch),
+            cells: self.spare_cells.pop().unwrap_or_default(),
+        };
+        Ok((result, back))
+    }
+
+    fn commit_scratch(
+        &mut self,
+        m: Measurement,
+        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
+        features: Option<FeatureFn>,
+        depth: Option<DepthFn>,
+    ) -> Result<FrameResult, TrackError> {
+        let n = self.graph.pixels();
+        let mut result = m.result();
+        let Some(last) = self.pyramids.len().checked_sub(1) else {
+            let embeddings = self.keyframe_features(features);
+            let (disparity, prior) =
+                self.keyframe_prior(depth, vec![self.config.initial_disparity; n], true);
+            self.push_keyframe(
+                Se3::identity(),
+                disparity,
+                timestamp_of(&m),
+                colours(),
+                embeddings,
+            );
+            self.set_newest_prior(prior);
+            result.keyframe = true;
+            result.confident_cells = n;
+            return Ok(result);
+        };
+        let Measurement {
+            mut frame, first, ..
+        } = m;
+        let number = self.retired.len() + last;
+        if first || frame.keyframe > number {
+            return Err(TrackError::OutOfOrder {
+                measured: frame.keyframe,
+                newest: number,
+            });
+        }
+        if self.window_index(frame.keyframe).is_none() {
+            // Its keyframe left the window meanwhile: nothing to hold it against.
+            self.unposed_frames += 1;
+            self.spare_cells.push(std::mem::take(&mut frame.cells));
+            result.keyframe = false;
+            return Ok(result);
+        }
+        if self.initialised
+            && frame.relative.is_none()
+            && result.state == TrackingState::Initialising
+        {
+            // Measured before the warm-up solve ended: solved now, as the warm-up's
+            // frames were, and then as tracking.
+            let previous = self
+                .pending_frames
+                .last()
+                .filter(|f| f.keyframe == frame.keyframe)
+                .and_then(|f| f.relative);
+            if result.confident_cells >= MIN_CELLS {
+                self.solve_frame(&mut frame, previous);
+            }
+            result.state = if frame.relative.is_some() {
+                TrackingState::Tracking
+            } else {
+                TrackingState::Lost
+            };
+        }
+        if result.state == TrackingState::Lost {
+            self.lost_frames += 1;
+        }
+        // A frame measured against an older keyframe than the newest stays a frame.
+        result.keyframe &= frame.keyframe == number;
+        if !result.keyframe {
+            if !self.initialised {
+                self.cap_unposed(frame.keyframe);
+            }
+            let mut held = self
+                .pending_frames
+                .iter_mut()
+                .filter(|f| f.keyframe == frame.keyframe && f.pyramid.is_some());
+            if let (Some(oldest), super::frames::MAX_HELD_PYRAMIDS..) =
+                (held.next(), 1 + held.count())
+                && let Some(p) = oldest.pyramid.take()
+            {
+                self.spare_pyramids.push(p);
+                // Its pose, once solved, stays as it is (relative to the keyframe):
+                // its correspondences go back too, so that a camera standing still
+                // holds a bounded number of them.
+                if oldest.relative.is_some() {
+                    self.spare_cells.push(std::mem::take(&mut oldest.cells));
+                }
+            }
+            // The frame's pyramid stays for the second keyframe's edge; the scratch
+            // takes a spare one's buffers.
+            let mut kept = self.spare_pyramids.pop().unwrap_or_default();
+            std::mem::swap(&mut kept, &mut self.scratch);
+            frame.pyramid = Some(kept);
+            self.pending_frames.push(frame);
+            return Ok(result);
+        }
+        // The frame's correspondences are not kept: a keyframe has no pose relative
+        // to another.
+        self.spare_cells.push(std::mem::take(&mut frame.cells));
+        self.add_keyframe(last, frame.timestamp_s, colours, features, depth)?;
+        result.state = if self.initialised {
+            TrackingState::Tracking
+        } else {
+            TrackingState::Initialising
+        };
+        Ok(result)
+    }
+
+    /// The frame in `scratch` as the next keyframe after window keyframe `last`: its
+    /// edges, then (once the window is full) the warm-up solve, else the flow refresh
+    /// and BA; then the window slides.
+    fn add_keyframe(
+        &mut self,
+        last: usize,
+        timestamp_s: f64,
+        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
+        features: Option<FeatureFn>,
+        depth: Option<DepthFn>,
+    ) -> Result<(), TrackError> {
+        let n = self.graph.pixels();
+        let kf = &self.graph.keyframes[last];
+        // The new keyframe starts at the last one's pose (starting from the frame's own
+        // solved pose was tried: on walking_halfsphere it let a bad frame pose steer
+        // the newest keyframe, ATE 4.4 cm against 2.8 cm).
+        let pose = kf.camera_from_world;
+        let disparity = kf.disparity.clone();
+        let embeddings = self.keyframe_features(features);
+        let (disparity, prior) = self.keyframe_prior(depth, disparity, false);
+        self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
+        self.set_newest_prior(prior);
+        let newest = self.graph.keyframes.len() - 1;
+        for back in 1..=self.config.neighbours.min(newest) {
+            let other = newest - back;
+            for (i, j) in [(newest, other), (other, newest)] {
+                self.graph.edges.push(Edge {
+                    i,
+                    j,
+                    target: vec![[0.0; 2]; n],
+                    weight: vec![[0.0; 2]; n],
+                });
+            }
+        }
+        if self.initialised {
+            self.covis_links += self.link_covisible();
+        }
+        if !self.initialised {
+            if self.graph.keyframes.len() >= self.config.warmup {
+                // Initialise: the focal sweep, then flow re-linearisation alternating
+                // with BA, the intrinsics refined.
+                let unknown = self.config.intrinsics.is_none();
+                if unknown && self.config.focal_sweep {
+                    self.sweep = Some(self.bootstrap_focal(self.config.sweep_iterations)?);
+                }
+                let calibrate = unknown && self.config.refine_intrinsics;
+                for _ in 0..4 {
+                    self.refresh_edges(0)?;
+                    self.solve(30, calibrate, 1, false)?;
+                }
+                self.fit_pca()?;
+                self.initialised = true;
+                if self.adopt_priors() {
+                    // Once more with the priors, the intrinsics fixed (left free, a
+                    // metric prior pulled the focal length 7% low on sitting_xyz and
+                    // doubled it on walking_halfsphere).
+                    self.refresh_edges(0)?;
+                    self.solve(30, false, 1, false)?;
+                }
+                self.solve_unsolved_frames();
+                self.bracket_frames(false)?;
+            } else {
+                self.refresh_edges(newest)?;
+            }
+        } else {
+            let mut cut = false;
+            for round in 0..2 {
+                if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
+                    cut = true;
+                    break;
+                }
+                self.refresh_edges(newest.saturating_sub(1))?;
+                cut |= self.solve(self.config.iterations, false, 2, true)?;
+            }
+            self.ba_cut += usize::from(cut);
+            self.bracket_frames(false)?;
+        }
+        self.slide();
+        Ok(())
+    }
+}
+
+fn timestamp_of(m: &Measurement) -> f64 {
+    m.frame.timestamp_s
+}
+
+/// The newest keyframe of a window (`pyramids` in step with `graph.keyframes`) after
+/// `retired` keyframes.
+fn last_keyframe<'a>(
+    graph: &'a Graph,
+    pyramids: &'a [GrayPyramid],
+    retired: usize,
+    initialised: bool,
+) -> Option<LastKeyframe<'a>> {
+    let last = pyramids.len().checked_sub(1)?;
+    let kf = &graph.keyframes[last];
+    Some(LastKeyframe {
+        number: retired + last,
+        pyramid: &pyramids[last],
+        camera_from_world: kf.camera_from_world,
+        disparity: &kf.disparity,
+        intrinsics: graph.intrinsics,
+        grid_width: graph.width,
+        initialised,
+    })
+}
