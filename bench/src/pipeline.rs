@@ -1,8 +1,9 @@
 //! `rvipe-bench pipeline`: the three daemon processes (`rvipe capture | infer | backend`,
 //! the `rvipe` binary next to this one) on a simulated stream at each input rate, from
 //! the backend's report: frames tracked per second, capture → pose latency (the age of a
-//! frame when its pose was published) p50/p99, frames dropped; and the single-process
-//! `rvipe run` on the same input for the FPS it should sustain.
+//! frame when its pose was published) p50/p99, frames dropped, the trajectory's ATE —
+//! with the backend's keyframe work on its mapping thread and inline, side by side —
+//! and the single-process `rvipe run` on the same input for the FPS it should sustain.
 
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
@@ -31,16 +32,21 @@ fn three_processes(
     bin: &Path,
     input: &str,
     features: &str,
-    rate: f64,
+    (rate, mapping): (f64, &str),
     frames: usize,
     out: &Path,
 ) -> Result<serde_json::Value> {
-    let prefix = format!("rvipe-bench-pipe-{}-{}", std::process::id(), rate as u32);
+    let prefix = format!(
+        "rvipe-bench-pipe-{}-{}-{mapping}",
+        std::process::id(),
+        rate as u32
+    );
     let quiet = |c: &mut Command| {
         c.stdout(Stdio::null()).stderr(Stdio::null());
     };
     let mut back = Command::new(bin);
-    back.args(["backend", "--prefix", &prefix, "--idle-exit", "5", "--out"])
+    back.args(["backend", "--prefix", &prefix, "--idle-exit", "5"])
+        .args(["--mapping", mapping, "--input", input, "--out"])
         .arg(out);
     quiet(&mut back);
     let mut back = back.spawn()?;
@@ -111,9 +117,9 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
         "pipeline {input}: single process (rvipe run) {single_fps:.2} FPS over {frames} frames"
     );
     let mut rows = Vec::new();
-    for &rate in rates {
-        let out = base.join(format!("rate{rate}"));
-        let r = three_processes(&bin, input, features, rate, frames, &out)?;
+    for (&rate, mapping) in rates.iter().flat_map(|r| [(r, "thread"), (r, "inline")]) {
+        let out = base.join(format!("rate{rate}-{mapping}"));
+        let r = three_processes(&bin, input, features, (rate, mapping), frames, &out)?;
         let age = &r["latency"]["age"];
         // Poses per second of input: the stream lasts frames / rate seconds.
         let tracked = r["frames"].as_f64().unwrap_or(0.0);
@@ -122,18 +128,24 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
             age["p50_ms"].as_f64().unwrap_or(0.0),
             age["p99_ms"].as_f64().unwrap_or(0.0),
         );
+        let ate = ate_m(&out).ok();
+        let mapper = &r["mapping_thread"];
         println!(
-            "pipeline {input} at {rate} FPS in: {fps:.2} poses/s, tracked {} of {frames} frames ({} dropped, {} stale), capture->pose p50 {p50:.0} ms p99 {p99:.0} ms, BA cut on {} of {} keyframes",
+            "pipeline {input} at {rate} FPS in, mapping {mapping}: {fps:.2} poses/s, tracked {} of {frames} frames ({} dropped, {} stale, {} not committed by the mapper), capture->pose p50 {p50:.0} ms p99 {p99:.0} ms, keyframe work p50 {} ms p99 {} ms, ATE {} m, BA cut on {} of {} keyframes",
             r["frames"],
             r["dropped_frames"],
             r["skipped_stale"],
+            mapper["dropped_frames"],
+            mapper["keyframe_work"]["p50_ms"],
+            mapper["keyframe_work"]["p99_ms"],
+            ate.map_or("-".into(), |a| format!("{a:.4}")),
             r["ba_cut_keyframes"],
             r["keyframes"]
         );
         rows.push(serde_json::json!({
-            "rate": rate, "tracked": r["frames"], "dropped": r["dropped_frames"], "stale": r["skipped_stale"],
+            "rate": rate, "mapping": mapping, "tracked": r["frames"], "dropped": r["dropped_frames"], "stale": r["skipped_stale"],
             "poses_per_s": fps, "ba_cut_keyframes": r["ba_cut_keyframes"], "keyframes": r["keyframes"], "capture_to_pose_p50_ms": p50, "capture_to_pose_p99_ms": p99,
-            "work": r["latency"]["work"],
+            "work": r["latency"]["work"], "mapping_thread": mapper, "ate_sim3_m": ate,
         }));
     }
     let _ = std::fs::remove_dir_all(&base);
@@ -141,4 +153,12 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
         serde_json::json!({"bench": "pipeline", "input": input, "features": features, "frames": frames,
         "single_process_fps": single_fps, "rates": rows}),
     )
+}
+
+/// Sim(3) ATE of a backend's `trajectory.txt` against its `groundtruth.txt`.
+fn ate_m(out: &Path) -> Result<f64> {
+    let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt"))?;
+    let est = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;
+    let e = rvipe_slam::eval::evaluate(&gt, &est, rvipe_slam::eval::Alignment::Sim3, 1e-6)?;
+    Ok(e.ate_m.rmse)
 }

@@ -92,9 +92,16 @@ pub struct BackendArgs {
     #[arg(long)]
     config: Option<std::path::PathBuf>,
     /// Time box of each keyframe's BA, milliseconds from the start of its processing
-    /// (at least one flow refresh and one GN iteration always run; 0: none).
-    #[arg(long, default_value_t = 250.0)]
-    ba_budget_ms: f64,
+    /// (at least one flow refresh and one GN iteration always run; 0: none). Default:
+    /// none with `--mapping thread` (no frame waits for the BA; cut short, it cost
+    /// walking_xyz 0.4 → 5 cm), 250 with `--mapping inline`.
+    #[arg(long)]
+    ba_budget_ms: Option<f64>,
+    /// Where the keyframe work runs: `thread` (its own thread: a frame's pose never
+    /// waits for it) or `inline` (each frame tracked to the end before the next: the
+    /// same results as `rvipe run`).
+    #[arg(long, default_value = "thread", value_parser = ["thread", "inline"])]
+    mapping: String,
 }
 
 #[derive(clap::Args, Debug)]
@@ -190,7 +197,11 @@ pub fn backend(args: &BackendArgs) -> Result<()> {
         args.keyframe_flow,
         args.intrinsics.as_deref(),
     )?;
-    if !(args.ba_budget_ms.is_finite() && args.ba_budget_ms >= 0.0) {
+    let thread = args.mapping == "thread";
+    let ba_budget_ms = args
+        .ba_budget_ms
+        .unwrap_or(if thread { 0.0 } else { 250.0 });
+    if !(ba_budget_ms.is_finite() && ba_budget_ms >= 0.0) {
         bail!("--ba-budget-ms must be a non-negative number of milliseconds");
     }
     backend::run(backend::BackendOptions {
@@ -205,7 +216,8 @@ pub fn backend(args: &BackendArgs) -> Result<()> {
         models: args.models.clone(),
         frames: args.frames,
         idle_exit_s: args.idle_exit,
-        ba_budget_ms: args.ba_budget_ms,
+        ba_budget_ms,
+        mapping_thread: thread,
     })
     .map(|_| ())
 }

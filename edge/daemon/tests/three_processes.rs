@@ -131,6 +131,9 @@ fn three_processes_track_like_one() {
         processed + r["dropped_frames"].as_u64().unwrap() + r["skipped_stale"].as_u64().unwrap();
     eprintln!("three processes: {r:#}");
     assert_eq!(accounted, frames, "every frame processed or counted");
+    // The keyframe work ran on the mapping thread and committed every frame.
+    assert_eq!(r["mapping_thread"]["dropped_frames"], 0, "{r}");
+    assert_eq!(r["mapping_thread"]["errors"], 0, "{r}");
     // The pose subscriber holds 16: a slow test thread may lose some, never most.
     assert!(
         received.len() as u64 >= processed / 2,

@@ -4,13 +4,14 @@
 //! crash loses nothing already estimated). Until full-rate poses land, a non-keyframe's
 //! published pose is its reference keyframe's (marked `keyframe: -1`).
 
+use super::mapper::{FrameOutcome, MAPPER_QUEUE, ThreadedMapper};
 use super::notify::Notifier;
 use super::{Meter, too_old};
 use crate::features::{DESCRIPTOR_LABEL, ORACLE_LABEL};
 use crate::grounding::LiveAnswerer;
 use crate::mapping::MapBuilder;
 use crate::outputs::{write_groundtruth, write_intrinsics, write_report, write_trajectories};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, anyhow};
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_ipc::query::QueryServer;
 use rvipe_ipc::shm::{ShmFeaturesSubscriber, ShmMessagePublisher, ShmNode, SliceServiceConfig};
@@ -19,10 +20,10 @@ use rvipe_ipc::{
     feature_source, feature_status, tracking_state,
 };
 use rvipe_slam::kernel::Kernel;
-use rvipe_slam::tracker::{BaBudget, Tracker, TrackerConfig, TrackingState};
+use rvipe_slam::tracker::{BaBudget, FeatureFn, Tracker, TrackerConfig, TrackingState};
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// What `rvipe backend` takes.
@@ -53,6 +54,10 @@ pub struct BackendOptions {
     /// Time box of each keyframe's BA from the start of its processing, milliseconds
     /// (0: none); see [`rvipe_slam::tracker::BaBudget`].
     pub ba_budget_ms: f64,
+    /// The keyframe work on its own thread ([`super::mapper`]), so that a frame's pose
+    /// never waits for it; else inline, each frame tracked to the end before the next
+    /// (the same results as `rvipe run`).
+    pub mapping_thread: bool,
 }
 
 fn label_of(source: u32) -> &'static str {
@@ -69,9 +74,11 @@ fn label_of(source: u32) -> &'static str {
 pub struct Backend {
     opts: BackendOptions,
     kernel: Kernel,
+    /// The tracker, inline; with the mapping thread, until the first frame starts it.
     tracker: Option<Tracker>,
+    mapper: Option<ThreadedMapper>,
     size: (u32, u32),
-    builder: Option<MapBuilder>,
+    builder: Option<Arc<Mutex<MapBuilder>>>,
     /// `(seq, timestamp)` of every processed frame.
     frames: Vec<(u64, f64)>,
     last_seq: Option<u64>,
@@ -98,6 +105,7 @@ impl Backend {
             opts,
             kernel,
             tracker: None,
+            mapper: None,
             size: (0, 0),
             builder: None,
             frames: Vec::new(),
@@ -114,9 +122,12 @@ impl Backend {
         self.frames.len()
     }
 
-    /// The fused map so far.
-    pub fn map(&self) -> Option<&rvipe_slam::map::VoxelMap> {
-        self.builder.as_ref().and_then(|b| b.map())
+    /// `f` of the fused map so far (none before the first keyframe leaves the window).
+    pub fn with_map<R>(&self, f: impl FnOnce(Option<&rvipe_slam::map::VoxelMap>) -> R) -> R {
+        match self.builder.as_ref().map(|b| b.lock()) {
+            Some(Ok(b)) => f(b.map()),
+            _ => f(None),
+        }
     }
 
     /// Processes the oldest queued message on `features`, publishing its pose on
@@ -140,7 +151,7 @@ impl Backend {
         poses: &mut dyn MessagePublisher<PoseMessage>,
     ) -> Result<bool> {
         let t0 = Instant::now();
-        if self.tracker.is_none() {
+        if self.builder.is_none() {
             let config = TrackerConfig {
                 kernel: self.kernel,
                 ..self.opts.tracker
@@ -152,14 +163,25 @@ impl Backend {
                     monotonic_ns() >= deadline.load(Ordering::Relaxed)
                 }))));
             }
-            self.tracker = Some(tracker);
             self.size = (h.width, h.height);
-            self.builder = Some(MapBuilder::new(
+            let builder = Arc::new(Mutex::new(MapBuilder::new(
                 &self.opts.out,
                 self.opts.voxel,
                 label_of(h.source),
                 self.opts.save_every,
-            ));
+            )));
+            if self.opts.mapping_thread {
+                self.mapper = Some(ThreadedMapper::spawn(
+                    tracker,
+                    (h.width as usize, h.height as usize),
+                    Arc::clone(&builder),
+                    self.opts.out.clone(),
+                    (Arc::clone(&self.deadline_ns), self.opts.ba_budget_ms),
+                )?);
+            } else {
+                self.tracker = Some(tracker);
+            }
+            self.builder = Some(builder);
             eprintln!(
                 "backend: {}×{} frames, features: {}",
                 h.width,
@@ -193,10 +215,6 @@ impl Backend {
         if h.status == feature_status::FAILED {
             self.feature_failures_in += 1;
         }
-        let tracker = self.tracker.as_mut().context("tracker")?;
-        let budget_ns = (self.opts.ba_budget_ms * 1e6) as u64;
-        self.deadline_ns
-            .store(monotonic_ns().saturating_add(budget_ns), Ordering::Relaxed);
         let colours = h.colours(payload);
         let mut cell_colours = || {
             colours
@@ -204,52 +222,39 @@ impl Backend {
                 .map(|c| [c[0] as u8, c[1] as u8, c[2] as u8])
                 .collect::<Vec<[u8; 3]>>()
         };
-        let feats = h.features(payload);
-        let dim = h.dim as usize;
-        let mut copy = |out: &mut Vec<f32>| {
-            out.clear();
-            out.extend_from_slice(feats);
-            Ok(dim)
+        let features =
+            (h.status == feature_status::OK).then(|| (h.features(payload), h.dim as usize));
+        let tracked = match self.mapper.as_mut() {
+            Some(mapper) => mapper.frame(intensity, h.timestamp_s, &mut cell_colours, features),
+            None => self.track_inline(intensity, h.timestamp_s, &mut cell_colours, features),
         };
-        let with =
-            (h.status == feature_status::OK).then_some(&mut copy as rvipe_slam::tracker::FeatureFn);
-        let result =
-            match tracker.process_intensity(intensity, h.timestamp_s, &mut cell_colours, with) {
-                Ok(r) => r,
-                Err(e) => {
-                    self.meter.counts().errors += 1;
-                    eprintln!("backend: frame {} not tracked: {e}", h.seq);
-                    return Ok(false);
-                }
-            };
-        self.frames.push((h.seq, h.timestamp_s));
-        if result.keyframe {
-            self.meter.counts().keyframes += 1;
-            write_trajectories(&self.opts.out, tracker)?;
-            if let Some(b) = self.builder.as_mut() {
-                b.fuse_retired(tracker)?;
+        let outcome = match tracked {
+            Ok(o) => o,
+            Err(e) => {
+                self.meter.counts().errors += 1;
+                eprintln!("backend: frame {} not tracked: {e:#}", h.seq);
+                return Ok(false);
             }
+        };
+        self.frames.push((h.seq, h.timestamp_s));
+        if outcome.result.keyframe {
+            self.meter.counts().keyframes += 1;
         }
-        let newest = tracker.latest_pose();
         let mut pose = PoseMessage {
             seq: h.seq,
             capture_time_ns: h.capture_time_ns,
             timestamp_s: h.timestamp_s,
             state: tracking_state::INITIALISING,
-            keyframe: if result.keyframe {
-                tracker.keyframe_count() as i64 - 1
-            } else {
-                -1
-            },
+            keyframe: outcome.keyframe_number.map_or(-1, |k| k as i64),
             ..Default::default()
         };
-        if let Some(p) = newest {
-            let t = p.world_from_camera.translation;
-            let q = p.world_from_camera.rotation;
+        if let Some(p) = outcome.world_from_camera {
+            let t = p.translation;
+            let q = p.rotation;
             pose.translation = [t.x, t.y, t.z];
             pose.rotation_xyzw = [q.i, q.j, q.k, q.w];
             // Lost: the pose sent is the last one tracked.
-            pose.state = match result.state {
+            pose.state = match outcome.result.state {
                 TrackingState::Initialising => tracking_state::INITIALISING,
                 TrackingState::Tracking => tracking_state::TRACKING,
                 TrackingState::Lost => tracking_state::LOST,
@@ -263,14 +268,63 @@ impl Backend {
         Ok(true)
     }
 
+    /// One frame tracked to the end (keyframe work included), the outputs written
+    /// after a keyframe.
+    fn track_inline(
+        &mut self,
+        intensity: &[f32],
+        timestamp_s: f64,
+        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
+        features: Option<(&[f32], usize)>,
+    ) -> Result<FrameOutcome> {
+        let tracker = self.tracker.as_mut().context("tracker")?;
+        let budget_ns = (self.opts.ba_budget_ms * 1e6) as u64;
+        self.deadline_ns
+            .store(monotonic_ns().saturating_add(budget_ns), Ordering::Relaxed);
+        let mut copy = |out: &mut Vec<f32>| {
+            let (values, dim) = features.unwrap_or_default();
+            out.clear();
+            out.extend_from_slice(values);
+            Ok(dim)
+        };
+        let with = features.is_some().then_some(&mut copy as FeatureFn);
+        let result = tracker.process_intensity(intensity, timestamp_s, colours, with)?;
+        if result.keyframe {
+            write_trajectories(&self.opts.out, tracker)?;
+            if let Some(b) = self.builder.as_ref() {
+                let mut b = b.lock().map_err(|_| anyhow!("map builder poisoned"))?;
+                b.fuse_retired(tracker)?;
+            }
+        }
+        Ok(FrameOutcome {
+            result,
+            world_from_camera: tracker.latest_pose().map(|p| p.world_from_camera),
+            keyframe_number: result.keyframe.then(|| tracker.keyframe_count() - 1),
+        })
+    }
+
     /// Retires the window into the map and writes every output; returns the report.
     pub fn finish(&mut self) -> Result<serde_json::Value> {
         let out = self.opts.out.clone();
         let (w, h) = (self.size.0 as usize, self.size.1 as usize);
         let mut keyframes = 0;
+        let mut mapper = serde_json::Value::Null;
+        if let Some(m) = self.mapper.take() {
+            let (shared, dropped) = (Arc::clone(&m.shared), m.dropped);
+            let max_depth = m.max_depth;
+            // Everything queued is committed first.
+            self.tracker = Some(m.finish()?);
+            mapper = serde_json::json!({
+                "queue": MAPPER_QUEUE, "max_queue_depth": max_depth,
+                "dropped_frames": dropped,
+                "errors": shared.errors.load(Ordering::Relaxed),
+                "keyframe_work": shared.keyframe_ms.lock().map(|r| r.summary()).ok(),
+            });
+        }
         if let Some(tracker) = self.tracker.as_mut() {
             tracker.finish()?;
-            if let Some(b) = self.builder.as_mut() {
+            if let Some(b) = self.builder.as_ref() {
+                let mut b = b.lock().map_err(|_| anyhow!("map builder poisoned"))?;
                 b.fuse_retired(tracker)?;
                 b.save()?;
             }
@@ -281,7 +335,11 @@ impl Backend {
             }
         }
         let s = self.meter.snapshot();
-        let map = self.map();
+        let map = self.with_map(|m| {
+            m.map(
+                |m| serde_json::json!({"voxels": m.len(), "fused_keyframes": m.fused_keyframes()}),
+            )
+        });
         let report = serde_json::json!({
             "stage": "backend", "prefix": self.opts.prefix, "kernel": self.opts.kernel,
             "frames": self.frames.len(), "keyframes": keyframes,
@@ -292,7 +350,7 @@ impl Backend {
             "feature_failures": self.tracker.as_ref().map(|t| t.feature_failures()),
             "ba_budget_ms": self.opts.ba_budget_ms,
             "ba_cut_keyframes": self.tracker.as_ref().map(|t| t.ba_cut_keyframes()),
-            "map": map.map(|m| serde_json::json!({"voxels": m.len(), "fused_keyframes": m.fused_keyframes()})),
+            "map": map, "mapping_thread": mapper,
             "latency": self.meter.report(),
             "focal_sweep": self.tracker.as_ref().and_then(|t| t.focal_sweep()),
             "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
@@ -310,6 +368,9 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
             "backend: cleaned up after {} dead node(s)",
             node.cleaned_dead_nodes
         );
+    }
+    if opts.mapping_thread {
+        super::mapper::lower_pool_priority();
     }
     let prefix = opts.prefix.clone();
     let (limit, idle_exit) = (opts.frames.unwrap_or(usize::MAX), opts.idle_exit_s);
@@ -339,7 +400,7 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
         if worked {
             last_input = Instant::now();
         }
-        queries.serve(&mut |req| answerer.reply(req, backend.map()))?;
+        queries.serve(&mut |req| backend.with_map(|m| answerer.reply(req, m)))?;
         if let Some(s) = backend.meter.due() {
             stats.send(&s)?;
         }

@@ -11,6 +11,7 @@
 pub mod backend;
 pub mod capture;
 pub mod infer;
+pub mod mapper;
 pub mod notify;
 
 use rvipe_ipc::StatsMessage;

@@ -72,6 +72,14 @@ pub struct FrameBuffers {
 }
 
 impl FrameBuffers {
+    /// Buffers around a pyramid (to build the next frame into).
+    pub fn from_pyramid(pyramid: GrayPyramid) -> Self {
+        Self {
+            pyramid,
+            cells: Vec::new(),
+        }
+    }
+
     /// The pyramid, to build the next frame into.
     pub fn pyramid_mut(&mut self) -> &mut GrayPyramid {
         &mut self.pyramid
@@ -114,6 +122,17 @@ impl Measurement {
     pub fn timestamp_s(&self) -> f64 {
         self.frame.timestamp_s
     }
+
+    /// Takes the frame's pyramid out (not from a keyframe proposal or a first frame):
+    /// committed without it, the frame keeps only its edge from the keyframe it was
+    /// measured against (no second edge from the next one), as a frame past
+    /// `MAX_HELD_PYRAMIDS` does. For a caller that queues many frames.
+    pub fn release_pyramid(&mut self) -> Option<GrayPyramid> {
+        if self.keyframe {
+            return None;
+        }
+        self.frame.pyramid.take()
+    }
 }
 
 /// The per-frame motion check and pose solve against the newest keyframe.
@@ -130,6 +149,14 @@ pub struct FrameFront {
     proposed: Option<usize>,
     keyframe_flow: f32,
     frame_delta_px: f64,
+    /// What [`Self::measure`] measures against: the newest committed keyframe, or the
+    /// newest proposal queued after it.
+    keyframe: Option<KeyframeSnapshot>,
+    /// The proposals queued after the newest committed keyframe: number and pose
+    /// relative to the one before (`camera_k_from_camera_k-1`; none when measured
+    /// before the warm-up solve).
+    chain: Vec<(usize, Option<Se3>)>,
+    started: bool,
 }
 
 impl FrameFront {
@@ -149,11 +176,91 @@ impl FrameFront {
             proposed: None,
             keyframe_flow: config.keyframe_flow,
             frame_delta_px: config.frame_delta_px,
+            keyframe: None,
+            chain: Vec::new(),
+            started: false,
+        }
+    }
+
+    /// Whether the first frame was measured but no keyframe has come back from the
+    /// tracker yet (the caller waits for the first [`Self::adopt`]).
+    pub fn needs_keyframe(&self) -> bool {
+        self.started && self.keyframe.is_none()
+    }
+
+    /// What frames are measured against now.
+    pub fn keyframe(&self) -> Option<&KeyframeSnapshot> {
+        self.keyframe.as_ref()
+    }
+
+    /// Measures the frame in `buffers` against the newest keyframe ([`Self::first`]
+    /// for the first frame of a stream).
+    pub fn measure(
+        &mut self,
+        buffers: FrameBuffers,
+        timestamp_s: f64,
+    ) -> Result<Measurement, TrackError> {
+        match self.keyframe.take() {
+            None if !self.started => Ok(self.first(buffers, timestamp_s)),
+            None => Err(TrackError::NoKeyframe),
+            Some(kf) => {
+                let m = self.measure_against(kf.view(), buffers, timestamp_s);
+                self.keyframe = Some(kf);
+                m
+            }
+        }
+    }
+
+    /// `m` (measured by [`Self::measure`]) was queued for [`Tracker::commit`]: if it
+    /// proposes a keyframe, the frames after it are measured against it (its pyramid,
+    /// its measured pose, the last keyframe's disparity, as the tracker starts a new
+    /// keyframe) until the committed keyframe comes back ([`Self::adopt`]). Tracking
+    /// goes on however long the keyframe work takes, and the frames are the new
+    /// keyframe's when committed.
+    pub fn accept(&mut self, m: &Measurement) {
+        let (Some(kf), Some(pyramid)) = (self.keyframe.as_mut(), m.frame.pyramid.as_ref()) else {
+            return;
+        };
+        if !m.keyframe || m.first || m.frame.keyframe != kf.number {
+            return;
+        }
+        kf.number += 1;
+        kf.pyramid.clone_from(pyramid);
+        if let Some(r) = m.frame.relative {
+            kf.camera_from_world = r * kf.camera_from_world;
+        }
+        self.chain.push((kf.number, m.frame.relative));
+    }
+
+    /// A keyframe the tracker committed ([`Tracker::keyframe_snapshot`]). Proposals
+    /// queued after it stay what frames are measured against, re-anchored on its pose,
+    /// disparity and intrinsics; where one of them was measured before the warm-up
+    /// solve (no pose to chain), frames get no pose until the tracker catches up.
+    pub fn adopt(&mut self, committed: KeyframeSnapshot) {
+        self.chain.retain(|(n, _)| *n > committed.number);
+        match self.keyframe.as_mut() {
+            Some(kf) if kf.number > committed.number => {
+                let pose = self
+                    .chain
+                    .iter()
+                    .try_fold(committed.camera_from_world, |pose, (_, r)| {
+                        Some((*r)? * pose)
+                    });
+                kf.camera_from_world = pose.unwrap_or(committed.camera_from_world);
+                kf.initialised = committed.initialised && pose.is_some();
+                kf.disparity.clone_from(&committed.disparity);
+                kf.intrinsics = committed.intrinsics;
+            }
+            _ => {
+                self.chain.clear();
+                self.keyframe = Some(committed);
+            }
         }
     }
 
     /// The first frame of a stream, in `buffers`: it becomes the first keyframe.
     pub fn first(&mut self, buffers: FrameBuffers, timestamp_s: f64) -> Measurement {
+        self.started = true;
         let mut frame =
             FrameObservation::from_field(timestamp_s, 0, &FlowField::default(), buffers.cells);
         frame.pyramid = Some(buffers.pyramid);
@@ -168,14 +275,12 @@ impl FrameFront {
         }
     }
 
-    /// Measures the frame whose pyramid is in `buffers` against `keyframe`.
-    pub fn measure(
-        &mut self,
-        keyframe: &KeyframeSnapshot,
-        buffers: FrameBuffers,
-        timestamp_s: f64,
-    ) -> Result<Measurement, TrackError> {
-        self.measure_against(keyframe.view(), buffers, timestamp_s)
+    /// Takes back the keyframe proposal of `m`, which was not committed (the next
+    /// frame measured against the same keyframe may propose again).
+    pub fn withdraw(&mut self, m: &Measurement) {
+        if m.keyframe && !m.first {
+            self.proposed = None;
+        }
     }
 
     pub(super) fn measure_against(
@@ -313,12 +418,21 @@ impl Tracker {
     ) -> Result<(FrameResult, FrameBuffers), TrackError> {
         self.frames += 1;
         // The frame's pyramid becomes the scratch; the old scratch a spare.
-        let mut pyramid = m.frame.pyramid.take().unwrap_or_default();
-        std::mem::swap(&mut pyramid, &mut self.scratch);
-        if !pyramid.levels.is_empty() {
-            self.spare_pyramids.push(pyramid);
-        }
-        let result = self.commit_scratch(m, colours, features, depth)?;
+        let held = match m.frame.pyramid.take() {
+            Some(mut pyramid) => {
+                std::mem::swap(&mut pyramid, &mut self.scratch);
+                if !pyramid.levels.is_empty() {
+                    self.spare_pyramids.push(pyramid);
+                }
+                true
+            }
+            None => {
+                // Released (`Measurement::release_pyramid`): a frame, never a keyframe.
+                m.keyframe = false;
+                false
+            }
+        };
+        let result = self.commit_scratch(m, held, colours, features, depth)?;
         let back = FrameBuffers {
             pyramid: std::mem::take(&mut self.scratch),
             cells: self.spare_cells.pop().unwrap_or_default(),
@@ -326,9 +440,11 @@ impl Tracker {
         Ok((result, back))
     }
 
+    /// [`Self::commit`] with the frame's pyramid in `scratch` where `held`.
     fn commit_scratch(
         &mut self,
         m: Measurement,
+        held: bool,
         colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
         features: Option<FeatureFn>,
         depth: Option<DepthFn>,
@@ -397,12 +513,12 @@ impl Tracker {
             if !self.initialised {
                 self.cap_unposed(frame.keyframe);
             }
-            let mut held = self
+            let mut holding = self
                 .pending_frames
                 .iter_mut()
                 .filter(|f| f.keyframe == frame.keyframe && f.pyramid.is_some());
             if let (Some(oldest), super::frames::MAX_HELD_PYRAMIDS..) =
-                (held.next(), 1 + held.count())
+                (holding.next(), 1 + holding.count())
                 && let Some(p) = oldest.pyramid.take()
             {
                 self.spare_pyramids.push(p);
@@ -415,9 +531,11 @@ impl Tracker {
             }
             // The frame's pyramid stays for the second keyframe's edge; the scratch
             // takes a spare one's buffers.
-            let mut kept = self.spare_pyramids.pop().unwrap_or_default();
-            std::mem::swap(&mut kept, &mut self.scratch);
-            frame.pyramid = Some(kept);
+            if held {
+                let mut kept = self.spare_pyramids.pop().unwrap_or_default();
+                std::mem::swap(&mut kept, &mut self.scratch);
+                frame.pyramid = Some(kept);
+            }
             self.pending_frames.push(frame);
             return Ok(result);
         }

@@ -58,6 +58,9 @@ pub enum TrackError {
     /// The PCA of the warm-up features failed.
     #[error("PCA of the keyframe features: {0}")]
     Pca(#[from] PcaError),
+    /// A frame came to be measured before the first keyframe came back.
+    #[error("no keyframe to measure against yet")]
+    NoKeyframe,
     /// A measured frame came after a newer keyframe than the one it was measured
     /// against was committed, or a first frame came to a tracker that has keyframes.
     #[error(
@@ -226,6 +229,11 @@ impl Tracker {
             width,
             height,
         }
+    }
+
+    /// The parameters it runs with.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
     }
 
     /// The current intrinsics at the grid's resolution (cell `(x, y)` at pixel `(x, y)`),

@@ -1,0 +1,332 @@
+//! The backend's mapping thread: the keyframe work (flow refresh, BA, the frames'
+//! second edges, fusing retired keyframes, writing the trajectory) off the frame path.
+//!
+//! The frame path measures each frame against a copy of the newest keyframe
+//! ([`KeyframeSnapshot`]) and has its pose at once; the measured frame goes to the
+//! mapping thread through a bounded queue ([`MAPPER_QUEUE`] frames), which commits the
+//! frames in order and hands back a new snapshot after every keyframe. Once a frame
+//! proposes a keyframe, the frames after it are measured against that frame
+//! ([`KeyframeSnapshot::provisional`]: its measured pose, the last keyframe's
+//! disparity) until the committed keyframe's snapshot comes back, so tracking goes on
+//! however long the keyframe work takes (the warm-up solve: seconds). A frame that
+//! finds the queue full keeps its published pose but is not committed (counted as the
+//! mapper's `dropped_frames`: it is missing from `trajectory.txt`); a keyframe proposal
+//! that finds it full is withdrawn, and the next frame proposes again.
+
+use super::Recent;
+use crate::mapping::MapBuilder;
+use crate::outputs::write_trajectories;
+use anyhow::{Context, Result, anyhow};
+use rvipe_calib::Se3;
+use rvipe_ipc::clock::monotonic_ns;
+use rvipe_slam::tracker::{
+    FeatureFn, FrameBuffers, FrameFront, FrameResult, KeyframeSnapshot, Measurement, Tracker,
+};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Frames the mapping thread may be behind the frame path (about 13 s at 10 FPS: the
+/// warm-up solve, the longest keyframe work, takes 4–7 s here).
+pub const MAPPER_QUEUE: usize = 128;
+/// Queued frames past this many go without their pyramid (about 5 MB at 640×480):
+/// only their edge from the keyframe they were measured against is kept, about 0.1 MB.
+pub const QUEUED_PYRAMIDS: u64 = 16;
+/// The mapping thread's and the BA pool's nice value: the frame path (and the capture
+/// and inference processes) come first on a shared CPU.
+pub const MAPPER_NICE: i32 = 10;
+/// How long the frame path waits for the first keyframe's snapshot.
+const FIRST_SNAPSHOT: Duration = Duration::from_secs(10);
+
+/// A measured frame with what a keyframe needs.
+struct Job {
+    m: Measurement,
+    /// Mean RGB per cell (filled for keyframe proposals only).
+    colours: Vec<[u8; 3]>,
+    /// Features and their dimension (keyframe proposals with features only).
+    features: Option<(Vec<f32>, usize)>,
+}
+
+enum Reply {
+    Buffers(FrameBuffers),
+    Snapshot(Box<KeyframeSnapshot>),
+}
+
+/// What both threads see.
+#[derive(Debug, Default)]
+pub struct MapperShared {
+    /// Frames the mapping thread is done with (committed, or failed and counted).
+    pub committed: AtomicU64,
+    /// Keyframes made.
+    pub keyframes: AtomicU64,
+    /// Frames whose commit failed (logged).
+    pub errors: AtomicU64,
+    /// Milliseconds each keyframe's commit took on the mapping thread.
+    pub keyframe_ms: Mutex<Recent>,
+}
+
+/// What one frame gave on the frame path.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameOutcome {
+    /// Keyframe proposal, flow, cells, state.
+    pub result: FrameResult,
+    /// The frame's pose, else the newest keyframe's (as it was copied).
+    pub world_from_camera: Option<Se3>,
+    /// The keyframe number it becomes, for a keyframe proposal.
+    pub keyframe_number: Option<usize>,
+}
+
+/// The frame path's side of the mapping thread.
+pub struct ThreadedMapper {
+    front: FrameFront,
+    jobs: Option<SyncSender<Job>>,
+    replies: Receiver<Reply>,
+    spare: Vec<FrameBuffers>,
+    worker: Option<JoinHandle<Tracker>>,
+    /// Counters shared with the mapping thread.
+    pub shared: Arc<MapperShared>,
+    /// Frames measured but not committed: the queue was full.
+    pub dropped: u64,
+    sent: u64,
+    /// The deepest the queue was seen.
+    pub max_depth: u64,
+    size: (usize, usize, usize),
+}
+
+impl std::fmt::Debug for ThreadedMapper {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ThreadedMapper")
+            .field("keyframe", &self.front.keyframe().map(|k| k.number))
+            .field("dropped", &self.dropped)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ThreadedMapper {
+    /// Starts the mapping thread with `tracker` (fresh: no frame committed yet), which
+    /// fuses into `builder`, writes the trajectory into `out` after every keyframe and
+    /// sets `deadline_ns` (what the tracker's BA budget reads) from `budget_ms` before
+    /// each commit.
+    pub fn spawn(
+        tracker: Tracker,
+        (width, height): (usize, usize),
+        builder: Arc<Mutex<MapBuilder>>,
+        out: PathBuf,
+        (deadline_ns, budget_ms): (Arc<AtomicU64>, f64),
+    ) -> Result<Self> {
+        let front = FrameFront::new(tracker.config());
+        let levels = tracker.config().levels;
+        let (jobs, queue) = std::sync::mpsc::sync_channel::<Job>(MAPPER_QUEUE);
+        let (reply, replies) = std::sync::mpsc::channel();
+        let shared = Arc::new(MapperShared::default());
+        let inside = Arc::clone(&shared);
+        let worker = std::thread::Builder::new()
+            .name("rvipe-mapper".into())
+            .spawn(move || {
+                lower_priority();
+                let mut tracker = tracker;
+                let budget_ns = (budget_ms * 1e6) as u64;
+                while let Ok(job) = queue.recv() {
+                    deadline_ns.store(monotonic_ns().saturating_add(budget_ns), Ordering::Relaxed);
+                    let t0 = Instant::now();
+                    match commit(&mut tracker, job) {
+                        Ok((result, back)) => {
+                            // A gone frame path only means the run is ending.
+                            let _ = reply.send(Reply::Buffers(back));
+                            inside.committed.fetch_add(1, Ordering::Relaxed);
+                            if result.keyframe {
+                                if let Some(s) = tracker.keyframe_snapshot() {
+                                    let _ = reply.send(Reply::Snapshot(Box::new(s)));
+                                }
+                                inside.keyframes.fetch_add(1, Ordering::Relaxed);
+                                if let Err(e) = after_keyframe(&mut tracker, &builder, &out) {
+                                    inside.errors.fetch_add(1, Ordering::Relaxed);
+                                    eprintln!("backend: mapper: {e:#}");
+                                }
+                                if let Ok(mut ms) = inside.keyframe_ms.lock() {
+                                    ms.push(t0.elapsed().as_secs_f64() * 1e3);
+                                }
+                            }
+                        }
+                        Err(e) => {
+                            inside.committed.fetch_add(1, Ordering::Relaxed);
+                            inside.errors.fetch_add(1, Ordering::Relaxed);
+                            eprintln!("backend: mapper: frame not committed: {e}");
+                        }
+                    }
+                }
+                tracker
+            })
+            .context("cannot start the mapping thread")?;
+        Ok(Self {
+            front,
+            jobs: Some(jobs),
+            replies,
+            spare: Vec::new(),
+            worker: Some(worker),
+            shared,
+            dropped: 0,
+            sent: 0,
+            max_depth: 0,
+            size: (width, height, levels),
+        })
+    }
+
+    fn take_reply(&mut self, reply: Reply) {
+        match reply {
+            Reply::Buffers(b) => self.spare.push(b),
+            Reply::Snapshot(s) => self.front.adopt(*s),
+        }
+    }
+
+    /// Measures one frame (its intensity image, `width·height` values) and queues it
+    /// for the mapping thread; `colours` and `features` (values, dimension) are asked
+    /// for only when it proposes a keyframe.
+    pub fn frame(
+        &mut self,
+        intensity: &[f32],
+        timestamp_s: f64,
+        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
+        features: Option<(&[f32], usize)>,
+    ) -> Result<FrameOutcome> {
+        loop {
+            match self.replies.try_recv() {
+                Ok(r) => self.take_reply(r),
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => {
+                    return Err(anyhow!("the mapping thread is gone"));
+                }
+            }
+        }
+        let (w, h, levels) = self.size;
+        let mut buffers = self.spare.pop().unwrap_or_default();
+        buffers
+            .pyramid_mut()
+            .build_from_intensity(intensity, w, h, levels)?;
+        // The first keyframe has no work behind it: its snapshot is on the way.
+        let deadline = Instant::now() + FIRST_SNAPSHOT;
+        while self.front.needs_keyframe() {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let r = self
+                .replies
+                .recv_timeout(left)
+                .map_err(|_| anyhow!("no first keyframe from the mapping thread"))?;
+            self.take_reply(r);
+        }
+        let m = self.front.measure(buffers, timestamp_s)?;
+        let result = m.result();
+        let newest = self.front.keyframe();
+        let world_from_camera = m
+            .world_from_camera()
+            .or_else(|| newest.map(|s| s.camera_from_world.inverse()));
+        let number = newest.map_or(0, |s| s.number + 1);
+        let keyframe_number = result.keyframe.then_some(number);
+        // Frames queued or being committed (the channel holds no more than this).
+        let depth = self.sent - self.shared.committed.load(Ordering::Relaxed);
+        self.max_depth = self.max_depth.max(depth);
+        if depth >= MAPPER_QUEUE as u64 {
+            self.dropped += 1;
+            self.front.withdraw(&m);
+            return Ok(FrameOutcome {
+                result: FrameResult {
+                    keyframe: false,
+                    ..result
+                },
+                world_from_camera,
+                keyframe_number: None,
+            });
+        }
+        let mut m = m;
+        if depth >= QUEUED_PYRAMIDS
+            && let Some(p) = m.release_pyramid()
+        {
+            self.spare.push(FrameBuffers::from_pyramid(p));
+        }
+        // From the next frame on, measured against the proposal, if it is one.
+        self.front.accept(&m);
+        let job = Job {
+            colours: if result.keyframe {
+                colours()
+            } else {
+                Vec::new()
+            },
+            features: features
+                .filter(|_| result.keyframe)
+                .map(|(f, d)| (f.to_vec(), d)),
+            m,
+        };
+        let jobs = self.jobs.as_ref().context("mapper finished")?;
+        jobs.try_send(job).map_err(|e| match e {
+            TrySendError::Full(_) => anyhow!("the mapping queue is full past its count"),
+            TrySendError::Disconnected(_) => anyhow!("the mapping thread is gone"),
+        })?;
+        self.sent += 1;
+        Ok(FrameOutcome {
+            result,
+            world_from_camera,
+            keyframe_number,
+        })
+    }
+
+    /// Lets the mapping thread commit everything queued and returns its tracker.
+    pub fn finish(mut self) -> Result<Tracker> {
+        drop(self.jobs.take());
+        let worker = self.worker.take().context("mapper finished")?;
+        worker
+            .join()
+            .map_err(|_| anyhow!("the mapping thread panicked"))
+    }
+}
+
+/// Commits one queued frame.
+fn commit(
+    tracker: &mut Tracker,
+    job: Job,
+) -> Result<(FrameResult, FrameBuffers), rvipe_slam::tracker::TrackError> {
+    let mut colours = Some(job.colours);
+    let mut cell_colours = || colours.take().unwrap_or_default();
+    let mut copy = job.features.map(|(values, dim)| {
+        let mut values = Some(values);
+        move |out: &mut Vec<f32>| {
+            *out = values.take().unwrap_or_default();
+            Ok(dim)
+        }
+    });
+    let with = copy.as_mut().map(|c| c as FeatureFn);
+    tracker.commit(job.m, &mut cell_colours, with, None)
+}
+
+/// The trajectory written and the retired keyframes fused.
+fn after_keyframe(
+    tracker: &mut Tracker,
+    builder: &Mutex<MapBuilder>,
+    out: &std::path::Path,
+) -> Result<()> {
+    write_trajectories(out, tracker)?;
+    let mut b = builder
+        .lock()
+        .map_err(|_| anyhow!("map builder poisoned"))?;
+    b.fuse_retired(tracker)
+}
+
+/// Lowers the calling thread's priority to [`MAPPER_NICE`] (logged where refused).
+pub fn lower_priority() {
+    let tid = rustix::thread::gettid();
+    if let Err(e) = rustix::process::setpriority_process(Some(tid), MAPPER_NICE) {
+        eprintln!("backend: cannot lower the mapping thread's priority: {e}");
+    }
+}
+
+/// Makes rayon's global pool (where the BA and the flow refresh run) run at
+/// [`MAPPER_NICE`]; before anything used it, else it stays as it is (logged).
+pub fn lower_pool_priority() {
+    let built = rayon::ThreadPoolBuilder::new()
+        .start_handler(|_| lower_priority())
+        .build_global();
+    if let Err(e) = built {
+        eprintln!("backend: the BA pool keeps its priority: {e}");
+    }
+}
