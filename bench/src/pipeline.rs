@@ -131,13 +131,17 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
         let ate = ate_m(&out).ok();
         let mapper = &r["mapping_thread"];
         println!(
-            "pipeline {input} at {rate} FPS in, mapping {mapping}: {fps:.2} poses/s, tracked {} of {frames} frames ({} dropped, {} stale, {} not committed by the mapper), capture->pose p50 {p50:.0} ms p99 {p99:.0} ms, keyframe work p50 {} ms p99 {} ms, ATE {} m, BA cut on {} of {} keyframes",
+            "pipeline {input} at {rate} FPS in, mapping {mapping}: {fps:.2} poses/s, tracked {} of {frames} frames ({} dropped, {} stale, {} not committed by the mapping thread), capture->pose p50 {p50:.0} ms p99 {p99:.0} ms, keyframe work p50 {:.0} ms p99 {:.0} ms, ATE {} m, BA cut on {} of {} keyframes",
             r["frames"],
             r["dropped_frames"],
             r["skipped_stale"],
             mapper["dropped_frames"],
-            mapper["keyframe_work"]["p50_ms"],
-            mapper["keyframe_work"]["p99_ms"],
+            mapper["keyframe_work"]["p50_ms"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
+            mapper["keyframe_work"]["p99_ms"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
             ate.map_or("-".into(), |a| format!("{a:.4}")),
             r["ba_cut_keyframes"],
             r["keyframes"]

@@ -1,8 +1,9 @@
 //! `rvipe backend`: takes features in order from `{prefix}/features`, tracks, fuses the
 //! map, publishes a pose per frame on `{prefix}/poses`, answers queries on
 //! `{prefix}/query`, and writes its trajectory after every keyframe (atomic renames: a
-//! crash loses nothing already estimated). Until full-rate poses land, a non-keyframe's
-//! published pose is its reference keyframe's (marked `keyframe: -1`).
+//! crash loses nothing already estimated). Each frame's pose is published when it is
+//! measured (`keyframe`: the keyframe number it proposes, else −1); the keyframe work
+//! runs on the mapping thread ([`super::mapper`]) unless `mapping_thread` is off.
 
 use super::mapper::{FrameOutcome, MAPPER_QUEUE, ThreadedMapper};
 use super::notify::Notifier;
