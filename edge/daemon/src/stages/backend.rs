@@ -174,7 +174,7 @@ impl Backend {
             if self.opts.mapping_thread {
                 self.mapper = Some(ThreadedMapper::spawn(
                     tracker,
-                    (h.width as usize, h.height as usize),
+                    (h.width as usize, h.height as usize, MAPPER_QUEUE),
                     Arc::clone(&builder),
                     self.opts.out.clone(),
                     (Arc::clone(&self.deadline_ns), self.opts.ba_budget_ms),
@@ -231,6 +231,10 @@ impl Backend {
         };
         let outcome = match tracked {
             Ok(o) => o,
+            // No mapping thread, no map: exit (non-zero), for the supervisor to restart.
+            Err(e) if self.mapper.as_ref().is_some_and(|m| m.is_gone()) => {
+                return Err(e.context("the backend's mapping thread ended"));
+            }
             Err(e) => {
                 self.meter.counts().errors += 1;
                 eprintln!("backend: frame {} not tracked: {e:#}", h.seq);

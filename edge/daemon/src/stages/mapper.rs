@@ -94,6 +94,7 @@ pub struct ThreadedMapper {
     /// The deepest the queue was seen.
     pub max_depth: u64,
     size: (usize, usize, usize),
+    queue_len: usize,
 }
 
 impl std::fmt::Debug for ThreadedMapper {
@@ -106,20 +107,21 @@ impl std::fmt::Debug for ThreadedMapper {
 }
 
 impl ThreadedMapper {
-    /// Starts the mapping thread with `tracker` (fresh: no frame committed yet), which
-    /// fuses into `builder`, writes the trajectory into `out` after every keyframe and
-    /// sets `deadline_ns` (what the tracker's BA budget reads) from `budget_ms` before
-    /// each commit.
+    /// Starts the mapping thread with `tracker` (fresh: no frame committed yet) and a
+    /// queue of `queue` frames ([`MAPPER_QUEUE`] in the backend), which fuses into
+    /// `builder`, writes the trajectory into `out` after every keyframe and sets
+    /// `deadline_ns` (what the tracker's BA budget reads) from `budget_ms` before each
+    /// commit.
     pub fn spawn(
         tracker: Tracker,
-        (width, height): (usize, usize),
+        (width, height, queue_len): (usize, usize, usize),
         builder: Arc<Mutex<MapBuilder>>,
         out: PathBuf,
         (deadline_ns, budget_ms): (Arc<AtomicU64>, f64),
     ) -> Result<Self> {
         let front = FrameFront::new(tracker.config());
         let levels = tracker.config().levels;
-        let (jobs, queue) = std::sync::mpsc::sync_channel::<Job>(MAPPER_QUEUE);
+        let (jobs, queue) = std::sync::mpsc::sync_channel::<Job>(queue_len);
         let (reply, replies) = std::sync::mpsc::channel();
         let shared = Arc::new(MapperShared::default());
         let inside = Arc::clone(&shared);
@@ -172,6 +174,7 @@ impl ThreadedMapper {
             sent: 0,
             max_depth: 0,
             size: (width, height, levels),
+            queue_len,
         })
     }
 
@@ -227,7 +230,7 @@ impl ThreadedMapper {
         // Frames queued or being committed (the channel holds no more than this).
         let depth = self.sent - self.shared.committed.load(Ordering::Relaxed);
         self.max_depth = self.max_depth.max(depth);
-        if depth >= MAPPER_QUEUE as u64 {
+        if depth >= self.queue_len as u64 {
             self.dropped += 1;
             self.front.withdraw(&m);
             return Ok(FrameOutcome {
@@ -269,6 +272,12 @@ impl ThreadedMapper {
             world_from_camera,
             keyframe_number,
         })
+    }
+
+    /// Whether the mapping thread has ended (it only does when the queue closes, or by
+    /// a panic).
+    pub fn is_gone(&self) -> bool {
+        self.worker.as_ref().is_none_or(|w| w.is_finished())
     }
 
     /// Lets the mapping thread commit everything queued and returns its tracker.
@@ -328,5 +337,111 @@ pub fn lower_pool_priority() {
         .build_global();
     if let Err(e) = built {
         eprintln!("backend: the BA pool keeps its priority: {e}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+
+    use super::*;
+    use rvipe_capture::FrameSource;
+    use rvipe_slam::tracker::TrackerConfig;
+
+    /// Frames of a 320×240 stream through the mapping thread with a queue of `queue`,
+    /// as fast as they can be measured; returns the finished tracker and the mapper.
+    fn run(queue: usize, frames: usize) -> (Tracker, u64, usize) {
+        let (w, h) = (320, 240);
+        let sim = rvipe_sim::SimConfig {
+            width: w,
+            height: h,
+            ..rvipe_sim::SimConfig::new(rvipe_sim::SceneName::StaticXyz)
+        };
+        let mut source = rvipe_capture::SimSource::new(sim).unwrap();
+        let config = TrackerConfig {
+            keyframe_flow: 1.0,
+            ..TrackerConfig::default()
+        };
+        let out = std::env::temp_dir().join(format!("rvipe-mapper-{}-{queue}", std::process::id()));
+        std::fs::create_dir_all(&out).unwrap();
+        let builder = Arc::new(Mutex::new(MapBuilder::new(&out, None, "none", 0)));
+        let budget = (Arc::new(AtomicU64::new(u64::MAX)), 0.0);
+        let tracker = Tracker::new(config, w, h);
+        let mut mapper =
+            ThreadedMapper::spawn(tracker, (w, h, queue), builder, out.clone(), budget).unwrap();
+        let (mut pixels, mut intensity) = (vec![0u8; 3 * w * h], vec![0f32; w * h]);
+        let mut posed = 0;
+        for _ in 0..frames {
+            let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+            rvipe_slam::flow::rgb_to_intensity(&pixels, &mut intensity);
+            let mut colours = || rvipe_slam::tracker::cell_colours(&pixels, w, h);
+            let o = mapper
+                .frame(&intensity, meta.timestamp_s, &mut colours, None)
+                .unwrap();
+            posed += usize::from(o.world_from_camera.is_some());
+        }
+        let dropped = mapper.dropped;
+        assert_eq!(mapper.shared.errors.load(Ordering::Relaxed), 0);
+        let mut tracker = mapper.finish().unwrap();
+        tracker.finish().unwrap();
+        let _ = std::fs::remove_dir_all(out);
+        (tracker, dropped, posed)
+    }
+
+    #[test]
+    fn a_full_queue_drops_frames_counted_and_keeps_every_other() {
+        let frames = 100;
+        let (tracker, dropped, posed) = run(2, frames);
+        eprintln!(
+            "queue 2: {dropped} dropped, {} keyframes, {posed} posed at once",
+            tracker.keyframe_count()
+        );
+        // Frames come as fast as they are measured: the keyframe work keeps the queue
+        // full.
+        assert!(dropped > 0, "nothing dropped");
+        let committed = tracker.trajectory().len() + tracker.unposed_frames();
+        assert_eq!(
+            committed as u64 + dropped,
+            frames as u64,
+            "every frame accounted for"
+        );
+        // Keyframe proposals that found it full were made again later.
+        assert!(tracker.keyframe_count() >= 2);
+    }
+
+    #[test]
+    fn with_room_every_frame_is_committed_and_the_keyframes_match_in_step() {
+        let frames = 100;
+        let (tracker, dropped, _) = run(MAPPER_QUEUE, frames);
+        assert_eq!(dropped, 0);
+        assert_eq!(tracker.trajectory().len(), frames);
+        // The same stream tracked in step picks the same keyframes.
+        let mut in_step = Tracker::new(
+            TrackerConfig {
+                keyframe_flow: 1.0,
+                ..TrackerConfig::default()
+            },
+            320,
+            240,
+        );
+        let sim = rvipe_sim::SimConfig {
+            width: 320,
+            height: 240,
+            ..rvipe_sim::SimConfig::new(rvipe_sim::SceneName::StaticXyz)
+        };
+        let mut source = rvipe_capture::SimSource::new(sim).unwrap();
+        let mut pixels = vec![0u8; 3 * 320 * 240];
+        for _ in 0..frames {
+            let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+            in_step.process(&pixels, meta.timestamp_s).unwrap();
+        }
+        in_step.finish().unwrap();
+        let stamps = |t: &Tracker| -> Vec<f64> {
+            t.keyframe_trajectory()
+                .iter()
+                .map(|p| p.timestamp_s)
+                .collect()
+        };
+        assert_eq!(stamps(&tracker), stamps(&in_step));
     }
 }
