@@ -4,8 +4,9 @@
 #
 #   scripts/soak.sh [SECONDS=600] [RATE=10] [INPUT=sim:walking_xyz]
 #
-# Prints one line per sample (seconds, RSS of capture / infer / backend in MiB) and a
-# JSON summary last (first and last sample after the warm-up, growth per minute).
+# Prints one line per sample (seconds, RSS of capture / infer / backend in MiB), a JSON
+# summary (first and last sample after the warm-up, growth per minute) and, last, the
+# backend's report (frames, keyframes, map size, mapping thread).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:-600}
@@ -16,7 +17,15 @@ bin=./target/release/rvipe
 prefix="rvipe-soak-$$"
 out=$(mktemp -d)
 cap='' inf='' back=''
-trap 'kill -TERM $cap $inf $back 2>/dev/null || true; wait 2>/dev/null || true; rm -rf "$out"' EXIT
+trap 'kill -TERM $cap $inf $back 2>/dev/null || true; wait 2>/dev/null || true; report; rm -rf "$out"' EXIT
+# What the backend says at the end: frames, keyframes, map size, its mapping thread.
+report() {
+    [ -f "$out/report.json" ] && python3 -c '
+import json, sys
+r = json.load(open(sys.argv[1]))
+print(json.dumps({k: r.get(k) for k in ["frames", "keyframes", "dropped_frames", "map", "mapping_thread"]}))
+' "$out/report.json" || true
+}
 "$bin" backend --prefix "$prefix" --input "$input" --out "$out" 2>/dev/null &
 back=$!
 "$bin" infer --prefix "$prefix" --features descriptor 2>/dev/null &

@@ -35,6 +35,9 @@ pub const MAPPER_QUEUE: usize = 128;
 /// Queued frames past this many go without their pyramid (about 5 MB at 640×480):
 /// only their edge from the keyframe they were measured against is kept, about 0.1 MB.
 pub const QUEUED_PYRAMIDS: u64 = 16;
+/// Frame buffers the frame path keeps for reuse; more coming back (after the queue was
+/// deep) are freed.
+const SPARE_BUFFERS: usize = 4;
 /// The mapping thread's and the BA pool's nice value: the frame path (and the capture
 /// and inference processes) come first on a shared CPU.
 pub const MAPPER_NICE: i32 = 10;
@@ -180,7 +183,8 @@ impl ThreadedMapper {
 
     fn take_reply(&mut self, reply: Reply) {
         match reply {
-            Reply::Buffers(b) => self.spare.push(b),
+            Reply::Buffers(b) if self.spare.len() < SPARE_BUFFERS => self.spare.push(b),
+            Reply::Buffers(_) => {}
             Reply::Snapshot(s) => self.front.adopt(*s),
         }
     }
@@ -245,6 +249,7 @@ impl ThreadedMapper {
         let mut m = m;
         if depth >= QUEUED_PYRAMIDS
             && let Some(p) = m.release_pyramid()
+            && self.spare.len() < SPARE_BUFFERS
         {
             self.spare.push(FrameBuffers::from_pyramid(p));
         }
@@ -281,9 +286,17 @@ impl ThreadedMapper {
     }
 
     /// Lets the mapping thread commit everything queued and returns its tracker.
-    pub fn finish(mut self) -> Result<Tracker> {
-        drop(self.jobs.take());
-        let worker = self.worker.take().context("mapper finished")?;
+    pub fn finish(self) -> Result<Tracker> {
+        let Self {
+            jobs,
+            replies,
+            worker,
+            ..
+        } = self;
+        // Nobody reads the replies any more: their buffers are freed as they come.
+        drop(replies);
+        drop(jobs);
+        let worker = worker.context("mapper finished")?;
         worker
             .join()
             .map_err(|_| anyhow!("the mapping thread panicked"))

@@ -13,7 +13,7 @@
 use super::frame_pose::{Anchor, solve_pose};
 use super::frames::{Correspondence, FrameObservation, MIN_CELLS, MIN_WEIGHT};
 use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackerConfig, TrackingState};
-use crate::ba::{Edge, Graph};
+use crate::ba::Graph;
 use crate::flow::{AlignerConfig, FlowField, FlowOperator, GrayPyramid, PatchAligner};
 use rvipe_calib::{Pinhole, Se3};
 
@@ -67,8 +67,8 @@ impl KeyframeSnapshot {
 /// set back for the next frame, so that nothing is allocated per frame.
 #[derive(Debug, Default)]
 pub struct FrameBuffers {
-    pyramid: GrayPyramid,
-    cells: Vec<Correspondence>,
+    pub(super) pyramid: GrayPyramid,
+    pub(super) cells: Vec<Correspondence>,
 }
 
 impl FrameBuffers {
@@ -89,14 +89,14 @@ impl FrameBuffers {
 /// A frame measured against a keyframe, to be committed with [`Tracker::commit`].
 #[derive(Debug)]
 pub struct Measurement {
-    frame: FrameObservation,
+    pub(super) frame: FrameObservation,
     /// The first frame of a stream: the first keyframe, nothing measured.
-    first: bool,
-    keyframe: bool,
-    mean_flow: f32,
-    count: usize,
-    state: TrackingState,
-    keyframe_pose: Se3,
+    pub(super) first: bool,
+    pub(super) keyframe: bool,
+    pub(super) mean_flow: f32,
+    pub(super) count: usize,
+    pub(super) state: TrackingState,
+    pub(super) keyframe_pose: Se3,
 }
 
 impl Measurement {
@@ -404,237 +404,6 @@ impl Tracker {
         }
         Ok(result)
     }
-
-    /// Takes a measured frame in: held as a frame between keyframes, or made a keyframe
-    /// (its features and depth prior are asked for then) with the flow refresh and BA.
-    /// Hands back buffers for the next frame. Frames must come in time order, each
-    /// measured against the newest keyframe or an older one.
-    pub fn commit(
-        &mut self,
-        mut m: Measurement,
-        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
-        features: Option<FeatureFn>,
-        depth: Option<DepthFn>,
-    ) -> Result<(FrameResult, FrameBuffers), TrackError> {
-        self.frames += 1;
-        // The frame's pyramid becomes the scratch; the old scratch a spare.
-        let held = match m.frame.pyramid.take() {
-            Some(mut pyramid) => {
-                std::mem::swap(&mut pyramid, &mut self.scratch);
-                if !pyramid.levels.is_empty() {
-                    self.spare_pyramids.push(pyramid);
-                }
-                true
-            }
-            None => {
-                // Released (`Measurement::release_pyramid`): a frame, never a keyframe.
-                m.keyframe = false;
-                false
-            }
-        };
-        let result = self.commit_scratch(m, held, colours, features, depth)?;
-        let back = FrameBuffers {
-            pyramid: std::mem::take(&mut self.scratch),
-            cells: self.spare_cells.pop().unwrap_or_default(),
-        };
-        Ok((result, back))
-    }
-
-    /// [`Self::commit`] with the frame's pyramid in `scratch` where `held`.
-    fn commit_scratch(
-        &mut self,
-        m: Measurement,
-        held: bool,
-        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
-        features: Option<FeatureFn>,
-        depth: Option<DepthFn>,
-    ) -> Result<FrameResult, TrackError> {
-        let n = self.graph.pixels();
-        let mut result = m.result();
-        let Some(last) = self.pyramids.len().checked_sub(1) else {
-            let embeddings = self.keyframe_features(features);
-            let (disparity, prior) =
-                self.keyframe_prior(depth, vec![self.config.initial_disparity; n], true);
-            self.push_keyframe(
-                Se3::identity(),
-                disparity,
-                timestamp_of(&m),
-                colours(),
-                embeddings,
-            );
-            self.set_newest_prior(prior);
-            result.keyframe = true;
-            result.confident_cells = n;
-            return Ok(result);
-        };
-        let Measurement {
-            mut frame, first, ..
-        } = m;
-        let number = self.retired.len() + last;
-        if first || frame.keyframe > number {
-            return Err(TrackError::OutOfOrder {
-                measured: frame.keyframe,
-                newest: number,
-            });
-        }
-        if self.window_index(frame.keyframe).is_none() {
-            // Its keyframe left the window meanwhile: nothing to hold it against.
-            self.unposed_frames += 1;
-            self.spare_cells.push(std::mem::take(&mut frame.cells));
-            result.keyframe = false;
-            return Ok(result);
-        }
-        if self.initialised
-            && frame.relative.is_none()
-            && result.state == TrackingState::Initialising
-        {
-            // Measured before the warm-up solve ended: solved now, as the warm-up's
-            // frames were, and then as tracking.
-            let previous = self
-                .pending_frames
-                .last()
-                .filter(|f| f.keyframe == frame.keyframe)
-                .and_then(|f| f.relative);
-            if result.confident_cells >= MIN_CELLS {
-                self.solve_frame(&mut frame, previous);
-            }
-            result.state = if frame.relative.is_some() {
-                TrackingState::Tracking
-            } else {
-                TrackingState::Lost
-            };
-        }
-        if result.state == TrackingState::Lost {
-            self.lost_frames += 1;
-        }
-        // A frame measured against an older keyframe than the newest stays a frame.
-        result.keyframe &= frame.keyframe == number;
-        if !result.keyframe {
-            if !self.initialised {
-                self.cap_unposed(frame.keyframe);
-            }
-            let mut holding = self
-                .pending_frames
-                .iter_mut()
-                .filter(|f| f.keyframe == frame.keyframe && f.pyramid.is_some());
-            if let (Some(oldest), super::frames::MAX_HELD_PYRAMIDS..) =
-                (holding.next(), 1 + holding.count())
-                && let Some(p) = oldest.pyramid.take()
-            {
-                self.spare_pyramids.push(p);
-                // Its pose, once solved, stays as it is (relative to the keyframe):
-                // its correspondences go back too, so that a camera standing still
-                // holds a bounded number of them.
-                if oldest.relative.is_some() {
-                    self.spare_cells.push(std::mem::take(&mut oldest.cells));
-                }
-            }
-            // The frame's pyramid stays for the second keyframe's edge; the scratch
-            // takes a spare one's buffers.
-            if held {
-                let mut kept = self.spare_pyramids.pop().unwrap_or_default();
-                std::mem::swap(&mut kept, &mut self.scratch);
-                frame.pyramid = Some(kept);
-            }
-            self.pending_frames.push(frame);
-            return Ok(result);
-        }
-        // The frame's correspondences are not kept: a keyframe has no pose relative
-        // to another.
-        self.spare_cells.push(std::mem::take(&mut frame.cells));
-        self.add_keyframe(last, frame.timestamp_s, colours, features, depth)?;
-        result.state = if self.initialised {
-            TrackingState::Tracking
-        } else {
-            TrackingState::Initialising
-        };
-        Ok(result)
-    }
-
-    /// The frame in `scratch` as the next keyframe after window keyframe `last`: its
-    /// edges, then (once the window is full) the warm-up solve, else the flow refresh
-    /// and BA; then the window slides.
-    fn add_keyframe(
-        &mut self,
-        last: usize,
-        timestamp_s: f64,
-        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
-        features: Option<FeatureFn>,
-        depth: Option<DepthFn>,
-    ) -> Result<(), TrackError> {
-        let n = self.graph.pixels();
-        let kf = &self.graph.keyframes[last];
-        // The new keyframe starts at the last one's pose (starting from the frame's own
-        // solved pose was tried: on walking_halfsphere it let a bad frame pose steer
-        // the newest keyframe, ATE 4.4 cm against 2.8 cm).
-        let pose = kf.camera_from_world;
-        let disparity = kf.disparity.clone();
-        let embeddings = self.keyframe_features(features);
-        let (disparity, prior) = self.keyframe_prior(depth, disparity, false);
-        self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
-        self.set_newest_prior(prior);
-        let newest = self.graph.keyframes.len() - 1;
-        for back in 1..=self.config.neighbours.min(newest) {
-            let other = newest - back;
-            for (i, j) in [(newest, other), (other, newest)] {
-                self.graph.edges.push(Edge {
-                    i,
-                    j,
-                    target: vec![[0.0; 2]; n],
-                    weight: vec![[0.0; 2]; n],
-                });
-            }
-        }
-        if self.initialised {
-            self.covis_links += self.link_covisible();
-        }
-        if !self.initialised {
-            if self.graph.keyframes.len() >= self.config.warmup {
-                // Initialise: the focal sweep, then flow re-linearisation alternating
-                // with BA, the intrinsics refined.
-                let unknown = self.config.intrinsics.is_none();
-                if unknown && self.config.focal_sweep {
-                    self.sweep = Some(self.bootstrap_focal(self.config.sweep_iterations)?);
-                }
-                let calibrate = unknown && self.config.refine_intrinsics;
-                for _ in 0..4 {
-                    self.refresh_edges(0)?;
-                    self.solve(30, calibrate, 1, false)?;
-                }
-                self.fit_pca()?;
-                self.initialised = true;
-                if self.adopt_priors() {
-                    // Once more with the priors, the intrinsics fixed (left free, a
-                    // metric prior pulled the focal length 7% low on sitting_xyz and
-                    // doubled it on walking_halfsphere).
-                    self.refresh_edges(0)?;
-                    self.solve(30, false, 1, false)?;
-                }
-                self.solve_unsolved_frames();
-                self.bracket_frames(false)?;
-            } else {
-                self.refresh_edges(newest)?;
-            }
-        } else {
-            let mut cut = false;
-            for round in 0..2 {
-                if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
-                    cut = true;
-                    break;
-                }
-                self.refresh_edges(newest.saturating_sub(1))?;
-                cut |= self.solve(self.config.iterations, false, 2, true)?;
-            }
-            self.ba_cut += usize::from(cut);
-            self.bracket_frames(false)?;
-        }
-        self.slide();
-        Ok(())
-    }
-}
-
-fn timestamp_of(m: &Measurement) -> f64 {
-    m.frame.timestamp_s
 }
 
 /// The newest keyframe of a window (`pyramids` in step with `graph.keyframes`) after

@@ -22,6 +22,7 @@ use crate::pca::{Pca, PcaError};
 use rvipe_calib::{Pinhole, Se3, StampedPose};
 
 mod bootstrap;
+mod commit;
 mod config;
 mod covis;
 mod features;
