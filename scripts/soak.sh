@@ -23,7 +23,7 @@ report() {
     [ -f "$out/report.json" ] && python3 -c '
 import json, sys
 r = json.load(open(sys.argv[1]))
-print(json.dumps({k: r.get(k) for k in ["frames", "keyframes", "dropped_frames", "map", "mapping_thread"]}))
+print(json.dumps({k: r.get(k) for k in ["frames", "keyframes", "dropped_frames", "latency", "map", "mapping_thread"]}))
 ' "$out/report.json" || true
 }
 "$bin" backend --prefix "$prefix" --input "$input" --out "$out" 2>/dev/null &
