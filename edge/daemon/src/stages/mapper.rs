@@ -6,8 +6,8 @@
 //! mapping thread through a bounded queue ([`MAPPER_QUEUE`] frames), which commits the
 //! frames in order and hands back a new snapshot after every keyframe. Once a frame
 //! proposes a keyframe, the frames after it are measured against that frame
-//! ([`KeyframeSnapshot::provisional`]: its measured pose, the last keyframe's
-//! disparity) until the committed keyframe's snapshot comes back, so tracking goes on
+//! ([`FrameFront::accept`]: its measured pose, the last keyframe's disparity) until
+//! the committed keyframe's snapshot comes back ([`FrameFront::adopt`]), so tracking goes on
 //! however long the keyframe work takes (the warm-up solve: seconds). A frame that
 //! finds the queue full keeps its published pose but is not committed (counted as the
 //! mapper's `dropped_frames`: it is missing from `trajectory.txt`); a keyframe proposal
