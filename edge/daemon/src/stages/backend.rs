@@ -342,7 +342,7 @@ impl Backend {
         let s = self.meter.snapshot();
         let map = self.with_map(|m| {
             m.map(
-                |m| serde_json::json!({"voxels": m.len(), "fused_keyframes": m.fused_keyframes()}),
+                |m| serde_json::json!({"voxels": m.len(), "fused_keyframes": m.fused_keyframes(), "memory_bytes": m.memory_bytes()}),
             )
         });
         let report = serde_json::json!({
