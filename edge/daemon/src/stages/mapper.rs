@@ -63,8 +63,6 @@ enum Reply {
 pub struct MapperShared {
     /// Frames the mapping thread is done with (committed, or failed and counted).
     pub committed: AtomicU64,
-    /// Keyframes made.
-    pub keyframes: AtomicU64,
     /// Frames whose commit failed (logged).
     pub errors: AtomicU64,
     /// Milliseconds each keyframe's commit took on the mapping thread.
@@ -146,7 +144,6 @@ impl ThreadedMapper {
                                 if let Some(s) = tracker.keyframe_snapshot() {
                                     let _ = reply.send(Reply::Snapshot(Box::new(s)));
                                 }
-                                inside.keyframes.fetch_add(1, Ordering::Relaxed);
                                 if let Err(e) = after_keyframe(&mut tracker, &builder, &out) {
                                     inside.errors.fetch_add(1, Ordering::Relaxed);
                                     eprintln!("backend: mapper: {e:#}");

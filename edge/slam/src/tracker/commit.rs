@@ -61,7 +61,7 @@ impl Tracker {
             self.push_keyframe(
                 Se3::identity(),
                 disparity,
-                timestamp_of(&m),
+                m.frame.timestamp_s,
                 colours(),
                 embeddings,
             );
@@ -234,8 +234,4 @@ impl Tracker {
         self.slide();
         Ok(())
     }
-}
-
-fn timestamp_of(m: &Measurement) -> f64 {
-    m.frame.timestamp_s
 }
