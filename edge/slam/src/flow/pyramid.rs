@@ -81,19 +81,45 @@ impl GrayLevel {
             }
             return true;
         }
-        for (r, o) in out.chunks_exact_mut(n).take(n).enumerate() {
-            let i = (y0 + r) * w + x0;
-            // Shifted slices instead of indices, so the row vectorises.
-            let (a0, a1) = (&img[i..i + n], &img[i + 1..i + n + 1]);
-            let (b0, b1) = (&img[i + w..i + w + n], &img[i + w + 1..i + w + n + 1]);
-            let rows = a0.iter().zip(a1).zip(b0.iter().zip(b1));
-            for (o, ((&a0, &a1), (&b0, &b1))) in o.iter_mut().zip(rows) {
-                let top = a0 + ax * (a1 - a0);
-                let bottom = b0 + ax * (b1 - b0);
-                *o = top + ay * (bottom - top);
+        if n == 8 {
+            // The flow's patch size: rows of a known width unroll into one vector each.
+            bilinear_block::<8>(img, w, (x0, y0), (ax, ay), out);
+        } else {
+            for (r, o) in out.chunks_exact_mut(n).take(n).enumerate() {
+                let i = (y0 + r) * w + x0;
+                // Shifted slices instead of indices, so the row vectorises.
+                let (a0, a1) = (&img[i..i + n], &img[i + 1..i + n + 1]);
+                let (b0, b1) = (&img[i + w..i + w + n], &img[i + w + 1..i + w + n + 1]);
+                let rows = a0.iter().zip(a1).zip(b0.iter().zip(b1));
+                for (o, ((&a0, &a1), (&b0, &b1))) in o.iter_mut().zip(rows) {
+                    let top = a0 + ax * (a1 - a0);
+                    let bottom = b0 + ax * (b1 - b0);
+                    *o = top + ay * (bottom - top);
+                }
             }
         }
         true
+    }
+}
+
+/// [`GrayLevel::sample_block`]'s interpolation for `N × N` blocks (the same arithmetic,
+/// so the same values); the caller has checked the block lies inside the image.
+#[inline(always)]
+fn bilinear_block<const N: usize>(
+    img: &[f32],
+    w: usize,
+    (x0, y0): (usize, usize),
+    (ax, ay): (f32, f32),
+    out: &mut [f32],
+) {
+    for (r, o) in out.chunks_exact_mut(N).take(N).enumerate() {
+        let i = (y0 + r) * w + x0;
+        let (a, b) = (&img[i..i + N + 1], &img[i + w..i + w + N + 1]);
+        for c in 0..N {
+            let top = a[c] + ax * (a[c + 1] - a[c]);
+            let bottom = b[c] + ax * (b[c + 1] - b[c]);
+            o[c] = top + ay * (bottom - top);
+        }
     }
 }
 
