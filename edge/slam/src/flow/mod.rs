@@ -97,8 +97,13 @@ pub struct AlignerConfig {
     pub patch: usize,
     /// Coarsest pyramid level used (0 = full resolution only).
     pub top_level: usize,
-    /// Gauss–Newton iterations per level.
+    /// Gauss–Newton iterations at the finest level (the update need not fall below
+    /// `tolerance_px`: at 12, 43% of the alignments of a `rvipe run` on walking_xyz
+    /// stop at the limit, wandering near the optimum at the bilinear interpolation's
+    /// scale; the tracker uses fewer once initialised, `TrackerConfig::flow_iterations`).
     pub iterations: usize,
+    /// Gauss–Newton iterations at each coarser level.
+    pub coarse_iterations: usize,
     /// Stop the finest level when the update is below this (pixels of that level).
     pub tolerance_px: f32,
     /// The same for the coarser levels, whose result only starts the next finer one
@@ -133,6 +138,7 @@ impl Default for AlignerConfig {
             patch: 8,
             top_level: 3,
             iterations: 12,
+            coarse_iterations: 12,
             tolerance_px: 0.01,
             coarse_tolerance_px: 0.1,
             residual_scale: 0.05,
@@ -265,7 +271,12 @@ impl PatchAligner {
         let (ixx, ixy, iyy) = (hyy / det, -hxy / det, hxx / det);
         let mut q = q;
         let mut residual = f32::INFINITY;
-        for _ in 0..cfg.iterations {
+        let iterations = if l > 0 {
+            cfg.coarse_iterations
+        } else {
+            cfg.iterations
+        };
+        for _ in 0..iterations {
             let (qx, qy) = (q[0] - half, q[1] - half);
             if !ld.sample_block(&ld.data, qx, qy, side, &mut self.warped) {
                 for (k, v) in self.warped.iter_mut().enumerate() {

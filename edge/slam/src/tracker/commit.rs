@@ -206,6 +206,7 @@ impl Tracker {
                 }
                 self.fit_pca()?;
                 self.initialised = true;
+                self.use_tracking_flow();
                 if self.adopt_priors() {
                     // Once more with the priors, the intrinsics fixed (left free, a
                     // metric prior pulled the focal length 7% low on sitting_xyz and

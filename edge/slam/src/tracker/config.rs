@@ -44,6 +44,13 @@ pub struct TrackerConfig {
     /// The per-frame motion check aligns every `motion_stride`-th cell in each direction
     /// (its mean flow needs no dense field; 1: every cell).
     pub motion_stride: usize,
+    /// Gauss–Newton iterations of the flow's patch alignment once tracking, at the
+    /// finest level and at each coarser one (the warm-up, whose flow the focal sweep
+    /// scores, keeps the operator's 12 and 12: at 6 and 12 the sweep on walking_rpy at
+    /// 320×240 lands 9% low instead of 2.7%). Measured on walking_xyz,
+    /// walking_halfsphere and sitting_xyz (300 frames, one run each), 6 and 4 against
+    /// 12 and 12: ATE 1.04 → 0.51, 1.71 → 0.96, 1.66 → 1.53 cm, 1.1–1.7× the FPS.
+    pub flow_iterations: [usize; 2],
     /// Weight α_disp of the BA's disparity prior (where keyframes have one).
     pub prior_weight: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
@@ -100,6 +107,7 @@ impl Default for TrackerConfig {
             pca_samples: 16384,
             embed_weight: 0.0,
             motion_stride: 2,
+            flow_iterations: [6, 4],
             frame_delta_px: 0.05,
             prior_weight: 1.0,
             covis_gap: 3,
@@ -158,6 +166,8 @@ impl TrackerConfig {
             ("pca_samples", self.pca_samples),
             ("motion_stride", self.motion_stride),
             ("sweep_iterations", self.sweep_iterations),
+            ("flow_iterations[0]", self.flow_iterations[0]),
+            ("flow_iterations[1]", self.flow_iterations[1]),
         ];
         for (name, v) in counts {
             if v == 0 {

@@ -118,6 +118,16 @@ pub(super) fn reproject_cells(
 }
 
 impl Tracker {
+    /// Once initialised, the refresh and the frames' second edges align with
+    /// `flow_iterations` instead of the warm-up's thorough default.
+    pub(super) fn use_tracking_flow(&mut self) {
+        let [fine, coarse] = self.config.flow_iterations;
+        for w in self.workers.iter_mut().chain(&mut self.frame_workers) {
+            w.aligner.config.iterations = fine;
+            w.aligner.config.coarse_iterations = coarse;
+        }
+    }
+
     /// Recomputes the targets of every edge touching keyframe `from` or later, the edges
     /// split between two workers run side by side (each edge's flow is independent of the
     /// others, so the result is the same as one after the other).
