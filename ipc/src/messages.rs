@@ -294,8 +294,9 @@ pub struct StatsMessage {
     pub age_p50_ms: f32,
     /// Input age: 99th percentile.
     pub age_p99_ms: f32,
-    /// Zero.
-    pub reserved: u32,
+    /// Frames waiting for the backend's mapping thread (queued or being committed) when
+    /// last looked at; 0 for the other stages and an inline backend.
+    pub mapping_queue_depth: u32,
 }
 
 impl StatsMessage {

@@ -227,6 +227,7 @@ fn stats_json(s: &StatsMessage) -> serde_json::Value {
         "pid": s.pid, "uptime_s": s.uptime_s, "processed": s.processed, "fps": s.fps,
         "skipped_stale": s.skipped_stale, "dropped": s.dropped, "rejected": s.rejected,
         "errors": s.errors, "keyframes": s.keyframes, "queue_depth": s.queue_depth,
+        "mapping_queue_depth": s.mapping_queue_depth,
         "work_p50_ms": s.work_p50_ms, "work_p99_ms": s.work_p99_ms,
         "age_p50_ms": s.age_p50_ms, "age_p99_ms": s.age_p99_ms,
         "seen_ago_s": rvipe_ipc::clock::age_ms(s.time_ns) / 1e3,
@@ -260,7 +261,7 @@ pub fn stats(args: &StatsArgs) -> Result<()> {
             print!("\x1b[2J\x1b[H");
         }
         println!(
-            "{:<8} {:>7} {:>6} {:>9} {:>9} {:>9} {:>9} {:>7} {:>7} {:>5} {:>5}",
+            "{:<8} {:>7} {:>6} {:>9} {:>9} {:>9} {:>9} {:>7} {:>7} {:>5} {:>5} {:>7}",
             "stage",
             "frames",
             "fps",
@@ -271,12 +272,13 @@ pub fn stats(args: &StatsArgs) -> Result<()> {
             "stale",
             "dropped",
             "rej",
-            "queue"
+            "queue",
+            "mapping"
         );
         for (name, s) in &latest {
             let gone = rvipe_ipc::clock::age_ms(s.time_ns) > 3000.0;
             println!(
-                "{:<8} {:>7} {:>6.1} {:>8.1}ms {:>8.1}ms {:>8.1}ms {:>8.1}ms {:>7} {:>7} {:>5} {:>5}{}",
+                "{:<8} {:>7} {:>6.1} {:>8.1}ms {:>8.1}ms {:>8.1}ms {:>8.1}ms {:>7} {:>7} {:>5} {:>5} {:>7}{}",
                 name,
                 s.processed,
                 s.fps,
@@ -288,6 +290,7 @@ pub fn stats(args: &StatsArgs) -> Result<()> {
                 s.dropped,
                 s.rejected,
                 s.queue_depth,
+                s.mapping_queue_depth,
                 if gone { "  (silent)" } else { "" }
             );
         }

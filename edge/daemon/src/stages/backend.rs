@@ -401,7 +401,10 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
     let mut last_input = Instant::now();
     while backend.processed() < limit {
         let worked = backend.step(&mut features, &mut poses)?;
-        backend.meter.counts().queue_depth = features.queue_depth() as u32;
+        let mapping_depth = backend.mapper.as_ref().map_or(0, ThreadedMapper::depth);
+        let counts = backend.meter.counts();
+        counts.queue_depth = features.queue_depth() as u32;
+        counts.mapping_queue_depth = u32::try_from(mapping_depth).unwrap_or(u32::MAX);
         if worked {
             last_input = Instant::now();
         }

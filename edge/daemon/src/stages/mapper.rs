@@ -108,6 +108,11 @@ impl std::fmt::Debug for ThreadedMapper {
 }
 
 impl ThreadedMapper {
+    /// Frames queued or being committed (the channel holds no more than this).
+    pub fn depth(&self) -> u64 {
+        self.sent - self.shared.committed.load(Ordering::Relaxed)
+    }
+
     /// Starts the mapping thread with `tracker` (fresh: no frame committed yet) and a
     /// queue of `queue` frames ([`MAPPER_QUEUE`] in the backend), which fuses into
     /// `builder`, writes the trajectory into `out` after every keyframe and sets
@@ -228,8 +233,7 @@ impl ThreadedMapper {
             .or_else(|| newest.map(|s| s.camera_from_world.inverse()));
         let number = newest.map_or(0, |s| s.number + 1);
         let keyframe_number = result.keyframe.then_some(number);
-        // Frames queued or being committed (the channel holds no more than this).
-        let depth = self.sent - self.shared.committed.load(Ordering::Relaxed);
+        let depth = self.depth();
         self.max_depth = self.max_depth.max(depth);
         if depth >= self.queue_len as u64 {
             self.dropped += 1;
@@ -389,6 +393,8 @@ mod tests {
                 .frame(&intensity, meta.timestamp_s, &mut colours, None)
                 .unwrap();
             posed += usize::from(o.world_from_camera.is_some());
+            // What the backend's stats report: never past the queue.
+            assert!(mapper.depth() <= queue as u64, "depth {}", mapper.depth());
         }
         let dropped = mapper.dropped;
         assert_eq!(mapper.shared.errors.load(Ordering::Relaxed), 0);
