@@ -176,6 +176,35 @@ fn full_rate_poses_are_as_accurate_as_the_keyframes_with_known_intrinsics() {
     );
 }
 
+/// `keyframe_max_gap`: in slow motion a keyframe comes after that many frames even
+/// below the flow threshold (once the flow reaches half of it); a camera standing still
+/// gets none.
+#[test]
+fn a_keyframe_gap_adds_keyframes_in_slow_motion_and_none_standing_still() {
+    let keyframes = |scene: SceneName, gap: usize| {
+        let config = TrackerConfig {
+            keyframe_flow: 1.0,
+            keyframe_max_gap: gap,
+            ..TrackerConfig::default()
+        };
+        track(scene, config, true).0.keyframe_count()
+    };
+    let (flow_only, with_gap) = (
+        keyframes(SceneName::StaticXyz, 0),
+        keyframes(SceneName::StaticXyz, 4),
+    );
+    eprintln!("static_xyz: {flow_only} keyframes by flow, {with_gap} with a gap of 4");
+    assert!(with_gap > flow_only);
+    // walking_static's camera barely moves (people do): not one keyframe every 4
+    // frames, at most one more than the flow alone makes.
+    let (still, still_gap) = (
+        keyframes(SceneName::WalkingStatic, 0),
+        keyframes(SceneName::WalkingStatic, 4),
+    );
+    eprintln!("walking_static: {still} keyframes by flow, {still_gap} with a gap of 4");
+    assert!(still_gap <= still + 1);
+}
+
 /// A camera that stops after the warm-up: its frames keep coming and get poses, but
 /// only the newest few of them hold correspondences and pyramids.
 #[test]

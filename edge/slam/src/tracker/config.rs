@@ -15,6 +15,14 @@ pub struct TrackerConfig {
     /// A frame becomes a keyframe when the mean flow of the confident cells against the
     /// last keyframe exceeds this many grid pixels (1/8 resolution).
     pub keyframe_flow: f32,
+    /// A frame also becomes a keyframe when this many frames have been measured against
+    /// the newest keyframe and its mean flow is at least half of `keyframe_flow` (slow
+    /// motion; a camera standing still gets none); 0: only the flow threshold decides.
+    /// Measured at 20 against 0 (300 frames, ARK, one run each): walking_halfsphere ATE
+    /// 1.61 → 1.35 cm (a stretch of 40 frames without a keyframe on its orbit),
+    /// sitting_xyz 1.85 → 1.75, static_xyz 0.46 → 0.41, walking_xyz, walking_rpy and
+    /// walking_static unchanged; 0–1 more keyframes.
+    pub keyframe_max_gap: usize,
     /// Keyframes in the sliding window.
     pub window: usize,
     /// Each keyframe is linked (both ways) to this many previous keyframes.
@@ -95,6 +103,7 @@ impl Default for TrackerConfig {
         Self {
             levels: 4,
             keyframe_flow: 2.0,
+            keyframe_max_gap: 20,
             window: 16,
             neighbours: 2,
             warmup: 6,

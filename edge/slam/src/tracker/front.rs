@@ -148,6 +148,10 @@ pub struct FrameFront {
     /// against it later stays a frame).
     proposed: Option<usize>,
     keyframe_flow: f32,
+    keyframe_max_gap: usize,
+    /// The keyframe number the last frame was measured against and how many frames
+    /// have been measured against it.
+    since: Option<(usize, usize)>,
     frame_delta_px: f64,
     /// What [`Self::measure`] measures against: the newest committed keyframe, or the
     /// newest proposal queued after it.
@@ -175,6 +179,8 @@ impl FrameFront {
             previous: None,
             proposed: None,
             keyframe_flow: config.keyframe_flow,
+            keyframe_max_gap: config.keyframe_max_gap,
+            since: None,
             frame_delta_px: config.frame_delta_px,
             keyframe: None,
             chain: Vec::new(),
@@ -337,7 +343,16 @@ impl FrameFront {
         };
         self.previous = frame.relative.map(|r| (kf.number, r));
         let lost = count < MIN_CELLS || state == TrackingState::Lost;
-        let keyframe = !lost && mean_flow >= self.keyframe_flow && self.proposed != Some(kf.number);
+        let since = match self.since {
+            Some((n, c)) if n == kf.number => c + 1,
+            _ => 1,
+        };
+        self.since = Some((kf.number, since));
+        let stale = self.keyframe_max_gap > 0
+            && since >= self.keyframe_max_gap
+            && mean_flow >= 0.5 * self.keyframe_flow;
+        let keyframe =
+            !lost && (mean_flow >= self.keyframe_flow || stale) && self.proposed != Some(kf.number);
         if keyframe {
             self.proposed = Some(kf.number);
         }

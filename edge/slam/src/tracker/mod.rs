@@ -209,7 +209,10 @@ impl Tracker {
             last_report: None,
             budget: None,
             ba_cut: 0,
-            pending_frames: Vec::new(),
+            // Frames wait until their keyframe leaves the window: room for a window of
+            // keyframes `keyframe_max_gap` frames apart, so that the frame path does not
+            // grow it mid-run.
+            pending_frames: Vec::with_capacity(config.window * config.keyframe_max_gap.max(4)),
             finished_frames: Vec::new(),
             unposed_frames: 0,
             lost_frames: 0,
