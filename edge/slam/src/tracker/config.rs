@@ -56,8 +56,9 @@ pub struct TrackerConfig {
     /// finest level and at each coarser one (the warm-up, whose flow the focal sweep
     /// scores, keeps the operator's 12 and 12: at 6 and 12 the sweep on walking_rpy at
     /// 320×240 lands 9% low instead of 2.7%). Measured on walking_xyz,
-    /// walking_halfsphere and sitting_xyz (300 frames, one run each), 6 and 4 against
-    /// 12 and 12: ATE 1.04 → 0.51, 1.71 → 0.96, 1.66 → 1.53 cm, 1.1–1.7× the FPS.
+    /// walking_halfsphere and sitting_xyz (300 frames, huber, one run each), 6 and 4
+    /// against 12 and 12: ATE 1.04 → 0.58, 1.71 → 1.50, 1.66 → 1.60 cm, 1.1–1.5× the
+    /// FPS.
     pub flow_iterations: [usize; 2],
     /// Weight α_disp of the BA's disparity prior (where keyframes have one).
     pub prior_weight: f64,
