@@ -18,10 +18,10 @@ pub struct TrackerConfig {
     /// A frame also becomes a keyframe when this many frames have been measured against
     /// the newest keyframe and its mean flow is at least half of `keyframe_flow` (slow
     /// motion; a camera standing still gets none); 0: only the flow threshold decides.
-    /// Measured at 20 against 0 (300 frames, ARK, one run each): walking_halfsphere ATE
-    /// 1.61 → 1.35 cm (a stretch of 40 frames without a keyframe on its orbit),
-    /// sitting_xyz 1.85 → 1.75, static_xyz 0.46 → 0.41, walking_xyz, walking_rpy and
-    /// walking_static unchanged; 0–1 more keyframes.
+    /// Measured at 20 against 0 (300 frames, ARK, the built-in descriptor, one run
+    /// each): walking_halfsphere ATE 1.61 → 1.35 cm (a stretch of 40 frames without a
+    /// keyframe on its orbit), sitting_xyz 1.85 → 1.75, static_xyz 0.46 → 0.41,
+    /// walking_xyz, walking_rpy and walking_static unchanged; 0–1 more keyframes.
     pub keyframe_max_gap: usize,
     /// Keyframes in the sliding window.
     pub window: usize,
