@@ -11,6 +11,8 @@
 //!
 //! all from nine dot products in one pass over the `k` components: `O(k)` per pixel.
 
+use wide::f32x8;
+
 /// Bilinear sample position: the top-left neighbour and the fractions, or `None` when
 /// `μ` is outside `[0, w−1] × [0, h−1]`.
 #[inline]
@@ -88,7 +90,7 @@ impl<'a> EmbeddingGrid<'a> {
     ) -> Option<EmbeddingLin> {
         let k = k.min(self.dim).min(z_i.len());
         let (corners, ax, ay) = self.corners(mu, k)?;
-        let m = moments::<true, 8>(&z_i[..k], corners, ax, ay);
+        let m = moments::<true>(&z_i[..k], corners, ax, ay);
         let [zz, vv, vz, gxx, gxy, gyy, gxv, gyv, gxz, gyz] = m;
         let (nz, nv) = (zz.sqrt(), vv.sqrt());
         if nz < 1e-12 || nv < 1e-12 {
@@ -115,18 +117,13 @@ impl<'a> EmbeddingGrid<'a> {
     }
 }
 
-/// The dot products of the embedding term over `k` components, accumulated in f32
-/// lanes (`L` wide, which LLVM turns into SIMD registers) and reduced in f64:
-/// `[z·z, v·v, v·z]` and, with `GRADIENT`, `[gx·gx, gx·gy, gy·gy, gx·v, gy·v, gx·z,
-/// gy·z]` (zero otherwise), where `v` is the bilinear sample and `gx`, `gy` its
-/// derivatives.
+/// The dot products of the embedding term over `k` components, accumulated in eight
+/// f32 lanes (one 256-bit register each with AVX) and reduced in f64: `[z·z, v·v, v·z]`
+/// and, with `GRADIENT`, `[gx·gx, gx·gy, gy·gy, gx·v, gy·v, gx·z, gy·z]` (zero
+/// otherwise), where `v` is the bilinear sample and `gx`, `gy` its derivatives.
 #[inline(always)]
-fn moments<const GRADIENT: bool, const L: usize>(
-    z: &[f32],
-    c: [&[f32]; 4],
-    ax: f32,
-    ay: f32,
-) -> [f64; 10] {
+fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) -> [f64; 10] {
+    const L: usize = 8;
     let (w00, w10, w01, w11) = (
         (1.0 - ax) * (1.0 - ay),
         ax * (1.0 - ay),
@@ -135,36 +132,44 @@ fn moments<const GRADIENT: bool, const L: usize>(
     );
     let k = z.len();
     let full = k / L * L;
-    let (mut zz, mut vv, mut vz) = ([0f32; L], [0f32; L], [0f32; L]);
-    let (mut gxx, mut gxy, mut gyy) = ([0f32; L], [0f32; L], [0f32; L]);
-    let (mut gxv, mut gyv, mut gxz, mut gyz) = ([0f32; L], [0f32; L], [0f32; L], [0f32; L]);
-    let chunks = z[..full]
-        .chunks_exact(L)
-        .zip(c[0][..full].chunks_exact(L))
-        .zip(c[1][..full].chunks_exact(L))
-        .zip(c[2][..full].chunks_exact(L))
-        .zip(c[3][..full].chunks_exact(L));
-    for ((((zc, a), b), cc), d) in chunks {
-        for l in 0..L {
-            let v = w00 * a[l] + w10 * b[l] + w01 * cc[l] + w11 * d[l];
-            zz[l] += zc[l] * zc[l];
-            vv[l] += v * v;
-            vz[l] += v * zc[l];
-            if GRADIENT {
-                let gx = (1.0 - ay) * (b[l] - a[l]) + ay * (d[l] - cc[l]);
-                let gy = (1.0 - ax) * (cc[l] - a[l]) + ax * (d[l] - b[l]);
-                gxx[l] += gx * gx;
-                gxy[l] += gx * gy;
-                gyy[l] += gy * gy;
-                gxv[l] += gx * v;
-                gyv[l] += gy * v;
-                gxz[l] += gx * zc[l];
-                gyz[l] += gy * zc[l];
-            }
+    let mut acc = [f32x8::ZERO; 10];
+    let (z8, _) = z[..full].as_chunks::<L>();
+    let corner = |n: usize| c[n][..full].as_chunks::<L>().0;
+    let (a8, b8, c8, d8) = (corner(0), corner(1), corner(2), corner(3));
+    let splat = f32x8::splat;
+    let (w00, w10, w01, w11) = (splat(w00), splat(w10), splat(w01), splat(w11));
+    let (ax8, ay8, bx8, by8) = (splat(ax), splat(ay), splat(1.0 - ax), splat(1.0 - ay));
+    for ((((zc, a), b), cc), d) in z8.iter().zip(a8).zip(b8).zip(c8).zip(d8) {
+        let (zc, a, b, cc, d) = (
+            f32x8::new(*zc),
+            f32x8::new(*a),
+            f32x8::new(*b),
+            f32x8::new(*cc),
+            f32x8::new(*d),
+        );
+        let v = w00.mul_add(a, w10.mul_add(b, w01.mul_add(cc, w11 * d)));
+        acc[0] = zc.mul_add(zc, acc[0]);
+        acc[1] = v.mul_add(v, acc[1]);
+        acc[2] = v.mul_add(zc, acc[2]);
+        if GRADIENT {
+            let gx = by8.mul_add(b - a, ay8 * (d - cc));
+            let gy = bx8.mul_add(cc - a, ax8 * (d - b));
+            acc[3] = gx.mul_add(gx, acc[3]);
+            acc[4] = gx.mul_add(gy, acc[4]);
+            acc[5] = gy.mul_add(gy, acc[5]);
+            acc[6] = gx.mul_add(v, acc[6]);
+            acc[7] = gy.mul_add(v, acc[7]);
+            acc[8] = gx.mul_add(zc, acc[8]);
+            acc[9] = gy.mul_add(zc, acc[9]);
         }
     }
-    let mut out = [zz, vv, vz, gxx, gxy, gyy, gxv, gyv, gxz, gyz]
-        .map(|lanes| lanes.iter().map(|&x| x as f64).sum::<f64>());
+    let mut out = acc.map(|lanes| lanes.to_array().iter().map(|&x| x as f64).sum::<f64>());
+    let (w00, w10, w01, w11) = (
+        (1.0 - ax) * (1.0 - ay),
+        ax * (1.0 - ay),
+        (1.0 - ax) * ay,
+        ax * ay,
+    );
     for i in full..k {
         let (a, b, cc, d, zc) = (c[0][i], c[1][i], c[2][i], c[3][i], z[i]);
         let v = w00 * a + w10 * b + w01 * cc + w11 * d;
@@ -196,7 +201,7 @@ impl EmbeddingGrid<'_> {
     pub fn cosine(&self, z_i: &[f32], mu: [f64; 2], k: usize) -> Option<f64> {
         let k = k.min(self.dim).min(z_i.len());
         let (corners, ax, ay) = self.corners(mu, k)?;
-        let [zz, vv, vz, ..] = moments::<false, 8>(&z_i[..k], corners, ax, ay);
+        let [zz, vv, vz, ..] = moments::<false>(&z_i[..k], corners, ax, ay);
         let n = (zz * vv).sqrt();
         (n > 1e-24).then(|| (vz / n).clamp(-1.0, 1.0))
     }
