@@ -12,6 +12,8 @@
 use super::BaConfig;
 use super::graph::{Graph, Keyframe};
 use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef};
 use rvipe_calib::Se3;
 
 /// Local parameter layout of one edge: `ξ_i` (0..6), `ξ_j` (6..12), intrinsics (12..16).
@@ -30,9 +32,6 @@ pub(super) struct EdgeLin {
     pub(super) g: [f64; LOCAL],
     /// `M = −Ad(T_ji)` (row-major): `∂μ/∂ξ_i = ∂μ/∂ξ_j · M`.
     pub(super) source_map: [f64; 36],
-    /// `Jᵀ A J_d` per source pixel in the relative layout: the coupling of `d_i(u)`
-    /// with `ξ_j` and the intrinsics.
-    pub(super) coupling: Vec<[f64; REL]>,
     /// Robust weight per pixel, frozen for the energy evaluation of a step; negative
     /// where the pixel had no residual.
     pub(super) kernel_weight: Vec<f32>,
@@ -49,6 +48,12 @@ pub(super) struct KeyframeLin {
     pub(super) hdd: Vec<f64>,
     pub(super) gd: Vec<f64>,
     pub(super) inv: Vec<f64>,
+    /// `Jᵀ A J_d` summed per source pixel in the relative layout `[ξ_j per edge, K]`
+    /// (pixels × `rel_len`, row-major): the coupling of `d_i(u)` with the cameras. An
+    /// edge without a residual at `u` has zeros there.
+    pub(super) coupling: Vec<f64>,
+    /// `coupling` with row `u` scaled by `inv[u]`, scratch of the Schur complement.
+    pub(super) weighted: Vec<f64>,
     pub(super) delta_d: Vec<f64>,
     pub(super) prior_energy: f64,
     /// The free entries of the local layout `[ξ_i, ξ_j per edge, K]`: `(local index,
@@ -97,36 +102,6 @@ pub(super) fn block_slots<'a>(
     own.chain(targets).chain(k)
 }
 
-/// The intrinsics part of pixel `u`'s relative coupling: the sum over its edges.
-#[inline]
-fn intrinsics_coupling(edges: &[EdgeLin], u: usize) -> [f64; 4] {
-    let mut k = [0.0; 4];
-    for el in edges {
-        for (k, c) in k.iter_mut().zip(&el.coupling[u][6..]) {
-            *k += c;
-        }
-    }
-    k
-}
-
-/// `dst[r][c] += a[r] · b[c]` for an `R × C` block at `(row, col)` of a row-major
-/// matrix with `stride` columns.
-#[inline(always)]
-fn add_outer<const R: usize, const C: usize>(
-    dst: &mut [f64],
-    stride: usize,
-    (row, col): (usize, usize),
-    a: &[f64],
-    b: &[f64],
-) {
-    for (r, &ar) in a[..R].iter().enumerate() {
-        let line = &mut dst[(row + r) * stride + col..][..C];
-        for (d, &bc) in line.iter_mut().zip(&b[..C]) {
-            *d += ar * bc;
-        }
-    }
-}
-
 /// Fills `kl.basis`: the map from keyframe `i`'s relative layout `[ξ_j per edge, K]`
 /// to its local layout `[ξ_i, ξ_j per edge, K]` (rows local, columns relative).
 fn fill_basis(kl: &mut KeyframeLin) {
@@ -147,63 +122,50 @@ fn fill_basis(kl: &mut KeyframeLin) {
     }
 }
 
+/// Keyframe `i`'s part of the Schur complement: with `C` its coupling rows and
+/// `D = diag(inv)` the damped inverse disparity block, the relative block `Cᵀ D C` and
+/// right-hand side `Cᵀ D g_d` (two matrix products), then mapped to the local layout.
 pub(super) fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
     let nr = kl.rel_len;
-    let m = kl.edges.len();
-    let with_k = nr > 6 * m;
-    kl.schur_rel.fill(0.0);
-    kl.schur_rhs_rel.fill(0.0);
-    for u in 0..kl.hdd.len() {
-        let hdd = kl.hdd[u];
-        if hdd <= 0.0 {
-            kl.inv[u] = 0.0;
-            continue;
-        }
-        let inv = 1.0 / (hdd * (1.0 + lambda) + DIAGONAL_FLOOR);
-        kl.inv[u] = inv;
-        if kl.active.is_empty() {
-            continue;
-        }
-        // Blocks of the upper triangle, edge by edge; an edge without a residual at
-        // `u` has a zero coupling there.
-        let gd = kl.gd[u];
-        let ck = intrinsics_coupling(&kl.edges, u);
-        for (e, el) in kl.edges.iter().enumerate() {
-            if el.kernel_weight[u] < 0.0 {
-                continue;
-            }
-            let c = &el.coupling[u];
-            let scaled: [f64; 6] = std::array::from_fn(|p| c[p] * inv);
-            for (r, s) in kl.schur_rhs_rel[6 * e..6 * e + 6].iter_mut().zip(&scaled) {
-                *r += s * gd;
-            }
-            for (f, other) in kl.edges.iter().enumerate().skip(e) {
-                if other.kernel_weight[u] >= 0.0 {
-                    let at = (6 * e, 6 * f);
-                    add_outer::<6, 6>(&mut kl.schur_rel, nr, at, &scaled, &other.coupling[u]);
-                }
-            }
-            if with_k {
-                add_outer::<6, 4>(&mut kl.schur_rel, nr, (6 * e, 6 * m), &scaled, &ck);
-            }
-        }
-        if with_k {
-            let scaled: [f64; 4] = std::array::from_fn(|p| ck[p] * inv);
-            for (r, s) in kl.schur_rhs_rel[6 * m..].iter_mut().zip(&scaled) {
-                *r += s * gd;
-            }
-            add_outer::<4, 4>(&mut kl.schur_rel, nr, (6 * m, 6 * m), &scaled, &ck);
+    for ((inv, &hdd), (row, weighted)) in kl.inv.iter_mut().zip(&kl.hdd).zip(
+        kl.coupling
+            .chunks_exact(nr.max(1))
+            .zip(kl.weighted.chunks_exact_mut(nr.max(1))),
+    ) {
+        *inv = if hdd > 0.0 {
+            1.0 / (hdd * (1.0 + lambda) + DIAGONAL_FLOOR)
+        } else {
+            0.0
+        };
+        for (w, c) in weighted.iter_mut().zip(row) {
+            *w = *inv * c;
         }
     }
-    if kl.active.is_empty() {
+    if kl.active.is_empty() || nr == 0 {
         return;
     }
+    let n = kl.hdd.len();
+    let coupling = MatRef::from_row_major_slice(&kl.coupling, n, nr);
+    let weighted = MatRef::from_row_major_slice(&kl.weighted, n, nr);
+    let gd = MatRef::from_column_major_slice(&kl.gd, n, 1);
+    let par = faer::Par::Seq;
+    matmul(
+        MatMut::from_row_major_slice_mut(&mut kl.schur_rel, nr, nr),
+        Accum::Replace,
+        weighted.transpose(),
+        coupling,
+        1.0,
+        par,
+    );
+    matmul(
+        MatMut::from_column_major_slice_mut(&mut kl.schur_rhs_rel, nr, 1),
+        Accum::Replace,
+        weighted.transpose(),
+        gd,
+        1.0,
+        par,
+    );
     // Local block B·S·Bᵀ and right-hand side B·r from the relative ones.
-    for p in 0..nr {
-        for q in 0..p {
-            kl.schur_rel[p * nr + q] = kl.schur_rel[q * nr + p];
-        }
-    }
     let l = kl.schur_rhs.len();
     for a in 0..l {
         let b_row = &kl.basis[a * nr..(a + 1) * nr];
@@ -243,21 +205,22 @@ pub(super) fn back_substitute(kl: &mut KeyframeLin, delta_c: &[f64]) {
             .map(|a| kl.basis[a * nr + q] * kl.local_step[a])
             .sum();
     }
-    let m = kl.edges.len();
-    for u in 0..kl.hdd.len() {
-        let inv = kl.inv[u];
-        if inv == 0.0 {
-            kl.delta_d[u] = 0.0;
-            continue;
-        }
-        let mut dot_step = 0.0;
-        for (el, step) in kl.edges.iter().zip(kl.rel_step.chunks_exact(6)) {
-            dot_step += dot(&el.coupling[u][..6], step);
-        }
-        if nr > 6 * m {
-            dot_step += dot(&intrinsics_coupling(&kl.edges, u), &kl.rel_step[6 * m..]);
-        }
-        kl.delta_d[u] = inv * (kl.gd[u] - dot_step);
+    let n = kl.hdd.len();
+    if nr > 0 {
+        // δd = D (g_d − C · step), with `C · step` formed in `delta_d` first.
+        matmul(
+            MatMut::from_column_major_slice_mut(&mut kl.delta_d, n, 1),
+            Accum::Replace,
+            MatRef::from_row_major_slice(&kl.coupling, n, nr),
+            MatRef::from_column_major_slice(&kl.rel_step, nr, 1),
+            1.0,
+            faer::Par::Seq,
+        );
+    } else {
+        kl.delta_d.fill(0.0);
+    }
+    for ((dd, &inv), &gd) in kl.delta_d.iter_mut().zip(&kl.inv).zip(&kl.gd) {
+        *dd = if inv == 0.0 { 0.0 } else { inv * (gd - *dd) };
     }
 }
 
@@ -351,10 +314,12 @@ pub(super) fn linearize_keyframe(
     let kf: &Keyframe = &graph.keyframes[i];
     kl.hdd.fill(0.0);
     kl.gd.fill(0.0);
+    kl.coupling.fill(0.0);
+    let (m, row_len) = (kl.edges.len(), kl.rel_len);
     let w = graph.width;
     let mut energy = 0.0;
     let mut previous = 0.0;
-    for el in kl.edges.iter_mut() {
+    for (e, el) in kl.edges.iter_mut().enumerate() {
         let edge = &graph.edges[el.edge];
         let relative = graph.relative_pose(edge);
         let frame = EdgeFrame::new(&relative);
@@ -374,7 +339,6 @@ pub(super) fn linearize_keyframe(
             // under the previous robust weights (what `energy` would compute).
             let (kw_prev, energy_prev, embed_prev) =
                 (el.kernel_weight[u], el.energy_at[u], el.embed_at[u]);
-            el.coupling[u] = [0.0; REL];
             el.kernel_weight[u] = -1.0;
             el.energy_at[u] = 0.0;
             el.embed_at[u] = f32::NAN;
@@ -458,11 +422,17 @@ pub(super) fn linearize_keyframe(
             let jd = r.jd;
             let ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
             let rows = PixelRows { j0, j1, a, b, ajd };
-            let coupling = &mut el.coupling[u];
+            let mut coupling = [0.0; REL];
             if nr == REL {
-                accumulate::<REL>(&rows, &mut hr, &mut gr, coupling);
+                accumulate::<REL>(&rows, &mut hr, &mut gr, &mut coupling);
             } else {
-                accumulate::<6>(&rows, &mut hr, &mut gr, coupling);
+                accumulate::<6>(&rows, &mut hr, &mut gr, &mut coupling);
+            }
+            // This edge's ξ_j columns, and its share of the summed intrinsics columns.
+            let row = &mut kl.coupling[u * row_len..(u + 1) * row_len];
+            row[6 * e..6 * e + 6].copy_from_slice(&coupling[..6]);
+            for (k, c) in row[6 * m..].iter_mut().zip(&coupling[6..]) {
+                *k += c;
             }
             kl.hdd[u] += jd[0] * ajd[0] + jd[1] * ajd[1];
             kl.gd[u] += jd[0] * b[0] + jd[1] * b[1];

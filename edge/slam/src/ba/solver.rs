@@ -5,7 +5,7 @@
 
 use super::graph::Graph;
 use super::pixels::{
-    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, REL, back_substitute, block_slots,
+    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, back_substitute, block_slots,
     energy_keyframe, linearize_keyframe, schur_keyframe,
 };
 use super::{BaConfig, BaError, BaReport, StabilityCells, stability_field};
@@ -176,7 +176,6 @@ impl BundleAdjuster {
                         h: [0.0; LOCAL * LOCAL],
                         g: [0.0; LOCAL],
                         source_map: [0.0; 36],
-                        coupling: vec![[0.0; REL]; n],
                         kernel_weight: vec![0.0; n],
                         energy_at: vec![0.0; n],
                         embed_at: vec![f32::NAN; n],
@@ -195,6 +194,8 @@ impl BundleAdjuster {
                     hdd: vec![0.0; n],
                     gd: vec![0.0; n],
                     inv: vec![0.0; n],
+                    coupling: vec![0.0; n * nr],
+                    weighted: vec![0.0; n * nr],
                     delta_d: vec![0.0; n],
                     prior_energy: 0.0,
                     active: Vec::new(),
