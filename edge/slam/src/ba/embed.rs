@@ -15,7 +15,7 @@ use wide::f32x8;
 
 /// Bilinear sample position: the top-left neighbour and the fractions, or `None` when
 /// `μ` is outside `[0, w−1] × [0, h−1]`.
-#[inline]
+#[inline(always)]
 pub fn bilinear_cell(
     mu: [f64; 2],
     width: usize,
@@ -61,7 +61,7 @@ pub struct EmbeddingGrid<'a> {
 
 impl<'a> EmbeddingGrid<'a> {
     /// The four bilinear neighbours of `μ` (leading `k` values each) and the fractions.
-    #[inline]
+    #[inline(always)]
     fn corners(&self, mu: [f64; 2], k: usize) -> Option<([&'a [f32]; 4], f32, f32)> {
         let (x0, y0, ax, ay) = bilinear_cell(mu, self.width, self.height)?;
         let (data, dim, width) = (self.data, self.dim, self.width);
@@ -163,7 +163,8 @@ fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) ->
             acc[9] = gy.mul_add(zc, acc[9]);
         }
     }
-    let mut out = acc.map(|lanes| lanes.to_array().iter().map(|&x| x as f64).sum::<f64>());
+    // Horizontal sums in f32 (a few shuffles each; the lanes hold 1/8 of the sum each).
+    let mut out = acc.map(|lanes| f64::from(lanes.reduce_add()));
     let (w00, w10, w01, w11) = (
         (1.0 - ax) * (1.0 - ay),
         ax * (1.0 - ay),
