@@ -387,6 +387,8 @@ fn assembled_gradient_matches_finite_differences_of_the_energy() {
         fixed_poses: 1,
         optimize_intrinsics: true,
         gamma_embed: 0.5,
+        // 12 of the 16 stored components: the packed copy is what BA samples.
+        embed_k: 12,
         kernel: Kernel::parse("ark").unwrap(),
         ..config()
     };
@@ -420,6 +422,49 @@ fn assembled_gradient_matches_finite_differences_of_the_energy() {
     // Its dot products run in f32: 1e-4 of the largest entry.
     eprintln!("worst relative gradient error {worst:.2e}");
     assert!(worst < 1e-4, "worst relative gradient error {worst}");
+}
+
+#[test]
+fn the_leading_components_packed_give_what_embeddings_of_that_size_give() {
+    // 16 stored, 8 used: BA packs the leading 8 per pixel; a graph that stores only
+    // those 8 takes the unpacked path. Same data, same sums: the same numbers.
+    let truth = build(&Setup {
+        scene: rvipe_sim::SceneName::WalkingXyz,
+        keyframes: 4,
+        embed_dim: 16,
+        ..Setup::default()
+    })
+    .unwrap();
+    let mut stored = truth.graph.clone();
+    perturb(&mut stored, 1, 0.01, 0.05, 31);
+    let mut leading = stored.clone();
+    for kf in &mut leading.keyframes {
+        let e = kf.embeddings.as_mut().unwrap();
+        e.data = e
+            .data
+            .chunks_exact(16)
+            .flat_map(|px| px[..8].to_vec())
+            .collect();
+        e.dim = 8;
+    }
+    let cfg = BaConfig {
+        fixed_poses: 1,
+        gamma_embed: 0.5,
+        embed_k: 8,
+        kernel: Kernel::parse("ark").unwrap(),
+        ..config()
+    };
+    let mut results = Vec::new();
+    for graph in [&stored, &leading] {
+        let mut ba = BundleAdjuster::new(cfg);
+        let energy = ba.linearize(graph).unwrap();
+        let gradient = ba.camera_gradient().to_vec();
+        let mut g = graph.clone();
+        let report = ba.optimize(&mut g).unwrap();
+        results.push((energy, gradient, report.final_energy));
+    }
+    assert!(results[0].0 > 0.0);
+    assert_eq!(results[0], results[1]);
 }
 
 #[test]

@@ -6,7 +6,7 @@
 use super::graph::Graph;
 use super::pixels::{
     DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, back_substitute, block_slots,
-    energy_keyframe, linearize_keyframe, schur_keyframe,
+    compact_embeddings, energy_keyframe, linearize_keyframe, schur_keyframe,
 };
 use super::{BaConfig, BaError, BaReport, StabilityCells, stability_field};
 use crate::kernel::Kernel;
@@ -61,6 +61,9 @@ pub struct BundleAdjuster {
     cholesky_scratch: Scratch,
     delta_c: Vec<f64>,
     stability: Option<Vec<Vec<f64>>>,
+    /// Leading embedding components packed per keyframe (see `compact_embeddings`),
+    /// refreshed by [`Self::prepare`].
+    packed: Vec<Vec<f32>>,
     /// A stability field given by the caller, used instead of the embedding-based one.
     given_stability: Option<Vec<Vec<f64>>>,
     backup_poses: Vec<Se3>,
@@ -96,6 +99,7 @@ impl BundleAdjuster {
             cholesky_scratch: Scratch::new(StackReq::EMPTY),
             delta_c: Vec::new(),
             stability: None,
+            packed: Vec::new(),
             given_stability: None,
             backup_poses: Vec::new(),
             backup_k: Pinhole::new(1.0, 1.0, 0.0, 0.0),
@@ -125,9 +129,11 @@ impl BundleAdjuster {
         self.n_c
     }
 
-    /// Sizes the layout and scratch space for `graph` when its structure changed.
+    /// Sizes the layout and scratch space for `graph` when its structure changed, and
+    /// packs the embeddings BA samples.
     fn prepare(&mut self, graph: &Graph) -> Result<(), BaError> {
         graph.validate()?;
+        compact_embeddings(graph, &self.config, &mut self.packed);
         let n = graph.pixels();
         let same_edges = self.structure.len() == graph.edges.len()
             && self
@@ -230,21 +236,24 @@ impl BundleAdjuster {
     /// Linearises every term at the current estimate; returns the energy. Robust weights
     /// are recomputed here (IRLS) and frozen until the next call.
     pub fn linearize(&mut self, graph: &Graph) -> Result<f64, BaError> {
+        self.prepare(graph)?;
         self.linearize_both(graph).map(|(now, _)| now)
     }
 
     /// [`Self::linearize`], also returning the energy of the current state under the
     /// previous linearisation's robust weights — what [`Self::energy`] would have
     /// returned before this call — so a step can be judged without a separate pass.
+    /// The graph's structure and embeddings are those of the last [`Self::prepare`].
     fn linearize_both(&mut self, graph: &Graph) -> Result<(f64, f64), BaError> {
-        self.prepare(graph)?;
         let config = self.config;
         let stability = self.stability.as_deref();
+        let packed = &self.packed;
         let work = |(i, kl): (usize, &mut KeyframeLin)| {
             let ctx = PixelContext {
                 graph,
                 config: &config,
                 stability,
+                compact: packed,
             };
             linearize_keyframe(&ctx, i, kl)
         };
@@ -414,11 +423,17 @@ impl BundleAdjuster {
         }
     }
 
-    /// The energy of the current state with the robust weights of the last
-    /// linearisation.
+    /// The energy of the current state with the robust weights (and the packed
+    /// embeddings) of the last linearisation.
     pub fn energy(&self, graph: &Graph) -> f64 {
         let config = self.config;
-        let work = |(i, kl): (usize, &KeyframeLin)| energy_keyframe(graph, &config, i, kl);
+        let ctx = PixelContext {
+            graph,
+            config: &config,
+            stability: None,
+            compact: &self.packed,
+        };
+        let work = |(i, kl): (usize, &KeyframeLin)| energy_keyframe(&ctx, i, kl);
         let mut e: f64 = if config.parallel {
             self.kf.par_iter().enumerate().map(work).sum()
         } else {
@@ -456,7 +471,7 @@ impl BundleAdjuster {
             _ => None,
         };
         let mut report = BaReport::default();
-        let mut e0 = self.linearize(graph)?;
+        let mut e0 = self.linearize_both(graph)?.0;
         report.linearizations = 1;
         report.initial_energy = e0;
         report.residuals = self.residual_count();
@@ -518,7 +533,7 @@ impl BundleAdjuster {
                 report.rejected += 1;
                 if relinearized.is_some() {
                     // The linearisation was of the rejected state: redo it here.
-                    e0 = self.linearize(graph)?;
+                    e0 = self.linearize_both(graph)?.0;
                     report.linearizations += 1;
                 }
                 lambda *= 4.0;
