@@ -176,6 +176,44 @@ fn full_rate_poses_are_as_accurate_as_the_keyframes_with_known_intrinsics() {
     );
 }
 
+/// Proximity edges: without features (so no co-visibility edges) a new keyframe is
+/// linked to the older window keyframes it sees from nearby, and they cost no accuracy
+/// (measured here 0.64 against 0.67 cm; 300 frames at 640×480, 1.8 against 3.6 cm).
+#[test]
+fn proximity_edges_link_keyframes_seen_from_nearby() {
+    let config = TrackerConfig {
+        keyframe_flow: 1.0,
+        ..TrackerConfig::default()
+    };
+    let mut ate = Vec::new();
+    for proximity_max in [2, 0] {
+        let (tracker, truth, _) = track(
+            SceneName::SittingXyz,
+            TrackerConfig {
+                proximity_max,
+                ..config
+            },
+            true,
+        );
+        assert_eq!(tracker.covisibility_links(), 0);
+        let links = tracker.proximity_links();
+        assert_eq!(links > 0, proximity_max > 0, "{links} links");
+        let e = evaluate(&truth, &tracker.trajectory(), Alignment::Sim3, 1e-6).unwrap();
+        eprintln!(
+            "proximity_max {proximity_max}: {links} links, ATE {:.4} m",
+            e.ate_m.rmse
+        );
+        ate.push(e.ate_m.rmse);
+    }
+    assert!(ate[0] < 0.01, "ATE {} m", ate[0]);
+    assert!(
+        ate[0] <= 1.1 * ate[1],
+        "with {} m, without {} m",
+        ate[0],
+        ate[1]
+    );
+}
+
 /// `keyframe_max_gap`: in slow motion a keyframe comes after that many frames even
 /// below the flow threshold (once the flow reaches half of it); a camera standing still
 /// gets none.

@@ -190,6 +190,7 @@ impl Tracker {
         }
         if self.initialised {
             self.covis_links += self.link_covisible();
+            self.proximity_links += self.link_proximate();
         }
         if !self.initialised {
             if self.graph.keyframes.len() >= self.config.warmup {

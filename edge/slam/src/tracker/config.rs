@@ -72,6 +72,15 @@ pub struct TrackerConfig {
     pub covis_threshold: f64,
     /// Co-visible keyframes linked to each new keyframe at most (0: none).
     pub covis_max: usize,
+    /// Proximity edges: a new keyframe is linked to older window keyframes (not its
+    /// neighbours) whose flow distance — the mean grid-pixel motion of a cell between
+    /// the two under the current estimate, both ways averaged — is below this.
+    pub proximity_flow: f64,
+    /// Proximity-linked keyframes per new keyframe at most (0: none).
+    pub proximity_max: usize,
+    /// No two links of a new keyframe go to keyframes within this many of each other
+    /// (non-maximum suppression; co-visibility links count).
+    pub proximity_nms: usize,
     /// Edges in the window at most (co-visibility edges are not added past it). 80,
     /// not DROID's 48: with 16 keyframes the neighbour edges alone take ~60, and the
     /// co-visibility edges past them are what holds the scale over the window
@@ -123,6 +132,9 @@ impl Default for TrackerConfig {
             covis_gap: 3,
             covis_threshold: 0.5,
             covis_max: 4,
+            proximity_flow: 8.0,
+            proximity_max: 2,
+            proximity_nms: 1,
             max_edges: 80,
             focal_sweep: true,
             sweep_iterations: 10,
@@ -143,6 +155,7 @@ impl TrackerConfig {
             ("initial_disparity", self.initial_disparity),
             ("frame_delta_px", self.frame_delta_px),
             ("sweep_scale_px", self.sweep_scale_px),
+            ("proximity_flow", self.proximity_flow),
         ];
         if !(-1.0..=1.0).contains(&self.covis_threshold) {
             return Err(format!(

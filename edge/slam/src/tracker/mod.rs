@@ -1,6 +1,7 @@
 //! A first tracking loop: keyframe selection by mean flow against the last keyframe, a
 //! sliding window of keyframes linked to their nearest neighbours (and, with features,
-//! to co-visible older ones: `covis.rs`), flow targets from the built-in operator
+//! to co-visible older ones: `covis.rs`; and to older ones it sees from nearby:
+//! `proximity.rs`), flow targets from the built-in operator
 //! started at the current reprojection, and dense BA after every new keyframe.
 //! Monocular and calibration-free: poses start at the identity, disparities at a
 //! constant, and the focal length comes from a sweep over the warm-up window
@@ -30,6 +31,7 @@ mod frame_pose;
 mod frames;
 mod front;
 mod prior;
+mod proximity;
 mod refresh;
 mod state;
 mod window;
@@ -161,6 +163,7 @@ pub struct Tracker {
     sweep: Option<FocalSweep>,
     /// Co-visibility pairs linked so far.
     covis_links: usize,
+    proximity_links: usize,
 }
 
 impl Tracker {
@@ -229,6 +232,7 @@ impl Tracker {
             spare_cells: Vec::new(),
             sweep: None,
             covis_links: 0,
+            proximity_links: 0,
             config,
             width,
             height,
@@ -259,6 +263,11 @@ impl Tracker {
     /// Keyframe pairs linked by co-visibility so far (both ways each).
     pub fn covisibility_links(&self) -> usize {
         self.covis_links
+    }
+
+    /// Keyframe pairs linked by proximity (flow distance) so far (both ways each).
+    pub fn proximity_links(&self) -> usize {
+        self.proximity_links
     }
 
     /// Cells the keyframe edges' flow refreshes have covered so far, and of them those
