@@ -366,17 +366,22 @@ fn ark_with_embedding_stability_beats_l2_on_people() {
     assert!(e_l2 >= 3.0 * e_cauchy, "l2 {e_l2} vs ark-cauchy {e_cauchy}");
 }
 
-#[test]
-fn assembled_gradient_matches_finite_differences_of_the_energy() {
-    // Every term on: flow with ARK weights, embeddings, a disparity prior, intrinsics
-    // with the principal-point prior.
-    let truth = build(&Setup {
+/// A walking_xyz window of 4 keyframes with 16 embedding components per pixel.
+fn four_keyframes_with_embeddings() -> Truth {
+    build(&Setup {
         scene: rvipe_sim::SceneName::WalkingXyz,
         keyframes: 4,
         embed_dim: 16,
         ..Setup::default()
     })
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn assembled_gradient_matches_finite_differences_of_the_energy() {
+    // Every term on: flow with ARK weights, embeddings, a disparity prior, intrinsics
+    // with the principal-point prior.
+    let truth = four_keyframes_with_embeddings();
     let mut graph = truth.graph.clone();
     for (kf, d) in graph.keyframes.iter_mut().zip(&truth.disparity) {
         kf.disparity_prior = Some(d.iter().map(|x| x * 1.05).collect());
@@ -428,13 +433,7 @@ fn assembled_gradient_matches_finite_differences_of_the_energy() {
 fn the_leading_components_packed_give_what_embeddings_of_that_size_give() {
     // 16 stored, 8 used: BA packs the leading 8 per pixel; a graph that stores only
     // those 8 takes the unpacked path. Same data, same sums: the same numbers.
-    let truth = build(&Setup {
-        scene: rvipe_sim::SceneName::WalkingXyz,
-        keyframes: 4,
-        embed_dim: 16,
-        ..Setup::default()
-    })
-    .unwrap();
+    let truth = four_keyframes_with_embeddings();
     let mut stored = truth.graph.clone();
     perturb(&mut stored, 1, 0.01, 0.05, 31);
     let mut leading = stored.clone();
