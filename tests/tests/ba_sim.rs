@@ -467,6 +467,32 @@ fn the_leading_components_packed_give_what_embeddings_of_that_size_give() {
 }
 
 #[test]
+fn a_keyframe_with_no_edges_of_its_own_follows_its_disparity_prior() {
+    // The newest keyframe is only a target: its disparities enter no residual, only
+    // the prior, so the solve moves them onto it.
+    let truth = build(&Setup {
+        scene: rvipe_sim::SceneName::StaticXyz,
+        keyframes: 4,
+        ..Setup::default()
+    })
+    .unwrap();
+    let mut graph = truth.graph.clone();
+    let last = graph.keyframes.len() - 1;
+    graph.edges.retain(|e| e.i != last);
+    assert!(graph.edges.iter().any(|e| e.j == last));
+    let prior: Vec<f64> = truth.disparity[last].iter().map(|d| 1.5 * d).collect();
+    graph.keyframes[last].disparity_prior = Some(prior.clone());
+    BundleAdjuster::new(config()).optimize(&mut graph).unwrap();
+    let worst = graph.keyframes[last]
+        .disparity
+        .iter()
+        .zip(&prior)
+        .map(|(d, p)| (d - p).abs() / p)
+        .fold(0.0f64, f64::max);
+    assert!(worst < 1e-3, "relative distance from the prior {worst}");
+}
+
+#[test]
 fn metric_disparity_prior_fixes_the_scale() {
     let truth = build(&Setup::default()).unwrap();
     let mut graph = truth.graph.clone();

@@ -182,22 +182,24 @@ fn fill_basis(kl: &mut KeyframeLin) {
 /// right-hand side `Cᵀ D g_d` (two matrix products), then mapped to the local layout.
 pub(super) fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
     let nr = kl.rel_len;
-    for ((inv, &hdd), (row, weighted)) in kl.inv.iter_mut().zip(&kl.hdd).zip(
-        kl.coupling
-            .chunks_exact(nr.max(1))
-            .zip(kl.weighted.chunks_exact_mut(nr.max(1))),
-    ) {
+    for (inv, &hdd) in kl.inv.iter_mut().zip(&kl.hdd) {
         *inv = if hdd > 0.0 {
             1.0 / (hdd * (1.0 + lambda) + DIAGONAL_FLOOR)
         } else {
             0.0
         };
-        for (w, c) in weighted.iter_mut().zip(row) {
-            *w = *inv * c;
-        }
     }
     if kl.active.is_empty() || nr == 0 {
         return;
+    }
+    let rows = kl
+        .coupling
+        .chunks_exact(nr)
+        .zip(kl.weighted.chunks_exact_mut(nr));
+    for ((row, weighted), &inv) in rows.zip(&kl.inv) {
+        for (w, c) in weighted.iter_mut().zip(row) {
+            *w = inv * c;
+        }
     }
     let n = kl.hdd.len();
     let coupling = MatRef::from_row_major_slice(&kl.coupling, n, nr);
