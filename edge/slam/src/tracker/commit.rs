@@ -4,7 +4,6 @@
 use super::frames::MIN_CELLS;
 use super::front::{FrameBuffers, Measurement};
 use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackingState};
-use crate::ba::Edge;
 use rvipe_calib::Se3;
 
 impl Tracker {
@@ -165,7 +164,6 @@ impl Tracker {
         features: Option<FeatureFn>,
         depth: Option<DepthFn>,
     ) -> Result<(), TrackError> {
-        let n = self.graph.pixels();
         let kf = &self.graph.keyframes[last];
         // The new keyframe starts at the last one's pose (starting from the frame's own
         // solved pose was tried: on walking_halfsphere it let a bad frame pose steer
@@ -178,15 +176,7 @@ impl Tracker {
         self.set_newest_prior(prior);
         let newest = self.graph.keyframes.len() - 1;
         for back in 1..=self.config.neighbours.min(newest) {
-            let other = newest - back;
-            for (i, j) in [(newest, other), (other, newest)] {
-                self.graph.edges.push(Edge {
-                    i,
-                    j,
-                    target: vec![[0.0; 2]; n],
-                    weight: vec![[0.0; 2]; n],
-                });
-            }
+            self.link_both_ways(newest, newest - back);
         }
         if self.initialised {
             self.covis_links += self.link_covisible();

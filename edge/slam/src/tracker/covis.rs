@@ -5,7 +5,7 @@
 //! most similar first, at most `covis_max` of them and never past `max_edges`.
 
 use super::Tracker;
-use crate::ba::{Edge, Embeddings};
+use crate::ba::Embeddings;
 
 /// The normalised mean of a keyframe's features (`None` without features or when the
 /// mean vanishes).
@@ -57,20 +57,12 @@ impl Tracker {
             .filter(|&(_, cosine)| cosine > c.covis_threshold)
             .collect();
         candidates.sort_by(|a, b| b.1.total_cmp(&a.1));
-        let n = self.graph.pixels();
         let mut linked = 0;
         for (other, _) in candidates.into_iter().take(c.covis_max) {
             if self.graph.edges.len() + 2 > c.max_edges {
                 break;
             }
-            for (i, j) in [(newest, other), (other, newest)] {
-                self.graph.edges.push(Edge {
-                    i,
-                    j,
-                    target: vec![[0.0; 2]; n],
-                    weight: vec![[0.0; 2]; n],
-                });
-            }
+            self.link_both_ways(newest, other);
             linked += 1;
         }
         linked

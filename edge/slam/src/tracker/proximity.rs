@@ -8,8 +8,8 @@
 //! already and never past `max_edges`.
 
 use super::Tracker;
+use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
-use crate::ba::{Edge, Graph};
 
 /// Cells sampled in each direction for the distance: every fourth.
 const STRIDE: usize = 4;
@@ -52,19 +52,14 @@ impl Tracker {
             return 0;
         }
         // Keyframes the newest one is linked to already (neighbours, co-visibility).
-        let mut chosen: Vec<usize> = graph
+        let linked_to: Vec<usize> = graph
             .edges
             .iter()
             .filter(|e| e.i == newest)
             .map(|e| e.j)
             .collect();
-        let far: Vec<usize> = chosen
-            .iter()
-            .copied()
-            .filter(|&k| k + gap <= newest)
-            .collect();
         let mut candidates: Vec<(usize, f64)> = (0..=newest - gap)
-            .filter(|k| !chosen.contains(k))
+            .filter(|k| !linked_to.contains(k))
             .filter_map(|k| {
                 let there = flow_distance(graph, newest, k)?;
                 let back = flow_distance(graph, k, newest)?;
@@ -75,8 +70,10 @@ impl Tracker {
         candidates.sort_by(|a, b| a.1.total_cmp(&b.1));
         // Only the links past the neighbours suppress: the neighbours sit next to the
         // newest keyframe, where no candidate is.
-        chosen = far;
-        let n = graph.pixels();
+        let mut chosen: Vec<usize> = linked_to
+            .into_iter()
+            .filter(|&k| k + gap <= newest)
+            .collect();
         let mut linked = 0;
         for (k, _) in candidates {
             if linked == c.proximity_max || self.graph.edges.len() + 2 > c.max_edges {
@@ -85,14 +82,7 @@ impl Tracker {
             if chosen.iter().any(|&o| o.abs_diff(k) <= c.proximity_nms) {
                 continue;
             }
-            for (i, j) in [(newest, k), (k, newest)] {
-                self.graph.edges.push(Edge {
-                    i,
-                    j,
-                    target: vec![[0.0; 2]; n],
-                    weight: vec![[0.0; 2]; n],
-                });
-            }
+            self.link_both_ways(newest, k);
             chosen.push(k);
             linked += 1;
         }

@@ -3,10 +3,24 @@
 
 use super::frames::{FrameObservation, MAX_UNPOSED_HELD};
 use super::{RetiredKeyframe, TrackError, Tracker};
-use crate::ba::{Embeddings, Keyframe, StabilityCells, stability_field};
+use crate::ba::{Edge, Embeddings, Keyframe, StabilityCells, stability_field};
 use rvipe_calib::Se3;
 
 impl Tracker {
+    /// Links window keyframes `a` and `b` both ways (edges `a → b` and `b → a`), their
+    /// targets to be measured by the next flow refresh.
+    pub(super) fn link_both_ways(&mut self, a: usize, b: usize) {
+        let n = self.graph.pixels();
+        for (i, j) in [(a, b), (b, a)] {
+            self.graph.edges.push(Edge {
+                i,
+                j,
+                target: vec![[0.0; 2]; n],
+                weight: vec![[0.0; 2]; n],
+            });
+        }
+    }
+
     /// The pose of frame `f` relative to its keyframe, interpolated in time between
     /// that keyframe and the next (on the geodesic), where both are in the window: the
     /// start of its solve against both. (From its own earlier pose instead, the frames
