@@ -118,7 +118,8 @@ impl<'a> EmbeddingGrid<'a> {
 }
 
 /// The dot products of the embedding term over `k` components, accumulated in eight
-/// f32 lanes (one 256-bit register each with AVX) and reduced in f64: `[z·z, v·v, v·z]`
+/// f32 lanes (one 256-bit register each with AVX), summed across lanes in f32 and
+/// returned as f64: `[z·z, v·v, v·z]`
 /// and, with `GRADIENT`, `[gx·gx, gx·gy, gy·gy, gx·v, gy·v, gx·z, gy·z]` (zero
 /// otherwise), where `v` is the bilinear sample and `gx`, `gy` its derivatives.
 #[inline(always)]
@@ -137,7 +138,7 @@ fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) ->
     let corner = |n: usize| c[n][..full].as_chunks::<L>().0;
     let (a8, b8, c8, d8) = (corner(0), corner(1), corner(2), corner(3));
     let splat = f32x8::splat;
-    let (w00, w10, w01, w11) = (splat(w00), splat(w10), splat(w01), splat(w11));
+    let (w00v, w10v, w01v, w11v) = (splat(w00), splat(w10), splat(w01), splat(w11));
     let (ax8, ay8, bx8, by8) = (splat(ax), splat(ay), splat(1.0 - ax), splat(1.0 - ay));
     for ((((zc, a), b), cc), d) in z8.iter().zip(a8).zip(b8).zip(c8).zip(d8) {
         let (zc, a, b, cc, d) = (
@@ -147,7 +148,7 @@ fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) ->
             f32x8::new(*cc),
             f32x8::new(*d),
         );
-        let v = w00.mul_add(a, w10.mul_add(b, w01.mul_add(cc, w11 * d)));
+        let v = w00v.mul_add(a, w10v.mul_add(b, w01v.mul_add(cc, w11v * d)));
         acc[0] = zc.mul_add(zc, acc[0]);
         acc[1] = v.mul_add(v, acc[1]);
         acc[2] = v.mul_add(zc, acc[2]);
@@ -165,12 +166,6 @@ fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) ->
     }
     // Horizontal sums in f32 (a few shuffles each; the lanes hold 1/8 of the sum each).
     let mut out = acc.map(|lanes| f64::from(lanes.reduce_add()));
-    let (w00, w10, w01, w11) = (
-        (1.0 - ax) * (1.0 - ay),
-        ax * (1.0 - ay),
-        (1.0 - ax) * ay,
-        ax * ay,
-    );
     for i in full..k {
         let (a, b, cc, d, zc) = (c[0][i], c[1][i], c[2][i], c[3][i], z[i]);
         let v = w00 * a + w10 * b + w01 * cc + w11 * d;
