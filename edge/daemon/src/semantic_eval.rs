@@ -266,7 +266,11 @@ pub fn score_maps(
         metrics(truth, &votes, &all),
         metrics(truth, &votes, &objects),
     );
+    // Ground-truth voxels with no prediction within the radius: a misplaced map (rather
+    // than a mislabelled one) shows here.
+    let unvoted = votes.iter().filter(|v| v.is_none()).count();
     let json = serde_json::json!({
+        "unvoted_share": unvoted as f64 / votes.len().max(1) as f64,
         "with_background": metrics_json(&a, classes),
         "without_background": metrics_json(&o, classes),
         "gt_voxels": truth.len(), "predicted_voxels": predicted.len(),
