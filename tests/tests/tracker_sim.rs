@@ -121,15 +121,32 @@ fn track(
     config: TrackerConfig,
     known: bool,
 ) -> (Tracker, Vec<rvipe_calib::StampedPose>, rvipe_calib::Pinhole) {
-    let (mut source, sim, _) = setup(scene, config);
+    track_frames(scene, config, known, 120, (320, 240))
+}
+
+/// [`track`] over `frames` frames of size `(w, h)`.
+fn track_frames(
+    scene: SceneName,
+    config: TrackerConfig,
+    known: bool,
+    frames: usize,
+    (w, h): (usize, usize),
+) -> (Tracker, Vec<rvipe_calib::StampedPose>, rvipe_calib::Pinhole) {
+    let sim_config = SimConfig {
+        width: w,
+        height: h,
+        ..SimConfig::new(scene)
+    };
+    let mut source = rvipe_capture::SimSource::new(sim_config).unwrap();
+    let sim = rvipe_sim::Simulator::new(sim_config).unwrap();
     let config = TrackerConfig {
         intrinsics: known.then(|| sim.intrinsics()),
         ..config
     };
-    let mut tracker = Tracker::new(config, 320, 240);
-    let mut pixels = vec![0u8; 3 * 320 * 240];
+    let mut tracker = Tracker::new(config, w, h);
+    let mut pixels = vec![0u8; 3 * w * h];
     let mut truth = Vec::new();
-    for k in 0..120 {
+    for k in 0..frames {
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
         tracker.process(&pixels, meta.timestamp_s).unwrap();
         truth.push(rvipe_calib::StampedPose {
@@ -173,6 +190,52 @@ fn full_rate_poses_are_as_accurate_as_the_keyframes_with_known_intrinsics() {
         "full-rate ATE {} vs keyframes {}",
         f.ate_m.rmse,
         k.ate_m.rmse
+    );
+}
+
+/// The frames after the sequence's last keyframe (no next keyframe to bracket them)
+/// keep moving with the camera: solved from the motion between the two newest
+/// keyframes carried on, not from their own poses solved on arrival against the newest
+/// keyframe alone. Calibration-free, 640×480, 300 frames of the orbit: without it the
+/// last frame had moved 2.4 cm of the true 9.1 cm from its keyframe (ATE 1.01 cm); with
+/// it 9.1 cm (ATE 0.82 cm).
+#[test]
+fn the_frames_after_the_last_keyframe_follow_the_camera() {
+    let (tracker, truth, _) = track_frames(
+        SceneName::WalkingHalfsphere,
+        TrackerConfig::default(),
+        false,
+        300,
+        (640, 480),
+    );
+    let keyframes = tracker.keyframe_trajectory();
+    let full = tracker.trajectory();
+    assert_eq!(full.len(), truth.len());
+    let last_kf = keyframes.last().unwrap();
+    let after = full
+        .iter()
+        .filter(|p| p.timestamp_s > last_kf.timestamp_s)
+        .count();
+    assert!(after >= 2, "{after} frames after the last keyframe");
+    let f = evaluate(&truth, &full, Alignment::Sim3, 1e-6).unwrap();
+    let at = |t: f64, poses: &[rvipe_calib::StampedPose]| {
+        poses
+            .iter()
+            .find(|p| (p.timestamp_s - t).abs() < 1e-6)
+            .unwrap()
+            .world_from_camera
+            .translation
+    };
+    let end = full.last().unwrap().timestamp_s;
+    let moved = f.alignment.scale * (at(end, &full) - last_kf.world_from_camera.translation).norm();
+    let truly = (at(end, &truth) - at(last_kf.timestamp_s, &truth)).norm();
+    eprintln!(
+        "{after} frames after the last keyframe: the last moved {moved:.4} m, truly {truly:.4} m; ATE {:.4} m",
+        f.ate_m.rmse
+    );
+    assert!(
+        (moved / truly - 1.0).abs() < 0.3,
+        "moved {moved} m against {truly} m"
     );
 }
 

@@ -4,11 +4,13 @@
 //! keyframe before it (the confident cells its motion check found, from the identity
 //! prior) and the next keyframe once that exists (flow with the forward–backward check
 //! from the reprojection under the pose interpolated in time between the two
-//! keyframes; the frame's pyramid is held until then). The frames after the last keyframe of a sequence take the keyframe
-//! before their own as the second one instead. The frame's pose alone is solved
-//! against the keyframes' fixed poses and disparities and the current intrinsics
-//! (Gauss–Newton with LM damping, Huber-reweighted flow residuals) and kept *relative*
-//! to the first keyframe, so every later BA correction of the keyframes carries the
+//! keyframes; the frame's pyramid is held until then). The frames after the last
+//! keyframe of a sequence take the keyframe before their own as the second one
+//! instead, measured from (and solved starting at) the motion between those two
+//! keyframes carried on at the same rate. The frame's pose alone is solved against the
+//! keyframes' fixed poses and disparities and the current intrinsics (Gauss–Newton
+//! with LM damping, Huber-reweighted flow residuals) and kept *relative* to the first
+//! keyframe, so every later BA correction of the keyframes carries the
 //! frame with them. Solved when the frame arrives (after the warm-up; the warm-up's
 //! frames right after its solve), again with both keyframes, and finally when its
 //! keyframe leaves the window.
@@ -215,7 +217,10 @@ impl Tracker {
             if f.second.is_none() || f.pyramid.is_none() {
                 continue;
             }
-            f.relative = self.interpolated(f).or(f.relative);
+            f.relative = self
+                .interpolated(f)
+                .or_else(|| self.extrapolated(f).filter(|_| at_end))
+                .or(f.relative);
             self.solve_frame(f, None);
             if let Some(p) = f.pyramid.take() {
                 self.spare_pyramids.push(p);
@@ -246,7 +251,10 @@ impl Tracker {
             };
             // Not the frame's own pose, which lags on walking_halfsphere's orbit (300
             // frames, ARK: 1.98 cm from it, 1.64 cm from the interpolated one).
-            let relative = self.interpolated(f).unwrap_or(relative);
+            let relative = self
+                .interpolated(f)
+                .or_else(|| self.extrapolated(f).filter(|_| at_end))
+                .unwrap_or(relative);
             let pose = relative * self.graph.keyframes[a].camera_from_world;
             let buffer = self.spare_cells.pop().unwrap_or_default();
             f.second = Some((offset + second, buffer));

@@ -36,6 +36,23 @@ impl Tracker {
         (tb > ta).then(|| pa.fraction_towards(pb, (f.timestamp_s - ta) / (tb - ta)))
     }
 
+    /// The pose of frame `f` after the window's newest keyframe relative to it, carried
+    /// on from the motion between the two newest keyframes at the same rate: the start
+    /// of its solve when no next keyframe will come. (From its own pose, solved on
+    /// arrival against the newest keyframe alone, the five frames after
+    /// walking_halfsphere's last keyframe stood nearly still: 2.7 → 9 cm off.)
+    pub(super) fn extrapolated(&self, f: &FrameObservation) -> Option<Se3> {
+        let a = self.window_index(f.keyframe)?;
+        if a + 1 != self.graph.keyframes.len() || a == 0 {
+            return None;
+        }
+        let (t0, ta) = (self.timestamps[a - 1], self.timestamps[a]);
+        let motion = self.graph.keyframes[a].camera_from_world
+            * self.graph.keyframes[a - 1].camera_from_world.inverse();
+        (ta > t0 && f.timestamp_s >= ta)
+            .then(|| Se3::exp(&(((f.timestamp_s - ta) / (ta - t0)) * motion.log())))
+    }
+
     /// Retires every keyframe still in the window (end of the sequence); they come out
     /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
     /// between them gets its final pose.
