@@ -217,10 +217,7 @@ impl Tracker {
             if f.second.is_none() || f.pyramid.is_none() {
                 continue;
             }
-            f.relative = self
-                .interpolated(f)
-                .or_else(|| self.extrapolated(f).filter(|_| at_end))
-                .or(f.relative);
+            f.relative = self.interpolated(f).or(f.relative);
             self.solve_frame(f, None);
             if let Some(p) = f.pyramid.take() {
                 self.spare_pyramids.push(p);
@@ -251,10 +248,17 @@ impl Tracker {
             };
             // Not the frame's own pose, which lags on walking_halfsphere's orbit (300
             // frames, ARK: 1.98 cm from it, 1.64 cm from the interpolated one).
-            let relative = self
-                .interpolated(f)
-                .or_else(|| self.extrapolated(f).filter(|_| at_end))
-                .unwrap_or(relative);
+            let relative = match (self.interpolated(f), at_end) {
+                (Some(r), _) => r,
+                // After the last keyframe: measured and then solved from here (the
+                // arrival cells that set its rate are re-measured next).
+                (None, true) => {
+                    let r = self.extrapolated(f).unwrap_or(relative);
+                    f.relative = Some(r);
+                    r
+                }
+                (None, false) => relative,
+            };
             let pose = relative * self.graph.keyframes[a].camera_from_world;
             let buffer = self.spare_cells.pop().unwrap_or_default();
             f.second = Some((offset + second, buffer));

@@ -3,8 +3,13 @@
 
 use super::frames::{FrameObservation, MAX_UNPOSED_HELD};
 use super::{RetiredKeyframe, TrackError, Tracker};
+use crate::ba::project::{EdgeFrame, reproject_point};
 use crate::ba::{Edge, Embeddings, Keyframe, StabilityCells, stability_field};
 use rvipe_calib::Se3;
+
+/// At most this multiple of the two newest keyframes' rate carries a frame after the
+/// last keyframe on (see [`Tracker::extrapolated`]).
+const MAX_RATE: f64 = 2.0;
 
 impl Tracker {
     /// Links window keyframes `a` and `b` both ways (edges `a → b` and `b → a`), their
@@ -37,20 +42,46 @@ impl Tracker {
     }
 
     /// The pose of frame `f` after the window's newest keyframe relative to it, carried
-    /// on from the motion between the two newest keyframes at the same rate: the start
-    /// of its solve when no next keyframe will come. (From its own pose, solved on
-    /// arrival against the newest keyframe alone, the five frames after
-    /// walking_halfsphere's last keyframe stood nearly still: 2.7 → 9 cm off.)
+    /// on from the motion between the two newest keyframes, at the rate the frame's own
+    /// cells (measured on arrival) say: the start of its solve when no next keyframe
+    /// will come. (From its own pose, solved on arrival against the newest keyframe
+    /// alone, the five frames after walking_halfsphere's last keyframe stood nearly
+    /// still: 2.7 → 9 cm off. At the keyframes' rate without the cells' say, a camera
+    /// that stopped after its last keyframe was carried on 0.7 m.)
     pub(super) fn extrapolated(&self, f: &FrameObservation) -> Option<Se3> {
         let a = self.window_index(f.keyframe)?;
         if a + 1 != self.graph.keyframes.len() || a == 0 {
             return None;
         }
         let (t0, ta) = (self.timestamps[a - 1], self.timestamps[a]);
-        let motion = self.graph.keyframes[a].camera_from_world
-            * self.graph.keyframes[a - 1].camera_from_world.inverse();
-        (ta > t0 && f.timestamp_s >= ta)
-            .then(|| Se3::exp(&(((f.timestamp_s - ta) / (ta - t0)) * motion.log())))
+        if !(ta > t0 && f.timestamp_s >= ta) {
+            return None;
+        }
+        let kf = &self.graph.keyframes[a];
+        let step = (kf.camera_from_world * self.graph.keyframes[a - 1].camera_from_world.inverse())
+            .log()
+            * ((f.timestamp_s - ta) / (ta - t0));
+        // How far the frame's cells moved from the keyframe against how far the carried-on
+        // pose would move them.
+        let frame = EdgeFrame::new(&Se3::exp(&step));
+        let (mut measured, mut predicted) = (0.0, 0.0);
+        for c in &f.cells {
+            let u = c.cell as usize;
+            let (x, y) = ((u % self.graph.width) as f64, (u / self.graph.width) as f64);
+            let Some(&d) = kf.disparity.get(u) else {
+                continue;
+            };
+            if let Some(mu) = reproject_point(&self.graph.intrinsics, &frame, x, y, d, 0.0) {
+                measured += (f64::from(c.target[0]) - x).hypot(f64::from(c.target[1]) - y);
+                predicted += (mu[0] - x).hypot(mu[1] - y);
+            }
+        }
+        let rate = if predicted > 0.0 {
+            (measured / predicted).clamp(0.0, MAX_RATE)
+        } else {
+            0.0
+        };
+        Some(Se3::exp(&(step * rate)))
     }
 
     /// Retires every keyframe still in the window (end of the sequence); they come out
