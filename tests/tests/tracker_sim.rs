@@ -330,9 +330,10 @@ fn a_camera_standing_still_holds_bounded_buffers() {
         held.push(tracker.held_frame_buffers());
     }
     // The window's earlier frames hold theirs until their keyframes leave; the still
-    // frames add at most 16 (the newest).
-    assert_eq!(held[19], held[79], "held buffers grew: {:?}", held[79]);
-    assert!(held[79].1 <= 16 + held[0].1, "{:?} pyramids", held[79]);
+    // frames add at most MAX_HELD_PYRAMIDS (the newest).
+    let cap = rvipe_slam::tracker::MAX_HELD_PYRAMIDS;
+    assert_eq!(held[cap + 3], held[79], "held buffers grew: {:?}", held[79]);
+    assert!(held[79].1 <= cap + held[0].1, "{:?} pyramids", held[79]);
     assert_eq!(tracker.keyframe_count(), keyframes);
     tracker.finish().unwrap();
     assert_eq!(tracker.unposed_frames(), 0);
@@ -361,7 +362,10 @@ fn a_camera_still_from_the_start_holds_bounded_buffers_and_counts_what_it_drops(
             cells <= rvipe_slam::tracker::MAX_UNPOSED_HELD,
             "{cells} frames hold cells"
         );
-        assert!(pyramids <= 16, "{pyramids} pyramids");
+        assert!(
+            pyramids <= rvipe_slam::tracker::MAX_HELD_PYRAMIDS,
+            "{pyramids} pyramids"
+        );
     }
     assert!(tracker.focal_sweep().is_none(), "no warm-up without motion");
     let dropped = still - rvipe_slam::tracker::MAX_UNPOSED_HELD;

@@ -25,7 +25,13 @@ use rvipe_calib::{Pinhole, Se3, StampedPose};
 /// come (a slow camera), the oldest held frame, the nearest to its keyframe, gives its
 /// pyramid up and keeps only the first edge; after the warm-up, its pose is final then
 /// (relative to its keyframe) and its correspondences go back to the pool as well.
-pub(super) const MAX_HELD_PYRAMIDS: usize = 16;
+/// Above the default `keyframe_max_gap` (20), so that a camera slow enough to need it
+/// keeps both edges for every frame: at 16, the first three frames after each keyframe
+/// of walking_halfsphere with `keyframe_flow = 4` (19 frames between keyframes) had
+/// one edge and 2–4 cm of error (300 frames, ARK: ATE 1.43 → 1.16 cm, before the
+/// frames after the last keyframe started from the carried-on motion; with the
+/// default `keyframe_flow` no keyframe is followed by that many frames there).
+pub const MAX_HELD_PYRAMIDS: usize = 24;
 /// Frames per keyframe that keep their correspondences before the warm-up's solve has
 /// posed anything (about 25 MB at 640×480); past it the oldest is given up, unposed.
 pub const MAX_UNPOSED_HELD: usize = 256;

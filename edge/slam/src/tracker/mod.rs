@@ -40,7 +40,7 @@ pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
 pub use config::TrackerConfig;
 pub use features::cell_colours;
 use frames::FrameObservation;
-pub use frames::MAX_UNPOSED_HELD;
+pub use frames::{MAX_HELD_PYRAMIDS, MAX_UNPOSED_HELD};
 pub use front::{FrameBuffers, FrameFront, KeyframeSnapshot, Measurement};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
