@@ -78,8 +78,24 @@ fn tracks_static_xyz_from_no_calibration() {
     assert_eq!(retired.iter().filter(|r| r.features.is_none()).count(), 2);
     for r in &retired {
         assert_eq!(r.features.as_ref().map_or(40, |f| f.dim), 40);
-        assert!(r.stability.iter().all(|s| (0.0..=1.0).contains(s)));
+        // NaN: no edge of the keyframe weighed the cell (its disparity is not estimated).
+        assert!(
+            r.stability
+                .iter()
+                .all(|s| s.is_nan() || (0.0..=1.0).contains(s))
+        );
     }
+    let (unweighed, cells) = retired.iter().fold((0, 0), |(n, c), r| {
+        (
+            n + r.stability.iter().filter(|s| s.is_nan()).count(),
+            c + r.stability.len(),
+        )
+    });
+    eprintln!("{unweighed} of {cells} keyframe cells unweighed");
+    assert!(
+        unweighed * 5 < cells,
+        "{unweighed} of {cells} cells unweighed"
+    );
     let e = evaluate(&truth, &est, Alignment::Sim3, 1e-6).unwrap();
     let k = tracker.intrinsics();
     let fx_err = (k.fx / sim.intrinsics().fx - 1.0).abs();

@@ -90,6 +90,12 @@ fn unstable_and_out_of_range_points_are_not_fused() {
     let mut kf = keyframe(Se3::identity(), 0.5, 1.0, 0.0);
     kf.disparity[3] = f64::NAN;
     assert_eq!(map.fuse(&kf, &k()).unwrap(), W * H - 1);
+    // A cell no edge weighed (NaN stability: its disparity was never estimated) is
+    // left out and counted with the unstable ones.
+    let skipped = map.skipped_unstable();
+    kf.stability[5] = f64::NAN;
+    assert_eq!(map.fuse(&kf, &k()).unwrap(), W * H - 2);
+    assert_eq!(map.skipped_unstable(), skipped + 1);
     kf.colour.pop();
     assert!(matches!(
         map.fuse(&kf, &k()),

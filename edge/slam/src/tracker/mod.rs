@@ -96,7 +96,9 @@ pub struct RetiredKeyframe {
     pub colour: Vec<[u8; 3]>,
     /// Features per cell: PCA-compressed once the PCA exists (see [`Tracker::pca`]).
     pub features: Option<Embeddings>,
-    /// Stability `S(u)` per cell (paper Eq. 8); 0.5 where unknown.
+    /// Stability `S(u)` per cell (paper Eq. 8); 0.5 where unknown; NaN where no edge
+    /// of the keyframe weighed the cell when it left the window (its disparity is
+    /// the one it started from, not estimated).
     pub stability: Vec<f64>,
 }
 

@@ -117,8 +117,20 @@ impl Tracker {
         Ok(())
     }
 
-    fn retired_record(&self, k: usize, stability: Vec<f64>) -> RetiredKeyframe {
+    fn retired_record(&self, k: usize, mut stability: Vec<f64>) -> RetiredKeyframe {
         let kf = &self.graph.keyframes[k];
+        // A cell no edge of the keyframe weighs kept the disparity it started from
+        // (the previous keyframe's value at the same grid position, or the first guess):
+        // not a depth to map.
+        let mut weighed = vec![false; stability.len()];
+        for e in self.graph.edges.iter().filter(|e| e.i == k) {
+            for (w, ew) in weighed.iter_mut().zip(&e.weight) {
+                *w |= ew[0] > 0.0 || ew[1] > 0.0;
+            }
+        }
+        for (s, _) in stability.iter_mut().zip(&weighed).filter(|(_, w)| !**w) {
+            *s = f64::NAN;
+        }
         RetiredKeyframe {
             timestamp_s: self.timestamps[k],
             world_from_camera: kf.camera_from_world.inverse(),
