@@ -7,7 +7,8 @@
 //! keyframes; the frame's pyramid is held until then). The frames after the last
 //! keyframe of a sequence take the keyframe before their own as the second one
 //! instead, measured from (and solved starting at) the motion between those two
-//! keyframes carried on at the same rate. The frame's pose alone is solved against the
+//! keyframes carried on, at the rate the frame's own cells measured on arrival (see
+//! `Tracker::extrapolated`). The frame's pose alone is solved against the
 //! keyframes' fixed poses and disparities and the current intrinsics (Gauss–Newton
 //! with LM damping, Huber-reweighted flow residuals) and kept *relative* to the first
 //! keyframe, so every later BA correction of the keyframes carries the
