@@ -492,16 +492,22 @@ fn a_keyframe_with_no_edges_of_its_own_follows_its_disparity_prior() {
     assert!(worst < 1e-3, "relative distance from the prior {worst}");
 }
 
-#[test]
-fn metric_disparity_prior_fixes_the_scale() {
+/// The pose error (m) and the true path length (m) after solving a window started at a
+/// 30% scale error with a SIMULATED metric disparity prior: the true disparity with 2%
+/// noise, and `outliers` of the cells (every n-th) at twice it (a depth model wrong at
+/// object edges), its Huber threshold `prior_huber`.
+fn solve_from_a_scale_error(outliers: usize, prior_huber: f64) -> (f64, f64) {
     let truth = build(&Setup::default()).unwrap();
     let mut graph = truth.graph.clone();
-    // SIMULATED metric depth prior: the true disparity with 2% noise.
     let mut rng = rvipe_sim::rng::Rng::new(31);
     for (kf, d) in graph.keyframes.iter_mut().zip(&truth.disparity) {
         kf.disparity_prior = Some(
             d.iter()
-                .map(|x| x * (1.0 + 0.02 * rng.gaussian()))
+                .enumerate()
+                .map(|(u, x)| {
+                    let bad = outliers > 0 && u % outliers == 0;
+                    x * (1.0 + 0.02 * rng.gaussian()) * if bad { 2.0 } else { 1.0 }
+                })
                 .collect(),
         );
     }
@@ -518,15 +524,37 @@ fn metric_disparity_prior_fixes_the_scale() {
     let mut ba = BundleAdjuster::new(BaConfig {
         fixed_poses: 1,
         iterations: 30,
+        prior_huber,
         ..config()
     });
     ba.optimize(&mut graph).unwrap();
-    let (t, r) = pose_error(&graph, &truth.poses);
+    let (t, _) = pose_error(&graph, &truth.poses);
     let path: f64 = truth
         .poses
         .windows(2)
         .map(|w| (w[1].inverse().translation - w[0].inverse().translation).norm())
         .sum();
-    eprintln!("with prior: {t:.5} m, {r:.4}° over a {path:.3} m path");
+    (t, path)
+}
+
+#[test]
+fn metric_disparity_prior_fixes_the_scale() {
+    let (t, path) = solve_from_a_scale_error(0, f64::INFINITY);
+    eprintln!("with prior: {t:.5} m over a {path:.3} m path");
     assert!(t < 0.01 * path, "pose error {t} m over {path} m");
+}
+
+#[test]
+fn a_huber_disparity_prior_is_not_pulled_by_wrong_cells() {
+    // One cell in 7 of the prior at twice its true disparity: the quadratic prior
+    // drags the scale towards them, the Huber one (at 2% of the prior) keeps it
+    // (measured: 4.5 cm against 3.3 mm over a 32 cm path).
+    let (quadratic, path) = solve_from_a_scale_error(7, f64::INFINITY);
+    let (huber, _) = solve_from_a_scale_error(7, 0.02);
+    eprintln!("pose error over a {path:.3} m path: quadratic {quadratic:.5} m, huber {huber:.5} m");
+    assert!(huber < 0.02 * path, "huber: {huber} m over {path} m");
+    assert!(
+        huber * 5.0 < quadratic,
+        "huber {huber} vs quadratic {quadratic}"
+    );
 }

@@ -60,6 +60,17 @@ pub fn barron_weight(r: f64, alpha: f64, c: f64, epsilon: f64) -> f64 {
     }
 }
 
+/// Huber's loss scaled to `r²` inside the threshold `delta` (`2δ|r| − δ²` outside), and
+/// its IRLS weight ([`huber_weight`]): `(w, ρ)`, so that `w·r = ρ'(r)/2`.
+pub fn huber_loss_and_weight(r: f64, delta: f64) -> (f64, f64) {
+    let a = r.abs();
+    if a <= delta {
+        (1.0, r * r)
+    } else {
+        (delta / a, 2.0 * delta * a - delta * delta)
+    }
+}
+
 /// Huber's IRLS weight with threshold `delta`: 1 inside, `δ/r` outside.
 pub fn huber_weight(r: f64, delta: f64) -> f64 {
     let r = r.abs();
@@ -195,6 +206,27 @@ mod tests {
 
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() <= 1e-12 * (1.0 + a.abs().max(b.abs()))
+    }
+
+    #[test]
+    fn huber_loss_is_quadratic_inside_and_its_weight_is_half_its_slope_over_r() {
+        for &(r, delta) in &[(0.01, 0.02), (-0.015, 0.02), (0.05, 0.02), (-0.3, 0.1)] {
+            let (w, rho) = huber_loss_and_weight(r, delta);
+            if r.abs() <= delta {
+                assert!(close(rho, r * r) && close(w, 1.0));
+            } else {
+                assert!(close(rho, 2.0 * delta * r.abs() - delta * delta));
+            }
+            assert!(close(w, huber_weight(r, delta)));
+            // w·r = ρ'(r)/2, by central differences.
+            let h = 1e-7;
+            let slope = (huber_loss_and_weight(r + h, delta).1
+                - huber_loss_and_weight(r - h, delta).1)
+                / (2.0 * h);
+            assert!((w * r - 0.5 * slope).abs() < 1e-6, "{r} {delta}");
+        }
+        // An infinite threshold is the plain square.
+        assert_eq!(huber_loss_and_weight(3.0, f64::INFINITY), (1.0, 9.0));
     }
 
     #[test]

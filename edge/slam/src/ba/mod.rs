@@ -48,6 +48,10 @@ pub struct BaConfig {
     pub embed_k: usize,
     /// Weight of the disparity prior.
     pub alpha_disp: f64,
+    /// Huber threshold of the disparity prior as a fraction of the prior's value: a
+    /// cell further than that from its prior is pulled with a constant force instead of
+    /// one growing with the difference (infinite: the paper's quadratic `E_reg`).
+    pub prior_huber: f64,
     /// Optimise `(fx, fy, cx, cy)`.
     pub optimize_intrinsics: bool,
     /// Weight of the prior holding the principal point at the image centre.
@@ -82,6 +86,7 @@ impl Default for BaConfig {
             embed_lambda: 2.0,
             embed_k: 64,
             alpha_disp: 1.0,
+            prior_huber: f64::INFINITY,
             optimize_intrinsics: false,
             principal_point_prior: 1e-2,
             fixed_poses: 1,

@@ -13,6 +13,7 @@ use super::BaConfig;
 use super::embed::EmbeddingGrid;
 use super::graph::{Graph, Keyframe};
 use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
+use crate::kernel::huber_loss_and_weight;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef};
 use rvipe_calib::Se3;
@@ -501,9 +502,10 @@ pub(super) fn linearize_keyframe(
         for ((hdd, gd), (p, d)) in cells.zip(prior.iter().zip(&kf.disparity)) {
             if p.is_finite() {
                 let diff = d - p;
-                *hdd += cfg.alpha_disp;
-                *gd -= cfg.alpha_disp * diff;
-                kl.prior_energy += cfg.alpha_disp * diff * diff;
+                let (w, e) = prior_term(cfg, diff, *p);
+                *hdd += cfg.alpha_disp * w;
+                *gd -= cfg.alpha_disp * w * diff;
+                kl.prior_energy += cfg.alpha_disp * e;
             }
         }
     }
@@ -562,9 +564,20 @@ pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin
     {
         for (d, p) in kf.disparity.iter().zip(prior) {
             if p.is_finite() {
-                energy += cfg.alpha_disp * (d - p).powi(2);
+                energy += cfg.alpha_disp * prior_term(cfg, d - p, *p).1;
             }
         }
     }
     energy
+}
+
+/// The disparity prior's IRLS weight and loss for a cell `diff` away from its prior
+/// value `prior` (Huber at `prior_huber · prior`; quadratic when that is infinite).
+fn prior_term(cfg: &BaConfig, diff: f64, prior: f64) -> (f64, f64) {
+    let delta = if cfg.prior_huber.is_finite() {
+        cfg.prior_huber * prior.abs()
+    } else {
+        f64::INFINITY
+    };
+    huber_loss_and_weight(diff, delta)
 }

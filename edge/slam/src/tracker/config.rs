@@ -60,8 +60,19 @@ pub struct TrackerConfig {
     /// against 12 and 12: ATE 1.04 → 0.58, 1.71 → 1.50, 1.66 → 1.60 cm, 1.1–1.5× the
     /// FPS.
     pub flow_iterations: [usize; 2],
-    /// Weight α_disp of the BA's disparity prior (where keyframes have one).
+    /// Weight α_disp of the BA's disparity prior (where keyframes have one), with its
+    /// Huber threshold `prior_huber`. Measured with the SIMULATED oracle (metric)
+    /// depth, 640×480, huber, against the paper's quadratic prior at 1: trajectory
+    /// scale over 300 frames walking_halfsphere 0.836 → 0.984 (Sim(3) ATE 4.0 → 1.7 cm,
+    /// SE(3) 20 → 2.4 cm), walking_xyz 0.991 → 0.995 (0.52 → 0.41 cm); over 120 frames
+    /// static_xyz 0.998 → 1.002, sitting_xyz 1.003 → 1.004. Quadratic at 100 the prior
+    /// held the orbit (1.014) but pulled short runs 1–2% long (static_xyz 1.010,
+    /// sitting_xyz 1.014): the cells where the flow and the depth disagree (depth
+    /// edges) then outweigh the rest; at 1 and 10 the flow terms outweigh the prior and
+    /// the orbit's scale drifts (0.836, 0.859).
     pub prior_weight: f64,
+    /// Huber threshold of the disparity prior, as a fraction of the prior's value.
+    pub prior_huber: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
     /// Co-visibility edges: a new keyframe is linked to older window keyframes at least
@@ -128,7 +139,8 @@ impl Default for TrackerConfig {
             motion_stride: 2,
             flow_iterations: [6, 4],
             frame_delta_px: 0.05,
-            prior_weight: 1.0,
+            prior_weight: 100.0,
+            prior_huber: 0.02,
             covis_gap: 3,
             covis_threshold: 0.5,
             covis_max: 4,
@@ -156,6 +168,7 @@ impl TrackerConfig {
             ("frame_delta_px", self.frame_delta_px),
             ("sweep_scale_px", self.sweep_scale_px),
             ("proximity_flow", self.proximity_flow),
+            ("prior_huber", self.prior_huber),
         ];
         if !(-1.0..=1.0).contains(&self.covis_threshold) {
             return Err(format!(

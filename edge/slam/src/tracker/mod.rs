@@ -335,6 +335,7 @@ impl Tracker {
             } else {
                 0.0
             },
+            prior_huber: self.config.prior_huber,
             kernel: self.config.kernel,
             min_relative_decrease: self.config.ba_min_decrease,
             ..BaConfig::default()
