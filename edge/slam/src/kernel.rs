@@ -64,11 +64,12 @@ pub fn barron_weight(r: f64, alpha: f64, c: f64, epsilon: f64) -> f64 {
 /// its IRLS weight ([`huber_weight`]): `(w, ρ)`, so that `w·r = ρ'(r)/2`.
 pub fn huber_loss_and_weight(r: f64, delta: f64) -> (f64, f64) {
     let a = r.abs();
-    if a <= delta {
-        (1.0, r * r)
+    let loss = if a <= delta {
+        r * r
     } else {
-        (delta / a, 2.0 * delta * a - delta * delta)
-    }
+        2.0 * delta * a - delta * delta
+    };
+    (huber_weight(r, delta), loss)
 }
 
 /// Huber's IRLS weight with threshold `delta`: 1 inside, `δ/r` outside.
