@@ -264,3 +264,28 @@ pub fn disparity_error(graph: &Graph, truth: &[Vec<f64>]) -> f64 {
     }
     worst
 }
+
+/// A walking scene: people's pixels follow the people (35% of the weighted
+/// correspondences), embeddings are the simulator's SIMULATED oracle (64-d); and the
+/// same window without the people's correspondences.
+pub fn walking_window() -> Result<(Truth, Truth), Box<dyn std::error::Error + Send + Sync>> {
+    let setup = Setup {
+        scene: SceneName::WalkingXyz,
+        keyframes: 6,
+        stride: 12,
+        first: 10,
+        embed_dim: 64,
+        width: 80,
+        height: 60,
+        ..Setup::default()
+    };
+    let truth = build(&setup)?;
+    let clean = build(&Setup {
+        drop_dynamic: true,
+        ..setup
+    })?;
+    if truth.dynamic_share < 0.2 {
+        return Err(format!("people's share {} below 0.2", truth.dynamic_share).into());
+    }
+    Ok((truth, clean))
+}

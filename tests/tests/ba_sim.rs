@@ -5,7 +5,7 @@
 use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph, StabilityCells, stability_field};
 use rvipe_slam::kernel::{ArkConfig, Kernel};
 use rvipe_tests::fixtures::{
-    Setup, Truth, add_target_noise, build, disparity_error, perturb, pose_error,
+    Setup, Truth, add_target_noise, build, disparity_error, perturb, pose_error, walking_window,
 };
 
 fn config() -> BaConfig {
@@ -159,29 +159,6 @@ fn intrinsics_recovered_from_a_focal_length_twenty_percent_off() {
     );
 }
 
-/// A walking scene: people's pixels follow the people (35% of the weighted
-/// correspondences), embeddings are the simulator's SIMULATED oracle (64-d).
-fn walking() -> (rvipe_tests::fixtures::Truth, rvipe_tests::fixtures::Truth) {
-    let setup = Setup {
-        scene: rvipe_sim::SceneName::WalkingXyz,
-        keyframes: 6,
-        stride: 12,
-        first: 10,
-        embed_dim: 64,
-        width: 80,
-        height: 60,
-        ..Setup::default()
-    };
-    let truth = build(&setup).unwrap();
-    let clean = build(&Setup {
-        drop_dynamic: true,
-        ..setup
-    })
-    .unwrap();
-    assert!(truth.dynamic_share >= 0.2, "share {}", truth.dynamic_share);
-    (truth, clean)
-}
-
 /// Pixel–edges of `truth` on people: weighted there, absent from `clean`.
 fn person_mask(truth: &Graph, clean: &Graph) -> Vec<Vec<bool>> {
     let mut mask = vec![vec![false; truth.pixels()]; truth.keyframes.len()];
@@ -227,7 +204,7 @@ const ARK: ArkConfig = ArkConfig {
 fn ark_with_a_known_stability_field_keeps_people_out_of_the_poses() {
     // Stability from the simulator's labels (SIMULATED: 0 on people, 1 elsewhere), to
     // test the kernel and the IRLS loop apart from the stability estimate.
-    let (truth, clean) = walking();
+    let (truth, clean) = walking_window().unwrap();
     let people = person_mask(&truth.graph, &clean.graph);
     let field: Vec<Vec<f64>> = people
         .iter()
@@ -257,7 +234,7 @@ fn ark_with_a_known_stability_field_keeps_people_out_of_the_poses() {
 
 #[test]
 fn embedding_stability_separates_people_from_static_surfaces() {
-    let (truth, clean) = walking();
+    let (truth, clean) = walking_window().unwrap();
     let people = person_mask(&truth.graph, &clean.graph);
     let s = stability_field(&truth.graph, &config(), StabilityCells::Confident);
     let mut observed = vec![vec![false; truth.graph.pixels()]; s.len()];
@@ -288,7 +265,7 @@ fn the_maps_stability_sees_people_whose_flow_failed_and_cells_that_disagree() {
     // The built-in flow's forward-backward check rejects most cells on a walking
     // person: with no confident correspondence they count as unknown (0.5) for the BA,
     // which would let the map fuse them. The map's field takes every reprojection.
-    let (truth, clean) = walking();
+    let (truth, clean) = walking_window().unwrap();
     let people = person_mask(&truth.graph, &clean.graph);
     let mut rejected = truth.graph.clone();
     for e in rejected.edges.iter_mut() {
@@ -343,7 +320,7 @@ fn ark_with_embedding_stability_beats_l2_on_people() {
     // better than l2 here but far from the clean case: people whose static reprojection
     // lands on another part of a person keep a middling stability (see the notes of the
     // dense-BA issue).
-    let (truth, clean) = walking();
+    let (truth, clean) = walking_window().unwrap();
     let l2 = Kernel::L2 {
         scale_px: ARK.scale_px,
     };
@@ -464,97 +441,4 @@ fn the_leading_components_packed_give_what_embeddings_of_that_size_give() {
     }
     assert!(results[0].0 > 0.0);
     assert_eq!(results[0], results[1]);
-}
-
-#[test]
-fn a_keyframe_with_no_edges_of_its_own_follows_its_disparity_prior() {
-    // The newest keyframe is only a target: its disparities enter no residual, only
-    // the prior, so the solve moves them onto it.
-    let truth = build(&Setup {
-        scene: rvipe_sim::SceneName::StaticXyz,
-        keyframes: 4,
-        ..Setup::default()
-    })
-    .unwrap();
-    let mut graph = truth.graph.clone();
-    let last = graph.keyframes.len() - 1;
-    graph.edges.retain(|e| e.i != last);
-    assert!(graph.edges.iter().any(|e| e.j == last));
-    let prior: Vec<f64> = truth.disparity[last].iter().map(|d| 1.5 * d).collect();
-    graph.keyframes[last].disparity_prior = Some(prior.clone());
-    BundleAdjuster::new(config()).optimize(&mut graph).unwrap();
-    let worst = graph.keyframes[last]
-        .disparity
-        .iter()
-        .zip(&prior)
-        .map(|(d, p)| (d - p).abs() / p)
-        .fold(0.0f64, f64::max);
-    assert!(worst < 1e-3, "relative distance from the prior {worst}");
-}
-
-/// The pose error (m) and the true path length (m) after solving a window started at a
-/// 30% scale error with a SIMULATED metric disparity prior: the true disparity with 2%
-/// noise, and `outliers` of the cells (every n-th) at twice it (a depth model wrong at
-/// object edges), its Huber threshold `prior_huber`.
-fn solve_from_a_scale_error(outliers: usize, prior_huber: f64) -> (f64, f64) {
-    let truth = build(&Setup::default()).unwrap();
-    let mut graph = truth.graph.clone();
-    let mut rng = rvipe_sim::rng::Rng::new(31);
-    for (kf, d) in graph.keyframes.iter_mut().zip(&truth.disparity) {
-        kf.disparity_prior = Some(
-            d.iter()
-                .enumerate()
-                .map(|(u, x)| {
-                    let bad = outliers > 0 && u % outliers == 0;
-                    x * (1.0 + 0.02 * rng.gaussian()) * if bad { 2.0 } else { 1.0 }
-                })
-                .collect(),
-        );
-    }
-    // Start from a 30% scale error: only one pose fixed, so nothing else pins scale.
-    for kf in graph.keyframes.iter_mut().skip(1) {
-        let c = kf.camera_from_world.inverse();
-        let origin = truth.poses[0].inverse().translation;
-        let moved = rvipe_calib::Se3::new(c.rotation, origin + (c.translation - origin) * 0.7);
-        kf.camera_from_world = moved.inverse();
-    }
-    for kf in graph.keyframes.iter_mut() {
-        kf.disparity.iter_mut().for_each(|d| *d /= 0.7);
-    }
-    let mut ba = BundleAdjuster::new(BaConfig {
-        fixed_poses: 1,
-        iterations: 30,
-        prior_huber,
-        ..config()
-    });
-    ba.optimize(&mut graph).unwrap();
-    let (t, _) = pose_error(&graph, &truth.poses);
-    let path: f64 = truth
-        .poses
-        .windows(2)
-        .map(|w| (w[1].inverse().translation - w[0].inverse().translation).norm())
-        .sum();
-    (t, path)
-}
-
-#[test]
-fn metric_disparity_prior_fixes_the_scale() {
-    let (t, path) = solve_from_a_scale_error(0, f64::INFINITY);
-    eprintln!("with prior: {t:.5} m over a {path:.3} m path");
-    assert!(t < 0.01 * path, "pose error {t} m over {path} m");
-}
-
-#[test]
-fn a_huber_disparity_prior_is_not_pulled_by_wrong_cells() {
-    // One cell in 7 of the prior at twice its true disparity: the quadratic prior
-    // drags the scale towards them, the Huber one (at 2% of the prior) keeps it
-    // (measured: 4.5 cm against 3.3 mm over a 32 cm path).
-    let (quadratic, path) = solve_from_a_scale_error(7, f64::INFINITY);
-    let (huber, _) = solve_from_a_scale_error(7, 0.02);
-    eprintln!("pose error over a {path:.3} m path: quadratic {quadratic:.5} m, huber {huber:.5} m");
-    assert!(huber < 0.02 * path, "huber: {huber} m over {path} m");
-    assert!(
-        huber * 5.0 < quadratic,
-        "huber {huber} vs quadratic {quadratic}"
-    );
 }

@@ -52,6 +52,12 @@ pub struct BaConfig {
     /// cell further than that from its prior is pulled with a constant force instead of
     /// one growing with the difference (infinite: the paper's quadratic `E_reg`).
     pub prior_huber: f64,
+    /// Cells whose stability `S` under [`StabilityCells::MAP`] (computed for this under
+    /// every kernel) is below this get no disparity prior: a depth prior pins a moving
+    /// object's cell at its true depth, where its flow, which the static scene cannot
+    /// explain, then pulls the poses instead of the cell's disparity. Cells without a
+    /// stability estimate count 0.5. 0 gives every cell its prior (the paper).
+    pub prior_min_stability: f64,
     /// Optimise `(fx, fy, cx, cy)`.
     pub optimize_intrinsics: bool,
     /// Weight of the prior holding the principal point at the image centre.
@@ -87,6 +93,7 @@ impl Default for BaConfig {
             embed_k: 64,
             alpha_disp: 1.0,
             prior_huber: f64::INFINITY,
+            prior_min_stability: 0.0,
             optimize_intrinsics: false,
             principal_point_prior: 1e-2,
             fixed_poses: 1,

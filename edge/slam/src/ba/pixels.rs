@@ -58,6 +58,8 @@ pub(super) struct KeyframeLin {
     pub(super) weighted: Vec<f64>,
     pub(super) delta_d: Vec<f64>,
     pub(super) prior_energy: f64,
+    /// Per cell, whether the disparity prior counts (see `BaConfig::prior_min_stability`).
+    pub(super) prior_on: Vec<bool>,
     /// The free entries of the local layout `[ξ_i, ξ_j per edge, K]`: `(local index,
     /// camera-vector slot)`.
     pub(super) active: Vec<(usize, usize)>,
@@ -498,9 +500,9 @@ pub(super) fn linearize_keyframe(
     if let Some(prior) = &kf.disparity_prior
         && cfg.alpha_disp > 0.0
     {
-        let cells = kl.hdd.iter_mut().zip(kl.gd.iter_mut());
-        for ((hdd, gd), (p, d)) in cells.zip(prior.iter().zip(&kf.disparity)) {
-            if p.is_finite() {
+        let cells = kl.hdd.iter_mut().zip(kl.gd.iter_mut()).zip(&kl.prior_on);
+        for (((hdd, gd), on), (p, d)) in cells.zip(prior.iter().zip(&kf.disparity)) {
+            if *on && p.is_finite() {
                 let diff = d - p;
                 let (w, e) = prior_term(cfg, diff, *p);
                 *hdd += cfg.alpha_disp * w;
@@ -562,8 +564,8 @@ pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin
     if let Some(prior) = &kf.disparity_prior
         && cfg.alpha_disp > 0.0
     {
-        for (d, p) in kf.disparity.iter().zip(prior) {
-            if p.is_finite() {
+        for ((d, p), on) in kf.disparity.iter().zip(prior).zip(&kl.prior_on) {
+            if *on && p.is_finite() {
                 energy += cfg.alpha_disp * prior_term(cfg, d - p, *p).1;
             }
         }

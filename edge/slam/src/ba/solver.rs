@@ -204,6 +204,7 @@ impl BundleAdjuster {
                     weighted: vec![0.0; n * nr],
                     delta_d: vec![0.0; n],
                     prior_energy: 0.0,
+                    prior_on: vec![true; n],
                     active: Vec::new(),
                     rel_len: nr,
                     basis: vec![0.0; l * nr],
@@ -454,6 +455,26 @@ impl BundleAdjuster {
         self.optimize_within(graph, &mut || false)
     }
 
+    /// Switches the disparity prior off on the cells whose stability is below
+    /// `prior_min_stability`, judged by the map's stability field (every cell whose
+    /// reprojection lands counts, a correspondence away from its reprojection as
+    /// disagreeing), not the ARK field, which counts confident correspondences only and
+    /// leaves most cells of a walking person unknown (measured in `TrackerConfig::
+    /// prior_min_stability`).
+    fn gate_priors(&mut self, graph: &Graph) {
+        let min = self.config.prior_min_stability;
+        let field = (min > 0.0 && graph.keyframes.iter().any(|k| k.disparity_prior.is_some()))
+            .then(|| stability_field(graph, &self.config, StabilityCells::MAP));
+        for (kl, s) in self.kf.iter_mut().zip(field.iter().flatten()) {
+            for (on, s) in kl.prior_on.iter_mut().zip(s) {
+                *on = *s >= min;
+            }
+        }
+        if field.is_none() {
+            self.kf.iter_mut().for_each(|kl| kl.prior_on.fill(true));
+        }
+    }
+
     /// [`Self::optimize`], stopping before any iteration after the first once
     /// `exhausted()` says the caller's time (or other budget) is spent; the state is
     /// then the last accepted one, consistently linearised (`BaReport::cut`).
@@ -470,6 +491,7 @@ impl BundleAdjuster {
             }),
             _ => None,
         };
+        self.gate_priors(graph);
         let mut report = BaReport::default();
         let mut e0 = self.linearize_both(graph)?.0;
         report.linearizations = 1;

@@ -73,6 +73,13 @@ pub struct TrackerConfig {
     pub prior_weight: f64,
     /// Huber threshold of the disparity prior, as a fraction of the prior's value.
     pub prior_huber: f64,
+    /// Cells of stability below this get no disparity prior (`BaConfig::
+    /// prior_min_stability`). Measured with the SIMULATED oracle depth, 300 frames of
+    /// walking_halfsphere: ARK 1.33 → 0.70 cm Sim(3) (0.99 without a prior; the prior
+    /// masked on the simulator's person pixels: 0.66), huber 1.74 → 0.65 cm (0.98); at
+    /// 0.6 0.69 / 0.63 cm. The ARK field (confident correspondences only) in its place
+    /// made ARK worse: 2.57 cm at 0.35.
+    pub prior_min_stability: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
     /// Co-visibility edges: a new keyframe is linked to older window keyframes at least
@@ -141,6 +148,7 @@ impl Default for TrackerConfig {
             frame_delta_px: 0.05,
             prior_weight: 100.0,
             prior_huber: 0.02,
+            prior_min_stability: 0.35,
             covis_gap: 3,
             covis_threshold: 0.5,
             covis_max: 4,
@@ -187,6 +195,7 @@ impl TrackerConfig {
         for (name, v) in [
             ("embed_weight", self.embed_weight),
             ("prior_weight", self.prior_weight),
+            ("prior_min_stability", self.prior_min_stability),
             ("refresh_keep_px", f64::from(self.refresh_keep_px)),
             ("ba_min_decrease", self.ba_min_decrease),
         ] {

@@ -336,6 +336,7 @@ impl Tracker {
                 0.0
             },
             prior_huber: self.config.prior_huber,
+            prior_min_stability: self.config.prior_min_stability,
             kernel: self.config.kernel,
             min_relative_decrease: self.config.ba_min_decrease,
             ..BaConfig::default()
