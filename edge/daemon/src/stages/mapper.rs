@@ -35,9 +35,11 @@ pub const MAPPER_QUEUE: usize = 128;
 /// Queued frames past this many go without their pyramid (about 5 MB at 640×480):
 /// only their edge from the keyframe they were measured against is kept, about 0.1 MB.
 pub const QUEUED_PYRAMIDS: u64 = 16;
-/// Frame buffers the frame path keeps for reuse; more coming back (after the queue was
-/// deep) are freed.
-const SPARE_BUFFERS: usize = 4;
+/// Frame buffers the frame path keeps for reuse: as many as the queue holds with their
+/// pyramids, and a few, so the buffers that come back after the queue was deep wait for
+/// the next time it is instead of being freed and allocated again (freed between the
+/// map's growing allocations, glibc kept them: the backend's memory rose ~7 MiB/min).
+const SPARE_BUFFERS: usize = QUEUED_PYRAMIDS as usize + 4;
 /// The mapping thread's and the BA pool's nice value: the frame path (and the capture
 /// and inference processes) come first on a shared CPU.
 pub const MAPPER_NICE: i32 = 10;
