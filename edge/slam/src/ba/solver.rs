@@ -465,13 +465,15 @@ impl BundleAdjuster {
         let min = self.config.prior_min_stability;
         let field = (min > 0.0 && graph.keyframes.iter().any(|k| k.disparity_prior.is_some()))
             .then(|| stability_field(graph, &self.config, StabilityCells::MAP));
-        for (kl, s) in self.kf.iter_mut().zip(field.iter().flatten()) {
-            for (on, s) in kl.prior_on.iter_mut().zip(s) {
-                *on = *s >= min;
+        for (i, kl) in self.kf.iter_mut().enumerate() {
+            match &field {
+                Some(field) => {
+                    for (on, s) in kl.prior_on.iter_mut().zip(&field[i]) {
+                        *on = *s >= min;
+                    }
+                }
+                None => kl.prior_on.fill(true),
             }
-        }
-        if field.is_none() {
-            self.kf.iter_mut().for_each(|kl| kl.prior_on.fill(true));
         }
     }
 
