@@ -9,7 +9,7 @@ use rvipe_sim::oracle::SimulatedEmbeddings;
 use rvipe_sim::rng::Rng;
 use rvipe_sim::scene::class;
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
-use rvipe_slam::ba::{Edge, Embeddings, Graph, Keyframe};
+use rvipe_slam::ba::{BaConfig, Edge, Embeddings, Graph, Keyframe};
 
 /// A graph at the ground truth and the truth itself.
 pub struct Truth {
@@ -288,4 +288,16 @@ pub fn walking_window() -> Result<(Truth, Truth), Box<dyn std::error::Error + Se
         return Err(format!("people's share {} below 0.2", truth.dynamic_share).into());
     }
     Ok((truth, clean))
+}
+
+/// The BA settings of the simulator-window tests: 15 iterations, the two oldest poses
+/// fixed, no embedding term, one thread.
+pub fn ba_test_config() -> BaConfig {
+    BaConfig {
+        iterations: 15,
+        fixed_poses: 2,
+        gamma_embed: 0.0,
+        parallel: false,
+        ..BaConfig::default()
+    }
 }

@@ -5,17 +5,9 @@
 
 use rvipe_slam::ba::{BaConfig, BundleAdjuster};
 use rvipe_slam::kernel::{ArkConfig, Kernel};
-use rvipe_tests::fixtures::{Setup, add_target_noise, build, perturb, pose_error, walking_window};
-
-fn config() -> BaConfig {
-    BaConfig {
-        iterations: 15,
-        fixed_poses: 2,
-        gamma_embed: 0.0,
-        parallel: false,
-        ..BaConfig::default()
-    }
-}
+use rvipe_tests::fixtures::{
+    Setup, add_target_noise, ba_test_config as config, build, perturb, pose_error, walking_window,
+};
 
 #[test]
 fn a_keyframe_with_no_edges_of_its_own_follows_its_disparity_prior() {

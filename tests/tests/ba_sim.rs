@@ -5,18 +5,9 @@
 use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph, StabilityCells, stability_field};
 use rvipe_slam::kernel::{ArkConfig, Kernel};
 use rvipe_tests::fixtures::{
-    Setup, Truth, add_target_noise, build, disparity_error, perturb, pose_error, walking_window,
+    Setup, Truth, add_target_noise, ba_test_config as config, build, disparity_error, perturb,
+    pose_error, walking_window,
 };
-
-fn config() -> BaConfig {
-    BaConfig {
-        iterations: 15,
-        fixed_poses: 2,
-        gamma_embed: 0.0,
-        parallel: false,
-        ..BaConfig::default()
-    }
-}
 
 #[test]
 fn noise_free_converges_to_ground_truth() {
