@@ -9,7 +9,7 @@ use rvipe_sim::oracle::SimulatedEmbeddings;
 use rvipe_sim::rng::Rng;
 use rvipe_sim::scene::class;
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
-use rvipe_slam::ba::{BaConfig, Edge, Embeddings, Graph, Keyframe};
+use rvipe_slam::ba::{BaConfig, BaError, BundleAdjuster, Edge, Embeddings, Graph, Keyframe};
 
 /// A graph at the ground truth and the truth itself.
 pub struct Truth {
@@ -300,4 +300,24 @@ pub fn ba_test_config() -> BaConfig {
         parallel: false,
         ..BaConfig::default()
     }
+}
+
+/// The pose error (m) of `graph` solved from a perturbed start (the two oldest poses
+/// kept, 1% pose and 5% disparity noise) with 1/16 grid px of target noise: three
+/// `optimize` calls under `config`, with the stability field `field` if given.
+pub fn solve_perturbed(
+    graph: &Graph,
+    truth: &[Se3],
+    config: BaConfig,
+    field: Option<Vec<Vec<f64>>>,
+) -> Result<f64, BaError> {
+    let mut g = graph.clone();
+    perturb(&mut g, 2, 0.01, 0.05, 9);
+    add_target_noise(&mut g, 0.5 / 8.0, 10);
+    let mut ba = BundleAdjuster::new(config);
+    ba.set_stability(field);
+    for _ in 0..3 {
+        ba.optimize(&mut g)?;
+    }
+    Ok(pose_error(&g, truth).0)
 }

@@ -6,7 +6,7 @@
 use rvipe_slam::ba::{BaConfig, BundleAdjuster};
 use rvipe_slam::kernel::{ArkConfig, Kernel};
 use rvipe_tests::fixtures::{
-    Setup, add_target_noise, ba_test_config as config, build, perturb, pose_error, walking_window,
+    Setup, ba_test_config as config, build, pose_error, solve_perturbed, walking_window,
 };
 
 #[test]
@@ -111,9 +111,7 @@ fn solve_walking_with_prior(min_stability: f64, prior: bool) -> f64 {
     for (kf, d) in g.keyframes.iter_mut().zip(&truth.disparity) {
         kf.disparity_prior = prior.then(|| d.clone());
     }
-    perturb(&mut g, 2, 0.01, 0.05, 9);
-    add_target_noise(&mut g, 0.5 / 8.0, 10);
-    let mut ba = BundleAdjuster::new(BaConfig {
+    let config = BaConfig {
         kernel: Kernel::Ark(ArkConfig {
             scale_px: 0.25,
             ..ArkConfig::default()
@@ -123,11 +121,8 @@ fn solve_walking_with_prior(min_stability: f64, prior: bool) -> f64 {
         prior_huber: 0.02,
         prior_min_stability: min_stability,
         ..config()
-    });
-    for _ in 0..3 {
-        ba.optimize(&mut g).expect("solves");
-    }
-    pose_error(&g, &truth.poses).0
+    };
+    solve_perturbed(&g, &truth.poses, config, None).expect("solves")
 }
 
 #[test]

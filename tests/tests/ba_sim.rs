@@ -6,7 +6,7 @@ use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph, StabilityCells, stability_
 use rvipe_slam::kernel::{ArkConfig, Kernel};
 use rvipe_tests::fixtures::{
     Setup, Truth, add_target_noise, ba_test_config as config, build, disparity_error, perturb,
-    pose_error, walking_window,
+    pose_error, solve_perturbed, walking_window,
 };
 
 #[test]
@@ -168,19 +168,12 @@ fn solve_walking(
     kernel: Kernel,
     field: Option<Vec<Vec<f64>>>,
 ) -> f64 {
-    let mut g = graph.clone();
-    perturb(&mut g, 2, 0.01, 0.05, 9);
-    add_target_noise(&mut g, 0.5 / 8.0, 10);
-    let mut ba = BundleAdjuster::new(BaConfig {
+    let config = BaConfig {
         kernel,
         iterations: 20,
         ..config()
-    });
-    ba.set_stability(field);
-    for _ in 0..3 {
-        ba.optimize(&mut g).expect("solves");
-    }
-    pose_error(&g, &truth.poses).0
+    };
+    solve_perturbed(graph, &truth.poses, config, field).expect("solves")
 }
 
 const ARK: ArkConfig = ArkConfig {
@@ -307,7 +300,7 @@ fn the_maps_stability_sees_people_whose_flow_failed_and_cells_that_disagree() {
 #[test]
 fn ark_with_embedding_stability_beats_l2_on_people() {
     // The end-to-end case: stability from the SIMULATED embeddings. Measured: clean
-    // 0.5 mm, l2 0.80 m, ark 0.076 m (α_dyn = −2), 0.11 m (α_dyn = 0). ARK is ten times
+    // 0.5 mm, l2 0.80 m, ark 0.066 m (α_dyn = −2), 0.098 m (α_dyn = 0). ARK is ten times
     // better than l2 here but far from the clean case: people whose static reprojection
     // lands on another part of a person keep a middling stability (see the notes of the
     // dense-BA issue).

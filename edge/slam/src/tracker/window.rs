@@ -128,8 +128,10 @@ impl Tracker {
                 *w |= ew[0] > 0.0 || ew[1] > 0.0;
             }
         }
-        for (s, _) in stability.iter_mut().zip(&weighed).filter(|(_, w)| !**w) {
-            *s = f64::NAN;
+        for (s, weighed) in stability.iter_mut().zip(weighed) {
+            if !weighed {
+                *s = f64::NAN;
+            }
         }
         RetiredKeyframe {
             timestamp_s: self.timestamps[k],
