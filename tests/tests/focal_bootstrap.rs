@@ -1,6 +1,7 @@
-//! The calibration-free start's focal sweep on the simulator's scenes (320×240): the
-//! focal length within 2% of the truth from no prior, whatever the start guess, and
-//! the principal point at the image centre.
+//! The calibration-free start's intrinsics bootstrap on the simulator's scenes
+//! (320×240): the focal length within 2% of the truth from no prior, whatever the
+//! start guess, and the principal point within 2% of the image size (the simulated
+//! camera's, TUM fr1's, lies 1.5% and 2% of the image from the centre).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -8,10 +9,14 @@ use rvipe_capture::FrameSource;
 use rvipe_sim::{SceneName, SimConfig, Simulator};
 use rvipe_slam::tracker::{SWEEP_FOV_DEG, Tracker, TrackerConfig};
 
-/// The focal length the warm-up's sweep chose on `scene`, against the truth (relative
-/// error), with the start guess `fov_deg`; the principal point's offset from the
-/// truth as a share of the image size.
+/// The focal length the warm-up's bootstrap chose on `scene`, against the truth
+/// (relative error), with the start guess `fov_deg`; the principal point's offset from
+/// the truth as a share of the image size.
 fn swept(scene: SceneName, fov_deg: f64) -> (f64, f64) {
+    swept_with(scene, fov_deg, true)
+}
+
+fn swept_with(scene: SceneName, fov_deg: f64, refine_principal_point: bool) -> (f64, f64) {
     let (w, h) = (320, 240);
     let config = SimConfig {
         width: w,
@@ -23,6 +28,7 @@ fn swept(scene: SceneName, fov_deg: f64) -> (f64, f64) {
         TrackerConfig {
             keyframe_flow: 1.0,
             initial_fov_deg: fov_deg,
+            refine_principal_point,
             ..TrackerConfig::default()
         },
         w,
@@ -39,8 +45,22 @@ fn swept(scene: SceneName, fov_deg: f64) -> (f64, f64) {
     }
     let sweep = tracker.focal_sweep().expect("the warm-up ran");
     let k = tracker.intrinsics();
-    assert_eq!(k.fx, sweep.focal, "the swept focal length is kept");
+    assert_eq!(k.fx, sweep.focal, "the chosen focal length is kept");
+    assert_eq!([k.cx, k.cy], sweep.principal_point);
     assert_eq!(k.fx, k.fy);
+    // The refinement starts from the sweep's choice at the image centre and logs
+    // every candidate it solved.
+    assert_eq!(sweep.refinement.is_empty(), !refine_principal_point);
+    if sweep
+        .refinement
+        .iter()
+        .all(|c| c[3] >= sweep.refinement[0][3])
+    {
+        assert_eq!(
+            sweep.focal, sweep.swept_focal,
+            "nothing better: the sweep stands"
+        );
+    }
     // Every candidate was scored, over the whole field-of-view range.
     let span = |fov: f64| 0.5 * w as f64 / (0.5 * fov.to_radians()).tan();
     let (lo, hi) = (span(SWEEP_FOV_DEG[1]), span(SWEEP_FOV_DEG[0]));
@@ -52,10 +72,15 @@ fn swept(scene: SceneName, fov_deg: f64) -> (f64, f64) {
         .abs()
         .max(((k.cy - truth.cy) / h as f64).abs());
     eprintln!(
-        "{scene:?} (guess {fov_deg}°): fx {:.1}, true {:.1} ({:+.2}%)",
+        "{scene:?} (guess {fov_deg}°, refined {refine_principal_point}): fx {:.1}, true {:.1} \
+         ({:+.2}%), principal point ({:.1}, {:.1}), true ({:.1}, {:.1})",
         k.fx,
         truth.fx,
-        100.0 * error
+        100.0 * error,
+        k.cx,
+        k.cy,
+        truth.cx,
+        truth.cy
     );
     (error, pp)
 }
@@ -89,13 +114,29 @@ fn walking_xyz_focal() {
 }
 
 #[test]
-fn walking_halfsphere_focal() {
-    assert_within(SceneName::WalkingHalfsphere, 0.02);
+fn walking_halfsphere_focal_and_principal_point() {
+    // At 640×480 the principal point left at the image centre biased the orbit's
+    // swept focal length by +2.7% (refined: +0.3%); here the sweep is already close.
+    let (error, pp) = swept(SceneName::WalkingHalfsphere, 60.0);
+    assert!(error.abs() < 0.01, "focal error {error}");
+    assert!(pp < 0.02, "principal point off by {pp}");
 }
 
 #[test]
-fn walking_rpy_focal() {
-    // Mostly rotation with little translation: the score is flat below the truth and
-    // the sweep lands 2.7% low (at 640×480 as well).
-    assert_within(SceneName::WalkingRpy, 0.035);
+fn walking_rpy_focal_and_principal_point() {
+    // Mostly rotation with little translation: at the image centre (2% of the image
+    // height from the true principal point) the sweep lands 2.7% low; the refinement
+    // moves the principal point, then the focal length. (At 640×480 the score gains
+    // too little to leave the centre: −2.7% there.)
+    let (error, pp) = swept(SceneName::WalkingRpy, 60.0);
+    let (centred, centre) = swept_with(SceneName::WalkingRpy, 60.0, false);
+    assert!(error.abs() < 0.02, "focal error {error}");
+    assert!(
+        error.abs() < 0.5 * centred.abs(),
+        "refined {error}, centred {centred}"
+    );
+    assert!(
+        pp < 0.75 * centre,
+        "principal point off by {pp}, centred {centre}"
+    );
 }

@@ -1,12 +1,15 @@
-//! The focal-length bootstrap of a calibration-free start (paper Sec. III-A item 1):
-//! with the principal point at the image centre, the warm-up window is solved at a
-//! sweep of fixed focal lengths and the one whose solution reprojects the flow best
-//! wins. Every candidate sees the same flow targets (measured from the images alone,
-//! before any pose exists), so the scores differ only by the focal length: a coarse
-//! sweep over 30°–120° of horizontal field of view on a log scale, a finer one around
-//! the best, and a parabola through the best fine point and its neighbours. The
-//! solves use a Geman–McClure kernel and the score is a trimmed mean, so that people
-//! walking through the first frames do not choose the focal length.
+//! The intrinsics bootstrap of a calibration-free start (paper Sec. III-A item 1): with
+//! the principal point at the image centre, the warm-up window is solved at a sweep of
+//! fixed focal lengths and the one whose solution reprojects the flow best wins. Every
+//! candidate sees the same flow targets (measured from the images alone, before any
+//! pose exists), so the scores differ only by the intrinsics: a coarse sweep over
+//! 30°–120° of horizontal field of view on a log scale, a finer one around the best,
+//! and a parabola through the best fine point and its neighbours. The same score then
+//! refines the focal length and the principal point together, one axis at a time in
+//! small steps (a principal point 10 px from the centre had biased the swept focal
+//! length by 2.7% on walking_halfsphere). The solves use a Geman–McClure kernel and the
+//! score is a trimmed mean, so that people walking through the first frames do not
+//! choose the intrinsics.
 
 use super::frames::MIN_WEIGHT;
 use super::{TrackError, Tracker};
@@ -21,6 +24,19 @@ pub const SWEEP_FOV_DEG: [f64; 2] = [30.0, 120.0];
 const COARSE: usize = 10;
 /// The fine sweep divides a coarse step into this many.
 const FINE: usize = 3;
+/// The refinement's step of the focal length (log scale: 2%).
+const REFINE_LOG_F: f64 = 0.02;
+/// The refinement's step of the principal point, as a share of the image width.
+const REFINE_PP: f64 = 0.015;
+/// Steps the refinement walks along one axis in one round at most.
+const REFINE_WALK: usize = 3;
+/// The share by which the refinement's first step along an axis (cx, cy, ln f) must
+/// lower the score to be taken (after it, any gain counts): where the score is flat in
+/// an axis, its start (the image centre, the sweep's focal length) is the better guess.
+const REFINE_GAIN: [f64; 3] = [0.03, 0.03, 0.01];
+/// Rounds of the refinement over its three axes at most (it stops earlier once a
+/// round moves nothing by a whole step).
+const REFINE_ROUNDS: usize = 3;
 
 /// The share of the confident correspondences whose reprojection error scores a
 /// candidate (the smallest ones: moving people and bad flow fall in the rest).
@@ -57,15 +73,27 @@ fn trimmed_error(graph: &Graph, squares: &mut Vec<f64>) -> f64 {
 /// Every keyframe's pose and disparities.
 type State = Vec<(Se3, Vec<f64>)>;
 
+/// Intrinsics with one focal length: `[cx, cy, ln f]`, full-resolution pixels.
+type Calibration = [f64; 3];
+
+/// A solved candidate: its intrinsics, score and state.
+type Solved = (Calibration, f64, State);
+
 /// What the bootstrap tried and chose.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct FocalSweep {
-    /// `(focal length, score)` of every candidate in the order tried: full-resolution
-    /// pixels, and the trimmed mean squared reprojection error (grid pixels²) after its
-    /// solve.
+    /// `(focal length, score)` of every candidate of the sweep (principal point at the
+    /// image centre) in the order tried: full-resolution pixels, and the trimmed mean
+    /// squared reprojection error (grid pixels²) after its solve.
     pub candidates: Vec<(f64, f64)>,
+    /// The sweep's focal length, full-resolution pixels.
+    pub swept_focal: f64,
+    /// `[focal length, cx, cy, score]` of every candidate of the refinement.
+    pub refinement: Vec<[f64; 4]>,
     /// The chosen focal length, full-resolution pixels.
     pub focal: f64,
+    /// The chosen principal point, full-resolution pixels.
+    pub principal_point: [f64; 2],
 }
 
 /// The vertex of the parabola through `(-1, a)`, `(0, b)`, `(1, c)`, clamped to
@@ -91,12 +119,17 @@ fn argmin(points: &[(f64, f64)]) -> usize {
 }
 
 impl Tracker {
-    /// Focal length `f` (full-resolution pixels), the principal point at the centre.
-    fn set_focal(&mut self, f: f64) {
-        let (cx, cy) = (
+    /// Focal length `exp(ln f)` at the principal point `centre`.
+    fn centred(&self, log_f: f64) -> Calibration {
+        [
             0.5 * (self.width as f64 - 1.0),
             0.5 * (self.height as f64 - 1.0),
-        );
+            log_f,
+        ]
+    }
+
+    fn set_calibration(&mut self, [cx, cy, log_f]: Calibration) {
+        let f = log_f.exp();
         self.graph.intrinsics = Pinhole::new(f, f, cx, cy).scaled(1.0 / 8.0);
     }
 
@@ -116,16 +149,16 @@ impl Tracker {
         }
     }
 
-    /// The window solved at focal length `exp(log_f)` from `start`: its score and state.
+    /// The window solved at `calibration` from `start`: its score and state.
     fn solve_at(
         &mut self,
-        log_f: f64,
+        calibration: Calibration,
         start: &State,
         iterations: usize,
         squares: &mut Vec<f64>,
     ) -> Result<(f64, State), TrackError> {
         self.restore(start);
-        self.set_focal(log_f.exp());
+        self.set_calibration(calibration);
         // Geman–McClure (Huber at 0.5 px let the walking scenes' people pull the focal
         // length 14–21% low).
         let sweep_kernel = Kernel::Barron {
@@ -160,9 +193,10 @@ impl Tracker {
         let mut states: Vec<State> = Vec::with_capacity(COARSE + 2 * FINE);
         for k in 0..COARSE {
             let log_f = wide.ln() + k as f64 * step;
-            let mut best = self.solve_at(log_f, &start, iterations, &mut squares)?;
+            let at = self.centred(log_f);
+            let mut best = self.solve_at(at, &start, iterations, &mut squares)?;
             if let Some(previous) = states.last() {
-                let warm = self.solve_at(log_f, previous, iterations, &mut squares)?;
+                let warm = self.solve_at(at, previous, iterations, &mut squares)?;
                 if warm.0 < best.0 || best.0.is_nan() {
                     best = warm;
                 }
@@ -177,7 +211,8 @@ impl Tracker {
         for k in (1..FINE).flat_map(|k| [-(k as f64), k as f64]) {
             let log_f = centre + k * fine;
             let from = &states[coarse_best];
-            let (score, state) = self.solve_at(log_f, from, iterations, &mut squares)?;
+            let (score, state) =
+                self.solve_at(self.centred(log_f), from, iterations, &mut squares)?;
             points.push((log_f, score));
             fine_states.push(state);
         }
@@ -190,21 +225,106 @@ impl Tracker {
         let scores: Vec<(f64, f64)> = near.iter().map(|&k| points[k]).collect();
         let b = argmin(&scores);
         let best = near[b];
-        let (mut focal, mut state) = (points[best].0.exp(), states.swap_remove(best));
+        let mut chosen = (
+            self.centred(points[best].0),
+            points[best].1,
+            states.swap_remove(best),
+        );
         if b > 0 && b + 1 < near.len() {
             let vertex = parabola_vertex(scores[b - 1].1, scores[b].1, scores[b + 1].1);
-            let log_f = points[best].0 + fine * vertex;
-            let (score, solved) = self.solve_at(log_f, &state, iterations, &mut squares)?;
-            if score <= points[best].1 {
-                (focal, state) = (log_f.exp(), solved);
+            let at = self.centred(points[best].0 + fine * vertex);
+            let (score, solved) = self.solve_at(at, &chosen.2, iterations, &mut squares)?;
+            if score <= chosen.1 {
+                chosen = (at, score, solved);
             }
         }
-        self.set_focal(focal);
+        let swept_focal = chosen.0[2].exp();
+        let mut refinement = Vec::new();
+        if self.config.refine_principal_point {
+            chosen = self.refine_calibration(chosen, iterations, &mut squares, &mut refinement)?;
+        }
+        let (calibration @ [cx, cy, log_f], _, state) = chosen;
+        self.set_calibration(calibration);
         self.restore(&state);
         Ok(FocalSweep {
             candidates: points.iter().map(|p| (p.0.exp(), p.1)).collect(),
-            focal,
+            swept_focal,
+            refinement,
+            focal: log_f.exp(),
+            principal_point: [cx, cy],
         })
+    }
+
+    /// Refines the focal length and the principal point from the sweep's solution by
+    /// the sweep's score, one axis at a time (cx, cy, ln f): the best point and its
+    /// neighbours a step away are solved from the best state (so that all three ran
+    /// the same iterations); where a neighbour is better the search walks on that way
+    /// (at most [`REFINE_WALK`] steps), otherwise it tries the parabola's vertex. An
+    /// axis's first move needs the gain [`REFINE_GAIN`], and the focal length moves only
+    /// once the principal point has (the sweep chose it for the centre; re-fitted
+    /// there, walking_rpy's flat score pulled it from −2.7% to −4.6% at 320×240).
+    /// Rounds repeat until one walks no axis. Every candidate is logged in `tried` as `[f, cx, cy, score]`.
+    fn refine_calibration(
+        &mut self,
+        mut best: Solved,
+        iterations: usize,
+        squares: &mut Vec<f64>,
+        tried: &mut Vec<[f64; 4]>,
+    ) -> Result<Solved, TrackError> {
+        let pp_step = REFINE_PP * self.width as f64;
+        let steps = [pp_step, pp_step, REFINE_LOG_F];
+        let mut solve = |tracker: &mut Self, from: &Solved, axis: usize, delta: f64| {
+            let mut at = from.0;
+            at[axis] += delta;
+            let (score, state) = tracker.solve_at(at, &from.2, iterations, squares)?;
+            tried.push([at[2].exp(), at[0], at[1], score]);
+            Ok::<Solved, TrackError>((at, score, state))
+        };
+        let mut moved = [false; 3];
+        for _ in 0..REFINE_ROUNDS {
+            let mut walked = false;
+            for (axis, &step) in steps.iter().enumerate() {
+                if axis == 2 && !(moved[0] || moved[1]) {
+                    continue;
+                }
+                let gain = if moved[axis] { 0.0 } else { REFINE_GAIN[axis] };
+                let better = |a: &Solved, b: &Solved| a.1 < b.1 * (1.0 - gain);
+                let centre = solve(self, &best, axis, 0.0)?;
+                let below = solve(self, &best, axis, -step)?;
+                let above = solve(self, &best, axis, step)?;
+                let (low, high) = (below.1, above.1);
+                let (sign, side) = if low <= high {
+                    (-1.0, below)
+                } else {
+                    (1.0, above)
+                };
+                if better(&side, &centre) {
+                    best = side;
+                    (walked, moved[axis]) = (true, true);
+                    for _ in 1..REFINE_WALK {
+                        let next = solve(self, &best, axis, sign * step)?;
+                        if !better(&next, &best) {
+                            break;
+                        }
+                        best = next;
+                    }
+                    continue;
+                }
+                let vertex = parabola_vertex(low, centre.1, high);
+                best = centre;
+                if vertex != 0.0 {
+                    let at_vertex = solve(self, &best, axis, vertex * step)?;
+                    if better(&at_vertex, &best) {
+                        best = at_vertex;
+                        moved[axis] = true;
+                    }
+                }
+            }
+            if !walked {
+                break;
+            }
+        }
+        Ok(best)
     }
 }
 

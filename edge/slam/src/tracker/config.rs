@@ -111,6 +111,12 @@ pub struct TrackerConfig {
     pub sweep_iterations: usize,
     /// Scale (grid pixels) of the Geman–McClure kernel of the focal sweep's solves.
     pub sweep_scale_px: f64,
+    /// Without known intrinsics, the sweep's score then refines the focal length and
+    /// the principal point together in small steps (off: the principal point stays at
+    /// the image centre). Measured, 100 frames at 640×480: the focal error +2.7 →
+    /// +0.7% on walking_halfsphere, whose principal point (as every scene's, TUM fr1's)
+    /// lies 10 px from the centre.
+    pub refine_principal_point: bool,
     /// Without known intrinsics, the warm-up's solves refine them after the sweep (off
     /// by default: measured, the refinement moved the swept focal length 2–7% away
     /// from the truth on the simulator's scenes, with Huber or Geman–McClure).
@@ -159,6 +165,7 @@ impl Default for TrackerConfig {
             focal_sweep: true,
             sweep_iterations: 10,
             sweep_scale_px: 0.25,
+            refine_principal_point: true,
             refine_intrinsics: false,
             refresh_keep_px: 0.25,
             ba_min_decrease: 1e-6,

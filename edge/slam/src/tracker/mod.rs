@@ -4,8 +4,9 @@
 //! `proximity.rs`), flow targets from the built-in operator
 //! started at the current reprojection, and dense BA after every new keyframe.
 //! Monocular and calibration-free: poses start at the identity, disparities at a
-//! constant, and the focal length comes from a sweep over the warm-up window
-//! ([`FocalSweep`]; the principal point at the image centre), fixed after it.
+//! constant, and the focal length comes from a sweep over the warm-up window (the
+//! principal point at the image centre), then the same score refines both
+//! ([`FocalSweep`]); they are fixed after it.
 //!
 //! Dense features (a model's embeddings, or SIMULATED ones) may be handed in for the
 //! frames that become keyframes ([`Tracker::process_with`]): they are kept raw through
