@@ -1,6 +1,7 @@
-//! The warm-up's focal sweep on simulator scenes: every candidate's score, the chosen
-//! focal length and the one after the warm-up (`refine`: with the intrinsics refined
-//! by its solves), against the truth. A scene whose camera barely moves (walking_static)
+//! The warm-up's intrinsics bootstrap on simulator scenes: every sweep candidate's
+//! score, the swept focal length (principal point at the image centre), the refined
+//! focal length and principal point, and the focal length after the warm-up (`refine`:
+//! with the intrinsics refined by its solves), against the truth. A scene whose camera barely moves (walking_static)
 //! may not finish a warm-up in 300 frames.
 //! `cargo run --release -p rvipe-tests --example focal_sweep -- WIDTH [refine] SCENE...`
 
@@ -51,11 +52,18 @@ fn main() {
             .iter()
             .map(|(f, e)| format!("{:.0}:{:.5}", f, e))
             .collect();
+        let [cx, cy] = sweep.principal_point;
         println!(
-            "{name}: true {:.1} swept {:.1} ({:+.1}%) after warm-up {:.1} ({:+.1}%), {:.1} s\n  {}",
+            "{name}: true {:.1} swept {:.1} ({:+.1}%) refined {:.1} ({:+.1}%) at ({cx:.1}, {cy:.1}), \
+             true ({:.1}, {:.1}), {} refinement solves; after warm-up {:.1} ({:+.1}%), {:.1} s\n  {}",
             truth.fx,
+            sweep.swept_focal,
+            100.0 * (sweep.swept_focal / truth.fx - 1.0),
             sweep.focal,
             100.0 * (sweep.focal / truth.fx - 1.0),
+            truth.cx,
+            truth.cy,
+            sweep.refinement.len(),
             tracker.intrinsics().fx,
             100.0 * (tracker.intrinsics().fx / truth.fx - 1.0),
             start.elapsed().as_secs_f64(),
