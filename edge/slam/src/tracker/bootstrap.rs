@@ -35,7 +35,7 @@ const REFINE_WALK: usize = 3;
 /// an axis, its start (the image centre, the sweep's focal length) is the better guess.
 const REFINE_GAIN: [f64; 3] = [0.03, 0.03, 0.01];
 /// Rounds of the refinement over its three axes at most (it stops earlier once a
-/// round moves nothing by a whole step).
+/// round walks no axis).
 const REFINE_ROUNDS: usize = 3;
 
 /// The share of the confident correspondences whose reprojection error scores a
@@ -119,7 +119,7 @@ fn argmin(points: &[(f64, f64)]) -> usize {
 }
 
 impl Tracker {
-    /// Focal length `exp(ln f)` at the principal point `centre`.
+    /// Focal length `exp(ln f)` with the principal point at the image centre.
     fn centred(&self, log_f: f64) -> Calibration {
         [
             0.5 * (self.width as f64 - 1.0),
@@ -263,7 +263,8 @@ impl Tracker {
     /// axis's first move needs the gain [`REFINE_GAIN`], and the focal length moves only
     /// once the principal point has (the sweep chose it for the centre; re-fitted
     /// there, walking_rpy's flat score pulled it from −2.7% to −4.6% at 320×240).
-    /// Rounds repeat until one walks no axis. Every candidate is logged in `tried` as `[f, cx, cy, score]`.
+    /// Rounds repeat until one walks no axis. Every candidate is logged in `tried` as
+    /// `[f, cx, cy, score]`.
     fn refine_calibration(
         &mut self,
         mut best: Solved,

@@ -114,7 +114,7 @@ pub struct TrackerConfig {
     /// Without known intrinsics, the sweep's score then refines the focal length and
     /// the principal point together in small steps (off: the principal point stays at
     /// the image centre). Measured, 100 frames at 640×480: the focal error +2.7 →
-    /// +0.7% on walking_halfsphere, whose principal point (as every scene's, TUM fr1's)
+    /// +0.3% on walking_halfsphere, whose principal point (as every scene's, TUM fr1's)
     /// lies 10 px from the centre.
     pub refine_principal_point: bool,
     /// Without known intrinsics, the warm-up's solves refine them after the sweep (off
