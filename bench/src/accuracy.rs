@@ -22,6 +22,8 @@ pub struct AccuracyBench {
     pub frames: usize,
     pub width: usize,
     pub height: usize,
+    /// Keyframe threshold at 640 pixels of width (scaled with the width).
+    pub keyframe_flow: f32,
 }
 
 /// One run's figures.
@@ -45,7 +47,7 @@ fn one_run(
     opts.frames = Some(b.frames);
     opts.kernel = kernel.to_string();
     opts.depth = depth;
-    opts.tracker.keyframe_flow = 2.0 * b.width as f32 / 640.0;
+    opts.tracker.keyframe_flow = b.keyframe_flow * b.width as f32 / 640.0;
     let report = run(&opts)?;
     let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt"))?;
     let full = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;

@@ -50,6 +50,10 @@ enum Command {
         /// Image height.
         #[arg(long, default_value_t = 480)]
         height: usize,
+        /// Keyframe threshold, mean flow in pixels at 640 pixels of width (scaled with
+        /// the width).
+        #[arg(long, default_value_t = rvipe_slam::tracker::TrackerConfig::default().keyframe_flow)]
+        keyframe_flow: f32,
     },
     /// Semantic map accuracy: GT-pose vs estimated-pose maps (SIMULATED oracle
     /// embeddings), RayFronts protocol, per scene.
@@ -73,6 +77,10 @@ enum Command {
         /// Map voxels seen by fewer keyframes are left out of the evaluation.
         #[arg(long, default_value_t = 1)]
         min_keyframes: u32,
+        /// Keyframe threshold, mean flow in pixels at 640 pixels of width (scaled with
+        /// the width).
+        #[arg(long, default_value_t = rvipe_slam::tracker::TrackerConfig::default().keyframe_flow)]
+        keyframe_flow: f32,
     },
     /// Query latency on a synthetic map.
     Query {
@@ -325,12 +333,14 @@ fn main() -> ExitCode {
             frames,
             width,
             height,
+            keyframe_flow,
         } => accuracy::accuracy(&accuracy::AccuracyBench {
             scenes,
             kernels,
             frames,
             width,
             height,
+            keyframe_flow,
         })
         .map(|json| println!("{json}")),
         Command::Semantic {
@@ -339,8 +349,15 @@ fn main() -> ExitCode {
             width,
             height,
             min_keyframes,
-        } => semantic::semantic(&scenes, frames, width, height, min_keyframes)
-            .map(|json| println!("{json}")),
+            keyframe_flow,
+        } => semantic::semantic(
+            &scenes,
+            frames,
+            (width, height),
+            min_keyframes,
+            keyframe_flow,
+        )
+        .map(|json| println!("{json}")),
         Command::Query {
             voxels,
             dim,

@@ -13,13 +13,14 @@ use rvipe_slam::query::{LanguageField, QueryConfig, Scoring, clusters, score};
 use rvipe_slam::tracker::RetiredKeyframe;
 use std::time::Instant;
 
-/// GT-pose and estimated-pose maps of every scene, scored by the RayFronts protocol.
+/// GT-pose and estimated-pose maps of every scene, scored by the RayFronts protocol;
+/// `keyframe_flow` is the tracker's keyframe threshold at 640 pixels of width.
 pub fn semantic(
     scenes: &[String],
     frames: usize,
-    width: usize,
-    height: usize,
+    (width, height): (usize, usize),
     min_keyframes: u32,
+    keyframe_flow: f32,
 ) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-semantic-{}", std::process::id()));
     let mut text =
@@ -45,7 +46,7 @@ pub fn semantic(
         let est = root.join(name).join("est");
         let mut opts = RunOptions::new(&format!("sim:{name}:{width}x{height}"), &est);
         opts.frames = Some(frames);
-        opts.tracker.keyframe_flow = 2.0 * width as f32 / 640.0;
+        opts.tracker.keyframe_flow = keyframe_flow * width as f32 / 640.0;
         run(&opts)?;
         let params = EvalParams {
             min_keyframes,
