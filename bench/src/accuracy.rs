@@ -1,9 +1,10 @@
 //! `rvipe-bench accuracy`: `rvipe run` on the simulator scenes with each robust kernel,
 //! one table. Per run: ATE (Sim(3) RMSE, the project's evaluator) of the full-rate
 //! trajectory and of its keyframes, FPS, the focal length's error against the
-//! simulator's true intrinsics; per scene one more run with the SIMULATED oracle depth
-//! as the keyframes' prior (the first kernel): SE(3) and Sim(3) ATE and the trajectory's
-//! scale against metric. Features are the pipeline's default for `sim:` inputs (the
+//! simulator's true intrinsics, the largest orientation drift from the first frame
+//! (which ATE does not see where the camera turns in place); per scene one more run
+//! with the SIMULATED oracle depth as the keyframes' prior (the first kernel): SE(3)
+//! and Sim(3) ATE, the trajectory's scale against metric and the drift. Features are the pipeline's default for `sim:` inputs (the
 //! SIMULATED MiniLM oracle when installed).
 
 use anyhow::{Context, Result};
@@ -34,6 +35,8 @@ struct RunFigures {
     focal_error_pct: f64,
     se3: f64,
     scale: f64,
+    /// Largest orientation drift from the first frame, degrees.
+    drift_deg: f64,
 }
 
 fn one_run(
@@ -71,6 +74,7 @@ fn one_run(
         focal_error_pct: 100.0 * (fx / truth.fx - 1.0),
         se3: se3.ate_m.rmse,
         scale: sim3.alignment.scale,
+        drift_deg: sim3.rotation_drift_deg.max,
     })
 }
 
@@ -79,7 +83,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-accuracy-{}", std::process::id()));
     let mut rows = Vec::new();
     println!(
-        "scene                kernel      ATE full  ATE kf   full/kf   FPS   focal err | with oracle depth: SE(3)   Sim(3)   scale"
+        "scene                kernel      ATE full  ATE kf   full/kf   FPS   focal err  rot drift | with oracle depth: SE(3)   Sim(3)   scale  rot drift"
     );
     for scene in &b.scenes {
         for (k, kernel) in b.kernels.iter().enumerate() {
@@ -92,24 +96,28 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
                 None
             };
             let tail = prior.as_ref().map_or(String::new(), |p| {
-                format!("{:>26.4} {:>8.4} {:>7.3}", p.se3, p.full, p.scale)
+                format!(
+                    "{:>26.4} {:>8.4} {:>7.3} {:>8.2}°",
+                    p.se3, p.full, p.scale, p.drift_deg
+                )
             });
             println!(
-                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>6.1} {:>+8.1}% |{tail}",
+                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>6.1} {:>+8.1}% {:>8.2}° |{tail}",
                 r.full,
                 r.keyframes,
                 r.full / r.keyframes,
                 r.fps,
-                r.focal_error_pct
+                r.focal_error_pct,
+                r.drift_deg
             );
             rows.push(serde_json::json!({
                 "scene": scene, "kernel": kernel, "ate_sim3_m": r.full,
                 "ate_sim3_keyframes_m": r.keyframes, "fps": r.fps,
-                "focal_error_pct": r.focal_error_pct,
+                "focal_error_pct": r.focal_error_pct, "rotation_drift_max_deg": r.drift_deg,
                 "with_oracle_depth": prior.map(|p| serde_json::json!({
                     "ate_se3_m": p.se3, "ate_sim3_m": p.full,
                     "sim3_scale": p.scale, "fps": p.fps,
-                    "focal_error_pct": p.focal_error_pct,
+                    "focal_error_pct": p.focal_error_pct, "rotation_drift_max_deg": p.drift_deg,
                 })),
             }));
         }

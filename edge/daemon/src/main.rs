@@ -351,6 +351,8 @@ fn eval_ate(args: &AteArgs) -> Result<()> {
         "ate_max_m": e.ate_m.max,
         "rpe_trans_m": e.rpe_trans_m.rmse,
         "rpe_rot_deg": e.rpe_rot_deg.rmse,
+        "rotation_drift_max_deg": e.rotation_drift_deg.max,
+        "rotation_drift_rmse_deg": e.rotation_drift_deg.rmse,
         "pairs": e.pairs,
         "scale": e.alignment.scale,
         "align": match args.align { AlignArg::Se3 => "se3", AlignArg::Sim3 => "sim3" },

@@ -181,6 +181,8 @@ fn eval_ate_prints_the_evo_figures_as_json() {
         "ate_max_m",
         "rpe_trans_m",
         "rpe_rot_deg",
+        "rotation_drift_max_deg",
+        "rotation_drift_rmse_deg",
         "pairs",
         "scale",
     ] {

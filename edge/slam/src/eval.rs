@@ -112,6 +112,11 @@ pub struct TrajectoryErrors {
     pub rpe_trans_m: ErrorStats,
     /// Rotational relative error between consecutive associated poses, degrees.
     pub rpe_rot_deg: ErrorStats,
+    /// Orientation drift, degrees: per associated pose, the angle between its rotation
+    /// from the first associated pose in the estimate and in the reference. Independent
+    /// of the alignment, so it shows what ATE cannot where the camera barely translates
+    /// (a camera turning in place: ATE aligns positions only).
+    pub rotation_drift_deg: ErrorStats,
 }
 
 /// Associates two sorted or unsorted stamp lists the way `evo` does; returns index pairs
@@ -266,6 +271,15 @@ pub fn evaluate(
         .zip(&p)
         .map(|(q, p)| (q.translation - p.translation).norm())
         .collect();
+    let drift: Vec<f64> = q
+        .iter()
+        .zip(&p)
+        .map(|(qk, pk)| {
+            let turned_q = q[0].rotation.inverse() * qk.rotation;
+            let turned_p = p[0].rotation.inverse() * pk.rotation;
+            (turned_q.inverse() * turned_p).angle().to_degrees()
+        })
+        .collect();
     let (mut rpe_t, mut rpe_r) = (Vec::new(), Vec::new());
     for k in 1..q.len() {
         let rel_q = q[k - 1].inverse() * q[k];
@@ -280,6 +294,7 @@ pub fn evaluate(
         ate_m: ErrorStats::of(&ate),
         rpe_trans_m: ErrorStats::of(&rpe_t),
         rpe_rot_deg: ErrorStats::of(&rpe_r),
+        rotation_drift_deg: ErrorStats::of(&drift),
     })
 }
 
@@ -323,6 +338,11 @@ mod tests {
         assert!((e.alignment.scale - 1.0 / scale).abs() < 1e-9);
         assert!(e.ate_m.max < 1e-9, "{:?}", e.ate_m);
         assert!(e.rpe_trans_m.max < 1e-9 && e.rpe_rot_deg.max < 1e-6);
+        assert!(
+            e.rotation_drift_deg.max < 1e-6,
+            "{:?}",
+            e.rotation_drift_deg
+        );
 
         let se3 = evaluate(&gt, &est, Alignment::Se3, 0.02).expect("aligned");
         assert!(
@@ -330,6 +350,32 @@ mod tests {
             "wrong scale must show: {:?}",
             se3.ate_m
         );
+    }
+
+    #[test]
+    fn rotation_drift_shows_an_over_rotated_turn_that_ate_cannot() {
+        // A camera turning 40° about its vertical axis in place (1 mm of jitter), and an
+        // estimate that turns 10% too far: positions agree, orientations drift to 4°.
+        let turn = |k: usize, gain: f64| {
+            let t = k as f64 / 99.0;
+            StampedPose {
+                timestamp_s: k as f64 * 0.1,
+                world_from_camera: Se3::new(
+                    UnitQuaternion::from_euler_angles(0.0, gain * 40f64.to_radians() * t, 0.0),
+                    Vector3::new(0.001 * (7.0 * t).sin(), 0.001 * (5.0 * t).cos(), 0.0),
+                ),
+            }
+        };
+        let gt: Vec<StampedPose> = (0..100).map(|k| turn(k, 1.0)).collect();
+        let est: Vec<StampedPose> = (0..100).map(|k| turn(k, 1.1)).collect();
+        let e = evaluate(&gt, &est, Alignment::Sim3, 0.02).expect("aligned");
+        assert!(e.ate_m.max < 1e-9, "{:?}", e.ate_m);
+        assert!(
+            (e.rotation_drift_deg.max - 4.0).abs() < 1e-6,
+            "{:?}",
+            e.rotation_drift_deg
+        );
+        assert!(e.rotation_drift_deg.median > 1.9 && e.rotation_drift_deg.median < 2.1);
     }
 
     #[test]
