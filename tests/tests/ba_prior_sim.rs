@@ -105,7 +105,7 @@ fn a_huber_disparity_prior_is_not_pulled_by_wrong_cells() {
 /// Pose error of the walking window from a perturbed start with every keyframe's true
 /// disparity (people included) as a SIMULATED metric prior under the tracker's
 /// weights, the cells of map stability below `min_stability` left without it.
-fn solve_walking_with_prior(min_stability: f64, prior: bool) -> f64 {
+fn solve_walking_with_prior(min_stability: f64, min_agreement: f64, prior: bool) -> f64 {
     let (truth, _) = walking_window().unwrap();
     let mut g = truth.graph.clone();
     for (kf, d) in g.keyframes.iter_mut().zip(&truth.disparity) {
@@ -120,6 +120,7 @@ fn solve_walking_with_prior(min_stability: f64, prior: bool) -> f64 {
         alpha_disp: 100.0,
         prior_huber: 0.02,
         prior_min_stability: min_stability,
+        prior_min_agreement: min_agreement,
         ..config()
     };
     solve_perturbed(&g, &truth.poses, config, None).expect("solves")
@@ -132,12 +133,53 @@ fn people_keep_no_depth_prior_where_their_cells_disagree_with_the_scene() {
     // lose the prior and the static cells keep theirs. Measured (ARK, embedding
     // stability): every cell 9.1 cm, gated 6.3 cm, no prior at all 6.6 cm (this window
     // is 35% people: see `ark_with_embedding_stability_beats_l2_on_people`).
-    let pinned = solve_walking_with_prior(0.0, true);
-    let gated = solve_walking_with_prior(0.35, true);
-    let none = solve_walking_with_prior(0.0, false);
+    // Gated by the agreement of their correspondences with their reprojections alone
+    // (no embeddings needed), too.
+    let pinned = solve_walking_with_prior(0.0, 0.0, true);
+    let gated = solve_walking_with_prior(0.35, 0.0, true);
+    let agreeing = solve_walking_with_prior(0.0, 1.0, true);
+    let none = solve_walking_with_prior(0.0, 0.0, false);
     eprintln!(
-        "pose error: prior on every cell {pinned:.5} m, gated {gated:.5} m, none {none:.5} m"
+        "pose error: prior on every cell {pinned:.5} m, gated {gated:.5} m, \
+         agreeing cells only {agreeing:.5} m, none {none:.5} m"
     );
     assert!(gated < 0.8 * pinned, "gated {gated} vs pinned {pinned}");
     assert!(gated < 1.05 * none, "gated {gated} vs no prior {none}");
+    assert!(
+        agreeing < 0.8 * pinned,
+        "agreeing {agreeing} vs pinned {pinned}"
+    );
+}
+
+#[test]
+fn the_agreement_field_counts_correspondences_that_leave_their_reprojection() {
+    // Noise-free correspondences from the truth agree with the true state's
+    // reprojections everywhere; moving one cell's target by a grid pixel on one of its
+    // edges leaves it agreeing on the rest only.
+    let truth = build(&Setup::default()).unwrap();
+    let mut graph = truth.graph.clone();
+    let before = rvipe_slam::ba::agreement_field(&graph, 0.5);
+    assert!(before.iter().flatten().all(|a| *a == 1.0));
+    let (e, u) = graph
+        .edges
+        .iter()
+        .enumerate()
+        .find_map(|(k, e)| (e.weight[1000][0] > 0.0).then_some((k, 1000)))
+        .unwrap();
+    let i = graph.edges[e].i;
+    let confident = graph
+        .edges
+        .iter()
+        .filter(|x| x.i == i && x.weight[u][0] > 0.0)
+        .count();
+    graph.edges[e].target[u][0] += 1.0;
+    let after = rvipe_slam::ba::agreement_field(&graph, 0.5);
+    let expected = (confident - 1) as f64 / confident as f64;
+    assert!(
+        (after[i][u] - expected).abs() < 1e-12,
+        "{} vs {expected}",
+        after[i][u]
+    );
+    let changed = after.iter().flatten().filter(|a| **a < 1.0).count();
+    assert_eq!(changed, 1);
 }

@@ -56,8 +56,16 @@ pub struct BaConfig {
     /// every kernel) is below this get no disparity prior: a depth prior pins a moving
     /// object's cell at its true depth, where its flow, which the static scene cannot
     /// explain, then pulls the poses instead of the cell's disparity. Cells without a
-    /// stability estimate count 0.5. 0 gives every cell its prior (the paper).
+    /// stability estimate count 0.5; keyframes without embeddings keep every prior this
+    /// check would take. 0 gives every cell its prior (the paper).
     pub prior_min_stability: f64,
+    /// Cells whose confident correspondences agree with their reprojection (within
+    /// `StabilityCells::MAP`'s residual) on less than this fraction of the keyframe's
+    /// edges get no disparity prior either: the same rule without embeddings, and
+    /// without the embeddings' blind spot, a moving object whose reprojection lands on
+    /// itself again (class-level features agree there). Cells without a confident
+    /// correspondence keep their prior. 0 switches the check off.
+    pub prior_min_agreement: f64,
     /// Optimise `(fx, fy, cx, cy)`.
     pub optimize_intrinsics: bool,
     /// Weight of the prior holding the principal point at the image centre.
@@ -94,6 +102,7 @@ impl Default for BaConfig {
             alpha_disp: 1.0,
             prior_huber: f64::INFINITY,
             prior_min_stability: 0.0,
+            prior_min_agreement: 0.0,
             optimize_intrinsics: false,
             principal_point_prior: 1e-2,
             fixed_poses: 1,
@@ -175,8 +184,70 @@ impl StabilityCells {
     /// mIoU +0.01 to +0.02 on static_xyz, sitting_xyz and walking_xyz against no
     /// residual check; 1 and 2 px gave about half of that.)
     pub const MAP: Self = Self::Map {
-        max_residual_px: 0.5,
+        max_residual_px: Self::MAP_MAX_RESIDUAL_PX,
     };
+    /// [`Self::MAP`]'s residual (grid pixels).
+    pub const MAP_MAX_RESIDUAL_PX: f64 = 0.5;
+}
+
+/// Calls `visit(edge, u, uv_in_j)` for every cell `u` of every edge whose reprojection
+/// under the current estimate exists (`uv_in_j`: where it lands in the target, grid
+/// pixels), with `confident_only` only where the edge has a confident correspondence.
+fn for_each_reprojection(
+    graph: &Graph,
+    confident_only: bool,
+    mut visit: impl FnMut(&Edge, usize, [f64; 2]),
+) {
+    for e in &graph.edges {
+        let tji = graph.relative_pose(e);
+        let disp = &graph.keyframes[e.i].disparity;
+        for (u, &d) in disp.iter().enumerate() {
+            let [wx, wy] = e.weight[u];
+            if confident_only && !(wx > 0.0 || wy > 0.0) {
+                continue; // no correspondence: occluded or out of view in j
+            }
+            let uv = nalgebra::Vector2::new((u % graph.width) as f64, (u / graph.width) as f64);
+            if let Some(r) = rvipe_calib::reproject(&graph.intrinsics, &tji, &uv, d) {
+                visit(e, u, [r.uv_in_j.x, r.uv_in_j.y]);
+            }
+        }
+    }
+}
+
+/// Whether an edge's confident correspondence at cell `u` lies more than `max_px` grid
+/// pixels from the reprojection `uv`.
+fn disagrees(e: &Edge, u: usize, uv: [f64; 2], max_px: f64) -> bool {
+    let t = e.target[u];
+    let (dx, dy) = (t[0] as f64 - uv[0], t[1] as f64 - uv[1]);
+    dx * dx + dy * dy > max_px * max_px
+}
+
+/// Per keyframe and cell, the fraction of its confident correspondences that agree with
+/// their reprojection within `max_residual_px` grid pixels (1 where it has none).
+pub fn agreement_field(graph: &Graph, max_residual_px: f64) -> Vec<Vec<f64>> {
+    let n = graph.pixels();
+    let mut agree = vec![vec![0u32; n]; graph.keyframes.len()];
+    let mut count = vec![vec![0u32; n]; graph.keyframes.len()];
+    for_each_reprojection(graph, true, |e, u, uv| {
+        count[e.i][u] += 1;
+        agree[e.i][u] += u32::from(!disagrees(e, u, uv, max_residual_px));
+    });
+    agree
+        .iter()
+        .zip(&count)
+        .map(|(a, c)| {
+            a.iter()
+                .zip(c)
+                .map(|(&a, &c)| {
+                    if c == 0 {
+                        1.0
+                    } else {
+                        f64::from(a) / f64::from(c)
+                    }
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// The temporal stability field `S_i(u)` of every keyframe (paper Eq. 8) under the
@@ -188,46 +259,32 @@ pub fn stability_field(graph: &Graph, config: &BaConfig, cells: StabilityCells) 
     let mut sum = vec![vec![0.0; n]; graph.keyframes.len()];
     let mut sum2 = vec![vec![0.0; n]; graph.keyframes.len()];
     let mut count = vec![vec![0u32; n]; graph.keyframes.len()];
-    for e in &graph.edges {
+    let confident_only = cells == StabilityCells::Confident;
+    for_each_reprojection(graph, confident_only, |e, u, uv| {
         let (Some(zi), Some(zj)) = (
             &graph.keyframes[e.i].embeddings,
             &graph.keyframes[e.j].embeddings,
         ) else {
-            continue;
+            return;
         };
-        let tji = graph.relative_pose(e);
-        let disp = &graph.keyframes[e.i].disparity;
-        for u in 0..n {
-            let [wx, wy] = e.weight[u];
-            let confident = wx > 0.0 || wy > 0.0;
-            if cells == StabilityCells::Confident && !confident {
-                continue; // no correspondence: occluded or out of view in j
+        let cs = zj
+            .grid(graph)
+            .cosine(&zi.data[u * zi.dim..(u + 1) * zi.dim], uv, config.embed_k);
+        let [wx, wy] = e.weight[u];
+        let confident = wx > 0.0 || wy > 0.0;
+        let disagrees = match cells {
+            StabilityCells::Map { max_residual_px } if confident => {
+                disagrees(e, u, uv, max_residual_px)
             }
-            let uv = nalgebra::Vector2::new((u % graph.width) as f64, (u / graph.width) as f64);
-            let Some(r) = rvipe_calib::reproject(&graph.intrinsics, &tji, &uv, disp[u]) else {
-                continue;
-            };
-            let cs = zj.grid(graph).cosine(
-                &zi.data[u * zi.dim..(u + 1) * zi.dim],
-                [r.uv_in_j.x, r.uv_in_j.y],
-                config.embed_k,
-            );
-            let disagrees = match cells {
-                StabilityCells::Map { max_residual_px } if confident => {
-                    let t = e.target[u];
-                    let (dx, dy) = (t[0] as f64 - r.uv_in_j.x, t[1] as f64 - r.uv_in_j.y);
-                    dx * dx + dy * dy > max_residual_px * max_residual_px
-                }
-                _ => false,
-            };
-            let cs = cs.map(|cs| if disagrees { cs.min(0.0) } else { cs });
-            if let Some(cs) = cs {
-                sum[e.i][u] += cs;
-                sum2[e.i][u] += cs * cs;
-                count[e.i][u] += 1;
-            }
+            _ => false,
+        };
+        let cs = cs.map(|cs| if disagrees { cs.min(0.0) } else { cs });
+        if let Some(cs) = cs {
+            sum[e.i][u] += cs;
+            sum2[e.i][u] += cs * cs;
+            count[e.i][u] += 1;
         }
-    }
+    });
     (0..graph.keyframes.len())
         .map(|k| {
             (0..n)

@@ -8,7 +8,7 @@ use super::pixels::{
     DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, back_substitute, block_slots,
     compact_embeddings, energy_keyframe, linearize_keyframe, schur_keyframe,
 };
-use super::{BaConfig, BaError, BaReport, StabilityCells, stability_field};
+use super::{BaConfig, BaError, BaReport, StabilityCells, agreement_field, stability_field};
 use crate::kernel::Kernel;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt;
@@ -460,19 +460,33 @@ impl BundleAdjuster {
     /// reprojection lands counts, a correspondence away from its reprojection as
     /// disagreeing), not the ARK field, which counts confident correspondences only and
     /// leaves most cells of a walking person unknown (measured in `TrackerConfig::
-    /// prior_min_stability`).
+    /// prior_min_stability`; keyframes without embeddings are not judged by it), and on
+    /// the cells whose correspondences agree with their reprojections less often than
+    /// `prior_min_agreement`.
     fn gate_priors(&mut self, graph: &Graph) {
-        let min = self.config.prior_min_stability;
-        let field = (min > 0.0 && graph.keyframes.iter().any(|k| k.disparity_prior.is_some()))
+        let (min, min_agree) = (
+            self.config.prior_min_stability,
+            self.config.prior_min_agreement,
+        );
+        let priors = graph.keyframes.iter().any(|k| k.disparity_prior.is_some());
+        let field = (priors && min > 0.0)
             .then(|| stability_field(graph, &self.config, StabilityCells::MAP));
+        let agreement = (priors && min_agree > 0.0)
+            .then(|| agreement_field(graph, StabilityCells::MAP_MAX_RESIDUAL_PX));
         for (i, kl) in self.kf.iter_mut().enumerate() {
-            match &field {
-                Some(field) => {
-                    for (on, s) in kl.prior_on.iter_mut().zip(&field[i]) {
-                        *on = *s >= min;
-                    }
+            kl.prior_on.fill(true);
+            // Keyframes without embeddings have no stability to judge by.
+            if let Some(field) = &field
+                && graph.keyframes[i].embeddings.is_some()
+            {
+                for (on, s) in kl.prior_on.iter_mut().zip(&field[i]) {
+                    *on &= *s >= min;
                 }
-                None => kl.prior_on.fill(true),
+            }
+            if let Some(agreement) = &agreement {
+                for (on, a) in kl.prior_on.iter_mut().zip(&agreement[i]) {
+                    *on &= *a >= min_agree;
+                }
             }
         }
     }

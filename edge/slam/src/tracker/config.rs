@@ -78,8 +78,23 @@ pub struct TrackerConfig {
     /// walking_halfsphere: ARK 1.33 → 0.70 cm Sim(3) (0.99 without a prior; the prior
     /// masked on the simulator's person pixels: 0.66), huber 1.74 → 0.65 cm (0.98); at
     /// 0.6 0.69 / 0.63 cm. The ARK field (confident correspondences only) in its place
-    /// made ARK worse: 2.57 cm at 0.35.
+    /// made ARK worse: 2.57 cm at 0.35. Raised to 0.9 (a cell keeps its prior only where
+    /// every edge's reprojection lands on what it saw, and agrees with its
+    /// correspondence): on walking_rpy (a camera turning in place, a person near it;
+    /// true intrinsics, 150 frames) the person's cells between 0.35 and 0.9 had turned
+    /// the estimate 9.8° too far (orientation drift) and moved it 28 cm (SE(3) ATE);
+    /// at 0.9 0.27° and 0.44 cm, at 0.7 still 5.1° / 16 cm. With the built-in
+    /// descriptor, 150 frames of walking_xyz keep the metric scale (0.996 at 0.35,
+    /// 0.994 at 0.9). Keyframes without features are not judged by it.
     pub prior_min_stability: f64,
+    /// Cells whose confident correspondences agree with their reprojections on fewer
+    /// than this fraction of their edges get no disparity prior (`BaConfig::
+    /// prior_min_agreement`). It is the gate that works without features: with the
+    /// SIMULATED oracle depth, the true intrinsics and `--features none`, 150 frames of
+    /// walking_rpy, orientation drift 17.0° → 6.6°, SE(3) ATE 43 → 18 cm (0 → 1.0);
+    /// with the oracle features and `prior_min_stability` 0.35, 9.8° → 5.6°. Not
+    /// enough alone: at 320×240 the same run still drifts 8° with both gates.
+    pub prior_min_agreement: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
     /// Co-visibility edges: a new keyframe is linked to older window keyframes at least
@@ -154,7 +169,8 @@ impl Default for TrackerConfig {
             frame_delta_px: 0.05,
             prior_weight: 100.0,
             prior_huber: 0.02,
-            prior_min_stability: 0.35,
+            prior_min_stability: 0.9,
+            prior_min_agreement: 1.0,
             covis_gap: 3,
             covis_threshold: 0.5,
             covis_max: 4,
@@ -203,6 +219,7 @@ impl TrackerConfig {
             ("embed_weight", self.embed_weight),
             ("prior_weight", self.prior_weight),
             ("prior_min_stability", self.prior_min_stability),
+            ("prior_min_agreement", self.prior_min_agreement),
             ("refresh_keep_px", f64::from(self.refresh_keep_px)),
             ("ba_min_decrease", self.ba_min_decrease),
         ] {

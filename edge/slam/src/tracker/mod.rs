@@ -338,6 +338,7 @@ impl Tracker {
             },
             prior_huber: self.config.prior_huber,
             prior_min_stability: self.config.prior_min_stability,
+            prior_min_agreement: self.config.prior_min_agreement,
             kernel: self.config.kernel,
             min_relative_decrease: self.config.ba_min_decrease,
             ..BaConfig::default()
