@@ -1,6 +1,7 @@
 //! The depth prior on a simulated sequence: with the SIMULATED oracle depth (metric)
 //! as every keyframe's prior, the trajectory takes the metric scale (within 5%) and
-//! stays about as accurate as without (within 10%).
+//! stays about as accurate as without (within 10%), and a camera turning in place keeps
+//! its orientation.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -9,10 +10,16 @@ use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
 use rvipe_slam::eval::{Alignment, evaluate};
 use rvipe_slam::tracker::{DepthPriorKind, Tracker, TrackerConfig};
 
-/// ATE (Sim(3) RMSE, SE(3) RMSE) and the Sim(3) scale of 120 frames of `scene`,
-/// with the oracle depth as the keyframes' prior when `prior`.
-fn run(scene: SceneName, prior: bool) -> (f64, f64, f64, usize) {
-    let (w, h) = (320, 240);
+/// ATE (Sim(3) RMSE, SE(3) RMSE), the Sim(3) scale, the keyframes and the largest
+/// orientation drift (degrees) of `frames` frames of `scene` at `size`, tracked with
+/// `tracker`, with the oracle depth as the keyframes' prior when `prior`.
+fn track(
+    scene: SceneName,
+    (w, h): (usize, usize),
+    frames: usize,
+    tracker: TrackerConfig,
+    prior: bool,
+) -> (f64, f64, f64, usize, f64) {
     let config = SimConfig {
         width: w,
         height: h,
@@ -20,17 +27,10 @@ fn run(scene: SceneName, prior: bool) -> (f64, f64, f64, usize) {
     };
     let mut source = rvipe_capture::SimSource::new(config).unwrap();
     let mut oracle = Simulator::new(config).unwrap();
-    let mut tracker = Tracker::new(
-        TrackerConfig {
-            keyframe_flow: 1.0,
-            ..TrackerConfig::default()
-        },
-        w,
-        h,
-    );
+    let mut tracker = Tracker::new(tracker, w, h);
     let (mut pixels, mut image, mut block) = (vec![0u8; 3 * w * h], Image::new(w, h), Vec::new());
     let mut truth = Vec::new();
-    for k in 0..120 {
+    for k in 0..frames {
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
         let mut depth = |out: &mut Vec<f32>| -> Result<DepthPriorKind, String> {
             oracle.render(k, &mut image);
@@ -56,7 +56,59 @@ fn run(scene: SceneName, prior: bool) -> (f64, f64, f64, usize) {
         se3.ate_m.rmse,
         sim3.alignment.scale,
         tracker.keyframe_count(),
+        sim3.rotation_drift_deg.max,
     )
+}
+
+/// [`track`] over 120 frames at 320×240, calibration-free.
+fn run(scene: SceneName, prior: bool) -> (f64, f64, f64, usize) {
+    let tracker = TrackerConfig {
+        keyframe_flow: 1.0,
+        ..TrackerConfig::default()
+    };
+    let (sim3, se3, scale, keyframes, _) = track(scene, (320, 240), 120, tracker, prior);
+    (sim3, se3, scale, keyframes)
+}
+
+#[test]
+fn a_camera_turning_in_place_keeps_its_orientation_with_a_metric_prior() {
+    // walking_rpy turns in place with a person close to the camera. Without features
+    // the stability gate cannot see the person; the agreement gate takes the prior off
+    // the cells whose correspondences leave their reprojection. Measured (80 frames):
+    // with every cell pinned the estimate turns 0.70° too far (SE(3) ATE 1.4 cm), gated
+    // 0.16° (0.3 cm); over 150 frames with `rvipe run --features none` 17° against
+    // 6.6°. The true intrinsics keep the focal error (−2.7% here) out of it.
+    let truth = Simulator::new(SimConfig::new(SceneName::WalkingRpy))
+        .unwrap()
+        .intrinsics();
+    let run = |prior_min_agreement: f64| {
+        let tracker = TrackerConfig {
+            intrinsics: Some(truth),
+            prior_min_agreement,
+            ..TrackerConfig::default()
+        };
+        let (sim3, se3, scale, keyframes, drift) =
+            track(SceneName::WalkingRpy, (640, 480), 80, tracker, true);
+        eprintln!(
+            "walking_rpy, agreement gate {prior_min_agreement}: orientation drift {drift:.2}°, \
+             SE(3) {se3:.4} m, Sim(3) {sim3:.4} m (scale {scale:.3}), {keyframes} keyframes"
+        );
+        (drift, se3)
+    };
+    let (pinned, gated) = (run(0.0), run(1.0));
+    assert!(gated.0 < 1.0, "orientation drift {}°", gated.0);
+    assert!(
+        gated.0 < 0.5 * pinned.0,
+        "drift {}° vs {}°",
+        gated.0,
+        pinned.0
+    );
+    assert!(
+        gated.1 < 0.5 * pinned.1,
+        "SE(3) ATE {} vs {} m",
+        gated.1,
+        pinned.1
+    );
 }
 
 #[test]
