@@ -51,6 +51,7 @@ fn one_run(
     opts.kernel = kernel.to_string();
     opts.depth = depth;
     opts.tracker.keyframe_flow = b.keyframe_flow * b.width as f32 / 640.0;
+    opts.tracker.prior_agreement_px *= b.width as f64 / 640.0;
     let report = run(&opts)?;
     let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt"))?;
     let full = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;

@@ -60,10 +60,12 @@ fn track(
     )
 }
 
-/// [`track`] over 120 frames at 320×240, calibration-free.
+/// [`track`] over 120 frames at 320×240, calibration-free (the pixel thresholds
+/// halved).
 fn run(scene: SceneName, prior: bool) -> (f64, f64, f64, usize) {
     let tracker = TrackerConfig {
         keyframe_flow: 1.0,
+        prior_agreement_px: 0.15,
         ..TrackerConfig::default()
     };
     let (sim3, se3, scale, keyframes, _) = track(scene, (320, 240), 120, tracker, prior);
@@ -76,8 +78,9 @@ fn a_camera_turning_in_place_keeps_its_orientation_with_a_metric_prior() {
     // the stability gate cannot see the person; the agreement gate takes the prior off
     // the cells whose correspondences leave their reprojection. Measured (80 frames):
     // with every cell pinned the estimate turns 0.70° too far (SE(3) ATE 1.4 cm), gated
-    // 0.16° (0.3 cm); over 150 frames with `rvipe run --features none` 17° against
-    // 6.6°. The true intrinsics keep the focal error (−2.7% here) out of it.
+    // 0.10° (0.2 cm; 0.16° and 0.3 cm at a 0.5 px residual); over 150 frames with
+    // `rvipe run --features none` 17° against 6.6° (0.5 px). The true intrinsics keep
+    // the focal error (−2.7% here) out of it.
     let truth = Simulator::new(SimConfig::new(SceneName::WalkingRpy))
         .unwrap()
         .intrinsics();

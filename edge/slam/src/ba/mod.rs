@@ -60,12 +60,15 @@ pub struct BaConfig {
     /// check would take. 0 gives every cell its prior (the paper).
     pub prior_min_stability: f64,
     /// Cells whose confident correspondences agree with their reprojection (within
-    /// `StabilityCells::MAP`'s residual) on less than this fraction of the keyframe's
+    /// `prior_agreement_px`) on less than this fraction of the keyframe's
     /// edges get no disparity prior either: the same rule without embeddings, and
     /// without the embeddings' blind spot, a moving object whose reprojection lands on
     /// itself again (class-level features agree there). Cells without a confident
     /// correspondence keep their prior. 0 switches the check off.
     pub prior_min_agreement: f64,
+    /// The residual (grid pixels) within which a correspondence agrees for
+    /// `prior_min_agreement`.
+    pub prior_agreement_px: f64,
     /// Optimise `(fx, fy, cx, cy)`.
     pub optimize_intrinsics: bool,
     /// Weight of the prior holding the principal point at the image centre.
@@ -103,6 +106,7 @@ impl Default for BaConfig {
             prior_huber: f64::INFINITY,
             prior_min_stability: 0.0,
             prior_min_agreement: 0.0,
+            prior_agreement_px: StabilityCells::MAP_MAX_RESIDUAL_PX,
             optimize_intrinsics: false,
             principal_point_prior: 1e-2,
             fixed_poses: 1,

@@ -461,8 +461,8 @@ impl BundleAdjuster {
     /// disagreeing), not the ARK field, which counts confident correspondences only and
     /// leaves most cells of a walking person unknown (measured in `TrackerConfig::
     /// prior_min_stability`; keyframes without embeddings are not judged by it), and on
-    /// the cells whose correspondences agree with their reprojections less often than
-    /// `prior_min_agreement`.
+    /// the cells whose correspondences agree with their reprojections (within
+    /// `prior_agreement_px`) less often than `prior_min_agreement`.
     fn gate_priors(&mut self, graph: &Graph) {
         let (min, min_agree) = (
             self.config.prior_min_stability,
@@ -472,7 +472,7 @@ impl BundleAdjuster {
         let field = (priors && min > 0.0)
             .then(|| stability_field(graph, &self.config, StabilityCells::MAP));
         let agreement = (priors && min_agree > 0.0)
-            .then(|| agreement_field(graph, StabilityCells::MAP_MAX_RESIDUAL_PX));
+            .then(|| agreement_field(graph, self.config.prior_agreement_px));
         for (i, kl) in self.kf.iter_mut().enumerate() {
             kl.prior_on.fill(true);
             // Keyframes without embeddings have no stability to judge by.

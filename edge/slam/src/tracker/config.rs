@@ -92,9 +92,17 @@ pub struct TrackerConfig {
     /// prior_min_agreement`). It is the gate that works without features: with the
     /// SIMULATED oracle depth, the true intrinsics and `--features none`, 150 frames of
     /// walking_rpy, orientation drift 17.0° → 6.6°, SE(3) ATE 43 → 18 cm (0 → 1.0);
-    /// with the oracle features and `prior_min_stability` 0.35, 9.8° → 5.6°. Not
-    /// enough alone: at 320×240 the same run still drifts 8° with both gates.
+    /// with the oracle features and `prior_min_stability` 0.35, 9.8° → 5.6° (both at
+    /// a residual of 0.5 grid pixels; see `prior_agreement_px`).
     pub prior_min_agreement: f64,
+    /// The residual (grid pixels; halve it at half the width) within which a
+    /// correspondence agrees for `prior_min_agreement`. Measured with the SIMULATED
+    /// oracle depth, 150 frames at 640×480, 0.5 → 0.3: walking_rpy SE(3) ATE 10.7 →
+    /// 5.8 cm, orientation drift 4.4 → 2.8° (calibration-free), walking_xyz 0.23 →
+    /// 0.24, walking_halfsphere 0.50 → 0.51, sitting_xyz 0.67 → 0.68 cm; 0.15: 4.9 cm
+    /// and 2.5° on walking_rpy but the others 0.01–0.11 cm worse. At 320×240 (true
+    /// intrinsics) walking_rpy drifted 8.1° at 0.5, 2.2° at 0.25 and 0.30° at 0.15.
+    pub prior_agreement_px: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
     /// Co-visibility edges: a new keyframe is linked to older window keyframes at least
@@ -171,6 +179,7 @@ impl Default for TrackerConfig {
             prior_huber: 0.02,
             prior_min_stability: 0.9,
             prior_min_agreement: 1.0,
+            prior_agreement_px: 0.3,
             covis_gap: 3,
             covis_threshold: 0.5,
             covis_max: 4,
@@ -200,6 +209,7 @@ impl TrackerConfig {
             ("sweep_scale_px", self.sweep_scale_px),
             ("proximity_flow", self.proximity_flow),
             ("prior_huber", self.prior_huber),
+            ("prior_agreement_px", self.prior_agreement_px),
         ];
         if !(-1.0..=1.0).contains(&self.covis_threshold) {
             return Err(format!(

@@ -339,6 +339,7 @@ impl Tracker {
             prior_huber: self.config.prior_huber,
             prior_min_stability: self.config.prior_min_stability,
             prior_min_agreement: self.config.prior_min_agreement,
+            prior_agreement_px: self.config.prior_agreement_px,
             kernel: self.config.kernel,
             min_relative_decrease: self.config.ba_min_decrease,
             ..BaConfig::default()
