@@ -83,7 +83,8 @@ pub struct TrackerConfig {
     /// correspondence): on walking_rpy (a camera turning in place, a person near it;
     /// true intrinsics, 150 frames) the person's cells between 0.35 and 0.9 had turned
     /// the estimate 9.8° too far (orientation drift) and moved it 28 cm (SE(3) ATE);
-    /// at 0.9 0.27° and 0.44 cm, at 0.7 still 5.1° / 16 cm. With the built-in
+    /// with the agreement gate at 0.5 px, at 0.9 0.27° and 0.44 cm, at 0.7 still 5.1° /
+    /// 16 cm. With the built-in
     /// descriptor, 150 frames of walking_xyz keep the metric scale (0.996 at 0.35,
     /// 0.994 at 0.9). Keyframes without features are not judged by it.
     pub prior_min_stability: f64,
