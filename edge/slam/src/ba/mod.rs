@@ -194,15 +194,17 @@ impl StabilityCells {
     pub const MAP_MAX_RESIDUAL_PX: f64 = 0.5;
 }
 
-/// Calls `visit(edge, u, uv_in_j)` for every cell `u` of every edge whose reprojection
-/// under the current estimate exists (`uv_in_j`: where it lands in the target, grid
-/// pixels), with `confident_only` only where the edge has a confident correspondence.
+/// Calls `visit(edge, u, uv_in_j)` for every cell `u` of every edge `keep` accepts whose
+/// reprojection under the current estimate exists (`uv_in_j`: where it lands in the
+/// target, grid pixels), with `confident_only` only where the edge has a confident
+/// correspondence.
 fn for_each_reprojection(
     graph: &Graph,
     confident_only: bool,
+    keep: impl Fn(&Edge) -> bool,
     mut visit: impl FnMut(&Edge, usize, [f64; 2]),
 ) {
-    for e in &graph.edges {
+    for e in graph.edges.iter().filter(|e| keep(e)) {
         let tji = graph.relative_pose(e);
         let disp = &graph.keyframes[e.i].disparity;
         for (u, &d) in disp.iter().enumerate() {
@@ -232,10 +234,15 @@ pub fn agreement_field(graph: &Graph, max_residual_px: f64) -> Vec<Vec<f64>> {
     let n = graph.pixels();
     let mut agree = vec![vec![0u32; n]; graph.keyframes.len()];
     let mut count = vec![vec![0u32; n]; graph.keyframes.len()];
-    for_each_reprojection(graph, true, |e, u, uv| {
-        count[e.i][u] += 1;
-        agree[e.i][u] += u32::from(!disagrees(e, u, uv, max_residual_px));
-    });
+    for_each_reprojection(
+        graph,
+        true,
+        |_| true,
+        |e, u, uv| {
+            count[e.i][u] += 1;
+            agree[e.i][u] += u32::from(!disagrees(e, u, uv, max_residual_px));
+        },
+    );
     agree
         .iter()
         .zip(&count)
@@ -264,7 +271,10 @@ pub fn stability_field(graph: &Graph, config: &BaConfig, cells: StabilityCells) 
     let mut sum2 = vec![vec![0.0; n]; graph.keyframes.len()];
     let mut count = vec![vec![0u32; n]; graph.keyframes.len()];
     let confident_only = cells == StabilityCells::Confident;
-    for_each_reprojection(graph, confident_only, |e, u, uv| {
+    let with_embeddings = |e: &Edge| {
+        graph.keyframes[e.i].embeddings.is_some() && graph.keyframes[e.j].embeddings.is_some()
+    };
+    for_each_reprojection(graph, confident_only, with_embeddings, |e, u, uv| {
         let (Some(zi), Some(zj)) = (
             &graph.keyframes[e.i].embeddings,
             &graph.keyframes[e.j].embeddings,

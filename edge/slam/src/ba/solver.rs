@@ -469,7 +469,8 @@ impl BundleAdjuster {
             self.config.prior_min_agreement,
         );
         let priors = graph.keyframes.iter().any(|k| k.disparity_prior.is_some());
-        let field = (priors && min > 0.0)
+        let features = graph.keyframes.iter().any(|k| k.embeddings.is_some());
+        let field = (priors && features && min > 0.0)
             .then(|| stability_field(graph, &self.config, StabilityCells::MAP));
         let agreement = (priors && min_agree > 0.0)
             .then(|| agreement_field(graph, self.config.prior_agreement_px));
