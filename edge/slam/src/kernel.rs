@@ -73,6 +73,7 @@ pub fn huber_loss_and_weight(r: f64, delta: f64) -> (f64, f64) {
 }
 
 /// Huber's IRLS weight with threshold `delta`: 1 inside, `δ/r` outside.
+#[inline]
 pub fn huber_weight(r: f64, delta: f64) -> f64 {
     let r = r.abs();
     if r <= delta { 1.0 } else { delta / r }
@@ -173,6 +174,7 @@ pub enum Kernel {
 impl Kernel {
     /// The weight for residual magnitude `r` (pixels) at stability `s` (used by ARK
     /// only).
+    #[inline]
     pub fn weight(&self, r: f64, s: f64) -> f64 {
         match *self {
             Kernel::Off => 1.0,
