@@ -81,6 +81,10 @@ enum Command {
         /// the width).
         #[arg(long, default_value_t = rvipe_slam::tracker::TrackerConfig::default().keyframe_flow)]
         keyframe_flow: f32,
+        /// Depth prior of the estimated runs: none, or oracle (SIMULATED metric depth;
+        /// the map's voxels are then 5 cm like the ground truth's).
+        #[arg(long, default_value = "none")]
+        depth_prior: rvipe_daemon::depth_prior::DepthChoice,
     },
     /// Query latency on a synthetic map.
     Query {
@@ -350,12 +354,14 @@ fn main() -> ExitCode {
             height,
             min_keyframes,
             keyframe_flow,
+            depth_prior,
         } => semantic::semantic(
             &scenes,
             frames,
             (width, height),
             min_keyframes,
             keyframe_flow,
+            depth_prior,
         )
         .map(|json| println!("{json}")),
         Command::Query {

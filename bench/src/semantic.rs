@@ -3,6 +3,7 @@
 //! and the map's memory over a long run.
 
 use anyhow::{Context, Result};
+use rvipe_daemon::depth_prior::DepthChoice;
 use rvipe_daemon::pipeline::{RunOptions, run};
 use rvipe_daemon::semantic_eval::{EvalParams, evaluate_run};
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
@@ -14,13 +15,15 @@ use rvipe_slam::tracker::RetiredKeyframe;
 use std::time::Instant;
 
 /// GT-pose and estimated-pose maps of every scene, scored by the RayFronts protocol;
-/// `keyframe_flow` is the tracker's keyframe threshold at 640 pixels of width.
+/// `keyframe_flow` is the tracker's keyframe threshold at 640 pixels of width, `depth`
+/// the estimated runs' depth prior.
 pub fn semantic(
     scenes: &[String],
     frames: usize,
     (width, height): (usize, usize),
     min_keyframes: u32,
     keyframe_flow: f32,
+    depth: DepthChoice,
 ) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-semantic-{}", std::process::id()));
     let mut text =
@@ -47,6 +50,8 @@ pub fn semantic(
         let mut opts = RunOptions::new(&format!("sim:{name}:{width}x{height}"), &est);
         opts.frames = Some(frames);
         opts.tracker.keyframe_flow = keyframe_flow * width as f32 / 640.0;
+        opts.depth = depth;
+        opts.tracker.prior_agreement_px *= width as f64 / 640.0;
         run(&opts)?;
         let params = EvalParams {
             min_keyframes,
@@ -88,7 +93,8 @@ pub fn semantic(
     let _ = std::fs::remove_dir_all(&root);
     Ok(serde_json::json!({
         "bench": "semantic", "embeddings": "SIMULATED oracle (MiniLM class-name vectors)",
-        "frames": frames, "size": [width, height], "min_keyframes": min_keyframes, "targets": {"ratio_miou": 0.9, "person_share": 0.01},
+        "frames": frames, "size": [width, height], "min_keyframes": min_keyframes,
+        "depth_prior": format!("{depth:?}").to_lowercase(), "targets": {"ratio_miou": 0.9, "person_share": 0.01},
         "scenes": rows,
     }))
 }

@@ -94,6 +94,16 @@ impl DepthSource {
         !matches!(self, Self::None)
     }
 
+    /// Whether the priors are in metres (the simulator's oracle, a metric model): BA
+    /// then holds the map at metric scale.
+    pub fn is_metric(&self) -> bool {
+        match self {
+            Self::None => false,
+            Self::Oracle(_) => true,
+            Self::Model(m) => matches!(m.kind(), DepthKind::Metric),
+        }
+    }
+
     /// The prior of frame `index` (`rgb`, `width × height`) on the 8-pixel grid.
     pub fn compute(
         &mut self,

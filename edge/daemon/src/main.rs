@@ -94,7 +94,8 @@ struct RunArgs {
     /// Model manifest (models.toml).
     #[arg(long)]
     models: Option<PathBuf>,
-    /// Map voxel side in map units (default: 2.5% of the first keyframe's median depth).
+    /// Map voxel side in map units (default: 5 cm with a metric depth prior, else 2.5%
+    /// of the first keyframe's median depth).
     #[arg(long)]
     voxel: Option<f64>,
     /// Write map.bin / map.ply after this many fused keyframes (0: only at the end).

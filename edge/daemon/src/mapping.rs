@@ -9,6 +9,12 @@ use std::path::{Path, PathBuf};
 /// (the monocular map's scale is arbitrary: 2.5% of the median depth is 5 cm at 2 m).
 pub const VOXEL_OF_MEDIAN_DEPTH: f64 = 0.025;
 
+/// Voxel side, metres, when not given and a metric depth prior fixes the map's scale:
+/// the ground truth's (`rvipe eval semantic`). On sitting_xyz (150 frames, SIMULATED
+/// oracle features and depth) 2.5% of the median depth gave 8.1 cm voxels and mIoU
+/// 0.672; 5 cm gave 0.690.
+pub const METRIC_VOXEL_M: f64 = 0.05;
+
 /// Collects retired keyframes into a [`VoxelMap`] and writes it periodically.
 #[derive(Debug)]
 pub struct MapBuilder {

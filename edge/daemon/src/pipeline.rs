@@ -26,7 +26,8 @@ pub struct RunOptions {
     pub features: FeatureChoice,
     /// `models.toml`, when given.
     pub models: Option<PathBuf>,
-    /// Voxel side (map units); by default a fraction of the first keyframe's depth.
+    /// Voxel side (map units); by default 5 cm with a metric depth prior, else a fraction
+    /// of the first keyframe's depth.
     pub voxel: Option<f64>,
     /// Save the map after this many fused keyframes (0: only at the end).
     pub save_every: usize,
@@ -101,7 +102,10 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     };
     let mut tracker = Tracker::new(tracker_config, w, h);
     let mut seeded_fov = None;
-    let mut builder = MapBuilder::new(&opts.out, opts.voxel, &label, opts.save_every);
+    let voxel = opts
+        .voxel
+        .or_else(|| depth.is_metric().then_some(crate::mapping::METRIC_VOXEL_M));
+    let mut builder = MapBuilder::new(&opts.out, voxel, &label, opts.save_every);
     let wanted = features.is_some();
     let mut live = match &opts.live {
         Some(prefix) => {

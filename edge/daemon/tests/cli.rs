@@ -277,9 +277,25 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
     assert_eq!(report["depth_prior"], "model (inverse)");
     assert_eq!(report["prior_failures"], 0);
     assert_eq!(report["poses"], 60, "every frame has a pose");
+    // An inverse-depth model leaves the map's scale free: its voxels are a fraction of
+    // the first keyframe's depth.
+    let voxel = |report: &serde_json::Value| report["map"]["voxel_size"].as_f64().expect("map");
+    assert_ne!(voxel(&report), 0.05);
     // Without a manifest naming a depth model: a clear error, no run.
     let run = rvipe(&[&args[..], &["--out", &o]].concat());
     assert!(!run.status.success());
     assert!(String::from_utf8_lossy(&run.stderr).contains("needs a manifest with [depth]"));
+    // The metric oracle holds the map at metric scale: 5 cm voxels, as the ground truth.
+    let metric = [&args[..args.len() - 1], &["oracle", "--out", &o]].concat();
+    let run = rvipe(&metric);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["depth_prior"], "SIMULATED oracle depth (metric)");
+    assert_eq!(voxel(&report), 0.05);
     let _ = std::fs::remove_dir_all(&dir);
 }
