@@ -55,6 +55,8 @@ pub fn semantic(
         run(&opts)?;
         let params = EvalParams {
             min_keyframes,
+            // The oracle's metric depth holds the estimated map at metric scale.
+            metric: depth == DepthChoice::Oracle,
             ..EvalParams::default()
         };
         let g = evaluate_run(&seq, &gt, None, &params)?;

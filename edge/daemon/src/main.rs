@@ -180,6 +180,9 @@ struct SemanticArgs {
     /// Leave out map voxels seen by fewer keyframes.
     #[arg(long, default_value_t = 1)]
     min_keyframes: u32,
+    /// The map is metric (run with a metric depth prior): align it with scale 1.
+    #[arg(long)]
+    metric: bool,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -322,6 +325,7 @@ fn query(args: &QueryArgs) -> Result<()> {
 fn eval_semantic(args: &SemanticArgs) -> Result<()> {
     let params = rvipe_daemon::semantic_eval::EvalParams {
         min_keyframes: args.min_keyframes,
+        metric: args.metric,
         ..Default::default()
     };
     let json = rvipe_daemon::semantic_eval::evaluate_run(

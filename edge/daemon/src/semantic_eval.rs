@@ -56,6 +56,10 @@ pub struct EvalParams {
     /// Map voxels seen by fewer keyframes are left out (transients: a walking person's
     /// voxels are seen from one keyframe each, the room's from many).
     pub min_keyframes: u32,
+    /// The map is metric (a metric depth prior held its scale): it is aligned with
+    /// scale 1, rotation and translation only, which one keyframe determines. A
+    /// camera that turns in place gives its positions no spread to fit a scale to.
+    pub metric: bool,
 }
 
 impl Default for EvalParams {
@@ -67,6 +71,7 @@ impl Default for EvalParams {
             k: 5,
             radius: 0.1,
             min_keyframes: 1,
+            metric: false,
         }
     }
 }
@@ -146,15 +151,17 @@ pub fn gt_voxels(
 }
 
 /// The similarity `gt ≈ s·R·est + t` from associated keyframe poses: `R` the rotation
-/// nearest `Σ R_gt R_estᵀ`, then `s`, `t` by least squares on the positions.
+/// nearest `Σ R_gt R_estᵀ`, then `s`, `t` by least squares on the positions (`s = 1`
+/// when `metric`, which needs one pose, not two).
 pub fn pose_alignment(
     gt: &[StampedPose],
     est: &[StampedPose],
     max_diff_s: f64,
+    metric: bool,
 ) -> Result<Similarity> {
     let stamps = |t: &[StampedPose]| t.iter().map(|p| p.timestamp_s).collect::<Vec<_>>();
     let pairs = associate(&stamps(gt), &stamps(est), max_diff_s);
-    if pairs.len() < 2 {
+    if pairs.len() < if metric { 1 } else { 2 } {
         bail!("{} associated poses: too few to align the map", pairs.len());
     }
     let mut m = nalgebra::Matrix3::zeros();
@@ -174,6 +181,13 @@ pub fn pose_alignment(
         d[(2, 2)] = -1.0;
     }
     let rotation = u * d * v_t;
+    if metric {
+        return Ok(Similarity {
+            rotation,
+            translation: mb - rotation * ma,
+            scale: 1.0,
+        });
+    }
     let (mut num, mut den) = (0.0, 0.0);
     for &(i, j) in &pairs {
         let a = rotation * (est[j].world_from_camera.translation - ma);
@@ -299,8 +313,18 @@ pub fn evaluate_run(
     )?;
     let gt_traj = rvipe_sim::tum::read_trajectory(&seq.join("groundtruth.txt"))?;
     let est_traj = crate::outputs::read_keyframe_trajectory(out)?;
-    let e = evaluate(&gt_traj, &est_traj, Alignment::Sim3, 0.02)?;
-    let align = pose_alignment(&gt_traj, &est_traj, 0.02)?;
+    let align = pose_alignment(&gt_traj, &est_traj, 0.02, params.metric)?;
+    // A metric map of one keyframe has no trajectory error to report.
+    let alignment = if params.metric {
+        Alignment::Se3
+    } else {
+        Alignment::Sim3
+    };
+    let e = match evaluate(&gt_traj, &est_traj, alignment, 0.02) {
+        Ok(e) => Some(e),
+        Err(_) if params.metric && est_traj.len() < 2 => None,
+        Err(err) => return Err(err.into()),
+    };
     let mut g = Grounder::open(out, manifest)?;
     let mut predicted = predicted_voxels(&mut g, &classes, &align)?;
     // Transient voxels (carved by later keyframes) and rarely seen ones are left out.
@@ -327,8 +351,13 @@ pub fn evaluate_run(
     json["predicted_share"] = serde_json::Value::Object(share);
     json["transient_voxels"] = serde_json::json!(transient);
     json["alignment"] = serde_json::json!({
-        "map_scale": align.scale, "trajectory_ate_rmse_m": e.ate_m.rmse, "pairs": e.pairs,
-        "method": "rotation from orientations, scale and translation from positions",
+        "map_scale": align.scale, "trajectory_ate_rmse_m": e.as_ref().map(|e| e.ate_m.rmse),
+        "pairs": e.as_ref().map_or(est_traj.len(), |e| e.pairs),
+        "method": if params.metric {
+            "metric: rotation from orientations, translation from positions, scale 1"
+        } else {
+            "rotation from orientations, scale and translation from positions"
+        },
     });
     json["features"] = serde_json::json!(g.map.features());
     json["protocol"] = serde_json::json!({
@@ -338,4 +367,54 @@ pub fn evaluate_run(
         "ground_truth_leaves_out": "person (transient)",
     });
     Ok(json)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector6;
+    use rvipe_calib::Se3;
+
+    /// A camera turning in place (positions within a millimetre) and its estimate in
+    /// another metric frame.
+    fn turning(poses: usize) -> (Vec<StampedPose>, Vec<StampedPose>, Se3) {
+        let est_from_gt = Se3::exp(&Vector6::new(0.4, -0.2, 1.1, 0.3, -0.5, 0.2));
+        let gt: Vec<StampedPose> = (0..poses)
+            .map(|k| StampedPose {
+                timestamp_s: k as f64,
+                world_from_camera: Se3::exp(&Vector6::new(
+                    1.0 + 1e-3 * (k as f64).sin(),
+                    2.0,
+                    1.5,
+                    0.0,
+                    0.3 * k as f64,
+                    0.05 * k as f64,
+                )),
+            })
+            .collect();
+        let est = gt
+            .iter()
+            .map(|p| StampedPose {
+                world_from_camera: est_from_gt * p.world_from_camera,
+                ..*p
+            })
+            .collect();
+        (gt, est, est_from_gt)
+    }
+
+    #[test]
+    fn a_metric_map_is_aligned_with_scale_one_from_as_little_as_one_keyframe() {
+        for poses in [1, 6] {
+            let (gt, est, est_from_gt) = turning(poses);
+            let a = pose_alignment(&gt, &est, 0.02, true).expect("metric alignment");
+            assert_eq!(a.scale, 1.0);
+            // A point of the estimated map lands where the ground truth has it.
+            let p_gt = Vector3::new(0.7, -1.2, 3.4);
+            let p_est = est_from_gt.transform_point(&p_gt);
+            assert!((a.apply(&p_est) - p_gt).norm() < 1e-9, "{poses} poses");
+        }
+        // Without the metric scale one keyframe does not determine the map's alignment.
+        let (gt, est, _) = turning(1);
+        assert!(pose_alignment(&gt, &est, 0.02, false).is_err());
+    }
 }
