@@ -140,3 +140,44 @@ fn walking_rpy_focal_and_principal_point() {
         "principal point off by {pp}, centred {centre}"
     );
 }
+
+#[test]
+fn walking_rpy_at_640_takes_its_focal_length_from_the_rotation_once_the_window_is_full() {
+    // At 640×480 the warm-up's sweep leaves walking_rpy's focal length 2.7% low with the
+    // principal point at the centre; once the window is full its turn (~30°) gives both
+    // from the rotation-only model.
+    let (w, h) = (640, 480);
+    let config = SimConfig {
+        width: w,
+        height: h,
+        ..SimConfig::new(SceneName::WalkingRpy)
+    };
+    let truth = Simulator::new(config).unwrap().intrinsics();
+    let mut tracker = Tracker::new(TrackerConfig::default(), w, h);
+    let mut source = rvipe_capture::SimSource::new(config).unwrap();
+    let mut pixels = vec![0u8; 3 * w * h];
+    let checked = |t: &Tracker| t.focal_sweep().and_then(|s| s.rotation_check.clone());
+    for _ in 0..150 {
+        if checked(&tracker).is_some() {
+            break;
+        }
+        let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+        tracker.process(&pixels, meta.timestamp_s).unwrap();
+    }
+    let sweep = tracker.focal_sweep().expect("the warm-up ran");
+    let check = checked(&tracker).expect("the window filled");
+    let k = tracker.intrinsics();
+    let swept = sweep.focal / truth.fx - 1.0;
+    let error = k.fx / truth.fx - 1.0;
+    let pp = ((k.cx - truth.cx) / w as f64)
+        .abs()
+        .max(((k.cy - truth.cy) / h as f64).abs());
+    eprintln!(
+        "walking_rpy 640×480: swept {swept:+.4}, rotation {error:+.4}, pp {pp:.4}, {check:?}"
+    );
+    assert!(check.applied, "{check:?}");
+    assert!((k.fx - check.focal_rotation).abs() < 1e-9 * k.fx);
+    assert!(swept < -0.02, "the sweep alone: {swept}");
+    assert!(error.abs() < 0.01, "focal error {error}");
+    assert!(pp < 0.015, "principal point off by {pp}");
+}

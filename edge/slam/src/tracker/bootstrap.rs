@@ -94,11 +94,13 @@ pub struct FocalSweep {
     pub focal: f64,
     /// The chosen principal point, full-resolution pixels.
     pub principal_point: [f64; 2],
+    /// The rotation-only check once the window was first full (none before).
+    pub rotation_check: Option<super::rotation::RotationCheck>,
 }
 
 /// The vertex of the parabola through `(-1, a)`, `(0, b)`, `(1, c)`, clamped to
 /// `[-0.5, 0.5]` (0 where the three points do not curve upwards).
-fn parabola_vertex(a: f64, b: f64, c: f64) -> f64 {
+pub(super) fn parabola_vertex(a: f64, b: f64, c: f64) -> f64 {
     let curvature = a - 2.0 * b + c;
     if curvature > 0.0 && curvature.is_finite() {
         (0.5 * (a - c) / curvature).clamp(-0.5, 0.5)
@@ -108,7 +110,7 @@ fn parabola_vertex(a: f64, b: f64, c: f64) -> f64 {
 }
 
 /// The index of the smallest score (the first of equals; NaN never wins).
-fn argmin(points: &[(f64, f64)]) -> usize {
+pub(super) fn argmin(points: &[(f64, f64)]) -> usize {
     let mut best = 0;
     for (k, p) in points.iter().enumerate() {
         if p.1 < points[best].1 || points[best].1.is_nan() {
@@ -252,6 +254,7 @@ impl Tracker {
             refinement,
             focal: log_f.exp(),
             principal_point: [cx, cy],
+            rotation_check: None,
         })
     }
 

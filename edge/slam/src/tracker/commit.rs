@@ -211,6 +211,16 @@ impl Tracker {
                 self.refresh_edges(newest)?;
             }
         } else {
+            let window_full = self.graph.keyframes.len() >= self.config.window;
+            if window_full
+                && let Some(sweep) = &self.sweep
+                && sweep.rotation_check.is_none()
+            {
+                let check = self.check_rotation()?;
+                if let Some(sweep) = &mut self.sweep {
+                    sweep.rotation_check = Some(check);
+                }
+            }
             let mut cut = false;
             for round in 0..2 {
                 if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {

@@ -34,6 +34,7 @@ mod front;
 mod prior;
 mod proximity;
 mod refresh;
+mod rotation;
 mod state;
 mod window;
 
@@ -45,6 +46,7 @@ pub use frames::{MAX_HELD_PYRAMIDS, MAX_UNPOSED_HELD};
 pub use front::{FrameBuffers, FrameFront, KeyframeSnapshot, Measurement};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
+pub use rotation::RotationCheck;
 pub use state::{FrameResult, TrackingState};
 
 /// Why a frame could not be processed.

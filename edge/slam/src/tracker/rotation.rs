@@ -1,0 +1,310 @@
+//! A camera that turns in place: its focal length again, from the full window's
+//! correspondences under a rotation-only model.
+//!
+//! The warm-up's sweep scores each focal length by how well a BA solve reprojects the
+//! flow; a camera that barely translates lets per-cell depth and a small translation
+//! absorb a wrong focal length (walking_rpy's swept focal length sat 2.7% low, 7% low
+//! without its people). Between two views of a turning camera the flow is the
+//! homography `K R K⁻¹`, which depends on the focal length but not on depth: per edge
+//! the best rotation between the unit rays of its confident correspondences (Kabsch),
+//! scored by the trimmed mean squared reprojection error. A camera that translates
+//! leaves parallax no rotation explains, and the score tells the two apart by orders
+//! of magnitude (true correspondences over 25 frames: walking_xyz 78 px², static_xyz
+//! 31, walking_halfsphere 520, walking_rpy 0.08–0.25 at full resolution). The short
+//! warm-up window holds ~8° of walking_rpy's turn, which leaves the minimum 2–3% low
+//! (true correspondences, principal point at the centre); the full window of 16
+//! keyframes holds ~30°, where it sits within 1%. So once the window is full for the
+//! first time — no keyframe has left it, nothing has been fused or written — the
+//! rotation-only focal length replaces the swept one where the motion is a rotation,
+//! and the window is solved again.
+
+use super::frames::MIN_WEIGHT;
+use super::{TrackError, Tracker};
+use crate::ba::Graph;
+use nalgebra::{Matrix3, Vector3};
+use rvipe_calib::Pinhole;
+
+/// The rotation-only score (grid pixels²) below which the motion counts as a rotation
+/// (translating scenes score ~0.5 and more, walking_rpy ~0.004).
+const ROTATION_SCORE_MAX: f64 = 0.02;
+/// The step of `ln f` in the search.
+const STEP_LOG_F: f64 = 0.01;
+/// Correspondences per edge the score uses at most.
+const RAYS_PER_EDGE: usize = 256;
+/// The share of the correspondences that scores (the smallest residuals).
+const TRIM: f64 = 0.5;
+/// Relative change of the focal length below which the window is left as it is.
+const MIN_CHANGE: f64 = 0.003;
+
+/// What the rotation-only check found once the window was first full.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RotationCheck {
+    /// The focal length before it, full-resolution pixels.
+    pub focal_before: f64,
+    /// The rotation-only fit's best focal length, full-resolution pixels.
+    pub focal_rotation: f64,
+    /// The principal point before it, full-resolution pixels.
+    pub principal_point_before: [f64; 2],
+    /// The rotation-only fit's best principal point, full-resolution pixels.
+    pub principal_point_rotation: [f64; 2],
+    /// Its score: the trimmed mean squared residual, grid pixels².
+    pub score: f64,
+    /// Whether the motion counted as a rotation and the focal length was replaced.
+    pub applied: bool,
+}
+
+/// The trimmed mean squared residual (grid pixels²) of the best rotation per edge
+/// between the rays of its confident correspondences at focal length `f` (grid
+/// pixels) and principal point `(cx, cy)`; `squares` and `rays` are scratch.
+pub(super) fn rotation_score(
+    graph: &Graph,
+    f: f64,
+    (cx, cy): (f64, f64),
+    squares: &mut Vec<f64>,
+    rays: &mut Vec<(Vector3<f64>, Vector3<f64>, [f32; 2])>,
+) -> f64 {
+    let ray = |x: f64, y: f64| Vector3::new((x - cx) / f, (y - cy) / f, 1.0).normalize();
+    squares.clear();
+    for edge in &graph.edges {
+        rays.clear();
+        let confident = |w: &[f32; 2]| w[0].min(w[1]) > MIN_WEIGHT;
+        let count = edge.weight.iter().filter(|w| confident(w)).count();
+        // At most RAYS_PER_EDGE of them, evenly spread.
+        let stride = count.div_ceil(RAYS_PER_EDGE).max(1);
+        let cells = edge.target.iter().zip(&edge.weight).enumerate();
+        for (u, (t, _)) in cells.filter(|(_, (_, w))| confident(w)).step_by(stride) {
+            let (x, y) = ((u % graph.width) as f64, (u / graph.width) as f64);
+            rays.push((ray(x, y), ray(f64::from(t[0]), f64::from(t[1])), *t));
+        }
+        if rays.len() < 3 {
+            continue;
+        }
+        // Kabsch: the rotation taking the source rays onto the target rays.
+        let h: Matrix3<f64> = rays.iter().map(|(a, b, _)| a * b.transpose()).sum();
+        let svd = h.svd(true, true);
+        let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+            continue;
+        };
+        let mut d = Matrix3::identity();
+        if (v_t.transpose() * u.transpose()).determinant() < 0.0 {
+            d[(2, 2)] = -1.0;
+        }
+        let rotation = v_t.transpose() * d * u.transpose();
+        for (a, _, t) in rays.iter() {
+            let p = rotation * a;
+            let r2 = if p.z > 1e-9 {
+                let (x, y) = (f * p.x / p.z + cx, f * p.y / p.z + cy);
+                (f64::from(t[0]) - x).powi(2) + (f64::from(t[1]) - y).powi(2)
+            } else {
+                f64::INFINITY
+            };
+            squares.push(r2);
+        }
+    }
+    let keep = ((squares.len() as f64 * TRIM) as usize).max(1);
+    if squares.len() < keep {
+        return f64::NAN;
+    }
+    squares.select_nth_unstable_by(keep - 1, f64::total_cmp);
+    squares[..keep].iter().sum::<f64>() / keep as f64
+}
+
+/// One axis of the coordinate search: `[cx, cy, ln f]` in grid pixels, its step and
+/// the steps either side.
+const AXES: [(f64, i32); 3] = [(0.4, 10), (0.4, 10), (STEP_LOG_F, 10)];
+/// Rounds over the three axes at most.
+const ROUNDS: usize = 4;
+
+/// The rotation-only fit from `start` (`[cx, cy, ln f]`, grid pixels): the best
+/// calibration, its score, and whether a search line's minimum lay on its end (no
+/// minimum in reach).
+pub(super) fn fit_rotation(graph: &Graph, start: [f64; 3]) -> ([f64; 3], f64, bool) {
+    let (mut squares, mut rays) = (Vec::new(), Vec::new());
+    let mut score_at =
+        |c: [f64; 3]| rotation_score(graph, c[2].exp(), (c[0], c[1]), &mut squares, &mut rays);
+    let mut c = start;
+    let mut score = score_at(c);
+    let mut on_edge = false;
+    for _ in 0..ROUNDS {
+        let before = c;
+        for (axis, &(step, n)) in AXES.iter().enumerate() {
+            let line: Vec<(f64, f64)> = (-n..=n)
+                .map(|s| {
+                    let mut at = c;
+                    at[axis] = c[axis] + f64::from(s) * step;
+                    (at[axis], score_at(at))
+                })
+                .collect();
+            let best = super::bootstrap::argmin(&line);
+            let mut value = line[best].0;
+            if best > 0 && best + 1 < line.len() {
+                let (a, b, cc) = (line[best - 1].1, line[best].1, line[best + 1].1);
+                value += step * super::bootstrap::parabola_vertex(a, b, cc);
+            } else {
+                on_edge = true;
+            }
+            let mut at = c;
+            at[axis] = value;
+            let s = score_at(at);
+            if s <= score {
+                (c, score) = (at, s);
+            }
+        }
+        if before == c {
+            break;
+        }
+    }
+    (c, score, on_edge)
+}
+
+impl Tracker {
+    /// The rotation-only check (see the module): where the window's motion is a
+    /// rotation, the focal length and principal point that fit it best (a coordinate
+    /// search over `cx`, `cy`, `ln f`: with the principal point held at the image
+    /// centre, 10 px from walking_rpy's, the focal length came out 3% high) replace the
+    /// current ones and the window is solved again.
+    pub(super) fn check_rotation(&mut self) -> Result<RotationCheck, TrackError> {
+        let k = self.graph.intrinsics;
+        let (c, score, on_edge) = fit_rotation(&self.graph, [k.cx, k.cy, k.fx.ln()]);
+        let (focal, f0) = (c[2].exp(), k.fx);
+        let changed = (focal / f0 - 1.0).abs() > MIN_CHANGE
+            || (c[0] - k.cx).abs() > 0.1
+            || (c[1] - k.cy).abs() > 0.1;
+        let applied = !on_edge && score < ROTATION_SCORE_MAX && changed;
+        if applied {
+            let ratio = focal / f0;
+            self.graph.intrinsics = Pinhole::new(k.fx * ratio, k.fy * ratio, c[0], c[1]);
+            for _ in 0..2 {
+                self.refresh_edges(0)?;
+                self.solve(30, false, 1, false)?;
+            }
+        }
+        let full = |g: f64| 8.0 * (g + 0.5) - 0.5;
+        Ok(RotationCheck {
+            focal_before: 8.0 * f0,
+            focal_rotation: 8.0 * focal,
+            principal_point_before: [full(k.cx), full(k.cy)],
+            principal_point_rotation: [full(c[0]), full(c[1])],
+            score,
+            applied,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ba::{Edge, Keyframe};
+    use nalgebra::Vector6;
+    use rvipe_calib::Se3;
+
+    /// A 80×60 grid seeing a scene 2–4 m away from cameras turned by up to ~12° (and
+    /// moved by `step` m each), with every correspondence exact under `truth`.
+    fn window(truth: Pinhole, step: f64) -> Graph {
+        let (w, h) = (80, 60);
+        let poses: Vec<Se3> = (0..6)
+            .map(|k| {
+                let t = k as f64;
+                Se3::exp(&Vector6::new(
+                    step * t,
+                    0.3 * step * t,
+                    0.0,
+                    0.02 * t,
+                    0.035 * t,
+                    0.01 * t,
+                ))
+            })
+            .collect();
+        let depth = |u: usize| 2.0 + ((u * 37) % 100) as f64 / 50.0;
+        let keyframes: Vec<Keyframe> = poses
+            .iter()
+            .map(|p| Keyframe {
+                camera_from_world: *p,
+                disparity: (0..w * h).map(|u| 1.0 / depth(u)).collect(),
+                disparity_prior: None,
+                embeddings: None,
+            })
+            .collect();
+        let mut edges = Vec::new();
+        for i in 0..6 {
+            for j in 0..6 {
+                if i == j {
+                    continue;
+                }
+                let relative = poses[j] * poses[i].inverse();
+                let mut target = vec![[0.0; 2]; w * h];
+                let mut weight = vec![[0.0; 2]; w * h];
+                for u in 0..w * h {
+                    let (x, y) = ((u % w) as f64, (u / w) as f64);
+                    let z = depth(u);
+                    let p = Vector3::new(
+                        (x - truth.cx) / truth.fx * z,
+                        (y - truth.cy) / truth.fy * z,
+                        z,
+                    );
+                    let q = relative.transform_point(&p);
+                    let (tx, ty) = (
+                        truth.fx * q.x / q.z + truth.cx,
+                        truth.fy * q.y / q.z + truth.cy,
+                    );
+                    if q.z > 0.1 && tx >= 0.0 && ty >= 0.0 && tx < w as f64 && ty < h as f64 {
+                        target[u] = [tx as f32, ty as f32];
+                        weight[u] = [1.0, 1.0];
+                    }
+                }
+                edges.push(Edge {
+                    i,
+                    j,
+                    target,
+                    weight,
+                });
+            }
+        }
+        Graph {
+            width: w,
+            height: h,
+            intrinsics: truth,
+            keyframes,
+            edges,
+        }
+    }
+
+    #[test]
+    fn a_turning_camera_gives_its_focal_length_and_principal_point() {
+        // walking_rpy's camera at grid scale: principal point 1.2 grid px from the
+        // centre; the start 3% low at the centre.
+        let truth = Pinhole::new(66.9, 66.9, 40.6, 28.2);
+        let graph = window(truth, 0.0);
+        let start = [39.5, 29.5, (0.97 * truth.fx).ln()];
+        assert!(
+            rotation_score(
+                &graph,
+                truth.fx,
+                (truth.cx, truth.cy),
+                &mut Vec::new(),
+                &mut Vec::new()
+            ) < 1e-8
+        );
+        let (c, score, on_edge) = fit_rotation(&graph, start);
+        assert!(!on_edge && score < 1e-4, "{score}");
+        assert!(
+            (c[2].exp() / truth.fx - 1.0).abs() < 0.003,
+            "focal {}",
+            c[2].exp()
+        );
+        assert!(
+            (c[0] - truth.cx).abs() < 0.25 && (c[1] - truth.cy).abs() < 0.25,
+            "{c:?}"
+        );
+    }
+
+    #[test]
+    fn a_translating_camera_is_not_taken_for_a_turning_one() {
+        let truth = Pinhole::new(66.9, 66.9, 40.6, 28.2);
+        // 10 cm between keyframes (walking_xyz moves ~20 cm in 25 frames), a scene
+        // 2–4 m away: parallax no rotation explains.
+        let graph = window(truth, 0.1);
+        let (_, score, _) = fit_rotation(&graph, [39.5, 29.5, truth.fx.ln()]);
+        assert!(score > 5.0 * ROTATION_SCORE_MAX, "{score}");
+    }
+}
