@@ -213,6 +213,7 @@ impl Tracker {
         } else {
             let window_full = self.graph.keyframes.len() >= self.config.window;
             if window_full
+                && self.config.rotation_check
                 && let Some(sweep) = &self.sweep
                 && sweep.rotation_check.is_none()
             {

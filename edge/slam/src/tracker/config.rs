@@ -131,6 +131,11 @@ pub struct TrackerConfig {
     /// Without known intrinsics, the warm-up first sweeps the focal length (see
     /// [`FocalSweep`](super::FocalSweep)); off: it starts from `initial_fov_deg`.
     pub focal_sweep: bool,
+    /// Without known intrinsics, once the window is first full, a camera that turns in
+    /// place takes its focal length and principal point from a rotation-only fit of the
+    /// window's correspondences (see [`RotationCheck`](super::RotationCheck)); off: the
+    /// sweep's stand.
+    pub rotation_check: bool,
     /// GN iterations of each candidate's solve in the focal sweep.
     pub sweep_iterations: usize,
     /// Scale (grid pixels) of the Geman–McClure kernel of the focal sweep's solves.
@@ -189,6 +194,7 @@ impl Default for TrackerConfig {
             proximity_nms: 1,
             max_edges: 80,
             focal_sweep: true,
+            rotation_check: true,
             sweep_iterations: 10,
             sweep_scale_px: 0.25,
             refine_principal_point: true,
