@@ -25,8 +25,9 @@ use nalgebra::{Matrix3, Vector3};
 use rvipe_calib::Pinhole;
 
 /// The rotation-only score (grid pixels²) below which the motion counts as a rotation
-/// (translating scenes score ~0.5 and more, walking_rpy ~0.004).
-const ROTATION_SCORE_MAX: f64 = 0.02;
+/// (the full windows of `rvipe run` at 640×480: walking_xyz 0.12, static_xyz 0.16,
+/// walking_halfsphere 0.66, walking_rpy 6·10⁻⁴).
+const ROTATION_SCORE_MAX: f64 = 0.01;
 /// The step of `ln f` in the search.
 const STEP_LOG_F: f64 = 0.01;
 /// Correspondences per edge the score uses at most.
