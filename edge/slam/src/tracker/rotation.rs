@@ -117,8 +117,8 @@ const AXES: [(f64, i32); 3] = [(0.4, 10), (0.4, 10), (STEP_LOG_F, 10)];
 const ROUNDS: usize = 4;
 
 /// The rotation-only fit from `start` (`[cx, cy, ln f]`, grid pixels): the best
-/// calibration, its score, and whether a search line's minimum lay on its end (no
-/// minimum in reach).
+/// calibration, its score, and whether a line of the last round had its minimum on
+/// its end (no minimum in reach).
 pub(super) fn fit_rotation(graph: &Graph, start: [f64; 3]) -> ([f64; 3], f64, bool) {
     let (mut squares, mut rays) = (Vec::new(), Vec::new());
     let mut score_at =
@@ -128,6 +128,8 @@ pub(super) fn fit_rotation(graph: &Graph, start: [f64; 3]) -> ([f64; 3], f64, bo
     let mut on_edge = false;
     for _ in 0..ROUNDS {
         let before = c;
+        // Judged on the last round: an earlier line may end on its edge on the way.
+        on_edge = false;
         for (axis, &(step, n)) in AXES.iter().enumerate() {
             let line: Vec<(f64, f64)> = (-n..=n)
                 .map(|s| {
