@@ -36,6 +36,12 @@ const RAYS_PER_EDGE: usize = 256;
 const TRIM: f64 = 0.5;
 /// Relative change of the focal length below which the window is left as it is.
 const MIN_CHANGE: f64 = 0.003;
+/// The turn (degrees) the window's largest edge rotation must reach: over a few
+/// degrees the score hardly depends on the focal length (a camera that barely moves,
+/// or one that slides sideways before a distant scene, whose flow a small rotation
+/// also explains). walking_rpy's window reaches 7.4° without features (neighbour
+/// edges only) and 13.6° with them (co-visibility edges).
+const MIN_TURN_DEG: f64 = 5.0;
 
 /// What the rotation-only check found once the window was first full.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -50,8 +56,63 @@ pub struct RotationCheck {
     pub principal_point_rotation: [f64; 2],
     /// Its score: the trimmed mean squared residual, grid pixels².
     pub score: f64,
+    /// The largest rotation between two keyframes of an edge under it, degrees.
+    pub turn_deg: f64,
     /// Whether the motion counted as a rotation and the focal length was replaced.
     pub applied: bool,
+}
+
+/// Source ray, target ray and target (grid pixels) of a correspondence.
+type Rays = Vec<(Vector3<f64>, Vector3<f64>, [f32; 2])>;
+
+/// The rays of up to [`RAYS_PER_EDGE`] of `edge`'s confident correspondences (evenly
+/// spread) at focal length `f` and principal point `(cx, cy)` (grid pixels), into
+/// `rays`, and the rotation that best takes the source rays onto the target ones
+/// (Kabsch); `None` with fewer than three.
+fn edge_rotation(
+    graph: &Graph,
+    edge: &crate::ba::Edge,
+    f: f64,
+    (cx, cy): (f64, f64),
+    rays: &mut Rays,
+) -> Option<Matrix3<f64>> {
+    let ray = |x: f64, y: f64| Vector3::new((x - cx) / f, (y - cy) / f, 1.0).normalize();
+    rays.clear();
+    let confident = |w: &[f32; 2]| w[0].min(w[1]) > MIN_WEIGHT;
+    let count = edge.weight.iter().filter(|w| confident(w)).count();
+    let stride = count.div_ceil(RAYS_PER_EDGE).max(1);
+    let cells = edge.target.iter().zip(&edge.weight).enumerate();
+    for (u, (t, _)) in cells.filter(|(_, (_, w))| confident(w)).step_by(stride) {
+        let (x, y) = ((u % graph.width) as f64, (u / graph.width) as f64);
+        rays.push((ray(x, y), ray(f64::from(t[0]), f64::from(t[1])), *t));
+    }
+    if rays.len() < 3 {
+        return None;
+    }
+    let h: Matrix3<f64> = rays.iter().map(|(a, b, _)| a * b.transpose()).sum();
+    let svd = h.svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let mut d = Matrix3::identity();
+    if (v_t.transpose() * u.transpose()).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    Some(v_t.transpose() * d * u.transpose())
+}
+
+/// The largest angle (degrees) of the edges' best rotations at `[cx, cy, ln f]`.
+fn largest_turn_deg(graph: &Graph, c: [f64; 3]) -> f64 {
+    let mut rays = Vec::new();
+    graph
+        .edges
+        .iter()
+        .filter_map(|e| edge_rotation(graph, e, c[2].exp(), (c[0], c[1]), &mut rays))
+        .map(|r| {
+            ((r.trace() - 1.0) * 0.5)
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees()
+        })
+        .fold(0.0, f64::max)
 }
 
 /// The trimmed mean squared residual (grid pixels²) of the best rotation per edge
@@ -62,35 +123,13 @@ pub(super) fn rotation_score(
     f: f64,
     (cx, cy): (f64, f64),
     squares: &mut Vec<f64>,
-    rays: &mut Vec<(Vector3<f64>, Vector3<f64>, [f32; 2])>,
+    rays: &mut Rays,
 ) -> f64 {
-    let ray = |x: f64, y: f64| Vector3::new((x - cx) / f, (y - cy) / f, 1.0).normalize();
     squares.clear();
     for edge in &graph.edges {
-        rays.clear();
-        let confident = |w: &[f32; 2]| w[0].min(w[1]) > MIN_WEIGHT;
-        let count = edge.weight.iter().filter(|w| confident(w)).count();
-        // At most RAYS_PER_EDGE of them, evenly spread.
-        let stride = count.div_ceil(RAYS_PER_EDGE).max(1);
-        let cells = edge.target.iter().zip(&edge.weight).enumerate();
-        for (u, (t, _)) in cells.filter(|(_, (_, w))| confident(w)).step_by(stride) {
-            let (x, y) = ((u % graph.width) as f64, (u / graph.width) as f64);
-            rays.push((ray(x, y), ray(f64::from(t[0]), f64::from(t[1])), *t));
-        }
-        if rays.len() < 3 {
-            continue;
-        }
-        // Kabsch: the rotation taking the source rays onto the target rays.
-        let h: Matrix3<f64> = rays.iter().map(|(a, b, _)| a * b.transpose()).sum();
-        let svd = h.svd(true, true);
-        let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        let Some(rotation) = edge_rotation(graph, edge, f, (cx, cy), rays) else {
             continue;
         };
-        let mut d = Matrix3::identity();
-        if (v_t.transpose() * u.transpose()).determinant() < 0.0 {
-            d[(2, 2)] = -1.0;
-        }
-        let rotation = v_t.transpose() * d * u.transpose();
         for (a, _, t) in rays.iter() {
             let p = rotation * a;
             let r2 = if p.z > 1e-9 {
@@ -173,7 +212,8 @@ impl Tracker {
         let changed = (focal / f0 - 1.0).abs() > MIN_CHANGE
             || (c[0] - k.cx).abs() > 0.1
             || (c[1] - k.cy).abs() > 0.1;
-        let applied = !on_edge && score < ROTATION_SCORE_MAX && changed;
+        let turn_deg = largest_turn_deg(&self.graph, c);
+        let applied = !on_edge && score < ROTATION_SCORE_MAX && turn_deg >= MIN_TURN_DEG && changed;
         if applied {
             let ratio = focal / f0;
             self.graph.intrinsics = Pinhole::new(k.fx * ratio, k.fy * ratio, c[0], c[1]);
@@ -189,6 +229,7 @@ impl Tracker {
             principal_point_before: [full(k.cx), full(k.cy)],
             principal_point_rotation: [full(c[0]), full(c[1])],
             score,
+            turn_deg,
             applied,
         })
     }
@@ -289,6 +330,9 @@ mod tests {
             ) < 1e-8
         );
         let (c, score, on_edge) = fit_rotation(&graph, start);
+        // Keyframes 0 and 5 are (0.10, 0.175, 0.05) rad apart: 11.90°.
+        let turn = largest_turn_deg(&graph, c);
+        assert!((turn - 11.90).abs() < 0.02, "{turn}");
         assert!(!on_edge && score < 1e-4, "{score}");
         assert!(
             (c[2].exp() / truth.fx - 1.0).abs() < 0.003,
