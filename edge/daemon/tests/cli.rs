@@ -266,14 +266,16 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
         "--depth-prior",
         "model",
     ];
-    let run = rvipe(&[&args[..], &["--models", &m, "--out", &o]].concat());
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let report_of = |args: &[&str]| -> serde_json::Value {
+        let run = rvipe(args);
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap()
+    };
+    let report = report_of(&[&args[..], &["--models", &m, "--out", &o]].concat());
     assert_eq!(report["depth_prior"], "model (inverse)");
     assert_eq!(report["prior_failures"], 0);
     assert_eq!(report["poses"], 60, "every frame has a pose");
@@ -286,15 +288,7 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
     assert!(!run.status.success());
     assert!(String::from_utf8_lossy(&run.stderr).contains("needs a manifest with [depth]"));
     // The metric oracle holds the map at metric scale: 5 cm voxels, as the ground truth.
-    let metric = [&args[..args.len() - 1], &["oracle", "--out", &o]].concat();
-    let run = rvipe(&metric);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let report = report_of(&[&args[..args.len() - 1], &["oracle", "--out", &o]].concat());
     assert_eq!(report["depth_prior"], "SIMULATED oracle depth (metric)");
     assert_eq!(voxel(&report), 0.05);
     let _ = std::fs::remove_dir_all(&dir);

@@ -40,7 +40,7 @@ const REFINE_ROUNDS: usize = 3;
 
 /// The share of the confident correspondences whose reprojection error scores a
 /// candidate (the smallest ones: moving people and bad flow fall in the rest).
-const TRIM: f64 = 0.5;
+pub(super) const TRIM: f64 = 0.5;
 
 /// The mean squared reprojection error (grid pixels) of the best [`TRIM`] share of the
 /// confident correspondences of every edge under the current estimate; `squares` is
@@ -62,6 +62,11 @@ fn trimmed_error(graph: &Graph, squares: &mut Vec<f64>) -> f64 {
             squares.push(r2);
         }
     }
+    trimmed_mean(squares)
+}
+
+/// The mean of the smallest [`TRIM`] share of `squares` (reordered; NaN when empty).
+pub(super) fn trimmed_mean(squares: &mut [f64]) -> f64 {
     let keep = ((squares.len() as f64 * TRIM) as usize).max(1);
     if squares.len() < keep {
         return f64::NAN;

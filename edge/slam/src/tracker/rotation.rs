@@ -32,8 +32,6 @@ const ROTATION_SCORE_MAX: f64 = 0.01;
 const STEP_LOG_F: f64 = 0.01;
 /// Correspondences per edge the score uses at most.
 const RAYS_PER_EDGE: usize = 256;
-/// The share of the correspondences that scores (the smallest residuals).
-const TRIM: f64 = 0.5;
 /// Relative change of the focal length below which the window is left as it is.
 const MIN_CHANGE: f64 = 0.003;
 /// The turn (degrees) the window's largest edge rotation must reach: over a few
@@ -115,7 +113,8 @@ fn largest_turn_deg(graph: &Graph, c: [f64; 3]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The trimmed mean squared residual (grid pixels²) of the best rotation per edge
+/// The trimmed mean squared residual (grid pixels², the sweep's trim) of the best
+/// rotation per edge
 /// between the rays of its confident correspondences at focal length `f` (grid
 /// pixels) and principal point `(cx, cy)`; `squares` and `rays` are scratch.
 pub(super) fn rotation_score(
@@ -141,12 +140,7 @@ pub(super) fn rotation_score(
             squares.push(r2);
         }
     }
-    let keep = ((squares.len() as f64 * TRIM) as usize).max(1);
-    if squares.len() < keep {
-        return f64::NAN;
-    }
-    squares.select_nth_unstable_by(keep - 1, f64::total_cmp);
-    squares[..keep].iter().sum::<f64>() / keep as f64
+    super::bootstrap::trimmed_mean(squares)
 }
 
 /// One axis of the coordinate search: `[cx, cy, ln f]` in grid pixels, its step and
