@@ -39,6 +39,14 @@ struct RunFigures {
     drift_deg: f64,
 }
 
+/// `opts`'s tracker for images `width` pixels wide: the keyframe threshold
+/// `keyframe_flow` (grid pixels at 640 pixels of width) and the prior's agreement
+/// residual scaled with the width, as `config/default.toml` says.
+pub fn scale_to_width(opts: &mut RunOptions, keyframe_flow: f32, width: usize) {
+    opts.tracker.keyframe_flow = keyframe_flow * width as f32 / 640.0;
+    opts.tracker.prior_agreement_px *= width as f64 / 640.0;
+}
+
 fn one_run(
     b: &AccuracyBench,
     scene: &str,
@@ -50,8 +58,7 @@ fn one_run(
     opts.frames = Some(b.frames);
     opts.kernel = kernel.to_string();
     opts.depth = depth;
-    opts.tracker.keyframe_flow = b.keyframe_flow * b.width as f32 / 640.0;
-    opts.tracker.prior_agreement_px *= b.width as f64 / 640.0;
+    scale_to_width(&mut opts, b.keyframe_flow, b.width);
     let report = run(&opts)?;
     let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt"))?;
     let full = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;

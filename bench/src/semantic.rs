@@ -49,9 +49,8 @@ pub fn semantic(
         let est = root.join(name).join("est");
         let mut opts = RunOptions::new(&format!("sim:{name}:{width}x{height}"), &est);
         opts.frames = Some(frames);
-        opts.tracker.keyframe_flow = keyframe_flow * width as f32 / 640.0;
         opts.depth = depth;
-        opts.tracker.prior_agreement_px *= width as f64 / 640.0;
+        crate::accuracy::scale_to_width(&mut opts, keyframe_flow, width);
         run(&opts)?;
         let params = EvalParams {
             min_keyframes,

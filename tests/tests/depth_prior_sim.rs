@@ -80,7 +80,7 @@ fn a_camera_turning_in_place_keeps_its_orientation_with_a_metric_prior() {
     // with every cell pinned the estimate turns 0.70° too far (SE(3) ATE 1.4 cm), gated
     // 0.10° (0.2 cm; 0.16° and 0.3 cm at a 0.5 px residual); over 150 frames with
     // `rvipe run --features none` 17° against 6.6° (0.5 px). The true intrinsics keep
-    // the focal error (−2.7% here) out of it.
+    // the calibration's error out of it.
     let truth = Simulator::new(SimConfig::new(SceneName::WalkingRpy))
         .unwrap()
         .intrinsics();

@@ -211,11 +211,15 @@ impl Tracker {
                 self.refresh_edges(newest)?;
             }
         } else {
-            let window_full = self.graph.keyframes.len() >= self.config.window;
-            if window_full
+            // Once, when the window is first full (a sweep ran: the intrinsics are not
+            // given).
+            let unchecked = self
+                .sweep
+                .as_ref()
+                .is_some_and(|s| s.rotation_check.is_none());
+            if unchecked
                 && self.config.rotation_check
-                && let Some(sweep) = &self.sweep
-                && sweep.rotation_check.is_none()
+                && self.graph.keyframes.len() >= self.config.window
             {
                 let check = self.check_rotation()?;
                 if let Some(sweep) = &mut self.sweep {

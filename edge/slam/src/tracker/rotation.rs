@@ -56,38 +56,60 @@ pub struct RotationCheck {
     pub score: f64,
     /// The largest rotation between two keyframes of an edge under it, degrees.
     pub turn_deg: f64,
-    /// Whether the motion counted as a rotation and the focal length was replaced.
+    /// Whether the motion counted as a rotation and its intrinsics replaced the sweep's.
     pub applied: bool,
 }
 
-/// Source ray, target ray and target (grid pixels) of a correspondence.
-type Rays = Vec<(Vector3<f64>, Vector3<f64>, [f32; 2])>;
+/// Per edge, up to [`RAYS_PER_EDGE`] of its confident correspondences (evenly spread):
+/// source cell and target, grid pixels. Chosen once per check; only their rays depend
+/// on the intrinsics searched.
+type Samples = Vec<Vec<([f64; 2], [f32; 2])>>;
 
-/// The rays of up to [`RAYS_PER_EDGE`] of `edge`'s confident correspondences (evenly
-/// spread) at focal length `f` and principal point `(cx, cy)` (grid pixels), into
-/// `rays`, and the rotation that best takes the source rays onto the target ones
-/// (Kabsch); `None` with fewer than three.
+/// Source and target unit rays of an edge's samples.
+type Rays = Vec<(Vector3<f64>, Vector3<f64>)>;
+
+/// The samples of every edge of `graph`.
+fn sample(graph: &Graph) -> Samples {
+    let confident = |w: &[f32; 2]| w[0].min(w[1]) > MIN_WEIGHT;
+    graph
+        .edges
+        .iter()
+        .map(|edge| {
+            let count = edge.weight.iter().filter(|w| confident(w)).count();
+            let stride = count.div_ceil(RAYS_PER_EDGE).max(1);
+            let cells = edge.target.iter().zip(&edge.weight).enumerate();
+            cells
+                .filter(|(_, (_, w))| confident(w))
+                .step_by(stride)
+                .map(|(u, (t, _))| {
+                    let (x, y) = ((u % graph.width) as f64, (u / graph.width) as f64);
+                    ([x, y], *t)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The rays of one edge's samples at focal length `f` and principal point `(cx, cy)`
+/// (grid pixels), into `rays`, and the rotation that best takes the source rays onto
+/// the target ones (Kabsch); `None` with fewer than three.
 fn edge_rotation(
-    graph: &Graph,
-    edge: &crate::ba::Edge,
+    samples: &[([f64; 2], [f32; 2])],
     f: f64,
     (cx, cy): (f64, f64),
     rays: &mut Rays,
 ) -> Option<Matrix3<f64>> {
     let ray = |x: f64, y: f64| Vector3::new((x - cx) / f, (y - cy) / f, 1.0).normalize();
     rays.clear();
-    let confident = |w: &[f32; 2]| w[0].min(w[1]) > MIN_WEIGHT;
-    let count = edge.weight.iter().filter(|w| confident(w)).count();
-    let stride = count.div_ceil(RAYS_PER_EDGE).max(1);
-    let cells = edge.target.iter().zip(&edge.weight).enumerate();
-    for (u, (t, _)) in cells.filter(|(_, (_, w))| confident(w)).step_by(stride) {
-        let (x, y) = ((u % graph.width) as f64, (u / graph.width) as f64);
-        rays.push((ray(x, y), ray(f64::from(t[0]), f64::from(t[1])), *t));
-    }
+    rays.extend(
+        samples
+            .iter()
+            .map(|([x, y], t)| (ray(*x, *y), ray(f64::from(t[0]), f64::from(t[1])))),
+    );
     if rays.len() < 3 {
         return None;
     }
-    let h: Matrix3<f64> = rays.iter().map(|(a, b, _)| a * b.transpose()).sum();
+    let h: Matrix3<f64> = rays.iter().map(|(a, b)| a * b.transpose()).sum();
     let svd = h.svd(true, true);
     let (u, v_t) = (svd.u?, svd.v_t?);
     let mut d = Matrix3::identity();
@@ -98,12 +120,11 @@ fn edge_rotation(
 }
 
 /// The largest angle (degrees) of the edges' best rotations at `[cx, cy, ln f]`.
-fn largest_turn_deg(graph: &Graph, c: [f64; 3]) -> f64 {
+fn largest_turn_deg(samples: &Samples, c: [f64; 3]) -> f64 {
     let mut rays = Vec::new();
-    graph
-        .edges
+    samples
         .iter()
-        .filter_map(|e| edge_rotation(graph, e, c[2].exp(), (c[0], c[1]), &mut rays))
+        .filter_map(|e| edge_rotation(e, c[2].exp(), (c[0], c[1]), &mut rays))
         .map(|r| {
             ((r.trace() - 1.0) * 0.5)
                 .clamp(-1.0, 1.0)
@@ -114,22 +135,21 @@ fn largest_turn_deg(graph: &Graph, c: [f64; 3]) -> f64 {
 }
 
 /// The trimmed mean squared residual (grid pixels², the sweep's trim) of the best
-/// rotation per edge
-/// between the rays of its confident correspondences at focal length `f` (grid
-/// pixels) and principal point `(cx, cy)`; `squares` and `rays` are scratch.
-pub(super) fn rotation_score(
-    graph: &Graph,
+/// rotation per edge between the rays of its samples at focal length `f` (grid pixels)
+/// and principal point `(cx, cy)`; `squares` and `rays` are scratch.
+fn rotation_score(
+    samples: &Samples,
     f: f64,
     (cx, cy): (f64, f64),
     squares: &mut Vec<f64>,
     rays: &mut Rays,
 ) -> f64 {
     squares.clear();
-    for edge in &graph.edges {
-        let Some(rotation) = edge_rotation(graph, edge, f, (cx, cy), rays) else {
+    for edge in samples {
+        let Some(rotation) = edge_rotation(edge, f, (cx, cy), rays) else {
             continue;
         };
-        for (a, _, t) in rays.iter() {
+        for ((a, _), (_, t)) in rays.iter().zip(edge) {
             let p = rotation * a;
             let r2 = if p.z > 1e-9 {
                 let (x, y) = (f * p.x / p.z + cx, f * p.y / p.z + cy);
@@ -152,10 +172,10 @@ const ROUNDS: usize = 4;
 /// The rotation-only fit from `start` (`[cx, cy, ln f]`, grid pixels): the best
 /// calibration, its score, and whether a line of the last round had its minimum on
 /// its end (no minimum in reach).
-pub(super) fn fit_rotation(graph: &Graph, start: [f64; 3]) -> ([f64; 3], f64, bool) {
+fn fit_rotation(samples: &Samples, start: [f64; 3]) -> ([f64; 3], f64, bool) {
     let (mut squares, mut rays) = (Vec::new(), Vec::new());
     let mut score_at =
-        |c: [f64; 3]| rotation_score(graph, c[2].exp(), (c[0], c[1]), &mut squares, &mut rays);
+        |c: [f64; 3]| rotation_score(samples, c[2].exp(), (c[0], c[1]), &mut squares, &mut rays);
     let mut c = start;
     let mut score = score_at(c);
     let mut on_edge = false;
@@ -201,12 +221,13 @@ impl Tracker {
     /// current ones and the window is solved again.
     pub(super) fn check_rotation(&mut self) -> Result<RotationCheck, TrackError> {
         let k = self.graph.intrinsics;
-        let (c, score, on_edge) = fit_rotation(&self.graph, [k.cx, k.cy, k.fx.ln()]);
+        let samples = sample(&self.graph);
+        let (c, score, on_edge) = fit_rotation(&samples, [k.cx, k.cy, k.fx.ln()]);
         let (focal, f0) = (c[2].exp(), k.fx);
         let changed = (focal / f0 - 1.0).abs() > MIN_CHANGE
             || (c[0] - k.cx).abs() > 0.1
             || (c[1] - k.cy).abs() > 0.1;
-        let turn_deg = largest_turn_deg(&self.graph, c);
+        let turn_deg = largest_turn_deg(&samples, c);
         let applied = !on_edge && score < ROTATION_SCORE_MAX && turn_deg >= MIN_TURN_DEG && changed;
         if applied {
             let ratio = focal / f0;
@@ -312,20 +333,20 @@ mod tests {
         // walking_rpy's camera at grid scale: principal point 1.2 grid px from the
         // centre; the start 3% low at the centre.
         let truth = Pinhole::new(66.9, 66.9, 40.6, 28.2);
-        let graph = window(truth, 0.0);
+        let samples = sample(&window(truth, 0.0));
         let start = [39.5, 29.5, (0.97 * truth.fx).ln()];
         assert!(
             rotation_score(
-                &graph,
+                &samples,
                 truth.fx,
                 (truth.cx, truth.cy),
                 &mut Vec::new(),
                 &mut Vec::new()
             ) < 1e-8
         );
-        let (c, score, on_edge) = fit_rotation(&graph, start);
+        let (c, score, on_edge) = fit_rotation(&samples, start);
         // Keyframes 0 and 5 are (0.10, 0.175, 0.05) rad apart: 11.90°.
-        let turn = largest_turn_deg(&graph, c);
+        let turn = largest_turn_deg(&samples, c);
         assert!((turn - 11.90).abs() < 0.02, "{turn}");
         assert!(!on_edge && score < 1e-4, "{score}");
         assert!(
@@ -344,8 +365,8 @@ mod tests {
         let truth = Pinhole::new(66.9, 66.9, 40.6, 28.2);
         // 10 cm between keyframes (walking_xyz moves ~20 cm in 25 frames), a scene
         // 2–4 m away: parallax no rotation explains.
-        let graph = window(truth, 0.1);
-        let (_, score, _) = fit_rotation(&graph, [39.5, 29.5, truth.fx.ln()]);
+        let samples = sample(&window(truth, 0.1));
+        let (_, score, _) = fit_rotation(&samples, [39.5, 29.5, truth.fx.ln()]);
         assert!(score > 5.0 * ROTATION_SCORE_MAX, "{score}");
     }
 }
