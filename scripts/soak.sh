@@ -2,7 +2,9 @@
 # Runs the three daemon processes on a simulated stream for a while and samples each
 # process's resident memory, to show that nothing grows without bound.
 #
-#   scripts/soak.sh [SECONDS=600] [RATE=10] [INPUT=sim:walking_xyz]
+#   scripts/soak.sh [SECONDS=600] [RATE=10] [INPUT=sim:walking_xyz] [BACKEND OPTIONS...]
+#
+# (e.g. `scripts/soak.sh 600 10 sim:walking_xyz --map-max-voxels 40000`)
 #
 # Prints one line per sample (seconds, RSS of capture / infer / backend in MiB), a JSON
 # summary (first and last sample after the warm-up, growth per minute) and, last, the
@@ -12,6 +14,7 @@ cd "$(dirname "$0")/.."
 secs=${1:-600}
 rate=${2:-10}
 input=${3:-sim:walking_xyz}
+shift $(($# < 3 ? $# : 3))
 bin=./target/release/rvipe
 [ -x "$bin" ] || { echo "soak: build first (cargo build --release -p rvipe)" >&2; exit 1; }
 prefix="rvipe-soak-$$"
@@ -26,7 +29,7 @@ r = json.load(open(sys.argv[1]))
 print(json.dumps({k: r.get(k) for k in ["frames", "keyframes", "dropped_frames", "latency", "map", "mapping_thread"]}))
 ' "$out/report.json" || true
 }
-"$bin" backend --prefix "$prefix" --input "$input" --out "$out" 2>/dev/null &
+"$bin" backend --prefix "$prefix" --input "$input" --out "$out" "$@" 2>/dev/null &
 back=$!
 "$bin" infer --prefix "$prefix" --features descriptor 2>/dev/null &
 inf=$!

@@ -69,6 +69,9 @@ pub struct BackendArgs {
     /// Map voxel side in map units (default: 2.5% of the first keyframe's median depth).
     #[arg(long)]
     voxel: Option<f64>,
+    /// The most voxels the map keeps (0: no bound); past it the least supported go.
+    #[arg(long, default_value_t = rvipe_slam::map::MapConfig::default().max_voxels)]
+    map_max_voxels: usize,
     /// Write map.bin / map.ply after this many fused keyframes (0: only at the end).
     #[arg(long, default_value_t = 10)]
     save_every: usize,
@@ -210,6 +213,7 @@ pub fn backend(args: &BackendArgs) -> Result<()> {
         kernel: args.kernel.clone(),
         tracker,
         voxel: args.voxel,
+        map_max_voxels: args.map_max_voxels,
         save_every: args.save_every,
         max_age_ms: args.max_age_ms,
         input: args.input.clone(),

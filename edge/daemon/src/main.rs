@@ -98,6 +98,9 @@ struct RunArgs {
     /// of the first keyframe's median depth).
     #[arg(long)]
     voxel: Option<f64>,
+    /// The most voxels the map keeps (0: no bound); past it the least supported go.
+    #[arg(long, default_value_t = rvipe_slam::map::MapConfig::default().max_voxels)]
+    map_max_voxels: usize,
     /// Write map.bin / map.ply after this many fused keyframes (0: only at the end).
     #[arg(long, default_value_t = 10)]
     save_every: usize,
@@ -244,6 +247,7 @@ fn run(args: &RunArgs) -> Result<()> {
         features: args.features.parse()?,
         models: args.models.clone(),
         voxel: args.voxel,
+        map_max_voxels: args.map_max_voxels,
         save_every: args.save_every,
         live: args.live.clone(),
         depth: args.depth_prior.parse()?,

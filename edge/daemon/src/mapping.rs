@@ -24,6 +24,9 @@ pub struct MapBuilder {
     out: PathBuf,
     /// Save after this many fused keyframes (0: only at the end).
     pub save_every: usize,
+    /// The most voxels the map keeps (`MapConfig::max_voxels`; set before the first
+    /// keyframe).
+    pub max_voxels: usize,
     since_save: usize,
     /// Keyframes whose fusion failed (counted, logged, skipped).
     pub failures: usize,
@@ -52,6 +55,7 @@ impl MapBuilder {
             label: label.to_string(),
             out: out.to_path_buf(),
             save_every,
+            max_voxels: MapConfig::default().max_voxels,
             since_save: 0,
             failures: 0,
         }
@@ -81,6 +85,7 @@ impl MapBuilder {
             let mut map = VoxelMap::new(
                 MapConfig {
                     voxel,
+                    max_voxels: self.max_voxels,
                     ..MapConfig::default()
                 },
                 dim,

@@ -29,6 +29,8 @@ pub struct RunOptions {
     /// Voxel side (map units); by default 5 cm with a metric depth prior, else a fraction
     /// of the first keyframe's depth.
     pub voxel: Option<f64>,
+    /// The most voxels the map keeps (`MapConfig::max_voxels`).
+    pub map_max_voxels: usize,
     /// Save the map after this many fused keyframes (0: only at the end).
     pub save_every: usize,
     /// Answer queries over iceoryx2 on `{live}/query` while running.
@@ -50,6 +52,7 @@ impl RunOptions {
             features: FeatureChoice::Auto,
             models: None,
             voxel: None,
+            map_max_voxels: rvipe_slam::map::MapConfig::default().max_voxels,
             save_every: 10,
             live: None,
             tracker: TrackerConfig::default(),
@@ -106,6 +109,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         .voxel
         .or_else(|| depth.is_metric().then_some(crate::mapping::METRIC_VOXEL_M));
     let mut builder = MapBuilder::new(&opts.out, voxel, &label, opts.save_every);
+    builder.max_voxels = opts.map_max_voxels;
     let wanted = features.is_some();
     let mut live = match &opts.live {
         Some(prefix) => {
@@ -250,6 +254,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "map": map.map(|m| serde_json::json!({
             "voxels": m.len(), "voxel_size": m.config().voxel, "fused_keyframes": m.fused_keyframes(),
             "skipped_unstable_points": m.skipped_unstable(), "memory_bytes": m.memory_bytes(),
+            "dropped_voxels": m.dropped(),
             "failed_keyframes": builder.failures,
         })),
         "latency": {

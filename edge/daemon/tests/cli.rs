@@ -293,3 +293,44 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
     assert_eq!(voxel(&report), 0.05);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_map_keeps_to_its_voxel_budget() {
+    let dir = scratch("budget");
+    let report_of = |budget: &str| -> serde_json::Value {
+        let out = dir.join(budget);
+        let run = rvipe(&[
+            "run",
+            "--input",
+            "sim:walking_xyz:160x120",
+            "--frames",
+            "60",
+            "--features",
+            "none",
+            "--keyframe-flow",
+            "0.5",
+            "--map-max-voxels",
+            budget,
+            "--out",
+            &out.display().to_string(),
+        ]);
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap()
+    };
+    let free = report_of("0");
+    let all = free["map"]["voxels"].as_u64().expect("a map");
+    assert_eq!(free["map"]["dropped_voxels"]["over_budget"], 0);
+    let budget = all / 2;
+    let bounded = report_of(&budget.to_string());
+    let kept = bounded["map"]["voxels"].as_u64().expect("a map");
+    assert!(
+        kept <= budget && kept > 0,
+        "{kept} voxels for a budget of {budget}"
+    );
+    assert!(bounded["map"]["dropped_voxels"]["over_budget"].as_u64() > Some(0));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -40,6 +40,8 @@ pub struct BackendOptions {
     pub tracker: TrackerConfig,
     /// Map voxel side; by default a fraction of the first keyframe's depth.
     pub voxel: Option<f64>,
+    /// The most voxels the map keeps (`MapConfig::max_voxels`).
+    pub map_max_voxels: usize,
     /// Save the map after this many fused keyframes (0: only at the end).
     pub save_every: usize,
     /// Features older than this at intake are skipped, milliseconds (0: never).
@@ -165,12 +167,14 @@ impl Backend {
                 }))));
             }
             self.size = (h.width, h.height);
-            let builder = Arc::new(Mutex::new(MapBuilder::new(
+            let mut builder = MapBuilder::new(
                 &self.opts.out,
                 self.opts.voxel,
                 label_of(h.source),
                 self.opts.save_every,
-            )));
+            );
+            builder.max_voxels = self.opts.map_max_voxels;
+            let builder = Arc::new(Mutex::new(builder));
             if self.opts.mapping_thread {
                 self.mapper = Some(ThreadedMapper::spawn(
                     tracker,
@@ -342,7 +346,7 @@ impl Backend {
         let s = self.meter.snapshot();
         let map = self.with_map(|m| {
             m.map(
-                |m| serde_json::json!({"voxels": m.len(), "fused_keyframes": m.fused_keyframes(), "memory_bytes": m.memory_bytes()}),
+                |m| serde_json::json!({"voxels": m.len(), "fused_keyframes": m.fused_keyframes(), "memory_bytes": m.memory_bytes(), "dropped_voxels": m.dropped()}),
             )
         });
         let report = serde_json::json!({

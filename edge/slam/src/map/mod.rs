@@ -21,8 +21,10 @@ use std::collections::HashMap;
 
 mod carve;
 mod file;
+mod prune;
 use carve::CarveView;
 pub use file::write_atomic;
+pub use prune::Dropped;
 
 /// Parameters of the fusion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,6 +47,16 @@ pub struct MapConfig {
     /// against (a person fused now was seen through by the keyframes before it, while
     /// they stood elsewhere). Fusion-time only: not kept in the saved map.
     pub carve_history: usize,
+    /// A voxel whose misses outnumber its observing keyframes by this many is dropped
+    /// from the map (0: never): the free space where a person stood or a chair was.
+    /// Voxels with more misses than keyframes but short of this stay, as transients
+    /// (left out of queries and metrics). Fusion-time only.
+    pub drop_misses: u32,
+    /// The most voxels the map keeps (0: no bound). Past it, the voxels with the least
+    /// support are dropped down to 90% of it: first those no keyframe fused into during
+    /// the last `carve_history` fusions, fewest observing keyframes first, then fewest
+    /// points, the longest unseen first. Fusion-time only.
+    pub max_voxels: usize,
 }
 
 impl Default for MapConfig {
@@ -56,6 +68,8 @@ impl Default for MapConfig {
             min_depth: 0.1,
             carve_margin: 0.05,
             carve_history: 32,
+            drop_misses: 2,
+            max_voxels: 500_000,
         }
     }
 }
@@ -134,6 +148,7 @@ pub struct VoxelMap {
     features: String,
     fused_keyframes: u32,
     skipped_unstable: u64,
+    dropped: Dropped,
     /// The latest fused keyframes' depth, for carving voxels created after them.
     history: std::collections::VecDeque<CarveView>,
 }
@@ -176,6 +191,11 @@ impl VoxelMap {
     /// Points not fused because of low stability.
     pub fn skipped_unstable(&self) -> u64 {
         self.skipped_unstable
+    }
+
+    /// Voxels dropped so far (carved away, over the voxel budget).
+    pub fn dropped(&self) -> Dropped {
+        self.dropped
     }
 
     /// The PCA that decodes the voxel features, when they are compressed.
@@ -334,6 +354,7 @@ impl VoxelMap {
             self.history.push_back(view);
         }
         self.fused_keyframes = frame;
+        self.prune();
         Ok(fused)
     }
 

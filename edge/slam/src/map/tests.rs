@@ -207,3 +207,113 @@ fn free_space_carves_what_walked_away() {
     }
     assert!(shaky.voxels().all(|v| !v.is_transient()));
 }
+
+/// Every voxel is found under its own key.
+fn assert_indexed(map: &VoxelMap) {
+    for v in 0..map.len() {
+        assert_eq!(map.find(map.voxel(v).key), Some(v));
+    }
+}
+
+#[test]
+fn voxels_carved_away_leave_the_map() {
+    let mut map = VoxelMap::new(MapConfig::default(), 2);
+    let mut with_person = keyframe(Se3::identity(), 0.5, 1.0, 0.0);
+    for u in [19, 20, 27, 28] {
+        with_person.disparity[u] = 1.0;
+    }
+    map.fuse(&with_person, &k()).unwrap();
+    let wall: Vec<Voxel> = map.voxels().filter(|v| v.position[2] > 1.5).collect();
+    // Two misses against one keyframe: transient, kept; the third drops them.
+    for (walls, len) in [(1, 52), (2, 52), (3, 48)] {
+        map.fuse(&keyframe(Se3::identity(), 0.5, 1.0, 0.0), &k())
+            .unwrap();
+        assert_eq!(map.len(), len, "after {walls} walls");
+    }
+    assert_eq!(map.dropped().carved, 4);
+    assert_eq!(map.dropped().over_budget, 0);
+    assert_indexed(&map);
+    for before in &wall {
+        let v = map.voxel(map.find(before.key).unwrap());
+        assert_eq!(v.keyframes, 4);
+        assert_eq!(v.position, before.position);
+        let mut f = [0.0; 2];
+        map.feature(map.find(before.key).unwrap(), &mut f);
+        assert_eq!(f, [0.0, 1.0]);
+    }
+    // With `drop_misses = 0` nothing is dropped.
+    let mut keep_all = VoxelMap::new(
+        MapConfig {
+            drop_misses: 0,
+            ..MapConfig::default()
+        },
+        2,
+    );
+    keep_all.fuse(&with_person, &k()).unwrap();
+    for _ in 0..5 {
+        keep_all
+            .fuse(&keyframe(Se3::identity(), 0.5, 1.0, 0.0), &k())
+            .unwrap();
+    }
+    assert_eq!(keep_all.len(), 52);
+}
+
+#[test]
+fn past_its_budget_the_map_keeps_the_best_supported_voxels() {
+    // Facing +z and facing −z: two walls that cannot carve each other.
+    let front = || keyframe(Se3::identity(), 0.5, 1.0, 1.0);
+    let back = || {
+        keyframe(
+            Se3::new(
+                nalgebra::UnitQuaternion::from_axis_angle(
+                    &nalgebra::Vector3::y_axis(),
+                    std::f64::consts::PI,
+                ),
+                nalgebra::Vector3::zeros(),
+            ),
+            0.5,
+            1.0,
+            -1.0,
+        )
+    };
+    // Each wall is 48 voxels; 96 > 60 drops 42 (down to 90% of the budget).
+    for (history, kept_front) in [(32, 48), (1, 6)] {
+        let mut map = VoxelMap::new(
+            MapConfig {
+                max_voxels: 60,
+                carve_history: history,
+                ..MapConfig::default()
+            },
+            2,
+        );
+        for _ in 0..3 {
+            map.fuse(&front(), &k()).unwrap();
+        }
+        map.fuse(&back(), &k()).unwrap();
+        assert_eq!(map.len(), 54, "history {history}");
+        assert_eq!(map.dropped().over_budget, 42);
+        assert_indexed(&map);
+        let fronts = map.voxels().filter(|v| v.position[2] > 0.0).count();
+        // Seen by three keyframes, the front wall outranks the back one while both are
+        // recent; once the front wall is older than the history, it goes first.
+        assert_eq!(fronts, kept_front, "history {history}");
+        for v in 0..map.len() {
+            let mut f = [0.0; 2];
+            map.feature(v, &mut f);
+            let z = map.voxel(v).position[2];
+            assert_eq!(f[0], z.signum(), "features moved with their voxels");
+        }
+        // At its budget (and with its carving history full) the map no longer grows in
+        // memory.
+        let mut bytes = 0;
+        for round in 0..history + 3 {
+            if round == history {
+                bytes = map.memory_bytes();
+            }
+            map.fuse(&front(), &k()).unwrap();
+            map.fuse(&back(), &k()).unwrap();
+            assert!(map.len() <= 60);
+        }
+        assert_eq!(map.memory_bytes(), bytes, "history {history}");
+    }
+}
