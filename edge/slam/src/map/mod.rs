@@ -5,8 +5,8 @@
 //! objects) are not fused. Each new keyframe also carves: a voxel that lies clearly in
 //! front of what the keyframe sees along its ray (free space) gets a miss, and so do the
 //! voxels it creates that lie in front of what the latest earlier keyframes saw (a
-//! person fused now was seen through before, while standing elsewhere); voxels with
-//! more misses than observing keyframes are transient (a person who walked on, a chair
+//! person fused now was seen through before, while standing elsewhere); voxels seen
+//! through at least as often as seen are transient (a person who walked on, a chair
 //! that was moved) and are left out of queries and metrics.
 //!
 //! Persistence: [`VoxelMap::save`] writes a little-endian binary file (`map.bin`: the
@@ -49,8 +49,8 @@ pub struct MapConfig {
     pub carve_history: usize,
     /// A voxel whose misses outnumber its observing keyframes by this many is dropped
     /// from the map (0: never): the free space where a person stood or a chair was.
-    /// Voxels with more misses than keyframes but short of this stay, as transients
-    /// (left out of queries and metrics). Fusion-time only.
+    /// Transient voxels short of this stay (left out of queries and metrics).
+    /// Fusion-time only.
     pub drop_misses: u32,
     /// The most voxels the map keeps (0: no bound). Past it, the voxels with the least
     /// support are dropped down to 90% of it: first those no keyframe fused into during
@@ -123,9 +123,13 @@ pub struct Voxel {
 }
 
 impl Voxel {
-    /// Seen through more often than seen: a transient.
+    /// Seen through at least as often as seen: a transient. (A voxel one keyframe saw
+    /// and another saw through is as likely a person who walked on as a surface: with
+    /// the simulator's true depth and poses, `misses > keyframes` kept twice the person
+    /// voxels on walking_halfsphere, 4.1% of the map against 2.0%, for 0.6% of the
+    /// other voxels.)
     pub fn is_transient(&self) -> bool {
-        self.misses > self.keyframes
+        self.misses > 0 && self.misses >= self.keyframes
     }
 }
 

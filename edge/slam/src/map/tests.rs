@@ -171,17 +171,15 @@ fn free_space_carves_what_walked_away() {
         .filter(|&v| map.voxel(v).position[2] < 1.5)
         .collect();
     assert_eq!(person.len(), 4);
-    // Two more keyframes see the wall through where the person stood.
-    for _ in 0..2 {
-        map.fuse(&keyframe(Se3::identity(), 0.5, 1.0, 0.0), &k())
-            .unwrap();
-    }
+    // Another keyframe sees the wall through where the person stood.
+    map.fuse(&keyframe(Se3::identity(), 0.5, 1.0, 0.0), &k())
+        .unwrap();
     for v in 0..map.len() {
         let vx = map.voxel(v);
         assert_eq!(vx.is_transient(), person.contains(&v), "{vx:?}");
     }
     // A person who walks in later is carved by the keyframes that saw the wall
-    // there before (and by one after): two misses, one observation.
+    // there before: a miss against one observation.
     let wall = || keyframe(Se3::identity(), 0.5, 1.0, 0.0);
     for history in [MapConfig::default().carve_history, 0] {
         let mut late = VoxelMap::new(
@@ -193,7 +191,6 @@ fn free_space_carves_what_walked_away() {
         );
         late.fuse(&wall(), &k()).unwrap();
         late.fuse(&with_person, &k()).unwrap();
-        late.fuse(&wall(), &k()).unwrap();
         let transient = late.voxels().filter(|v| v.is_transient()).count();
         assert_eq!(transient, if history > 0 { 4 } else { 0 }, "{history}");
     }
@@ -224,7 +221,7 @@ fn voxels_carved_away_leave_the_map() {
     }
     map.fuse(&with_person, &k()).unwrap();
     let wall: Vec<Voxel> = map.voxels().filter(|v| v.position[2] > 1.5).collect();
-    // Two misses against one keyframe: transient, kept; the third drops them.
+    // One or two misses against one keyframe: transient, kept; the third drops them.
     for (walls, len) in [(1, 52), (2, 52), (3, 48)] {
         map.fuse(&keyframe(Se3::identity(), 0.5, 1.0, 0.0), &k())
             .unwrap();
