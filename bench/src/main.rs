@@ -39,7 +39,7 @@ enum Command {
         )]
         scenes: Vec<String>,
         /// Robust kernels (comma separated; the first one also runs with the depth prior).
-        #[arg(long, value_delimiter = ',', default_value = "huber,l2,ark")]
+        #[arg(long, value_delimiter = ',', default_value = "huber:0.3,l2,ark:0.3")]
         kernels: Vec<String>,
         /// Frames per run.
         #[arg(long, default_value_t = 300)]
@@ -201,7 +201,8 @@ enum Command {
         /// Timed iterations per configuration (median reported).
         #[arg(long, default_value_t = 5)]
         iterations: usize,
-        /// Robust kernel: off, l2, huber, ark, ark-cauchy.
+        /// Robust kernel: off, l2, huber, ark, ark-cauchy, cauchy, gm; NAME:SCALE sets its
+        /// scale in grid pixels (default 1).
         #[arg(long, default_value = "ark")]
         kernel: String,
         /// Skip the pose-accuracy comparison of the kernels (timing only).

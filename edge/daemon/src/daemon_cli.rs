@@ -57,8 +57,9 @@ pub struct BackendArgs {
     /// Service prefix shared by the pipeline's processes.
     #[arg(long, default_value = DEFAULT_PREFIX)]
     prefix: String,
-    /// Robust kernel: off, l2, huber, ark, ark-cauchy.
-    #[arg(long, default_value = "huber")]
+    /// Robust kernel: off, l2, huber, ark, ark-cauchy, cauchy, gm; NAME:SCALE sets its
+    /// scale in grid pixels (default 1).
+    #[arg(long, default_value = rvipe_daemon::pipeline::DEFAULT_KERNEL)]
     kernel: String,
     /// The capture's --input (for groundtruth.txt of sim: inputs).
     #[arg(long)]

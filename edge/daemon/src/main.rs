@@ -84,8 +84,9 @@ struct RunArgs {
     /// Stop after this many frames (simulated inputs are endless; default 300 for them).
     #[arg(long)]
     frames: Option<usize>,
-    /// Robust kernel: off, l2, huber, ark, ark-cauchy.
-    #[arg(long, default_value = "huber")]
+    /// Robust kernel: off, l2, huber, ark, ark-cauchy, cauchy, gm; NAME:SCALE sets its
+    /// scale in grid pixels (default 1).
+    #[arg(long, default_value = rvipe_daemon::pipeline::DEFAULT_KERNEL)]
     kernel: String,
     /// Keyframe features: auto (the manifest's model; SIMULATED oracle embeddings for
     /// sim: inputs; else the built-in descriptor), oracle, descriptor, model, none.

@@ -11,6 +11,14 @@ use rvipe_slam::kernel::Kernel;
 use rvipe_slam::tracker::{Tracker, TrackerConfig};
 use std::path::{Path, PathBuf};
 
+/// The tracker's robust kernel unless `--kernel` names another: Huber at 0.3 grid
+/// pixels (2.4 px at full resolution, ~3× the flow's median error). Why: at the
+/// library's default threshold of 1 grid pixel a person crossing a quarter of the view
+/// pulled walking_xyz's trajectory by 13 cm (frames 300–375, built-in descriptor or no
+/// features; 3.1 cm with the SIMULATED oracle features); at 0.3 by 0.9 cm, and every
+/// simulator scene's 300-frame ATE went down or stayed (README, Numbers).
+pub const DEFAULT_KERNEL: &str = "huber:0.3";
+
 /// Everything `rvipe run` takes.
 #[derive(Debug, Clone)]
 pub struct RunOptions {
@@ -48,7 +56,7 @@ impl RunOptions {
             input: input.to_string(),
             out: out.to_path_buf(),
             frames: None,
-            kernel: "huber".into(),
+            kernel: DEFAULT_KERNEL.into(),
             features: FeatureChoice::Auto,
             models: None,
             voxel: None,
@@ -67,8 +75,9 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     let mut source = rvipe_capture::ReadAhead::new(rvipe_capture::open(&opts.input)?, 2);
     let kernel = Kernel::parse(&opts.kernel).with_context(|| {
         format!(
-            "unknown kernel '{}' (off, l2, huber, ark, ark-cauchy)",
-            opts.kernel
+            "unknown kernel '{}' ({})",
+            opts.kernel,
+            rvipe_slam::kernel::KERNEL_NAMES
         )
     })?;
     let simulated = opts.input.starts_with("sim:");

@@ -145,6 +145,9 @@ pub fn stability_from_moments(count: usize, sum: f64, sum_sq: f64) -> Option<f64
     Some((mean * (1.0 - var)).clamp(0.0, 1.0))
 }
 
+/// What [`Kernel::parse`] takes, for error messages.
+pub const KERNEL_NAMES: &str = "off, l2, huber, ark, ark-cauchy, cauchy, gm; NAME:SCALE sets the scale in grid pixels (default 1)";
+
 /// Which robust kernel multiplies the flow term's confidence weights.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Kernel {
@@ -185,18 +188,40 @@ impl Kernel {
         }
     }
 
-    /// Parses `off | l2 | huber | ark` with default parameters (ARK with `α_dyn = −2`;
-    /// `ark-cauchy` gives `α_dyn = 0`).
+    /// Parses `off | l2 | huber | ark | ark-cauchy | cauchy | gm`, each but `off`
+    /// optionally followed by `:SCALE`, the scale (Huber's threshold) in grid pixels
+    /// (default 1): ARK with `α_dyn = −2`, `ark-cauchy` with `α_dyn = 0`, `cauchy` and
+    /// `gm` Barron's `α = 0` and `α = −2` everywhere. `None` for anything else, a scale
+    /// that is not a positive number included.
     pub fn parse(name: &str) -> Option<Self> {
-        Some(match name {
-            "off" => Kernel::Off,
-            "l2" => Kernel::L2 { scale_px: 1.0 },
-            "huber" => Kernel::Huber { delta_px: 1.0 },
-            "ark" => Kernel::Ark(ArkConfig::default()),
-            "ark-cauchy" => Kernel::Ark(ArkConfig {
-                alpha_dyn: 0.0,
+        let (kind, scale) = match name.split_once(':') {
+            Some((kind, scale)) => {
+                let scale: f64 = scale.parse().ok()?;
+                (kind, (scale > 0.0 && scale.is_finite()).then_some(scale)?)
+            }
+            None => (name, 1.0),
+        };
+        let ark = |alpha_dyn| {
+            Kernel::Ark(ArkConfig {
+                alpha_dyn,
+                scale_px: scale,
                 ..ArkConfig::default()
-            }),
+            })
+        };
+        Some(match kind {
+            "off" if name == "off" => Kernel::Off,
+            "l2" => Kernel::L2 { scale_px: scale },
+            "huber" => Kernel::Huber { delta_px: scale },
+            "ark" => ark(ArkConfig::default().alpha_dyn),
+            "ark-cauchy" => ark(0.0),
+            "cauchy" => Kernel::Barron {
+                alpha: 0.0,
+                scale_px: scale,
+            },
+            "gm" => Kernel::Barron {
+                alpha: -2.0,
+                scale_px: scale,
+            },
             _ => return None,
         })
     }
@@ -324,10 +349,33 @@ mod tests {
 
     #[test]
     fn kernel_switch_parses_every_name() {
-        for n in ["off", "l2", "huber", "ark", "ark-cauchy"] {
+        for n in ["off", "l2", "huber", "ark", "ark-cauchy", "cauchy", "gm"] {
             assert!(Kernel::parse(n).is_some(), "{n}");
         }
-        assert!(Kernel::parse("cauchy2").is_none());
+        assert_eq!(
+            Kernel::parse("huber"),
+            Some(Kernel::Huber { delta_px: 1.0 })
+        );
+        assert_eq!(
+            Kernel::parse("huber:0.3"),
+            Some(Kernel::Huber { delta_px: 0.3 })
+        );
+        assert_eq!(
+            Kernel::parse("gm:0.5"),
+            Some(Kernel::Barron {
+                alpha: -2.0,
+                scale_px: 0.5
+            })
+        );
+        let Some(Kernel::Ark(a)) = Kernel::parse("ark-cauchy:0.25") else {
+            panic!("ark-cauchy:0.25 is ARK");
+        };
+        assert_eq!((a.alpha_dyn, a.scale_px), (0.0, 0.25));
+        for bad in [
+            "cauchy2", "huber:", "huber:x", "huber:-1", "huber:0", "l2:inf", "off:1", "x:1",
+        ] {
+            assert!(Kernel::parse(bad).is_none(), "{bad}");
+        }
         assert_eq!(Kernel::Off.weight(100.0, 0.0), 1.0);
         assert_eq!(Kernel::Huber { delta_px: 2.0 }.weight(4.0, 0.0), 0.5);
     }

@@ -98,8 +98,9 @@ impl Backend {
     pub fn new(opts: BackendOptions) -> Result<Self> {
         let kernel = Kernel::parse(&opts.kernel).with_context(|| {
             format!(
-                "unknown kernel '{}' (off, l2, huber, ark, ark-cauchy)",
-                opts.kernel
+                "unknown kernel '{}' ({})",
+                opts.kernel,
+                rvipe_slam::kernel::KERNEL_NAMES
             )
         })?;
         std::fs::create_dir_all(&opts.out)
