@@ -7,7 +7,7 @@ use super::VoxelMap;
 /// Voxels dropped from a map since it was created (not kept in the saved map).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Dropped {
-    /// Seen through `drop_misses` more times than seen.
+    /// Their misses outnumbered their keyframes by `drop_misses`.
     pub carved: u64,
     /// Over `max_voxels`.
     pub over_budget: u64,
@@ -47,13 +47,11 @@ impl VoxelMap {
             }
             self.dropped.over_budget += excess as u64;
         }
-        if keep.iter().all(|&k| k) {
-            return;
-        }
         self.compact(&keep);
     }
 
-    /// Removes the voxels `keep` says not to, in place, keeping the others' order.
+    /// Removes the voxels `keep` says not to (if any), in place, keeping the others'
+    /// order.
     fn compact(&mut self, keep: &[bool]) {
         let Some(first) = keep.iter().position(|&k| !k) else {
             return;
