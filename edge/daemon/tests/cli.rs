@@ -233,6 +233,17 @@ fn sim_writes_a_sequence_and_its_ground_truth_evaluates_to_zero() {
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
 
+/// Runs `rvipe ARGS`, which must succeed, and reads the report it wrote into `out`.
+fn run_report(args: &[&str], out: &Path) -> serde_json::Value {
+    let run = rvipe(args);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap()
+}
+
 #[test]
 fn a_depth_model_gives_the_keyframes_their_priors() {
     let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.models/tiny");
@@ -266,15 +277,7 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
         "--depth-prior",
         "model",
     ];
-    let report_of = |args: &[&str]| -> serde_json::Value {
-        let run = rvipe(args);
-        assert!(
-            run.status.success(),
-            "{}",
-            String::from_utf8_lossy(&run.stderr)
-        );
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap()
-    };
+    let report_of = |args: &[&str]| run_report(args, &out);
     let report = report_of(&[&args[..], &["--models", &m, "--out", &o]].concat());
     assert_eq!(report["depth_prior"], "model (inverse)");
     assert_eq!(report["prior_failures"], 0);
@@ -299,7 +302,7 @@ fn the_map_keeps_to_its_voxel_budget() {
     let dir = scratch("budget");
     let report_of = |budget: &str| -> serde_json::Value {
         let out = dir.join(budget);
-        let run = rvipe(&[
+        let args = [
             "run",
             "--input",
             "sim:walking_xyz:160x120",
@@ -313,13 +316,8 @@ fn the_map_keeps_to_its_voxel_budget() {
             budget,
             "--out",
             &out.display().to_string(),
-        ]);
-        assert!(
-            run.status.success(),
-            "{}",
-            String::from_utf8_lossy(&run.stderr)
-        );
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap()
+        ];
+        run_report(&args, &out)
     };
     let free = report_of("0");
     let all = free["map"]["voxels"].as_u64().expect("a map");
