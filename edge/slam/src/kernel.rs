@@ -194,6 +194,9 @@ impl Kernel {
     /// `gm` Barron's `α = 0` and `α = −2` everywhere. `None` for anything else, a scale
     /// that is not a positive number included.
     pub fn parse(name: &str) -> Option<Self> {
+        if name == "off" {
+            return Some(Kernel::Off);
+        }
         let (kind, scale) = match name.split_once(':') {
             Some((kind, scale)) => {
                 let scale: f64 = scale.parse().ok()?;
@@ -209,7 +212,6 @@ impl Kernel {
             })
         };
         Some(match kind {
-            "off" if name == "off" => Kernel::Off,
             "l2" => Kernel::L2 { scale_px: scale },
             "huber" => Kernel::Huber { delta_px: scale },
             "ark" => ark(ArkConfig::default().alpha_dyn),

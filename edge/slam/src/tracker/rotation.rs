@@ -237,12 +237,15 @@ impl Tracker {
                 self.solve(30, false, 1, false)?;
             }
         }
-        let full = |g: f64| 8.0 * (g + 0.5) - 0.5;
+        let (before, fitted) = (
+            k.scaled(8.0),
+            Pinhole::new(focal, focal, c[0], c[1]).scaled(8.0),
+        );
         Ok(RotationCheck {
-            focal_before: 8.0 * f0,
-            focal_rotation: 8.0 * focal,
-            principal_point_before: [full(k.cx), full(k.cy)],
-            principal_point_rotation: [full(c[0]), full(c[1])],
+            focal_before: before.fx,
+            focal_rotation: fitted.fx,
+            principal_point_before: [before.cx, before.cy],
+            principal_point_rotation: [fitted.cx, fitted.cy],
             score,
             turn_deg,
             applied,
