@@ -59,6 +59,49 @@ fn a_spent_budget_stops_after_one_iteration_and_keeps_the_progress() {
     );
 }
 
+#[test]
+fn a_reference_keyframe_with_frozen_disparities_holds_the_scale() {
+    // One fixed pose leaves the scale free; keyframe 0's true disparities, held, pin
+    // it: the others come back to the truth from a start 20% too small in depth.
+    let truth = build(&Setup::default()).unwrap();
+    let mut graph = truth.graph.clone();
+    perturb(&mut graph, 1, 0.02, 0.0, 5);
+    for kf in graph.keyframes.iter_mut().skip(1) {
+        kf.disparity.iter_mut().for_each(|d| *d *= 1.25);
+    }
+    let held = graph.keyframes[0].disparity.clone();
+    let frozen = BaConfig {
+        fixed_poses: 1,
+        frozen_disparities: 1,
+        iterations: 30,
+        ..config()
+    };
+    let report = BundleAdjuster::new(frozen).optimize(&mut graph).unwrap();
+    let (t, r) = pose_error(&graph, &truth.poses);
+    let d = disparity_error(&graph, &truth.disparity);
+    eprintln!("{report:?}\npose {t:.3e} m {r:.3e}°, disparity {d:.3e}");
+    assert_eq!(graph.keyframes[0].disparity, held, "held as they were");
+    assert!(t < 1e-6 && r < 1e-4, "pose error {t} m, {r}°");
+    assert!(d < 1e-5, "disparity error {d}");
+    // Free, the same start keeps most of its scale error: the energy does not see it.
+    let mut free = truth.graph.clone();
+    perturb(&mut free, 1, 0.02, 0.0, 5);
+    for kf in free.keyframes.iter_mut() {
+        kf.disparity.iter_mut().for_each(|d| *d *= 1.25);
+    }
+    let loose = BaConfig {
+        fixed_poses: 1,
+        iterations: 30,
+        ..config()
+    };
+    BundleAdjuster::new(loose).optimize(&mut free).unwrap();
+    let (t_free, _) = pose_error(&free, &truth.poses);
+    assert!(
+        t_free > 100.0 * t.max(1e-9),
+        "free {t_free} m, frozen {t} m"
+    );
+}
+
 /// The working grid of a 640×480 stream, its truth and a perturbed start.
 fn grid_80x60() -> (Truth, Graph) {
     let truth = build(&Setup {

@@ -86,13 +86,17 @@ pub enum GraphError {
         keyframes: usize,
     },
     /// Embedding dimensions differ between keyframes.
-    #[error("keyframe {keyframe} stores {got} embedding components, keyframe 0 stores {expected}")]
+    #[error(
+        "keyframe {keyframe} stores {got} embedding components, keyframe {first} stores {expected}"
+    )]
     EmbeddingDim {
         /// Keyframe index.
         keyframe: usize,
         /// Its dimension.
         got: usize,
-        /// Keyframe 0's dimension.
+        /// The first keyframe with embeddings.
+        first: usize,
+        /// Its dimension.
         expected: usize,
     },
 }
@@ -134,11 +138,13 @@ impl Graph {
                 })
             }
         };
-        let dim0 = self
+        // Keyframes without embeddings may sit anywhere (their edges go without the
+        // embedding term); those with them agree on the dimension.
+        let first = self
             .keyframes
-            .first()
-            .and_then(|k| k.embeddings.as_ref())
-            .map(|e| e.dim);
+            .iter()
+            .enumerate()
+            .find_map(|(k, kf)| Some((k, kf.embeddings.as_ref()?.dim)));
         for (k, kf) in self.keyframes.iter().enumerate() {
             len("keyframe disparity", kf.disparity.len(), n)?;
             if let Some(p) = &kf.disparity_prior {
@@ -146,11 +152,14 @@ impl Graph {
             }
             if let Some(e) = &kf.embeddings {
                 len("embeddings", e.data.len(), n * e.dim)?;
-                if dim0 != Some(e.dim) {
+                if let Some((first, dim)) = first
+                    && dim != e.dim
+                {
                     return Err(GraphError::EmbeddingDim {
                         keyframe: k,
                         got: e.dim,
-                        expected: dim0.unwrap_or(0),
+                        first,
+                        expected: dim,
                     });
                 }
             }
@@ -173,5 +182,46 @@ impl Graph {
     /// `T_j · T_i⁻¹` of edge `e`.
     pub fn relative_pose(&self, e: &Edge) -> Se3 {
         self.keyframes[e.j].camera_from_world * self.keyframes[e.i].camera_from_world.inverse()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn keyframe(dim: Option<usize>) -> Keyframe {
+        Keyframe {
+            camera_from_world: Se3::identity(),
+            disparity: vec![1.0; 2],
+            disparity_prior: None,
+            embeddings: dim.map(|dim| Embeddings {
+                dim,
+                data: vec![0.5; 2 * dim],
+            }),
+        }
+    }
+
+    fn graph(dims: &[Option<usize>]) -> Graph {
+        Graph {
+            width: 2,
+            height: 1,
+            intrinsics: Pinhole::new(1.0, 1.0, 0.5, 0.0),
+            keyframes: dims.iter().map(|&d| keyframe(d)).collect(),
+            edges: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn keyframes_without_embeddings_may_come_first() {
+        assert_eq!(graph(&[None, Some(3), None, Some(3)]).validate(), Ok(()));
+        assert_eq!(
+            graph(&[None, Some(3), Some(4)]).validate(),
+            Err(GraphError::EmbeddingDim {
+                keyframe: 2,
+                got: 4,
+                first: 1,
+                expected: 3
+            })
+        );
     }
 }

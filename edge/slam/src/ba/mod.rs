@@ -19,7 +19,8 @@
 //! Schur complement (their block is diagonal); the reduced system over the free poses
 //! (6 each, left perturbation `T ← exp(ξ)·T`) and the intrinsics (4) is solved by a
 //! dense Cholesky factorisation (faer); disparities are back-substituted and kept above
-//! `min_disparity`. The oldest `fixed_poses` keyframes fix the gauge. A step that does
+//! `min_disparity`. The oldest `fixed_poses` keyframes fix the gauge; the oldest
+//! `frozen_disparities` keep their disparities. A step that does
 //! not lower the energy is rolled back and the damping raised.
 
 pub mod embed;
@@ -75,6 +76,10 @@ pub struct BaConfig {
     pub principal_point_prior: f64,
     /// The oldest this many keyframes are held fixed (gauge).
     pub fixed_poses: usize,
+    /// The oldest this many keyframes keep their disparities as they are (keyframes
+    /// brought back from outside a sliding window as fixed references: their depth
+    /// was estimated already and holds the scale they were estimated at).
+    pub frozen_disparities: usize,
     /// Robust kernel on the flow term.
     pub kernel: Kernel,
     /// Disparities are kept at or above this (1/m).
@@ -110,6 +115,7 @@ impl Default for BaConfig {
             optimize_intrinsics: false,
             principal_point_prior: 1e-2,
             fixed_poses: 1,
+            frozen_disparities: 0,
             kernel: Kernel::Off,
             min_disparity: 1e-3,
             min_depth_m: 0.1,

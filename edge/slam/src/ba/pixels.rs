@@ -57,6 +57,9 @@ pub(super) struct KeyframeLin {
     /// `coupling` with row `u` scaled by `inv[u]`, scratch of the Schur complement.
     pub(super) weighted: Vec<f64>,
     pub(super) delta_d: Vec<f64>,
+    /// The keyframe's disparities are held (see `BaConfig::frozen_disparities`): no
+    /// Schur term, no disparity step.
+    pub(super) frozen: bool,
     pub(super) prior_energy: f64,
     /// Per cell, whether the disparity prior counts (see `BaConfig::prior_min_stability`).
     pub(super) prior_on: Vec<bool>,
@@ -185,6 +188,13 @@ fn fill_basis(kl: &mut KeyframeLin) {
 /// right-hand side `Cᵀ D g_d` (two matrix products), then mapped to the local layout.
 pub(super) fn schur_keyframe(kl: &mut KeyframeLin, lambda: f64) {
     let nr = kl.rel_len;
+    if kl.frozen {
+        // Held disparities: nothing to eliminate (and `inv` 0 keeps their step 0).
+        kl.inv.fill(0.0);
+        kl.schur.fill(0.0);
+        kl.schur_rhs.fill(0.0);
+        return;
+    }
     for (inv, &hdd) in kl.inv.iter_mut().zip(&kl.hdd) {
         *inv = if hdd > 0.0 {
             1.0 / (hdd * (1.0 + lambda) + DIAGONAL_FLOOR)

@@ -203,6 +203,7 @@ impl BundleAdjuster {
                     coupling: vec![0.0; n * nr],
                     weighted: vec![0.0; n * nr],
                     delta_d: vec![0.0; n],
+                    frozen: i < self.config.frozen_disparities,
                     prior_energy: 0.0,
                     prior_on: vec![true; n],
                     active: Vec::new(),
