@@ -252,6 +252,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "focal_sweep": tracker.focal_sweep(),
         "covisibility_links": tracker.covisibility_links(),
         "proximity_links": tracker.proximity_links(),
+        "anchor_links": tracker.anchor_links().0, "anchors": tracker.anchor_links().1,
         "refreshed_cells": refreshed.0, "refresh_kept_cells": refreshed.1,
         "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
         "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),

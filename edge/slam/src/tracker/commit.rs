@@ -1,6 +1,7 @@
 //! Taking a measured frame in (`Tracker::commit`): held as a frame between keyframes,
 //! or made a keyframe with its edges, the warm-up solve or the flow refresh and BA.
 
+use super::anchors::WINDOW_FIXED;
 use super::frames::MIN_CELLS;
 use super::front::{FrameBuffers, Measurement};
 use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackingState};
@@ -181,6 +182,7 @@ impl Tracker {
         if self.initialised {
             self.covis_links += self.link_covisible();
             self.proximity_links += self.link_proximate();
+            self.anchor_linked += self.link_anchor();
         }
         if !self.initialised {
             if self.graph.keyframes.len() >= self.config.warmup {
@@ -226,19 +228,29 @@ impl Tracker {
                     sweep.rotation_check = Some(check);
                 }
             }
-            let mut cut = false;
-            for round in 0..2 {
-                if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
-                    cut = true;
-                    break;
-                }
-                self.refresh_edges(newest.saturating_sub(1))?;
-                cut |= self.solve(self.config.iterations, false, 2, true)?;
-            }
+            let attached = self.attach_anchors();
+            let refined = self.refine_newest(newest + attached);
+            self.detach_anchors();
+            let cut = refined?;
             self.ba_cut += usize::from(cut);
             self.bracket_frames(false)?;
         }
         self.slide();
         Ok(())
+    }
+
+    /// After the warm-up, a new keyframe's solves: two rounds of flow refresh (the
+    /// edges of the newest two keyframes, graph index `newest` the newest) and BA, the
+    /// second one unless the budget is spent. Returns whether the budget cut them.
+    fn refine_newest(&mut self, newest: usize) -> Result<bool, TrackError> {
+        let mut cut = false;
+        for round in 0..2 {
+            if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
+                return Ok(true);
+            }
+            self.refresh_edges(newest.saturating_sub(1))?;
+            cut |= self.solve(self.config.iterations, false, WINDOW_FIXED, true)?;
+        }
+        Ok(cut)
     }
 }

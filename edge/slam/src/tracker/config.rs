@@ -123,6 +123,17 @@ pub struct TrackerConfig {
     /// No two links of a new keyframe go to keyframes within this many of each other
     /// (non-maximum suppression; co-visibility links count).
     pub proximity_nms: usize,
+    /// Anchors (keyframes kept after leaving the window, to be linked again when the
+    /// camera comes back; see the tracker's `anchors.rs`) stored at most (0: none).
+    pub anchors: usize,
+    /// A new keyframe is linked to the nearest anchor whose flow distance (as for
+    /// `proximity_flow`) is below this.
+    pub anchor_flow: f64,
+    /// A retiring keyframe is not stored as an anchor where one lies within this flow
+    /// distance already: the oldest view of a place stays its reference.
+    pub anchor_spacing: f64,
+    /// Anchor links live at most (the oldest goes).
+    pub anchor_links: usize,
     /// Edges in the window at most (co-visibility edges are not added past it). 80,
     /// not DROID's 48: with 16 keyframes the neighbour edges alone take ~60, and the
     /// co-visibility edges past them are what holds the scale over the window
@@ -193,6 +204,10 @@ impl Default for TrackerConfig {
             proximity_max: 2,
             proximity_nms: 1,
             max_edges: 80,
+            anchors: 32,
+            anchor_flow: 8.0,
+            anchor_spacing: 2.0,
+            anchor_links: 4,
             focal_sweep: true,
             rotation_check: true,
             sweep_iterations: 10,
@@ -215,6 +230,8 @@ impl TrackerConfig {
             ("frame_delta_px", self.frame_delta_px),
             ("sweep_scale_px", self.sweep_scale_px),
             ("proximity_flow", self.proximity_flow),
+            ("anchor_flow", self.anchor_flow),
+            ("anchor_spacing", self.anchor_spacing),
             ("prior_huber", self.prior_huber),
             ("prior_agreement_px", self.prior_agreement_px),
         ];

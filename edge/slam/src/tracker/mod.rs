@@ -23,6 +23,7 @@ use crate::flow::{AlignerConfig, FlowError, GrayPyramid, PatchAligner, PyramidEr
 use crate::pca::{Pca, PcaError};
 use rvipe_calib::{Pinhole, Se3, StampedPose};
 
+mod anchors;
 mod bootstrap;
 mod commit;
 mod config;
@@ -169,6 +170,14 @@ pub struct Tracker {
     /// Co-visibility pairs linked so far.
     covis_links: usize,
     proximity_links: usize,
+    /// Keyframes kept after leaving the window, oldest first (see `anchors.rs`).
+    anchors: Vec<anchors::Anchor>,
+    /// Live links between anchors and window keyframes.
+    anchor_links: Vec<anchors::AnchorLink>,
+    /// The anchors in front of the window during a solve, by keyframe number.
+    attached: Vec<usize>,
+    /// Anchor pairs linked so far.
+    anchor_linked: usize,
 }
 
 impl Tracker {
@@ -238,6 +247,10 @@ impl Tracker {
             sweep: None,
             covis_links: 0,
             proximity_links: 0,
+            anchors: Vec::new(),
+            anchor_links: Vec::new(),
+            attached: Vec::new(),
+            anchor_linked: 0,
             config,
             width,
             height,
@@ -273,6 +286,12 @@ impl Tracker {
     /// Keyframe pairs linked by proximity (flow distance) so far (both ways each).
     pub fn proximity_links(&self) -> usize {
         self.proximity_links
+    }
+
+    /// Keyframes linked to an anchor (a keyframe stored after it left the window) so
+    /// far, and anchors stored now.
+    pub fn anchor_links(&self) -> (usize, usize) {
+        (self.anchor_linked, self.anchors.len())
     }
 
     /// Cells the keyframe edges' flow refreshes have covered so far, and of them those
@@ -329,7 +348,9 @@ impl Tracker {
         BaConfig {
             iterations,
             optimize_intrinsics,
-            fixed_poses: fixed,
+            // Anchors in front of the window are held, pose and disparities.
+            fixed_poses: fixed + self.attached.len(),
+            frozen_disparities: self.attached.len(),
             gamma_embed: self.config.embed_weight,
             // The warm-up calibrates without the priors (a metric prior there pulls the
             // focal length with the scale); they are adopted after it.

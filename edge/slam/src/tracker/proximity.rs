@@ -10,6 +10,7 @@
 use super::Tracker;
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
+use rvipe_calib::{Pinhole, Se3};
 
 /// Cells sampled in each direction for the distance: every fourth.
 const STRIDE: usize = 4;
@@ -19,15 +20,35 @@ const STRIDE: usize = 4;
 /// them land in front of `to`.
 pub(super) fn flow_distance(graph: &Graph, from: usize, to: usize) -> Option<f64> {
     let (a, b) = (graph.keyframes.get(from)?, graph.keyframes.get(to)?);
-    let relative = b.camera_from_world * a.camera_from_world.inverse();
+    flow_between(
+        &graph.intrinsics,
+        graph.width,
+        graph.height,
+        &a.camera_from_world,
+        &a.disparity,
+        &b.camera_from_world,
+    )
+}
+
+/// [`flow_distance`] of a keyframe at `from` (disparities `disparity` on a
+/// `width × height` grid) to a camera at `to`.
+pub(super) fn flow_between(
+    k: &Pinhole,
+    width: usize,
+    height: usize,
+    from: &Se3,
+    disparity: &[f64],
+    to: &Se3,
+) -> Option<f64> {
+    let relative = *to * from.inverse();
     let frame = EdgeFrame::new(&relative);
     let (mut sum, mut valid, mut sampled) = (0.0, 0usize, 0usize);
-    for y in (0..graph.height).step_by(STRIDE) {
-        for x in (0..graph.width).step_by(STRIDE) {
+    for y in (0..height).step_by(STRIDE) {
+        for x in (0..width).step_by(STRIDE) {
             sampled += 1;
-            let d = a.disparity[y * graph.width + x];
+            let d = *disparity.get(y * width + x)?;
             let (u, v) = (x as f64, y as f64);
-            if let Some(mu) = reproject_point(&graph.intrinsics, &frame, u, v, d, 0.0)
+            if let Some(mu) = reproject_point(k, &frame, u, v, d, 0.0)
                 && mu.iter().all(|m| m.is_finite())
             {
                 sum += (mu[0] - u).hypot(mu[1] - v);
@@ -96,7 +117,6 @@ mod tests {
     use crate::ba::Keyframe;
     use crate::tracker::TrackerConfig;
     use nalgebra::Vector6;
-    use rvipe_calib::{Pinhole, Se3};
 
     /// A tracker whose window holds keyframes at camera centres `x` (metres along the
     /// optical x axis), every cell at disparity 1 on a 16×12 grid.

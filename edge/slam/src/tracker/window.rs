@@ -176,6 +176,7 @@ impl Tracker {
         let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default());
         self.retired_out.push(out);
         self.finish_frames_of(0);
+        self.keep_anchor();
         let kf = self.graph.keyframes.remove(0);
         self.pyramids.remove(0);
         self.colours.remove(0);

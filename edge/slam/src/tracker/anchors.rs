@@ -1,0 +1,424 @@
+//! Anchors: keyframes that left the window, kept (pose, disparities, grey image) so that
+//! a camera coming back to a place it saw before is tied to what it estimated there.
+//! A new keyframe is linked both ways to the nearest stored anchor (flow distance under
+//! the current estimate below `anchor_flow`, the anchor out of the window for at least a
+//! window's length). For the new keyframe's solves the linked anchors are put in front
+//! of the window, pose and disparities held (`BaConfig::frozen_disparities`), and taken
+//! out after: the window can no longer drift away from them in scale or pose. A local
+//! loop closure without a pose graph: the trajectory already retired is not corrected.
+//!
+//! At most `anchors` are stored: a retired keyframe is not stored where an anchor sees
+//! nearly the same (flow distance below `anchor_spacing`), so the oldest views of a
+//! place stay its references; past the capacity the anchor unused longest goes. At most
+//! `anchor_links` pairs are live; a link leaves once its window keyframe is among the
+//! window's fixed ones (it could move neither).
+
+use super::Tracker;
+use super::proximity::flow_between;
+use crate::ba::{Edge, Keyframe};
+use rvipe_calib::Se3;
+
+/// The window keyframes held fixed in the solves after the warm-up (gauge).
+pub(super) const WINDOW_FIXED: usize = 2;
+
+/// A keyframe kept out of the window.
+#[derive(Debug, Clone)]
+pub(super) struct Anchor {
+    /// Its keyframe number.
+    number: usize,
+    camera_from_world: Se3,
+    /// Per grid cell (empty while attached: moved into the graph).
+    disparity: Vec<f64>,
+    /// Full-resolution intensity, 8 bits (its pyramid is rebuilt when attached).
+    grey: Vec<u8>,
+    /// The keyframe number at which it was stored or last linked.
+    last_used: usize,
+}
+
+/// A live link between an anchor and a window keyframe: edges anchor → keyframe and
+/// keyframe → anchor, their indices set while attached.
+#[derive(Debug, Clone)]
+pub(super) struct AnchorLink {
+    anchor: usize,
+    keyframe: usize,
+    edges: [Edge; 2],
+}
+
+impl Tracker {
+    /// Stores window keyframe 0, about to retire, as an anchor unless one sees nearly
+    /// the same already.
+    pub(super) fn keep_anchor(&mut self) {
+        let c = self.config;
+        let (Some(kf), Some(pyramid)) = (self.graph.keyframes.first(), self.pyramids.first())
+        else {
+            return;
+        };
+        if c.anchors == 0 {
+            return;
+        }
+        let g = &self.graph;
+        let (k, w, h) = (&g.intrinsics, g.width, g.height);
+        let redundant = self.anchors.iter().any(|a| {
+            let there = flow_between(
+                k,
+                w,
+                h,
+                &kf.camera_from_world,
+                &kf.disparity,
+                &a.camera_from_world,
+            );
+            let back = flow_between(
+                k,
+                w,
+                h,
+                &a.camera_from_world,
+                &a.disparity,
+                &kf.camera_from_world,
+            );
+            matches!((there, back), (Some(t), Some(b)) if 0.5 * (t + b) < c.anchor_spacing)
+        });
+        if redundant {
+            return;
+        }
+        let number = self.retired.len();
+        if self.anchors.len() >= c.anchors {
+            // The one unused longest, never one a live link needs.
+            let links = &self.anchor_links;
+            let Some(out) = self
+                .anchors
+                .iter()
+                .enumerate()
+                .filter(|(_, a)| links.iter().all(|l| l.anchor != a.number))
+                .min_by_key(|(_, a)| a.last_used)
+                .map(|(i, _)| i)
+            else {
+                return;
+            };
+            self.anchors.remove(out);
+        }
+        let Some(level) = pyramid.levels.first() else {
+            return;
+        };
+        let grey = level
+            .data
+            .iter()
+            .map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8)
+            .collect();
+        self.anchors.push(Anchor {
+            number,
+            camera_from_world: kf.camera_from_world,
+            disparity: kf.disparity.clone(),
+            grey,
+            last_used: number,
+        });
+    }
+
+    /// Links the newest keyframe both ways to the nearest anchor it sees from nearby;
+    /// returns how many pairs it linked (0 or 1).
+    pub(super) fn link_anchor(&mut self) -> usize {
+        let c = self.config;
+        let g = &self.graph;
+        let Some(newest) = g.keyframes.last() else {
+            return 0;
+        };
+        let (k, w, h) = (&g.intrinsics, g.width, g.height);
+        let retired = self.retired.len();
+        let nearest = self
+            .anchors
+            .iter_mut()
+            .filter(|a| a.number + c.window <= retired)
+            .filter_map(|a| {
+                let p = &newest.camera_from_world;
+                let there = flow_between(k, w, h, p, &newest.disparity, &a.camera_from_world)?;
+                let back = flow_between(k, w, h, &a.camera_from_world, &a.disparity, p)?;
+                Some((a, 0.5 * (there + back)))
+            })
+            .filter(|(_, d)| *d < c.anchor_flow)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((anchor, _)) = nearest else {
+            return 0;
+        };
+        let keyframe = retired + g.keyframes.len() - 1;
+        anchor.last_used = keyframe;
+        let n = g.pixels();
+        let edge = || Edge {
+            i: 0,
+            j: 0,
+            target: vec![[0.0; 2]; n],
+            weight: vec![[0.0; 2]; n],
+        };
+        self.anchor_links.push(AnchorLink {
+            anchor: anchor.number,
+            keyframe,
+            edges: [edge(), edge()],
+        });
+        if self.anchor_links.len() > c.anchor_links {
+            self.anchor_links.remove(0);
+        }
+        1
+    }
+
+    /// Puts the anchors of the live links in front of the window (their pyramids
+    /// rebuilt) and their edges at the end of the graph's; returns how many anchors.
+    /// Until [`Self::detach_anchors`], window keyframe `k` is graph keyframe `k + a`.
+    pub(super) fn attach_anchors(&mut self) -> usize {
+        let base = self.retired.len();
+        let live = base + WINDOW_FIXED..base + self.graph.keyframes.len();
+        self.anchor_links.retain(|l| live.contains(&l.keyframe));
+        let mut keyframes = Vec::new();
+        let mut pyramids = Vec::new();
+        for l in &self.anchor_links {
+            if self.attached.contains(&l.anchor) {
+                continue;
+            }
+            let Some(a) = self.anchors.iter_mut().find(|a| a.number == l.anchor) else {
+                continue;
+            };
+            let mut pyramid = self.spare_pyramids.pop().unwrap_or_default();
+            if pyramid
+                .build(&a.grey, self.width, self.height, self.config.levels)
+                .is_err()
+            {
+                self.spare_pyramids.push(pyramid);
+                continue;
+            }
+            pyramids.push(pyramid);
+            keyframes.push(Keyframe {
+                camera_from_world: a.camera_from_world,
+                disparity: std::mem::take(&mut a.disparity),
+                disparity_prior: None,
+                embeddings: None,
+            });
+            self.attached.push(l.anchor);
+        }
+        let count = self.attached.len();
+        // Links whose anchor could not come stay out of this solve.
+        for e in self.graph.edges.iter_mut() {
+            e.i += count;
+            e.j += count;
+        }
+        for l in self.anchor_links.iter_mut() {
+            let Some(slot) = self.attached.iter().position(|&n| n == l.anchor) else {
+                continue;
+            };
+            let window = l.keyframe - base + count;
+            for (edge, (i, j)) in l.edges.iter_mut().zip([(slot, window), (window, slot)]) {
+                self.graph.edges.push(Edge {
+                    i,
+                    j,
+                    target: std::mem::take(&mut edge.target),
+                    weight: std::mem::take(&mut edge.weight),
+                });
+            }
+        }
+        self.graph.keyframes.splice(0..0, keyframes);
+        self.pyramids.splice(0..0, pyramids);
+        count
+    }
+
+    /// Undoes [`Self::attach_anchors`]: the anchors' edges (with their new targets) and
+    /// disparities go back to the links and anchors, their pyramids to the spares.
+    pub(super) fn detach_anchors(&mut self) {
+        let attached = std::mem::take(&mut self.attached);
+        let count = attached.len();
+        if count == 0 {
+            return;
+        }
+        let first = self
+            .graph
+            .edges
+            .iter()
+            .position(|e| e.i < count || e.j < count)
+            .unwrap_or(self.graph.edges.len());
+        let mut back = self.graph.edges.split_off(first).into_iter();
+        for l in self.anchor_links.iter_mut() {
+            if !attached.contains(&l.anchor) {
+                continue;
+            }
+            for (edge, e) in l.edges.iter_mut().zip(back.by_ref()) {
+                edge.target = e.target;
+                edge.weight = e.weight;
+            }
+        }
+        for (number, kf) in attached
+            .into_iter()
+            .zip(self.graph.keyframes.drain(..count))
+        {
+            if let Some(a) = self.anchors.iter_mut().find(|a| a.number == number) {
+                a.disparity = kf.disparity;
+            }
+        }
+        self.spare_pyramids.extend(self.pyramids.drain(..count));
+        for e in self.graph.edges.iter_mut() {
+            e.i -= count;
+            e.j -= count;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flow::GrayPyramid;
+    use crate::tracker::TrackerConfig;
+    use nalgebra::Vector6;
+    use rvipe_calib::Pinhole;
+
+    const W: usize = 16;
+    const H: usize = 12;
+
+    fn at(x: f64) -> Se3 {
+        Se3::exp(&Vector6::new(-x, 0.0, 0.0, 0.0, 0.0, 0.0))
+    }
+
+    /// A tracker whose window holds keyframes at camera centres `x` (metres along the
+    /// optical x axis), every cell at disparity 1 on a 16×12 grid, each with a pyramid,
+    /// after `retired` keyframes left.
+    fn window(x: &[f64], retired: usize, config: TrackerConfig) -> Tracker {
+        let mut t = Tracker::new(config, W * 8, H * 8);
+        t.graph.intrinsics = Pinhole::new(12.0, 12.0, 7.5, 5.5);
+        let grey: Vec<u8> = (0..W * H * 64).map(|p| (p % 251) as u8).collect();
+        for &x in x {
+            t.graph.keyframes.push(Keyframe {
+                camera_from_world: at(x),
+                disparity: vec![1.0; W * H],
+                disparity_prior: None,
+                embeddings: None,
+            });
+            let mut p = GrayPyramid::new();
+            p.build(&grey, W * 8, H * 8, config.levels).unwrap();
+            t.pyramids.push(p);
+        }
+        t.retired = vec![(0.0, Se3::identity()); retired];
+        t
+    }
+
+    /// Stores window keyframe 0 and takes it out as `slide` would.
+    fn retire_first(t: &mut Tracker) {
+        t.keep_anchor();
+        let kf = t.graph.keyframes.remove(0);
+        t.pyramids.remove(0);
+        t.retired.push((0.0, kf.camera_from_world));
+    }
+
+    #[test]
+    fn a_retiring_keyframe_is_kept_unless_an_anchor_sees_the_same() {
+        let config = TrackerConfig {
+            anchors: 2,
+            anchor_spacing: 2.0,
+            ..TrackerConfig::default()
+        };
+        // Flow distances 12·|Δx| grid pixels: 0.1 apart is 1.2 (redundant), 0.5 is 6.
+        let mut t = window(&[0.0, 0.1, 0.5, 1.0, 2.0], 0, config);
+        for _ in 0..3 {
+            retire_first(&mut t);
+        }
+        let kept: Vec<usize> = t.anchors.iter().map(|a| a.number).collect();
+        assert_eq!(kept, [0, 2], "keyframe 1 lies 1.2 px from anchor 0");
+        assert_eq!(t.anchors[0].grey.len(), W * H * 64);
+        assert_eq!(t.anchors[0].grey[..3], [0, 1, 2], "the image, 8 bits");
+        // Full: the one unused longest goes, unless a live link needs it.
+        t.anchors[0].last_used = 9;
+        retire_first(&mut t);
+        let kept: Vec<usize> = t.anchors.iter().map(|a| a.number).collect();
+        assert_eq!(kept, [0, 3]);
+        t.anchor_links.push(AnchorLink {
+            anchor: 3,
+            keyframe: 4,
+            edges: [edge(), edge()],
+        });
+        t.anchors[0].last_used = 0;
+        retire_first(&mut t);
+        let kept: Vec<usize> = t.anchors.iter().map(|a| a.number).collect();
+        assert_eq!(kept, [3, 4]);
+        let off = TrackerConfig {
+            anchors: 0,
+            ..config
+        };
+        let mut t = window(&[0.0, 1.0], 0, off);
+        retire_first(&mut t);
+        assert!(t.anchors.is_empty());
+    }
+
+    fn edge() -> Edge {
+        Edge {
+            i: 0,
+            j: 0,
+            target: vec![[0.0; 2]; W * H],
+            weight: vec![[0.0; 2]; W * H],
+        }
+    }
+
+    #[test]
+    fn a_new_keyframe_links_the_nearest_anchor_left_long_enough_ago() {
+        let config = TrackerConfig {
+            window: 3,
+            anchor_flow: 7.0,
+            anchor_spacing: 0.5,
+            ..TrackerConfig::default()
+        };
+        // Anchors at 0.0 (number 0), 0.3 (1), 0.05 (2), 1.0 (3); the newest at 0.0.
+        let mut t = window(&[0.0, 0.3, 0.05, 1.0, 0.5, 0.4, 0.0], 0, config);
+        for _ in 0..4 {
+            retire_first(&mut t);
+        }
+        assert_eq!(t.anchors.len(), 4);
+        // 4 retired, window 3: only anchors 0 and 1 left long enough ago; 0 is nearer.
+        assert_eq!(t.link_anchor(), 1);
+        assert_eq!(
+            (t.anchor_links[0].anchor, t.anchor_links[0].keyframe),
+            (0, 6)
+        );
+        assert_eq!(t.anchors[0].last_used, 6);
+        // Too far for anchor_flow: none.
+        t.graph.keyframes[2].camera_from_world = at(5.0);
+        assert_eq!(t.link_anchor(), 0);
+        // At most anchor_links live: the oldest goes.
+        t.graph.keyframes[2].camera_from_world = at(0.3);
+        let capped = TrackerConfig {
+            anchor_links: 1,
+            ..config
+        };
+        t.config = capped;
+        assert_eq!(t.link_anchor(), 1);
+        assert_eq!(t.anchor_links.len(), 1);
+        assert_eq!(t.anchor_links[0].anchor, 1);
+    }
+
+    #[test]
+    fn attached_anchors_sit_in_front_held_and_go_back_with_their_measurements() {
+        let config = TrackerConfig {
+            window: 2,
+            anchor_spacing: 0.5,
+            ..TrackerConfig::default()
+        };
+        let mut t = window(&[0.0, 1.0, 0.5, 0.4, 0.0], 0, config);
+        retire_first(&mut t);
+        retire_first(&mut t);
+        // Window: 0.5 (number 2), 0.4 (3), 0.0 (4), an edge 4 → 3.
+        t.link_both_ways(2, 1);
+        assert_eq!(t.link_anchor(), 1, "anchor 0 sees the newest");
+        let before = t.graph.clone();
+        let attached = t.attach_anchors();
+        assert_eq!(attached, 1);
+        assert_eq!(t.graph.keyframes.len(), 4);
+        assert_eq!(t.pyramids.len(), 4);
+        assert_eq!(t.graph.keyframes[0].camera_from_world, at(0.0));
+        let pairs: Vec<(usize, usize)> = t.graph.edges.iter().map(|e| (e.i, e.j)).collect();
+        assert_eq!(pairs, [(3, 2), (2, 3), (0, 3), (3, 0)]);
+        let ba = t.ba_config(1, false, WINDOW_FIXED);
+        assert_eq!((ba.fixed_poses, ba.frozen_disparities), (3, 1));
+        t.graph.edges[2].target[5] = [7.0, 8.0];
+        t.detach_anchors();
+        assert_eq!(t.graph, before, "the window as it was");
+        assert_eq!(t.pyramids.len(), 3);
+        assert_eq!(t.anchor_links[0].edges[0].target[5], [7.0, 8.0]);
+        assert_eq!(t.anchors[0].disparity.len(), W * H, "disparities back");
+        assert_eq!(t.ba_config(1, false, WINDOW_FIXED).frozen_disparities, 0);
+        // A link whose keyframe became one of the window's fixed ones leaves.
+        retire_first(&mut t);
+        retire_first(&mut t);
+        assert_eq!(t.attach_anchors(), 0);
+        assert!(t.anchor_links.is_empty());
+    }
+}
