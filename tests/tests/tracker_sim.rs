@@ -293,6 +293,50 @@ fn proximity_edges_link_keyframes_seen_from_nearby() {
     );
 }
 
+/// Anchors: with a short window the camera comes back to places whose keyframes left
+/// it; linked to them again, held, it keeps the scale it had there (a local loop
+/// closure). Measured here (600 frames, the person crossing the view after frame 300
+/// included): ATE 1.7 against 13.1 cm, orientation drift 1.5° against 4.4°.
+#[test]
+fn anchors_link_the_camera_back_to_places_it_left() {
+    let config = TrackerConfig {
+        keyframe_flow: 1.0,
+        window: 6,
+        ..TrackerConfig::default()
+    };
+    let mut ate = Vec::new();
+    for anchors in [32, 0] {
+        let (tracker, truth, _) = track_frames(
+            SceneName::WalkingXyz,
+            TrackerConfig { anchors, ..config },
+            true,
+            600,
+            (320, 240),
+        );
+        let (links, stored) = tracker.anchor_links();
+        assert_eq!(
+            links > 0 && stored > 0,
+            anchors > 0,
+            "{links} links, {stored}"
+        );
+        assert!(stored <= anchors);
+        let e = evaluate(&truth, &tracker.trajectory(), Alignment::Sim3, 1e-6).unwrap();
+        eprintln!(
+            "anchors {anchors}: {links} links, {stored} stored, {} keyframes, ATE {:.4} m",
+            tracker.keyframe_count(),
+            e.ate_m.rmse
+        );
+        ate.push(e.ate_m.rmse);
+    }
+    assert!(ate[0] < 0.03, "ATE {} m", ate[0]);
+    assert!(
+        ate[0] < 0.5 * ate[1],
+        "with {} m, without {} m",
+        ate[0],
+        ate[1]
+    );
+}
+
 /// `keyframe_max_gap`: in slow motion a keyframe comes after that many frames even
 /// below the flow threshold (once the flow reaches half of it); a camera standing still
 /// gets none.

@@ -29,6 +29,10 @@ pub(super) struct Anchor {
     camera_from_world: Se3,
     /// Per grid cell (empty while attached: moved into the graph).
     disparity: Vec<f64>,
+    /// Per grid cell, whether an edge of it weighed the cell when it left the window
+    /// (elsewhere its disparity is the one it started from, not estimated: its edges
+    /// out of the anchor give such cells no weight).
+    weighed: Vec<bool>,
     /// Full-resolution intensity, 8 bits (its pyramid is rebuilt when attached).
     grey: Vec<u8>,
     /// The keyframe number at which it was stored or last linked.
@@ -53,7 +57,11 @@ impl Tracker {
         else {
             return;
         };
-        if c.anchors == 0 {
+        let number = self.retired.len();
+        // The warm-up's keyframes, solved from identity poses and one constant
+        // disparity, are no reference (on walking_xyz at 320×240 with a window of 6,
+        // anchors among them took the ATE from 1.12 to 1.27 cm, without 1.14).
+        if c.anchors == 0 || number < c.warmup {
             return;
         }
         let g = &self.graph;
@@ -80,7 +88,6 @@ impl Tracker {
         if redundant {
             return;
         }
-        let number = self.retired.len();
         if self.anchors.len() >= c.anchors {
             // The one unused longest, never one a live link needs.
             let links = &self.anchor_links;
@@ -99,6 +106,12 @@ impl Tracker {
         let Some(level) = pyramid.levels.first() else {
             return;
         };
+        let mut weighed = vec![false; kf.disparity.len()];
+        for e in self.graph.edges.iter().filter(|e| e.i == 0) {
+            for (w, ew) in weighed.iter_mut().zip(&e.weight) {
+                *w |= ew[0] > 0.0 || ew[1] > 0.0;
+            }
+        }
         let grey = level
             .data
             .iter()
@@ -108,6 +121,7 @@ impl Tracker {
             number,
             camera_from_world: kf.camera_from_world,
             disparity: kf.disparity.clone(),
+            weighed,
             grey,
             last_used: number,
         });
@@ -216,6 +230,25 @@ impl Tracker {
         count
     }
 
+    /// Takes the weight off the cells of the attached anchors' edges out of them that
+    /// were not estimated (see `Anchor::weighed`); after every flow refresh.
+    pub(super) fn mask_anchor_edges(&mut self) {
+        for e in self.graph.edges.iter_mut() {
+            let Some(a) = self
+                .attached
+                .get(e.i)
+                .and_then(|n| self.anchors.iter().find(|a| a.number == *n))
+            else {
+                continue;
+            };
+            for (w, &weighed) in e.weight.iter_mut().zip(&a.weighed) {
+                if !weighed {
+                    *w = [0.0; 2];
+                }
+            }
+        }
+    }
+
     /// Undoes [`Self::attach_anchors`]: the anchors' edges (with their new targets) and
     /// disparities go back to the links and anchors, their pyramids to the spares.
     pub(super) fn detach_anchors(&mut self) {
@@ -306,6 +339,7 @@ mod tests {
         let config = TrackerConfig {
             anchors: 2,
             anchor_spacing: 2.0,
+            warmup: 0,
             ..TrackerConfig::default()
         };
         // Flow distances 12·|Δx| grid pixels: 0.1 apart is 1.2 (redundant), 0.5 is 6.
@@ -338,6 +372,16 @@ mod tests {
         let mut t = window(&[0.0, 1.0], 0, off);
         retire_first(&mut t);
         assert!(t.anchors.is_empty());
+        // Nor the warm-up's keyframes.
+        let warmup = TrackerConfig {
+            warmup: 6,
+            ..config
+        };
+        let mut t = window(&[0.0, 1.0], 5, warmup);
+        retire_first(&mut t);
+        assert!(t.anchors.is_empty());
+        retire_first(&mut t);
+        assert_eq!(t.anchors.len(), 1);
     }
 
     fn edge() -> Edge {
@@ -355,6 +399,7 @@ mod tests {
             window: 3,
             anchor_flow: 7.0,
             anchor_spacing: 0.5,
+            warmup: 0,
             ..TrackerConfig::default()
         };
         // Anchors at 0.0 (number 0), 0.3 (1), 0.05 (2), 1.0 (3); the newest at 0.0.
@@ -390,6 +435,7 @@ mod tests {
         let config = TrackerConfig {
             window: 2,
             anchor_spacing: 0.5,
+            warmup: 0,
             ..TrackerConfig::default()
         };
         let mut t = window(&[0.0, 1.0, 0.5, 0.4, 0.0], 0, config);
@@ -409,6 +455,13 @@ mod tests {
         let ba = t.ba_config(1, false, WINDOW_FIXED);
         assert_eq!((ba.fixed_poses, ba.frozen_disparities), (3, 1));
         t.graph.edges[2].target[5] = [7.0, 8.0];
+        // Cells of the anchor no edge weighed (here: all, it had none) get no weight
+        // on its edges out of it; the edges into it keep theirs.
+        t.graph.edges[2].weight[5] = [1.0; 2];
+        t.graph.edges[3].weight[5] = [1.0; 2];
+        t.mask_anchor_edges();
+        assert_eq!(t.graph.edges[2].weight[5], [0.0; 2]);
+        assert_eq!(t.graph.edges[3].weight[5], [1.0; 2]);
         t.detach_anchors();
         assert_eq!(t.graph, before, "the window as it was");
         assert_eq!(t.pyramids.len(), 3);

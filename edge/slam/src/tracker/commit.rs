@@ -249,6 +249,7 @@ impl Tracker {
                 return Ok(true);
             }
             self.refresh_edges(newest.saturating_sub(1))?;
+            self.mask_anchor_edges();
             cut |= self.solve(self.config.iterations, false, WINDOW_FIXED, true)?;
         }
         Ok(cut)
