@@ -4,11 +4,13 @@
 //! simulator's true intrinsics, the largest orientation drift from the first frame
 //! (which ATE does not see where the camera turns in place); per scene one more run
 //! with the SIMULATED oracle depth as the keyframes' prior (the first kernel): SE(3)
-//! and Sim(3) ATE, the trajectory's scale against metric and the drift. Features are the pipeline's default for `sim:` inputs (the
-//! SIMULATED MiniLM oracle when installed).
+//! and Sim(3) ATE, the trajectory's scale against metric and the drift. Features as
+//! asked (by default the pipeline's for `sim:` inputs: the SIMULATED MiniLM oracle when
+//! installed).
 
 use anyhow::{Context, Result};
 use rvipe_daemon::depth_prior::DepthChoice;
+use rvipe_daemon::features::FeatureChoice;
 use rvipe_daemon::outputs::read_keyframe_trajectory;
 use rvipe_daemon::pipeline::{RunOptions, run};
 use rvipe_sim::{SceneName, SimConfig, Simulator};
@@ -25,6 +27,10 @@ pub struct AccuracyBench {
     pub height: usize,
     /// Keyframe threshold at 640 pixels of width (scaled with the width).
     pub keyframe_flow: f32,
+    /// Keyframe features.
+    pub features: FeatureChoice,
+    /// Each scene once more with the SIMULATED oracle depth prior (the first kernel).
+    pub prior: bool,
 }
 
 /// One run's figures.
@@ -58,6 +64,7 @@ fn one_run(
     opts.frames = Some(b.frames);
     opts.kernel = kernel.to_string();
     opts.depth = depth;
+    opts.features = b.features;
     scale_to_width(&mut opts, b.keyframe_flow, b.width);
     let report = run(&opts)?;
     let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt"))?;
@@ -97,7 +104,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
         for (k, kernel) in b.kernels.iter().enumerate() {
             let out = root.join(scene).join(kernel);
             let r = one_run(b, scene, kernel, DepthChoice::None, &out)?;
-            let prior = if k == 0 {
+            let prior = if k == 0 && b.prior {
                 let out = root.join(scene).join(format!("{kernel}-depth"));
                 Some(one_run(b, scene, kernel, DepthChoice::Oracle, &out)?)
             } else {

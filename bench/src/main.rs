@@ -54,6 +54,13 @@ enum Command {
         /// the width).
         #[arg(long, default_value_t = rvipe_slam::tracker::TrackerConfig::default().keyframe_flow)]
         keyframe_flow: f32,
+        /// Keyframe features, as `rvipe run --features` (auto: the SIMULATED oracle
+        /// where MiniLM is installed).
+        #[arg(long, default_value = "auto")]
+        features: String,
+        /// Skip the runs with the SIMULATED oracle depth prior.
+        #[arg(long)]
+        no_prior: bool,
     },
     /// Semantic map accuracy: GT-pose vs estimated-pose maps (SIMULATED oracle
     /// embeddings), RayFronts protocol, per scene.
@@ -339,13 +346,19 @@ fn main() -> ExitCode {
             width,
             height,
             keyframe_flow,
-        } => accuracy::accuracy(&accuracy::AccuracyBench {
-            scenes,
-            kernels,
-            frames,
-            width,
-            height,
-            keyframe_flow,
+            features,
+            no_prior,
+        } => features.parse().and_then(|features| {
+            accuracy::accuracy(&accuracy::AccuracyBench {
+                scenes,
+                kernels,
+                frames,
+                width,
+                height,
+                keyframe_flow,
+                features,
+                prior: !no_prior,
+            })
         })
         .map(|json| println!("{json}")),
         Command::Semantic {

@@ -125,6 +125,9 @@ pub struct TrackerConfig {
     pub proximity_nms: usize,
     /// Anchors (keyframes kept after leaving the window, to be linked again when the
     /// camera comes back; see the tracker's `anchors.rs`) stored at most (0: none).
+    /// Measured on walking_xyz (the built-in descriptor, huber:0.3, 640×480, 3000
+    /// frames), 0 against 32: Sim(3) ATE 2.58 → 0.56 cm, the scale of each 300-frame
+    /// window 1.59 falling to 1.42 → within 1.58–1.61, the map 33,944 → 24,124 voxels.
     pub anchors: usize,
     /// A new keyframe is linked to the nearest anchor whose flow distance (as for
     /// `proximity_flow`) is below this.
