@@ -348,19 +348,21 @@ fn main() -> ExitCode {
             keyframe_flow,
             features,
             no_prior,
-        } => features.parse().and_then(|features| {
-            accuracy::accuracy(&accuracy::AccuracyBench {
-                scenes,
-                kernels,
-                frames,
-                width,
-                height,
-                keyframe_flow,
-                features,
-                prior: !no_prior,
+        } => features
+            .parse()
+            .and_then(|features| {
+                accuracy::accuracy(&accuracy::AccuracyBench {
+                    scenes,
+                    kernels,
+                    frames,
+                    width,
+                    height,
+                    keyframe_flow,
+                    features,
+                    prior: !no_prior,
+                })
             })
-        })
-        .map(|json| println!("{json}")),
+            .map(|json| println!("{json}")),
         Command::Semantic {
             scenes,
             frames,

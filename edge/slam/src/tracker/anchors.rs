@@ -11,10 +11,12 @@
 //! nearly the same (flow distance below `anchor_spacing`), so the oldest views of a
 //! place stay its references; past the capacity the anchor unused longest goes. At most
 //! `anchor_links` pairs are live; a link leaves once its window keyframe is among the
-//! window's fixed ones (it could move neither).
+//! window's fixed ones (then neither end of it can move). An anchor's edges out of it
+//! give no weight to the cells it never estimated.
 
 use super::Tracker;
 use super::proximity::flow_between;
+use crate::ba::Graph;
 use crate::ba::{Edge, Keyframe};
 use rvipe_calib::Se3;
 
@@ -37,6 +39,21 @@ pub(super) struct Anchor {
     grey: Vec<u8>,
     /// The keyframe number at which it was stored or last linked.
     last_used: usize,
+}
+
+impl Anchor {
+    fn view(&self) -> (&Se3, &[f64]) {
+        (&self.camera_from_world, &self.disparity)
+    }
+}
+
+/// The flow distance between two keyframes `(camera_from_world, disparity)` on
+/// `graph`'s grid and camera, both ways averaged.
+fn mutual_flow(graph: &Graph, a: (&Se3, &[f64]), b: (&Se3, &[f64])) -> Option<f64> {
+    let (k, w, h) = (&graph.intrinsics, graph.width, graph.height);
+    let there = flow_between(k, w, h, a.0, a.1, b.0)?;
+    let back = flow_between(k, w, h, b.0, b.1, a.0)?;
+    Some(0.5 * (there + back))
 }
 
 /// A live link between an anchor and a window keyframe: edges anchor → keyframe and
@@ -64,26 +81,13 @@ impl Tracker {
         if c.anchors == 0 || number < c.warmup {
             return;
         }
-        let g = &self.graph;
-        let (k, w, h) = (&g.intrinsics, g.width, g.height);
         let redundant = self.anchors.iter().any(|a| {
-            let there = flow_between(
-                k,
-                w,
-                h,
-                &kf.camera_from_world,
-                &kf.disparity,
-                &a.camera_from_world,
+            let d = mutual_flow(
+                &self.graph,
+                (&kf.camera_from_world, &kf.disparity),
+                a.view(),
             );
-            let back = flow_between(
-                k,
-                w,
-                h,
-                &a.camera_from_world,
-                &a.disparity,
-                &kf.camera_from_world,
-            );
-            matches!((there, back), (Some(t), Some(b)) if 0.5 * (t + b) < c.anchor_spacing)
+            d.is_some_and(|d| d < c.anchor_spacing)
         });
         if redundant {
             return;
@@ -106,12 +110,7 @@ impl Tracker {
         let Some(level) = pyramid.levels.first() else {
             return;
         };
-        let mut weighed = vec![false; kf.disparity.len()];
-        for e in self.graph.edges.iter().filter(|e| e.i == 0) {
-            for (w, ew) in weighed.iter_mut().zip(&e.weight) {
-                *w |= ew[0] > 0.0 || ew[1] > 0.0;
-            }
-        }
+        let weighed = self.weighed_cells(0);
         let grey = level
             .data
             .iter()
@@ -135,21 +134,16 @@ impl Tracker {
         let Some(newest) = g.keyframes.last() else {
             return 0;
         };
-        let (k, w, h) = (&g.intrinsics, g.width, g.height);
         let retired = self.retired.len();
+        let view = (&newest.camera_from_world, &newest.disparity[..]);
         let nearest = self
             .anchors
             .iter_mut()
             .filter(|a| a.number + c.window <= retired)
-            .filter_map(|a| {
-                let p = &newest.camera_from_world;
-                let there = flow_between(k, w, h, p, &newest.disparity, &a.camera_from_world)?;
-                let back = flow_between(k, w, h, &a.camera_from_world, &a.disparity, p)?;
-                Some((a, 0.5 * (there + back)))
-            })
-            .filter(|(_, d)| *d < c.anchor_flow)
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        let Some((anchor, _)) = nearest else {
+            .filter_map(|a| Some((mutual_flow(g, view, a.view())?, a)))
+            .filter(|(d, _)| *d < c.anchor_flow)
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        let Some((_, anchor)) = nearest else {
             return 0;
         };
         let keyframe = retired + g.keyframes.len() - 1;

@@ -117,18 +117,23 @@ impl Tracker {
         Ok(())
     }
 
-    fn retired_record(&self, k: usize, mut stability: Vec<f64>) -> RetiredKeyframe {
-        let kf = &self.graph.keyframes[k];
-        // A cell no edge of the keyframe weighs kept the disparity it started from
-        // (the previous keyframe's value at the same grid position, or the first guess):
-        // not a depth to map.
-        let mut weighed = vec![false; stability.len()];
+    /// Per grid cell of window keyframe `k`, whether an edge out of it weighs the cell.
+    pub(super) fn weighed_cells(&self, k: usize) -> Vec<bool> {
+        let mut weighed = vec![false; self.graph.pixels()];
         for e in self.graph.edges.iter().filter(|e| e.i == k) {
             for (w, ew) in weighed.iter_mut().zip(&e.weight) {
                 *w |= ew[0] > 0.0 || ew[1] > 0.0;
             }
         }
-        for (s, weighed) in stability.iter_mut().zip(weighed) {
+        weighed
+    }
+
+    fn retired_record(&self, k: usize, mut stability: Vec<f64>) -> RetiredKeyframe {
+        let kf = &self.graph.keyframes[k];
+        // A cell no edge of the keyframe weighs kept the disparity it started from
+        // (the previous keyframe's value at the same grid position, or the first guess):
+        // not a depth to map.
+        for (s, weighed) in stability.iter_mut().zip(self.weighed_cells(k)) {
             if !weighed {
                 *s = f64::NAN;
             }
