@@ -1,7 +1,8 @@
 //! A first tracking loop: keyframe selection by mean flow against the last keyframe, a
 //! sliding window of keyframes linked to their nearest neighbours (and, with features,
 //! to co-visible older ones: `covis.rs`; and to older ones it sees from nearby:
-//! `proximity.rs`), flow targets from the built-in operator
+//! `proximity.rs`; and to anchors, keyframes kept after they left the window, when the
+//! camera comes back to them: `anchors.rs`), flow targets from the built-in operator
 //! started at the current reprojection, and dense BA after every new keyframe.
 //! Monocular and calibration-free: poses start at the identity, disparities at a
 //! constant, and the focal length comes from a sweep over the warm-up window (the
