@@ -18,9 +18,12 @@ shift $(($# < 3 ? $# : 3))
 bin=./target/release/rvipe
 [ -x "$bin" ] || { echo "soak: build first (cargo build --release -p rvipe)" >&2; exit 1; }
 prefix="rvipe-soak-$$"
-out=$(mktemp -d)
+# SOAK_OUT=DIR keeps the backend's outputs there (trajectory, groundtruth, report).
+out=${SOAK_OUT:-$(mktemp -d)}
+mkdir -p "$out"
+keep=${SOAK_OUT:+1}
 cap='' inf='' back=''
-trap 'kill -TERM $cap $inf $back 2>/dev/null || true; wait 2>/dev/null || true; report; rm -rf "$out"' EXIT
+trap 'kill -TERM $cap $inf $back 2>/dev/null || true; wait 2>/dev/null || true; report; [ -n "$keep" ] || rm -rf "$out"' EXIT
 # What the backend says at the end: frames, keyframes, map size, its mapping thread.
 report() {
     [ -f "$out/report.json" ] && python3 -c '
