@@ -101,11 +101,6 @@ pub struct BackendArgs {
     /// walking_xyz 0.4 → 5 cm), 250 with `--mapping inline`.
     #[arg(long)]
     ba_budget_ms: Option<f64>,
-    /// With `--mapping thread`: the time box of each keyframe's BA, milliseconds, while
-    /// the mapping queue is more than half full (a thread falling behind catches up
-    /// instead of dropping frames from `trajectory.txt`; 0: none).
-    #[arg(long, default_value_t = 500.0)]
-    ba_backlog_ms: f64,
     /// Where the keyframe work runs: `thread` (its own thread: a frame's pose never
     /// waits for it) or `inline` (each frame tracked to the end before the next: the
     /// same results as `rvipe run`).
@@ -213,9 +208,6 @@ pub fn backend(args: &BackendArgs) -> Result<()> {
     if !(ba_budget_ms.is_finite() && ba_budget_ms >= 0.0) {
         bail!("--ba-budget-ms must be a non-negative number of milliseconds");
     }
-    if !(args.ba_backlog_ms.is_finite() && args.ba_backlog_ms >= 0.0) {
-        bail!("--ba-backlog-ms must be a non-negative number of milliseconds");
-    }
     backend::run(backend::BackendOptions {
         prefix: args.prefix.clone(),
         out: args.out.clone(),
@@ -230,7 +222,6 @@ pub fn backend(args: &BackendArgs) -> Result<()> {
         frames: args.frames,
         idle_exit_s: args.idle_exit,
         ba_budget_ms,
-        ba_backlog_ms: args.ba_backlog_ms,
         mapping_thread: thread,
     })
     .map(|_| ())

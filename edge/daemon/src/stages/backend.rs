@@ -5,7 +5,7 @@
 //! measured (`keyframe`: the keyframe number it proposes, else −1); the keyframe work
 //! runs on the mapping thread ([`super::mapper`]) unless `mapping_thread` is off.
 
-use super::mapper::{FrameOutcome, MAPPER_QUEUE, ThreadedMapper, TimeBox};
+use super::mapper::{FrameOutcome, MAPPER_QUEUE, ThreadedMapper};
 use super::notify::Notifier;
 use super::{Meter, too_old};
 use crate::features::{DESCRIPTOR_LABEL, ORACLE_LABEL};
@@ -57,9 +57,6 @@ pub struct BackendOptions {
     /// Time box of each keyframe's BA from the start of its processing, milliseconds
     /// (0: none); see [`rvipe_slam::tracker::BaBudget`].
     pub ba_budget_ms: f64,
-    /// With the mapping thread, the time box of each keyframe's BA while its queue is
-    /// more than half full, milliseconds (0: none); see [`super::mapper::TimeBox`].
-    pub ba_backlog_ms: f64,
     /// The keyframe work on its own thread ([`super::mapper`]), so that a frame's pose
     /// never waits for it; else inline, each frame tracked to the end before the next
     /// (the same results as `rvipe run`).
@@ -164,8 +161,7 @@ impl Backend {
                 ..self.opts.tracker
             };
             let mut tracker = Tracker::new(config, h.width as usize, h.height as usize);
-            let backlog_box = self.opts.mapping_thread && self.opts.ba_backlog_ms > 0.0;
-            if self.opts.ba_budget_ms > 0.0 || backlog_box {
+            if self.opts.ba_budget_ms > 0.0 {
                 let deadline = Arc::clone(&self.deadline_ns);
                 tracker.set_ba_budget(Some(BaBudget(Box::new(move || {
                     monotonic_ns() >= deadline.load(Ordering::Relaxed)
@@ -186,11 +182,7 @@ impl Backend {
                     (h.width as usize, h.height as usize, MAPPER_QUEUE),
                     Arc::clone(&builder),
                     self.opts.out.clone(),
-                    TimeBox {
-                        deadline_ns: Arc::clone(&self.deadline_ns),
-                        budget_ms: self.opts.ba_budget_ms,
-                        backlog_ms: self.opts.ba_backlog_ms,
-                    },
+                    (Arc::clone(&self.deadline_ns), self.opts.ba_budget_ms),
                 )?);
             } else {
                 self.tracker = Some(tracker);
@@ -336,7 +328,6 @@ impl Backend {
                 "queue": MAPPER_QUEUE, "max_queue_depth": max_depth,
                 "dropped_frames": dropped,
                 "errors": shared.errors.load(Ordering::Relaxed),
-                "backlog_boxed_keyframes": shared.backlog_boxed.load(Ordering::Relaxed),
                 "keyframe_work": shared.keyframe_ms.lock().map(|r| r.summary()).ok(),
             });
         }
@@ -367,7 +358,7 @@ impl Backend {
             "rejected": s.rejected, "errors": s.errors,
             "feature_failures_upstream": self.feature_failures_in,
             "feature_failures": self.tracker.as_ref().map(|t| t.feature_failures()),
-            "ba_budget_ms": self.opts.ba_budget_ms, "ba_backlog_ms": self.opts.ba_backlog_ms,
+            "ba_budget_ms": self.opts.ba_budget_ms,
             "ba_cut_keyframes": self.tracker.as_ref().map(|t| t.ba_cut_keyframes()),
             "map": map, "mapping_thread": mapper,
             "latency": self.meter.report(),

@@ -46,39 +46,6 @@ pub const MAPPER_NICE: i32 = 10;
 /// How long the frame path waits for the first keyframe's snapshot.
 const FIRST_SNAPSHOT: Duration = Duration::from_secs(10);
 
-/// The time box of each commit's BA on the mapping thread: `budget_ms` always (0:
-/// none), and `backlog_ms` (0: none) while the queue holds more than half of its frames,
-/// so that a mapping thread falling behind catches up instead of filling its queue and
-/// dropping frames from `trajectory.txt`. The mapping thread writes the deadline into
-/// `deadline_ns` (monotonic nanoseconds; `u64::MAX`: none) before each commit.
-#[derive(Debug, Clone)]
-pub struct TimeBox {
-    /// What the tracker's [`BaBudget`](rvipe_slam::tracker::BaBudget) reads.
-    pub deadline_ns: Arc<AtomicU64>,
-    /// Milliseconds from the start of a commit, always (0: none).
-    pub budget_ms: f64,
-    /// Milliseconds from the start of a commit while the queue is more than half full
-    /// (0: none).
-    pub backlog_ms: f64,
-}
-
-impl TimeBox {
-    /// The deadline of a commit starting at `now_ns` with `depth` frames of `queue`
-    /// queued, and whether the backlog's box applies.
-    fn deadline(&self, now_ns: u64, depth: u64, queue: usize) -> (u64, bool) {
-        let ms = |ms: f64| (ms > 0.0).then(|| (ms * 1e6) as u64);
-        let backlog = 2 * depth > queue as u64;
-        let boxes = [ms(self.budget_ms), ms(self.backlog_ms).filter(|_| backlog)];
-        match boxes.into_iter().flatten().min() {
-            Some(ns) => (
-                now_ns.saturating_add(ns),
-                backlog && ms(self.backlog_ms).is_some(),
-            ),
-            None => (u64::MAX, false),
-        }
-    }
-}
-
 /// A measured frame with what a keyframe needs.
 struct Job {
     m: Measurement,
@@ -100,10 +67,6 @@ pub struct MapperShared {
     pub committed: AtomicU64,
     /// Frames whose commit failed (logged).
     pub errors: AtomicU64,
-    /// Frames queued so far (the frame path's count, for the mapping thread's backlog).
-    pub queued: AtomicU64,
-    /// Keyframes whose BA got the backlog's time box (see [`TimeBox`]).
-    pub backlog_boxed: AtomicU64,
     /// Milliseconds each keyframe's commit took on the mapping thread.
     pub keyframe_ms: Mutex<Recent>,
 }
@@ -154,14 +117,15 @@ impl ThreadedMapper {
 
     /// Starts the mapping thread with `tracker` (fresh: no frame committed yet) and a
     /// queue of `queue` frames ([`MAPPER_QUEUE`] in the backend), which fuses into
-    /// `builder`, writes the trajectory into `out` after every keyframe and sets the
-    /// deadline of `time_box` before each commit.
+    /// `builder`, writes the trajectory into `out` after every keyframe and sets
+    /// `deadline_ns` (what the tracker's BA budget reads) from `budget_ms` before each
+    /// commit.
     pub fn spawn(
         tracker: Tracker,
         (width, height, queue_len): (usize, usize, usize),
         builder: Arc<Mutex<MapBuilder>>,
         out: PathBuf,
-        time_box: TimeBox,
+        (deadline_ns, budget_ms): (Arc<AtomicU64>, f64),
     ) -> Result<Self> {
         let front = FrameFront::new(tracker.config());
         let levels = tracker.config().levels;
@@ -174,11 +138,9 @@ impl ThreadedMapper {
             .spawn(move || {
                 lower_priority();
                 let mut tracker = tracker;
+                let budget_ns = (budget_ms * 1e6) as u64;
                 while let Ok(job) = queue.recv() {
-                    let depth = (inside.queued.load(Ordering::Relaxed))
-                        .saturating_sub(inside.committed.load(Ordering::Relaxed));
-                    let (deadline, backlog) = time_box.deadline(monotonic_ns(), depth, queue_len);
-                    time_box.deadline_ns.store(deadline, Ordering::Relaxed);
+                    deadline_ns.store(monotonic_ns().saturating_add(budget_ns), Ordering::Relaxed);
                     let t0 = Instant::now();
                     match commit(&mut tracker, job) {
                         Ok((result, back)) => {
@@ -186,9 +148,6 @@ impl ThreadedMapper {
                             let _ = reply.send(Reply::Buffers(back));
                             inside.committed.fetch_add(1, Ordering::Relaxed);
                             if result.keyframe {
-                                if backlog {
-                                    inside.backlog_boxed.fetch_add(1, Ordering::Relaxed);
-                                }
                                 if let Some(s) = tracker.keyframe_snapshot() {
                                     let _ = reply.send(Reply::Snapshot(Box::new(s)));
                                 }
@@ -316,7 +275,6 @@ impl ThreadedMapper {
             TrySendError::Disconnected(_) => anyhow!("the mapping thread is gone"),
         })?;
         self.sent += 1;
-        self.shared.queued.store(self.sent, Ordering::Relaxed);
         Ok(FrameOutcome {
             result,
             world_from_camera,
@@ -406,28 +364,6 @@ mod tests {
     use rvipe_capture::FrameSource;
     use rvipe_slam::tracker::TrackerConfig;
 
-    #[test]
-    fn the_backlog_box_applies_past_half_the_queue() {
-        let at = |budget_ms, backlog_ms, depth| {
-            TimeBox {
-                deadline_ns: Arc::new(AtomicU64::new(0)),
-                budget_ms,
-                backlog_ms,
-            }
-            .deadline(1_000, depth, 128)
-        };
-        assert_eq!(at(0.0, 0.0, 100), (u64::MAX, false), "no box at all");
-        assert_eq!(at(0.0, 0.5, 64), (u64::MAX, false), "half full: not yet");
-        assert_eq!(at(0.0, 0.5, 65), (501_000, true));
-        assert_eq!(at(0.25, 0.0, 100), (251_000, false), "the budget alone");
-        assert_eq!(at(0.25, 0.5, 10), (251_000, false));
-        assert_eq!(
-            at(0.25, 0.5, 100),
-            (251_000, true),
-            "the shorter of the two"
-        );
-    }
-
     /// Frames of a 320×240 stream through the mapping thread with a queue of `queue`,
     /// as fast as they can be measured; returns the finished tracker and the mapper.
     fn run(queue: usize, frames: usize) -> (Tracker, u64, usize) {
@@ -445,11 +381,7 @@ mod tests {
         let out = std::env::temp_dir().join(format!("rvipe-mapper-{}-{queue}", std::process::id()));
         std::fs::create_dir_all(&out).unwrap();
         let builder = Arc::new(Mutex::new(MapBuilder::new(&out, None, "none", 0)));
-        let budget = TimeBox {
-            deadline_ns: Arc::new(AtomicU64::new(u64::MAX)),
-            budget_ms: 0.0,
-            backlog_ms: 0.0,
-        };
+        let budget = (Arc::new(AtomicU64::new(u64::MAX)), 0.0);
         let tracker = Tracker::new(config, w, h);
         let mut mapper =
             ThreadedMapper::spawn(tracker, (w, h, queue), builder, out.clone(), budget).unwrap();
