@@ -16,6 +16,7 @@
 
 use super::Tracker;
 use super::proximity::flow_between;
+use super::window::unmeasured_edge;
 use crate::ba::Graph;
 use crate::ba::{Edge, Keyframe};
 use rvipe_calib::Se3;
@@ -149,16 +150,10 @@ impl Tracker {
         let keyframe = retired + g.keyframes.len() - 1;
         anchor.last_used = keyframe;
         let n = g.pixels();
-        let edge = || Edge {
-            i: 0,
-            j: 0,
-            target: vec![[0.0; 2]; n],
-            weight: vec![[0.0; 2]; n],
-        };
         self.anchor_links.push(AnchorLink {
             anchor: anchor.number,
             keyframe,
-            edges: [edge(), edge()],
+            edges: [unmeasured_edge(0, 0, n), unmeasured_edge(0, 0, n)],
         });
         if self.anchor_links.len() > c.anchor_links {
             self.anchor_links.remove(0);
@@ -379,12 +374,7 @@ mod tests {
     }
 
     fn edge() -> Edge {
-        Edge {
-            i: 0,
-            j: 0,
-            target: vec![[0.0; 2]; W * H],
-            weight: vec![[0.0; 2]; W * H],
-        }
+        unmeasured_edge(0, 0, W * H)
     }
 
     #[test]

@@ -11,18 +11,24 @@ use rvipe_calib::Se3;
 /// last keyframe on (see [`Tracker::extrapolated`]).
 const MAX_RATE: f64 = 2.0;
 
+/// An edge `i → j` of `cells` cells with no measurement yet (every weight zero: the
+/// next flow refresh measures every cell).
+pub(super) fn unmeasured_edge(i: usize, j: usize, cells: usize) -> Edge {
+    Edge {
+        i,
+        j,
+        target: vec![[0.0; 2]; cells],
+        weight: vec![[0.0; 2]; cells],
+    }
+}
+
 impl Tracker {
     /// Links window keyframes `a` and `b` both ways (edges `a → b` and `b → a`), their
     /// targets to be measured by the next flow refresh.
     pub(super) fn link_both_ways(&mut self, a: usize, b: usize) {
-        let n = self.graph.pixels();
         for (i, j) in [(a, b), (b, a)] {
-            self.graph.edges.push(Edge {
-                i,
-                j,
-                target: vec![[0.0; 2]; n],
-                weight: vec![[0.0; 2]; n],
-            });
+            let edge = unmeasured_edge(i, j, self.graph.pixels());
+            self.graph.edges.push(edge);
         }
     }
 
