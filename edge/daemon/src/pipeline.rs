@@ -113,6 +113,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         ..opts.tracker
     };
     let mut tracker = Tracker::new(tracker_config, w, h);
+    tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
     let mut seeded_fov = None;
     let voxel = opts
         .voxel
@@ -136,6 +137,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     // features.
     let (mut read_ms, mut frame_ms, mut keyframe_ms, mut feature_ms) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut keyframe_split = crate::stages::SplitStats::default();
     let start = std::time::Instant::now();
     let progress = source
         .total_frames()
@@ -159,6 +161,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
                     tracker_config.initial_fov_deg = fov;
                     tracker_config.focal_sweep = false;
                     tracker = Tracker::new(tracker_config, w, h);
+                    tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
                     seeded_fov = Some(fov);
                     eprintln!("intrinsics: seeded fx {fx:.1} px ({fov:.1}° horizontal)");
                 }
@@ -190,6 +193,9 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         let ms = t1.elapsed().as_secs_f64() * 1e3;
         read_ms.push((t1 - t0).as_secs_f64() * 1e3);
         if result.keyframe {
+            if let Some(split) = tracker.keyframe_split() {
+                keyframe_split.push(&split);
+            }
             keyframe_ms.push(ms);
             if spent > 0.0 {
                 feature_ms.push(spent);
@@ -271,6 +277,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             "read": percentiles(&mut read_ms),
             "track_non_keyframe": percentiles(&mut frame_ms),
             "track_keyframe": percentiles(&mut keyframe_ms),
+            "keyframe_split": keyframe_split.summary(),
             "features": percentiles(&mut feature_ms),
         },
         "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",

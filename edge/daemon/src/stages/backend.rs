@@ -329,6 +329,7 @@ impl Backend {
                 "dropped_frames": dropped,
                 "errors": shared.errors.load(Ordering::Relaxed),
                 "keyframe_work": shared.keyframe_ms.lock().map(|r| r.summary()).ok(),
+                "keyframe_split": shared.keyframe_split.lock().map(|s| s.summary()).ok(),
             });
         }
         if let Some(tracker) = self.tracker.as_mut() {

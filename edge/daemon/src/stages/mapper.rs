@@ -13,7 +13,7 @@
 //! mapper's `dropped_frames`: it is missing from `trajectory.txt`); a keyframe proposal
 //! that finds it full is withdrawn, and the next frame proposes again.
 
-use super::Recent;
+use super::{Recent, SplitStats};
 use crate::mapping::MapBuilder;
 use crate::outputs::write_trajectories;
 use anyhow::{Context, Result, anyhow};
@@ -69,6 +69,9 @@ pub struct MapperShared {
     pub errors: AtomicU64,
     /// Milliseconds each keyframe's commit took on the mapping thread.
     pub keyframe_ms: Mutex<Recent>,
+    /// The same, part by part: the tracker's parts, then `write` (the trajectory
+    /// files) and `fuse` (retired keyframes into the map).
+    pub keyframe_split: Mutex<SplitStats>,
 }
 
 /// What one frame gave on the frame path.
@@ -138,6 +141,7 @@ impl ThreadedMapper {
             .spawn(move || {
                 lower_priority();
                 let mut tracker = tracker;
+                tracker.set_clock(Some(monotonic_ns));
                 let budget_ns = (budget_ms * 1e6) as u64;
                 while let Ok(job) = queue.recv() {
                     deadline_ns.store(monotonic_ns().saturating_add(budget_ns), Ordering::Relaxed);
@@ -151,9 +155,20 @@ impl ThreadedMapper {
                                 if let Some(s) = tracker.keyframe_snapshot() {
                                     let _ = reply.send(Reply::Snapshot(Box::new(s)));
                                 }
-                                if let Err(e) = after_keyframe(&mut tracker, &builder, &out) {
+                                let t1 = Instant::now();
+                                let written = write_trajectories(&out, &tracker).map(|_| ());
+                                let t2 = Instant::now();
+                                let fused = fuse(&mut tracker, &builder);
+                                for e in [written, fused].into_iter().filter_map(Result::err) {
                                     inside.errors.fetch_add(1, Ordering::Relaxed);
                                     eprintln!("backend: mapper: {e:#}");
+                                }
+                                if let (Some(split), Ok(mut s)) =
+                                    (tracker.keyframe_split(), inside.keyframe_split.lock())
+                                {
+                                    s.push(&split);
+                                    s.add("write", (t2 - t1).as_secs_f64() * 1e3);
+                                    s.add("fuse", t2.elapsed().as_secs_f64() * 1e3);
                                 }
                                 if let Ok(mut ms) = inside.keyframe_ms.lock() {
                                     ms.push(t0.elapsed().as_secs_f64() * 1e3);
@@ -324,13 +339,8 @@ fn commit(
     tracker.commit(job.m, &mut cell_colours, with, None)
 }
 
-/// The trajectory written and the retired keyframes fused.
-fn after_keyframe(
-    tracker: &mut Tracker,
-    builder: &Mutex<MapBuilder>,
-    out: &std::path::Path,
-) -> Result<()> {
-    write_trajectories(out, tracker)?;
+/// The retired keyframes fused into the map.
+fn fuse(tracker: &mut Tracker, builder: &Mutex<MapBuilder>) -> Result<()> {
     let mut b = builder
         .lock()
         .map_err(|_| anyhow!("map builder poisoned"))?;
@@ -366,7 +376,8 @@ mod tests {
 
     /// Frames of a 320×240 stream through the mapping thread with a queue of `queue`,
     /// as fast as they can be measured; returns the finished tracker and the mapper.
-    fn run(queue: usize, frames: usize) -> (Tracker, u64, usize) {
+    /// Also the keyframe work's split ([`SplitStats::summary`]).
+    fn run(queue: usize, frames: usize) -> (Tracker, u64, usize, serde_json::Value) {
         let (w, h) = (320, 240);
         let sim = rvipe_sim::SimConfig {
             width: w,
@@ -400,16 +411,18 @@ mod tests {
         }
         let dropped = mapper.dropped;
         assert_eq!(mapper.shared.errors.load(Ordering::Relaxed), 0);
+        let shared = Arc::clone(&mapper.shared);
         let mut tracker = mapper.finish().unwrap();
+        let split = shared.keyframe_split.lock().unwrap().summary();
         tracker.finish().unwrap();
         let _ = std::fs::remove_dir_all(out);
-        (tracker, dropped, posed)
+        (tracker, dropped, posed, split)
     }
 
     #[test]
     fn a_full_queue_drops_frames_counted_and_keeps_every_other() {
         let frames = 100;
-        let (tracker, dropped, posed) = run(2, frames);
+        let (tracker, dropped, posed, _) = run(2, frames);
         eprintln!(
             "queue 2: {dropped} dropped, {} keyframes, {posed} posed at once",
             tracker.keyframe_count()
@@ -430,9 +443,20 @@ mod tests {
     #[test]
     fn with_room_every_frame_is_committed_and_the_keyframes_match_in_step() {
         let frames = 100;
-        let (tracker, dropped, _) = run(MAPPER_QUEUE, frames);
+        let (tracker, dropped, _, split) = run(MAPPER_QUEUE, frames);
         assert_eq!(dropped, 0);
         assert_eq!(tracker.trajectory().len(), frames);
+        // Every keyframe after the first was timed, part by part.
+        let timed = tracker.keyframe_count() as u64 - 1;
+        for part in ["insert", "refresh", "solve", "slide", "write", "fuse"] {
+            assert_eq!(
+                split[part]["count"].as_u64(),
+                Some(timed),
+                "{part}: {split}"
+            );
+        }
+        let mean = |part: &str| split[part]["mean_ms"].as_f64().unwrap_or(0.0);
+        assert!(mean("refresh") > 0.0 && mean("solve") > 0.0, "{split}");
         // The same stream tracked in step picks the same keyframes.
         let mut in_step = Tracker::new(
             TrackerConfig {

@@ -16,6 +16,7 @@ pub mod notify;
 
 use rvipe_ipc::StatsMessage;
 use rvipe_ipc::clock::monotonic_ns;
+use rvipe_slam::tracker::{KeyframePart, KeyframeSplit};
 use std::time::{Duration, Instant};
 
 /// Samples kept for the run's percentiles (the oldest are overwritten: bounded memory).
@@ -69,6 +70,50 @@ impl Recent {
         v.sort_by(f64::total_cmp);
         let at = |q: f64| v[((v.len() as f64 * q) as usize).min(v.len() - 1)] as f32;
         (at(0.5), at(0.99))
+    }
+}
+
+/// Per part of the keyframe work (the tracker's [`KeyframePart`]s, then any the
+/// caller adds, such as writing the trajectory), the milliseconds of recent keyframes.
+#[derive(Debug, Default)]
+pub struct SplitStats {
+    parts: Vec<(&'static str, Recent, f64)>,
+    keyframes: usize,
+}
+
+impl SplitStats {
+    /// One keyframe's split from the tracker.
+    pub fn push(&mut self, split: &KeyframeSplit) {
+        self.keyframes += 1;
+        for part in KeyframePart::ALL {
+            self.add(part.name(), split.ms(part));
+        }
+    }
+
+    /// Milliseconds of a part named `name` (created on first use).
+    pub fn add(&mut self, name: &'static str, ms: f64) {
+        let k = match self.parts.iter().position(|p| p.0 == name) {
+            Some(k) => k,
+            None => {
+                self.parts.push((name, Recent::default(), 0.0));
+                self.parts.len() - 1
+            }
+        };
+        let part = &mut self.parts[k];
+        part.1.push(ms);
+        part.2 += ms;
+    }
+
+    /// `{part: {count, p50_ms, p99_ms, mean_ms}}` (the mean over every keyframe
+    /// timed, so the means add up to the mean keyframe's work).
+    pub fn summary(&self) -> serde_json::Value {
+        let n = self.keyframes.max(1) as f64;
+        let parts = self.parts.iter().map(|(name, recent, sum)| {
+            let mut s = recent.summary();
+            s["mean_ms"] = serde_json::json!(sum / n);
+            (name.to_string(), s)
+        });
+        serde_json::Value::Object(parts.collect())
     }
 }
 

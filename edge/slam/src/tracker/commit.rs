@@ -4,6 +4,7 @@
 use super::anchors::WINDOW_FIXED;
 use super::frames::MIN_CELLS;
 use super::front::{FrameBuffers, Measurement};
+use super::split::KeyframePart;
 use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackingState};
 use rvipe_calib::Se3;
 
@@ -165,6 +166,7 @@ impl Tracker {
         features: Option<FeatureFn>,
         depth: Option<DepthFn>,
     ) -> Result<(), TrackError> {
+        self.split.start();
         let kf = &self.graph.keyframes[last];
         // The new keyframe starts at the last one's pose (starting from the frame's own
         // solved pose was tried: on walking_halfsphere it let a bad frame pose steer
@@ -175,6 +177,7 @@ impl Tracker {
         let (disparity, prior) = self.keyframe_prior(depth, disparity, false);
         self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
         self.set_newest_prior(prior);
+        self.split.lap(KeyframePart::Insert);
         let newest = self.graph.keyframes.len() - 1;
         for back in 1..=self.config.neighbours.min(newest) {
             self.link_both_ways(newest, newest - back);
@@ -184,6 +187,7 @@ impl Tracker {
             self.proximity_links += self.link_proximate();
             self.anchor_linked += self.link_anchor();
         }
+        self.split.lap(KeyframePart::Link);
         if !self.initialised {
             if self.graph.keyframes.len() >= self.config.warmup {
                 // Initialise: the focal sweep, then flow re-linearisation alternating
@@ -208,9 +212,12 @@ impl Tracker {
                     self.solve(30, false, 1, false)?;
                 }
                 self.solve_unsolved_frames();
+                self.split.lap(KeyframePart::Warmup);
                 self.bracket_frames(false)?;
+                self.split.lap(KeyframePart::Frames);
             } else {
                 self.refresh_edges(newest)?;
+                self.split.lap(KeyframePart::Refresh);
             }
         } else {
             // Once, when the window is first full (a sweep ran: the intrinsics are not
@@ -227,15 +234,21 @@ impl Tracker {
                 if let Some(sweep) = &mut self.sweep {
                     sweep.rotation_check = Some(check);
                 }
+                self.split.lap(KeyframePart::Warmup);
             }
             let attached = self.attach_anchors();
+            self.split.lap(KeyframePart::Anchors);
             let refined = self.refine_newest(newest + attached);
             self.detach_anchors();
+            self.split.lap(KeyframePart::Anchors);
             let cut = refined?;
             self.ba_cut += usize::from(cut);
             self.bracket_frames(false)?;
+            self.split.lap(KeyframePart::Frames);
         }
         self.slide();
+        self.split.lap(KeyframePart::Slide);
+        self.split.finish();
         Ok(())
     }
 
@@ -250,7 +263,9 @@ impl Tracker {
             }
             self.refresh_edges(newest.saturating_sub(1))?;
             self.mask_anchor_edges();
+            self.split.lap(KeyframePart::Refresh);
             cut |= self.solve(self.config.iterations, false, WINDOW_FIXED, true)?;
+            self.split.lap(KeyframePart::Solve);
         }
         Ok(cut)
     }

@@ -37,6 +37,7 @@ mod prior;
 mod proximity;
 mod refresh;
 mod rotation;
+mod split;
 mod state;
 mod window;
 
@@ -49,6 +50,7 @@ pub use front::{FrameBuffers, FrameFront, KeyframeSnapshot, Measurement};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
 pub use rotation::RotationCheck;
+pub use split::{Clock, KeyframePart, KeyframeSplit};
 pub use state::{FrameResult, TrackingState};
 
 /// Why a frame could not be processed.
@@ -179,6 +181,8 @@ pub struct Tracker {
     attached: Vec<usize>,
     /// Anchor pairs linked so far.
     anchor_linked: usize,
+    /// The parts of the keyframe being committed, timed (with a clock set).
+    split: split::SplitTimer,
 }
 
 impl Tracker {
@@ -252,6 +256,7 @@ impl Tracker {
             anchor_links: Vec::new(),
             attached: Vec::new(),
             anchor_linked: 0,
+            split: split::SplitTimer::default(),
             config,
             width,
             height,
