@@ -2,7 +2,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
-use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph, StabilityCells, stability_field};
+use rvipe_slam::ba::{
+    BaConfig, BundleAdjuster, Graph, StabilityCells, stability_field, stability_of,
+};
 use rvipe_slam::kernel::{ArkConfig, Kernel};
 use rvipe_tests::fixtures::{
     Setup, Truth, add_target_noise, ba_test_config as config, build, disparity_error, perturb,
@@ -335,9 +337,21 @@ fn the_maps_stability_sees_people_whose_flow_failed_and_cells_that_disagree() {
         &config(),
         StabilityCells::Confident,
     ));
-    let map = mean_of_first(&stability_field(&moved, &config(), StabilityCells::MAP));
+    let whole = stability_field(&moved, &config(), StabilityCells::MAP);
+    let map = mean_of_first(&whole);
     eprintln!("keyframe 0 with its correspondences 2 px off: BA {ba:.3}, map {map:.3}");
     assert!(ba > 0.65 && map < 0.35, "BA field {ba}, map field {map}");
+    // The field of some keyframes alone (what a keyframe leaving the window needs) is
+    // theirs of the whole field.
+    let n = whole.len();
+    assert_eq!(
+        stability_of(&moved, &config(), StabilityCells::MAP, 0..1),
+        whole[..1]
+    );
+    assert_eq!(
+        stability_of(&moved, &config(), StabilityCells::MAP, 1..n + 3),
+        whole[1..]
+    );
 }
 
 #[test]

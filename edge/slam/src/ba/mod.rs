@@ -272,13 +272,27 @@ pub fn agreement_field(graph: &Graph, max_residual_px: f64) -> Vec<Vec<f64>> {
 /// counting the cells `cells` says. Pixels with no valid edge get 0.5 (unknown), as do
 /// keyframes without embeddings.
 pub fn stability_field(graph: &Graph, config: &BaConfig, cells: StabilityCells) -> Vec<Vec<f64>> {
+    stability_of(graph, config, cells, 0..graph.keyframes.len())
+}
+
+/// [`stability_field`] of the keyframes `of` only (one entry each, in order): the
+/// edges out of the others are not visited.
+pub fn stability_of(
+    graph: &Graph,
+    config: &BaConfig,
+    cells: StabilityCells,
+    of: std::ops::Range<usize>,
+) -> Vec<Vec<f64>> {
     let n = graph.pixels();
-    let mut sum = vec![vec![0.0; n]; graph.keyframes.len()];
-    let mut sum2 = vec![vec![0.0; n]; graph.keyframes.len()];
-    let mut count = vec![vec![0u32; n]; graph.keyframes.len()];
+    let of = of.start.min(graph.keyframes.len())..of.end.min(graph.keyframes.len());
+    let mut sum = vec![vec![0.0; n]; of.len()];
+    let mut sum2 = vec![vec![0.0; n]; of.len()];
+    let mut count = vec![vec![0u32; n]; of.len()];
     let confident_only = cells == StabilityCells::Confident;
     let with_embeddings = |e: &Edge| {
-        graph.keyframes[e.i].embeddings.is_some() && graph.keyframes[e.j].embeddings.is_some()
+        of.contains(&e.i)
+            && graph.keyframes[e.i].embeddings.is_some()
+            && graph.keyframes[e.j].embeddings.is_some()
     };
     for_each_reprojection(graph, confident_only, with_embeddings, |e, u, uv| {
         let (Some(zi), Some(zj)) = (
@@ -300,12 +314,13 @@ pub fn stability_field(graph: &Graph, config: &BaConfig, cells: StabilityCells) 
         };
         let cs = cs.map(|cs| if disagrees { cs.min(0.0) } else { cs });
         if let Some(cs) = cs {
-            sum[e.i][u] += cs;
-            sum2[e.i][u] += cs * cs;
-            count[e.i][u] += 1;
+            let k = e.i - of.start;
+            sum[k][u] += cs;
+            sum2[k][u] += cs * cs;
+            count[k][u] += 1;
         }
     });
-    (0..graph.keyframes.len())
+    (0..of.len())
         .map(|k| {
             (0..n)
                 .map(|u| {

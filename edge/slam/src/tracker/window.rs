@@ -4,7 +4,7 @@
 use super::frames::{FrameObservation, MAX_UNPOSED_HELD};
 use super::{RetiredKeyframe, TrackError, Tracker};
 use crate::ba::project::{EdgeFrame, reproject_point};
-use crate::ba::{Edge, Embeddings, Keyframe, StabilityCells, stability_field};
+use crate::ba::{Edge, Embeddings, Keyframe, StabilityCells, stability_field, stability_of};
 use rvipe_calib::Se3;
 
 /// At most this multiple of the two newest keyframes' rate carries a frame after the
@@ -179,10 +179,11 @@ impl Tracker {
         if !self.initialised || self.graph.keyframes.len() <= self.config.window {
             return;
         }
-        let stability = stability_field(
+        let stability = stability_of(
             &self.graph,
             &self.ba_config(0, false, 0),
             StabilityCells::MAP,
+            0..1,
         );
         let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default());
         self.retired_out.push(out);
