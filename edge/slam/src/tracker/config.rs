@@ -171,7 +171,11 @@ pub struct TrackerConfig {
     pub refresh_keep_px: f32,
     /// A BA solve ends once an accepted step lowers its energy by less than this
     /// fraction (0: every iteration runs). Not applied to the focal sweep, whose
-    /// candidates are compared after equal iterations.
+    /// candidates are compared after equal iterations. Measured (300 frames of
+    /// walking_xyz, walking_halfsphere, sitting_xyz, descriptor, huber): at 1e-6 every
+    /// keyframe's second solve ran all 6 iterations for a 3–7% lower energy; 1e-3 (and
+    /// 1e-2) left the ATE within 0.02 mm (3.58, 3.18, 6.39 mm) and took the solves from
+    /// 183–220 to 128–131 ms a keyframe.
     pub ba_min_decrease: f64,
 }
 
@@ -218,7 +222,7 @@ impl Default for TrackerConfig {
             refine_principal_point: true,
             refine_intrinsics: false,
             refresh_keep_px: 0.25,
-            ba_min_decrease: 1e-6,
+            ba_min_decrease: 1e-3,
         }
     }
 }
