@@ -111,6 +111,16 @@ impl PatchAligner {
                 out.target[cell] = start;
                 continue;
             }
+            // Texture bounds the confidence from any start: a cell whose own bound is not
+            // above the seed's would end below it again, as if re-aligned and rejected.
+            if self
+                .texture
+                .get(cell)
+                .is_some_and(|&t| t <= SEED_CONFIDENCE)
+            {
+                out.target[cell] = start;
+                continue;
+            }
             let p = [x as f32 * c + offset, y as f32 * c + offset];
             let q0 = [start[0] * c + offset, start[1] * c + offset];
             match self.cell(src, dst, p, q0) {

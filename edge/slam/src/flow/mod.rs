@@ -168,6 +168,12 @@ pub struct PatchAligner {
     confident: Vec<bool>,
     neighbours: Vec<f32>,
     scratch: Vec<f32>,
+    /// Per cell of the field being measured, the smaller axis's texture factor of its
+    /// first alignment (NaN where it never reached the finest level): a bound on its
+    /// confidence from any start, which the fill pass reads.
+    texture: Vec<f32>,
+    /// That factor of the last [`Self::cell`] call.
+    last_texture: f32,
 }
 
 /// Confidence above which a cell seeds its neighbours.
@@ -348,7 +354,11 @@ impl PatchAligner {
         let cfg = self.config;
         let c = cfg.cell_px.max(1) as f32;
         let offset = (c - 1.0) * 0.5;
+        let texture = |h: f32| h / (h + cfg.texture_scale);
+        self.last_texture = f32::NAN;
         let fwd = self.align(src, dst, p, q0)?;
+        // The source patch alone sets it: the same from wherever the alignment starts.
+        self.last_texture = texture(fwd.texture[0]).min(texture(fwd.texture[1]));
         let agree = if cfg.forward_backward {
             let back = self.align(dst, src, fwd.position, p)?;
             let fb = ((back.position[0] - p[0]).powi(2) + (back.position[1] - p[1]).powi(2)).sqrt();
@@ -357,7 +367,6 @@ impl PatchAligner {
             1.0
         };
         let photo = 1.0 / (1.0 + (fwd.residual / cfg.residual_scale).powi(2));
-        let texture = |h: f32| h / (h + cfg.texture_scale);
         Some((
             [
                 (fwd.position[0] - offset) / c,
@@ -426,6 +435,8 @@ impl PatchAligner {
         let offset = (c as f32 - 1.0) * 0.5;
         let to_full = |g: f32| g * c as f32 + offset;
         let stride = self.config.cell_stride.max(1);
+        self.texture.clear();
+        self.texture.resize(prior.len(), f32::NAN);
         for (cell, start) in prior.iter().enumerate() {
             if keep.is_some_and(|k| k[cell]) {
                 continue;
@@ -440,6 +451,7 @@ impl PatchAligner {
             let p = [to_full((cell % gw) as f32), to_full((cell / gw) as f32)];
             let q0 = [to_full(start[0]), to_full(start[1])];
             let (target, weight) = self.cell(src, dst, p, q0).unwrap_or((*start, [0.0; 2]));
+            self.texture[cell] = self.last_texture;
             out.target[cell] = target;
             out.weight[cell] = weight;
         }
