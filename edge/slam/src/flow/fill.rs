@@ -123,7 +123,7 @@ impl PatchAligner {
             }
             let p = [x as f32 * c + offset, y as f32 * c + offset];
             let q0 = [start[0] * c + offset, start[1] * c + offset];
-            match self.cell(src, dst, p, q0) {
+            match self.cell(src, dst, p, q0, Some(SEED_CONFIDENCE)) {
                 Some((t, w)) if w[0].min(w[1]) > SEED_CONFIDENCE => {
                     out.target[cell] = t;
                     out.weight[cell] = w;

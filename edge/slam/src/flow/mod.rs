@@ -343,13 +343,17 @@ fn steepest_descent(warped: &[f32], tv: &[f32], tgx: &[f32], tgy: &[f32]) -> [f3
 
 impl PatchAligner {
     /// Aligns one cell centred at full-resolution `p` from `q0`: its target (grid
-    /// pixels) and per-axis confidence, or `None` when alignment fails.
+    /// pixels) and per-axis confidence, or `None` when alignment fails — or, with a
+    /// `floor`, when the confidence cannot lie above it on both axes (known after the
+    /// forward alignment: the forward–backward factor is at most 1, so that check is
+    /// skipped then).
     fn cell(
         &mut self,
         src: &GrayPyramid,
         dst: &GrayPyramid,
         p: [f32; 2],
         q0: [f32; 2],
+        floor: Option<f32>,
     ) -> Option<([f32; 2], [f32; 2])> {
         let cfg = self.config;
         let c = cfg.cell_px.max(1) as f32;
@@ -359,6 +363,10 @@ impl PatchAligner {
         let fwd = self.align(src, dst, p, q0)?;
         // The source patch alone sets it: the same from wherever the alignment starts.
         self.last_texture = texture(fwd.texture[0]).min(texture(fwd.texture[1]));
+        let photo = 1.0 / (1.0 + (fwd.residual / cfg.residual_scale).powi(2));
+        if floor.is_some_and(|f| photo * self.last_texture <= f) {
+            return None;
+        }
         let agree = if cfg.forward_backward {
             let back = self.align(dst, src, fwd.position, p)?;
             let fb = ((back.position[0] - p[0]).powi(2) + (back.position[1] - p[1]).powi(2)).sqrt();
@@ -366,7 +374,6 @@ impl PatchAligner {
         } else {
             1.0
         };
-        let photo = 1.0 / (1.0 + (fwd.residual / cfg.residual_scale).powi(2));
         Some((
             [
                 (fwd.position[0] - offset) / c,
@@ -450,7 +457,9 @@ impl PatchAligner {
             }
             let p = [to_full((cell % gw) as f32), to_full((cell / gw) as f32)];
             let q0 = [to_full(start[0]), to_full(start[1])];
-            let (target, weight) = self.cell(src, dst, p, q0).unwrap_or((*start, [0.0; 2]));
+            let (target, weight) = self
+                .cell(src, dst, p, q0, None)
+                .unwrap_or((*start, [0.0; 2]));
             self.texture[cell] = self.last_texture;
             out.target[cell] = target;
             out.weight[cell] = weight;
