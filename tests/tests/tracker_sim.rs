@@ -209,6 +209,33 @@ fn full_rate_poses_are_as_accurate_as_the_keyframes_with_known_intrinsics() {
     );
 }
 
+#[test]
+fn one_refine_round_per_keyframe_tracks_nearly_as_well_as_two() {
+    // `refine_rounds = 1` is for a mapping thread that falls behind (a fifth less
+    // keyframe work): the second round re-measures what the first solve moved.
+    let ate = |rounds: usize| {
+        let config = TrackerConfig {
+            keyframe_flow: 1.0,
+            refine_rounds: rounds,
+            ..TrackerConfig::default()
+        };
+        let (tracker, truth, _) =
+            track_frames(SceneName::WalkingXyz, config, true, 300, (320, 240));
+        let keyframes = tracker.keyframe_trajectory().len();
+        eprintln!("{rounds} rounds: {keyframes} keyframes");
+        assert!(keyframes >= 20, "{keyframes} keyframes");
+        evaluate(&truth, &tracker.trajectory(), Alignment::Sim3, 1e-6)
+            .unwrap()
+            .ate_m
+            .rmse
+    };
+    let (one, two) = (ate(1), ate(2));
+    eprintln!("walking_xyz 300 frames: one round ATE {one:.6} m, two rounds {two:.6} m");
+    // Measured: 1.10 cm against 1.03 cm (320×240, no features, the true intrinsics).
+    assert!(two < 0.015, "two rounds: ATE {two}");
+    assert!(one < 1.25 * two, "one round: ATE {one} against {two}");
+}
+
 /// The frames after the sequence's last keyframe (no next keyframe to bracket them)
 /// keep moving with the camera: solved from the motion between the two newest
 /// keyframes carried on, not from their own poses solved on arrival against the newest

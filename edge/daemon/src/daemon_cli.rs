@@ -321,7 +321,7 @@ mod tests {
         // Every field is written out: TrackerConfig's 41 less the kernel and the
         // intrinsics, which come from the command line.
         let table: toml::Table = toml::from_str(&text).unwrap();
-        assert_eq!(table["tracker"].as_table().unwrap().len(), 39);
+        assert_eq!(table["tracker"].as_table().unwrap().len(), 40);
         let c = tracker_config(Some(&path), Some(1.0), Some("500,500,319.5,239.5")).unwrap();
         assert_eq!(c.keyframe_flow, 1.0);
         assert!(c.intrinsics.is_some());
@@ -338,6 +338,10 @@ mod tests {
             ),
             ("[tracker]\nwindow = \"ten\"\n", "invalid type"),
             ("[tracker]\nlevels = 0\n", "levels must be at least 1"),
+            (
+                "[tracker]\nrefine_rounds = 0\n",
+                "refine_rounds must be at least 1",
+            ),
             ("[tracker]\nwarmup = 20\n", "window at least warmup"),
             ("[trackers]\n", "unknown field `trackers`"),
         ] {

@@ -252,12 +252,13 @@ impl Tracker {
         Ok(())
     }
 
-    /// After the warm-up, a new keyframe's solves: two rounds of flow refresh (the
-    /// edges of the newest two keyframes, graph index `newest` the newest) and BA, the
-    /// second one unless the budget is spent. Returns whether the budget cut them.
+    /// After the warm-up, a new keyframe's solves: `refine_rounds` rounds of flow refresh
+    /// (the edges of the newest two keyframes, graph index `newest` the newest) and BA,
+    /// those after the first unless the budget is spent. Returns whether the budget cut
+    /// them.
     fn refine_newest(&mut self, newest: usize) -> Result<bool, TrackError> {
         let mut cut = false;
-        for round in 0..2 {
+        for round in 0..self.config.refine_rounds.max(1) {
             if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
                 return Ok(true);
             }

@@ -177,6 +177,13 @@ pub struct TrackerConfig {
     /// 1e-2) left the ATE within 0.02 mm (3.58, 3.18, 6.39 mm) and took the solves from
     /// 183–220 to 128–131 ms a keyframe.
     pub ba_min_decrease: f64,
+    /// Flow refresh + BA rounds for each keyframe after the warm-up (at least 1; the
+    /// second re-measures the cells the first solve moved). Measured (300 frames of
+    /// walking_xyz, walking_halfsphere, sitting_xyz, descriptor, huber, one run each):
+    /// 1 round against 2 cut the keyframe work p50 by 20–25% (refresh −30%, solve
+    /// −40%) for ATE 0.37 / 0.31 / 0.65 cm against 0.36 / 0.32 / 0.64: 2 by default, 1
+    /// for a machine whose mapping thread falls behind.
+    pub refine_rounds: usize,
 }
 
 impl Default for TrackerConfig {
@@ -223,6 +230,7 @@ impl Default for TrackerConfig {
             refine_intrinsics: false,
             refresh_keep_px: 0.25,
             ba_min_decrease: 1e-3,
+            refine_rounds: 2,
         }
     }
 }
@@ -278,6 +286,7 @@ impl TrackerConfig {
             ("sweep_iterations", self.sweep_iterations),
             ("flow_iterations[0]", self.flow_iterations[0]),
             ("flow_iterations[1]", self.flow_iterations[1]),
+            ("refine_rounds", self.refine_rounds),
         ];
         for (name, v) in counts {
             if v == 0 {
