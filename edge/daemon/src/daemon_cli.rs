@@ -318,7 +318,7 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         let file: ConfigFile = toml::from_str(&text).unwrap();
         assert_eq!(file.tracker, rvipe_slam::tracker::TrackerConfig::default());
-        // Every field is written out: TrackerConfig's 41 less the kernel and the
+        // Every field is written out: TrackerConfig's 42 less the kernel and the
         // intrinsics, which come from the command line.
         let table: toml::Table = toml::from_str(&text).unwrap();
         assert_eq!(table["tracker"].as_table().unwrap().len(), 40);

@@ -169,8 +169,8 @@ pub struct PatchAligner {
     neighbours: Vec<f32>,
     scratch: Vec<f32>,
     /// Per cell of the field being measured, the smaller axis's texture factor of its
-    /// first alignment (NaN where it never reached the finest level): a bound on its
-    /// confidence from any start, which the fill pass reads.
+    /// first alignment (NaN where it was not aligned or its forward alignment failed):
+    /// a bound on its confidence from any start, which the fill pass reads.
     texture: Vec<f32>,
     /// That factor of the last [`Self::cell`] call.
     last_texture: f32,
