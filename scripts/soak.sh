@@ -30,6 +30,11 @@ report() {
 import json, sys
 r = json.load(open(sys.argv[1]))
 print(json.dumps({k: r.get(k) for k in ["frames", "keyframes", "dropped_frames", "latency", "map", "mapping_thread"]}))
+m = r.get("memory") or {}
+# The backend samples: resident memory next to the allocator in-use and free bytes.
+print("backend memory (MiB):", " ".join(m.get("columns", [])))
+for row in m.get("samples", []):
+    print(" ".join("-" if v is None else str(v) for v in row))
 ' "$out/report.json" || true
 }
 "$bin" backend --prefix "$prefix" --input "$input" --out "$out" "$@" 2>/dev/null &

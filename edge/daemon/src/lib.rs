@@ -7,6 +7,7 @@ pub mod features;
 pub mod grounding;
 pub mod gt_map;
 pub mod mapping;
+pub mod memory;
 pub mod outputs;
 pub mod pipeline;
 pub mod semantic_eval;

@@ -392,6 +392,9 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // Image-sized buffers go back to the system when freed, whatever was freed before
+    // (see `pin_mmap_threshold`): a long run's memory follows what it holds.
+    rvipe_daemon::memory::pin_mmap_threshold(rvipe_daemon::memory::MMAP_THRESHOLD_BYTES);
     let result = match &cli.command {
         Command::Run(args) => run(args),
         Command::Query(args) => query(args),

@@ -11,6 +11,7 @@ use super::{Meter, too_old};
 use crate::features::{DESCRIPTOR_LABEL, ORACLE_LABEL};
 use crate::grounding::LiveAnswerer;
 use crate::mapping::MapBuilder;
+use crate::memory::MemoryTrace;
 use crate::outputs::{write_groundtruth, write_intrinsics, write_report, write_trajectories};
 use anyhow::{Context, Result, anyhow};
 use rvipe_ipc::clock::monotonic_ns;
@@ -91,6 +92,8 @@ pub struct Backend {
     deadline_ns: Arc<AtomicU64>,
     /// Counters and latencies.
     pub meter: Meter,
+    /// Resident and allocator memory over the run.
+    pub memory: MemoryTrace,
 }
 
 impl Backend {
@@ -118,6 +121,7 @@ impl Backend {
             rejected_local: 0,
             deadline_ns: Arc::new(AtomicU64::new(u64::MAX)),
             meter: Meter::new("backend"),
+            memory: MemoryTrace::new(Duration::from_secs(10)),
         })
     }
 
@@ -363,6 +367,7 @@ impl Backend {
             "ba_cut_keyframes": self.tracker.as_ref().map(|t| t.ba_cut_keyframes()),
             "map": map, "mapping_thread": mapper,
             "latency": self.meter.report(),
+            "memory": self.memory.report(),
             "focal_sweep": self.tracker.as_ref().and_then(|t| t.focal_sweep()),
             "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
         });
@@ -419,6 +424,7 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
             stats.send(&s)?;
         }
         notifier.alive();
+        backend.memory.tick();
         if idle_exit > 0.0
             && backend.processed() > 0
             && last_input.elapsed().as_secs_f64() > idle_exit
