@@ -22,6 +22,7 @@ pub mod flow;
 pub mod kernel;
 pub mod map;
 pub mod pca;
+pub mod pool;
 pub mod query;
 pub mod semantic;
 pub mod tracker;

@@ -19,6 +19,7 @@ use crate::outputs::write_trajectories;
 use anyhow::{Context, Result, anyhow};
 use rvipe_calib::Se3;
 use rvipe_ipc::clock::monotonic_ns;
+use rvipe_slam::pool::SparePool;
 use rvipe_slam::tracker::{
     FeatureFn, FrameBuffers, FrameFront, FrameResult, KeyframeSnapshot, Measurement, Tracker,
 };
@@ -35,10 +36,10 @@ pub const MAPPER_QUEUE: usize = 128;
 /// Queued frames past this many go without their pyramid (about 5 MB at 640×480):
 /// only their edge from the keyframe they were measured against is kept, about 0.1 MB.
 pub const QUEUED_PYRAMIDS: u64 = 16;
-/// Frame buffers the frame path keeps for reuse: as many as the queue holds with their
-/// pyramids, and a few, so the buffers that come back after the queue was deep wait for
-/// the next time it is instead of being freed and allocated again (freed between the
-/// map's growing allocations, glibc kept them: the backend's memory rose ~7 MiB/min).
+/// Frame buffers the frame path keeps for reuse at most: as many as the queue holds with
+/// their pyramids, and a few. Those a deep queue left behind go once it has stayed
+/// shallow for [`rvipe_slam::pool::TRIM_PERIODS`] keyframes, back to the system (buffers
+/// this large are mapped on their own: [`crate::memory::pin_mmap_threshold`]).
 const SPARE_BUFFERS: usize = QUEUED_PYRAMIDS as usize + 4;
 /// The mapping thread's and the BA pool's nice value: the frame path (and the capture
 /// and inference processes) come first on a shared CPU.
@@ -90,7 +91,7 @@ pub struct ThreadedMapper {
     front: FrameFront,
     jobs: Option<SyncSender<Job>>,
     replies: Receiver<Reply>,
-    spare: Vec<FrameBuffers>,
+    spare: SparePool<FrameBuffers>,
     worker: Option<JoinHandle<Tracker>>,
     /// Counters shared with the mapping thread.
     pub shared: Arc<MapperShared>,
@@ -189,7 +190,7 @@ impl ThreadedMapper {
             front,
             jobs: Some(jobs),
             replies,
-            spare: Vec::new(),
+            spare: SparePool::new(SPARE_BUFFERS),
             worker: Some(worker),
             shared,
             dropped: 0,
@@ -202,9 +203,13 @@ impl ThreadedMapper {
 
     fn take_reply(&mut self, reply: Reply) {
         match reply {
-            Reply::Buffers(b) if self.spare.len() < SPARE_BUFFERS => self.spare.push(b),
-            Reply::Buffers(_) => {}
-            Reply::Snapshot(s) => self.front.adopt(*s),
+            Reply::Buffers(b) => self.spare.give(b),
+            Reply::Snapshot(s) => {
+                self.front.adopt(*s);
+                // A keyframe is a period of the spare pool: buffers a deep queue left
+                // behind go once the queue has stayed shallow for a few keyframes.
+                self.spare.trim(4);
+            }
         }
     }
 
@@ -228,7 +233,7 @@ impl ThreadedMapper {
             }
         }
         let (w, h, levels) = self.size;
-        let mut buffers = self.spare.pop().unwrap_or_default();
+        let mut buffers = self.spare.take_or_default();
         buffers
             .pyramid_mut()
             .build_from_intensity(intensity, w, h, levels)?;
@@ -267,9 +272,8 @@ impl ThreadedMapper {
         let mut m = m;
         if depth >= QUEUED_PYRAMIDS
             && let Some(p) = m.release_pyramid()
-            && self.spare.len() < SPARE_BUFFERS
         {
-            self.spare.push(FrameBuffers::from_pyramid(p));
+            self.spare.give(FrameBuffers::from_pyramid(p));
         }
         // From the next frame on, measured against the proposal, if it is one.
         self.front.accept(&m);

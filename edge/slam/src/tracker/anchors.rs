@@ -177,12 +177,12 @@ impl Tracker {
             let Some(a) = self.anchors.iter_mut().find(|a| a.number == l.anchor) else {
                 continue;
             };
-            let mut pyramid = self.spare_pyramids.pop().unwrap_or_default();
+            let mut pyramid = self.spare_pyramids.take_or_default();
             if pyramid
                 .build(&a.grey, self.width, self.height, self.config.levels)
                 .is_err()
             {
-                self.spare_pyramids.push(pyramid);
+                self.spare_pyramids.give(pyramid);
                 continue;
             }
             pyramids.push(pyramid);
@@ -270,7 +270,9 @@ impl Tracker {
                 a.disparity = kf.disparity;
             }
         }
-        self.spare_pyramids.extend(self.pyramids.drain(..count));
+        for pyramid in self.pyramids.drain(..count) {
+            self.spare_pyramids.give(pyramid);
+        }
         for e in self.graph.edges.iter_mut() {
             e.i -= count;
             e.j -= count;

@@ -26,7 +26,7 @@ impl Tracker {
             Some(mut pyramid) => {
                 std::mem::swap(&mut pyramid, &mut self.scratch);
                 if !pyramid.levels.is_empty() {
-                    self.spare_pyramids.push(pyramid);
+                    self.spare_pyramids.give(pyramid);
                 }
                 true
             }
@@ -39,7 +39,7 @@ impl Tracker {
         let result = self.commit_scratch(m, held, colours, features, depth)?;
         let back = FrameBuffers {
             pyramid: std::mem::take(&mut self.scratch),
-            cells: self.spare_cells.pop().unwrap_or_default(),
+            cells: self.spare_cells.take_or_default(),
         };
         Ok((result, back))
     }
@@ -84,7 +84,7 @@ impl Tracker {
         if self.window_index(frame.keyframe).is_none() {
             // Its keyframe left the window meanwhile: nothing to hold it against.
             self.unposed_frames += 1;
-            self.spare_cells.push(std::mem::take(&mut frame.cells));
+            self.spare_cells.give(std::mem::take(&mut frame.cells));
             result.keyframe = false;
             return Ok(result);
         }
@@ -125,18 +125,18 @@ impl Tracker {
                 (holding.next(), 1 + holding.count())
                 && let Some(p) = oldest.pyramid.take()
             {
-                self.spare_pyramids.push(p);
+                self.spare_pyramids.give(p);
                 // Its pose, once solved, stays as it is (relative to the keyframe):
                 // its correspondences go back too, so that a camera standing still
                 // holds a bounded number of them.
                 if oldest.relative.is_some() {
-                    self.spare_cells.push(std::mem::take(&mut oldest.cells));
+                    self.spare_cells.give(std::mem::take(&mut oldest.cells));
                 }
             }
             // The frame's pyramid stays for the second keyframe's edge; the scratch
             // takes a spare one's buffers.
             if held {
-                let mut kept = self.spare_pyramids.pop().unwrap_or_default();
+                let mut kept = self.spare_pyramids.take_or_default();
                 std::mem::swap(&mut kept, &mut self.scratch);
                 frame.pyramid = Some(kept);
             }
@@ -145,7 +145,7 @@ impl Tracker {
         }
         // The frame's correspondences are not kept: a keyframe has no pose relative
         // to another.
-        self.spare_cells.push(std::mem::take(&mut frame.cells));
+        self.spare_cells.give(std::mem::take(&mut frame.cells));
         self.add_keyframe(last, frame.timestamp_s, colours, features, depth)?;
         result.state = if self.initialised {
             TrackingState::Tracking
@@ -247,6 +247,10 @@ impl Tracker {
             self.split.lap(KeyframePart::Frames);
         }
         self.slide();
+        // A keyframe is a period of the spare pools: buffers idle through the last
+        // few keyframes go (a few stay for the next frames).
+        self.spare_pyramids.trim(2);
+        self.spare_cells.trim(4);
         self.split.lap(KeyframePart::Slide);
         self.split.finish();
         Ok(())

@@ -227,7 +227,7 @@ impl Tracker {
             f.relative = self.interpolated(f).or(f.relative);
             self.solve_frame(f, None);
             if let Some(p) = f.pyramid.take() {
-                self.spare_pyramids.push(p);
+                self.spare_pyramids.give(p);
             }
         }
         self.pending_frames = frames;
@@ -267,7 +267,7 @@ impl Tracker {
                 (None, false) => relative,
             };
             let pose = relative * self.graph.keyframes[a].camera_from_world;
-            let buffer = self.spare_cells.pop().unwrap_or_default();
+            let buffer = self.spare_cells.take_or_default();
             f.second = Some((offset + second, buffer));
             match groups.last_mut() {
                 Some((first, b, g)) if (*first, *b) == (a, second) => g.push((pose, f)),
@@ -324,7 +324,7 @@ impl Tracker {
         for f in done.iter_mut() {
             self.solve_frame(f, None);
             if let Some(p) = f.pyramid.take() {
-                self.spare_pyramids.push(p);
+                self.spare_pyramids.give(p);
             }
             match f.relative {
                 Some(relative) => self.finished_frames.push(StampedPose {
@@ -338,7 +338,7 @@ impl Tracker {
             let second = f.second.take().map(|(_, cells)| cells);
             for cells in std::iter::once(first).chain(second) {
                 if cells.capacity() > 0 {
-                    self.spare_cells.push(cells);
+                    self.spare_cells.give(cells);
                 }
             }
         }

@@ -400,7 +400,7 @@ impl Tracker {
     ) -> Result<FrameResult, TrackError> {
         let buffers = FrameBuffers {
             pyramid: std::mem::take(&mut self.scratch),
-            cells: self.spare_cells.pop().unwrap_or_default(),
+            cells: self.spare_cells.take_or_default(),
         };
         let newest = last_keyframe(
             &self.graph,
@@ -415,7 +415,7 @@ impl Tracker {
         let (result, back) = self.commit(measured?, colours, features, depth)?;
         self.scratch = back.pyramid;
         if back.cells.capacity() > 0 {
-            self.spare_cells.push(back.cells);
+            self.spare_cells.give(back.cells);
         }
         Ok(result)
     }

@@ -22,6 +22,7 @@
 use crate::ba::{BaConfig, BaError, BundleAdjuster, Embeddings, Graph};
 use crate::flow::{AlignerConfig, FlowError, GrayPyramid, PatchAligner, PyramidError};
 use crate::pca::{Pca, PcaError};
+use crate::pool::SparePool;
 use rvipe_calib::{Pinhole, Se3, StampedPose};
 
 mod anchors;
@@ -121,6 +122,13 @@ impl std::fmt::Debug for BaBudget {
     }
 }
 
+/// Most spare pyramids kept: the frames held for the next keyframe's edge, the
+/// anchors attached for a solve, a retired keyframe's.
+const SPARE_PYRAMIDS: usize = MAX_HELD_PYRAMIDS + 8;
+/// Most spare correspondence buffers kept: two per frame of the two keyframes whose
+/// frames are measured or finished at a keyframe.
+const SPARE_CELLS: usize = 4 * MAX_HELD_PYRAMIDS;
+
 /// The keyframe-based tracker.
 #[derive(Debug)]
 pub struct Tracker {
@@ -164,10 +172,11 @@ pub struct Tracker {
     lost_frames: usize,
     /// Two flow workers for the next keyframe's edges to the frames before it.
     frame_workers: [FlowWorker; 2],
-    /// Pyramids frames held, for reuse.
-    spare_pyramids: Vec<GrayPyramid>,
+    /// Pyramids for reuse (held frames', retired keyframes', detached anchors'); those
+    /// idle for [`crate::pool::TRIM_PERIODS`] keyframes are dropped.
+    spare_pyramids: SparePool<GrayPyramid>,
     /// Correspondence buffers of finished frames, for reuse.
-    spare_cells: Vec<Vec<frames::Correspondence>>,
+    spare_cells: SparePool<Vec<frames::Correspondence>>,
     /// The warm-up's focal sweep, once it ran.
     sweep: Option<FocalSweep>,
     /// Co-visibility pairs linked so far.
@@ -247,8 +256,8 @@ impl Tracker {
                 });
                 FlowWorker::new(aligner, gw * gh)
             }),
-            spare_pyramids: Vec::new(),
-            spare_cells: Vec::new(),
+            spare_pyramids: SparePool::new(SPARE_PYRAMIDS),
+            spare_cells: SparePool::new(SPARE_CELLS),
             sweep: None,
             covis_links: 0,
             proximity_links: 0,

@@ -169,7 +169,10 @@ impl Tracker {
             disparity_prior: None,
             embeddings,
         });
-        self.pyramids.push(self.scratch.clone());
+        // Into a spare pyramid's buffers: a keyframe allocates nothing once they exist.
+        let mut pyramid = self.spare_pyramids.take_or_default();
+        pyramid.clone_from(&self.scratch);
+        self.pyramids.push(pyramid);
         self.timestamps.push(timestamp_s);
         self.colours.push(colours);
     }
@@ -190,7 +193,8 @@ impl Tracker {
         self.finish_frames_of(0);
         self.keep_anchor();
         let kf = self.graph.keyframes.remove(0);
-        self.pyramids.remove(0);
+        let pyramid = self.pyramids.remove(0);
+        self.spare_pyramids.give(pyramid);
         self.colours.remove(0);
         let t = self.timestamps.remove(0);
         self.retired.push((t, kf.camera_from_world));
@@ -214,9 +218,9 @@ impl Tracker {
             return;
         };
         let mut f = self.pending_frames.remove(oldest);
-        self.spare_cells.push(std::mem::take(&mut f.cells));
+        self.spare_cells.give(std::mem::take(&mut f.cells));
         if let Some(p) = f.pyramid.take() {
-            self.spare_pyramids.push(p);
+            self.spare_pyramids.give(p);
         }
         self.unposed_frames += 1;
     }
