@@ -85,6 +85,80 @@ pub(super) struct KeyframeLin {
     pub(super) backup_disparity: Vec<f64>,
 }
 
+/// `v` as `len` copies of `value`, in its own buffer where that is large enough.
+fn refill<T: Copy>(v: &mut Vec<T>, len: usize, value: T) {
+    v.clear();
+    v.resize(len, value);
+}
+
+impl EdgeLin {
+    /// An edge's linearisation with no buffers yet ([`Self::reset`] sizes them).
+    pub(super) fn empty() -> Self {
+        Self {
+            edge: 0,
+            j: 0,
+            h: [0.0; LOCAL * LOCAL],
+            g: [0.0; LOCAL],
+            source_map: [0.0; 36],
+            kernel_weight: Vec::new(),
+            energy_at: Vec::new(),
+            embed_at: Vec::new(),
+            residuals: 0,
+        }
+    }
+
+    /// Graph edge `edge` (to keyframe `j`) over `n` pixels, nothing linearised yet.
+    pub(super) fn reset(&mut self, edge: usize, j: usize, n: usize) {
+        self.edge = edge;
+        self.j = j;
+        self.h = [0.0; LOCAL * LOCAL];
+        self.g = [0.0; LOCAL];
+        self.source_map = [0.0; 36];
+        refill(&mut self.kernel_weight, n, 0.0);
+        refill(&mut self.energy_at, n, 0.0);
+        refill(&mut self.embed_at, n, f32::NAN);
+        self.residuals = 0;
+    }
+}
+
+impl KeyframeLin {
+    /// A keyframe of `n` pixels with `edges` out of it, local and relative layouts of
+    /// `l` and `nr` entries, nothing linearised yet and no active entries.
+    pub(super) fn reset(
+        &mut self,
+        edges: Vec<EdgeLin>,
+        n: usize,
+        (l, nr): (usize, usize),
+        frozen: bool,
+    ) {
+        self.edges = edges;
+        for v in [
+            &mut self.hdd,
+            &mut self.gd,
+            &mut self.inv,
+            &mut self.delta_d,
+        ] {
+            refill(v, n, 0.0);
+        }
+        refill(&mut self.coupling, n * nr, 0.0);
+        refill(&mut self.weighted, n * nr, 0.0);
+        self.frozen = frozen;
+        self.prior_energy = 0.0;
+        refill(&mut self.prior_on, n, true);
+        self.active.clear();
+        self.rel_len = nr;
+        refill(&mut self.basis, l * nr, 0.0);
+        refill(&mut self.schur_rel, nr * nr, 0.0);
+        refill(&mut self.schur_rhs_rel, nr, 0.0);
+        refill(&mut self.schur_half, l * nr, 0.0);
+        refill(&mut self.schur, l * l, 0.0);
+        refill(&mut self.schur_rhs, l, 0.0);
+        refill(&mut self.local_step, l, 0.0);
+        refill(&mut self.rel_step, nr, 0.0);
+        refill(&mut self.backup_disparity, n, 0.0);
+    }
+}
+
 pub(super) struct PixelContext<'a> {
     pub(super) graph: &'a Graph,
     pub(super) config: &'a BaConfig,

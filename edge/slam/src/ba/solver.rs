@@ -169,25 +169,29 @@ impl BundleAdjuster {
                 .or(llt::solve::solve_in_place_scratch::<f64>(self.n_c, 1, par)),
         );
         self.delta_c = vec![0.0; self.n_c];
+        // The buffers of the previous layout are refilled (a new keyframe changes the
+        // layout, so each keyframe's first solve would otherwise allocate them all).
+        let mut spare_kf = std::mem::take(&mut self.kf);
+        let mut spare_edges: Vec<EdgeLin> = spare_kf
+            .iter_mut()
+            .flat_map(|k| k.edges.drain(..))
+            .collect();
         self.kf = (0..nk)
             .map(|i| {
-                let edges: Vec<EdgeLin> = graph
-                    .edges
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, e)| e.i == i)
-                    .map(|(k, e)| EdgeLin {
-                        edge: k,
-                        j: e.j,
-                        h: [0.0; LOCAL * LOCAL],
-                        g: [0.0; LOCAL],
-                        source_map: [0.0; 36],
-                        kernel_weight: vec![0.0; n],
-                        energy_at: vec![0.0; n],
-                        embed_at: vec![f32::NAN; n],
-                        residuals: 0,
-                    })
-                    .collect();
+                let mut kl = spare_kf.pop().unwrap_or_default();
+                let mut edges = std::mem::take(&mut kl.edges);
+                edges.extend(
+                    graph
+                        .edges
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, e)| e.i == i)
+                        .map(|(k, e)| {
+                            let mut lin = spare_edges.pop().unwrap_or_else(EdgeLin::empty);
+                            lin.reset(k, e.j, n);
+                            lin
+                        }),
+                );
                 let l = 10 + 6 * edges.len();
                 let nr = 6 * edges.len()
                     + if self.config.optimize_intrinsics {
@@ -195,33 +199,14 @@ impl BundleAdjuster {
                     } else {
                         0
                     };
-                let mut kl = KeyframeLin {
-                    edges,
-                    hdd: vec![0.0; n],
-                    gd: vec![0.0; n],
-                    inv: vec![0.0; n],
-                    coupling: vec![0.0; n * nr],
-                    weighted: vec![0.0; n * nr],
-                    delta_d: vec![0.0; n],
-                    frozen: i < self.config.frozen_disparities,
-                    prior_energy: 0.0,
-                    prior_on: vec![true; n],
-                    active: Vec::new(),
-                    rel_len: nr,
-                    basis: vec![0.0; l * nr],
-                    schur_rel: vec![0.0; nr * nr],
-                    schur_rhs_rel: vec![0.0; nr],
-                    schur_half: vec![0.0; l * nr],
-                    schur: vec![0.0; l * l],
-                    schur_rhs: vec![0.0; l],
-                    local_step: vec![0.0; l],
-                    rel_step: vec![0.0; nr],
-                    backup_disparity: vec![0.0; n],
-                };
-                kl.active = block_slots(i, &kl, &self.pose_slot, self.k_slot)
-                    .enumerate()
-                    .filter_map(|(p, slot)| slot.map(|s| (p, s)))
-                    .collect();
+                kl.reset(edges, n, (l, nr), i < self.config.frozen_disparities);
+                let mut active = std::mem::take(&mut kl.active);
+                active.extend(
+                    block_slots(i, &kl, &self.pose_slot, self.k_slot)
+                        .enumerate()
+                        .filter_map(|(p, slot)| slot.map(|s| (p, s))),
+                );
+                kl.active = active;
                 kl
             })
             .collect();
