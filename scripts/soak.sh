@@ -7,8 +7,10 @@
 # (e.g. `scripts/soak.sh 600 10 sim:walking_xyz --map-max-voxels 40000`)
 #
 # Prints one line per sample (seconds, RSS of capture / infer / backend in MiB), a JSON
-# summary (first and last sample after the warm-up, growth per minute) and, last, the
-# backend's report (frames, keyframes, map size, mapping thread).
+# summary (after the first minute: first and last sample, means of the first and last
+# minute, growth per minute fitted to every sample) and, last, the backend's report
+# (frames, keyframes, map size, mapping thread) and its memory samples (resident, the
+# allocator's in-use and free bytes).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:-600}
@@ -57,10 +59,22 @@ import json, sys
 rows = [list(map(float, l.split())) for l in sys.stdin if l.strip()]
 warm = [r for r in rows if r[0] >= 60] or rows
 first, last = warm[0], warm[-1]
-minutes = max((last[0] - first[0]) / 60.0, 1e-9)
 names = ["capture", "infer", "backend"]
+def slope(i):
+    # Least squares over every sample after the warm-up, MiB per minute: memory that
+    # follows what a run holds swings with it, so two samples say little.
+    mt = sum(r[0] for r in warm) / len(warm)
+    mv = sum(r[i] for r in warm) / len(warm)
+    var = sum((r[0] - mt) ** 2 for r in warm)
+    return 60.0 * sum((r[0] - mt) * (r[i] - mv) for r in warm) / var if var > 0 else 0.0
+def mean_of(rs, i):
+    return sum(r[i] for r in rs) / len(rs) if rs else float("nan")
+head = [r for r in warm if r[0] < first[0] + 60]
+tail = [r for r in warm if r[0] > last[0] - 60]
 print(json.dumps({"soak_s": rows[-1][0], "after_s": first[0],
     "rss_mib_first": dict(zip(names, first[1:])), "rss_mib_last": dict(zip(names, last[1:])),
     "rss_mib_max": {n: max(r[i + 1] for r in warm) for i, n in enumerate(names)},
-    "growth_mib_per_min": {n: (last[i + 1] - first[i + 1]) / minutes for i, n in enumerate(names)}}))
+    "rss_mib_first_minute_mean": {n: round(mean_of(head, i + 1), 1) for i, n in enumerate(names)},
+    "rss_mib_last_minute_mean": {n: round(mean_of(tail, i + 1), 1) for i, n in enumerate(names)},
+    "growth_mib_per_min": {n: round(slope(i + 1), 2) for i, n in enumerate(names)}}))
 '

@@ -138,6 +138,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     let (mut read_ms, mut frame_ms, mut keyframe_ms, mut feature_ms) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut keyframe_split = crate::stages::SplitStats::default();
+    let mut memory = crate::memory::MemoryTrace::new(std::time::Duration::from_secs(10));
     let start = std::time::Instant::now();
     let progress = source
         .total_frames()
@@ -149,6 +150,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             break;
         };
         let t1 = std::time::Instant::now();
+        memory.tick();
         let index = stamps.len();
         if index == 0
             && tracker_config.intrinsics.is_none()
@@ -280,6 +282,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             "keyframe_split": keyframe_split.summary(),
             "features": percentiles(&mut feature_ms),
         },
+        "memory": memory.report(),
         "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
         "live_queries_answered": live.as_ref().map(|(_, a)| a.answered),
     });
