@@ -4,7 +4,9 @@
 //! simulator's true intrinsics, the largest orientation drift from the first frame
 //! (which ATE does not see where the camera turns in place); per scene one more run
 //! with the SIMULATED oracle depth as the keyframes' prior (the first kernel): SE(3)
-//! and Sim(3) ATE, the trajectory's scale against metric and the drift. Features as
+//! and Sim(3) ATE, the trajectory's scale against metric, the map's against the prior
+//! (`Tracker::prior_scales`: a camera turning in place has no trajectory scale to
+//! speak of) and the drift. Features as
 //! asked (by default the pipeline's for `sim:` inputs: the SIMULATED MiniLM oracle when
 //! installed).
 
@@ -41,6 +43,8 @@ struct RunFigures {
     focal_error_pct: f64,
     se3: f64,
     scale: f64,
+    /// The map's median disparity over a metric prior's (`report.json` `prior_scale`).
+    map_scale: f64,
     /// Largest orientation drift from the first frame, degrees.
     drift_deg: f64,
 }
@@ -89,6 +93,7 @@ fn one_run(
         focal_error_pct: 100.0 * (fx / truth.fx - 1.0),
         se3: se3.ate_m.rmse,
         scale: sim3.alignment.scale,
+        map_scale: report["prior_scale"]["median"].as_f64().unwrap_or(f64::NAN),
         drift_deg: sim3.rotation_drift_deg.max,
     })
 }
@@ -98,7 +103,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-accuracy-{}", std::process::id()));
     let mut rows = Vec::new();
     println!(
-        "scene                kernel      ATE full  ATE kf   full/kf   FPS   focal err  rot drift | with oracle depth: SE(3)   Sim(3)   scale  rot drift"
+        "scene                kernel      ATE full  ATE kf   full/kf   FPS   focal err  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
     );
     for scene in &b.scenes {
         for (k, kernel) in b.kernels.iter().enumerate() {
@@ -112,8 +117,8 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
             };
             let tail = prior.as_ref().map_or(String::new(), |p| {
                 format!(
-                    "{:>26.4} {:>8.4} {:>7.3} {:>8.2}°",
-                    p.se3, p.full, p.scale, p.drift_deg
+                    "{:>26.4} {:>8.4} {:>7.3} {:>10.3} {:>8.2}°",
+                    p.se3, p.full, p.scale, p.map_scale, p.drift_deg
                 )
             });
             println!(
@@ -131,7 +136,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
                 "focal_error_pct": r.focal_error_pct, "rotation_drift_max_deg": r.drift_deg,
                 "with_oracle_depth": prior.map(|p| serde_json::json!({
                     "ate_se3_m": p.se3, "ate_sim3_m": p.full,
-                    "sim3_scale": p.scale, "fps": p.fps,
+                    "sim3_scale": p.scale, "map_scale_vs_prior": p.map_scale, "fps": p.fps,
                     "focal_error_pct": p.focal_error_pct, "rotation_drift_max_deg": p.drift_deg,
                 })),
             }));

@@ -10,16 +10,17 @@ use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
 use rvipe_slam::eval::{Alignment, evaluate};
 use rvipe_slam::tracker::{DepthPriorKind, Tracker, TrackerConfig};
 
-/// ATE (Sim(3) RMSE, SE(3) RMSE), the Sim(3) scale, the keyframes and the largest
-/// orientation drift (degrees) of `frames` frames of `scene` at `size`, tracked with
-/// `tracker`, with the oracle depth as the keyframes' prior when `prior`.
+/// ATE (Sim(3) RMSE, SE(3) RMSE), the Sim(3) scale, the keyframes, the largest
+/// orientation drift (degrees) and the map's median scale against the prior
+/// (`Tracker::prior_scales`; NaN without) of `frames` frames of `scene` at `size`,
+/// tracked with `tracker`, with the oracle depth as the keyframes' prior when `prior`.
 fn track(
     scene: SceneName,
     (w, h): (usize, usize),
     frames: usize,
     tracker: TrackerConfig,
     prior: bool,
-) -> (f64, f64, f64, usize, f64) {
+) -> (f64, f64, f64, usize, f64, f64) {
     let config = SimConfig {
         width: w,
         height: h,
@@ -57,19 +58,26 @@ fn track(
         sim3.alignment.scale,
         tracker.keyframe_count(),
         sim3.rotation_drift_deg.max,
+        median(tracker.prior_scales()),
     )
+}
+
+fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 /// [`track`] over 120 frames at 320×240, calibration-free (the pixel thresholds
 /// halved).
-fn run(scene: SceneName, prior: bool) -> (f64, f64, f64, usize) {
+fn run(scene: SceneName, prior: bool) -> (f64, f64, f64, usize, f64) {
     let tracker = TrackerConfig {
         keyframe_flow: 1.0,
         prior_agreement_px: 0.15,
         ..TrackerConfig::default()
     };
-    let (sim3, se3, scale, keyframes, _) = track(scene, (320, 240), 120, tracker, prior);
-    (sim3, se3, scale, keyframes)
+    let (sim3, se3, scale, keyframes, _, map_scale) = track(scene, (320, 240), 120, tracker, prior);
+    (sim3, se3, scale, keyframes, map_scale)
 }
 
 #[test]
@@ -90,16 +98,20 @@ fn a_camera_turning_in_place_keeps_its_orientation_with_a_metric_prior() {
             prior_min_agreement,
             ..TrackerConfig::default()
         };
-        let (sim3, se3, scale, keyframes, drift) =
+        let (sim3, se3, scale, keyframes, drift, map_scale) =
             track(SceneName::WalkingRpy, (640, 480), 80, tracker, true);
         eprintln!(
             "walking_rpy, agreement gate {prior_min_agreement}: orientation drift {drift:.2}°, \
-             SE(3) {se3:.4} m, Sim(3) {sim3:.4} m (scale {scale:.3}), {keyframes} keyframes"
+             SE(3) {se3:.4} m, Sim(3) {sim3:.4} m (scale {scale:.3}), map scale \
+             {map_scale:.3}, {keyframes} keyframes"
         );
-        (drift, se3)
+        (drift, se3, map_scale)
     };
     let (pinned, gated) = (run(0.0), run(1.0));
     assert!(gated.0 < 1.0, "orientation drift {}°", gated.0);
+    // The camera translates by a few centimetres: the trajectory's Sim(3) scale says
+    // little, the map's against the metric prior is the scale.
+    assert!((gated.2 - 1.0).abs() < 0.05, "map scale {}", gated.2);
     assert!(
         gated.0 < 0.5 * pinned.0,
         "drift {}° vs {}°",
@@ -119,13 +131,18 @@ fn a_metric_depth_prior_gives_the_metric_scale_and_no_worse_poses() {
     // walking_halfsphere is left out: its focal length calibrates 16% off at
     // 320×240, and the metric prior cannot make that consistent (scale 0.68).
     for scene in [SceneName::StaticXyz, SceneName::SittingXyz] {
-        let (sim3_free, _, scale_free, kf_free) = run(scene, false);
-        let (sim3, se3, scale, kf) = run(scene, true);
+        let (sim3_free, _, scale_free, kf_free, _) = run(scene, false);
+        let (sim3, se3, scale, kf, map_scale) = run(scene, true);
         eprintln!(
             "{scene:?}: without prior Sim(3) {sim3_free:.4} m (scale {scale_free:.3}, {kf_free} keyframes); \
-             with prior Sim(3) {sim3:.4} m, SE(3) {se3:.4} m, scale {scale:.3} ({kf} keyframes)"
+             with prior Sim(3) {sim3:.4} m, SE(3) {se3:.4} m, scale {scale:.3}, map scale \
+             {map_scale:.3} ({kf} keyframes)"
         );
         assert!((scale - 1.0).abs() < 0.05, "{scene:?}: scale {scale}");
+        assert!(
+            (map_scale - 1.0).abs() < 0.05,
+            "{scene:?}: map scale {map_scale}"
+        );
         assert!(se3 < 2.0 * sim3 + 0.005, "{scene:?}: SE(3) ATE {se3}");
         assert!(
             sim3 <= 1.05 * sim3_free + 0.001,

@@ -250,6 +250,13 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     write_groundtruth(&opts.out, &opts.input, w, h, &frames)?;
     let map = builder.map();
     let refreshed = tracker.refreshed_cells();
+    // The map's scale against a metric prior, over the keyframes (1: metric).
+    let mut scales = tracker.prior_scales().to_vec();
+    scales.sort_by(f64::total_cmp);
+    let at = |q: f64| scales.get(((scales.len() as f64 - 1.0) * q).round() as usize);
+    let prior_scale = (!scales.is_empty()).then(|| {
+        serde_json::json!({"keyframes": scales.len(), "p10": at(0.1), "median": at(0.5), "p90": at(0.9)})
+    });
     let report = serde_json::json!({
         "input": opts.input, "frames": stamps.len(), "keyframes": keyframes,
         "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": opts.kernel,
@@ -263,6 +270,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "anchor_links": tracker.anchor_links().0, "anchors": tracker.anchor_links().1,
         "refreshed_cells": refreshed.0, "refresh_kept_cells": refreshed.1,
         "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
+        "prior_scale": prior_scale,
         "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
         "lost_frames": tracker.lost_frames(),
         "feature_failures": tracker.feature_failures(),

@@ -161,6 +161,8 @@ pub struct Tracker {
     prior_buf: Vec<f32>,
     /// What the depth priors are, once one came.
     prior_kind: Option<DepthPriorKind>,
+    /// See [`Tracker::prior_scales`].
+    prior_scales: Vec<f64>,
     last_report: Option<crate::ba::BaReport>,
     budget: Option<BaBudget>,
     ba_cut: usize,
@@ -237,6 +239,7 @@ impl Tracker {
             prior_failures: 0,
             prior_buf: Vec::new(),
             prior_kind: None,
+            prior_scales: Vec::new(),
             last_report: None,
             budget: None,
             ba_cut: 0,

@@ -203,6 +203,32 @@ impl Tracker {
     pub fn prior_failures(&self) -> usize {
         self.prior_failures
     }
+
+    /// Per keyframe that left the window with a metric depth prior, in order, the
+    /// median over its estimated cells of the map's disparity over the prior's: 1 where
+    /// the map has the prior's metric scale, above 1 where it is smaller. It measures
+    /// the scale where the trajectory cannot (a camera turning in place).
+    pub fn prior_scales(&self) -> &[f64] {
+        &self.prior_scales
+    }
+
+    /// [`Self::prior_scales`]' value for window keyframe `k` over the cells `weighed`
+    /// (those an edge of it weighs), if its prior is metric.
+    pub(super) fn metric_scale_of(&self, k: usize, weighed: &[bool]) -> Option<f64> {
+        if self.prior_kind != Some(DepthPriorKind::Metric) {
+            return None;
+        }
+        let kf = self.graph.keyframes.get(k)?;
+        let prior = kf.disparity_prior.as_deref()?;
+        median(
+            prior
+                .iter()
+                .zip(&kf.disparity)
+                .zip(weighed)
+                .filter(|((p, d), w)| **w && p.is_finite() && **p > 0.0 && **d > 0.0)
+                .map(|((p, d), _)| d / p),
+        )
+    }
 }
 
 fn median(values: impl Iterator<Item = f64>) -> Option<f64> {

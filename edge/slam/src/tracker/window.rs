@@ -134,16 +134,20 @@ impl Tracker {
         weighed
     }
 
-    fn retired_record(&self, k: usize, mut stability: Vec<f64>) -> RetiredKeyframe {
-        let kf = &self.graph.keyframes[k];
+    fn retired_record(&mut self, k: usize, mut stability: Vec<f64>) -> RetiredKeyframe {
         // A cell no edge of the keyframe weighs kept the disparity it started from
         // (the previous keyframe's value at the same grid position, or the first guess):
         // not a depth to map.
-        for (s, weighed) in stability.iter_mut().zip(self.weighed_cells(k)) {
+        let weighed = self.weighed_cells(k);
+        for (s, weighed) in stability.iter_mut().zip(&weighed) {
             if !weighed {
                 *s = f64::NAN;
             }
         }
+        if let Some(scale) = self.metric_scale_of(k, &weighed) {
+            self.prior_scales.push(scale);
+        }
+        let kf = &self.graph.keyframes[k];
         RetiredKeyframe {
             timestamp_s: self.timestamps[k],
             world_from_camera: kf.camera_from_world.inverse(),
