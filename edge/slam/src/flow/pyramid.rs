@@ -1,7 +1,7 @@
 //! Grey image pyramids with gradients, built into reused buffers.
 
 /// One grey level: intensity in `[0, 1]` and central-difference gradients.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Default, PartialEq)]
 pub struct GrayLevel {
     /// Width, pixels.
     pub width: usize,
@@ -13,6 +13,27 @@ pub struct GrayLevel {
     pub gx: Vec<f32>,
     /// `∂I/∂y`.
     pub gy: Vec<f32>,
+}
+
+/// `clone_from` copies into the level's own buffers (a derived one would allocate).
+impl Clone for GrayLevel {
+    fn clone(&self) -> Self {
+        Self {
+            width: self.width,
+            height: self.height,
+            data: self.data.clone(),
+            gx: self.gx.clone(),
+            gy: self.gy.clone(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.width = source.width;
+        self.height = source.height;
+        self.data.clone_from(&source.data);
+        self.gx.clone_from(&source.gx);
+        self.gy.clone_from(&source.gy);
+    }
 }
 
 impl GrayLevel {
@@ -159,10 +180,23 @@ pub fn rgb_to_intensity(rgb: &[u8], out: &mut [f32]) {
 }
 
 /// A pyramid: level 0 is the full image, each next level half the size (2×2 mean).
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Default, PartialEq)]
 pub struct GrayPyramid {
     /// Levels, finest first.
     pub levels: Vec<GrayLevel>,
+}
+
+/// `clone_from` copies into the pyramid's own buffers, level by level.
+impl Clone for GrayPyramid {
+    fn clone(&self) -> Self {
+        Self {
+            levels: self.levels.clone(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.levels.clone_from(&source.levels);
+    }
 }
 
 impl GrayPyramid {
@@ -296,5 +330,21 @@ mod tests {
             q.build_from_intensity(&p.levels[0].data[1..], w, h, 3)
                 .is_err()
         );
+    }
+
+    #[test]
+    fn clone_from_copies_into_the_buffers_it_has() {
+        let (w, h) = (64, 32);
+        let a: Vec<u8> = (0..w * h).map(|i| (i % 251) as u8).collect();
+        let b: Vec<u8> = (0..w * h).map(|i| (i % 7 * 30) as u8).collect();
+        let (mut src, mut dst) = (GrayPyramid::new(), GrayPyramid::new());
+        src.build(&a, w, h, 3).expect("builds");
+        dst.build(&b, w, h, 3).expect("builds");
+        let buffers: Vec<*const f32> = dst.levels.iter().map(|l| l.gy.as_ptr()).collect();
+        dst.clone_from(&src);
+        assert_eq!(dst, src);
+        let after: Vec<*const f32> = dst.levels.iter().map(|l| l.gy.as_ptr()).collect();
+        assert_eq!(buffers, after);
+        assert_eq!(src.clone(), src);
     }
 }
