@@ -178,14 +178,16 @@ mod tests {
         assert!(before.rss_mib > 0.0, "{before:?}");
         let block = vec![1u8; 64 << 20];
         let during = sample();
+        // 64 MiB more, less what tests running beside this one freed meanwhile (the
+        // threshold test's 8 MiB blocks, a few buffers).
         if before.in_use_mib.is_finite() {
             assert!(
-                during.in_use_mib - before.in_use_mib > 60.0,
+                during.in_use_mib - before.in_use_mib > 40.0,
                 "{before:?} → {during:?}"
             );
         }
         assert!(
-            during.rss_mib - before.rss_mib > 60.0,
+            during.rss_mib - before.rss_mib > 40.0,
             "{before:?} → {during:?}"
         );
         drop(block);
