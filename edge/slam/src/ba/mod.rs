@@ -27,6 +27,7 @@ pub mod embed;
 pub mod graph;
 mod pixels;
 pub(crate) mod project;
+mod schur;
 mod solver;
 
 pub use graph::{Edge, Embeddings, Graph, GraphError, Keyframe};

@@ -5,9 +5,10 @@
 
 use super::graph::Graph;
 use super::pixels::{
-    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, back_substitute, block_slots,
-    compact_embeddings, energy_keyframe, linearize_keyframe, schur_keyframe,
+    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, block_slots, compact_embeddings,
+    energy_keyframe, linearize_keyframe,
 };
+use super::schur::{back_substitute, schur_keyframe};
 use super::{BaConfig, BaError, BaReport, StabilityCells, agreement_field, stability_field};
 use crate::kernel::Kernel;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
