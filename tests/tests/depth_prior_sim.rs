@@ -150,3 +150,88 @@ fn a_metric_depth_prior_gives_the_metric_scale_and_no_worse_poses() {
         );
     }
 }
+
+/// Over 120 frames of `scene` at 320×240 with the oracle prior: the share of the
+/// retired keyframes' cells that are mapped (finite stability), the share of those
+/// whose disparity lies within 5% of the true one, and the keyframes retired.
+fn mapped_cells(scene: SceneName, map_prior: bool, keyframe_flow: f32) -> (f64, f64, usize) {
+    let (w, h) = (320, 240);
+    let config = SimConfig {
+        width: w,
+        height: h,
+        ..SimConfig::new(scene)
+    };
+    let mut source = rvipe_capture::SimSource::new(config).unwrap();
+    let mut oracle = Simulator::new(config).unwrap();
+    let tracker = TrackerConfig {
+        keyframe_flow,
+        prior_agreement_px: 0.15,
+        map_prior,
+        ..TrackerConfig::default()
+    };
+    let mut tracker = Tracker::new(tracker, w, h);
+    let (mut pixels, mut image, mut block) = (vec![0u8; 3 * w * h], Image::new(w, h), Vec::new());
+    let mut truth: Vec<(f64, Vec<f32>)> = Vec::new();
+    let mut retired = Vec::new();
+    for k in 0..120 {
+        let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+        oracle.render(k, &mut image);
+        let mut grid = Vec::new();
+        image.grid_depth(8, &mut grid, &mut block);
+        truth.push((meta.timestamp_s, grid.clone()));
+        let mut depth = |out: &mut Vec<f32>| -> Result<DepthPriorKind, String> {
+            out.clone_from(&grid);
+            Ok(DepthPriorKind::Metric)
+        };
+        tracker
+            .process_with_prior(&pixels, meta.timestamp_s, None, Some(&mut depth))
+            .unwrap();
+        retired.extend(tracker.take_retired());
+    }
+    tracker.finish().unwrap();
+    retired.extend(tracker.take_retired());
+    let (mut cells, mut mapped, mut close) = (0, 0, 0);
+    for kf in &retired {
+        let (_, depth) = truth
+            .iter()
+            .find(|(t, _)| *t == kf.timestamp_s)
+            .expect("a keyframe is a frame");
+        for ((s, d), z) in kf.stability.iter().zip(&kf.disparity).zip(depth) {
+            cells += 1;
+            if s.is_finite() {
+                mapped += 1;
+                let true_d = 1.0 / f64::from(*z);
+                close += usize::from((d - true_d).abs() < 0.05 * true_d);
+            }
+        }
+    }
+    (
+        mapped as f64 / cells.max(1) as f64,
+        close as f64 / mapped.max(1) as f64,
+        retired.len(),
+    )
+}
+
+#[test]
+fn keyframes_are_mapped_at_their_metric_prior_where_the_flow_gave_no_depth() {
+    let (share_off, close_off, kf_off) = mapped_cells(SceneName::StaticXyz, false, 1.0);
+    let (share, close, kf) = mapped_cells(SceneName::StaticXyz, true, 1.0);
+    eprintln!(
+        "static_xyz: BA disparities only {:.1}% of the cells mapped, {:.1}% of them within \
+         5% of the truth ({kf_off} keyframes); with the prior's {:.1}%, {:.1}% ({kf} keyframes)",
+        100.0 * share_off,
+        100.0 * close_off,
+        100.0 * share,
+        100.0 * close
+    );
+    assert_eq!(kf, kf_off, "the map choice does not change the tracking");
+    assert!(share > share_off + 0.02, "{share} vs {share_off}");
+    assert!(close > 0.99, "{close}");
+    assert!(close > close_off, "{close} vs {close_off}");
+    // A still camera's one keyframe (its jitter under a high keyframe threshold) has no
+    // edge to judge its cells' stability: none is mapped at the prior (its walking
+    // people would be).
+    let (still, _, still_kf) = mapped_cells(SceneName::WalkingStatic, true, 8.0);
+    assert_eq!(still_kf, 1);
+    assert_eq!(still, 0.0, "walking_static: {still}");
+}

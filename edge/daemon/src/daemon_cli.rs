@@ -318,10 +318,10 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         let file: ConfigFile = toml::from_str(&text).unwrap();
         assert_eq!(file.tracker, rvipe_slam::tracker::TrackerConfig::default());
-        // Every field is written out: TrackerConfig's 42 less the kernel and the
+        // Every field is written out: TrackerConfig's 44 less the kernel and the
         // intrinsics, which come from the command line.
         let table: toml::Table = toml::from_str(&text).unwrap();
-        assert_eq!(table["tracker"].as_table().unwrap().len(), 40);
+        assert_eq!(table["tracker"].as_table().unwrap().len(), 42);
         let c = tracker_config(Some(&path), Some(1.0), Some("500,500,319.5,239.5")).unwrap();
         assert_eq!(c.keyframe_flow, 1.0);
         assert!(c.intrinsics.is_some());
@@ -343,6 +343,10 @@ mod tests {
                 "refine_rounds must be at least 1",
             ),
             ("[tracker]\nwarmup = 20\n", "window at least warmup"),
+            (
+                "[tracker]\nmap_prior_band = -0.1\n",
+                "map_prior_band must be a non-negative number or inf",
+            ),
             ("[trackers]\n", "unknown field `trackers`"),
         ] {
             let path = dir.join("c.toml");

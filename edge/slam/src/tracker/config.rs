@@ -104,6 +104,23 @@ pub struct TrackerConfig {
     /// and 2.5° on walking_rpy but the others 0.01–0.11 cm worse. At 320×240 (true
     /// intrinsics) walking_rpy drifted 8.1° at 0.5, 2.2° at 0.25 and 0.30° at 0.15.
     pub prior_agreement_px: f64,
+    /// A retiring keyframe's cells are mapped at its disparity prior (where it has
+    /// one, and an edge leaves the keyframe to judge their stability) when no edge
+    /// weighed them, or when the BA's disparity lies further than `map_prior_band` of
+    /// the prior from it; off: every cell at the BA's disparity, those no edge weighed
+    /// left out. Measured with the SIMULATED metric oracle depth (`rvipe-bench
+    /// semantic --depth-prior oracle`, 150 frames, 640×480): estimated-pose mIoU
+    /// static_xyz 0.774 → 0.851, sitting_xyz 0.711 → 0.835, walking_xyz 0.759 →
+    /// 0.860, walking_rpy 0.907 → 0.920, walking_halfsphere 0.675 → 0.832, the person
+    /// share of walking_halfsphere's map 1.13 → 0.97%.
+    pub map_prior: bool,
+    /// See `map_prior`; a fraction of the prior (`inf`: only the cells no edge
+    /// weighed). Measured as there: at 0.02 the same mIoU within 0.008; at 0.01 and 0
+    /// (every cell at its prior) walking_halfsphere 0.849 and 0.846 but its person
+    /// share 1.15 and 1.27%; at inf 0.807 / 0.798 / 0.803 / 0.915 / 0.816 (the flow
+    /// followed a walking person: their cells at the BA's disparity reprojected onto
+    /// the same person, stable) and 1.70%.
+    pub map_prior_band: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
     /// Co-visibility edges: a new keyframe is linked to older window keyframes at least
@@ -211,6 +228,8 @@ impl Default for TrackerConfig {
             prior_min_stability: 0.9,
             prior_min_agreement: 1.0,
             prior_agreement_px: 0.3,
+            map_prior: true,
+            map_prior_band: 0.05,
             covis_gap: 3,
             covis_threshold: 0.5,
             covis_max: 4,
@@ -260,6 +279,12 @@ impl TrackerConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} must be a positive number, not {v}"));
             }
+        }
+        if self.map_prior_band.is_nan() || self.map_prior_band < 0.0 {
+            return Err(format!(
+                "map_prior_band must be a non-negative number or inf, not {}",
+                self.map_prior_band
+            ));
         }
         if self.initial_fov_deg >= 179.0 {
             return Err("initial_fov_deg must be below 179".into());

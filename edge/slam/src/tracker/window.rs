@@ -94,19 +94,18 @@ impl Tracker {
     /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
     /// between them gets its final pose.
     pub fn finish(&mut self) -> Result<(), TrackError> {
+        let n = self.graph.keyframes.len();
+        let mapped = self.swap_in_map_disparities(0..n);
         let stability = stability_field(
             &self.graph,
             &self.ba_config(0, false, 0),
             StabilityCells::MAP,
         );
-        for (k, s) in stability
-            .into_iter()
-            .enumerate()
-            .take(self.graph.keyframes.len())
-        {
-            let out = self.retired_record(k, s);
+        for ((k, s), mapped) in stability.into_iter().enumerate().take(n).zip(&mapped) {
+            let out = self.retired_record(k, s, &mapped.1);
             self.retired_out.push(out);
         }
+        self.swap_back(mapped);
         // No next keyframe will come: the last frames take the one before instead.
         self.bracket_frames(true)?;
         for k in 0..self.graph.keyframes.len() {
@@ -123,6 +122,56 @@ impl Tracker {
         Ok(())
     }
 
+    /// Puts into window keyframes `ks` (the window's first) the disparities they are
+    /// mapped at, and returns for each the BA's disparities (to go back with
+    /// [`Self::swap_back`] before any frame is solved against them) and which cells
+    /// have a depth to map. A cell no edge of the keyframe weighs kept the disparity it
+    /// started from (the previous keyframe's value at the same grid position, or the
+    /// first guess): not a depth to map, unless the keyframe has a disparity prior
+    /// there, which it is then mapped at (`TrackerConfig::map_prior`). Where the prior
+    /// and the BA's disparity differ by more than `map_prior_band` of the prior, the
+    /// cell is mapped at the prior too: the flow followed something the depth does not
+    /// explain (a walking person, whose cells at the BA's disparity reproject onto the
+    /// same person in the other keyframes, so that the stability field takes them for
+    /// static). The map's stability is then judged at these disparities. Also records
+    /// the keyframes' metric scales (from the BA's disparities).
+    fn swap_in_map_disparities(
+        &mut self,
+        ks: std::ops::Range<usize>,
+    ) -> Vec<(Vec<f64>, Vec<bool>)> {
+        let band = self.config.map_prior_band;
+        ks.map(|k| {
+            let weighed = self.weighed_cells(k);
+            if let Some(scale) = self.metric_scale_of(k, &weighed) {
+                self.prior_scales.push(scale);
+            }
+            let mut mapped = weighed;
+            // A keyframe no edge leaves (a still camera's only one) has no stability
+            // field: its walking people would be mapped at their depth.
+            let judged = self.config.map_prior && self.graph.edges.iter().any(|e| e.i == k);
+            let kf = &mut self.graph.keyframes[k];
+            let mut disparity = kf.disparity.clone();
+            if let (Some(prior), true) = (&kf.disparity_prior, judged) {
+                for ((d, m), &p) in disparity.iter_mut().zip(mapped.iter_mut()).zip(prior) {
+                    if p.is_finite() && (!*m || (*d - p).abs() > band * p) {
+                        *d = p;
+                        *m = true;
+                    }
+                }
+            }
+            (std::mem::replace(&mut kf.disparity, disparity), mapped)
+        })
+        .collect()
+    }
+
+    /// Puts the BA's disparities [`Self::swap_in_map_disparities`] returned back into
+    /// the window's first keyframes.
+    fn swap_back(&mut self, mapped: Vec<(Vec<f64>, Vec<bool>)>) {
+        for (kf, (disparity, _)) in self.graph.keyframes.iter_mut().zip(mapped) {
+            kf.disparity = disparity;
+        }
+    }
+
     /// Per grid cell of window keyframe `k`, whether an edge out of it weighs the cell.
     pub(super) fn weighed_cells(&self, k: usize) -> Vec<bool> {
         let mut weighed = vec![false; self.graph.pixels()];
@@ -134,18 +183,19 @@ impl Tracker {
         weighed
     }
 
-    fn retired_record(&mut self, k: usize, mut stability: Vec<f64>) -> RetiredKeyframe {
-        // A cell no edge of the keyframe weighs kept the disparity it started from
-        // (the previous keyframe's value at the same grid position, or the first guess):
-        // not a depth to map.
-        let weighed = self.weighed_cells(k);
-        for (s, weighed) in stability.iter_mut().zip(&weighed) {
-            if !weighed {
+    /// What window keyframe `k` leaves for the map, its disparities already the ones
+    /// it is mapped at (see [`Self::swap_in_map_disparities`]); `mapped`: which cells
+    /// have a depth to map (the others get NaN stability: not fused).
+    fn retired_record(
+        &mut self,
+        k: usize,
+        mut stability: Vec<f64>,
+        mapped: &[bool],
+    ) -> RetiredKeyframe {
+        for (s, mapped) in stability.iter_mut().zip(mapped) {
+            if !mapped {
                 *s = f64::NAN;
             }
-        }
-        if let Some(scale) = self.metric_scale_of(k, &weighed) {
-            self.prior_scales.push(scale);
         }
         let kf = &self.graph.keyframes[k];
         RetiredKeyframe {
@@ -186,14 +236,17 @@ impl Tracker {
         if !self.initialised || self.graph.keyframes.len() <= self.config.window {
             return;
         }
+        let mapped = self.swap_in_map_disparities(0..1);
         let stability = stability_of(
             &self.graph,
             &self.ba_config(0, false, 0),
             StabilityCells::MAP,
             0..1,
         );
-        let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default());
+        let cells = mapped.first().map(|m| m.1.as_slice()).unwrap_or_default();
+        let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default(), cells);
         self.retired_out.push(out);
+        self.swap_back(mapped);
         self.finish_frames_of(0);
         self.keep_anchor();
         let kf = self.graph.keyframes.remove(0);
