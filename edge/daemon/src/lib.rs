@@ -6,6 +6,7 @@ pub mod depth_prior;
 pub mod features;
 pub mod grounding;
 pub mod gt_map;
+pub mod log;
 pub mod mapping;
 pub mod memory;
 pub mod outputs;

@@ -395,6 +395,7 @@ fn main() -> ExitCode {
     // Image-sized buffers go back to the system when freed, whatever was freed before
     // (see `pin_mmap_threshold`): a long run's memory follows what it holds.
     rvipe_daemon::memory::pin_mmap_threshold(rvipe_daemon::memory::MMAP_THRESHOLD_BYTES);
+    rvipe_daemon::log::init();
     let result = match &cli.command {
         Command::Run(args) => run(args),
         Command::Query(args) => query(args),

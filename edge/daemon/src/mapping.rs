@@ -99,7 +99,7 @@ impl MapBuilder {
         };
         if let Err(e) = map.fuse(kf, intrinsics) {
             self.failures += 1;
-            eprintln!("map: keyframe skipped: {e}");
+            tracing::warn!("map: keyframe skipped: {e}");
         }
         self.since_save += 1;
         if self.save_every > 0 && self.since_save >= self.save_every {

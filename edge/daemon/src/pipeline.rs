@@ -94,7 +94,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     };
     let mut models = rvipe_models::Models::open(&manifest)?;
     for note in &models.notes {
-        eprintln!("models: {note}");
+        tracing::info!("models: {note}");
     }
     let model_name = manifest
         .embeddings
@@ -103,10 +103,10 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     let mut features =
         FeatureSource::choose(opts.features, &opts.input, w, h, &mut models, model_name)?;
     let label = features.label();
-    eprintln!("features: {label}");
+    tracing::info!("features: {label}");
     let mut depth =
         crate::depth_prior::DepthSource::choose(opts.depth, &opts.input, w, h, &mut models)?;
-    eprintln!("depth prior: {}", depth.label());
+    tracing::info!("depth prior: {}", depth.label());
 
     let mut tracker_config = TrackerConfig {
         kernel,
@@ -123,7 +123,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     let wanted = features.is_some();
     let mut live = match &opts.live {
         Some(prefix) => {
-            eprintln!("answering queries on {prefix}/query");
+            tracing::info!("answering queries on {prefix}/query");
             Some((
                 rvipe_ipc::query::QueryServer::create(prefix)?,
                 crate::grounding::LiveAnswerer::new(opts.models.clone()),
@@ -165,10 +165,10 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
                     tracker = Tracker::new(tracker_config, w, h);
                     tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
                     seeded_fov = Some(fov);
-                    eprintln!("intrinsics: seeded fx {fx:.1} px ({fov:.1}° horizontal)");
+                    tracing::info!("intrinsics: seeded fx {fx:.1} px ({fov:.1}° horizontal)");
                 }
                 Err(e) => {
-                    eprintln!("intrinsics: model failed on the first frame ({e}); focal sweep")
+                    tracing::warn!("intrinsics: model failed on the first frame ({e}); focal sweep")
                 }
             }
         }
@@ -224,7 +224,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
                     eprintln!();
                 }
             }
-            None if stamps.len() % 50 == 0 => eprintln!(
+            None if stamps.len() % 50 == 0 => tracing::info!(
                 "{} frames, {} keyframes",
                 stamps.len(),
                 tracker.keyframe_count()
@@ -295,7 +295,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "live_queries_answered": live.as_ref().map(|(_, a)| a.answered),
     });
     write_report(&opts.out, &report)?;
-    eprintln!(
+    tracing::info!(
         "tracked {} frames ({} keyframes) at {:.1} FPS into {}; map: {} voxels",
         stamps.len(),
         keyframes,

@@ -192,7 +192,7 @@ impl Backend {
                 self.tracker = Some(tracker);
             }
             self.builder = Some(builder);
-            eprintln!(
+            tracing::info!(
                 "backend: {}×{} frames, features: {}",
                 h.width,
                 h.height,
@@ -212,9 +212,10 @@ impl Backend {
         }
         if self.last_seq.is_some_and(|last| h.seq <= last) {
             // A restarted capture starts again at 0: a new stretch of the same stream.
-            eprintln!(
+            tracing::warn!(
                 "backend: sequence restarted at {} (after {:?})",
-                h.seq, self.last_seq
+                h.seq,
+                self.last_seq
             );
         }
         self.last_seq = Some(h.seq);
@@ -246,7 +247,7 @@ impl Backend {
             }
             Err(e) => {
                 self.meter.counts().errors += 1;
-                eprintln!("backend: frame {} not tracked: {e:#}", h.seq);
+                tracing::warn!("backend: frame {} not tracked: {e:#}", h.seq);
                 return Ok(false);
             }
         };
@@ -380,7 +381,7 @@ impl Backend {
 pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
     let node = ShmNode::create("rvipe-backend")?;
     if node.cleaned_dead_nodes > 0 {
-        eprintln!(
+        tracing::warn!(
             "backend: cleaned up after {} dead node(s)",
             node.cleaned_dead_nodes
         );
@@ -408,7 +409,7 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
     notifier.ready("waiting for features");
     // A first report at once: `rvipe stats` (and a supervisor) see the stage is up.
     stats.send(&backend.meter.snapshot())?;
-    eprintln!("backend: on {prefix}/features → {prefix}/poses, queries on {prefix}/query");
+    tracing::info!("backend: on {prefix}/features → {prefix}/poses, queries on {prefix}/query");
     let mut last_input = Instant::now();
     while backend.processed() < limit {
         let worked = backend.step(&mut features, &mut poses)?;
@@ -429,7 +430,7 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
             && backend.processed() > 0
             && last_input.elapsed().as_secs_f64() > idle_exit
         {
-            eprintln!("backend: no input for {idle_exit} s, finishing");
+            tracing::info!("backend: no input for {idle_exit} s, finishing");
             break;
         }
         if !node.wait(if worked {
@@ -437,14 +438,14 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
         } else {
             Duration::from_millis(2)
         }) {
-            eprintln!("backend: termination requested, draining");
+            tracing::info!("backend: termination requested, draining");
             break;
         }
     }
     notifier.stopping();
     let report = backend.finish()?;
     stats.send(&backend.meter.snapshot())?;
-    eprintln!(
+    tracing::info!(
         "backend: {} frames ({} keyframes) into {}",
         report["frames"],
         report["keyframes"],

@@ -31,7 +31,7 @@ pub struct CaptureOptions {
 pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
     let node = ShmNode::create("rvipe-capture")?;
     if node.cleaned_dead_nodes > 0 {
-        eprintln!(
+        tracing::warn!(
             "capture: cleaned up after {} dead node(s)",
             node.cleaned_dead_nodes
         );
@@ -54,7 +54,7 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
     notifier.ready(&format!("capturing {} at {w}×{h}", opts.input));
     // A first report at once: `rvipe stats` (and a supervisor) see the stage is up.
     stats.send(&meter.snapshot())?;
-    eprintln!(
+    tracing::info!(
         "capture: {} ({w}×{h}) on {}/frames at {}",
         opts.input,
         opts.prefix,
@@ -97,11 +97,11 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
                 // fatal, logged at 1, 2, 4, ... in a row so a long outage does not flood.
                 transient += 1;
                 if transient.is_power_of_two() {
-                    eprintln!("capture: {e} ({transient} in a row)");
+                    tracing::warn!("capture: {e} ({transient} in a row)");
                 }
             } else {
                 failures += 1;
-                eprintln!("capture: frame not read ({e}); {failures} in a row");
+                tracing::warn!("capture: frame not read ({e}); {failures} in a row");
                 if failures >= opts.max_failures {
                     anyhow::bail!("capture: {failures} failed reads in a row, giving up: {e}");
                 }
@@ -111,7 +111,7 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
             break;
         } else {
             if transient > 0 {
-                eprintln!("capture: frames again after {transient} transient failure(s)");
+                tracing::info!("capture: frames again after {transient} transient failure(s)");
             }
             failures = 0;
             transient = 0;
@@ -134,14 +134,14 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
             None => node.wait(Duration::ZERO),
         };
         if !keep_going {
-            eprintln!("capture: termination requested");
+            tracing::info!("capture: termination requested");
             break;
         }
     }
     notifier.stopping();
     let s = meter.snapshot();
     stats.send(&s)?;
-    eprintln!(
+    tracing::info!(
         "capture: {} frames sent{}",
         s.processed,
         if ended { " (end of input)" } else { "" }

@@ -98,7 +98,7 @@ impl Infer {
         };
         let models = rvipe_models::Models::open(&manifest)?;
         for note in &models.notes {
-            eprintln!("infer: models: {note}");
+            tracing::info!("infer: models: {note}");
         }
         let model_name = manifest
             .embeddings
@@ -135,7 +135,7 @@ impl Infer {
             FeatureSource::Oracle(_) => feature_source::ORACLE,
             FeatureSource::Model(..) => feature_source::MODEL,
         };
-        eprintln!("infer: {w}×{h} frames, features: {}", source.label());
+        tracing::info!("infer: {w}×{h} frames, features: {}", source.label());
         let probe = FeaturesHeader {
             width: w,
             height: h,
@@ -242,7 +242,7 @@ impl Infer {
 pub fn run(opts: InferOptions) -> Result<serde_json::Value> {
     let node = ShmNode::create("rvipe-infer")?;
     if node.cleaned_dead_nodes > 0 {
-        eprintln!(
+        tracing::warn!(
             "infer: cleaned up after {} dead node(s)",
             node.cleaned_dead_nodes
         );
@@ -259,7 +259,7 @@ pub fn run(opts: InferOptions) -> Result<serde_json::Value> {
     notifier.ready("waiting for frames");
     // A first report at once: `rvipe stats` (and a supervisor) see the stage is up.
     stats.send(&infer.meter.snapshot())?;
-    eprintln!("infer: on {prefix}/frames → {prefix}/features");
+    tracing::info!("infer: on {prefix}/frames → {prefix}/features");
     loop {
         let worked = infer.step(&mut frames, &mut out)?;
         if let Some(s) = infer.meter.due() {
@@ -271,7 +271,7 @@ pub fn run(opts: InferOptions) -> Result<serde_json::Value> {
         } else {
             Duration::from_millis(2)
         }) {
-            eprintln!("infer: termination requested");
+            tracing::info!("infer: termination requested");
             break;
         }
     }

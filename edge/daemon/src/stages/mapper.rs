@@ -162,7 +162,7 @@ impl ThreadedMapper {
                                 let fused = fuse(&mut tracker, &builder);
                                 for e in [written, fused].into_iter().filter_map(Result::err) {
                                     inside.errors.fetch_add(1, Ordering::Relaxed);
-                                    eprintln!("backend: mapper: {e:#}");
+                                    tracing::warn!("backend: mapper: {e:#}");
                                 }
                                 if let (Some(split), Ok(mut s)) =
                                     (tracker.keyframe_split(), inside.keyframe_split.lock())
@@ -179,7 +179,7 @@ impl ThreadedMapper {
                         Err(e) => {
                             inside.committed.fetch_add(1, Ordering::Relaxed);
                             inside.errors.fetch_add(1, Ordering::Relaxed);
-                            eprintln!("backend: mapper: frame not committed: {e}");
+                            tracing::warn!("backend: mapper: frame not committed: {e}");
                         }
                     }
                 }
@@ -355,7 +355,7 @@ fn fuse(tracker: &mut Tracker, builder: &Mutex<MapBuilder>) -> Result<()> {
 pub fn lower_priority() {
     let tid = rustix::thread::gettid();
     if let Err(e) = rustix::process::setpriority_process(Some(tid), MAPPER_NICE) {
-        eprintln!("backend: cannot lower the mapping thread's priority: {e}");
+        tracing::warn!("backend: cannot lower the mapping thread's priority: {e}");
     }
 }
 
@@ -366,7 +366,7 @@ pub fn lower_pool_priority() {
         .start_handler(|_| lower_priority())
         .build_global();
     if let Err(e) = built {
-        eprintln!("backend: the BA pool keeps its priority: {e}");
+        tracing::warn!("backend: the BA pool keeps its priority: {e}");
     }
 }
 

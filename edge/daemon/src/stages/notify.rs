@@ -32,7 +32,7 @@ impl Notifier {
             match UnixDatagram::unbound().and_then(|s| Ok((s, address(&spec)?))) {
                 Ok(pair) => Some(pair),
                 Err(e) => {
-                    eprintln!("notify: cannot use NOTIFY_SOCKET {spec}: {e}");
+                    tracing::warn!("notify: cannot use NOTIFY_SOCKET {spec}: {e}");
                     None
                 }
             }
@@ -58,7 +58,7 @@ impl Notifier {
         if let Some((socket, addr)) = &self.socket
             && let Err(e) = socket.send_to_addr(state.as_bytes(), addr)
         {
-            eprintln!("notify: {state:?} not delivered: {e}");
+            tracing::warn!("notify: {state:?} not delivered: {e}");
         }
     }
 
