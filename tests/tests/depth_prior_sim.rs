@@ -21,13 +21,7 @@ fn track(
     tracker: TrackerConfig,
     prior: bool,
 ) -> (f64, f64, f64, usize, f64, f64) {
-    let config = SimConfig {
-        width: w,
-        height: h,
-        ..SimConfig::new(scene)
-    };
-    let mut source = rvipe_capture::SimSource::new(config).unwrap();
-    let mut oracle = Simulator::new(config).unwrap();
+    let (mut source, mut oracle) = sources(scene, (w, h));
     let mut tracker = Tracker::new(tracker, w, h);
     let (mut pixels, mut image, mut block) = (vec![0u8; 3 * w * h], Image::new(w, h), Vec::new());
     let mut truth = Vec::new();
@@ -59,6 +53,19 @@ fn track(
         tracker.keyframe_count(),
         sim3.rotation_drift_deg.max,
         median(tracker.prior_scales()),
+    )
+}
+
+/// The frames of `scene` at `size` and a second simulator of it for the oracle depth.
+fn sources(scene: SceneName, (w, h): (usize, usize)) -> (rvipe_capture::SimSource, Simulator) {
+    let config = SimConfig {
+        width: w,
+        height: h,
+        ..SimConfig::new(scene)
+    };
+    (
+        rvipe_capture::SimSource::new(config).unwrap(),
+        Simulator::new(config).unwrap(),
     )
 }
 
@@ -156,13 +163,7 @@ fn a_metric_depth_prior_gives_the_metric_scale_and_no_worse_poses() {
 /// whose disparity lies within 5% of the true one, and the keyframes retired.
 fn mapped_cells(scene: SceneName, map_prior: bool, keyframe_flow: f32) -> (f64, f64, usize) {
     let (w, h) = (320, 240);
-    let config = SimConfig {
-        width: w,
-        height: h,
-        ..SimConfig::new(scene)
-    };
-    let mut source = rvipe_capture::SimSource::new(config).unwrap();
-    let mut oracle = Simulator::new(config).unwrap();
+    let (mut source, mut oracle) = sources(scene, (w, h));
     let tracker = TrackerConfig {
         keyframe_flow,
         prior_agreement_px: 0.15,
