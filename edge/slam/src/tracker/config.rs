@@ -105,7 +105,8 @@ pub struct TrackerConfig {
     /// intrinsics) walking_rpy drifted 8.1° at 0.5, 2.2° at 0.25 and 0.30° at 0.15.
     pub prior_agreement_px: f64,
     /// A retiring keyframe's cells are mapped at its disparity prior (where it has
-    /// one, and an edge leaves the keyframe to judge their stability) when no edge
+    /// one, after the warm-up, and an edge leaves the keyframe to judge their
+    /// stability) when no edge
     /// weighed them, or when the BA's disparity lies further than `map_prior_band` of
     /// the prior from it; off: every cell at the BA's disparity, those no edge weighed
     /// left out. Measured with the SIMULATED metric oracle depth (`rvipe-bench

@@ -147,8 +147,12 @@ impl Tracker {
             }
             let mut mapped = weighed;
             // A keyframe no edge leaves (a still camera's only one) has no stability
-            // field: its walking people would be mapped at their depth.
-            let judged = self.config.map_prior && self.graph.edges.iter().any(|e| e.i == k);
+            // field: its walking people would be mapped at their depth. Before the
+            // warm-up's solve the priors are not in the window's units (a metric prior
+            // is adopted, the window rescaled to it, only after it).
+            let judged = self.config.map_prior
+                && self.initialised
+                && self.graph.edges.iter().any(|e| e.i == k);
             let kf = &mut self.graph.keyframes[k];
             let mut disparity = kf.disparity.clone();
             if let (Some(prior), true) = (&kf.disparity_prior, judged) {
