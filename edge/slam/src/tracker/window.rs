@@ -4,7 +4,7 @@
 use super::frames::{FrameObservation, MAX_UNPOSED_HELD};
 use super::{RetiredKeyframe, TrackError, Tracker};
 use crate::ba::project::{EdgeFrame, reproject_point};
-use crate::ba::{Edge, Embeddings, Keyframe, StabilityCells, stability_field, stability_of};
+use crate::ba::{Edge, Embeddings, Keyframe, StabilityCells, stability_of};
 use rvipe_calib::Se3;
 
 /// At most this multiple of the two newest keyframes' rate carries a frame after the
@@ -94,18 +94,8 @@ impl Tracker {
     /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
     /// between them gets its final pose.
     pub fn finish(&mut self) -> Result<(), TrackError> {
-        let n = self.graph.keyframes.len();
-        let mapped = self.swap_in_map_disparities(0..n);
-        let stability = stability_field(
-            &self.graph,
-            &self.ba_config(0, false, 0),
-            StabilityCells::MAP,
-        );
-        for ((k, s), mapped) in stability.into_iter().enumerate().take(n).zip(&mapped) {
-            let out = self.retired_record(k, s, &mapped.1);
-            self.retired_out.push(out);
-        }
-        self.swap_back(mapped);
+        let records = self.retire_records(self.graph.keyframes.len());
+        self.retired_out.extend(records);
         // No next keyframe will come: the last frames take the one before instead.
         self.bracket_frames(true)?;
         for k in 0..self.graph.keyframes.len() {
@@ -122,58 +112,85 @@ impl Tracker {
         Ok(())
     }
 
-    /// Puts into window keyframes `ks` (the window's first) the disparities they are
-    /// mapped at, and returns for each the BA's disparities (to go back with
-    /// [`Self::swap_back`] before any frame is solved against them) and which cells
-    /// have a depth to map. A cell no edge of the keyframe weighs kept the disparity it
-    /// started from (the previous keyframe's value at the same grid position, or the
-    /// first guess): not a depth to map, unless the keyframe has a disparity prior
-    /// there, which it is then mapped at (`TrackerConfig::map_prior`). Where the prior
-    /// and the BA's disparity differ by more than `map_prior_band` of the prior, the
-    /// cell is mapped at the prior too: the flow followed something the depth does not
-    /// explain (a walking person, whose cells at the BA's disparity reproject onto the
-    /// same person in the other keyframes, so that the stability field takes them for
-    /// static). The map's stability is then judged at these disparities. Also records
-    /// the keyframes' metric scales (from the BA's disparities).
-    fn swap_in_map_disparities(
-        &mut self,
-        ks: std::ops::Range<usize>,
-    ) -> Vec<(Vec<f64>, Vec<bool>)> {
-        let band = self.config.map_prior_band;
-        ks.map(|k| {
+    /// What the window's first `n` keyframes leave for the map (they are about to
+    /// leave it), each at the disparities it is mapped at (see [`Self::map_disparity`])
+    /// with the map's stability field judged at them; cells with no depth to map get
+    /// NaN stability (not fused). The window keeps the BA's disparities, against which
+    /// its frames are still solved. Also records the keyframes' metric scales (from the
+    /// BA's disparities).
+    fn retire_records(&mut self, n: usize) -> Vec<RetiredKeyframe> {
+        let mut ba_disparities = Vec::with_capacity(n);
+        let mut mapped = Vec::with_capacity(n);
+        for k in 0..n {
             let weighed = self.weighed_cells(k);
             if let Some(scale) = self.metric_scale_of(k, &weighed) {
                 self.prior_scales.push(scale);
             }
-            let mut mapped = weighed;
-            // A keyframe no edge leaves (a still camera's only one) has no stability
-            // field: its walking people would be mapped at their depth. Before the
-            // warm-up's solve the priors are not in the window's units (a metric prior
-            // is adopted, the window rescaled to it, only after it).
-            let judged = self.config.map_prior
-                && self.initialised
-                && self.graph.edges.iter().any(|e| e.i == k);
-            let kf = &mut self.graph.keyframes[k];
-            let mut disparity = kf.disparity.clone();
-            if let (Some(prior), true) = (&kf.disparity_prior, judged) {
-                for ((d, m), &p) in disparity.iter_mut().zip(mapped.iter_mut()).zip(prior) {
-                    if p.is_finite() && (!*m || (*d - p).abs() > band * p) {
-                        *d = p;
-                        *m = true;
+            let (disparity, cells) = self.map_disparity(k, weighed);
+            ba_disparities.push(std::mem::replace(
+                &mut self.graph.keyframes[k].disparity,
+                disparity,
+            ));
+            mapped.push(cells);
+        }
+        let stability = stability_of(
+            &self.graph,
+            &self.ba_config(0, false, 0),
+            StabilityCells::MAP,
+            0..n,
+        );
+        let parts = stability.into_iter().zip(mapped).zip(ba_disparities);
+        parts
+            .enumerate()
+            .map(|(k, ((mut stability, mapped), ba))| {
+                for (s, mapped) in stability.iter_mut().zip(&mapped) {
+                    if !mapped {
+                        *s = f64::NAN;
                     }
                 }
-            }
-            (std::mem::replace(&mut kf.disparity, disparity), mapped)
-        })
-        .collect()
+                let kf = &mut self.graph.keyframes[k];
+                RetiredKeyframe {
+                    timestamp_s: self.timestamps[k],
+                    world_from_camera: kf.camera_from_world.inverse(),
+                    grid_width: self.graph.width,
+                    disparity: std::mem::replace(&mut kf.disparity, ba),
+                    colour: self.colours[k].clone(),
+                    features: kf.embeddings.clone(),
+                    stability,
+                }
+            })
+            .collect()
     }
 
-    /// Puts the BA's disparities [`Self::swap_in_map_disparities`] returned back into
-    /// the window's first keyframes.
-    fn swap_back(&mut self, mapped: Vec<(Vec<f64>, Vec<bool>)>) {
-        for (kf, (disparity, _)) in self.graph.keyframes.iter_mut().zip(mapped) {
-            kf.disparity = disparity;
+    /// The disparities window keyframe `k` is mapped at, and which of its cells have a
+    /// depth to map, from the cells its edges weigh. A cell no edge weighs kept the
+    /// disparity it started from (the previous keyframe's value at the same grid
+    /// position, or the first guess): not a depth to map, unless the keyframe has a
+    /// disparity prior there, which it is then mapped at (`TrackerConfig::map_prior`).
+    /// Where the prior and the BA's disparity differ by more than `map_prior_band` of
+    /// the prior, the cell is mapped at the prior too: the flow followed something the
+    /// depth does not explain (a walking person, whose cells at the BA's disparity
+    /// reproject onto the same person in the other keyframes, so that the stability
+    /// field takes them for static).
+    fn map_disparity(&self, k: usize, mut mapped: Vec<bool>) -> (Vec<f64>, Vec<bool>) {
+        let kf = &self.graph.keyframes[k];
+        let mut disparity = kf.disparity.clone();
+        // A keyframe no edge leaves (a still camera's only one) has no stability field:
+        // its walking people would be mapped at their depth. Before the warm-up's solve
+        // the priors are not in the window's units (a metric prior is adopted, the
+        // window rescaled to it, only after it).
+        let judged =
+            self.config.map_prior && self.initialised && self.graph.edges.iter().any(|e| e.i == k);
+        if let (Some(prior), true) = (&kf.disparity_prior, judged) {
+            let band = self.config.map_prior_band;
+            for ((d, m), &p) in disparity.iter_mut().zip(mapped.iter_mut()).zip(prior) {
+                if p.is_finite() && (!*m || (*d - p).abs() > band * p) {
+                    *d = p;
+                    *m = true;
+                }
+            }
         }
+        (disparity, mapped)
     }
 
     /// Per grid cell of window keyframe `k`, whether an edge out of it weighs the cell.
@@ -185,32 +202,6 @@ impl Tracker {
             }
         }
         weighed
-    }
-
-    /// What window keyframe `k` leaves for the map, its disparities already the ones
-    /// it is mapped at (see [`Self::swap_in_map_disparities`]); `mapped`: which cells
-    /// have a depth to map (the others get NaN stability: not fused).
-    fn retired_record(
-        &mut self,
-        k: usize,
-        mut stability: Vec<f64>,
-        mapped: &[bool],
-    ) -> RetiredKeyframe {
-        for (s, mapped) in stability.iter_mut().zip(mapped) {
-            if !mapped {
-                *s = f64::NAN;
-            }
-        }
-        let kf = &self.graph.keyframes[k];
-        RetiredKeyframe {
-            timestamp_s: self.timestamps[k],
-            world_from_camera: kf.camera_from_world.inverse(),
-            grid_width: self.graph.width,
-            disparity: kf.disparity.clone(),
-            colour: self.colours[k].clone(),
-            features: kf.embeddings.clone(),
-            stability,
-        }
     }
 
     pub(super) fn push_keyframe(
@@ -240,17 +231,8 @@ impl Tracker {
         if !self.initialised || self.graph.keyframes.len() <= self.config.window {
             return;
         }
-        let mapped = self.swap_in_map_disparities(0..1);
-        let stability = stability_of(
-            &self.graph,
-            &self.ba_config(0, false, 0),
-            StabilityCells::MAP,
-            0..1,
-        );
-        let cells = mapped.first().map(|m| m.1.as_slice()).unwrap_or_default();
-        let out = self.retired_record(0, stability.into_iter().next().unwrap_or_default(), cells);
-        self.retired_out.push(out);
-        self.swap_back(mapped);
+        let records = self.retire_records(1);
+        self.retired_out.extend(records);
         self.finish_frames_of(0);
         self.keep_anchor();
         let kf = self.graph.keyframes.remove(0);
