@@ -78,7 +78,8 @@ impl Subscriber for StderrLogger {
     }
 
     fn max_level_hint(&self) -> Option<LevelFilter> {
-        Some(self.own.max(LevelFilter::WARN))
+        // The libraries' limit is never above the project's.
+        Some(self.own)
     }
 
     fn new_span(&self, _: &Attributes<'_>) -> Id {
@@ -107,11 +108,12 @@ impl Subscriber for StderrLogger {
 fn format_line(seconds: f64, level: &Level, event: &Event<'_>) -> String {
     let mut fields = Fields::default();
     event.record(&mut fields);
-    let mut line = format!("[{seconds:>9.3}] {:<5} {}", level.as_str(), fields.message);
-    if !fields.rest.is_empty() {
-        line.push_str(&fields.rest);
-    }
-    line
+    format!(
+        "[{seconds:>9.3}] {:<5} {}{}",
+        level.as_str(),
+        fields.message,
+        fields.rest
+    )
 }
 
 /// An event's fields: the message, and the others as ` key=value`.
