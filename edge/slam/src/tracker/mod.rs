@@ -98,15 +98,16 @@ pub struct RetiredKeyframe {
     pub world_from_camera: Se3,
     /// Cells per grid row.
     pub grid_width: usize,
-    /// Disparity per grid cell (1/m in the map's units), row-major.
+    /// Disparity per grid cell (1/m in the map's units), row-major: the BA's, or the
+    /// depth prior's where `TrackerConfig::map_prior` takes it.
     pub disparity: Vec<f64>,
     /// Mean RGB of each grid cell.
     pub colour: Vec<[u8; 3]>,
     /// Features per cell: PCA-compressed once the PCA exists (see [`Tracker::pca`]).
     pub features: Option<Embeddings>,
     /// Stability `S(u)` per cell (paper Eq. 8); 0.5 where unknown; NaN where no edge
-    /// of the keyframe weighed the cell when it left the window (its disparity is
-    /// the one it started from, not estimated).
+    /// of the keyframe weighed the cell when it left the window and no depth prior
+    /// gave it a disparity (its disparity is the one it started from, not estimated).
     pub stability: Vec<f64>,
 }
 
