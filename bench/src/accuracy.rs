@@ -1,7 +1,8 @@
 //! `rvipe-bench accuracy`: `rvipe run` on the simulator scenes with each robust kernel,
 //! one table. Per run: ATE (Sim(3) RMSE, the project's evaluator) of the full-rate
 //! trajectory and of its keyframes, FPS, the focal length's error against the
-//! simulator's true intrinsics, the largest orientation drift from the first frame
+//! simulator's true intrinsics (and the two-view criterion's, measured beside the BA
+//! sweep and not applied), the largest orientation drift from the first frame
 //! (which ATE does not see where the camera turns in place); per scene one more run
 //! with the SIMULATED oracle depth as the keyframes' prior (the first kernel): SE(3)
 //! and Sim(3) ATE, the trajectory's scale against metric, the map's against the prior
@@ -41,6 +42,8 @@ struct RunFigures {
     keyframes: f64,
     fps: f64,
     focal_error_pct: f64,
+    /// The two-view criterion's focal length against the truth (measured, not applied).
+    two_view_error_pct: f64,
     se3: f64,
     scale: f64,
     /// The map's median disparity over a metric prior's (`report.json` `prior_scale`).
@@ -91,6 +94,9 @@ fn one_run(
         keyframes: kf,
         fps: report["fps"].as_f64().unwrap_or(f64::NAN),
         focal_error_pct: 100.0 * (fx / truth.fx - 1.0),
+        two_view_error_pct: report["focal_sweep"]["two_view"]["focal"]
+            .as_f64()
+            .map_or(f64::NAN, |f| 100.0 * (f / truth.fx - 1.0)),
         se3: se3.ate_m.rmse,
         scale: sim3.alignment.scale,
         map_scale: report["prior_scale"]["median"].as_f64().unwrap_or(f64::NAN),
@@ -103,7 +109,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-accuracy-{}", std::process::id()));
     let mut rows = Vec::new();
     println!(
-        "scene                kernel      ATE full  ATE kf   full/kf   FPS   focal err  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
+        "scene                kernel      ATE full  ATE kf   full/kf   FPS   focal err  2-view err  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
     );
     for scene in &b.scenes {
         for (k, kernel) in b.kernels.iter().enumerate() {
@@ -122,18 +128,21 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
                 )
             });
             println!(
-                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>6.1} {:>+8.1}% {:>8.2}° |{tail}",
+                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>6.1} {:>+8.1}% {:>+10.1}% {:>8.2}° |{tail}",
                 r.full,
                 r.keyframes,
                 r.full / r.keyframes,
                 r.fps,
                 r.focal_error_pct,
+                r.two_view_error_pct,
                 r.drift_deg
             );
             rows.push(serde_json::json!({
                 "scene": scene, "kernel": kernel, "ate_sim3_m": r.full,
                 "ate_sim3_keyframes_m": r.keyframes, "fps": r.fps,
-                "focal_error_pct": r.focal_error_pct, "rotation_drift_max_deg": r.drift_deg,
+                "focal_error_pct": r.focal_error_pct,
+                "two_view_focal_error_pct": r.two_view_error_pct,
+                "rotation_drift_max_deg": r.drift_deg,
                 "with_oracle_depth": prior.map(|p| serde_json::json!({
                     "ate_se3_m": p.se3, "ate_sim3_m": p.full,
                     "sim3_scale": p.scale, "map_scale_vs_prior": p.map_scale, "fps": p.fps,

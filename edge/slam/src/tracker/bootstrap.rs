@@ -101,6 +101,10 @@ pub struct FocalSweep {
     pub principal_point: [f64; 2],
     /// The rotation-only check once the window was first full (none before).
     pub rotation_check: Option<super::rotation::RotationCheck>,
+    /// The two-view criterion on the same correspondences and range (principal point
+    /// at the image centre), measured for comparison and not applied; none where no
+    /// edge had enough confident correspondences.
+    pub two_view: Option<super::two_view::TwoViewFocal>,
 }
 
 /// The vertex of the parabola through `(-1, a)`, `(0, b)`, `(1, c)`, clamped to
@@ -194,6 +198,8 @@ impl Tracker {
         let w = self.width as f64;
         let focal_of = |fov_deg: f64| 0.5 * w / (0.5 * fov_deg.to_radians()).tan();
         let (wide, narrow) = (focal_of(SWEEP_FOV_DEG[1]), focal_of(SWEEP_FOV_DEG[0]));
+        self.set_calibration(self.centred(wide.ln()));
+        let two_view = super::two_view::two_view_focal(&self.graph, [wide, narrow]);
         let step = (narrow / wide).ln() / (COARSE - 1) as f64;
         let mut squares = Vec::new();
         let mut points: Vec<(f64, f64)> = Vec::with_capacity(COARSE + 2 * FINE);
@@ -260,6 +266,7 @@ impl Tracker {
             focal: log_f.exp(),
             principal_point: [cx, cy],
             rotation_check: None,
+            two_view,
         })
     }
 

@@ -40,6 +40,7 @@ mod refresh;
 mod rotation;
 mod split;
 mod state;
+mod two_view;
 mod window;
 
 pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
@@ -53,6 +54,7 @@ use refresh::{FlowJob, FlowWorker};
 pub use rotation::RotationCheck;
 pub use split::{Clock, KeyframePart, KeyframeSplit};
 pub use state::{FrameResult, TrackingState};
+pub use two_view::TwoViewFocal;
 
 /// Why a frame could not be processed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

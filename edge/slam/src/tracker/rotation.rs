@@ -63,13 +63,13 @@ pub struct RotationCheck {
 /// Per edge, up to [`RAYS_PER_EDGE`] of its confident correspondences (evenly spread):
 /// source cell and target, grid pixels. Chosen once per check; only their rays depend
 /// on the intrinsics searched.
-type Samples = Vec<Vec<([f64; 2], [f32; 2])>>;
+pub(super) type Samples = Vec<Vec<([f64; 2], [f32; 2])>>;
 
 /// Source and target unit rays of an edge's samples.
 type Rays = Vec<(Vector3<f64>, Vector3<f64>)>;
 
 /// The samples of every edge of `graph`.
-fn sample(graph: &Graph) -> Samples {
+pub(super) fn sample(graph: &Graph) -> Samples {
     let confident = |w: &[f32; 2]| w[0].min(w[1]) > MIN_WEIGHT;
     graph
         .edges
@@ -254,15 +254,16 @@ impl Tracker {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::ba::{Edge, Keyframe};
     use nalgebra::Vector6;
     use rvipe_calib::Se3;
 
-    /// A 80×60 grid seeing a scene 2–4 m away from cameras turned by up to ~12° (and
-    /// moved by `step` m each), with every correspondence exact under `truth`.
-    fn window(truth: Pinhole, step: f64) -> Graph {
+    /// A 80×60 grid seeing a scene 2–4 m away from cameras turned by up to ~12° times
+    /// `turn` (and moved by `step` m each), with every correspondence exact under
+    /// `truth`.
+    pub(in crate::tracker) fn window(truth: Pinhole, step: f64, turn: f64) -> Graph {
         let (w, h) = (80, 60);
         let poses: Vec<Se3> = (0..6)
             .map(|k| {
@@ -271,9 +272,9 @@ mod tests {
                     step * t,
                     0.3 * step * t,
                     0.0,
-                    0.02 * t,
-                    0.035 * t,
-                    0.01 * t,
+                    0.02 * turn * t,
+                    0.035 * turn * t,
+                    0.01 * turn * t,
                 ))
             })
             .collect();
@@ -336,7 +337,7 @@ mod tests {
         // walking_rpy's camera at grid scale: principal point 1.2 grid px from the
         // centre; the start 3% low at the centre.
         let truth = Pinhole::new(66.9, 66.9, 40.6, 28.2);
-        let samples = sample(&window(truth, 0.0));
+        let samples = sample(&window(truth, 0.0, 1.0));
         let start = [39.5, 29.5, (0.97 * truth.fx).ln()];
         assert!(
             rotation_score(
@@ -368,7 +369,7 @@ mod tests {
         let truth = Pinhole::new(66.9, 66.9, 40.6, 28.2);
         // 10 cm between keyframes (walking_xyz moves ~20 cm in 25 frames), a scene
         // 2–4 m away: parallax no rotation explains.
-        let samples = sample(&window(truth, 0.1));
+        let samples = sample(&window(truth, 0.1, 1.0));
         let (_, score, _) = fit_rotation(&samples, [39.5, 29.5, truth.fx.ln()]);
         assert!(score > 5.0 * ROTATION_SCORE_MAX, "{score}");
     }
