@@ -6,6 +6,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rvipe_capture::FrameSource;
+use rvipe_sim::oracle::SimulatedEmbeddings;
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
 use rvipe_slam::eval::{Alignment, evaluate};
 use rvipe_slam::tracker::{DepthPriorKind, Tracker, TrackerConfig};
@@ -158,81 +159,189 @@ fn a_metric_depth_prior_gives_the_metric_scale_and_no_worse_poses() {
     }
 }
 
-/// Over 120 frames of `scene` at 320×240 with the oracle prior: the share of the
-/// retired keyframes' cells that are mapped (finite stability), the share of those
-/// whose disparity lies within 5% of the true one, and the keyframes retired.
-fn mapped_cells(scene: SceneName, map_prior: bool, keyframe_flow: f32) -> (f64, f64, usize) {
+/// What the retired keyframes of a run left for the map (see [`mapped_cells`]).
+struct Mapped {
+    /// The share of their cells that are mapped (finite stability).
+    share: f64,
+    /// The share of the mapped cells whose disparity lies within 5% of the true one.
+    close: f64,
+    /// The share of the fused cells (stability at least the map's θ_m) that see a
+    /// person (at the cell's centre pixel), and the share of the mapped cells fused.
+    person: f64,
+    fused: f64,
+    /// The share of all mapped cells that see a person.
+    person_mapped: f64,
+    keyframes: usize,
+}
+
+/// Over `frames` frames of `scene` at 320×240 with the oracle prior and SIMULATED
+/// oracle features (random class vectors: the map's stability compares them), tracked
+/// with `tracker` (its `keyframe_flow`, `map_prior` and `keyframe_still_gap` as given).
+fn mapped_cells(scene: SceneName, frames: usize, tracker: TrackerConfig) -> Mapped {
     let (w, h) = (320, 240);
     let (mut source, mut oracle) = sources(scene, (w, h));
     let tracker = TrackerConfig {
-        keyframe_flow,
         prior_agreement_px: 0.15,
-        map_prior,
-        ..TrackerConfig::default()
+        ..tracker
     };
     let mut tracker = Tracker::new(tracker, w, h);
     let (mut pixels, mut image, mut block) = (vec![0u8; 3 * w * h], Image::new(w, h), Vec::new());
-    let mut truth: Vec<(f64, Vec<f32>)> = Vec::new();
+    let mut truth: Vec<(f64, Vec<f32>, Vec<bool>)> = Vec::new();
     let mut retired = Vec::new();
-    for k in 0..120 {
+    let (dim, cells) = (16, (w / 8) * (h / 8));
+    let mut embeddings = SimulatedEmbeddings::random(dim, 5);
+    let mut channel_major = vec![0.0; dim * cells];
+    for k in 0..frames {
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
         oracle.render(k, &mut image);
+        embeddings
+            .embed(&image, k as u64, &mut channel_major)
+            .unwrap();
+        let mut features = |out: &mut Vec<f32>| -> Result<usize, String> {
+            out.resize(dim * cells, 0.0);
+            for c in 0..cells {
+                for d in 0..dim {
+                    out[c * dim + d] = channel_major[d * cells + c];
+                }
+            }
+            Ok(dim)
+        };
         let mut grid = Vec::new();
         image.grid_depth(8, &mut grid, &mut block);
-        truth.push((meta.timestamp_s, grid.clone()));
+        let person = (0..grid.len())
+            .map(|u| {
+                let (x, y) = (8 * (u % (w / 8)) + 4, 8 * (u / (w / 8)) + 4);
+                image.class_id[y * w + x] == rvipe_sim::scene::class::PERSON
+            })
+            .collect();
+        truth.push((meta.timestamp_s, grid.clone(), person));
         let mut depth = |out: &mut Vec<f32>| -> Result<DepthPriorKind, String> {
             out.clone_from(&grid);
             Ok(DepthPriorKind::Metric)
         };
         tracker
-            .process_with_prior(&pixels, meta.timestamp_s, None, Some(&mut depth))
+            .process_with_prior(
+                &pixels,
+                meta.timestamp_s,
+                Some(&mut features),
+                Some(&mut depth),
+            )
             .unwrap();
         retired.extend(tracker.take_retired());
     }
     tracker.finish().unwrap();
     retired.extend(tracker.take_retired());
+    let min_stability = rvipe_slam::map::MapConfig::default().min_stability;
     let (mut cells, mut mapped, mut close) = (0, 0, 0);
+    let (mut fused, mut person, mut person_mapped) = (0, 0, 0);
     for kf in &retired {
-        let (_, depth) = truth
+        let (_, depth, people) = truth
             .iter()
-            .find(|(t, _)| *t == kf.timestamp_s)
+            .find(|(t, _, _)| *t == kf.timestamp_s)
             .expect("a keyframe is a frame");
-        for ((s, d), z) in kf.stability.iter().zip(&kf.disparity).zip(depth) {
+        for (((s, d), z), p) in kf
+            .stability
+            .iter()
+            .zip(&kf.disparity)
+            .zip(depth)
+            .zip(people)
+        {
             cells += 1;
             if s.is_finite() {
                 mapped += 1;
                 let true_d = 1.0 / f64::from(*z);
                 close += usize::from((d - true_d).abs() < 0.05 * true_d);
+                person_mapped += usize::from(*p);
+                if *s >= min_stability {
+                    fused += 1;
+                    person += usize::from(*p);
+                }
             }
         }
     }
-    (
-        mapped as f64 / cells.max(1) as f64,
-        close as f64 / mapped.max(1) as f64,
-        retired.len(),
-    )
+    Mapped {
+        share: mapped as f64 / cells.max(1) as f64,
+        close: close as f64 / mapped.max(1) as f64,
+        person: person as f64 / fused.max(1) as f64,
+        fused: fused as f64 / mapped.max(1) as f64,
+        person_mapped: person_mapped as f64 / mapped.max(1) as f64,
+        keyframes: retired.len(),
+    }
 }
 
 #[test]
 fn keyframes_are_mapped_at_their_metric_prior_where_the_flow_gave_no_depth() {
-    let (share_off, close_off, kf_off) = mapped_cells(SceneName::StaticXyz, false, 1.0);
-    let (share, close, kf) = mapped_cells(SceneName::StaticXyz, true, 1.0);
+    let config = |map_prior: bool| TrackerConfig {
+        keyframe_flow: 1.0,
+        map_prior,
+        ..TrackerConfig::default()
+    };
+    let off = mapped_cells(SceneName::StaticXyz, 120, config(false));
+    let on = mapped_cells(SceneName::StaticXyz, 120, config(true));
     eprintln!(
         "static_xyz: BA disparities only {:.1}% of the cells mapped, {:.1}% of them within \
-         5% of the truth ({kf_off} keyframes); with the prior's {:.1}%, {:.1}% ({kf} keyframes)",
-        100.0 * share_off,
-        100.0 * close_off,
-        100.0 * share,
-        100.0 * close
+         5% of the truth ({} keyframes); with the prior's {:.1}%, {:.1}% ({} keyframes)",
+        100.0 * off.share,
+        100.0 * off.close,
+        off.keyframes,
+        100.0 * on.share,
+        100.0 * on.close,
+        on.keyframes
     );
-    assert_eq!(kf, kf_off, "the map choice does not change the tracking");
-    assert!(share > share_off + 0.02, "{share} vs {share_off}");
-    assert!(close > 0.99, "{close}");
-    assert!(close > close_off, "{close} vs {close_off}");
-    // A still camera's one keyframe (its jitter under a high keyframe threshold) has no
-    // edge to judge its cells' stability: none is mapped at the prior (its walking
-    // people would be).
-    let (still, _, still_kf) = mapped_cells(SceneName::WalkingStatic, true, 8.0);
-    assert_eq!(still_kf, 1);
-    assert_eq!(still, 0.0, "walking_static: {still}");
+    assert_eq!(
+        on.keyframes, off.keyframes,
+        "the map choice does not change the tracking"
+    );
+    assert!(on.share > off.share + 0.02, "{} vs {}", on.share, off.share);
+    assert!(on.close > 0.99, "{}", on.close);
+    assert!(on.close > off.close, "{} vs {}", on.close, off.close);
+    // A still camera's one keyframe (its jitter under a high keyframe threshold, no
+    // still gap) has no edge to judge its cells' stability: none is mapped at the prior
+    // (its walking people would be).
+    let single = TrackerConfig {
+        keyframe_flow: 8.0,
+        keyframe_still_gap: 0,
+        ..TrackerConfig::default()
+    };
+    let still = mapped_cells(SceneName::WalkingStatic, 120, single);
+    assert_eq!(still.keyframes, 1);
+    assert_eq!(still.share, 0.0, "walking_static: {}", still.share);
+}
+
+/// `keyframe_still_gap`: a camera standing still while people walk through its view
+/// keeps making keyframes, warms up and maps its keyframes at the prior, their people
+/// left out by the stability the keyframes judge together.
+#[test]
+fn a_still_camera_maps_its_scene_and_not_its_people() {
+    let config = TrackerConfig {
+        keyframe_flow: 1.0,
+        ..TrackerConfig::default()
+    };
+    let gap = config.keyframe_still_gap;
+    let frames = 7 * gap + 2;
+    let still = mapped_cells(SceneName::WalkingStatic, frames, config);
+    eprintln!(
+        "walking_static, {frames} frames: {} keyframes, {:.1}% of their cells mapped, {:.1}% \
+         within 5% of the truth, {:.2}% on people; {:.1}% of them stable enough to fuse, \
+         {:.2}% of these on people",
+        still.keyframes,
+        100.0 * still.share,
+        100.0 * still.close,
+        100.0 * still.person_mapped,
+        100.0 * still.fused,
+        100.0 * still.person
+    );
+    assert!(still.keyframes >= 7, "{}", still.keyframes);
+    assert!(still.share > 0.5, "{}", still.share);
+    assert!(still.close > 0.99, "{}", still.close);
+    assert!(still.fused > 0.5, "{}", still.fused);
+    // The stability leaves out most of the people (10.4% of the mapped cells, 2.9% of
+    // the fused ones); the map's carving takes most of the rest (`rvipe-bench
+    // semantic`: 0.6% of its voxels).
+    assert!(
+        still.person < 0.35 * still.person_mapped,
+        "{} of {}",
+        still.person,
+        still.person_mapped
+    );
 }

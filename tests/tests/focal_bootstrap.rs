@@ -181,3 +181,38 @@ fn walking_rpy_at_640_takes_its_focal_length_from_the_rotation_once_the_window_i
     assert!(error.abs() < 0.01, "focal error {error}");
     assert!(pp < 0.015, "principal point off by {pp}");
 }
+
+#[test]
+fn a_still_camera_warms_up_with_the_principal_point_at_the_centre() {
+    // walking_static's camera stands still (2 mm of jitter): its keyframes come from the
+    // still gap, the warm-up's flow lies far below the keyframe threshold, and the
+    // principal point, which that flow cannot place, stays at the image centre (refined
+    // on noise at 640×480 it had walked 38 px away).
+    let (w, h) = (320, 240);
+    let config = SimConfig {
+        width: w,
+        height: h,
+        ..SimConfig::new(SceneName::WalkingStatic)
+    };
+    let tracker_config = TrackerConfig {
+        keyframe_flow: 1.0,
+        ..TrackerConfig::default()
+    };
+    let mut tracker = Tracker::new(tracker_config, w, h);
+    let mut source = rvipe_capture::SimSource::new(config).unwrap();
+    let mut pixels = vec![0u8; 3 * w * h];
+    let frames = (tracker_config.warmup + 1) * tracker_config.keyframe_still_gap;
+    for _ in 0..frames {
+        if tracker.focal_sweep().is_some() {
+            break;
+        }
+        let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+        tracker.process(&pixels, meta.timestamp_s).unwrap();
+    }
+    let sweep = tracker.focal_sweep().expect("the still gap gave a warm-up");
+    assert!(sweep.window_flow < 0.5 * f64::from(tracker_config.keyframe_flow));
+    assert!(sweep.refinement.is_empty());
+    let centre = [0.5 * (w as f64 - 1.0), 0.5 * (h as f64 - 1.0)];
+    assert_eq!(sweep.principal_point, centre);
+    assert_eq!([tracker.intrinsics().cx, tracker.intrinsics().cy], centre);
+}

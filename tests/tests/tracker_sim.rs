@@ -373,6 +373,7 @@ fn a_keyframe_gap_adds_keyframes_in_slow_motion_and_none_standing_still() {
         let config = TrackerConfig {
             keyframe_flow: 1.0,
             keyframe_max_gap: gap,
+            keyframe_still_gap: 0,
             ..TrackerConfig::default()
         };
         track(scene, config, true).0.keyframe_count()
@@ -394,11 +395,13 @@ fn a_keyframe_gap_adds_keyframes_in_slow_motion_and_none_standing_still() {
 }
 
 /// A camera that stops after the warm-up: its frames keep coming and get poses, but
-/// only the newest few of them hold correspondences and pyramids.
+/// only the newest few of them hold correspondences and pyramids (without the still
+/// gap, so that no keyframe comes to release them).
 #[test]
 fn a_camera_standing_still_holds_bounded_buffers() {
     let config = TrackerConfig {
         keyframe_flow: 1.0,
+        keyframe_still_gap: 0,
         ..TrackerConfig::default()
     };
     let (mut source, _, mut tracker) = setup(SceneName::StaticXyz, config);
@@ -435,7 +438,12 @@ fn a_camera_standing_still_holds_bounded_buffers() {
 
 #[test]
 fn a_camera_still_from_the_start_holds_bounded_buffers_and_counts_what_it_drops() {
-    let (mut source, _, mut tracker) = setup(SceneName::StaticXyz, TrackerConfig::default());
+    // One keyframe for the whole run: no still gap.
+    let config = TrackerConfig {
+        keyframe_still_gap: 0,
+        ..TrackerConfig::default()
+    };
+    let (mut source, _, mut tracker) = setup(SceneName::StaticXyz, config);
     let mut pixels = vec![0u8; 3 * 320 * 240];
     let meta = source.next_frame(&mut pixels).unwrap().unwrap();
     let still = 300;

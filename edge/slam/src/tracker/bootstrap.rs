@@ -75,6 +75,22 @@ pub(super) fn trimmed_mean(squares: &mut [f64]) -> f64 {
     squares[..keep].iter().sum::<f64>() / keep as f64
 }
 
+/// The mean length (grid pixels) of the confident correspondences of every edge (0
+/// without any).
+fn mean_flow(graph: &Graph) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for edge in &graph.edges {
+        for (u, (t, w)) in edge.target.iter().zip(&edge.weight).enumerate() {
+            if w[0].min(w[1]) > MIN_WEIGHT {
+                let (x, y) = ((u % graph.width) as f64, (u / graph.width) as f64);
+                sum += (f64::from(t[0]) - x).hypot(f64::from(t[1]) - y);
+                n += 1;
+            }
+        }
+    }
+    if n == 0 { 0.0 } else { sum / n as f64 }
+}
+
 /// Every keyframe's pose and disparities.
 type State = Vec<(Se3, Vec<f64>)>;
 
@@ -93,8 +109,14 @@ pub struct FocalSweep {
     pub candidates: Vec<(f64, f64)>,
     /// The sweep's focal length, full-resolution pixels.
     pub swept_focal: f64,
-    /// `[focal length, cx, cy, score]` of every candidate of the refinement.
+    /// `[focal length, cx, cy, score]` of every candidate of the refinement (none where
+    /// the window stood still: see `window_flow`).
     pub refinement: Vec<[f64; 4]>,
+    /// The mean length of the warm-up edges' confident correspondences, grid pixels.
+    /// Below half the keyframe threshold (keyframes the flow rules would not have made:
+    /// a camera standing still) the principal point stays at the image centre, as the
+    /// flow cannot place it (walking_static's refinement walked cx 38 px away on noise).
+    pub window_flow: f64,
     /// The chosen focal length, full-resolution pixels.
     pub focal: f64,
     /// The chosen principal point, full-resolution pixels.
@@ -253,7 +275,9 @@ impl Tracker {
         }
         let swept_focal = chosen.0[2].exp();
         let mut refinement = Vec::new();
-        if self.config.refine_principal_point {
+        let window_flow = mean_flow(&self.graph);
+        let still = window_flow < 0.5 * f64::from(self.config.keyframe_flow);
+        if self.config.refine_principal_point && !still {
             chosen = self.refine_calibration(chosen, iterations, &mut squares, &mut refinement)?;
         }
         let (calibration @ [cx, cy, log_f], _, state) = chosen;
@@ -263,6 +287,7 @@ impl Tracker {
             candidates: points.iter().map(|p| (p.0.exp(), p.1)).collect(),
             swept_focal,
             refinement,
+            window_flow,
             focal: log_f.exp(),
             principal_point: [cx, cy],
             rotation_check: None,

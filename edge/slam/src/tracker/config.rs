@@ -23,6 +23,12 @@ pub struct TrackerConfig {
     /// keyframe on its orbit), sitting_xyz 1.85 → 1.75, static_xyz 0.46 → 0.41,
     /// walking_xyz, walking_rpy and walking_static unchanged; 0–1 more keyframes.
     pub keyframe_max_gap: usize,
+    /// A frame also becomes a keyframe when this many frames have been measured against
+    /// the newest keyframe, whatever its flow: a camera standing still keeps making
+    /// keyframes, so that its map has a stability field (people walking through its
+    /// view are told from the scene by their keyframes disagreeing) and a warm-up; 0:
+    /// a still camera makes one keyframe.
+    pub keyframe_still_gap: usize,
     /// Keyframes in the sliding window.
     pub window: usize,
     /// Each keyframe is linked (both ways) to this many previous keyframes.
@@ -210,6 +216,7 @@ impl Default for TrackerConfig {
             levels: 4,
             keyframe_flow: 2.0,
             keyframe_max_gap: 20,
+            keyframe_still_gap: 24,
             window: 16,
             neighbours: 2,
             warmup: 6,

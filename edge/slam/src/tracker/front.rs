@@ -149,6 +149,7 @@ pub struct FrameFront {
     proposed: Option<usize>,
     keyframe_flow: f32,
     keyframe_max_gap: usize,
+    keyframe_still_gap: usize,
     /// The keyframe number the last frame was measured against and how many frames
     /// have been measured against it.
     since: Option<(usize, usize)>,
@@ -180,6 +181,7 @@ impl FrameFront {
             proposed: None,
             keyframe_flow: config.keyframe_flow,
             keyframe_max_gap: config.keyframe_max_gap,
+            keyframe_still_gap: config.keyframe_still_gap,
             since: None,
             frame_delta_px: config.frame_delta_px,
             keyframe: None,
@@ -348,9 +350,9 @@ impl FrameFront {
             _ => 1,
         };
         self.since = Some((kf.number, since));
-        let stale = self.keyframe_max_gap > 0
-            && since >= self.keyframe_max_gap
-            && mean_flow >= 0.5 * self.keyframe_flow;
+        let gap = |g: usize| g > 0 && since >= g;
+        let stale = (gap(self.keyframe_max_gap) && mean_flow >= 0.5 * self.keyframe_flow)
+            || gap(self.keyframe_still_gap);
         let keyframe =
             !lost && (mean_flow >= self.keyframe_flow || stale) && self.proposed != Some(kf.number);
         if keyframe {
