@@ -1,10 +1,14 @@
 //! The files a run or a backend writes into its output folder, each with an atomic
-//! rename (a crash leaves the previous complete version, never a torn file).
+//! rename (a crash leaves the previous complete version, never a torn file) — except
+//! the trajectory while a run goes on ([`TrajectoryWriter`]), whose final poses are
+//! appended once and never rewritten.
 
 use anyhow::{Context, Result};
-use rvipe_sim::tum::{write_atomic, write_trajectory};
+use rvipe_calib::StampedPose;
+use rvipe_sim::tum::{TRAJECTORY_HEADER, format_pose_line, write_atomic, write_trajectory};
 use rvipe_sim::{SceneName, SimConfig, Simulator};
-use rvipe_slam::tracker::Tracker;
+use rvipe_slam::tracker::{FinalCursor, Tracker};
+use std::io::{Seek, SeekFrom, Write};
 use std::path::Path;
 
 /// `{count, p50_ms, p99_ms}` of `v` (sorted in place).
@@ -28,6 +32,110 @@ pub fn write_trajectories(out: &Path, tracker: &Tracker) -> Result<usize> {
         .collect();
     write_atomic(&out.join("keyframes.txt"), stamps.as_bytes())?;
     Ok(keyframes.len())
+}
+
+/// `trajectory.txt` and `keyframes.txt` kept up to date while a run goes on, at a cost
+/// bounded by what changed rather than by the run's length: the poses that will not
+/// change again ([`Tracker::final_poses_since`]) are appended once, and only the
+/// window's ([`Tracker::live_poses`]) are rewritten after them (the file is cut back
+/// to its final part first); the keyframe stamps are appended. (Rewriting everything
+/// at each keyframe, as the end of a run does, would write ~860k lines a second after
+/// a day at 10 FPS.) A crash in the middle of an update can tear the file's last line;
+/// the final poses before it stay as written. Should the tracker ever hand over poses
+/// out of time order, the writer falls back to rewriting both files whole.
+#[derive(Debug, Default)]
+pub struct TrajectoryWriter {
+    cursor: FinalCursor,
+    /// Bytes of `trajectory.txt` that hold its header and final poses.
+    final_bytes: u64,
+    /// The newest final pose's stamp.
+    final_until_s: f64,
+    keyframes_written: usize,
+    started: bool,
+    whole: bool,
+    /// Bytes the last update wrote.
+    last_bytes: usize,
+    text: String,
+}
+
+impl TrajectoryWriter {
+    /// Brings both files in `out` up to `tracker`'s estimate; returns how many
+    /// keyframes.
+    pub fn update(&mut self, out: &Path, tracker: &Tracker) -> Result<usize> {
+        if self.whole {
+            return write_trajectories(out, tracker);
+        }
+        let fresh = tracker.final_poses_since(&mut self.cursor);
+        let live = tracker.live_poses();
+        let after = |poses: &[StampedPose], t: f64| poses.first().is_none_or(|p| p.timestamp_s > t);
+        let until = fresh.last().map_or(self.final_until_s, |p| p.timestamp_s);
+        if self.started && !(after(&fresh, self.final_until_s) && after(&live, until)) {
+            tracing::warn!("outputs: poses out of time order; rewriting the trajectory whole");
+            self.whole = true;
+            return write_trajectories(out, tracker);
+        }
+        self.text.clear();
+        if !self.started {
+            self.text.push_str(TRAJECTORY_HEADER);
+        }
+        for p in &fresh {
+            format_pose_line(
+                &mut self.text,
+                &format!("{:.6}", p.timestamp_s),
+                &p.world_from_camera,
+            );
+        }
+        let final_len = self.text.len() as u64;
+        for p in &live {
+            format_pose_line(
+                &mut self.text,
+                &format!("{:.6}", p.timestamp_s),
+                &p.world_from_camera,
+            );
+        }
+        let path = out.join("trajectory.txt");
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .truncate(!self.started)
+            .open(&path)
+            .with_context(|| format!("{}", path.display()))?;
+        file.set_len(self.final_bytes)?;
+        file.seek(SeekFrom::Start(self.final_bytes))?;
+        file.write_all(self.text.as_bytes())
+            .with_context(|| format!("{}", path.display()))?;
+        self.final_bytes += final_len;
+        self.final_until_s = until;
+        self.last_bytes = self.text.len();
+        let list = out.join("keyframes.txt");
+        let mut options = std::fs::OpenOptions::new();
+        if self.started {
+            options.append(true);
+        } else {
+            options.create(true).write(true).truncate(true);
+        }
+        let mut file = options
+            .open(&list)
+            .with_context(|| format!("{}", list.display()))?;
+        self.text.clear();
+        let count = tracker.keyframe_count();
+        for n in self.keyframes_written..count {
+            if let Some(t) = tracker.keyframe_stamp(n) {
+                self.text.push_str(&format!("{t:.6}\n"));
+            }
+        }
+        file.write_all(self.text.as_bytes())
+            .with_context(|| format!("{}", list.display()))?;
+        self.last_bytes += self.text.len();
+        self.keyframes_written = count;
+        self.started = true;
+        Ok(count)
+    }
+
+    /// Bytes the last [`Self::update`] wrote (both files).
+    pub fn last_bytes(&self) -> usize {
+        self.last_bytes
+    }
 }
 
 /// The keyframes' poses of a run's output folder: the lines of `trajectory.txt` whose
@@ -93,4 +201,72 @@ pub fn write_groundtruth(
 pub fn write_report(out: &Path, report: &serde_json::Value) -> Result<()> {
     write_atomic(&out.join("report.json"), format!("{report:#}\n").as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rvipe_capture::FrameSource;
+    use rvipe_slam::tracker::TrackerConfig;
+
+    #[test]
+    fn the_trajectory_written_as_a_run_goes_on_is_the_whole_one_and_rewrites_only_its_window() {
+        let dir = std::env::temp_dir().join(format!("rvipe-trajectory-{}", std::process::id()));
+        let (whole, live) = (dir.join("whole"), dir.join("live"));
+        for d in [&whole, &live] {
+            std::fs::create_dir_all(d).unwrap();
+        }
+        // A stale file from an earlier run is replaced, not appended to.
+        std::fs::write(live.join("trajectory.txt"), "stale\n".repeat(1000)).unwrap();
+        let (w, h) = (320, 240);
+        let config = SimConfig {
+            width: w,
+            height: h,
+            ..SimConfig::new(SceneName::StaticXyz)
+        };
+        let tracker_config = TrackerConfig {
+            keyframe_flow: 1.0,
+            window: 6,
+            ..TrackerConfig::default()
+        };
+        let mut tracker = Tracker::new(tracker_config, w, h);
+        let mut source = rvipe_capture::SimSource::new(config).unwrap();
+        let mut pixels = vec![0u8; 3 * w * h];
+        let mut writer = TrajectoryWriter::default();
+        let (mut updates, mut retired) = (0, 0);
+        for _ in 0..220 {
+            let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+            if !tracker.process(&pixels, meta.timestamp_s).unwrap().keyframe {
+                continue;
+            }
+            retired += tracker.take_retired().len();
+            let keyframes = writer.update(&live, &tracker).unwrap();
+            write_trajectories(&whole, &tracker).unwrap();
+            for name in ["trajectory.txt", "keyframes.txt"] {
+                let read = |d: &Path| std::fs::read_to_string(d.join(name)).unwrap();
+                assert_eq!(
+                    read(&live),
+                    read(&whole),
+                    "{name} after keyframe {keyframes}"
+                );
+            }
+            let size = std::fs::metadata(live.join("trajectory.txt"))
+                .unwrap()
+                .len() as usize;
+            if retired > 6 {
+                // Well past the window: the final part is kept, not written again.
+                assert!(
+                    writer.last_bytes() < size * 3 / 4,
+                    "{} bytes written of {size}",
+                    writer.last_bytes()
+                );
+            }
+            updates += 1;
+        }
+        assert!(
+            retired > 6 && updates > 12,
+            "{retired} retired, {updates} updates"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -161,9 +161,12 @@ pub fn format_pose_line(out: &mut String, timestamp: &str, world_from_camera: &S
     );
 }
 
+/// The first line of a trajectory file [`write_trajectory`] writes.
+pub const TRAJECTORY_HEADER: &str = "# timestamp tx ty tz qx qy qz qw\n";
+
 /// Writes a trajectory file atomically, timestamps with six decimals.
 pub fn write_trajectory(path: &Path, poses: &[StampedPose]) -> Result<(), TumError> {
-    let mut s = String::from("# timestamp tx ty tz qx qy qz qw\n");
+    let mut s = String::from(TRAJECTORY_HEADER);
     for p in poses {
         format_pose_line(
             &mut s,

@@ -12,7 +12,9 @@ use crate::features::{DESCRIPTOR_LABEL, ORACLE_LABEL};
 use crate::grounding::LiveAnswerer;
 use crate::mapping::MapBuilder;
 use crate::memory::MemoryTrace;
-use crate::outputs::{write_groundtruth, write_intrinsics, write_report, write_trajectories};
+use crate::outputs::{
+    TrajectoryWriter, write_groundtruth, write_intrinsics, write_report, write_trajectories,
+};
 use anyhow::{Context, Result, anyhow};
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_ipc::query::QueryServer;
@@ -83,6 +85,8 @@ pub struct Backend {
     mapper: Option<ThreadedMapper>,
     size: (u32, u32),
     builder: Option<Arc<Mutex<MapBuilder>>>,
+    /// `trajectory.txt` and `keyframes.txt` after each keyframe (inline tracker).
+    trajectory: TrajectoryWriter,
     /// `(seq, timestamp)` of every processed frame.
     frames: Vec<(u64, f64)>,
     last_seq: Option<u64>,
@@ -115,6 +119,7 @@ impl Backend {
             mapper: None,
             size: (0, 0),
             builder: None,
+            trajectory: TrajectoryWriter::default(),
             frames: Vec::new(),
             last_seq: None,
             feature_failures_in: 0,
@@ -305,7 +310,7 @@ impl Backend {
         let with = features.is_some().then_some(&mut copy as FeatureFn);
         let result = tracker.process_intensity(intensity, timestamp_s, colours, with)?;
         if result.keyframe {
-            write_trajectories(&self.opts.out, tracker)?;
+            self.trajectory.update(&self.opts.out, tracker)?;
             if let Some(b) = self.builder.as_ref() {
                 let mut b = b.lock().map_err(|_| anyhow!("map builder poisoned"))?;
                 b.fuse_retired(tracker)?;

@@ -15,7 +15,7 @@
 
 use super::{Recent, SplitStats};
 use crate::mapping::MapBuilder;
-use crate::outputs::write_trajectories;
+use crate::outputs::TrajectoryWriter;
 use anyhow::{Context, Result, anyhow};
 use rvipe_calib::Se3;
 use rvipe_ipc::clock::monotonic_ns;
@@ -144,6 +144,7 @@ impl ThreadedMapper {
                 let mut tracker = tracker;
                 tracker.set_clock(Some(monotonic_ns));
                 let budget_ns = (budget_ms * 1e6) as u64;
+                let mut trajectory = TrajectoryWriter::default();
                 while let Ok(job) = queue.recv() {
                     deadline_ns.store(monotonic_ns().saturating_add(budget_ns), Ordering::Relaxed);
                     let t0 = Instant::now();
@@ -157,7 +158,7 @@ impl ThreadedMapper {
                                     let _ = reply.send(Reply::Snapshot(Box::new(s)));
                                 }
                                 let t1 = Instant::now();
-                                let written = write_trajectories(&out, &tracker).map(|_| ());
+                                let written = trajectory.update(&out, &tracker).map(|_| ());
                                 let t2 = Instant::now();
                                 let fused = fuse(&mut tracker, &builder);
                                 for e in [written, fused].into_iter().filter_map(Result::err) {

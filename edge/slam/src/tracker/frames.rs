@@ -42,6 +42,14 @@ pub(super) const MIN_WEIGHT: f32 = 0.5;
 /// become a keyframe.
 pub(super) const MIN_CELLS: usize = 12;
 
+/// How far a reader of [`Tracker::final_poses_since`] has come: retired keyframes and
+/// finished frames taken.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FinalCursor {
+    keyframes: usize,
+    frames: usize,
+}
+
 /// One correspondence of a keyframe cell in a frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct Correspondence {
@@ -348,15 +356,50 @@ impl Tracker {
     /// them), `world_from_camera`, in time order. Frames whose pose could not be
     /// solved are left out and counted ([`Self::unposed_frames`]).
     pub fn trajectory(&self) -> Vec<StampedPose> {
-        let mut all = self.keyframe_trajectory();
-        all.extend_from_slice(&self.finished_frames);
-        all.extend(
-            self.pending_frames
-                .iter()
-                .filter_map(|f| self.pending_pose(f)),
-        );
+        let mut all = self.final_poses_since(&mut FinalCursor::default());
+        all.extend(self.live_poses());
         all.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
         all
+    }
+
+    /// The poses that will not change again — keyframes that left the window and the
+    /// frames finished with them — from `cursor` on, in time order; `cursor` moves past
+    /// them. Together with [`Self::live_poses`] they are [`Self::trajectory`], so a
+    /// writer can keep what it wrote of them and rewrite only the rest.
+    pub fn final_poses_since(&self, cursor: &mut FinalCursor) -> Vec<StampedPose> {
+        let keyframes = self.retired[cursor.keyframes.min(self.retired.len())..]
+            .iter()
+            .map(|&(t, camera_from_world)| StampedPose {
+                timestamp_s: t,
+                world_from_camera: camera_from_world.inverse(),
+            });
+        let frames = &self.finished_frames[cursor.frames.min(self.finished_frames.len())..];
+        let mut poses: Vec<StampedPose> = keyframes.chain(frames.iter().copied()).collect();
+        poses.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
+        *cursor = FinalCursor {
+            keyframes: self.retired.len(),
+            frames: self.finished_frames.len(),
+        };
+        poses
+    }
+
+    /// The poses the window may still move — its keyframes and the frames measured
+    /// against them — in time order.
+    pub fn live_poses(&self) -> Vec<StampedPose> {
+        let keyframes = self.timestamps.iter().zip(&self.graph.keyframes);
+        let mut poses: Vec<StampedPose> = keyframes
+            .map(|(&t, kf)| StampedPose {
+                timestamp_s: t,
+                world_from_camera: kf.camera_from_world.inverse(),
+            })
+            .chain(
+                self.pending_frames
+                    .iter()
+                    .filter_map(|f| self.pending_pose(f)),
+            )
+            .collect();
+        poses.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
+        poses
     }
 
     /// The pose of the newest frame (a keyframe's, or a frame's between keyframes once

@@ -47,7 +47,7 @@ pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
 pub use config::TrackerConfig;
 pub use features::cell_colours;
 use frames::FrameObservation;
-pub use frames::{MAX_HELD_PYRAMIDS, MAX_UNPOSED_HELD};
+pub use frames::{FinalCursor, MAX_HELD_PYRAMIDS, MAX_UNPOSED_HELD};
 pub use front::{FrameBuffers, FrameFront, KeyframeSnapshot, Measurement};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 use refresh::{FlowJob, FlowWorker};
@@ -345,6 +345,14 @@ impl Tracker {
     /// Keyframes so far.
     pub fn keyframe_count(&self) -> usize {
         self.retired.len() + self.graph.keyframes.len()
+    }
+
+    /// Keyframe `n`'s timestamp (numbered from the first, retired ones included).
+    pub fn keyframe_stamp(&self, n: usize) -> Option<f64> {
+        match n.checked_sub(self.retired.len()) {
+            None => self.retired.get(n).map(|r| r.0),
+            Some(k) => self.timestamps.get(k).copied(),
+        }
     }
 
     /// Every keyframe's `world_from_camera`, oldest first.
