@@ -45,31 +45,46 @@ pub fn write_trajectories(out: &Path, tracker: &Tracker) -> Result<usize> {
 /// out of time order, the writer falls back to rewriting both files whole.
 #[derive(Debug, Default)]
 pub struct TrajectoryWriter {
+    /// The final poses written so far.
     cursor: FinalCursor,
     /// Bytes of `trajectory.txt` that hold its header and final poses.
     final_bytes: u64,
-    /// The newest final pose's stamp.
-    final_until_s: f64,
+    /// The newest final pose's stamp (none written yet: none).
+    final_until_s: Option<f64>,
     keyframes_written: usize,
+    /// Whether each file was started (a stale one from an earlier run cut to nothing).
     started: bool,
+    stamps_started: bool,
+    /// Out of time order once: both files rewritten whole from then on.
     whole: bool,
     /// Bytes the last update wrote.
     last_bytes: usize,
     text: String,
 }
 
+/// Appends `poses` to `text` as trajectory lines.
+fn push_lines(text: &mut String, poses: &[StampedPose]) {
+    for p in poses {
+        format_pose_line(text, &format!("{:.6}", p.timestamp_s), &p.world_from_camera);
+    }
+}
+
 impl TrajectoryWriter {
     /// Brings both files in `out` up to `tracker`'s estimate; returns how many
-    /// keyframes.
+    /// keyframes. Nothing counts as written unless the update succeeds (a failed one
+    /// is redone in full by the next).
     pub fn update(&mut self, out: &Path, tracker: &Tracker) -> Result<usize> {
         if self.whole {
             return write_trajectories(out, tracker);
         }
-        let fresh = tracker.final_poses_since(&mut self.cursor);
+        let mut cursor = self.cursor;
+        let fresh = tracker.final_poses_since(&mut cursor);
         let live = tracker.live_poses();
-        let after = |poses: &[StampedPose], t: f64| poses.first().is_none_or(|p| p.timestamp_s > t);
-        let until = fresh.last().map_or(self.final_until_s, |p| p.timestamp_s);
-        if self.started && !(after(&fresh, self.final_until_s) && after(&live, until)) {
+        let after = |poses: &[StampedPose], t: Option<f64>| {
+            t.is_none_or(|t| poses.first().is_none_or(|p| p.timestamp_s > t))
+        };
+        let until = fresh.last().map(|p| p.timestamp_s).or(self.final_until_s);
+        if !(after(&fresh, self.final_until_s) && after(&live, until)) {
             tracing::warn!("outputs: poses out of time order; rewriting the trajectory whole");
             self.whole = true;
             return write_trajectories(out, tracker);
@@ -78,57 +93,45 @@ impl TrajectoryWriter {
         if !self.started {
             self.text.push_str(TRAJECTORY_HEADER);
         }
-        for p in &fresh {
-            format_pose_line(
-                &mut self.text,
-                &format!("{:.6}", p.timestamp_s),
-                &p.world_from_camera,
-            );
-        }
+        push_lines(&mut self.text, &fresh);
         let final_len = self.text.len() as u64;
-        for p in &live {
-            format_pose_line(
-                &mut self.text,
-                &format!("{:.6}", p.timestamp_s),
-                &p.world_from_camera,
-            );
-        }
+        push_lines(&mut self.text, &live);
         let path = out.join("trajectory.txt");
-        let mut file = std::fs::OpenOptions::new()
-            .create(true)
-            .write(true)
-            .truncate(!self.started)
-            .open(&path)
-            .with_context(|| format!("{}", path.display()))?;
-        file.set_len(self.final_bytes)?;
-        file.seek(SeekFrom::Start(self.final_bytes))?;
-        file.write_all(self.text.as_bytes())
-            .with_context(|| format!("{}", path.display()))?;
+        let written = (|| {
+            let mut file = std::fs::OpenOptions::new()
+                .create(true)
+                .write(true)
+                .truncate(!self.started)
+                .open(&path)?;
+            file.set_len(self.final_bytes)?;
+            file.seek(SeekFrom::Start(self.final_bytes))?;
+            file.write_all(self.text.as_bytes())
+        })();
+        written.with_context(|| format!("{}", path.display()))?;
+        (self.cursor, self.final_until_s) = (cursor, until);
         self.final_bytes += final_len;
-        self.final_until_s = until;
         self.last_bytes = self.text.len();
+        self.text.clear();
+        let count = tracker.keyframe_count();
+        for t in (self.keyframes_written..count).filter_map(|n| tracker.keyframe_stamp(n)) {
+            self.text.push_str(&format!("{t:.6}\n"));
+        }
         let list = out.join("keyframes.txt");
+        // The trajectory's part stands whatever happens to the stamps.
+        self.started = true;
         let mut options = std::fs::OpenOptions::new();
-        if self.started {
+        if self.stamps_started {
             options.append(true);
         } else {
             options.create(true).write(true).truncate(true);
         }
-        let mut file = options
+        options
             .open(&list)
+            .and_then(|mut file| file.write_all(self.text.as_bytes()))
             .with_context(|| format!("{}", list.display()))?;
-        self.text.clear();
-        let count = tracker.keyframe_count();
-        for n in self.keyframes_written..count {
-            if let Some(t) = tracker.keyframe_stamp(n) {
-                self.text.push_str(&format!("{t:.6}\n"));
-            }
-        }
-        file.write_all(self.text.as_bytes())
-            .with_context(|| format!("{}", list.display()))?;
+        self.stamps_started = true;
         self.last_bytes += self.text.len();
         self.keyframes_written = count;
-        self.started = true;
         Ok(count)
     }
 

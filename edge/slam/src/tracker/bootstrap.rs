@@ -220,8 +220,10 @@ impl Tracker {
         let w = self.width as f64;
         let focal_of = |fov_deg: f64| 0.5 * w / (0.5 * fov_deg.to_radians()).tan();
         let (wide, narrow) = (focal_of(SWEEP_FOV_DEG[1]), focal_of(SWEEP_FOV_DEG[0]));
-        self.set_calibration(self.centred(wide.ln()));
-        let two_view = super::two_view::two_view_focal(&self.graph, [wide, narrow]);
+        let [cx, cy, _] = self.centred(0.0);
+        let centre = Pinhole::new(1.0, 1.0, cx, cy).scaled(1.0 / 8.0);
+        let two_view =
+            super::two_view::two_view_focal(&self.graph, [wide, narrow], (centre.cx, centre.cy));
         let step = (narrow / wide).ln() / (COARSE - 1) as f64;
         let mut squares = Vec::new();
         let mut points: Vec<(f64, f64)> = Vec::with_capacity(COARSE + 2 * FINE);

@@ -138,23 +138,18 @@ fn score(samples: &Samples, f: f64, c: (f64, f64), s: &mut Scratch, squares: &mu
     trimmed_mean(squares)
 }
 
-/// The two-view criterion's focal length over the edges of `graph` (its principal
-/// point held), swept over the focal lengths `[wide, narrow]` (full-resolution
-/// pixels); `None` where no edge has enough confident correspondences.
-pub(super) fn two_view_focal(graph: &Graph, [wide, narrow]: [f64; 2]) -> Option<TwoViewFocal> {
+/// The two-view criterion's focal length over the edges of `graph` with the principal
+/// point held at `centre` (grid pixels), swept over the focal lengths `[wide, narrow]`
+/// (full-resolution pixels); `None` where no edge has enough confident correspondences.
+pub(super) fn two_view_focal(
+    graph: &Graph,
+    [wide, narrow]: [f64; 2],
+    centre: (f64, f64),
+) -> Option<TwoViewFocal> {
     let samples = sample(graph);
-    let k = graph.intrinsics;
     let (mut s, mut squares) = (Scratch::default(), Vec::new());
     // Candidates in full-resolution pixels, the graph's grid an eighth of them.
-    let mut at = |log_f: f64| {
-        score(
-            &samples,
-            log_f.exp() / 8.0,
-            (k.cx, k.cy),
-            &mut s,
-            &mut squares,
-        )
-    };
+    let mut at = |log_f: f64| score(&samples, log_f.exp() / 8.0, centre, &mut s, &mut squares);
     let step = (narrow / wide).ln() / (COARSE - 1) as f64;
     let mut points: Vec<(f64, f64)> = (0..COARSE)
         .map(|n| wide.ln() + n as f64 * step)
@@ -219,11 +214,12 @@ mod tests {
 
     #[test]
     fn a_camera_that_turns_while_it_moves_gives_its_focal_length() {
-        let mut graph = window(truth(), 0.1, 1.0);
+        let graph = window(truth(), 0.1, 1.0);
         let full = truth().scaled(8.0).fx;
         // The sweep's range around the truth: 30°–120° at 640 pixels of width.
         let range = [184.8, 1194.3];
-        let found = two_view_focal(&graph, range).expect("edges with samples");
+        let t = truth();
+        let found = two_view_focal(&graph, range, (t.cx, t.cy)).expect("edges with samples");
         assert!(
             (found.focal / full - 1.0).abs() < 0.005,
             "{} against {full}",
@@ -231,8 +227,7 @@ mod tests {
         );
         // Held at the image centre, 1.2 grid pixels from the truth's principal point
         // (as the sweep holds it), it stays within the bootstrap's 2%.
-        graph.intrinsics = Pinhole::new(truth().fx, truth().fy, 39.5, 29.5);
-        let centred = two_view_focal(&graph, range).expect("edges with samples");
+        let centred = two_view_focal(&graph, range, (39.5, 29.5)).expect("edges with samples");
         assert!(
             (centred.focal / full - 1.0).abs() < 0.02,
             "{} against {full}",
