@@ -247,9 +247,15 @@ impl Tracker {
             budget: None,
             ba_cut: 0,
             // Frames wait until their keyframe leaves the window: room for a window of
-            // keyframes `keyframe_max_gap` frames apart, so that the frame path does not
-            // grow it mid-run.
-            pending_frames: Vec::with_capacity(config.window * config.keyframe_max_gap.max(4)),
+            // keyframes as far apart as the gaps let them be (a still camera's), so that
+            // the frame path does not grow it mid-run.
+            pending_frames: Vec::with_capacity(
+                config.window
+                    * config
+                        .keyframe_max_gap
+                        .max(config.keyframe_still_gap)
+                        .max(4),
+            ),
             finished_frames: Vec::new(),
             unposed_frames: 0,
             lost_frames: 0,
