@@ -4,7 +4,8 @@
 use crate::features::{FeatureChoice, FeatureSource};
 use crate::mapping::MapBuilder;
 use crate::outputs::{
-    percentiles, write_groundtruth, write_intrinsics, write_report, write_trajectories,
+    TrajectoryWriter, percentiles, write_groundtruth, write_intrinsics, write_report,
+    write_trajectories,
 };
 use anyhow::{Context, Result, bail};
 use rvipe_slam::kernel::Kernel;
@@ -138,6 +139,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     let (mut read_ms, mut frame_ms, mut keyframe_ms, mut feature_ms) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut keyframe_split = crate::stages::SplitStats::default();
+    let mut trajectory = TrajectoryWriter::default();
     let mut memory = crate::memory::MemoryTrace::new(std::time::Duration::from_secs(10));
     let start = std::time::Instant::now();
     let progress = source
@@ -195,6 +197,8 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         let ms = t1.elapsed().as_secs_f64() * 1e3;
         read_ms.push((t1 - t0).as_secs_f64() * 1e3);
         if result.keyframe {
+            // What is tracked so far is on disk should the run be stopped.
+            trajectory.update(&opts.out, &tracker)?;
             if let Some(split) = tracker.keyframe_split() {
                 keyframe_split.push(&split);
             }
