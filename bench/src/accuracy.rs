@@ -34,6 +34,9 @@ pub struct AccuracyBench {
     pub features: FeatureChoice,
     /// Each scene once more with the SIMULATED oracle depth prior (the first kernel).
     pub prior: bool,
+    /// The tracker's parameters (the keyframe threshold and the prior's agreement
+    /// residual then scaled to the width).
+    pub tracker: rvipe_slam::tracker::TrackerConfig,
 }
 
 /// One run's figures.
@@ -72,6 +75,7 @@ fn one_run(
     opts.kernel = kernel.to_string();
     opts.depth = depth;
     opts.features = b.features;
+    opts.tracker = b.tracker;
     scale_to_width(&mut opts, b.keyframe_flow, b.width);
     let report = run(&opts)?;
     let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt"))?;

@@ -61,6 +61,10 @@ enum Command {
         /// Skip the runs with the SIMULATED oracle depth prior.
         #[arg(long)]
         no_prior: bool,
+        /// Tracker parameters for every run (TOML `[tracker]`, as `rvipe run --config`;
+        /// `--keyframe-flow` still sets the keyframe threshold).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
     },
     /// Semantic map accuracy: GT-pose vs estimated-pose maps (SIMULATED oracle
     /// embeddings), RayFronts protocol, per scene.
@@ -92,6 +96,10 @@ enum Command {
         /// the map's voxels are then 5 cm like the ground truth's).
         #[arg(long, default_value = "none")]
         depth_prior: rvipe_daemon::depth_prior::DepthChoice,
+        /// Tracker parameters of the estimated runs (TOML `[tracker]`, as `rvipe run
+        /// --config`; `--keyframe-flow` still sets the keyframe threshold).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
     },
     /// Query latency on a synthetic map.
     Query {
@@ -348,6 +356,7 @@ fn main() -> ExitCode {
             keyframe_flow,
             features,
             no_prior,
+            config,
         } => features
             .parse()
             .and_then(|features| {
@@ -360,6 +369,7 @@ fn main() -> ExitCode {
                     keyframe_flow,
                     features,
                     prior: !no_prior,
+                    tracker: tracker_config(config.as_deref())?,
                 })
             })
             .map(|json| println!("{json}")),
@@ -371,15 +381,20 @@ fn main() -> ExitCode {
             min_keyframes,
             keyframe_flow,
             depth_prior,
-        } => semantic::semantic(
-            &scenes,
-            frames,
-            (width, height),
-            min_keyframes,
-            keyframe_flow,
-            depth_prior,
-        )
-        .map(|json| println!("{json}")),
+            config,
+        } => tracker_config(config.as_deref())
+            .and_then(|tracker| {
+                semantic::semantic(
+                    &scenes,
+                    frames,
+                    (width, height),
+                    min_keyframes,
+                    keyframe_flow,
+                    depth_prior,
+                    tracker,
+                )
+            })
+            .map(|json| println!("{json}")),
         Command::Query {
             voxels,
             dim,
@@ -425,4 +440,12 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// The tracker's parameters of a bench's runs: `config/default.toml`'s defaults, or a
+/// `--config` file's `[tracker]` table over them.
+fn tracker_config(
+    config: Option<&std::path::Path>,
+) -> anyhow::Result<rvipe_slam::tracker::TrackerConfig> {
+    rvipe_daemon::config::tracker_config(config, None, None)
 }

@@ -16,7 +16,7 @@ use std::time::Instant;
 
 /// GT-pose and estimated-pose maps of every scene, scored by the RayFronts protocol;
 /// `keyframe_flow` is the tracker's keyframe threshold at 640 pixels of width, `depth`
-/// the estimated runs' depth prior.
+/// the estimated runs' depth prior and `tracker` their other parameters.
 pub fn semantic(
     scenes: &[String],
     frames: usize,
@@ -24,6 +24,7 @@ pub fn semantic(
     min_keyframes: u32,
     keyframe_flow: f32,
     depth: DepthChoice,
+    tracker: rvipe_slam::tracker::TrackerConfig,
 ) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-semantic-{}", std::process::id()));
     let mut text =
@@ -50,6 +51,7 @@ pub fn semantic(
         let mut opts = RunOptions::new(&format!("sim:{name}:{width}x{height}"), &est);
         opts.frames = Some(frames);
         opts.depth = depth;
+        opts.tracker = tracker;
         crate::accuracy::scale_to_width(&mut opts, keyframe_flow, width);
         run(&opts)?;
         let params = EvalParams {

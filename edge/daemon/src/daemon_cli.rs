@@ -119,57 +119,6 @@ pub struct StatsArgs {
     once: Option<f64>,
 }
 
-/// A `--config` file: `[tracker]` parameters by name.
-#[derive(serde::Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-struct ConfigFile {
-    #[serde(default)]
-    tracker: rvipe_slam::tracker::TrackerConfig,
-}
-
-/// The tracker's parameters: defaults, then the `--config` file's `[tracker]` table,
-/// then the command line's `--keyframe-flow` and `--intrinsics`.
-pub fn tracker_config(
-    config: Option<&std::path::Path>,
-    keyframe_flow: Option<f32>,
-    intrinsics: Option<&str>,
-) -> Result<rvipe_slam::tracker::TrackerConfig> {
-    let mut tracker = match config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
-            let file: ConfigFile = toml::from_str(&text)
-                .map_err(|e| anyhow::anyhow!("--config {}: {}", path.display(), e.message()))?;
-            file.tracker
-        }
-        None => rvipe_slam::tracker::TrackerConfig::default(),
-    };
-    if let Some(f) = keyframe_flow {
-        if !(f.is_finite() && f > 0.0) {
-            bail!("--keyframe-flow must be a positive number of grid pixels");
-        }
-        tracker.keyframe_flow = f;
-    }
-    if let Some(s) = intrinsics {
-        let v: Vec<f64> = s
-            .split(',')
-            .map(|x| x.trim().parse::<f64>())
-            .collect::<Result<_, _>>()
-            .map_err(|e| anyhow::anyhow!("--intrinsics '{s}': {e}; expected fx,fy,cx,cy"))?;
-        let [fx, fy, cx, cy] = v[..] else {
-            bail!("--intrinsics '{s}': expected four numbers fx,fy,cx,cy");
-        };
-        if !(fx > 0.0 && fy > 0.0 && [fx, fy, cx, cy].iter().all(|v| v.is_finite())) {
-            bail!("--intrinsics '{s}': focal lengths must be positive, all values finite");
-        }
-        tracker.intrinsics = Some(rvipe_calib::Pinhole::new(fx, fy, cx, cy));
-    }
-    tracker
-        .validate()
-        .map_err(|e| anyhow::anyhow!("tracker parameters: {e}"))?;
-    Ok(tracker)
-}
-
 pub fn capture(args: &CaptureArgs) -> Result<()> {
     if !(args.rate.is_finite() && args.rate >= 0.0) {
         bail!("--rate must be a non-negative number of frames per second");
@@ -196,7 +145,7 @@ pub fn infer(args: &InferArgs) -> Result<()> {
 }
 
 pub fn backend(args: &BackendArgs) -> Result<()> {
-    let tracker = tracker_config(
+    let tracker = rvipe_daemon::config::tracker_config(
         args.config.as_deref(),
         args.keyframe_flow,
         args.intrinsics.as_deref(),
@@ -303,61 +252,5 @@ pub fn stats(args: &StatsArgs) -> Result<()> {
             println!("(no stage has reported on {}/stats yet)", args.prefix);
         }
         std::thread::sleep(Duration::from_secs(1));
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    #![allow(clippy::unwrap_used)]
-    use super::*;
-
-    #[test]
-    fn the_shipped_config_lists_every_default() {
-        let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/default.toml");
-        let text = std::fs::read_to_string(&path).unwrap();
-        let file: ConfigFile = toml::from_str(&text).unwrap();
-        assert_eq!(file.tracker, rvipe_slam::tracker::TrackerConfig::default());
-        // Every field is written out: TrackerConfig's 44 less the kernel and the
-        // intrinsics, which come from the command line.
-        let table: toml::Table = toml::from_str(&text).unwrap();
-        assert_eq!(table["tracker"].as_table().unwrap().len(), 43);
-        let c = tracker_config(Some(&path), Some(1.0), Some("500,500,319.5,239.5")).unwrap();
-        assert_eq!(c.keyframe_flow, 1.0);
-        assert!(c.intrinsics.is_some());
-    }
-
-    #[test]
-    fn a_bad_config_names_what_is_wrong() {
-        let dir = std::env::temp_dir().join(format!("rvipe-config-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        for (text, says) in [
-            (
-                "[tracker]\nkeyframe_flo = 2.0\n",
-                "unknown field `keyframe_flo`",
-            ),
-            ("[tracker]\nwindow = \"ten\"\n", "invalid type"),
-            ("[tracker]\nlevels = 0\n", "levels must be at least 1"),
-            (
-                "[tracker]\nrefine_rounds = 0\n",
-                "refine_rounds must be at least 1",
-            ),
-            ("[tracker]\nwarmup = 20\n", "window at least warmup"),
-            (
-                "[tracker]\nmap_prior_band = -0.1\n",
-                "map_prior_band must be a non-negative number or inf",
-            ),
-            ("[trackers]\n", "unknown field `trackers`"),
-        ] {
-            let path = dir.join("c.toml");
-            std::fs::write(&path, text).unwrap();
-            let e = tracker_config(Some(&path), None, None)
-                .unwrap_err()
-                .to_string();
-            assert!(e.contains(says), "{text:?}: {e}");
-        }
-        let e = tracker_config(Some(&dir.join("missing.toml")), None, None).unwrap_err();
-        assert!(e.to_string().contains("missing.toml"));
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -2,6 +2,7 @@
 //! ([`features`]), the fused map ([`mapping`]), grounding queries ([`grounding`]) and
 //! the semantic map metrics ([`semantic_eval`]).
 
+pub mod config;
 pub mod depth_prior;
 pub mod features;
 pub mod grounding;

@@ -254,7 +254,7 @@ fn run(args: &RunArgs) -> Result<()> {
         depth: args.depth_prior.parse()?,
         ..RunOptions::new(&args.input, &args.out)
     };
-    opts.tracker = daemon_cli::tracker_config(
+    opts.tracker = rvipe_daemon::config::tracker_config(
         args.config.as_deref(),
         args.keyframe_flow,
         args.intrinsics.as_deref(),
