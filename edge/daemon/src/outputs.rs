@@ -62,6 +62,17 @@ pub struct TrajectoryWriter {
     text: String,
 }
 
+/// Whether final poses `fresh` and then the window's `live` (each in time order) all
+/// come after the final poses written up to `final_until_s`, and `live` after `fresh`:
+/// the file's final part can then stay as it is.
+fn continues(final_until_s: Option<f64>, fresh: &[StampedPose], live: &[StampedPose]) -> bool {
+    let after = |poses: &[StampedPose], t: Option<f64>| {
+        t.is_none_or(|t| poses.first().is_none_or(|p| p.timestamp_s > t))
+    };
+    let until = fresh.last().map(|p| p.timestamp_s).or(final_until_s);
+    after(fresh, final_until_s) && after(live, until)
+}
+
 /// Appends `poses` to `text` as trajectory lines.
 fn push_lines(text: &mut String, poses: &[StampedPose]) {
     for p in poses {
@@ -80,11 +91,8 @@ impl TrajectoryWriter {
         let mut cursor = self.cursor;
         let fresh = tracker.final_poses_since(&mut cursor);
         let live = tracker.live_poses();
-        let after = |poses: &[StampedPose], t: Option<f64>| {
-            t.is_none_or(|t| poses.first().is_none_or(|p| p.timestamp_s > t))
-        };
         let until = fresh.last().map(|p| p.timestamp_s).or(self.final_until_s);
-        if !(after(&fresh, self.final_until_s) && after(&live, until)) {
+        if !continues(self.final_until_s, &fresh, &live) {
             tracing::warn!("outputs: poses out of time order; rewriting the trajectory whole");
             self.whole = true;
             return write_trajectories(out, tracker);
@@ -211,6 +219,23 @@ mod tests {
     use super::*;
     use rvipe_capture::FrameSource;
     use rvipe_slam::tracker::TrackerConfig;
+
+    #[test]
+    fn the_final_part_stays_only_while_the_poses_come_in_time_order() {
+        let at = |t: f64| StampedPose {
+            timestamp_s: t,
+            world_from_camera: rvipe_calib::Se3::identity(),
+        };
+        let (a, b, c) = (at(1.0), at(2.0), at(3.0));
+        assert!(continues(None, &[], &[]));
+        assert!(continues(None, &[a, b], &[c]));
+        assert!(continues(Some(0.5), &[a], &[b, c]));
+        assert!(continues(Some(1.0), &[], &[b]));
+        // A final pose at or before what was written, or a window pose before a final one.
+        assert!(!continues(Some(1.0), &[a], &[c]));
+        assert!(!continues(Some(2.5), &[], &[b]));
+        assert!(!continues(None, &[b], &[a]));
+    }
 
     #[test]
     fn the_trajectory_written_as_a_run_goes_on_is_the_whole_one_and_rewrites_only_its_window() {
