@@ -5,7 +5,7 @@
 
 use anyhow::{Context, Result};
 use rvipe_calib::StampedPose;
-use rvipe_sim::tum::{TRAJECTORY_HEADER, format_pose_line, write_atomic, write_trajectory};
+use rvipe_sim::tum::{TRAJECTORY_HEADER, push_trajectory_lines, write_atomic, write_trajectory};
 use rvipe_sim::{SceneName, SimConfig, Simulator};
 use rvipe_slam::tracker::{FinalCursor, Tracker};
 use std::io::{Seek, SeekFrom, Write};
@@ -73,13 +73,6 @@ fn continues(final_until_s: Option<f64>, fresh: &[StampedPose], live: &[StampedP
     after(fresh, final_until_s) && after(live, until)
 }
 
-/// Appends `poses` to `text` as trajectory lines.
-fn push_lines(text: &mut String, poses: &[StampedPose]) {
-    for p in poses {
-        format_pose_line(text, &format!("{:.6}", p.timestamp_s), &p.world_from_camera);
-    }
-}
-
 impl TrajectoryWriter {
     /// Brings both files in `out` up to `tracker`'s estimate; returns how many
     /// keyframes. Nothing counts as written unless the update succeeds (a failed one
@@ -101,9 +94,9 @@ impl TrajectoryWriter {
         if !self.started {
             self.text.push_str(TRAJECTORY_HEADER);
         }
-        push_lines(&mut self.text, &fresh);
+        push_trajectory_lines(&mut self.text, &fresh);
         let final_len = self.text.len() as u64;
-        push_lines(&mut self.text, &live);
+        push_trajectory_lines(&mut self.text, &live);
         let path = out.join("trajectory.txt");
         let written = (|| {
             let mut file = std::fs::OpenOptions::new()

@@ -164,16 +164,17 @@ pub fn format_pose_line(out: &mut String, timestamp: &str, world_from_camera: &S
 /// The first line of a trajectory file [`write_trajectory`] writes.
 pub const TRAJECTORY_HEADER: &str = "# timestamp tx ty tz qx qy qz qw\n";
 
+/// Appends one trajectory line per pose to `out`, timestamps with six decimals.
+pub fn push_trajectory_lines(out: &mut String, poses: &[StampedPose]) {
+    for p in poses {
+        format_pose_line(out, &format!("{:.6}", p.timestamp_s), &p.world_from_camera);
+    }
+}
+
 /// Writes a trajectory file atomically, timestamps with six decimals.
 pub fn write_trajectory(path: &Path, poses: &[StampedPose]) -> Result<(), TumError> {
     let mut s = String::from(TRAJECTORY_HEADER);
-    for p in poses {
-        format_pose_line(
-            &mut s,
-            &format!("{:.6}", p.timestamp_s),
-            &p.world_from_camera,
-        );
-    }
+    push_trajectory_lines(&mut s, poses);
     write_atomic(path, s.as_bytes())
 }
 

@@ -42,6 +42,15 @@ pub(super) const MIN_WEIGHT: f32 = 0.5;
 /// become a keyframe.
 pub(super) const MIN_CELLS: usize = 12;
 
+/// The camera-to-world pose at `timestamp_s` of a `camera_from_world` estimate, as the
+/// trajectory holds it.
+pub(super) fn stamped(timestamp_s: f64, camera_from_world: &Se3) -> StampedPose {
+    StampedPose {
+        timestamp_s,
+        world_from_camera: camera_from_world.inverse(),
+    }
+}
+
 /// How far a reader of [`Tracker::final_poses_since`] has come: retired keyframes and
 /// finished frames taken.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -335,10 +344,9 @@ impl Tracker {
                 self.spare_pyramids.give(p);
             }
             match f.relative {
-                Some(relative) => self.finished_frames.push(StampedPose {
-                    timestamp_s: f.timestamp_s,
-                    world_from_camera: (relative * keyframe_pose).inverse(),
-                }),
+                Some(relative) => self
+                    .finished_frames
+                    .push(stamped(f.timestamp_s, &(relative * keyframe_pose))),
                 None => self.unposed_frames += 1,
             }
             // (A frame that gave its correspondences up early has none to return.)
@@ -369,10 +377,7 @@ impl Tracker {
     pub fn final_poses_since(&self, cursor: &mut FinalCursor) -> Vec<StampedPose> {
         let keyframes = self.retired[cursor.keyframes.min(self.retired.len())..]
             .iter()
-            .map(|&(t, camera_from_world)| StampedPose {
-                timestamp_s: t,
-                world_from_camera: camera_from_world.inverse(),
-            });
+            .map(|(t, camera_from_world)| stamped(*t, camera_from_world));
         let frames = &self.finished_frames[cursor.frames.min(self.finished_frames.len())..];
         let mut poses: Vec<StampedPose> = keyframes.chain(frames.iter().copied()).collect();
         poses.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
@@ -388,10 +393,7 @@ impl Tracker {
     pub fn live_poses(&self) -> Vec<StampedPose> {
         let keyframes = self.timestamps.iter().zip(&self.graph.keyframes);
         let mut poses: Vec<StampedPose> = keyframes
-            .map(|(&t, kf)| StampedPose {
-                timestamp_s: t,
-                world_from_camera: kf.camera_from_world.inverse(),
-            })
+            .map(|(&t, kf)| stamped(t, &kf.camera_from_world))
             .chain(
                 self.pending_frames
                     .iter()
@@ -406,14 +408,8 @@ impl Tracker {
     /// solved; the newest keyframe's when its own is not known).
     pub fn latest_pose(&self) -> Option<StampedPose> {
         let newest = match (self.graph.keyframes.last(), self.timestamps.last()) {
-            (Some(kf), Some(&t)) => Some(StampedPose {
-                timestamp_s: t,
-                world_from_camera: kf.camera_from_world.inverse(),
-            }),
-            _ => self.retired.last().map(|&(t, pose)| StampedPose {
-                timestamp_s: t,
-                world_from_camera: pose.inverse(),
-            }),
+            (Some(kf), Some(&t)) => Some(stamped(t, &kf.camera_from_world)),
+            _ => self.retired.last().map(|(t, pose)| stamped(*t, pose)),
         };
         match (
             newest,
@@ -430,10 +426,7 @@ impl Tracker {
     fn pending_pose(&self, f: &FrameObservation) -> Option<StampedPose> {
         let relative = f.relative?;
         let kf = &self.graph.keyframes[self.window_index(f.keyframe)?];
-        Some(StampedPose {
-            timestamp_s: f.timestamp_s,
-            world_from_camera: (relative * kf.camera_from_world).inverse(),
-        })
+        Some(stamped(f.timestamp_s, &(relative * kf.camera_from_world)))
     }
 
     /// Frames between keyframes whose pose could not be solved (too few confident

@@ -372,10 +372,7 @@ impl Tracker {
                     .copied()
                     .zip(self.graph.keyframes.iter().map(|k| k.camera_from_world)),
             )
-            .map(|(t, camera_from_world)| StampedPose {
-                timestamp_s: t,
-                world_from_camera: camera_from_world.inverse(),
-            })
+            .map(|(t, camera_from_world)| frames::stamped(t, &camera_from_world))
             .collect()
     }
 
