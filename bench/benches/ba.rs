@@ -1,5 +1,6 @@
 //! Criterion: one dense-BA Gauss–Newton iteration (linearise + Schur solve) on a
-//! 16-keyframe, 48-edge window at 80×60, embeddings k = 64, one thread.
+//! 16-keyframe, 48-edge window at 80×60, embeddings k = 64, one thread: every embedding
+//! term linearised exactly, and every one by its model (`BaConfig::embed_reuse_px`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rvipe_slam::ba::{BaConfig, BundleAdjuster};
@@ -22,18 +23,29 @@ fn gn_iteration(c: &mut Criterion) {
     };
     let mut graph = truth.graph;
     perturb(&mut graph, 1, 0.01, 0.05, 3);
-    let mut ba = BundleAdjuster::new(BaConfig {
-        kernel: Kernel::parse("ark").unwrap_or(Kernel::Off),
-        parallel: false,
-        ..BaConfig::default()
-    });
-    c.bench_function("ba_gn_iteration_k64_1thread", |b| {
-        b.iter(|| {
-            let e = ba.linearize(&graph).map(|e| e.to_bits()).unwrap_or(0);
-            let ok = ba.solve_step(1e-4).is_ok();
-            (e, ok)
-        })
-    });
+    // Every embedding term linearised exactly, and every one by the model of the
+    // previous linearisation (the same state again: a solve's later iterations at rest).
+    for (name, reuse) in [
+        ("ba_gn_iteration_k64_1thread", 0.0),
+        (
+            "ba_gn_iteration_k64_1thread_embedding_models",
+            BaConfig::default().embed_reuse_px,
+        ),
+    ] {
+        let mut ba = BundleAdjuster::new(BaConfig {
+            kernel: Kernel::parse("ark").unwrap_or(Kernel::Off),
+            parallel: false,
+            embed_reuse_px: reuse,
+            ..BaConfig::default()
+        });
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let e = ba.linearize(&graph).map(|e| e.to_bits()).unwrap_or(0);
+                let ok = ba.solve_step(1e-4).is_ok();
+                (e, ok)
+            })
+        });
+    }
 }
 
 criterion_group!(benches, gn_iteration);

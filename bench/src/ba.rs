@@ -28,13 +28,9 @@ pub struct BaBench {
     pub kernel: String,
 }
 
-/// The window: a simulated walk with people, perturbed and with 1/16 px target noise.
-pub fn window(b: &BaBench, embed_dim: usize) -> Result<Graph> {
-    Ok(window_with_truth(b, embed_dim)?.0)
-}
-
-/// [`window`] and the true `camera_from_world` poses.
-fn window_with_truth(b: &BaBench, embed_dim: usize) -> Result<(Graph, Vec<rvipe_calib::Se3>)> {
+/// The window: a simulated walk with people, perturbed and with 1/16 px target noise,
+/// and the true `camera_from_world` poses.
+fn window(b: &BaBench, embed_dim: usize) -> Result<(Graph, Vec<rvipe_calib::Se3>)> {
     let truth = build(&Setup {
         scene: rvipe_sim::SceneName::WalkingXyz,
         keyframes: b.keyframes,
@@ -66,7 +62,7 @@ fn centre_error(graph: &Graph, truth: &[rvipe_calib::Se3]) -> f64 {
 /// Pose accuracy of every kernel on the window (people included), three IRLS rounds of
 /// `iterations` linearisations each, embeddings k = 64 (SIMULATED oracle).
 pub fn kernel_accuracy(b: &BaBench) -> Result<serde_json::Value> {
-    let (graph, truth) = window_with_truth(b, 64)?;
+    let (graph, truth) = window(b, 64)?;
     let mut rows = Vec::new();
     for name in ["off", "l2", "huber", "ark", "ark-cauchy"] {
         let Some(mut kernel) = Kernel::parse(name) else {
@@ -106,26 +102,42 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
     let kernel =
         Kernel::parse(&b.kernel).ok_or_else(|| anyhow!("unknown kernel '{}'", b.kernel))?;
     let embed_dim = b.ks.iter().copied().max().unwrap_or(0);
-    let graph = window(b, embed_dim)?;
+    let (graph, truth) = window(b, embed_dim)?;
     let mut rows = Vec::new();
-    for &k in &b.ks {
-        for &threads in &b.threads {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .map_err(|e| anyhow!("thread pool: {e}"))?;
-            let config = BaConfig {
-                embed_k: k,
-                gamma_embed: if k > 0 { 0.1 } else { 0.0 },
-                kernel,
-                parallel: threads > 1,
-                fixed_poses: 1,
-                ..BaConfig::default()
-            };
-            let row = pool.install(|| -> Result<serde_json::Value> {
+    // With embeddings, once exact at every linearisation and once with the default
+    // reuse of each pixel's embedding model (`BaConfig::embed_reuse_px`).
+    let reuse_default = BaConfig::default().embed_reuse_px;
+    let runs = b.ks.iter().flat_map(|&k| {
+        let reuse = if k > 0 {
+            vec![0.0, reuse_default]
+        } else {
+            vec![0.0]
+        };
+        reuse
+            .into_iter()
+            .flat_map(move |r| b.threads.iter().map(move |&t| (k, r, t)))
+    });
+    for (k, reuse, threads) in runs {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| anyhow!("thread pool: {e}"))?;
+        let config = BaConfig {
+            embed_k: k,
+            embed_reuse_px: reuse,
+            gamma_embed: if k > 0 { 0.1 } else { 0.0 },
+            kernel,
+            parallel: threads > 1,
+            fixed_poses: 1,
+            ..BaConfig::default()
+        };
+        let row = pool.install(|| -> Result<serde_json::Value> {
                 let mut g = graph.clone();
                 let mut ba = BundleAdjuster::new(config);
-                // Warm-up: sizes every buffer.
+                // Warm-up: sizes every buffer (and, with reuse, gives every pixel its
+                // embedding model: the timed iterations below, rolled back to the same
+                // state, count every embedding term by it — a solve's later iterations
+                // at rest; the full solve shows what a real one reuses).
                 ba.linearize(&g)?;
                 ba.solve_step(1e-4)?;
                 let (mut lin, mut solve, mut update, mut check) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -152,25 +164,48 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                 // iteration of a solve pays for the separate energy pass.
                 let total = lin + solve + update;
                 let mut g = graph.clone();
+                // Three solves in a row (the tracker solves the window again each
+                // frame): what each costs, and how many embedding terms its models
+                // stood in for.
                 let mut full = BundleAdjuster::new(config);
-                let t = Instant::now();
-                let report = full.optimize(&mut g)?;
-                let full_ms = t.elapsed().as_secs_f64() * 1e3;
+                let mut solves = Vec::new();
+                for _ in 0..3 {
+                    let t = Instant::now();
+                    let report = full.optimize(&mut g)?;
+                    let ms = t.elapsed().as_secs_f64() * 1e3;
+                    let reused = report.embedding_reused as f64
+                        / (report.embedding_exact + report.embedding_reused).max(1) as f64;
+                    solves.push((ms, report.linearizations, reused));
+                }
+                let error = centre_error(&g, &truth);
+                let described: Vec<String> = solves
+                    .iter()
+                    .map(|(ms, n, reused)| {
+                        format!("{ms:.0} ms ({n} linearisations, {:.0}% by models)", 100.0 * reused)
+                    })
+                    .collect();
                 println!(
-                    "ba k={k} threads={threads}: iteration {total:.1} ms (linearise {lin:.1}, solve {solve:.1}, step {update:.1}); \
-                     last-iteration energy check {check:.1} ms; full solve ({} linearisations) {full_ms:.1} ms; {residuals} residuals",
-                    report.linearizations
+                    "ba k={k} reuse={reuse} threads={threads}: iteration {total:.1} ms (linearise {lin:.1}, solve {solve:.1}, step {update:.1}); \
+                     last-iteration energy check {check:.1} ms; three solves {}, largest camera-centre error then {:.1} mm; {residuals} residuals",
+                    described.join(", "),
+                    1e3 * error,
                 );
+                let solves: Vec<_> = solves
+                    .iter()
+                    .map(|(ms, n, reused)| {
+                        serde_json::json!({"ms": ms, "linearizations": n, "embedding_reused_share": reused})
+                    })
+                    .collect();
                 Ok(serde_json::json!({
-                    "k": k, "threads": threads, "iteration_ms": total, "linearize_ms": lin,
+                    "k": k, "embed_reuse_px": reuse,
+                    "threads": threads, "iteration_ms": total, "linearize_ms": lin,
                     "solve_ms": solve, "step_ms": update, "energy_check_ms": check,
                     "linearize_share": lin / total, "solve_share": solve / total,
-                    "full_solve_ms": full_ms, "full_solve_linearizations": report.linearizations,
+                    "solves": solves, "error_after_solves_m": error,
                     "residuals": residuals, "reduced_dimension": ba.reduced_dimension(),
                 }))
             })?;
-            rows.push(row);
-        }
+        rows.push(row);
     }
     Ok(serde_json::Value::Array(rows))
 }

@@ -483,3 +483,59 @@ fn the_leading_components_packed_give_what_embeddings_of_that_size_give() {
     assert!(results[0].0 > 0.0);
     assert_eq!(results[0], results[1]);
 }
+
+#[test]
+fn embedding_models_reach_what_exact_linearisations_reach() {
+    // The embedding term counted by each pixel's model between exact linearisations
+    // (`embed_reuse_px`) against exact ones at every linearisation: same window, same
+    // start, three solves each.
+    // Without the people's correspondences: this compares linearisations, not kernels.
+    let truth = build(&Setup {
+        scene: rvipe_sim::SceneName::WalkingXyz,
+        keyframes: 4,
+        embed_dim: 16,
+        drop_dynamic: true,
+        ..Setup::default()
+    })
+    .unwrap();
+    let mut start = truth.graph.clone();
+    perturb(&mut start, 2, 0.01, 0.05, 41);
+    add_target_noise(&mut start, 1.0 / 16.0, 42);
+    let solve = |reuse: f64| {
+        let mut ba = BundleAdjuster::new(BaConfig {
+            gamma_embed: 0.1,
+            embed_reuse_px: reuse,
+            ..config()
+        });
+        let mut g = start.clone();
+        let reports: Vec<_> = (0..3).map(|_| ba.optimize(&mut g).unwrap()).collect();
+        (g, reports)
+    };
+    let (exact, exact_reports) = solve(0.0);
+    let (reused, reused_reports) = solve(BaConfig::default().embed_reuse_px);
+    let (t_start, _) = pose_error(&start, &truth.poses);
+    let (t_exact, r_exact) = pose_error(&exact, &truth.poses);
+    let (t_reused, r_reused) = pose_error(&reused, &truth.poses);
+    let share = |reports: &[rvipe_slam::ba::BaReport]| {
+        let (e, r) = reports.iter().fold((0, 0), |(e, r), rep| {
+            (e + rep.embedding_exact, r + rep.embedding_reused)
+        });
+        r as f64 / (e + r) as f64
+    };
+    let between = exact
+        .keyframes
+        .iter()
+        .zip(&reused.keyframes)
+        .map(|(a, b)| (a.camera_from_world.translation - b.camera_from_world.translation).norm())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "start {t_start:.2e} m; exact {t_exact:.2e} m {r_exact:.2e}°, reused {t_reused:.2e} m \
+         {r_reused:.2e}° ({:.0}% of the terms by their model); apart {between:.2e} m",
+        100.0 * share(&reused_reports)
+    );
+    assert_eq!(share(&exact_reports), 0.0);
+    assert!(share(&reused_reports) > 0.5, "the models are used");
+    assert!(t_exact < 0.2 * t_start, "exact {t_exact} from {t_start}");
+    assert!(t_reused < 1.1 * t_exact + 1e-5, "{t_reused} vs {t_exact}");
+    assert!(between < 0.1 * t_exact + 1e-5, "apart {between}");
+}

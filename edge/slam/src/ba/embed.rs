@@ -191,6 +191,66 @@ fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) ->
     out
 }
 
+/// The embedding term of one pixel-edge as a quadratic in `μ` around the point `μ₀` of
+/// its last exact linearisation: `‖r_e(μ₀) + J_e(μ₀)(μ − μ₀)‖²`, i.e. with `δ = μ − μ₀`,
+/// residual `‖r₀‖² + 2gᵀδ + δᵀHδ`, gradient `g + Hδ` and information `H` (`g`, `H` of
+/// [`EmbeddingLin`] at `μ₀`). Evaluating it costs a few multiplications instead of the
+/// `O(k)` sample; it agrees with [`EmbeddingGrid::linearize`] at `μ₀` and to first order
+/// near it (the bilinear sample is curved within a cell and kinked across cells).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EmbeddingModel {
+    /// `μ₀` (grid pixels); NaN when there is no model.
+    pub at: [f64; 2],
+    /// `H` at `μ₀` as `(h00, h01, h11)`.
+    pub information: [f32; 3],
+    /// `g` at `μ₀`.
+    pub gradient: [f32; 2],
+    /// `‖r₀‖²`.
+    pub residual_sq: f32,
+}
+
+impl EmbeddingModel {
+    /// No model: [`Self::within`] never answers.
+    pub const NONE: Self = Self {
+        at: [f64::NAN; 2],
+        information: [0.0; 3],
+        gradient: [0.0; 2],
+        residual_sq: 0.0,
+    };
+
+    /// The model of the exact linearisation `lin` at `at`.
+    pub fn new(at: [f64; 2], lin: &EmbeddingLin) -> Self {
+        Self {
+            at,
+            information: lin.information.map(|x| x as f32),
+            gradient: lin.gradient.map(|x| x as f32),
+            residual_sq: lin.residual_sq as f32,
+        }
+    }
+
+    /// The term at `mu` by the model, when `mu` lies less than `radius` grid pixels
+    /// from `μ₀` on both axes (never for `radius ≤ 0` or without a model). `lambda` only
+    /// turns the residual back into a cosine.
+    #[inline(always)]
+    pub fn within(&self, mu: [f64; 2], radius: f64, lambda: f64) -> Option<EmbeddingLin> {
+        let (dx, dy) = (mu[0] - self.at[0], mu[1] - self.at[1]);
+        if !(dx.abs() < radius && dy.abs() < radius) {
+            return None;
+        }
+        let [h00, h01, h11] = self.information.map(f64::from);
+        let (hx, hy) = (h00 * dx + h01 * dy, h01 * dx + h11 * dy);
+        let [g0, g1] = self.gradient.map(f64::from);
+        let residual_sq =
+            (f64::from(self.residual_sq) + 2.0 * (g0 * dx + g1 * dy) + dx * hx + dy * hy).max(0.0);
+        Some(EmbeddingLin {
+            cosine: 1.0 - residual_sq / (2.0 * lambda * lambda),
+            residual_sq,
+            information: [h00, h01, h11],
+            gradient: [g0 + hx, g1 + hy],
+        })
+    }
+}
+
 impl EmbeddingGrid<'_> {
     /// The cosine similarity `cs` between `z_i` (leading `k`) and the bilinear sample at
     /// `μ`, without derivatives (three dot products).
@@ -304,6 +364,48 @@ mod tests {
 #[cfg(test)]
 mod energy_tests {
     use super::*;
+
+    #[test]
+    fn the_model_is_the_linearisation_at_its_point_and_first_order_near_it() {
+        let (w, h, dim) = (4, 3, 16);
+        let mut state = 777u64;
+        let mut rand = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) as f32
+        };
+        let z_j: Vec<f32> = (0..w * h * dim).map(|_| rand() + 0.3).collect();
+        let z_i: Vec<f32> = (0..dim).map(|_| rand() + 0.3).collect();
+        let grid = EmbeddingGrid {
+            data: &z_j,
+            dim,
+            width: w,
+            height: h,
+        };
+        let at = [1.4, 0.6];
+        let exact = grid.linearize(&z_i, at, dim, 2.0).expect("inside");
+        let model = EmbeddingModel::new(at, &exact);
+        let same = model.within(at, 0.1, 2.0).expect("at its point");
+        assert!((same.residual_sq - exact.residual_sq).abs() < 1e-6);
+        assert!((same.cosine - exact.cosine).abs() < 1e-6);
+        for (a, b) in same.gradient.iter().zip(&exact.gradient) {
+            assert!((a - b).abs() < 1e-6);
+        }
+        // Off its point the model's residual misses the exact one by second order: the
+        // miss shrinks ~4× when a small step halves (1.1e-4 at 0.05, 3.2e-5 at 0.025 here).
+        let miss = |step: f64| {
+            let mu = [at[0] + step, at[1] - 0.5 * step];
+            let m = model.within(mu, 1.0, 2.0).expect("within");
+            let e = grid.linearize(&z_i, mu, dim, 2.0).expect("inside");
+            (m.residual_sq - e.residual_sq).abs()
+        };
+        let (wide, narrow) = (miss(0.05), miss(0.025));
+        assert!(wide > 1e-7 && narrow < 0.4 * wide, "{wide} then {narrow}");
+        assert!(model.within([at[0] + 0.2, at[1]], 0.1, 2.0).is_none());
+        assert!(model.within(at, 0.0, 2.0).is_none());
+        assert!(EmbeddingModel::NONE.within(at, 1.0, 2.0).is_none());
+    }
 
     #[test]
     fn gradient_is_half_the_derivative_of_the_squared_residual() {

@@ -48,6 +48,13 @@ pub struct BaConfig {
     pub embed_lambda: f64,
     /// Leading embedding components used by BA.
     pub embed_k: usize,
+    /// Within a solve, a pixel-edge whose reprojection moved less than this (grid
+    /// pixels, on both axes) since its embedding term was last linearised exactly counts
+    /// that term by the quadratic of that linearisation ([`embed::EmbeddingModel`]) —
+    /// the flow term's cost instead of `O(embed_k)` — and is linearised exactly again
+    /// once it moves further. Every solve starts exact. 0: exact at every
+    /// linearisation (plain Gauss–Newton).
+    pub embed_reuse_px: f64,
     /// Weight of the disparity prior.
     pub alpha_disp: f64,
     /// Huber threshold of the disparity prior as a fraction of the prior's value: a
@@ -108,6 +115,7 @@ impl Default for BaConfig {
             gamma_embed: 0.1,
             embed_lambda: 2.0,
             embed_k: 64,
+            embed_reuse_px: 0.05,
             alpha_disp: 1.0,
             prior_huber: f64::INFINITY,
             prior_min_stability: 0.0,
@@ -146,6 +154,11 @@ pub struct BaReport {
     pub lambda: f64,
     /// Pixel–edge flow residuals used in the last linearisation.
     pub residuals: usize,
+    /// Embedding terms linearised exactly, summed over the solve's linearisations.
+    pub embedding_exact: usize,
+    /// Embedding terms counted by their model (`BaConfig::embed_reuse_px`), summed
+    /// likewise.
+    pub embedding_reused: usize,
     /// Whether the budget of [`BundleAdjuster::optimize_within`] stopped it early.
     pub cut: bool,
     /// Whether a step below `BaConfig::min_relative_decrease` stopped it early.

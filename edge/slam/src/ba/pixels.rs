@@ -11,7 +11,7 @@
 //! `[ξ_i, ξ_j, K]` once per edge or keyframe.
 
 use super::BaConfig;
-use super::embed::EmbeddingGrid;
+use super::embed::{EmbeddingGrid, EmbeddingModel};
 use super::graph::{Graph, Keyframe};
 use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
 use crate::kernel::huber_loss_and_weight;
@@ -40,7 +40,11 @@ pub(super) struct EdgeLin {
     pub(super) energy_at: Vec<f32>,
     /// The embedding part of it; NaN where the pixel had no embedding term.
     pub(super) embed_at: Vec<f32>,
+    /// Per pixel, the embedding term's last exact linearisation as a quadratic in `μ`.
+    pub(super) embed_model: Vec<EmbeddingModel>,
     pub(super) residuals: usize,
+    /// Embedding terms of the last linearisation: linearised exactly, and by the model.
+    pub(super) embed_counts: (usize, usize),
 }
 
 #[derive(Debug, Clone, Default)]
@@ -102,7 +106,9 @@ impl EdgeLin {
             kernel_weight: Vec::new(),
             energy_at: Vec::new(),
             embed_at: Vec::new(),
+            embed_model: Vec::new(),
             residuals: 0,
+            embed_counts: (0, 0),
         }
     }
 
@@ -116,7 +122,9 @@ impl EdgeLin {
         refill(&mut self.kernel_weight, n, 0.0);
         refill(&mut self.energy_at, n, 0.0);
         refill(&mut self.embed_at, n, f32::NAN);
+        refill(&mut self.embed_model, n, EmbeddingModel::NONE);
         self.residuals = 0;
+        self.embed_counts = (0, 0);
     }
 }
 
@@ -362,6 +370,7 @@ pub(super) fn linearize_keyframe(
         let mut gr = [0.0; REL];
         let embeddings = ctx.edge_embeddings(i, edge.j);
         el.residuals = 0;
+        el.embed_counts = (0, 0);
         for (u, x, y) in grid_cells(w, graph.height) {
             // The previous linearisation's per-pixel state, for the energy of this state
             // under the previous robust weights (what `energy` would compute).
@@ -413,12 +422,17 @@ pub(super) fn linearize_keyframe(
             let mut e_px = ax * res[0] * res[0] + ay * res[1] * res[1];
             let mut embed_now = None;
             if let Some((zi, zj)) = embeddings
-                && let Some(lin) = zj.linearize(
-                    &zi.data[u * zi.dim..(u + 1) * zi.dim],
-                    r.mu,
-                    cfg.embed_k,
-                    cfg.embed_lambda,
-                )
+                && let Some(lin) = el.embed_model[u]
+                    .within(r.mu, cfg.embed_reuse_px, cfg.embed_lambda)
+                    .inspect(|_| el.embed_counts.1 += 1)
+                    .or_else(|| {
+                        let zi = &zi.data[u * zi.dim..(u + 1) * zi.dim];
+                        let lin = zj.linearize(zi, r.mu, cfg.embed_k, cfg.embed_lambda);
+                        el.embed_model[u] =
+                            lin.map_or(EmbeddingModel::NONE, |l| EmbeddingModel::new(r.mu, &l));
+                        el.embed_counts.0 += usize::from(lin.is_some());
+                        lin
+                    })
             {
                 let we = cfg.gamma_embed * 0.5 * (wx + wy) as f64;
                 a[0] += we * lin.information[0];
@@ -518,15 +532,19 @@ pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin
             // The embedding part counts where it counted at linearisation; if its sample
             // left the grid, its linearisation value stands in.
             let embed_at = el.embed_at[u];
+            // Near its last exact linearisation, by the model (as `linearize_keyframe`).
             if let Some((zi, zj)) = embeddings
                 && !embed_at.is_nan()
             {
-                let cs = zj.cosine(&zi.data[u * zi.dim..(u + 1) * zi.dim], mu, cfg.embed_k);
-                e_px += match cs {
-                    Some(cs) => {
-                        let residual_sq = cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs);
-                        cfg.gamma_embed * 0.5 * (wx + wy) as f64 * residual_sq
-                    }
+                let residual_sq =
+                    match el.embed_model[u].within(mu, cfg.embed_reuse_px, cfg.embed_lambda) {
+                        Some(lin) => Some(lin.residual_sq),
+                        None => zj
+                            .cosine(&zi.data[u * zi.dim..(u + 1) * zi.dim], mu, cfg.embed_k)
+                            .map(|cs| cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs)),
+                    };
+                e_px += match residual_sq {
+                    Some(r) => cfg.gamma_embed * 0.5 * (wx + wy) as f64 * r,
                     None => embed_at as f64,
                 };
             }

@@ -3,6 +3,7 @@
 //! is sized when the graph's structure changes, so steady-state iterations only reuse
 //! it.
 
+use super::embed::EmbeddingModel;
 use super::graph::Graph;
 use super::pixels::{
     DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, block_slots, compact_embeddings,
@@ -306,6 +307,25 @@ impl BundleAdjuster {
         &self.g
     }
 
+    /// Embedding terms of the last linearisation: `(linearised exactly, counted by
+    /// their model)` (see `BaConfig::embed_reuse_px`).
+    pub fn embedding_counts(&self) -> (usize, usize) {
+        self.kf
+            .iter()
+            .flat_map(|k| k.edges.iter())
+            .fold((0, 0), |(e, r), el| {
+                (e + el.embed_counts.0, r + el.embed_counts.1)
+            })
+    }
+
+    /// Adds the last linearisation's embedding counts to `report`.
+    fn count_linearization(&self, report: &mut BaReport) {
+        let (exact, reused) = self.embedding_counts();
+        report.linearizations += 1;
+        report.embedding_exact += exact;
+        report.embedding_reused += reused;
+    }
+
     /// Pixel–edge flow residuals used by the last linearisation.
     pub fn residual_count(&self) -> usize {
         self.kf
@@ -496,9 +516,13 @@ impl BundleAdjuster {
             _ => None,
         };
         self.gate_priors(graph);
+        // Every solve starts from exact embedding linearisations.
+        for el in self.kf.iter_mut().flat_map(|k| k.edges.iter_mut()) {
+            el.embed_model.fill(EmbeddingModel::NONE);
+        }
         let mut report = BaReport::default();
         let mut e0 = self.linearize_both(graph)?.0;
-        report.linearizations = 1;
+        self.count_linearization(&mut report);
         report.initial_energy = e0;
         report.residuals = self.residual_count();
         if report.residuals == 0 {
@@ -536,7 +560,7 @@ impl BundleAdjuster {
                     (self.energy(graph), None)
                 } else {
                     let (now, under_previous) = self.linearize_both(graph)?;
-                    report.linearizations += 1;
+                    self.count_linearization(&mut report);
                     (under_previous, Some(now))
                 };
                 if e1.is_finite() && e1 < e0 {
@@ -560,7 +584,7 @@ impl BundleAdjuster {
                 if relinearized.is_some() {
                     // The linearisation was of the rejected state: redo it here.
                     e0 = self.linearize_both(graph)?.0;
-                    report.linearizations += 1;
+                    self.count_linearization(&mut report);
                 }
                 lambda *= 4.0;
                 if lambda > self.config.lambda_max {
