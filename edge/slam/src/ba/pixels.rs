@@ -296,24 +296,100 @@ fn expand_edge(el: &mut EdgeLin, hr: &mut [f64; REL * REL], gr: &[f64; REL], nr:
     }
 }
 
-/// One pixel's Jacobian rows `∂μ/∂(ξ_j, K)`, `μ`-space information `A` (`a00, a01,
-/// a11`), right-hand side `b` and `A·∂μ/∂d`.
+/// One pixel's Jacobian rows `∂μ/∂(ξ_j, K)` and `∂μ/∂d`, `μ`-space information `A`
+/// (`a00, a01, a11`), right-hand side `b` and `A·∂μ/∂d`.
+#[derive(Clone, Copy)]
 struct PixelRows {
     j0: [f64; REL],
     j1: [f64; REL],
+    jd: [f64; 2],
     a: [f64; 3],
     b: [f64; 2],
     ajd: [f64; 2],
 }
 
-/// One pixel's `Jᵀ A J` (upper triangle), `Jᵀ b` and coupling `Jᵀ A J_d` over the
-/// first `N` relative parameters; `N` is a constant so the loops unroll.
+/// Pixels whose rows are summed together: a pixel's rows are written with scalar
+/// stores and read back as vectors, and a read that closely follows the writes waits
+/// for them (store forwarding fails on mismatched widths: this took ~40% of the
+/// linearisation's cycles when each pixel was summed at once).
+const CHUNK: usize = 16;
+
+/// Rows waiting to be summed, with their cells.
+struct Pending {
+    rows: [PixelRows; CHUNK],
+    cells: [usize; CHUNK],
+    len: usize,
+}
+
+impl Pending {
+    fn new() -> Self {
+        let zero = PixelRows {
+            j0: [0.0; REL],
+            j1: [0.0; REL],
+            jd: [0.0; 2],
+            a: [0.0; 3],
+            b: [0.0; 2],
+            ajd: [0.0; 2],
+        };
+        Self {
+            rows: [zero; CHUNK],
+            cells: [0; CHUNK],
+            len: 0,
+        }
+    }
+}
+
+/// One edge's sums in the relative layout, and where its couplings go.
+struct EdgeSums<'a> {
+    hr: [f64; REL * REL],
+    gr: [f64; REL],
+    /// Relative parameters in use: 6 (`ξ_j`) or [`REL`] (with intrinsics).
+    nr: usize,
+    /// The edge's index among the keyframe's edges, and the keyframe's edge count.
+    e: usize,
+    m: usize,
+    coupling: &'a mut [f64],
+    row_len: usize,
+    hdd: &'a mut [f64],
+    gd: &'a mut [f64],
+}
+
+impl EdgeSums<'_> {
+    /// Sums the pending pixels and empties `pending`.
+    #[inline(always)]
+    fn flush(&mut self, pending: &mut Pending) {
+        for (rows, &u) in pending.rows[..pending.len].iter().zip(&pending.cells) {
+            // This edge's ξ_j columns, and its share of the summed intrinsics columns.
+            let (e, m) = (self.e, self.m);
+            let row = &mut self.coupling[u * self.row_len..(u + 1) * self.row_len];
+            let (pose, k) = row.split_at_mut(6 * m);
+            let pose = &mut pose[6 * e..6 * e + 6];
+            if self.nr == REL {
+                accumulate::<REL>(rows, &mut self.hr, &mut self.gr, pose, k);
+            } else {
+                accumulate::<6>(rows, &mut self.hr, &mut self.gr, pose, k);
+            }
+            let PixelRows { jd, b, ajd, .. } = rows;
+            self.hdd[u] += jd[0] * ajd[0] + jd[1] * ajd[1];
+            self.gd[u] += jd[0] * b[0] + jd[1] * b[1];
+        }
+        pending.len = 0;
+    }
+}
+
+/// One pixel's `Jᵀ A J` (upper triangle) and `Jᵀ b` over the first `N` relative
+/// parameters; its coupling `Jᵀ A J_d` written to `pose` (the `ξ_j` entries) and added
+/// to `k` (the intrinsics entries, summed over the edges). `N` is a constant so the
+/// loops unroll.
 #[inline(always)]
 fn accumulate<const N: usize>(
-    PixelRows { j0, j1, a, b, ajd }: &PixelRows,
+    PixelRows {
+        j0, j1, a, b, ajd, ..
+    }: &PixelRows,
     hr: &mut [f64; REL * REL],
     gr: &mut [f64; REL],
-    coupling: &mut [f64; REL],
+    pose: &mut [f64],
+    k: &mut [f64],
 ) {
     for p in 0..N {
         let (aj0, aj1) = (a[0] * j0[p] + a[1] * j1[p], a[1] * j0[p] + a[2] * j1[p]);
@@ -322,7 +398,12 @@ fn accumulate<const N: usize>(
             hr[p * REL + q] += aj0 * j0[q] + aj1 * j1[q];
         }
         gr[p] += j0[p] * b[0] + j1[p] * b[1];
-        coupling[p] = j0[p] * ajd[0] + j1[p] * ajd[1];
+        let c = j0[p] * ajd[0] + j1[p] * ajd[1];
+        if p < 6 {
+            pose[p] = c;
+        } else {
+            k[p - 6] += c;
+        }
     }
 }
 
@@ -359,6 +440,7 @@ pub(super) fn linearize_keyframe(
     let w = graph.width;
     let mut energy = 0.0;
     let mut previous = 0.0;
+    let mut pending = Pending::new();
     for (e, el) in kl.edges.iter_mut().enumerate() {
         let edge = &graph.edges[el.edge];
         let relative = graph.relative_pose(edge);
@@ -366,8 +448,17 @@ pub(super) fn linearize_keyframe(
         el.source_map = source_map(&relative);
         // Relative parameters in use: ξ_j, and intrinsics only when optimised.
         let nr = if cfg.optimize_intrinsics { REL } else { 6 };
-        let mut hr = [0.0; REL * REL];
-        let mut gr = [0.0; REL];
+        let mut sums = EdgeSums {
+            hr: [0.0; REL * REL],
+            gr: [0.0; REL],
+            nr,
+            e,
+            m,
+            coupling: &mut kl.coupling,
+            row_len,
+            hdd: &mut kl.hdd,
+            gd: &mut kl.gd,
+        };
         let embeddings = ctx.edge_embeddings(i, edge.j);
         el.residuals = 0;
         el.embed_counts = (0, 0);
@@ -455,30 +546,23 @@ pub(super) fn linearize_keyframe(
             energy += e_px;
             el.residuals += 1;
 
-            let mut j0 = [0.0; REL];
-            let mut j1 = [0.0; REL];
-            j0[..6].copy_from_slice(&r.jj[0]);
-            j1[..6].copy_from_slice(&r.jj[1]);
-            j0[6..].copy_from_slice(&r.jk[0]);
-            j1[6..].copy_from_slice(&r.jk[1]);
+            let rows = &mut pending.rows[pending.len];
+            rows.j0[..6].copy_from_slice(&r.jj[0]);
+            rows.j1[..6].copy_from_slice(&r.jj[1]);
+            rows.j0[6..].copy_from_slice(&r.jk[0]);
+            rows.j1[6..].copy_from_slice(&r.jk[1]);
             let jd = r.jd;
-            let ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
-            let rows = PixelRows { j0, j1, a, b, ajd };
-            let mut coupling = [0.0; REL];
-            if nr == REL {
-                accumulate::<REL>(&rows, &mut hr, &mut gr, &mut coupling);
-            } else {
-                accumulate::<6>(&rows, &mut hr, &mut gr, &mut coupling);
+            rows.jd = jd;
+            rows.ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
+            (rows.a, rows.b) = (a, b);
+            pending.cells[pending.len] = u;
+            pending.len += 1;
+            if pending.len == CHUNK {
+                sums.flush(&mut pending);
             }
-            // This edge's ξ_j columns, and its share of the summed intrinsics columns.
-            let row = &mut kl.coupling[u * row_len..(u + 1) * row_len];
-            row[6 * e..6 * e + 6].copy_from_slice(&coupling[..6]);
-            for (k, c) in row[6 * m..].iter_mut().zip(&coupling[6..]) {
-                *k += c;
-            }
-            kl.hdd[u] += jd[0] * ajd[0] + jd[1] * ajd[1];
-            kl.gd[u] += jd[0] * b[0] + jd[1] * b[1];
         }
+        sums.flush(&mut pending);
+        let (mut hr, gr) = (sums.hr, sums.gr);
         expand_edge(el, &mut hr, &gr, nr);
     }
     fill_basis(kl);

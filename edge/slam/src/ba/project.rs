@@ -83,8 +83,10 @@ pub(crate) fn reproject_point(
     Some([k.fx * p[0] * iz + k.cx, k.fy * p[1] * iz + k.cy])
 }
 
-/// [`reproject_point`] with every Jacobian.
-#[inline]
+/// [`reproject_point`] with every Jacobian. Inlined so the Jacobians go from registers
+/// straight to where the caller keeps them (a returned copy is written and read back
+/// at once, and the read waits for the writes).
+#[inline(always)]
 pub(crate) fn reproject_with_jacobians(
     k: &Pinhole,
     f: &EdgeFrame,
