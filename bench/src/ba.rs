@@ -134,16 +134,21 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
         let row = pool.install(|| -> Result<serde_json::Value> {
                 let mut g = graph.clone();
                 let mut ba = BundleAdjuster::new(config);
-                // Warm-up: sizes every buffer (and, with reuse, gives every pixel its
-                // embedding model: the timed iterations below, rolled back to the same
-                // state, count every embedding term by it — a solve's later iterations
-                // at rest; the full solve shows what a real one reuses).
+                // Warm-up: sizes every buffer. With reuse, every pixel then has its
+                // embedding model and the timed iterations below, rolled back to the
+                // same state, count every embedding term by it (a solve's later
+                // iterations at rest; the three solves show what real ones reuse).
                 ba.linearize(&g)?;
                 ba.solve_step(1e-4)?;
                 let (mut lin, mut solve, mut update, mut check) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+                // A solve's first linearisation also packs the leading k components
+                // when more are stored; its iterations do not.
+                let t = Instant::now();
+                ba.linearize(&g)?;
+                let first = t.elapsed().as_secs_f64() * 1e3;
                 for _ in 0..b.iterations {
                     let t0 = Instant::now();
-                    ba.linearize(&g)?;
+                    ba.linearize_again(&g)?;
                     let t1 = Instant::now();
                     ba.solve_step(1e-4)?;
                     let t2 = Instant::now();
@@ -185,7 +190,7 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                     })
                     .collect();
                 println!(
-                    "ba k={k} reuse={reuse} threads={threads}: iteration {total:.1} ms (linearise {lin:.1}, solve {solve:.1}, step {update:.1}); \
+                    "ba k={k} reuse={reuse} threads={threads}: iteration {total:.1} ms (linearise {lin:.1}, solve {solve:.1}, step {update:.1}; a solve's first linearisation {first:.1}); \
                      last-iteration energy check {check:.1} ms; three solves {}, largest camera-centre error then {:.1} mm; {residuals} residuals",
                     described.join(", "),
                     1e3 * error,
@@ -199,6 +204,7 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                 Ok(serde_json::json!({
                     "k": k, "embed_reuse_px": reuse,
                     "threads": threads, "iteration_ms": total, "linearize_ms": lin,
+                    "first_linearize_ms": first,
                     "solve_ms": solve, "step_ms": update, "energy_check_ms": check,
                     "linearize_share": lin / total, "solve_share": solve / total,
                     "solves": solves, "error_after_solves_m": error,

@@ -539,3 +539,35 @@ fn embedding_models_reach_what_exact_linearisations_reach() {
     assert!(t_reused < 1.1 * t_exact + 1e-5, "{t_reused} vs {t_exact}");
     assert!(between < 0.1 * t_exact + 1e-5, "apart {between}");
 }
+
+#[test]
+fn linearising_again_reuses_the_models_and_prepares_a_changed_graph() {
+    let truth = four_keyframes_with_embeddings();
+    let mut graph = truth.graph.clone();
+    perturb(&mut graph, 2, 0.01, 0.05, 51);
+    let mut ba = BundleAdjuster::new(BaConfig {
+        gamma_embed: 0.5,
+        ..config()
+    });
+    let exact = ba.linearize(&graph).unwrap();
+    let (terms, by_model) = ba.embedding_counts();
+    assert!(terms > 0 && by_model == 0, "a first linearisation is exact");
+    // The same state again: every term by the model of its exact linearisation.
+    let again = ba.linearize_again(&graph).unwrap();
+    assert_eq!(ba.embedding_counts(), (0, terms));
+    assert!((again - exact).abs() <= 1e-6 * exact, "{again} vs {exact}");
+    // Exact at every linearisation: the same numbers.
+    let mut plain = BundleAdjuster::new(BaConfig {
+        gamma_embed: 0.5,
+        embed_reuse_px: 0.0,
+        ..config()
+    });
+    let first = plain.linearize(&graph).unwrap();
+    assert_eq!(plain.linearize_again(&graph).unwrap(), first);
+    assert_eq!(plain.embedding_counts(), (terms, 0));
+    // One edge fewer: prepared again, not indexed with the old layout.
+    let mut fewer = graph.clone();
+    fewer.edges.pop();
+    let e = ba.linearize_again(&fewer).unwrap();
+    assert!(e.is_finite() && e < exact);
+}

@@ -512,18 +512,15 @@ pub(super) fn linearize_keyframe(
             let mut b = [ax * res[0], ay * res[1]];
             let mut e_px = ax * res[0] * res[0] + ay * res[1] * res[1];
             let mut embed_now = None;
-            if let Some((zi, zj)) = embeddings
-                && let Some(lin) = el.embed_model[u]
-                    .within(r.mu, cfg.embed_reuse_px, cfg.embed_lambda)
-                    .inspect(|_| el.embed_counts.1 += 1)
-                    .or_else(|| {
-                        let zi = &zi.data[u * zi.dim..(u + 1) * zi.dim];
-                        let lin = zj.linearize(zi, r.mu, cfg.embed_k, cfg.embed_lambda);
-                        el.embed_model[u] =
-                            lin.map_or(EmbeddingModel::NONE, |l| EmbeddingModel::new(r.mu, &l));
-                        el.embed_counts.0 += usize::from(lin.is_some());
-                        lin
-                    })
+            if let Some((zi, zj)) = &embeddings
+                && let Some(lin) =
+                    match el.embed_model[u].within(r.mu, cfg.embed_reuse_px, cfg.embed_lambda) {
+                        Some(lin) => {
+                            el.embed_counts.1 += 1;
+                            Some(lin)
+                        }
+                        None => exact_embedding(el, u, zi, zj, r.mu, cfg),
+                    }
             {
                 let we = cfg.gamma_embed * 0.5 * (wx + wy) as f64;
                 a[0] += we * lin.information[0];
@@ -582,6 +579,23 @@ pub(super) fn linearize_keyframe(
         }
     }
     (energy, previous + kl.prior_energy)
+}
+
+/// Pixel `u`'s embedding term linearised exactly at `mu`, kept as its model.
+#[inline(never)]
+fn exact_embedding(
+    el: &mut EdgeLin,
+    u: usize,
+    zi: &EmbeddingGrid<'_>,
+    zj: &EmbeddingGrid<'_>,
+    mu: [f64; 2],
+    cfg: &BaConfig,
+) -> Option<super::embed::EmbeddingLin> {
+    let z = &zi.data[u * zi.dim..(u + 1) * zi.dim];
+    let lin = zj.linearize(z, mu, cfg.embed_k, cfg.embed_lambda);
+    el.embed_model[u] = lin.map_or(EmbeddingModel::NONE, |l| EmbeddingModel::new(mu, &l));
+    el.embed_counts.0 += usize::from(lin.is_some());
+    lin
 }
 
 pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin) -> f64 {

@@ -222,10 +222,39 @@ impl BundleAdjuster {
         Ok(())
     }
 
-    /// Linearises every term at the current estimate; returns the energy. Robust weights
-    /// are recomputed here (IRLS) and frozen until the next call.
+    /// Linearises every term at the current estimate, every embedding term exactly (as
+    /// a solve starts); returns the energy. Robust weights are recomputed here (IRLS)
+    /// and frozen until the next call.
     pub fn linearize(&mut self, graph: &Graph) -> Result<f64, BaError> {
         self.prepare(graph)?;
+        self.forget_embedding_models();
+        self.linearize_both(graph).map(|(now, _)| now)
+    }
+
+    /// Drops every pixel's embedding model: the next linearisation is exact.
+    fn forget_embedding_models(&mut self) {
+        for el in self.kf.iter_mut().flat_map(|k| k.edges.iter_mut()) {
+            el.embed_model.fill(EmbeddingModel::NONE);
+        }
+    }
+
+    /// [`Self::linearize`] as each iteration of [`Self::optimize`] runs it: with the
+    /// layout and the packed embeddings of the last [`Self::linearize`] or
+    /// [`Self::optimize`] (the leading `embed_k` components are copied once per solve,
+    /// not per iteration), so the keyframes' embeddings must not have changed since. A
+    /// graph whose structure changed is prepared (and packed) first.
+    pub fn linearize_again(&mut self, graph: &Graph) -> Result<f64, BaError> {
+        let same = self.structure.len() == graph.edges.len()
+            && self
+                .structure
+                .iter()
+                .zip(&graph.edges)
+                .all(|(s, e)| *s == (e.i, e.j))
+            && self.pixels == graph.pixels()
+            && self.kf.len() == graph.keyframes.len();
+        if !same {
+            self.prepare(graph)?;
+        }
         self.linearize_both(graph).map(|(now, _)| now)
     }
 
@@ -517,9 +546,7 @@ impl BundleAdjuster {
         };
         self.gate_priors(graph);
         // Every solve starts from exact embedding linearisations.
-        for el in self.kf.iter_mut().flat_map(|k| k.edges.iter_mut()) {
-            el.embed_model.fill(EmbeddingModel::NONE);
-        }
+        self.forget_embedding_models();
         let mut report = BaReport::default();
         let mut e0 = self.linearize_both(graph)?.0;
         self.count_linearization(&mut report);
