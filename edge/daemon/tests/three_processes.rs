@@ -258,7 +258,6 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
             &mut |_| {},
         )
         .unwrap();
-    drop(rogue);
 
     let mut inf = infer(&prefix);
     let deadline = Instant::now() + Duration::from_secs(60);
@@ -270,6 +269,9 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
         newest(&mut poses, &mut last);
         std::thread::sleep(Duration::from_millis(20));
     }
+    // Held until the backend has tracked frames since: a publisher gone before its
+    // subscriber polled takes its messages with it (a busy machine lost all three).
+    drop(rogue);
     assert!(wait_exit(&mut cap, 60).success());
     assert!(wait_exit(&mut back, 60).success());
     assert!(terminate(&mut inf).success());
