@@ -1,4 +1,5 @@
-//! `rvipe-bench flow`: the built-in flow operator on real pairs with ground truth.
+//! `rvipe-bench flow`: the built-in flow operator on real pairs with ground truth, as
+//! the tracker runs it and with `AlignerConfig::structure_fill`.
 
 use anyhow::{Result, anyhow};
 use rvipe_slam::flow::{AlignerConfig, FlowField, FlowOperator, PatchAligner};
@@ -13,11 +14,13 @@ pub const DIS_CASTLE_MEDIAN_PX: f64 = 0.76;
 /// Timed runs per pair (the median is reported).
 const RUNS: usize = 7;
 
-/// Runs the operator on `pair` from a zero-flow prior; returns the JSON row.
-pub fn run_pair(pair: &FlowPair, levels: usize) -> Result<serde_json::Value> {
+/// Runs the operator on `pair` from a zero-flow prior, with or without
+/// `AlignerConfig::structure_fill`; returns the JSON row.
+pub fn run_pair(pair: &FlowPair, levels: usize, structure_fill: bool) -> Result<serde_json::Value> {
     let (a, b, prior) = pyramids_and_prior(pair, levels).map_err(|e| anyhow!("{e}"))?;
     let mut op = PatchAligner::new(AlignerConfig {
         top_level: levels - 1,
+        structure_fill,
         ..AlignerConfig::default()
     });
     let mut field = FlowField::default();
@@ -33,8 +36,13 @@ pub fn run_pair(pair: &FlowPair, levels: usize) -> Result<serde_json::Value> {
     let ms = times[RUNS / 2];
     let s = score(pair, &field.target, &field.weight);
     println!(
-        "flow {}: {} cells (mean motion {:.1} px): median EPE {:.3} px, mean {:.3} px; confident {} cells: median {:.3}, mean {:.3}; {ms:.1} ms",
+        "flow {}{}: {} cells (mean motion {:.1} px): median EPE {:.3} px, mean {:.3} px; confident {} cells: median {:.3}, mean {:.3}; {ms:.1} ms",
         pair.name,
+        if structure_fill {
+            " (structure fill)"
+        } else {
+            ""
+        },
         s.cells,
         s.mean_motion_px,
         s.median_px,
@@ -44,7 +52,7 @@ pub fn run_pair(pair: &FlowPair, levels: usize) -> Result<serde_json::Value> {
         s.confident_mean_px
     );
     Ok(serde_json::json!({
-        "pair": pair.name, "cells": s.cells, "mean_motion_px": s.mean_motion_px,
+        "pair": pair.name, "structure_fill": structure_fill, "cells": s.cells, "mean_motion_px": s.mean_motion_px,
         "median_epe_px": s.median_px, "mean_epe_px": s.mean_px,
         "confident_cells": s.confident, "confident_median_epe_px": s.confident_median_px,
         "confident_mean_epe_px": s.confident_mean_px, "ms": ms, "levels": levels,
@@ -55,15 +63,24 @@ pub fn run_pair(pair: &FlowPair, levels: usize) -> Result<serde_json::Value> {
 pub fn run(levels: usize) -> Result<serde_json::Value> {
     let castle = castle_simu(10, 12).map_err(|e| anyhow!("{e}"))?;
     let moto = middlebury_motorcycle().map_err(|e| anyhow!("{e}"))?;
-    let c = run_pair(&castle, levels)?;
-    let m = run_pair(&moto, levels)?;
-    if let Some(median) = c["median_epe_px"].as_f64() {
-        println!(
-            "castle-simu 10->12 vs OpenCV DIS ({DIS_CASTLE_MEDIAN_PX} px median): ratio {:.2}",
-            median / DIS_CASTLE_MEDIAN_PX
-        );
+    let mut rows = Vec::new();
+    for structure_fill in [false, true] {
+        let c = run_pair(&castle, levels, structure_fill)?;
+        if let Some(median) = c["median_epe_px"].as_f64() {
+            println!(
+                "castle-simu 10->12{} vs OpenCV DIS ({DIS_CASTLE_MEDIAN_PX} px median): ratio {:.2}",
+                if structure_fill {
+                    " (structure fill)"
+                } else {
+                    ""
+                },
+                median / DIS_CASTLE_MEDIAN_PX
+            );
+        }
+        rows.push(c);
+        rows.push(run_pair(&moto, levels, structure_fill)?);
     }
     Ok(
-        serde_json::json!({"bench": "flow", "pairs": [c, m], "dis_castle_median_px": DIS_CASTLE_MEDIAN_PX}),
+        serde_json::json!({"bench": "flow", "pairs": rows, "dis_castle_median_px": DIS_CASTLE_MEDIAN_PX}),
     )
 }
