@@ -70,6 +70,9 @@ pub struct TrackerConfig {
     /// against 12 and 12: ATE 1.04 → 0.58, 1.71 → 1.50, 1.66 → 1.60 cm, 1.1–1.5× the
     /// FPS.
     pub flow_iterations: [usize; 2],
+    /// The keyframe flow's fill pass with `AlignerConfig::structure_fill` (measured and
+    /// off: see its documentation).
+    pub flow_structure_fill: bool,
     /// Weight α_disp of the BA's disparity prior (where keyframes have one), with its
     /// Huber threshold `prior_huber`. Measured with the SIMULATED oracle (metric)
     /// depth, 640×480, huber, against the paper's quadratic prior at 1: trajectory
@@ -234,6 +237,7 @@ impl Default for TrackerConfig {
             embed_weight: 0.0,
             motion_stride: 2,
             flow_iterations: [6, 4],
+            flow_structure_fill: false,
             frame_delta_px: 0.05,
             prior_weight: 100.0,
             prior_huber: 0.02,

@@ -225,6 +225,7 @@ impl Tracker {
             workers: std::array::from_fn(|_| {
                 let aligner = PatchAligner::new(AlignerConfig {
                     top_level: config.levels - 1,
+                    structure_fill: config.flow_structure_fill,
                     ..AlignerConfig::default()
                 });
                 FlowWorker::new(aligner, gw * gh)
