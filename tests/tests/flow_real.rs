@@ -57,10 +57,16 @@ fn the_structure_fill_beats_dis_on_castle_simu() {
     let castle = castle_simu(10, 12).expect("Castle-simu: run scripts/setup.sh --deps");
     let (plain, fitted) = (run_with(&castle, false), run_with(&castle, true));
     assert!(fitted.median_px < 0.7 && fitted.mean_px < 1.3, "{fitted:?}");
-    assert!(fitted.median_px < 0.8 * plain.median_px, "{fitted:?} vs {plain:?}");
+    assert!(
+        fitted.median_px < 0.8 * plain.median_px,
+        "{fitted:?} vs {plain:?}"
+    );
     // The confident cells are measured, not predicted: the same either way.
     assert_eq!(fitted.confident, plain.confident);
     let moto = middlebury_motorcycle().expect("Middlebury: run scripts/setup.sh --deps");
     let (plain, fitted) = (run_with(&moto, false), run_with(&moto, true));
-    assert!(fitted.median_px < plain.median_px, "{fitted:?} vs {plain:?}");
+    assert!(
+        fitted.median_px < plain.median_px,
+        "{fitted:?} vs {plain:?}"
+    );
 }

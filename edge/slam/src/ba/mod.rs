@@ -27,6 +27,7 @@ pub mod embed;
 pub mod graph;
 mod pixels;
 pub(crate) mod project;
+mod rows;
 mod schur;
 mod solver;
 

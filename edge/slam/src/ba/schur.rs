@@ -1,8 +1,10 @@
 //! One source keyframe's part of the Schur complement: its disparities eliminated from
 //! the linearisation `linearize_keyframe` summed into its scratch, and after the
-//! camera step the back-substitution that gives their own step.
+//! camera step the back-substitution that gives their own step; and the scratch of the
+//! reduced system's Cholesky solve.
 
 use super::pixels::{DIAGONAL_FLOOR, KeyframeLin};
+use faer::dyn_stack::{MemBuffer, StackReq};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef};
 
@@ -114,5 +116,32 @@ pub(super) fn back_substitute(kl: &mut KeyframeLin, delta_c: &[f64]) {
     }
     for ((dd, &inv), &gd) in kl.delta_d.iter_mut().zip(&kl.inv).zip(&kl.gd) {
         *dd = if inv == 0.0 { 0.0 } else { inv * (gd - *dd) };
+    }
+}
+
+/// A faer scratch buffer that remembers its size (so the adjuster can be cloned).
+pub(super) struct Scratch {
+    request: StackReq,
+    pub(super) buffer: MemBuffer,
+}
+
+impl Scratch {
+    pub(super) fn new(request: StackReq) -> Self {
+        Self {
+            request,
+            buffer: MemBuffer::new(request),
+        }
+    }
+}
+
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Self::new(self.request)
+    }
+}
+
+impl std::fmt::Debug for Scratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Scratch({:?})", self.request)
     }
 }

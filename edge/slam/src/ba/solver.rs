@@ -9,41 +9,14 @@ use super::pixels::{
     DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, block_slots, compact_embeddings,
     energy_keyframe, linearize_keyframe,
 };
-use super::schur::{back_substitute, schur_keyframe};
+use super::schur::{Scratch, back_substitute, schur_keyframe};
 use super::{BaConfig, BaError, BaReport, StabilityCells, agreement_field, stability_field};
 use crate::kernel::Kernel;
-use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::dyn_stack::{MemStack, StackReq};
 use faer::linalg::cholesky::llt;
 use nalgebra::Vector6;
 use rayon::prelude::*;
 use rvipe_calib::{Pinhole, Se3};
-
-/// A faer scratch buffer that remembers its size (so the adjuster can be cloned).
-struct Scratch {
-    request: StackReq,
-    buffer: MemBuffer,
-}
-
-impl Scratch {
-    fn new(request: StackReq) -> Self {
-        Self {
-            request,
-            buffer: MemBuffer::new(request),
-        }
-    }
-}
-
-impl Clone for Scratch {
-    fn clone(&self) -> Self {
-        Self::new(self.request)
-    }
-}
-
-impl std::fmt::Debug for Scratch {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Scratch({:?})", self.request)
-    }
-}
 
 /// Dense bundle adjustment with reusable scratch space.
 #[derive(Debug, Clone)]
