@@ -365,18 +365,25 @@ mod tests {
 mod energy_tests {
     use super::*;
 
-    #[test]
-    fn the_model_is_the_linearisation_at_its_point_and_first_order_near_it() {
-        let (w, h, dim) = (4, 3, 16);
-        let mut state = 777u64;
+    /// `pixels` target embeddings and one source embedding of `dim` values, positive on
+    /// average, from a linear congruential generator seeded with `seed`.
+    fn random_embeddings(pixels: usize, dim: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+        let mut state = seed;
         let mut rand = || {
             state = state
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) as f32
         };
-        let z_j: Vec<f32> = (0..w * h * dim).map(|_| rand() + 0.3).collect();
-        let z_i: Vec<f32> = (0..dim).map(|_| rand() + 0.3).collect();
+        let z_j = (0..pixels * dim).map(|_| rand() + 0.3).collect();
+        let z_i = (0..dim).map(|_| rand() + 0.3).collect();
+        (z_j, z_i)
+    }
+
+    #[test]
+    fn the_model_is_the_linearisation_at_its_point_and_first_order_near_it() {
+        let (w, h, dim) = (4, 3, 16);
+        let (z_j, z_i) = random_embeddings(w * h, dim, 777);
         let grid = EmbeddingGrid {
             data: &z_j,
             dim,
@@ -410,15 +417,7 @@ mod energy_tests {
     #[test]
     fn gradient_is_half_the_derivative_of_the_squared_residual() {
         let (w, h, dim) = (4, 3, 16);
-        let mut state = 12345u64;
-        let mut rand = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) as f32
-        };
-        let z_j: Vec<f32> = (0..w * h * dim).map(|_| rand() + 0.3).collect();
-        let z_i: Vec<f32> = (0..dim).map(|_| rand() + 0.3).collect();
+        let (z_j, z_i) = random_embeddings(w * h, dim, 12345);
         for mu in [[1.3, 0.7], [0.4, 1.6], [2.2, 1.1]] {
             let grid = EmbeddingGrid {
                 data: &z_j,
