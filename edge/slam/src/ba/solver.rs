@@ -104,21 +104,28 @@ impl BundleAdjuster {
         self.n_c
     }
 
+    /// Whether the layout and scratch space were sized for `graph`'s structure (its
+    /// edges, pixels and keyframes).
+    fn same_layout(&self, graph: &Graph) -> bool {
+        self.structure.len() == graph.edges.len()
+            && self
+                .structure
+                .iter()
+                .zip(&graph.edges)
+                .all(|(s, e)| *s == (e.i, e.j))
+            && self.pixels == graph.pixels()
+            && self.pose_slot.len() == graph.keyframes.len()
+    }
+
     /// Sizes the layout and scratch space for `graph` when its structure changed, and
     /// packs the embeddings BA samples.
     fn prepare(&mut self, graph: &Graph) -> Result<(), BaError> {
         graph.validate()?;
         compact_embeddings(graph, &self.config, &mut self.packed);
-        let n = graph.pixels();
-        let same_edges = self.structure.len() == graph.edges.len()
-            && self
-                .structure
-                .iter()
-                .zip(&graph.edges)
-                .all(|(s, e)| *s == (e.i, e.j));
-        if same_edges && n == self.pixels && self.pose_slot.len() == graph.keyframes.len() {
+        if self.same_layout(graph) {
             return Ok(());
         }
+        let n = graph.pixels();
         let nk = graph.keyframes.len();
         self.pose_slot = (0..nk)
             .map(|k| {
@@ -217,15 +224,7 @@ impl BundleAdjuster {
     /// not per iteration), so the keyframes' embeddings must not have changed since. A
     /// graph whose structure changed is prepared (and packed) first.
     pub fn linearize_again(&mut self, graph: &Graph) -> Result<f64, BaError> {
-        let same = self.structure.len() == graph.edges.len()
-            && self
-                .structure
-                .iter()
-                .zip(&graph.edges)
-                .all(|(s, e)| *s == (e.i, e.j))
-            && self.pixels == graph.pixels()
-            && self.kf.len() == graph.keyframes.len();
-        if !same {
+        if !self.same_layout(graph) {
             self.prepare(graph)?;
         }
         self.linearize_both(graph).map(|(now, _)| now)
