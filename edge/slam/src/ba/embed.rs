@@ -7,10 +7,19 @@
 //! `J_e = ∂r_e/∂μ = −λ P G / ‖Ẑ_j‖`, so
 //!
 //! - information `H = J_eᵀ J_e = λ²/‖Ẑ_j‖² · (GᵀG − (Gᵀn)(Gᵀn)ᵀ)` (2×2),
-//! - gradient `g = J_eᵀ r_e = −λ²/‖Ẑ_j‖ · (Gᵀẑ_i − cs · Gᵀn)` (2-vector),
+//! - gradient `g = J_eᵀ r_e = −λ²/‖Ẑ_j‖ · (Gᵀẑ_i − cs · Gᵀn)` (2-vector).
 //!
-//! all from nine dot products in one pass over the `k` components: `O(k)` per pixel.
+//! Every dot product in them is bilinear in the cell's basis `B = [Z₀₀, D₁, D₂, D₃]`
+//! (`D₁ = Z₁₀ − Z₀₀`, `D₂ = Z₀₁ − Z₀₀`, `D₃ = Z₁₁ − Z₁₀ − Z₀₁ + Z₀₀`): at fractions
+//! `(a, b)` the sample is `Ẑ_j = B·[1, a, b, ab]`, its derivatives `B·[0, 1, 0, b]` and
+//! `B·[0, 0, 1, a]`. So a pixel needs only the 4×4 Gram matrix `BᵀB` of its target cell
+//! ([`CellGram`], built once per keyframe by [`EmbeddingGrid::cell_grams`]) and the four
+//! products `Bᵀẑ_i` (plus `‖ẑ_i‖²`): five dot products over the `k` components instead
+//! of ten. The differences are taken per component before any product, so the small
+//! derivative terms keep their precision.
 
+use super::basis::{BasisForms, basis_dots, cell_gram};
+pub use super::basis::{CellGram, CellGrams};
 use wide::f32x8;
 
 /// Bilinear sample position: the top-left neighbour and the fractions, or `None` when
@@ -57,25 +66,66 @@ pub struct EmbeddingGrid<'a> {
     pub width: usize,
     /// Grid height.
     pub height: usize,
+    /// The cells' Gram matrices when built ([`Self::cell_grams`]); used for the `k`
+    /// they were built over, otherwise each sample builds its cell's.
+    pub grams: CellGrams<'a>,
+}
+
+/// A bilinear sample: the four neighbours' leading `k` values, the fractions and the
+/// cell's index.
+struct Sample<'a> {
+    corners: [&'a [f32]; 4],
+    ax: f64,
+    ay: f64,
+    cell: usize,
 }
 
 impl<'a> EmbeddingGrid<'a> {
     /// The four bilinear neighbours of `μ` (leading `k` values each) and the fractions.
     #[inline(always)]
-    fn corners(&self, mu: [f64; 2], k: usize) -> Option<([&'a [f32]; 4], f32, f32)> {
+    fn sample(&self, mu: [f64; 2], k: usize) -> Option<Sample<'a>> {
         let (x0, y0, ax, ay) = bilinear_cell(mu, self.width, self.height)?;
         let (data, dim, width) = (self.data, self.dim, self.width);
         let at = |x: usize, y: usize| &data[(y * width + x) * dim..][..k];
-        Some((
-            [
+        Some(Sample {
+            corners: [
                 at(x0, y0),
                 at(x0 + 1, y0),
                 at(x0, y0 + 1),
                 at(x0 + 1, y0 + 1),
             ],
-            ax as f32,
-            ay as f32,
-        ))
+            ax,
+            ay,
+            cell: y0 * width + x0,
+        })
+    }
+
+    /// The cell's Gram matrix: from the table when it was built for `k`.
+    #[inline(always)]
+    fn gram(&self, s: &Sample<'_>, k: usize) -> CellGram {
+        match self.grams.cells.get(s.cell) {
+            Some(g) if self.grams.k == k => *g,
+            _ => cell_gram(s.corners),
+        }
+    }
+
+    /// Builds every cell's Gram matrix over the leading `k` components into `out`
+    /// (reused), for [`Self::grams`] with `CellGrams { k, cells: out }`.
+    pub fn cell_grams(&self, k: usize, out: &mut Vec<CellGram>) {
+        let k = k.min(self.dim);
+        out.clear();
+        out.resize(self.width * self.height, [0.0; 10]);
+        if self.width < 2 || self.height < 2 {
+            return;
+        }
+        for y in 0..self.height - 1 {
+            for x in 0..self.width - 1 {
+                let mu = [x as f64, y as f64];
+                if let Some(s) = self.sample(mu, k) {
+                    out[y * self.width + x] = cell_gram(s.corners);
+                }
+            }
+        }
     }
 
     /// Linearises the embedding term for source embedding `z_i` (its leading `k` values
@@ -89,18 +139,25 @@ impl<'a> EmbeddingGrid<'a> {
         lambda: f64,
     ) -> Option<EmbeddingLin> {
         let k = k.min(self.dim).min(z_i.len());
-        let (corners, ax, ay) = self.corners(mu, k)?;
-        let m = moments::<true>(&z_i[..k], corners, ax, ay);
-        let [zz, vv, vz, gxx, gxy, gyy, gxv, gyv, gxz, gyz] = m;
-        let (nz, nv) = (zz.sqrt(), vv.sqrt());
-        if nz < 1e-12 || nv < 1e-12 {
-            return None;
-        }
-        let cosine = (vz / (nz * nv)).clamp(-1.0, 1.0);
-        let (gnx, gny) = (gxv / nv, gyv / nv);
-        let (gzx, gzy) = (gxz / nz, gyz / nz);
+        let s = self.sample(mu, k)?;
+        let f = BasisForms::new(
+            &self.gram(&s, k),
+            basis_dots(&z_i[..k], s.corners),
+            s.ax,
+            s.ay,
+        );
+        // Two reciprocal square roots, no further division: they sit on every output's
+        // dependency chain.
+        let (rz, rv) = inverse_norms(f.zz, f.vv)?;
+        let cosine = (f.vz * rz * rv).clamp(-1.0, 1.0);
+        let (gxx, gxy, gyy) = f.derivative_products();
+        let (gxv, gyv) = f.derivatives_dot_sample();
+        let (gxz, gyz) = f.derivatives_dot_source();
+        let (gnx, gny) = (gxv * rv, gyv * rv);
+        let (gzx, gzy) = (gxz * rz, gyz * rz);
         let l2 = lambda * lambda;
-        let s = l2 / (nv * nv);
+        let s = l2 * rv * rv;
+        let t = -l2 * rv;
         Some(EmbeddingLin {
             cosine,
             residual_sq: l2 * 2.0 * (1.0 - cosine),
@@ -109,21 +166,15 @@ impl<'a> EmbeddingGrid<'a> {
                 s * (gxy - gnx * gny),
                 s * (gyy - gny * gny),
             ],
-            gradient: [
-                -l2 / nv * (gzx - cosine * gnx),
-                -l2 / nv * (gzy - cosine * gny),
-            ],
+            gradient: [t * (gzx - cosine * gnx), t * (gzy - cosine * gny)],
         })
     }
 }
 
-/// The dot products of the embedding term over `k` components, accumulated in eight
-/// f32 lanes (one 256-bit register each with AVX), summed across lanes in f32 and
-/// returned as f64: `[z·z, v·v, v·z]`
-/// and, with `GRADIENT`, `[gx·gx, gx·gy, gy·gy, gx·v, gy·v, gx·z, gy·z]` (zero
-/// otherwise), where `v` is the bilinear sample and `gx`, `gy` its derivatives.
+/// `[z·z, v·v, v·z]` over `k` components, `v` the bilinear sample at fractions
+/// `(ax, ay)`: the cosine of a grid without cell Gram matrices.
 #[inline(always)]
-fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) -> [f64; 10] {
+fn sample_moments(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) -> [f64; 3] {
     const L: usize = 8;
     let (w00, w10, w01, w11) = (
         (1.0 - ax) * (1.0 - ay),
@@ -133,13 +184,12 @@ fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) ->
     );
     let k = z.len();
     let full = k / L * L;
-    let mut acc = [f32x8::ZERO; 10];
+    let mut acc = [f32x8::ZERO; 3];
     let (z8, _) = z[..full].as_chunks::<L>();
     let corner = |n: usize| c[n][..full].as_chunks::<L>().0;
     let (a8, b8, c8, d8) = (corner(0), corner(1), corner(2), corner(3));
     let splat = f32x8::splat;
     let (w00v, w10v, w01v, w11v) = (splat(w00), splat(w10), splat(w01), splat(w11));
-    let (ax8, ay8, bx8, by8) = (splat(ax), splat(ay), splat(1.0 - ax), splat(1.0 - ay));
     for ((((zc, a), b), cc), d) in z8.iter().zip(a8).zip(b8).zip(c8).zip(d8) {
         let (zc, a, b, cc, d) = (
             f32x8::new(*zc),
@@ -152,40 +202,13 @@ fn moments<const GRADIENT: bool>(z: &[f32], c: [&[f32]; 4], ax: f32, ay: f32) ->
         acc[0] = zc.mul_add(zc, acc[0]);
         acc[1] = v.mul_add(v, acc[1]);
         acc[2] = v.mul_add(zc, acc[2]);
-        if GRADIENT {
-            let gx = by8.mul_add(b - a, ay8 * (d - cc));
-            let gy = bx8.mul_add(cc - a, ax8 * (d - b));
-            acc[3] = gx.mul_add(gx, acc[3]);
-            acc[4] = gx.mul_add(gy, acc[4]);
-            acc[5] = gy.mul_add(gy, acc[5]);
-            acc[6] = gx.mul_add(v, acc[6]);
-            acc[7] = gy.mul_add(v, acc[7]);
-            acc[8] = gx.mul_add(zc, acc[8]);
-            acc[9] = gy.mul_add(zc, acc[9]);
-        }
     }
-    // Horizontal sums in f32 (a few shuffles each; the lanes hold 1/8 of the sum each).
     let mut out = acc.map(|lanes| f64::from(lanes.reduce_add()));
     for i in full..k {
         let (a, b, cc, d, zc) = (c[0][i], c[1][i], c[2][i], c[3][i], z[i]);
         let v = w00 * a + w10 * b + w01 * cc + w11 * d;
-        let gx = (1.0 - ay) * (b - a) + ay * (d - cc);
-        let gy = (1.0 - ax) * (cc - a) + ax * (d - b);
-        let terms = [
-            zc * zc,
-            v * v,
-            v * zc,
-            gx * gx,
-            gx * gy,
-            gy * gy,
-            gx * v,
-            gy * v,
-            gx * zc,
-            gy * zc,
-        ];
-        let n = if GRADIENT { 10 } else { 3 };
-        for (o, t) in out.iter_mut().zip(terms).take(n) {
-            *o += t as f64;
+        for (o, t) in out.iter_mut().zip([zc * zc, v * v, v * zc]) {
+            *o += f64::from(t);
         }
     }
     out
@@ -253,14 +276,37 @@ impl EmbeddingModel {
 
 impl EmbeddingGrid<'_> {
     /// The cosine similarity `cs` between `z_i` (leading `k`) and the bilinear sample at
-    /// `μ`, without derivatives (three dot products).
+    /// `μ`, without derivatives: by the cell Gram matrices when the grid has them for `k`
+    /// (the value [`Self::linearize`] computes), otherwise by three dot products.
     pub fn cosine(&self, z_i: &[f32], mu: [f64; 2], k: usize) -> Option<f64> {
         let k = k.min(self.dim).min(z_i.len());
-        let (corners, ax, ay) = self.corners(mu, k)?;
-        let [zz, vv, vz, ..] = moments::<false>(&z_i[..k], corners, ax, ay);
-        let n = (zz * vv).sqrt();
-        (n > 1e-24).then(|| (vz / n).clamp(-1.0, 1.0))
+        let s = self.sample(mu, k)?;
+        let (zz, vv, vz) = match self.grams.cells.get(s.cell) {
+            Some(g) if self.grams.k == k => {
+                let f = BasisForms::new(g, basis_dots(&z_i[..k], s.corners), s.ax, s.ay);
+                (f.zz, f.vv, f.vz)
+            }
+            _ => {
+                let [zz, vv, vz] = sample_moments(&z_i[..k], s.corners, s.ax as f32, s.ay as f32);
+                (zz, vv, vz)
+            }
+        };
+        cosine_of(zz, vv, vz)
     }
+}
+
+/// `cs = v·z / (‖z‖‖v‖)` from the three products; `None` when either vector is zero.
+#[inline(always)]
+fn cosine_of(zz: f64, vv: f64, vz: f64) -> Option<f64> {
+    let (rz, rv) = inverse_norms(zz, vv)?;
+    Some((vz * rz * rv).clamp(-1.0, 1.0))
+}
+
+/// `(1/‖z‖, 1/‖v‖)` from the squared norms; `None` when either is below `1e-12`.
+#[inline(always)]
+fn inverse_norms(zz: f64, vv: f64) -> Option<(f64, f64)> {
+    let (nz, nv) = (zz.sqrt(), vv.sqrt());
+    (nz >= 1e-12 && nv >= 1e-12).then(|| (1.0 / nz, 1.0 / nv))
 }
 
 #[cfg(test)]
@@ -310,7 +356,7 @@ mod tests {
             let mu = [mx, my];
             // Stay inside one bilinear cell for the differences.
             prop_assume!((mx.fract() - 0.5).abs() < 0.49 && (my.fract() - 0.5).abs() < 0.49);
-            let grid = EmbeddingGrid { data: &z_j, dim, width: w, height: h };
+            let grid = EmbeddingGrid { data: &z_j, dim, width: w, height: h, grams: CellGrams::NONE };
             let lin = grid.linearize(&z_i, mu, dim, 2.0).expect("inside");
             let r = residual(&z_i, &z_j, dim, w, h, mu, 2.0);
             let hstep = 1e-4;
@@ -353,6 +399,7 @@ mod tests {
             dim: 4,
             width: 2,
             height: 2,
+            grams: CellGrams::NONE,
         };
         let lin = g.linearize(&z, [0.5, 0.5], 4, 2.0).expect("inside");
         assert!(lin.residual_sq.abs() < 1e-12 && (lin.cosine - 1.0).abs() < 1e-12);
@@ -389,6 +436,7 @@ mod energy_tests {
             dim,
             width: w,
             height: h,
+            grams: CellGrams::NONE,
         };
         let at = [1.4, 0.6];
         let exact = grid.linearize(&z_i, at, dim, 2.0).expect("inside");
@@ -415,6 +463,39 @@ mod energy_tests {
     }
 
     #[test]
+    fn the_cell_gram_table_gives_what_each_sample_builds() {
+        let (w, h, dim, k) = (5, 4, 20, 13);
+        let (z_j, z_i) = random_embeddings(w * h, dim, 4242);
+        let plain = EmbeddingGrid {
+            data: &z_j,
+            dim,
+            width: w,
+            height: h,
+            grams: CellGrams::NONE,
+        };
+        let mut cells = Vec::new();
+        plain.cell_grams(k, &mut cells);
+        let table = EmbeddingGrid {
+            grams: CellGrams { k, cells: &cells },
+            ..plain
+        };
+        for mu in [[0.0, 0.0], [1.3, 0.7], [3.9, 2.2], [4.0, 3.0], [2.5, 1.0]] {
+            let a = plain.linearize(&z_i, mu, k, 2.0).expect("inside");
+            let b = table.linearize(&z_i, mu, k, 2.0).expect("inside");
+            assert_eq!(a, b, "μ {mu:?}");
+            // The energy's cosine is the linearisation's, exactly, with the table; the
+            // three-product form without it agrees to f32 rounding.
+            assert_eq!(table.cosine(&z_i, mu, k), Some(b.cosine));
+            let direct = plain.cosine(&z_i, mu, k).expect("inside");
+            assert!((direct - b.cosine).abs() < 1e-6, "{direct} vs {}", b.cosine);
+            // Built for 13 components: a linearisation over 9 builds its own.
+            let c = table.linearize(&z_i, mu, 9, 2.0).expect("inside");
+            assert_eq!(c, plain.linearize(&z_i, mu, 9, 2.0).expect("inside"));
+        }
+        assert!(table.linearize(&z_i, [4.1, 1.0], k, 2.0).is_none());
+    }
+
+    #[test]
     fn gradient_is_half_the_derivative_of_the_squared_residual() {
         let (w, h, dim) = (4, 3, 16);
         let (z_j, z_i) = random_embeddings(w * h, dim, 12345);
@@ -424,6 +505,7 @@ mod energy_tests {
                 dim,
                 width: w,
                 height: h,
+                grams: CellGrams::NONE,
             };
             let lin = grid.linearize(&z_i, mu, dim, 2.0).expect("inside");
             let e = |m: [f64; 2]| 8.0 * (1.0 - grid.cosine(&z_i, m, dim).expect("inside"));

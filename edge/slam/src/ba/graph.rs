@@ -23,6 +23,7 @@ impl Embeddings {
             dim: self.dim,
             width: graph.width,
             height: graph.height,
+            grams: super::embed::CellGrams::NONE,
         }
     }
 }

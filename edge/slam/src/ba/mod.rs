@@ -23,6 +23,7 @@
 //! `frozen_disparities` keep their disparities. A step that does
 //! not lower the energy is rolled back and the damping raised.
 
+mod basis;
 pub mod embed;
 pub mod graph;
 mod pixels;

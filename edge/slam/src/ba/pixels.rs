@@ -11,11 +11,12 @@
 //! `[ξ_i, ξ_j, K]` once per edge or keyframe.
 
 use super::BaConfig;
-use super::embed::{EmbeddingGrid, EmbeddingModel};
+use super::embed::{CellGram, CellGrams, EmbeddingGrid, EmbeddingModel};
 use super::graph::{Graph, Keyframe};
 use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
 use super::rows::{CHUNK, EdgeSums, Pending, expand_edge, fill_basis};
 use crate::kernel::huber_loss_and_weight;
+use rayon::prelude::*;
 use rvipe_calib::Se3;
 
 /// Local parameter layout of one edge: `ξ_i` (0..6), `ξ_j` (6..12), intrinsics (12..16).
@@ -175,21 +176,25 @@ pub(super) struct PixelContext<'a> {
     /// Per keyframe, the leading `embed_k` embedding components packed contiguously
     /// where more are stored (empty otherwise): see [`compact_embeddings`].
     pub(super) compact: &'a [Vec<f32>],
+    /// Per keyframe, its cells' Gram matrices over the leading `embed_k` components
+    /// (empty where it has no embeddings): see [`cell_grams`].
+    pub(super) grams: &'a [Vec<CellGram>],
 }
 
 impl PixelContext<'_> {
-    /// Keyframe `k`'s embeddings as BA samples them: the packed copy where there is one.
+    /// Keyframe `k`'s embeddings as BA samples them: the packed copy where there is one,
+    /// with its cells' Gram matrices.
     fn embeddings(&self, k: usize) -> Option<EmbeddingGrid<'_>> {
-        let g = self.graph;
-        let e = g.keyframes[k].embeddings.as_ref()?;
-        Some(match self.compact.get(k) {
-            Some(packed) if !packed.is_empty() => EmbeddingGrid {
-                data: packed,
-                dim: self.config.embed_k,
-                width: g.width,
-                height: g.height,
+        let grid = packed_grid(self.graph, self.config, self.compact, k)?;
+        Some(EmbeddingGrid {
+            grams: match self.grams.get(k) {
+                Some(cells) if !cells.is_empty() => CellGrams {
+                    k: self.config.embed_k.min(grid.dim),
+                    cells,
+                },
+                _ => CellGrams::NONE,
             },
-            _ => e.grid(g),
+            ..grid
         })
     }
 
@@ -225,6 +230,55 @@ pub(super) fn compact_embeddings(graph: &Graph, cfg: &BaConfig, packed: &mut Vec
         for px in e.data.chunks_exact(e.dim) {
             out.extend_from_slice(&px[..k]);
         }
+    }
+}
+
+/// Keyframe `k`'s embeddings as BA samples them, without Gram matrices: the packed copy
+/// where `compact` has one.
+fn packed_grid<'a>(
+    graph: &'a Graph,
+    cfg: &BaConfig,
+    compact: &'a [Vec<f32>],
+    k: usize,
+) -> Option<EmbeddingGrid<'a>> {
+    let e = graph.keyframes[k].embeddings.as_ref()?;
+    Some(match compact.get(k) {
+        Some(packed) if !packed.is_empty() => EmbeddingGrid {
+            data: packed,
+            dim: cfg.embed_k,
+            width: graph.width,
+            height: graph.height,
+            grams: CellGrams::NONE,
+        },
+        _ => e.grid(graph),
+    })
+}
+
+/// Builds, per keyframe with embeddings, its cells' Gram matrices over the leading
+/// `embed_k` components of the grids BA samples (`compact`: [`compact_embeddings`]),
+/// into `grams` (buffers reused; left empty for all when the term is off). ~10 dot
+/// products per cell, once per preparation: each linearisation then needs five per
+/// pixel instead of ten.
+pub(super) fn cell_grams(
+    graph: &Graph,
+    cfg: &BaConfig,
+    compact: &[Vec<f32>],
+    grams: &mut Vec<Vec<CellGram>>,
+) {
+    grams.resize_with(graph.keyframes.len(), Vec::new);
+    let build = |(k, out): (usize, &mut Vec<CellGram>)| {
+        out.clear();
+        if cfg.gamma_embed > 0.0
+            && cfg.embed_k > 0
+            && let Some(grid) = packed_grid(graph, cfg, compact, k)
+        {
+            grid.cell_grams(cfg.embed_k, out);
+        }
+    };
+    if cfg.parallel {
+        grams.par_iter_mut().enumerate().for_each(build);
+    } else {
+        grams.iter_mut().enumerate().for_each(build);
     }
 }
 

@@ -3,11 +3,11 @@
 //! is sized when the graph's structure changes, so steady-state iterations only reuse
 //! it.
 
-use super::embed::EmbeddingModel;
+use super::embed::{CellGram, EmbeddingModel};
 use super::graph::Graph;
 use super::pixels::{
-    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, block_slots, compact_embeddings,
-    energy_keyframe, linearize_keyframe,
+    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, block_slots, cell_grams,
+    compact_embeddings, energy_keyframe, linearize_keyframe,
 };
 use super::schur::{Scratch, back_substitute, schur_keyframe};
 use super::{BaConfig, BaError, BaReport, StabilityCells, agreement_field, stability_field};
@@ -39,6 +39,8 @@ pub struct BundleAdjuster {
     /// Leading embedding components packed per keyframe (see `compact_embeddings`),
     /// refreshed by [`Self::prepare`].
     packed: Vec<Vec<f32>>,
+    /// The packed embeddings' cell Gram matrices (see `cell_grams`), refreshed with them.
+    grams: Vec<Vec<CellGram>>,
     /// A stability field given by the caller, used instead of the embedding-based one.
     given_stability: Option<Vec<Vec<f64>>>,
     backup_poses: Vec<Se3>,
@@ -75,6 +77,7 @@ impl BundleAdjuster {
             delta_c: Vec::new(),
             stability: None,
             packed: Vec::new(),
+            grams: Vec::new(),
             given_stability: None,
             backup_poses: Vec::new(),
             backup_k: Pinhole::new(1.0, 1.0, 0.0, 0.0),
@@ -122,6 +125,7 @@ impl BundleAdjuster {
     fn prepare(&mut self, graph: &Graph) -> Result<(), BaError> {
         graph.validate()?;
         compact_embeddings(graph, &self.config, &mut self.packed);
+        cell_grams(graph, &self.config, &self.packed, &mut self.grams);
         if self.same_layout(graph) {
             return Ok(());
         }
@@ -237,13 +241,14 @@ impl BundleAdjuster {
     fn linearize_both(&mut self, graph: &Graph) -> Result<(f64, f64), BaError> {
         let config = self.config;
         let stability = self.stability.as_deref();
-        let packed = &self.packed;
+        let (packed, grams) = (&self.packed, &self.grams);
         let work = |(i, kl): (usize, &mut KeyframeLin)| {
             let ctx = PixelContext {
                 graph,
                 config: &config,
                 stability,
                 compact: packed,
+                grams,
             };
             linearize_keyframe(&ctx, i, kl)
         };
@@ -441,6 +446,7 @@ impl BundleAdjuster {
             config: &config,
             stability: None,
             compact: &self.packed,
+            grams: &self.grams,
         };
         let work = |(i, kl): (usize, &KeyframeLin)| energy_keyframe(&ctx, i, kl);
         let mut e: f64 = if config.parallel {
