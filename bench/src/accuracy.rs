@@ -1,6 +1,8 @@
 //! `rvipe-bench accuracy`: `rvipe run` on the simulator scenes with each robust kernel,
 //! one table. Per run: ATE (Sim(3) RMSE, the project's evaluator) of the full-rate
-//! trajectory and of its keyframes, FPS, the focal length's error against the
+//! trajectory and of its keyframes (and the keyframes' under the full-rate
+//! trajectory's alignment, `kf@full`: a fit to a few keyframes absorbs part of their
+//! error), FPS, the focal length's error against the
 //! simulator's true intrinsics (and the two-view criterion's, measured beside the BA
 //! sweep and not applied), the largest orientation drift from the first frame
 //! (which ATE does not see where the camera turns in place); per scene one more run
@@ -17,7 +19,7 @@ use rvipe_daemon::features::FeatureChoice;
 use rvipe_daemon::outputs::read_keyframe_trajectory;
 use rvipe_daemon::pipeline::{RunOptions, run};
 use rvipe_sim::{SceneName, SimConfig, Simulator};
-use rvipe_slam::eval::{Alignment, evaluate};
+use rvipe_slam::eval::{Alignment, ate_under, evaluate};
 use std::path::Path;
 
 /// What the table runs.
@@ -43,6 +45,8 @@ pub struct AccuracyBench {
 struct RunFigures {
     full: f64,
     keyframes: f64,
+    /// The keyframes' ATE under the full-rate trajectory's Sim(3) alignment.
+    keyframes_under_full: f64,
     fps: f64,
     focal_error_pct: f64,
     /// The two-view criterion's focal length against the truth (measured, not applied).
@@ -84,6 +88,8 @@ fn one_run(
     let sim3 = evaluate(&gt, &full, Alignment::Sim3, 1e-4)?;
     let se3 = evaluate(&gt, &full, Alignment::Se3, 1e-4)?;
     let kf = evaluate(&gt, &keyframes, Alignment::Sim3, 1e-4).map_or(f64::NAN, |e| e.ate_m.rmse);
+    let kf_under_full =
+        ate_under(&gt, &keyframes, &sim3.alignment, 1e-4).map_or(f64::NAN, |e| e.rmse);
     let intrinsics: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("intrinsics.json"))?)?;
     let truth = Simulator::new(SimConfig {
@@ -96,6 +102,7 @@ fn one_run(
     Ok(RunFigures {
         full: sim3.ate_m.rmse,
         keyframes: kf,
+        keyframes_under_full: kf_under_full,
         fps: report["fps"].as_f64().unwrap_or(f64::NAN),
         focal_error_pct: 100.0 * (fx / truth.fx - 1.0),
         two_view_error_pct: report["focal_sweep"]["two_view"]["focal"]
@@ -113,7 +120,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-accuracy-{}", std::process::id()));
     let mut rows = Vec::new();
     println!(
-        "scene                kernel      ATE full  ATE kf   full/kf   FPS   focal err  2-view err  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
+        "scene                kernel      ATE full  ATE kf   full/kf  kf@full   FPS   focal err  2-view err  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
     );
     for scene in &b.scenes {
         for (k, kernel) in b.kernels.iter().enumerate() {
@@ -132,10 +139,11 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
                 )
             });
             println!(
-                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>6.1} {:>+8.1}% {:>+10.1}% {:>8.2}° |{tail}",
+                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>8.4} {:>6.1} {:>+8.1}% {:>+10.1}% {:>8.2}° |{tail}",
                 r.full,
                 r.keyframes,
                 r.full / r.keyframes,
+                r.keyframes_under_full,
                 r.fps,
                 r.focal_error_pct,
                 r.two_view_error_pct,
@@ -143,7 +151,8 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
             );
             rows.push(serde_json::json!({
                 "scene": scene, "kernel": kernel, "ate_sim3_m": r.full,
-                "ate_sim3_keyframes_m": r.keyframes, "fps": r.fps,
+                "ate_sim3_keyframes_m": r.keyframes,
+                "ate_keyframes_under_full_alignment_m": r.keyframes_under_full, "fps": r.fps,
                 "focal_error_pct": r.focal_error_pct,
                 "two_view_focal_error_pct": r.two_view_error_pct,
                 "rotation_drift_max_deg": r.drift_deg,

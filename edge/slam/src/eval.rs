@@ -229,6 +229,35 @@ pub fn umeyama(
     })
 }
 
+/// The ATE of `estimate` under a given `alignment` (estimate → reference), e.g. the one
+/// [`evaluate`] fitted to a longer trajectory of which `estimate` is a subset: the
+/// keyframes' errors under the full-rate trajectory's alignment, which a fit to few,
+/// barely moving keyframes cannot absorb.
+pub fn ate_under(
+    reference: &[StampedPose],
+    estimate: &[StampedPose],
+    alignment: &Similarity,
+    max_diff_s: f64,
+) -> Result<ErrorStats, EvalError> {
+    let stamps = |t: &[StampedPose]| t.iter().map(|p| p.timestamp_s).collect::<Vec<_>>();
+    let pairs = associate(&stamps(reference), &stamps(estimate), max_diff_s);
+    if pairs.is_empty() {
+        return Err(EvalError::NoMatches {
+            max_diff_s,
+            reference: reference.len(),
+            estimate: estimate.len(),
+        });
+    }
+    let ate: Vec<f64> = pairs
+        .iter()
+        .map(|&(r, e)| {
+            let p = alignment.apply(&estimate[e].world_from_camera.translation);
+            (reference[r].world_from_camera.translation - p).norm()
+        })
+        .collect();
+    Ok(ErrorStats::of(&ate))
+}
+
 /// Associates, aligns the estimate onto the reference and measures ATE and RPE.
 pub fn evaluate(
     reference: &[StampedPose],
@@ -350,6 +379,43 @@ mod tests {
             "wrong scale must show: {:?}",
             se3.ate_m
         );
+    }
+
+    #[test]
+    fn ate_under_an_alignment_is_evaluates_under_its_own_and_worse_under_a_wrong_one() {
+        let gt = trajectory(40);
+        // A noisy estimate: every third pose off by a few millimetres.
+        let est: Vec<StampedPose> = gt
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let mut pose = p.world_from_camera;
+                if k % 3 == 0 {
+                    pose.translation += Vector3::new(0.004, -0.002, 0.003);
+                }
+                StampedPose {
+                    timestamp_s: p.timestamp_s,
+                    world_from_camera: pose,
+                }
+            })
+            .collect();
+        let e = evaluate(&gt, &est, Alignment::Sim3, 1e-6).expect("aligned");
+        let same = ate_under(&gt, &est, &e.alignment, 1e-6).expect("matched");
+        assert!((same.rmse - e.ate_m.rmse).abs() < 1e-12 && same.rmse > 1e-3);
+        // A subset under the whole trajectory's alignment, and under a shifted one.
+        let subset: Vec<StampedPose> = est.iter().step_by(4).copied().collect();
+        let under = ate_under(&gt, &subset, &e.alignment, 1e-6).expect("matched");
+        assert!(under.rmse > 0.0 && under.rmse < 0.01);
+        let shifted = Similarity {
+            translation: e.alignment.translation + Vector3::new(0.05, 0.0, 0.0),
+            ..e.alignment
+        };
+        let off = ate_under(&gt, &subset, &shifted, 1e-6).expect("matched");
+        assert!(off.rmse > 0.04, "{off:?}");
+        assert!(matches!(
+            ate_under(&gt[..2], &subset[5..], &e.alignment, 1e-6),
+            Err(EvalError::NoMatches { .. })
+        ));
     }
 
     #[test]
