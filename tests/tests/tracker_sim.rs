@@ -174,6 +174,41 @@ fn track_frames(
     (tracker, truth, sim.intrinsics())
 }
 
+/// An input that ends during the warm-up (fewer keyframes than `warmup`) is initialised
+/// at its end on the keyframes it has; with one keyframe nothing can be solved.
+#[test]
+fn an_input_ending_during_the_warm_up_is_initialised_at_its_end() {
+    let config = TrackerConfig::default();
+    let warmup = config.warmup;
+    let (tracker, truth, intrinsics) =
+        track_frames(SceneName::StaticXyz, config, false, 40, (320, 240));
+    let keyframes = tracker.keyframe_trajectory().len();
+    assert!((2..warmup).contains(&keyframes), "{keyframes} keyframes");
+    assert!(tracker.initialised());
+    assert_eq!(tracker.short_warm_up(), Some(keyframes));
+    let e = evaluate(&truth, &tracker.trajectory(), Alignment::Sim3, 1e-6).unwrap();
+    let fx_err = tracker.intrinsics().fx / intrinsics.fx - 1.0;
+    eprintln!(
+        "{keyframes} keyframes: ATE {:.4} m, focal error {:+.2}%",
+        e.ate_m.rmse,
+        100.0 * fx_err
+    );
+    // Measured: 3 keyframes, 1.5 mm, −0.5% (unsolved, as before: 9.1 cm at the
+    // starting 60° guess, +3.5%).
+    assert!(e.ate_m.rmse < 0.006, "ATE {}", e.ate_m.rmse);
+    assert!(fx_err.abs() < 0.02, "focal error {fx_err}");
+    let (tracker, _, _) = track_frames(
+        SceneName::StaticXyz,
+        TrackerConfig::default(),
+        false,
+        10,
+        (320, 240),
+    );
+    assert_eq!(tracker.keyframe_trajectory().len(), 1);
+    assert!(!tracker.initialised() && tracker.short_warm_up().is_none());
+    assert_eq!(tracker.trajectory().len(), 10, "every frame keeps a pose");
+}
+
 #[test]
 fn full_rate_poses_are_as_accurate_as_the_keyframes_with_known_intrinsics() {
     let (tracker, truth, intrinsics) = track(

@@ -240,6 +240,13 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         bail!("{}: no frames", opts.input);
     }
     tracker.finish()?;
+    if let Some(k) = tracker.short_warm_up() {
+        tracing::warn!(
+            "the input ended during the warm-up: initialised at the end on {k} keyframes \
+             (of {}): focal length and depth from less motion than the warm-up's",
+            tracker.config().warmup
+        );
+    }
     builder.fuse_retired(&mut tracker)?;
     builder.save()?;
     let seconds = start.elapsed().as_secs_f64();
@@ -276,6 +283,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
         "prior_scale": prior_scale,
         "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
+        "initialised": tracker.initialised(), "short_warm_up_keyframes": tracker.short_warm_up(),
         "lost_frames": tracker.lost_frames(),
         "feature_failures": tracker.feature_failures(),
         "pca": tracker.pca().map(|p| serde_json::json!({
@@ -299,6 +307,18 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "live_queries_answered": live.as_ref().map(|(_, a)| a.answered),
     });
     write_report(&opts.out, &report)?;
+    if !tracker.initialised() {
+        bail!(
+            "{}: too short to track: {} frames made {keyframes} keyframe, the warm-up needs 2 \
+             (a camera that moves by keyframe_flow = {} grid px, or a still one for \
+             keyframe_still_gap = {} frames); {} holds the unsolved poses",
+            opts.input,
+            stamps.len(),
+            tracker_config.keyframe_flow,
+            tracker_config.keyframe_still_gap,
+            opts.out.display()
+        );
+    }
     tracing::info!(
         "tracked {} frames ({} keyframes) at {:.1} FPS into {}; map: {} voxels",
         stamps.len(),

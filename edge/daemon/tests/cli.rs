@@ -234,6 +234,30 @@ fn sim_writes_a_sequence_and_its_ground_truth_evaluates_to_zero() {
 }
 
 /// Runs `rvipe ARGS`, which must succeed, and reads the report it wrote into `out`.
+#[test]
+fn an_input_too_short_to_track_is_a_clear_error_that_keeps_the_outputs() {
+    // 10 frames of a slowly moving camera: one keyframe, nothing to initialise on.
+    let dir = scratch("short");
+    let out = Command::new(env!("CARGO_BIN_EXE_rvipe"))
+        .args(["run", "--input", "sim:static_xyz:160x120", "--frames", "10"])
+        .arg("--out")
+        .arg(&dir)
+        .env("RVIPE_LOG", "error")
+        .output()
+        .expect("binary runs");
+    let line = one_error_line(&out);
+    assert!(
+        line.contains("too short to track") && line.contains("10 frames made 1 keyframe"),
+        "{line}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["initialised"], false);
+    assert_eq!(report["poses"], 10);
+    assert!(dir.join("trajectory.txt").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 fn run_report(args: &[&str], out: &Path) -> serde_json::Value {
     let run = rvipe(args);
     assert!(

@@ -344,6 +344,15 @@ impl Backend {
         }
         if let Some(tracker) = self.tracker.as_mut() {
             tracker.finish()?;
+            match tracker.short_warm_up() {
+                Some(k) => tracing::warn!(
+                    "backend: stopped during the warm-up: initialised at the end on {k} keyframes"
+                ),
+                None if !tracker.initialised() => tracing::warn!(
+                    "backend: stopped before a second keyframe: the poses are unsolved"
+                ),
+                None => {}
+            }
             if let Some(b) = self.builder.as_ref() {
                 let mut b = b.lock().map_err(|_| anyhow!("map builder poisoned"))?;
                 b.fuse_retired(tracker)?;
@@ -375,6 +384,8 @@ impl Backend {
             "latency": self.meter.report(),
             "memory": self.memory.report(),
             "focal_sweep": self.tracker.as_ref().and_then(|t| t.focal_sweep()),
+            "initialised": self.tracker.as_ref().map(|t| t.initialised()),
+            "short_warm_up_keyframes": self.tracker.as_ref().and_then(|t| t.short_warm_up()),
             "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
         });
         write_report(&out, &report)?;

@@ -155,6 +155,33 @@ impl Tracker {
         Ok(result)
     }
 
+    /// Initialises on the keyframes collected so far: the focal sweep, then flow
+    /// re-linearisation alternating with BA, the intrinsics refined; the PCA fit, the
+    /// depth priors adopted, the frames waiting for a pose solved.
+    pub(super) fn warm_up(&mut self) -> Result<(), TrackError> {
+        let unknown = self.config.intrinsics.is_none();
+        if unknown && self.config.focal_sweep {
+            self.sweep = Some(self.bootstrap_focal(self.config.sweep_iterations)?);
+        }
+        let calibrate = unknown && self.config.refine_intrinsics;
+        for _ in 0..4 {
+            self.refresh_edges(0)?;
+            self.solve(30, calibrate, 1, false)?;
+        }
+        self.fit_pca()?;
+        self.initialised = true;
+        self.use_tracking_flow();
+        if self.adopt_priors() {
+            // Once more with the priors, the intrinsics fixed (left free, a metric
+            // prior pulled the focal length 7% low on sitting_xyz and doubled it on
+            // walking_halfsphere).
+            self.refresh_edges(0)?;
+            self.solve(30, false, 1, false)?;
+        }
+        self.solve_unsolved_frames();
+        Ok(())
+    }
+
     /// The frame in `scratch` as the next keyframe after window keyframe `last`: its
     /// edges, then (once the window is full) the warm-up solve, else the flow refresh
     /// and BA; then the window slides.
@@ -190,28 +217,7 @@ impl Tracker {
         self.split.lap(KeyframePart::Link);
         if !self.initialised {
             if self.graph.keyframes.len() >= self.config.warmup {
-                // Initialise: the focal sweep, then flow re-linearisation alternating
-                // with BA, the intrinsics refined.
-                let unknown = self.config.intrinsics.is_none();
-                if unknown && self.config.focal_sweep {
-                    self.sweep = Some(self.bootstrap_focal(self.config.sweep_iterations)?);
-                }
-                let calibrate = unknown && self.config.refine_intrinsics;
-                for _ in 0..4 {
-                    self.refresh_edges(0)?;
-                    self.solve(30, calibrate, 1, false)?;
-                }
-                self.fit_pca()?;
-                self.initialised = true;
-                self.use_tracking_flow();
-                if self.adopt_priors() {
-                    // Once more with the priors, the intrinsics fixed (left free, a
-                    // metric prior pulled the focal length 7% low on sitting_xyz and
-                    // doubled it on walking_halfsphere).
-                    self.refresh_edges(0)?;
-                    self.solve(30, false, 1, false)?;
-                }
-                self.solve_unsolved_frames();
+                self.warm_up()?;
                 self.split.lap(KeyframePart::Warmup);
                 self.bracket_frames(false)?;
                 self.split.lap(KeyframePart::Frames);

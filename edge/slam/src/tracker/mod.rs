@@ -152,6 +152,8 @@ pub struct Tracker {
     front: FrameFront,
     ba: BundleAdjuster,
     initialised: bool,
+    /// The keyframes the warm-up ran on at the end of an input shorter than it.
+    short_warm_up: Option<usize>,
     frames: usize,
     /// Mean RGB per grid cell of each window keyframe.
     colours: Vec<Vec<[u8; 3]>>,
@@ -234,6 +236,7 @@ impl Tracker {
             front: FrameFront::new(&config),
             ba: BundleAdjuster::new(BaConfig::default()),
             initialised: false,
+            short_warm_up: None,
             frames: 0,
             colours: Vec::new(),
             feature_buf: Vec::new(),
@@ -327,6 +330,18 @@ impl Tracker {
     pub fn refreshed_cells(&self) -> (usize, usize) {
         let w = &self.workers;
         (w[0].cells + w[1].cells, w[0].kept + w[1].kept)
+    }
+
+    /// Whether the warm-up has run (the focal length swept, the window solved): until
+    /// then frames are tracked against unsolved keyframes at the starting intrinsics.
+    pub fn initialised(&self) -> bool {
+        self.initialised
+    }
+
+    /// `Some(k)` when the input ended during the warm-up and [`Self::finish`] ran it on
+    /// the `k` keyframes there were (fewer than `TrackerConfig::warmup`).
+    pub fn short_warm_up(&self) -> Option<usize> {
+        self.short_warm_up
     }
 
     /// Frames processed.

@@ -92,8 +92,15 @@ impl Tracker {
 
     /// Retires every keyframe still in the window (end of the sequence); they come out
     /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
-    /// between them gets its final pose.
+    /// between them gets its final pose. An input that ended during the warm-up with at
+    /// least two keyframes is first initialised on those ([`Self::short_warm_up`]);
+    /// with one, nothing is solved ([`Self::initialised`] stays false).
     pub fn finish(&mut self) -> Result<(), TrackError> {
+        let collected = self.graph.keyframes.len();
+        if !self.initialised && collected >= 2 {
+            self.warm_up()?;
+            self.short_warm_up = Some(collected);
+        }
         let records = self.retire_records(self.graph.keyframes.len());
         self.retired_out.extend(records);
         // No next keyframe will come: the last frames take the one before instead.
