@@ -163,6 +163,7 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                     check.push((t4 - t3).as_secs_f64() * 1e3);
                 }
                 let residuals = ba.residual_count();
+                let kept_share = ba.embedding_cells_kept() as f64 / ba.embedding_counts().0.max(1) as f64;
                 let (lin, solve, update, check) =
                     (median(&mut lin), median(&mut solve), median(&mut update), median(&mut check));
                 // In `optimize` a step is judged while re-linearising; only the last
@@ -180,31 +181,37 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                     let ms = t.elapsed().as_secs_f64() * 1e3;
                     let reused = report.embedding_reused as f64
                         / (report.embedding_exact + report.embedding_reused).max(1) as f64;
-                    solves.push((ms, report.linearizations, reused));
+                    let kept = report.embedding_cells_kept as f64 / report.embedding_exact.max(1) as f64;
+                    solves.push((ms, report.linearizations, reused, kept));
                 }
                 let error = centre_error(&g, &truth);
                 let described: Vec<String> = solves
                     .iter()
-                    .map(|(ms, n, reused)| {
-                        format!("{ms:.0} ms ({n} linearisations, {:.0}% by models)", 100.0 * reused)
+                    .map(|(ms, n, reused, kept)| {
+                        format!(
+                            "{ms:.0} ms ({n} linearisations, {:.0}% by models, {:.0}% of the exact from kept cell products)",
+                            100.0 * reused,
+                            100.0 * kept
+                        )
                     })
                     .collect();
                 println!(
-                    "ba k={k} reuse={reuse} threads={threads}: iteration {total:.1} ms (linearise {lin:.1}, solve {solve:.1}, step {update:.1}; a solve's first linearisation {first:.1}); \
+                    "ba k={k} reuse={reuse} threads={threads}: iteration {total:.1} ms (linearise {lin:.1}, solve {solve:.1}, step {update:.1}; a solve's first linearisation {first:.1}; exact terms from kept cell products {:.0}%); \
                      last-iteration energy check {check:.1} ms; three solves {}, largest camera-centre error then {:.1} mm; {residuals} residuals",
+                    100.0 * kept_share,
                     described.join(", "),
                     1e3 * error,
                 );
                 let solves: Vec<_> = solves
                     .iter()
-                    .map(|(ms, n, reused)| {
-                        serde_json::json!({"ms": ms, "linearizations": n, "embedding_reused_share": reused})
+                    .map(|(ms, n, reused, kept)| {
+                        serde_json::json!({"ms": ms, "linearizations": n, "embedding_reused_share": reused, "exact_cells_kept_share": kept})
                     })
                     .collect();
                 Ok(serde_json::json!({
                     "k": k, "embed_reuse_px": reuse,
                     "threads": threads, "iteration_ms": total, "linearize_ms": lin,
-                    "first_linearize_ms": first,
+                    "first_linearize_ms": first, "iteration_cells_kept_share": kept_share,
                     "solve_ms": solve, "step_ms": update, "energy_check_ms": check,
                     "linearize_share": lin / total, "solve_share": solve / total,
                     "solves": solves, "error_after_solves_m": error,

@@ -563,8 +563,28 @@ fn linearising_again_reuses_the_models_and_prepares_a_changed_graph() {
         ..config()
     });
     let first = plain.linearize(&graph).unwrap();
+    assert_eq!(
+        plain.embedding_cells_kept(),
+        0,
+        "a solve's start computes every product"
+    );
     assert_eq!(plain.linearize_again(&graph).unwrap(), first);
     assert_eq!(plain.embedding_counts(), (terms, 0));
+    assert_eq!(
+        plain.embedding_cells_kept(),
+        terms,
+        "the same cells: every product kept"
+    );
+    // Moved a little: the terms still in their cells use the kept products, and the
+    // linearisation is exactly a fresh one's.
+    let mut moved = graph.clone();
+    perturb(&mut moved, 2, 0.002, 0.01, 52);
+    let again = plain.linearize_again(&moved).unwrap();
+    let kept = plain.embedding_cells_kept();
+    let mut fresh = BundleAdjuster::new(*plain.config());
+    assert_eq!(again, fresh.linearize(&moved).unwrap());
+    assert_eq!(plain.camera_gradient(), fresh.camera_gradient());
+    assert!(kept > terms / 2 && kept < terms, "{kept} of {terms} kept");
     // One edge fewer: prepared again, not indexed with the old layout.
     let mut fewer = graph.clone();
     fewer.edges.pop();

@@ -40,8 +40,9 @@ pub(super) struct BasisForms {
 
 impl BasisForms {
     #[inline(always)]
-    pub(super) fn new(gram: &CellGram, dots: [f64; 5], a: f64, b: f64) -> Self {
+    pub(super) fn new(gram: &CellGram, dots: [f32; 5], a: f64, b: f64) -> Self {
         let e = gram.map(f64::from);
+        let dots = dots.map(f64::from);
         let g = [
             [e[0], e[1], e[2], e[3]],
             [e[1], e[4], e[5], e[6]],
@@ -100,9 +101,10 @@ fn basis8(a: f32x8, b: f32x8, c: f32x8, d: f32x8) -> [f32x8; 4] {
 }
 
 /// `[z·z, z·Z₀₀, z·D₁, z·D₂, z·D₃]` over the components of `z`, accumulated in eight
-/// f32 lanes (one 256-bit register each with AVX), summed across lanes in f32.
+/// f32 lanes (one 256-bit register each with AVX), summed across lanes and with the
+/// remainder in f32 (so a [`super::embed::CellDots`] keeps them exactly).
 #[inline(always)]
-pub(super) fn basis_dots(z: &[f32], c: [&[f32]; 4]) -> [f64; 5] {
+pub(super) fn basis_dots(z: &[f32], c: [&[f32]; 4]) -> [f32; 5] {
     const L: usize = 8;
     let k = z.len();
     let full = k / L * L;
@@ -123,12 +125,12 @@ pub(super) fn basis_dots(z: &[f32], c: [&[f32]; 4]) -> [f64; 5] {
             *acc = zc.mul_add(v, *acc);
         }
     }
-    let mut out = acc.map(|lanes| f64::from(lanes.reduce_add()));
+    let mut out = acc.map(f32x8::reduce_add);
     for (i, &zc) in z.iter().enumerate().skip(full) {
         let basis = basis1(c, i);
-        out[0] += f64::from(zc * zc);
+        out[0] += zc * zc;
         for (o, v) in out[1..].iter_mut().zip(basis) {
-            *o += f64::from(zc * v);
+            *o += zc * v;
         }
     }
     out

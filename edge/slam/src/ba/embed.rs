@@ -55,6 +55,44 @@ pub struct EmbeddingLin {
     pub gradient: [f64; 2],
 }
 
+/// One pixel-edge's five dot products with its last target cell (`[z·z, z·Z₀₀, z·D₁,
+/// z·D₂, z·D₃]`, see the module docs): within a cell they do not depend on `μ`, so a
+/// later linearisation whose sample stays in the same cell is exact without the `O(k)`
+/// products ([`EmbeddingGrid::linearize_cached`]). Valid while neither keyframe's
+/// embeddings nor `k` change.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellDots {
+    /// The target cell's index (top-left neighbour, `y · width + x`); `u32::MAX`: none.
+    cell: u32,
+    dots: [f32; 5],
+}
+
+impl CellDots {
+    /// No products kept.
+    pub const NONE: Self = Self {
+        cell: u32::MAX,
+        dots: [0.0; 5],
+    };
+
+    /// The products for `cell`, from here when kept for it, else computed by `compute`
+    /// and kept.
+    #[inline(always)]
+    fn get_or(&mut self, cell: usize, compute: impl FnOnce() -> [f32; 5]) -> ([f32; 5], bool) {
+        if self.cell as usize == cell {
+            return (self.dots, true);
+        }
+        self.dots = compute();
+        self.cell = u32::try_from(cell).unwrap_or(u32::MAX);
+        (self.dots, false)
+    }
+
+    /// The products when kept for `cell`.
+    #[inline(always)]
+    fn of(&self, cell: usize) -> Option<[f32; 5]> {
+        (self.cell as usize == cell).then_some(self.dots)
+    }
+}
+
 /// Target embeddings on the grid: pixel-major, `dim` values per pixel.
 #[derive(Debug, Clone, Copy)]
 pub struct EmbeddingGrid<'a> {
@@ -138,14 +176,27 @@ impl<'a> EmbeddingGrid<'a> {
         k: usize,
         lambda: f64,
     ) -> Option<EmbeddingLin> {
+        let mut none = CellDots::NONE;
+        self.linearize_cached(z_i, mu, k, lambda, &mut none)
+            .map(|(lin, _)| lin)
+    }
+
+    /// [`Self::linearize`] with the pixel-edge's products with its last target cell in
+    /// `dots`: used when `μ` is in that cell (the same numbers: the second value says
+    /// so), else computed and kept there.
+    #[inline(always)]
+    pub fn linearize_cached(
+        &self,
+        z_i: &[f32],
+        mu: [f64; 2],
+        k: usize,
+        lambda: f64,
+        dots: &mut CellDots,
+    ) -> Option<(EmbeddingLin, bool)> {
         let k = k.min(self.dim).min(z_i.len());
         let s = self.sample(mu, k)?;
-        let f = BasisForms::new(
-            &self.gram(&s, k),
-            basis_dots(&z_i[..k], s.corners),
-            s.ax,
-            s.ay,
-        );
+        let (products, kept) = dots.get_or(s.cell, || basis_dots(&z_i[..k], s.corners));
+        let f = BasisForms::new(&self.gram(&s, k), products, s.ax, s.ay);
         // Two reciprocal square roots, no further division: they sit on every output's
         // dependency chain.
         let (rz, rv) = inverse_norms(f.zz, f.vv)?;
@@ -158,7 +209,7 @@ impl<'a> EmbeddingGrid<'a> {
         let l2 = lambda * lambda;
         let s = l2 * rv * rv;
         let t = -l2 * rv;
-        Some(EmbeddingLin {
+        let lin = EmbeddingLin {
             cosine,
             residual_sq: l2 * 2.0 * (1.0 - cosine),
             information: [
@@ -167,7 +218,8 @@ impl<'a> EmbeddingGrid<'a> {
                 s * (gyy - gny * gny),
             ],
             gradient: [t * (gzx - cosine * gnx), t * (gzy - cosine * gny)],
-        })
+        };
+        Some((lin, kept))
     }
 }
 
@@ -279,11 +331,26 @@ impl EmbeddingGrid<'_> {
     /// `μ`, without derivatives: by the cell Gram matrices when the grid has them for `k`
     /// (the value [`Self::linearize`] computes), otherwise by three dot products.
     pub fn cosine(&self, z_i: &[f32], mu: [f64; 2], k: usize) -> Option<f64> {
+        self.cosine_cached(z_i, mu, k, &CellDots::NONE)
+    }
+
+    /// [`Self::cosine`] with the products of `dots` when `μ` is in their cell and the
+    /// grid has Gram matrices for `k` (the value [`Self::linearize_cached`] computes).
+    pub fn cosine_cached(
+        &self,
+        z_i: &[f32],
+        mu: [f64; 2],
+        k: usize,
+        dots: &CellDots,
+    ) -> Option<f64> {
         let k = k.min(self.dim).min(z_i.len());
         let s = self.sample(mu, k)?;
         let (zz, vv, vz) = match self.grams.cells.get(s.cell) {
             Some(g) if self.grams.k == k => {
-                let f = BasisForms::new(g, basis_dots(&z_i[..k], s.corners), s.ax, s.ay);
+                let products = dots
+                    .of(s.cell)
+                    .unwrap_or_else(|| basis_dots(&z_i[..k], s.corners));
+                let f = BasisForms::new(g, products, s.ax, s.ay);
                 (f.zz, f.vv, f.vz)
             }
             _ => {
@@ -409,119 +476,4 @@ mod tests {
 }
 
 #[cfg(test)]
-mod energy_tests {
-    use super::*;
-
-    /// `pixels` target embeddings and one source embedding of `dim` values, positive on
-    /// average, from a linear congruential generator seeded with `seed`.
-    fn random_embeddings(pixels: usize, dim: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
-        let mut state = seed;
-        let mut rand = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 33) as f64 / (1u64 << 31) as f64 - 0.5) as f32
-        };
-        let z_j = (0..pixels * dim).map(|_| rand() + 0.3).collect();
-        let z_i = (0..dim).map(|_| rand() + 0.3).collect();
-        (z_j, z_i)
-    }
-
-    #[test]
-    fn the_model_is_the_linearisation_at_its_point_and_first_order_near_it() {
-        let (w, h, dim) = (4, 3, 16);
-        let (z_j, z_i) = random_embeddings(w * h, dim, 777);
-        let grid = EmbeddingGrid {
-            data: &z_j,
-            dim,
-            width: w,
-            height: h,
-            grams: CellGrams::NONE,
-        };
-        let at = [1.4, 0.6];
-        let exact = grid.linearize(&z_i, at, dim, 2.0).expect("inside");
-        let model = EmbeddingModel::new(at, &exact);
-        let same = model.within(at, 0.1, 2.0).expect("at its point");
-        assert!((same.residual_sq - exact.residual_sq).abs() < 1e-6);
-        assert!((same.cosine - exact.cosine).abs() < 1e-6);
-        for (a, b) in same.gradient.iter().zip(&exact.gradient) {
-            assert!((a - b).abs() < 1e-6);
-        }
-        // Off its point the model's residual misses the exact one by second order: the
-        // miss shrinks ~4× when a small step halves (1.1e-4 at 0.05, 3.2e-5 at 0.025 here).
-        let miss = |step: f64| {
-            let mu = [at[0] + step, at[1] - 0.5 * step];
-            let m = model.within(mu, 1.0, 2.0).expect("within");
-            let e = grid.linearize(&z_i, mu, dim, 2.0).expect("inside");
-            (m.residual_sq - e.residual_sq).abs()
-        };
-        let (wide, narrow) = (miss(0.05), miss(0.025));
-        assert!(wide > 1e-7 && narrow < 0.4 * wide, "{wide} then {narrow}");
-        assert!(model.within([at[0] + 0.2, at[1]], 0.1, 2.0).is_none());
-        assert!(model.within(at, 0.0, 2.0).is_none());
-        assert!(EmbeddingModel::NONE.within(at, 1.0, 2.0).is_none());
-    }
-
-    #[test]
-    fn the_cell_gram_table_gives_what_each_sample_builds() {
-        let (w, h, dim, k) = (5, 4, 20, 13);
-        let (z_j, z_i) = random_embeddings(w * h, dim, 4242);
-        let plain = EmbeddingGrid {
-            data: &z_j,
-            dim,
-            width: w,
-            height: h,
-            grams: CellGrams::NONE,
-        };
-        let mut cells = Vec::new();
-        plain.cell_grams(k, &mut cells);
-        let table = EmbeddingGrid {
-            grams: CellGrams { k, cells: &cells },
-            ..plain
-        };
-        for mu in [[0.0, 0.0], [1.3, 0.7], [3.9, 2.2], [4.0, 3.0], [2.5, 1.0]] {
-            let a = plain.linearize(&z_i, mu, k, 2.0).expect("inside");
-            let b = table.linearize(&z_i, mu, k, 2.0).expect("inside");
-            assert_eq!(a, b, "μ {mu:?}");
-            // The energy's cosine is the linearisation's, exactly, with the table; the
-            // three-product form without it agrees to f32 rounding.
-            assert_eq!(table.cosine(&z_i, mu, k), Some(b.cosine));
-            let direct = plain.cosine(&z_i, mu, k).expect("inside");
-            assert!((direct - b.cosine).abs() < 1e-6, "{direct} vs {}", b.cosine);
-            // Built for 13 components: a linearisation over 9 builds its own.
-            let c = table.linearize(&z_i, mu, 9, 2.0).expect("inside");
-            assert_eq!(c, plain.linearize(&z_i, mu, 9, 2.0).expect("inside"));
-        }
-        assert!(table.linearize(&z_i, [4.1, 1.0], k, 2.0).is_none());
-    }
-
-    #[test]
-    fn gradient_is_half_the_derivative_of_the_squared_residual() {
-        let (w, h, dim) = (4, 3, 16);
-        let (z_j, z_i) = random_embeddings(w * h, dim, 12345);
-        for mu in [[1.3, 0.7], [0.4, 1.6], [2.2, 1.1]] {
-            let grid = EmbeddingGrid {
-                data: &z_j,
-                dim,
-                width: w,
-                height: h,
-                grams: CellGrams::NONE,
-            };
-            let lin = grid.linearize(&z_i, mu, dim, 2.0).expect("inside");
-            let e = |m: [f64; 2]| 8.0 * (1.0 - grid.cosine(&z_i, m, dim).expect("inside"));
-            // Smooth inside a bilinear cell; a wide step keeps f32 rounding out of it.
-            let step = 1e-2;
-            for axis in 0..2 {
-                let (mut p, mut m) = (mu, mu);
-                p[axis] += step;
-                m[axis] -= step;
-                let numeric = (e(p) - e(m)) / (2.0 * step);
-                assert!(
-                    (numeric - 2.0 * lin.gradient[axis]).abs() < 1e-3 * (1.0 + numeric.abs()),
-                    "μ {mu:?} axis {axis}: numeric {numeric}, 2g {}",
-                    2.0 * lin.gradient[axis]
-                );
-            }
-        }
-    }
-}
+mod energy_tests;

@@ -161,6 +161,10 @@ pub struct BaReport {
     /// Embedding terms counted by their model (`BaConfig::embed_reuse_px`), summed
     /// likewise.
     pub embedding_reused: usize,
+    /// Of the exact ones, those whose target cell's dot products were kept from an
+    /// earlier linearisation of the solve (`embed::CellDots`: the same numbers without
+    /// the `O(k)` products), summed likewise.
+    pub embedding_cells_kept: usize,
     /// Whether the budget of [`BundleAdjuster::optimize_within`] stopped it early.
     pub cut: bool,
     /// Whether a step below `BaConfig::min_relative_decrease` stopped it early.

@@ -11,7 +11,7 @@
 //! `[ξ_i, ξ_j, K]` once per edge or keyframe.
 
 use super::BaConfig;
-use super::embed::{CellGram, CellGrams, EmbeddingGrid, EmbeddingModel};
+use super::embed::{CellDots, CellGram, CellGrams, EmbeddingGrid, EmbeddingModel};
 use super::graph::{Graph, Keyframe};
 use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
 use super::rows::{CHUNK, EdgeSums, Pending, expand_edge, fill_basis};
@@ -44,9 +44,12 @@ pub(super) struct EdgeLin {
     pub(super) embed_at: Vec<f32>,
     /// Per pixel, the embedding term's last exact linearisation as a quadratic in `μ`.
     pub(super) embed_model: Vec<EmbeddingModel>,
+    /// Per pixel, the embedding term's products with its last target cell.
+    pub(super) embed_dots: Vec<CellDots>,
     pub(super) residuals: usize,
-    /// Embedding terms of the last linearisation: linearised exactly, and by the model.
-    pub(super) embed_counts: (usize, usize),
+    /// Embedding terms of the last linearisation: linearised exactly, by the model, and
+    /// of the exact ones those whose target cell's products were kept.
+    pub(super) embed_counts: (usize, usize, usize),
 }
 
 #[derive(Debug, Clone, Default)]
@@ -109,8 +112,9 @@ impl EdgeLin {
             energy_at: Vec::new(),
             embed_at: Vec::new(),
             embed_model: Vec::new(),
+            embed_dots: Vec::new(),
             residuals: 0,
-            embed_counts: (0, 0),
+            embed_counts: (0, 0, 0),
         }
     }
 
@@ -125,8 +129,9 @@ impl EdgeLin {
         refill(&mut self.energy_at, n, 0.0);
         refill(&mut self.embed_at, n, f32::NAN);
         refill(&mut self.embed_model, n, EmbeddingModel::NONE);
+        refill(&mut self.embed_dots, n, CellDots::NONE);
         self.residuals = 0;
-        self.embed_counts = (0, 0);
+        self.embed_counts = (0, 0, 0);
     }
 }
 
@@ -353,7 +358,7 @@ pub(super) fn linearize_keyframe(
         };
         let embeddings = ctx.edge_embeddings(i, edge.j);
         el.residuals = 0;
-        el.embed_counts = (0, 0);
+        el.embed_counts = (0, 0, 0);
         for (u, x, y) in grid_cells(w, graph.height) {
             // The previous linearisation's per-pixel state, for the energy of this state
             // under the previous robust weights (what `energy` would compute).
@@ -473,7 +478,8 @@ pub(super) fn linearize_keyframe(
     (energy, previous + kl.prior_energy)
 }
 
-/// Pixel `u`'s embedding term linearised exactly at `mu`, kept as its model.
+/// Pixel `u`'s embedding term linearised exactly at `mu` (by its target cell's kept
+/// products when `mu` is still in that cell), kept as its model.
 #[inline(never)]
 fn exact_embedding(
     el: &mut EdgeLin,
@@ -484,10 +490,13 @@ fn exact_embedding(
     cfg: &BaConfig,
 ) -> Option<super::embed::EmbeddingLin> {
     let z = &zi.data[u * zi.dim..(u + 1) * zi.dim];
-    let lin = zj.linearize(z, mu, cfg.embed_k, cfg.embed_lambda);
-    el.embed_model[u] = lin.map_or(EmbeddingModel::NONE, |l| EmbeddingModel::new(mu, &l));
-    el.embed_counts.0 += usize::from(lin.is_some());
-    lin
+    let lin = zj.linearize_cached(z, mu, cfg.embed_k, cfg.embed_lambda, &mut el.embed_dots[u]);
+    el.embed_model[u] = lin.map_or(EmbeddingModel::NONE, |(l, _)| EmbeddingModel::new(mu, &l));
+    if let Some((_, kept)) = lin {
+        el.embed_counts.0 += 1;
+        el.embed_counts.2 += usize::from(kept);
+    }
+    lin.map(|(l, _)| l)
 }
 
 pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin) -> f64 {
@@ -530,7 +539,12 @@ pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin
                     match el.embed_model[u].within(mu, cfg.embed_reuse_px, cfg.embed_lambda) {
                         Some(lin) => Some(lin.residual_sq),
                         None => zj
-                            .cosine(&zi.data[u * zi.dim..(u + 1) * zi.dim], mu, cfg.embed_k)
+                            .cosine_cached(
+                                &zi.data[u * zi.dim..(u + 1) * zi.dim],
+                                mu,
+                                cfg.embed_k,
+                                &el.embed_dots[u],
+                            )
                             .map(|cs| cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs)),
                     };
                 e_px += match residual_sq {

@@ -3,20 +3,22 @@
 //! is sized when the graph's structure changes, so steady-state iterations only reuse
 //! it.
 
-use super::embed::{CellGram, EmbeddingModel};
+use super::embed::{CellDots, CellGram, EmbeddingModel};
 use super::graph::Graph;
 use super::pixels::{
     DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, block_slots, cell_grams,
     compact_embeddings, energy_keyframe, linearize_keyframe,
 };
 use super::schur::{Scratch, back_substitute, schur_keyframe};
-use super::{BaConfig, BaError, BaReport, StabilityCells, agreement_field, stability_field};
+use super::{BaConfig, BaError, BaReport, StabilityCells, stability_field};
 use crate::kernel::Kernel;
 use faer::dyn_stack::{MemStack, StackReq};
 use faer::linalg::cholesky::llt;
 use nalgebra::Vector6;
 use rayon::prelude::*;
 use rvipe_calib::{Pinhole, Se3};
+
+mod priors;
 
 /// Dense bundle adjustment with reusable scratch space.
 #[derive(Debug, Clone)]
@@ -215,10 +217,13 @@ impl BundleAdjuster {
         self.linearize_both(graph).map(|(now, _)| now)
     }
 
-    /// Drops every pixel's embedding model: the next linearisation is exact.
+    /// Drops every pixel's embedding model and kept cell products: the next
+    /// linearisation is exact and computes every product (a solve's embeddings may not
+    /// be the last one's).
     fn forget_embedding_models(&mut self) {
         for el in self.kf.iter_mut().flat_map(|k| k.edges.iter_mut()) {
             el.embed_model.fill(EmbeddingModel::NONE);
+            el.embed_dots.fill(CellDots::NONE);
         }
     }
 
@@ -324,12 +329,24 @@ impl BundleAdjuster {
             })
     }
 
+    /// Of the last linearisation's exact embedding terms, those whose target cell's
+    /// products were kept from an earlier one of the solve (`O(k)` work saved, the same
+    /// numbers).
+    pub fn embedding_cells_kept(&self) -> usize {
+        self.kf
+            .iter()
+            .flat_map(|k| k.edges.iter())
+            .map(|el| el.embed_counts.2)
+            .sum()
+    }
+
     /// Adds the last linearisation's embedding counts to `report`.
     fn count_linearization(&self, report: &mut BaReport) {
         let (exact, reused) = self.embedding_counts();
         report.linearizations += 1;
         report.embedding_exact += exact;
         report.embedding_reused += reused;
+        report.embedding_cells_kept += self.embedding_cells_kept();
     }
 
     /// Pixel–edge flow residuals used by the last linearisation.
@@ -467,43 +484,6 @@ impl BundleAdjuster {
     /// `config.min_relative_decrease`.
     pub fn optimize(&mut self, graph: &mut Graph) -> Result<BaReport, BaError> {
         self.optimize_within(graph, &mut || false)
-    }
-
-    /// Switches the disparity prior off on the cells whose stability is below
-    /// `prior_min_stability`, judged by the map's stability field (every cell whose
-    /// reprojection lands counts, a correspondence away from its reprojection as
-    /// disagreeing), not the ARK field, which counts confident correspondences only and
-    /// leaves most cells of a walking person unknown (measured in `TrackerConfig::
-    /// prior_min_stability`; keyframes without embeddings are not judged by it), and on
-    /// the cells whose correspondences agree with their reprojections (within
-    /// `prior_agreement_px`) less often than `prior_min_agreement`.
-    fn gate_priors(&mut self, graph: &Graph) {
-        let (min, min_agree) = (
-            self.config.prior_min_stability,
-            self.config.prior_min_agreement,
-        );
-        let priors = graph.keyframes.iter().any(|k| k.disparity_prior.is_some());
-        let features = graph.keyframes.iter().any(|k| k.embeddings.is_some());
-        let field = (priors && features && min > 0.0)
-            .then(|| stability_field(graph, &self.config, StabilityCells::MAP));
-        let agreement = (priors && min_agree > 0.0)
-            .then(|| agreement_field(graph, self.config.prior_agreement_px));
-        for (i, kl) in self.kf.iter_mut().enumerate() {
-            kl.prior_on.fill(true);
-            // Keyframes without embeddings have no stability to judge by.
-            if let Some(field) = &field
-                && graph.keyframes[i].embeddings.is_some()
-            {
-                for (on, s) in kl.prior_on.iter_mut().zip(&field[i]) {
-                    *on &= *s >= min;
-                }
-            }
-            if let Some(agreement) = &agreement {
-                for (on, a) in kl.prior_on.iter_mut().zip(&agreement[i]) {
-                    *on &= *a >= min_agree;
-                }
-            }
-        }
     }
 
     /// [`Self::optimize`], stopping before any iteration after the first once
