@@ -229,6 +229,25 @@ pub fn umeyama(
     })
 }
 
+/// The (reference, estimate) index pairs whose stamps associate within `max_diff_s`;
+/// an error when none do.
+fn matched_pairs(
+    reference: &[StampedPose],
+    estimate: &[StampedPose],
+    max_diff_s: f64,
+) -> Result<Vec<(usize, usize)>, EvalError> {
+    let stamps = |t: &[StampedPose]| t.iter().map(|p| p.timestamp_s).collect::<Vec<_>>();
+    let pairs = associate(&stamps(reference), &stamps(estimate), max_diff_s);
+    if pairs.is_empty() {
+        return Err(EvalError::NoMatches {
+            max_diff_s,
+            reference: reference.len(),
+            estimate: estimate.len(),
+        });
+    }
+    Ok(pairs)
+}
+
 /// The ATE of `estimate` under a given `alignment` (estimate → reference), e.g. the one
 /// [`evaluate`] fitted to a longer trajectory of which `estimate` is a subset: the
 /// keyframes' errors under the full-rate trajectory's alignment, which a fit to few,
@@ -239,15 +258,7 @@ pub fn ate_under(
     alignment: &Similarity,
     max_diff_s: f64,
 ) -> Result<ErrorStats, EvalError> {
-    let stamps = |t: &[StampedPose]| t.iter().map(|p| p.timestamp_s).collect::<Vec<_>>();
-    let pairs = associate(&stamps(reference), &stamps(estimate), max_diff_s);
-    if pairs.is_empty() {
-        return Err(EvalError::NoMatches {
-            max_diff_s,
-            reference: reference.len(),
-            estimate: estimate.len(),
-        });
-    }
+    let pairs = matched_pairs(reference, estimate, max_diff_s)?;
     let ate: Vec<f64> = pairs
         .iter()
         .map(|&(r, e)| {
@@ -265,15 +276,7 @@ pub fn evaluate(
     alignment: Alignment,
     max_diff_s: f64,
 ) -> Result<TrajectoryErrors, EvalError> {
-    let stamps = |t: &[StampedPose]| t.iter().map(|p| p.timestamp_s).collect::<Vec<_>>();
-    let pairs = associate(&stamps(reference), &stamps(estimate), max_diff_s);
-    if pairs.is_empty() {
-        return Err(EvalError::NoMatches {
-            max_diff_s,
-            reference: reference.len(),
-            estimate: estimate.len(),
-        });
-    }
+    let pairs = matched_pairs(reference, estimate, max_diff_s)?;
     let q: Vec<Se3> = pairs
         .iter()
         .map(|&(r, _)| reference[r].world_from_camera)
