@@ -33,21 +33,18 @@ impl PatchAligner {
         // Per aligned neighbour: offset (cells), information, measured displacement
         // (full-resolution pixels).
         self.fit.clear();
-        for ny in (y - r).max(0)..(y + r + 1).min(gh) {
-            for nx in (x - r).max(0)..(x + r + 1).min(gw) {
-                let n = (ny * gw + nx) as usize;
-                let [ixx, ixy, iyy] = self.information[n].map(f64::from);
-                if ixx + iyy > 0.0 {
-                    self.fit.push([
-                        (nx - x) as f64,
-                        (ny - y) as f64,
-                        ixx,
-                        ixy,
-                        iyy,
-                        (self.measured[n][0] as f64 - nx as f64) * c,
-                        (self.measured[n][1] as f64 - ny as f64) * c,
-                    ]);
-                }
+        for (nx, ny, n) in window(x, y, r, gw, gh) {
+            let [ixx, ixy, iyy] = self.information[n].map(f64::from);
+            if ixx + iyy > 0.0 {
+                self.fit.push([
+                    (nx - x) as f64,
+                    (ny - y) as f64,
+                    ixx,
+                    ixy,
+                    iyy,
+                    (self.measured[n][0] as f64 - nx as f64) * c,
+                    (self.measured[n][1] as f64 - ny as f64) * c,
+                ]);
             }
         }
         // θ = (A₀₀, A₀₁, b₀, A₁₀, A₁₁, b₁): with u = (Δx, Δy, 1), d = (θ₀..₂·u, θ₃..₅·u).
@@ -123,18 +120,15 @@ impl PatchAligner {
     ) -> Option<[f32; 2]> {
         let (gw, gh) = (out.width as isize, out.height as isize);
         self.neighbours.clear();
-        for ny in (y - r).max(0)..(y + r + 1).min(gh) {
-            for nx in (x - r).max(0)..(x + r + 1).min(gw) {
-                let n = (ny * gw + nx) as usize;
-                if self.confident[n] {
-                    let (dx, dy) = ((nx - x) as f32, (ny - y) as f32);
-                    self.neighbours.extend([
-                        dx,
-                        dy,
-                        out.target[n][0] - nx as f32,
-                        out.target[n][1] - ny as f32,
-                    ]);
-                }
+        for (nx, ny, n) in window(x, y, r, gw, gh) {
+            if self.confident[n] {
+                let (dx, dy) = ((nx - x) as f32, (ny - y) as f32);
+                self.neighbours.extend([
+                    dx,
+                    dy,
+                    out.target[n][0] - nx as f32,
+                    out.target[n][1] - ny as f32,
+                ]);
             }
         }
         let count = self.neighbours.len() / 4;
@@ -269,4 +263,17 @@ impl PatchAligner {
             }
         }
     }
+}
+
+/// The cells within `r` of `(x, y)` on a `gw × gh` grid, row by row: `(x, y, index)`.
+fn window(
+    x: isize,
+    y: isize,
+    r: isize,
+    gw: isize,
+    gh: isize,
+) -> impl Iterator<Item = (isize, isize, usize)> {
+    ((y - r).max(0)..(y + r + 1).min(gh)).flat_map(move |ny| {
+        ((x - r).max(0)..(x + r + 1).min(gw)).map(move |nx| (nx, ny, (ny * gw + nx) as usize))
+    })
 }

@@ -18,17 +18,22 @@ fn random_embeddings(pixels: usize, dim: usize, seed: u64) -> (Vec<f32>, Vec<f32
     (z_j, z_i)
 }
 
-#[test]
-fn the_model_is_the_linearisation_at_its_point_and_first_order_near_it() {
-    let (w, h, dim) = (4, 3, 16);
-    let (z_j, z_i) = random_embeddings(w * h, dim, 777);
-    let grid = EmbeddingGrid {
-        data: &z_j,
+/// `data` as a `w × h` grid of `dim` values per pixel, without cell Gram matrices.
+fn plain_grid(data: &[f32], dim: usize, w: usize, h: usize) -> EmbeddingGrid<'_> {
+    EmbeddingGrid {
+        data,
         dim,
         width: w,
         height: h,
         grams: CellGrams::NONE,
-    };
+    }
+}
+
+#[test]
+fn the_model_is_the_linearisation_at_its_point_and_first_order_near_it() {
+    let (w, h, dim) = (4, 3, 16);
+    let (z_j, z_i) = random_embeddings(w * h, dim, 777);
+    let grid = plain_grid(&z_j, dim, w, h);
     let at = [1.4, 0.6];
     let exact = grid.linearize(&z_i, at, dim, 2.0).expect("inside");
     let model = EmbeddingModel::new(at, &exact);
@@ -57,13 +62,7 @@ fn the_model_is_the_linearisation_at_its_point_and_first_order_near_it() {
 fn the_cell_gram_table_gives_what_each_sample_builds() {
     let (w, h, dim, k) = (5, 4, 20, 13);
     let (z_j, z_i) = random_embeddings(w * h, dim, 4242);
-    let plain = EmbeddingGrid {
-        data: &z_j,
-        dim,
-        width: w,
-        height: h,
-        grams: CellGrams::NONE,
-    };
+    let plain = plain_grid(&z_j, dim, w, h);
     let mut cells = Vec::new();
     plain.cell_grams(k, &mut cells);
     let table = EmbeddingGrid {
@@ -92,13 +91,7 @@ fn kept_cell_products_give_the_same_numbers_within_their_cell() {
     let (w, h, dim, k) = (5, 4, 20, 13);
     let (z_j, z_i) = random_embeddings(w * h, dim, 777);
     let mut cells = Vec::new();
-    let plain = EmbeddingGrid {
-        data: &z_j,
-        dim,
-        width: w,
-        height: h,
-        grams: CellGrams::NONE,
-    };
+    let plain = plain_grid(&z_j, dim, w, h);
     plain.cell_grams(k, &mut cells);
     let grid = EmbeddingGrid {
         grams: CellGrams { k, cells: &cells },
@@ -140,13 +133,7 @@ fn gradient_is_half_the_derivative_of_the_squared_residual() {
     let (w, h, dim) = (4, 3, 16);
     let (z_j, z_i) = random_embeddings(w * h, dim, 12345);
     for mu in [[1.3, 0.7], [0.4, 1.6], [2.2, 1.1]] {
-        let grid = EmbeddingGrid {
-            data: &z_j,
-            dim,
-            width: w,
-            height: h,
-            grams: CellGrams::NONE,
-        };
+        let grid = plain_grid(&z_j, dim, w, h);
         let lin = grid.linearize(&z_i, mu, dim, 2.0).expect("inside");
         let e = |m: [f64; 2]| 8.0 * (1.0 - grid.cosine(&z_i, m, dim).expect("inside"));
         // Smooth inside a bilinear cell; a wide step keeps f32 rounding out of it.
