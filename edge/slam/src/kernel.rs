@@ -229,6 +229,9 @@ impl Kernel {
     }
 }
 
+mod lanes;
+pub use lanes::WEIGHT_LANES;
+
 #[cfg(test)]
 mod tests {
     use super::*;
