@@ -24,72 +24,25 @@ impl CellGrams<'_> {
     pub const NONE: CellGrams<'static> = CellGrams { k: 0, cells: &[] };
 }
 
-/// The cell's basis products at one sample: the Gram matrix `BᵀB` and `q = Bᵀz` in
-/// f64, the fractions, and the sample's `z·z`, `v·v`, `v·z` (`v` the bilinear sample).
-pub(super) struct BasisForms {
-    g: [[f64; 4]; 4],
-    q: [f64; 4],
-    a: f64,
-    b: f64,
-    pub(super) zz: f64,
-    pub(super) vv: f64,
-    pub(super) vz: f64,
-    /// `BᵀB·[1, a, b, ab]`.
-    gv: [f64; 4],
-}
-
-impl BasisForms {
-    #[inline(always)]
-    pub(super) fn new(gram: &CellGram, dots: [f32; 5], a: f64, b: f64) -> Self {
-        let e = gram.map(f64::from);
-        let dots = dots.map(f64::from);
-        let g = [
-            [e[0], e[1], e[2], e[3]],
-            [e[1], e[4], e[5], e[6]],
-            [e[2], e[5], e[7], e[8]],
-            [e[3], e[6], e[8], e[9]],
-        ];
-        let [zz, q0, q1, q2, q3] = dots;
-        let cv = [1.0, a, b, a * b];
-        let gv = g.map(|row| row[0] * cv[0] + row[1] * cv[1] + row[2] * cv[2] + row[3] * cv[3]);
-        let vv = cv[0] * gv[0] + cv[1] * gv[1] + cv[2] * gv[2] + cv[3] * gv[3];
-        let q = [q0, q1, q2, q3];
-        let vz = q0 + a * q1 + b * q2 + cv[3] * q3;
-        Self {
-            g,
-            q,
-            a,
-            b,
-            zz,
-            vv,
-            vz,
-            gv,
-        }
-    }
-
-    /// `gx·gx, gx·gy, gy·gy` with `gx = B·[0, 1, 0, b]`, `gy = B·[0, 0, 1, a]`.
-    #[inline(always)]
-    pub(super) fn derivative_products(&self) -> (f64, f64, f64) {
-        let (g, a, b) = (&self.g, self.a, self.b);
-        let gxx = g[1][1] + b * (2.0 * g[1][3] + b * g[3][3]);
-        let gxy = g[1][2] + b * g[2][3] + a * (g[1][3] + b * g[3][3]);
-        let gyy = g[2][2] + a * (2.0 * g[2][3] + a * g[3][3]);
-        (gxx, gxy, gyy)
-    }
-
-    /// `gx·v, gy·v`.
-    #[inline(always)]
-    pub(super) fn derivatives_dot_sample(&self) -> (f64, f64) {
-        let gv = &self.gv;
-        (gv[1] + self.b * gv[3], gv[2] + self.a * gv[3])
-    }
-
-    /// `gx·z, gy·z`.
-    #[inline(always)]
-    pub(super) fn derivatives_dot_source(&self) -> (f64, f64) {
-        let q = &self.q;
-        (q[1] + self.b * q[3], q[2] + self.a * q[3])
-    }
+/// The sample's `z·z`, `v·v` and `v·z` (`v` the bilinear sample at fractions `(a, b)`)
+/// from the cell's Gram matrix and the five products, in f64: the operations of
+/// [`super::embed::EmbeddingGrid::linearize_lanes`] in the same order, so its cosine is
+/// the same number.
+#[inline(always)]
+pub(super) fn sample_forms(gram: &CellGram, dots: [f32; 5], a: f64, b: f64) -> (f64, f64, f64) {
+    let e = gram.map(f64::from);
+    let [zz, q0, q1, q2, q3] = dots.map(f64::from);
+    let rows = [
+        [e[0], e[1], e[2], e[3]],
+        [e[1], e[4], e[5], e[6]],
+        [e[2], e[5], e[7], e[8]],
+        [e[3], e[6], e[8], e[9]],
+    ];
+    let cv = [1.0, a, b, a * b];
+    let gv = rows.map(|r| r[0] * cv[0] + r[1] * cv[1] + r[2] * cv[2] + r[3] * cv[3]);
+    let vv = cv[0] * gv[0] + cv[1] * gv[1] + cv[2] * gv[2] + cv[3] * gv[3];
+    let vz = q0 + a * q1 + b * q2 + cv[3] * q3;
+    (zz, vv, vz)
 }
 
 /// The cell basis `[Z₀₀, D₁, D₂, D₃]` of corners `c` (`Z₀₀, Z₁₀, Z₀₁, Z₁₁`), eight

@@ -18,8 +18,9 @@
 //! of ten. The differences are taken per component before any product, so the small
 //! derivative terms keep their precision.
 
-use super::basis::{BasisForms, basis_dots, cell_gram};
 pub use super::basis::{CellGram, CellGrams};
+use super::basis::{basis_dots, cell_gram, sample_forms};
+pub use lanes::LANES;
 use wide::f32x8;
 
 /// Bilinear sample position: the top-left neighbour and the fractions, or `None` when
@@ -183,8 +184,7 @@ impl<'a> EmbeddingGrid<'a> {
 
     /// [`Self::linearize`] with the pixel-edge's products with its last target cell in
     /// `dots`: used when `μ` is in that cell (the same numbers: the second value says
-    /// so), else computed and kept there.
-    #[inline(always)]
+    /// so), else computed and kept there. One lane of [`Self::linearize_lanes`].
     pub fn linearize_cached(
         &self,
         z_i: &[f32],
@@ -193,33 +193,23 @@ impl<'a> EmbeddingGrid<'a> {
         lambda: f64,
         dots: &mut CellDots,
     ) -> Option<(EmbeddingLin, bool)> {
-        let k = k.min(self.dim).min(z_i.len());
-        let s = self.sample(mu, k)?;
-        let (products, kept) = dots.get_or(s.cell, || basis_dots(&z_i[..k], s.corners));
-        let f = BasisForms::new(&self.gram(&s, k), products, s.ax, s.ay);
-        // Two reciprocal square roots, no further division: they sit on every output's
-        // dependency chain.
-        let (rz, rv) = inverse_norms(f.zz, f.vv)?;
-        let cosine = (f.vz * rz * rv).clamp(-1.0, 1.0);
-        let (gxx, gxy, gyy) = f.derivative_products();
-        let (gxv, gyv) = f.derivatives_dot_sample();
-        let (gxz, gyz) = f.derivatives_dot_source();
-        let (gnx, gny) = (gxv * rv, gyv * rv);
-        let (gzx, gzy) = (gxz * rz, gyz * rz);
-        let l2 = lambda * lambda;
-        let s = l2 * rv * rv;
-        let t = -l2 * rv;
-        let lin = EmbeddingLin {
-            cosine,
-            residual_sq: l2 * 2.0 * (1.0 - cosine),
-            information: [
-                s * (gxx - gnx * gnx),
-                s * (gxy - gnx * gny),
-                s * (gyy - gny * gny),
-            ],
-            gradient: [t * (gzx - cosine * gnx), t * (gzy - cosine * gny)],
+        let source = EmbeddingGrid {
+            data: z_i,
+            dim: z_i.len(),
+            width: 1,
+            height: 1,
+            grams: CellGrams::NONE,
         };
-        Some((lin, kept))
+        let mut out = [None; LANES];
+        self.linearize_lanes(
+            &source,
+            &[(0, mu)],
+            k,
+            lambda,
+            std::slice::from_mut(dots),
+            &mut out,
+        );
+        out[0]
     }
 }
 
@@ -350,8 +340,7 @@ impl EmbeddingGrid<'_> {
                 let products = dots
                     .of(s.cell)
                     .unwrap_or_else(|| basis_dots(&z_i[..k], s.corners));
-                let f = BasisForms::new(g, products, s.ax, s.ay);
-                (f.zz, f.vv, f.vz)
+                sample_forms(g, products, s.ax, s.ay)
             }
             _ => {
                 let [zz, vv, vz] = sample_moments(&z_i[..k], s.corners, s.ax as f32, s.ay as f32);
@@ -474,6 +463,8 @@ mod tests {
         assert!(g.linearize(&z, [f64::NAN, 0.5], 4, 2.0).is_none());
     }
 }
+
+mod lanes;
 
 #[cfg(test)]
 mod energy_tests;

@@ -151,3 +151,52 @@ fn gradient_is_half_the_derivative_of_the_squared_residual() {
         }
     }
 }
+
+#[test]
+fn lanes_give_each_pixel_what_it_gets_alone() {
+    let (w, h, dim, k) = (5, 4, 24, 20);
+    let (z_j, _) = random_embeddings(w * h, dim, 4242);
+    let (mut z_src, _) = random_embeddings(6, dim, 99);
+    // Source pixel 5 is zero: no term.
+    z_src[5 * dim..].fill(0.0);
+    let plain = plain_grid(&z_j, dim, w, h);
+    let mut cells = Vec::new();
+    plain.cell_grams(k, &mut cells);
+    let grid = EmbeddingGrid {
+        grams: CellGrams { k, cells: &cells },
+        ..plain
+    };
+    let source = plain_grid(&z_src, dim, 6, 1);
+    let mut dots = vec![CellDots::NONE; 6];
+    let mut alone = dots.clone();
+    let mut out = [None; LANES];
+    let batches: [&[(usize, [f64; 2])]; 3] = [
+        &[
+            (0, [1.3, 0.7]),
+            (1, [3.9, 2.2]),
+            (2, [5.5, 1.0]),
+            (3, [0.0, 3.0]),
+        ],
+        &[(4, [2.5, 2.5]), (5, [1.1, 1.1]), (0, [2.6, 0.2])],
+        &[(1, [3.2, 2.8])],
+    ];
+    for lanes in batches.iter().chain(&batches) {
+        grid.linearize_lanes(&source, lanes, k, 2.0, &mut dots, &mut out);
+        for (&(u, mu), got) in lanes.iter().zip(&out) {
+            let z = &z_src[u * dim..(u + 1) * dim];
+            let want = grid.linearize_cached(z, mu, k, 2.0, &mut alone[u]);
+            assert_eq!(*got, want, "pixel {u} at {mu:?}");
+            if u == 5 || mu[0] > 4.0 {
+                assert!(got.is_none(), "pixel {u} at {mu:?}");
+            }
+        }
+    }
+    assert_eq!(dots, alone);
+    // The second pass kept the products of every pixel whose sample stayed in its cell.
+    grid.linearize_lanes(&source, batches[0], k, 2.0, &mut dots, &mut out);
+    assert!(
+        out[0].is_some_and(|(_, kept)| !kept),
+        "pixel 0 moved to another cell since"
+    );
+    assert!(out[1].is_some_and(|(_, kept)| kept));
+}
