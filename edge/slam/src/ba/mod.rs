@@ -26,6 +26,7 @@
 mod basis;
 pub mod embed;
 pub mod graph;
+mod linearize;
 mod pixels;
 pub(crate) mod project;
 mod rows;

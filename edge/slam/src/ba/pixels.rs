@@ -12,9 +12,8 @@
 
 use super::BaConfig;
 use super::embed::{CellDots, CellGram, CellGrams, EmbeddingGrid, EmbeddingModel};
-use super::graph::{Graph, Keyframe};
-use super::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
-use super::rows::{CHUNK, EdgeSums, Pending, expand_edge, fill_basis};
+use super::graph::Graph;
+use super::project::{EdgeFrame, reproject_point};
 use crate::kernel::huber_loss_and_weight;
 use rayon::prelude::*;
 use rvipe_calib::Se3;
@@ -204,7 +203,7 @@ impl PixelContext<'_> {
     }
 
     /// The source and target grids of an edge when the embedding term is on.
-    fn edge_embeddings(
+    pub(super) fn edge_embeddings(
         &self,
         i: usize,
         j: usize,
@@ -306,12 +305,12 @@ pub(super) fn block_slots<'a>(
 
 /// Every grid cell row by row: `(index, x, y)` (no division per pixel).
 #[inline]
-fn grid_cells(width: usize, height: usize) -> impl Iterator<Item = (usize, f64, f64)> {
+pub(super) fn grid_cells(width: usize, height: usize) -> impl Iterator<Item = (usize, f64, f64)> {
     (0..height).flat_map(move |y| (0..width).map(move |x| (y * width + x, x as f64, y as f64)))
 }
 
 /// `M = −Ad(T_ji)` of an edge, row-major.
-fn source_map(camera_j_from_camera_i: &Se3) -> [f64; 36] {
+pub(super) fn source_map(camera_j_from_camera_i: &Se3) -> [f64; 36] {
     let ad = camera_j_from_camera_i.adjoint();
     let mut m = [0.0; 36];
     for r in 0..6 {
@@ -320,183 +319,6 @@ fn source_map(camera_j_from_camera_i: &Se3) -> [f64; 36] {
         }
     }
     m
-}
-
-pub(super) fn linearize_keyframe(
-    ctx: &PixelContext<'_>,
-    i: usize,
-    kl: &mut KeyframeLin,
-) -> (f64, f64) {
-    let graph = ctx.graph;
-    let cfg = ctx.config;
-    let kf: &Keyframe = &graph.keyframes[i];
-    kl.hdd.fill(0.0);
-    kl.gd.fill(0.0);
-    kl.coupling.fill(0.0);
-    let (m, row_len) = (kl.edges.len(), kl.rel_len);
-    let w = graph.width;
-    let mut energy = 0.0;
-    let mut previous = 0.0;
-    let mut pending = Pending::new();
-    for (e, el) in kl.edges.iter_mut().enumerate() {
-        let edge = &graph.edges[el.edge];
-        let relative = graph.relative_pose(edge);
-        let frame = EdgeFrame::new(&relative);
-        el.source_map = source_map(&relative);
-        // Relative parameters in use: ξ_j, and intrinsics only when optimised.
-        let nr = if cfg.optimize_intrinsics { REL } else { 6 };
-        let mut sums = EdgeSums {
-            hr: [0.0; REL * REL],
-            gr: [0.0; REL],
-            nr,
-            e,
-            m,
-            coupling: &mut kl.coupling,
-            row_len,
-            hdd: &mut kl.hdd,
-            gd: &mut kl.gd,
-        };
-        let embeddings = ctx.edge_embeddings(i, edge.j);
-        el.residuals = 0;
-        el.embed_counts = (0, 0, 0);
-        for (u, x, y) in grid_cells(w, graph.height) {
-            // The previous linearisation's per-pixel state, for the energy of this state
-            // under the previous robust weights (what `energy` would compute).
-            let (kw_prev, energy_prev, embed_prev) =
-                (el.kernel_weight[u], el.energy_at[u], el.embed_at[u]);
-            el.kernel_weight[u] = -1.0;
-            el.energy_at[u] = 0.0;
-            el.embed_at[u] = f32::NAN;
-            let [wx, wy] = edge.weight[u];
-            if !(wx > 0.0 || wy > 0.0) {
-                continue;
-            }
-            let d = kf.disparity[u];
-            let Some(r) =
-                reproject_with_jacobians(&graph.intrinsics, &frame, x, y, d, cfg.min_depth_m)
-            else {
-                if kw_prev >= 0.0 {
-                    previous += energy_prev as f64;
-                }
-                continue;
-            };
-            let t = edge.target[u];
-            let res = [t[0] as f64 - r.mu[0], t[1] as f64 - r.mu[1]];
-            let flow_sq = |kw: f64| {
-                cfg.gamma_photo * kw * (wx as f64 * res[0] * res[0] + wy as f64 * res[1] * res[1])
-            };
-            let rn = (res[0] * res[0] + res[1] * res[1]).sqrt();
-            // An edge is as stable as the less stable of its two ends (the target end
-            // read at the nearest pixel to μ).
-            let s = ctx.stability.map_or(0.5, |field| {
-                let (x, y) = (r.mu[0].round(), r.mu[1].round());
-                let target =
-                    if x >= 0.0 && y >= 0.0 && (x as usize) < w && (y as usize) < graph.height {
-                        field[edge.j][y as usize * w + x as usize]
-                    } else {
-                        0.5
-                    };
-                field[i][u].min(target)
-            });
-            // Rounded as stored, so this energy and later evaluations agree exactly.
-            let kw = cfg.kernel.weight(rn, s) as f32 as f64;
-            let (ax, ay) = (
-                cfg.gamma_photo * kw * wx as f64,
-                cfg.gamma_photo * kw * wy as f64,
-            );
-            // μ-space information A (symmetric 2×2) and right-hand side b.
-            let mut a = [ax, 0.0, ay];
-            let mut b = [ax * res[0], ay * res[1]];
-            let mut e_px = ax * res[0] * res[0] + ay * res[1] * res[1];
-            let mut embed_now = None;
-            if let Some((zi, zj)) = &embeddings
-                && let Some(lin) =
-                    match el.embed_model[u].within(r.mu, cfg.embed_reuse_px, cfg.embed_lambda) {
-                        Some(lin) => {
-                            el.embed_counts.1 += 1;
-                            Some(lin)
-                        }
-                        None => exact_embedding(el, u, zi, zj, r.mu, cfg),
-                    }
-            {
-                let we = cfg.gamma_embed * 0.5 * (wx + wy) as f64;
-                a[0] += we * lin.information[0];
-                a[1] += we * lin.information[1];
-                a[2] += we * lin.information[2];
-                b[0] -= we * lin.gradient[0];
-                b[1] -= we * lin.gradient[1];
-                e_px += we * lin.residual_sq;
-                el.embed_at[u] = (we * lin.residual_sq) as f32;
-                embed_now = Some(we * lin.residual_sq);
-            }
-            if kw_prev >= 0.0 {
-                previous += flow_sq(kw_prev as f64);
-                if !embed_prev.is_nan() {
-                    previous += embed_now.unwrap_or(embed_prev as f64);
-                }
-            }
-            el.kernel_weight[u] = kw as f32;
-            el.energy_at[u] = e_px as f32;
-            energy += e_px;
-            el.residuals += 1;
-
-            let rows = &mut pending.rows[pending.len];
-            rows.j0[..6].copy_from_slice(&r.jj[0]);
-            rows.j1[..6].copy_from_slice(&r.jj[1]);
-            rows.j0[6..].copy_from_slice(&r.jk[0]);
-            rows.j1[6..].copy_from_slice(&r.jk[1]);
-            let jd = r.jd;
-            rows.jd = jd;
-            rows.ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
-            (rows.a, rows.b) = (a, b);
-            pending.cells[pending.len] = u;
-            pending.len += 1;
-            if pending.len == CHUNK {
-                sums.flush(&mut pending);
-            }
-        }
-        sums.flush(&mut pending);
-        let (mut hr, gr) = (sums.hr, sums.gr);
-        expand_edge(el, &mut hr, &gr, nr);
-    }
-    fill_basis(kl);
-    kl.prior_energy = 0.0;
-    if let Some(prior) = &kf.disparity_prior
-        && cfg.alpha_disp > 0.0
-    {
-        let cells = kl.hdd.iter_mut().zip(kl.gd.iter_mut()).zip(&kl.prior_on);
-        for (((hdd, gd), on), (p, d)) in cells.zip(prior.iter().zip(&kf.disparity)) {
-            if *on && p.is_finite() {
-                let diff = d - p;
-                let (w, e) = prior_term(cfg, diff, *p);
-                *hdd += cfg.alpha_disp * w;
-                *gd -= cfg.alpha_disp * w * diff;
-                kl.prior_energy += cfg.alpha_disp * e;
-            }
-        }
-    }
-    (energy, previous + kl.prior_energy)
-}
-
-/// Pixel `u`'s embedding term linearised exactly at `mu` (by its target cell's kept
-/// products when `mu` is still in that cell), kept as its model.
-#[inline(never)]
-fn exact_embedding(
-    el: &mut EdgeLin,
-    u: usize,
-    zi: &EmbeddingGrid<'_>,
-    zj: &EmbeddingGrid<'_>,
-    mu: [f64; 2],
-    cfg: &BaConfig,
-) -> Option<super::embed::EmbeddingLin> {
-    let z = &zi.data[u * zi.dim..(u + 1) * zi.dim];
-    let lin = zj.linearize_cached(z, mu, cfg.embed_k, cfg.embed_lambda, &mut el.embed_dots[u]);
-    el.embed_model[u] = lin.map_or(EmbeddingModel::NONE, |(l, _)| EmbeddingModel::new(mu, &l));
-    if let Some((_, kept)) = lin {
-        el.embed_counts.0 += 1;
-        el.embed_counts.2 += usize::from(kept);
-    }
-    lin.map(|(l, _)| l)
 }
 
 pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin) -> f64 {
@@ -569,7 +391,7 @@ pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin
 
 /// The disparity prior's IRLS weight and loss for a cell `diff` away from its prior
 /// value `prior` (Huber at `prior_huber · prior`; quadratic when that is infinite).
-fn prior_term(cfg: &BaConfig, diff: f64, prior: f64) -> (f64, f64) {
+pub(super) fn prior_term(cfg: &BaConfig, diff: f64, prior: f64) -> (f64, f64) {
     let delta = if cfg.prior_huber.is_finite() {
         cfg.prior_huber * prior.abs()
     } else {

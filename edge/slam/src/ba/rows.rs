@@ -57,7 +57,7 @@ pub(super) fn expand_edge(el: &mut EdgeLin, hr: &mut [f64; REL * REL], gr: &[f64
 }
 
 /// One pixel's Jacobian rows `∂μ/∂(ξ_j, K)` and `∂μ/∂d`, `μ`-space information `A`
-/// (`a00, a01, a11`), right-hand side `b` and `A·∂μ/∂d`.
+/// (`a00, a01, a11`) and right-hand side `b`.
 #[derive(Clone, Copy)]
 pub(super) struct PixelRows {
     pub(super) j0: [f64; REL],
@@ -65,7 +65,6 @@ pub(super) struct PixelRows {
     pub(super) jd: [f64; 2],
     pub(super) a: [f64; 3],
     pub(super) b: [f64; 2],
-    pub(super) ajd: [f64; 2],
 }
 
 /// Pixels whose rows are summed together: a pixel's rows are written with scalar
@@ -89,7 +88,6 @@ impl Pending {
             jd: [0.0; 2],
             a: [0.0; 3],
             b: [0.0; 2],
-            ajd: [0.0; 2],
         };
         Self {
             rows: [zero; CHUNK],
@@ -124,12 +122,13 @@ impl EdgeSums<'_> {
             let row = &mut self.coupling[u * self.row_len..(u + 1) * self.row_len];
             let (pose, k) = row.split_at_mut(6 * m);
             let pose = &mut pose[6 * e..6 * e + 6];
+            let PixelRows { jd, a, b, .. } = rows;
+            let ajd = [a[0] * jd[0] + a[1] * jd[1], a[1] * jd[0] + a[2] * jd[1]];
             if self.nr == REL {
-                accumulate::<REL>(rows, &mut self.hr, &mut self.gr, pose, k);
+                accumulate::<REL>(rows, &ajd, &mut self.hr, &mut self.gr, pose, k);
             } else {
-                accumulate::<6>(rows, &mut self.hr, &mut self.gr, pose, k);
+                accumulate::<6>(rows, &ajd, &mut self.hr, &mut self.gr, pose, k);
             }
-            let PixelRows { jd, b, ajd, .. } = rows;
             self.hdd[u] += jd[0] * ajd[0] + jd[1] * ajd[1];
             self.gd[u] += jd[0] * b[0] + jd[1] * b[1];
         }
@@ -138,14 +137,13 @@ impl EdgeSums<'_> {
 }
 
 /// One pixel's `Jᵀ A J` (upper triangle) and `Jᵀ b` over the first `N` relative
-/// parameters; its coupling `Jᵀ A J_d` written to `pose` (the `ξ_j` entries) and added
+/// parameters; its coupling `Jᵀ A J_d` (`ajd = A J_d`) written to `pose` (the `ξ_j` entries) and added
 /// to `k` (the intrinsics entries, summed over the edges). `N` is a constant so the
 /// loops unroll.
 #[inline(always)]
 fn accumulate<const N: usize>(
-    PixelRows {
-        j0, j1, a, b, ajd, ..
-    }: &PixelRows,
+    PixelRows { j0, j1, a, b, .. }: &PixelRows,
+    ajd: &[f64; 2],
     hr: &mut [f64; REL * REL],
     gr: &mut [f64; REL],
     pose: &mut [f64],

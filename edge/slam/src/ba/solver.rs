@@ -5,9 +5,10 @@
 
 use super::embed::{CellDots, CellGram, EmbeddingModel};
 use super::graph::Graph;
+use super::linearize::linearize_keyframe;
 use super::pixels::{
     DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, block_slots, cell_grams,
-    compact_embeddings, energy_keyframe, linearize_keyframe,
+    compact_embeddings, energy_keyframe,
 };
 use super::schur::{Scratch, back_substitute, schur_keyframe};
 use super::{BaConfig, BaError, BaReport, StabilityCells, stability_field};
