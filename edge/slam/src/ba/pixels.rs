@@ -1,7 +1,7 @@
 //! The per-pixel work of dense BA: the scratch each source keyframe owns, its
-//! linearisation and energy (its part of the Schur complement: `schur.rs`). Each
-//! function works on one source keyframe, so the solver runs them in parallel over
-//! keyframes.
+//! linearisation (`linearize.rs`) and energy (its part of the Schur complement:
+//! `schur.rs`). Each function works on one source keyframe, so the solver runs them in
+//! parallel over keyframes.
 //!
 //! Per pixel, only the target pose and the intrinsics are differentiated: with left
 //! perturbations `T_ji = T_j T_i⁻¹` moves by `exp(ξ_j)` on the left and by
@@ -280,7 +280,11 @@ pub(super) fn cell_grams(
         }
     };
     if cfg.parallel {
-        grams.par_iter_mut().enumerate().for_each(build);
+        grams
+            .par_iter_mut()
+            .enumerate()
+            .with_max_len(1)
+            .for_each(build);
     } else {
         grams.iter_mut().enumerate().for_each(build);
     }

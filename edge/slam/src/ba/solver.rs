@@ -260,9 +260,12 @@ impl BundleAdjuster {
         };
         let add = |a: (f64, f64), b: (f64, f64)| (a.0 + b.0, a.1 + b.1);
         let (energy, mut previous) = if config.parallel {
+            // One task per keyframe: their edge counts differ (1 to 4 in the bench's
+            // window), and halves split once left one core idle for a third of the pass.
             self.kf
                 .par_iter_mut()
                 .enumerate()
+                .with_max_len(1)
                 .map(work)
                 .reduce(|| (0.0, 0.0), add)
         } else {
@@ -372,7 +375,7 @@ impl BundleAdjuster {
         }
         let schur = |kl: &mut KeyframeLin| schur_keyframe(kl, lambda);
         if self.config.parallel {
-            self.kf.par_iter_mut().for_each(schur);
+            self.kf.par_iter_mut().with_max_len(1).for_each(schur);
         } else {
             self.kf.iter_mut().for_each(schur);
         }
@@ -415,7 +418,7 @@ impl BundleAdjuster {
         let delta_c = &self.delta_c;
         let back = |kl: &mut KeyframeLin| back_substitute(kl, delta_c);
         if self.config.parallel {
-            self.kf.par_iter_mut().for_each(back);
+            self.kf.par_iter_mut().with_max_len(1).for_each(back);
         } else {
             self.kf.iter_mut().for_each(back);
         }
@@ -468,7 +471,12 @@ impl BundleAdjuster {
         };
         let work = |(i, kl): (usize, &KeyframeLin)| energy_keyframe(&ctx, i, kl);
         let mut e: f64 = if config.parallel {
-            self.kf.par_iter().enumerate().map(work).sum()
+            self.kf
+                .par_iter()
+                .enumerate()
+                .with_max_len(1)
+                .map(work)
+                .sum()
         } else {
             self.kf.iter().enumerate().map(work).sum()
         };
