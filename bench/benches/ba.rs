@@ -1,6 +1,8 @@
 //! Criterion: one dense-BA Gauss–Newton iteration (linearise + Schur solve) on a
 //! 16-keyframe, 48-edge window at 80×60, embeddings k = 64, one thread: every embedding
-//! term linearised exactly, and every one by its model (`BaConfig::embed_reuse_px`).
+//! term linearised exactly, and every one by its model (`BaConfig::embed_reuse_px`);
+//! and one full solve (`BundleAdjuster::optimize`: the default four iterations and reuse)
+//! from the same perturbed start.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rvipe_slam::ba::{BaConfig, BundleAdjuster};
@@ -23,6 +25,7 @@ fn gn_iteration(c: &mut Criterion) {
     };
     let mut graph = truth.graph;
     perturb(&mut graph, 1, 0.01, 0.05, 3);
+    let ark = || Kernel::parse("ark").unwrap_or(Kernel::Off);
     // Every embedding term linearised exactly, and every one by the model of the
     // previous linearisation (the same state again: a solve's later iterations at rest).
     for (name, reuse) in [
@@ -33,7 +36,7 @@ fn gn_iteration(c: &mut Criterion) {
         ),
     ] {
         let mut ba = BundleAdjuster::new(BaConfig {
-            kernel: Kernel::parse("ark").unwrap_or(Kernel::Off),
+            kernel: ark(),
             parallel: false,
             embed_reuse_px: reuse,
             ..BaConfig::default()
@@ -49,6 +52,25 @@ fn gn_iteration(c: &mut Criterion) {
             })
         });
     }
+    // Each sample solves again from the same start, the adjuster's buffers reused (as
+    // the tracker's are from one solve to the next).
+    let mut ba = BundleAdjuster::new(BaConfig {
+        kernel: ark(),
+        parallel: false,
+        ..BaConfig::default()
+    });
+    let mut solved = graph.clone();
+    let mut group = c.benchmark_group("ba_solve");
+    group.sample_size(10);
+    group.bench_function("ba_full_solve_k64_1thread", |b| {
+        b.iter(|| {
+            solved.clone_from(&graph);
+            ba.optimize(&mut solved)
+                .map(|r| r.linearizations)
+                .unwrap_or(0)
+        })
+    });
+    group.finish();
 }
 
 criterion_group!(benches, gn_iteration);

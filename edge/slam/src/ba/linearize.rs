@@ -250,8 +250,8 @@ fn finish_chunk(
             }
         }
         let mut out = [None; LANES];
+        let (k, lambda) = (cfg.embed_k, cfg.embed_lambda);
         for (lanes, slots) in exact[..ne].chunks(LANES).zip(slot[..ne].chunks(LANES)) {
-            let (k, lambda) = (cfg.embed_k, cfg.embed_lambda);
             zj.linearize_lanes(zi, lanes, k, lambda, &mut el.embed_dots, &mut out);
             for ((&(u, mu), &p), lin) in lanes.iter().zip(slots).zip(&out) {
                 el.embed_model[u] =
