@@ -29,6 +29,19 @@ fn plain_grid(data: &[f32], dim: usize, w: usize, h: usize) -> EmbeddingGrid<'_>
     }
 }
 
+/// `plain` with its cells' Gram matrices over `k` components, built into `cells`.
+fn table_grid<'a>(
+    plain: EmbeddingGrid<'a>,
+    k: usize,
+    cells: &'a mut Vec<CellGram>,
+) -> EmbeddingGrid<'a> {
+    plain.cell_grams(k, cells);
+    EmbeddingGrid {
+        grams: CellGrams { k, cells },
+        ..plain
+    }
+}
+
 #[test]
 fn the_model_is_the_linearisation_at_its_point_and_first_order_near_it() {
     let (w, h, dim) = (4, 3, 16);
@@ -64,11 +77,7 @@ fn the_cell_gram_table_gives_what_each_sample_builds() {
     let (z_j, z_i) = random_embeddings(w * h, dim, 4242);
     let plain = plain_grid(&z_j, dim, w, h);
     let mut cells = Vec::new();
-    plain.cell_grams(k, &mut cells);
-    let table = EmbeddingGrid {
-        grams: CellGrams { k, cells: &cells },
-        ..plain
-    };
+    let table = table_grid(plain, k, &mut cells);
     for mu in [[0.0, 0.0], [1.3, 0.7], [3.9, 2.2], [4.0, 3.0], [2.5, 1.0]] {
         let a = plain.linearize(&z_i, mu, k, 2.0).expect("inside");
         let b = table.linearize(&z_i, mu, k, 2.0).expect("inside");
@@ -92,11 +101,7 @@ fn kept_cell_products_give_the_same_numbers_within_their_cell() {
     let (z_j, z_i) = random_embeddings(w * h, dim, 777);
     let mut cells = Vec::new();
     let plain = plain_grid(&z_j, dim, w, h);
-    plain.cell_grams(k, &mut cells);
-    let grid = EmbeddingGrid {
-        grams: CellGrams { k, cells: &cells },
-        ..plain
-    };
+    let grid = table_grid(plain, k, &mut cells);
     let mut dots = CellDots::NONE;
     // Within cell (1, 0), then into (2, 0), back into (1, 0), and off the grid.
     let path = [
@@ -161,11 +166,7 @@ fn lanes_give_each_pixel_what_it_gets_alone() {
     z_src[5 * dim..].fill(0.0);
     let plain = plain_grid(&z_j, dim, w, h);
     let mut cells = Vec::new();
-    plain.cell_grams(k, &mut cells);
-    let grid = EmbeddingGrid {
-        grams: CellGrams { k, cells: &cells },
-        ..plain
-    };
+    let grid = table_grid(plain, k, &mut cells);
     let source = plain_grid(&z_src, dim, 6, 1);
     let mut dots = vec![CellDots::NONE; 6];
     let mut alone = dots.clone();
