@@ -19,8 +19,8 @@ use crate::kernel::WEIGHT_LANES;
 /// What the chunk pass needs of each pending pixel besides its rows.
 #[derive(Clone, Copy)]
 struct PixelIn {
-    /// The cell, `μ`, the flow residual `target − μ` and the confidence weights.
-    u: usize,
+    /// `μ`, the flow residual `target − μ` and the confidence weights (the cell is
+    /// `Pending::cells`).
     mu: [f64; 2],
     res: [f64; 2],
     w: [f32; 2],
@@ -62,7 +62,6 @@ pub(super) fn linearize_keyframe(
     let mut energies = Energies::default();
     let mut pending = Pending::new();
     let none = PixelIn {
-        u: 0,
         mu: [0.0; 2],
         res: [0.0; 2],
         w: [0.0; 2],
@@ -133,7 +132,6 @@ pub(super) fn linearize_keyframe(
                 field[i][u].min(target)
             });
             chunk.px[p] = PixelIn {
-                u,
                 mu: r.mu,
                 res,
                 w: [wx, wy],
@@ -220,7 +218,7 @@ fn finish_chunk(
     let mut embed_now = [f64::NAN; CHUNK];
     if let Some((zi, zj)) = embeddings {
         let mut add = |p: usize, lin: &EmbeddingLin, el: &mut EdgeLin| {
-            let PixelIn { u, w, .. } = chunk.px[p];
+            let (u, w) = (pending.cells[p], chunk.px[p].w);
             let we = cfg.gamma_embed * 0.5 * (w[0] + w[1]) as f64;
             let rows = &mut pending.rows[p];
             for (a, h) in rows.a.iter_mut().zip(lin.information) {
@@ -237,7 +235,7 @@ fn finish_chunk(
         let mut slot = [0usize; CHUNK];
         let mut ne = 0;
         for p in 0..n {
-            let PixelIn { u, mu, .. } = chunk.px[p];
+            let (u, mu) = (pending.cells[p], chunk.px[p].mu);
             match el.embed_model[u].within(mu, cfg.embed_reuse_px, cfg.embed_lambda) {
                 Some(lin) => {
                     el.embed_counts.1 += 1;
@@ -265,8 +263,8 @@ fn finish_chunk(
         }
     }
     for p in 0..n {
+        let u = pending.cells[p];
         let PixelIn {
-            u,
             res,
             w,
             kw_prev,
