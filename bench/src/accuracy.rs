@@ -4,7 +4,10 @@
 //! trajectory's alignment, `kf@full`: a fit to a few keyframes absorbs part of their
 //! error), FPS, the focal length's error against the
 //! simulator's true intrinsics (and the two-view criterion's, measured beside the BA
-//! sweep and not applied), the largest orientation drift from the first frame
+//! sweep and not applied), the intrinsics floor (`K floor`: the Sim(3) ATE a tracker
+//! exact but for the run's intrinsics leaves a camera that keeps its first orientation,
+//! `eval::at_intrinsics` — for a camera that translates without turning, what neither
+//! flow nor a metric depth prior can remove), the largest orientation drift from the first frame
 //! (which ATE does not see where the camera turns in place); per scene one more run
 //! with the SIMULATED oracle depth as the keyframes' prior (the first kernel): SE(3)
 //! and Sim(3) ATE, the trajectory's scale against metric, the map's against the prior
@@ -19,7 +22,7 @@ use rvipe_daemon::features::FeatureChoice;
 use rvipe_daemon::outputs::read_keyframe_trajectory;
 use rvipe_daemon::pipeline::{RunOptions, run};
 use rvipe_sim::{SceneName, SimConfig, Simulator};
-use rvipe_slam::eval::{Alignment, ate_under, evaluate};
+use rvipe_slam::eval::{Alignment, at_intrinsics, ate_under, evaluate};
 use std::path::Path;
 
 /// What the table runs.
@@ -51,6 +54,9 @@ struct RunFigures {
     focal_error_pct: f64,
     /// The two-view criterion's focal length against the truth (measured, not applied).
     two_view_error_pct: f64,
+    /// The Sim(3) ATE a tracker exact but for the run's intrinsics leaves a camera that
+    /// keeps its first orientation (`eval::at_intrinsics`).
+    intrinsics_floor: f64,
     se3: f64,
     scale: f64,
     /// The map's median disparity over a metric prior's (`report.json` `prior_scale`).
@@ -98,7 +104,19 @@ fn one_run(
         ..SimConfig::new(scene.parse::<SceneName>()?)
     })?
     .intrinsics();
-    let fx = intrinsics["fx"].as_f64().context("intrinsics.json: fx")?;
+    let value = |k: &str| {
+        intrinsics[k]
+            .as_f64()
+            .with_context(|| format!("intrinsics.json: {k}"))
+    };
+    let fx = value("fx")?;
+    let estimated = rvipe_calib::Pinhole::new(fx, value("fy")?, value("cx")?, value("cy")?);
+    let floor = evaluate(
+        &gt,
+        &at_intrinsics(&gt, &truth, &estimated),
+        Alignment::Sim3,
+        1e-4,
+    )?;
     Ok(RunFigures {
         full: sim3.ate_m.rmse,
         keyframes: kf,
@@ -108,6 +126,7 @@ fn one_run(
         two_view_error_pct: report["focal_sweep"]["two_view"]["focal"]
             .as_f64()
             .map_or(f64::NAN, |f| 100.0 * (f / truth.fx - 1.0)),
+        intrinsics_floor: floor.ate_m.rmse,
         se3: se3.ate_m.rmse,
         scale: sim3.alignment.scale,
         map_scale: report["prior_scale"]["median"].as_f64().unwrap_or(f64::NAN),
@@ -120,7 +139,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-accuracy-{}", std::process::id()));
     let mut rows = Vec::new();
     println!(
-        "scene                kernel      ATE full  ATE kf   full/kf  kf@full   FPS   focal err  2-view err  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
+        "scene                kernel      ATE full  ATE kf   full/kf  kf@full   FPS   focal err  2-view err  K floor  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
     );
     for scene in &b.scenes {
         for (k, kernel) in b.kernels.iter().enumerate() {
@@ -139,7 +158,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
                 )
             });
             println!(
-                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>8.4} {:>6.1} {:>+8.1}% {:>+10.1}% {:>8.2}° |{tail}",
+                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>8.4} {:>6.1} {:>+8.1}% {:>+10.1}% {:>8.4} {:>8.2}° |{tail}",
                 r.full,
                 r.keyframes,
                 r.full / r.keyframes,
@@ -147,6 +166,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
                 r.fps,
                 r.focal_error_pct,
                 r.two_view_error_pct,
+                r.intrinsics_floor,
                 r.drift_deg
             );
             rows.push(serde_json::json!({
@@ -155,6 +175,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
                 "ate_keyframes_under_full_alignment_m": r.keyframes_under_full, "fps": r.fps,
                 "focal_error_pct": r.focal_error_pct,
                 "two_view_focal_error_pct": r.two_view_error_pct,
+                "intrinsics_floor_sim3_m": r.intrinsics_floor,
                 "rotation_drift_max_deg": r.drift_deg,
                 "with_oracle_depth": prior.map(|p| serde_json::json!({
                     "ate_se3_m": p.se3, "ate_sim3_m": p.full,

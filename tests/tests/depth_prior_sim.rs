@@ -1,6 +1,6 @@
 //! The depth prior on a simulated sequence: with the SIMULATED oracle depth (metric)
 //! as every keyframe's prior, the trajectory takes the metric scale (within 5%) and
-//! stays about as accurate as without (within 10%), and a camera turning in place keeps
+//! is no less accurate than without, and a camera turning in place keeps
 //! its orientation.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -152,10 +152,10 @@ fn a_metric_depth_prior_gives_the_metric_scale_and_no_worse_poses() {
             "{scene:?}: map scale {map_scale}"
         );
         assert!(se3 < 2.0 * sim3 + 0.005, "{scene:?}: SE(3) ATE {se3}");
-        assert!(
-            sim3 <= 1.05 * sim3_free + 0.001,
-            "{scene:?}: {sim3} vs {sim3_free}"
-        );
+        // The calibration issue's bar: no worse with the prior. Measured: static_xyz
+        // 1.2 against 1.3 mm, sitting_xyz 5.9 against 6.7 mm (at 640×480 over 300
+        // frames static_xyz sits at its intrinsics floor either way: README, Numbers).
+        assert!(sim3 <= sim3_free, "{scene:?}: {sim3} vs {sim3_free}");
     }
 }
 
