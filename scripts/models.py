@@ -12,7 +12,8 @@ Writes, under OUT_DIR:
 - minilm/reference.json: sentences, their token ids (Python `tokenizers`) and embeddings
   from a float64 numpy implementation of the same BERT: a second, independent path.
 - tiny/*.onnx: small models for every adapter role (dense embeddings, language
-  adaptor, depth, flow, intrinsics, a model that emits NaN on dark frames), and tiny/reference.json with their
+  adaptor, depth, flow, intrinsics, a model that emits NaN on dark frames; sim_intrinsics:
+  the simulator's true camera for any image, SIMULATED), and tiny/reference.json with their
   outputs on fixed inputs computed by numpy.
 
 Needs only onnx, numpy, safetensors and tokenizers (no torch). Deterministic.
@@ -341,6 +342,21 @@ def build_tiny(out):
         os.path.join(d, "intrinsics.onnx"),
     )
     ref["intrinsics"] = {"normalised": [0.8, 1.1, 0.52, 0.47]}
+
+    # SIMULATED oracle intrinsics: the simulator's camera for any image (rvipe_sim::
+    # true_intrinsics, exact at 640x480: fx 535.4, fy 539.2, principal point (329.1,
+    # 229.9), 10 px from the centre; within half a pixel at other sizes), what a
+    # single-image intrinsics model would answer were it exact. For measuring what a
+    # principal point from image content gives; not a model of anything.
+    sim_k = [535.4 / 640, 539.2 / 480, 329.1 / 640, 229.9 / 480]
+    tiny_model(
+        "sim_intrinsics",
+        nodes,
+        [image],
+        [helper.make_tensor_value_info("pinhole", TensorProto.FLOAT, [4])],
+        {"zero": np.array(0.0), "k": np.array(sim_k)},
+        os.path.join(d, "sim_intrinsics.onnx"),
+    )
 
     with open(os.path.join(d, "reference.json"), "w") as f:
         json.dump(ref, f)

@@ -116,6 +116,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     let mut tracker = Tracker::new(tracker_config, w, h);
     tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
     let mut seeded_fov = None;
+    let mut seeded_pp: Option<[f64; 2]> = None;
     let voxel = opts
         .voxel
         .or_else(|| depth.is_metric().then_some(crate::mapping::METRIC_VOXEL_M));
@@ -158,16 +159,30 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             && tracker_config.intrinsics.is_none()
             && let Some(m) = models.intrinsics.as_mut()
         {
-            // An intrinsics model gives the focal length instead of the warm-up's sweep.
+            // An intrinsics model gives the focal length instead of the warm-up's sweep,
+            // and the principal point (which a camera that translates without turning
+            // cannot give: README, Numbers) where it lies inside the image.
             match m.estimate(&pixels, w, h) {
-                Ok([fx, ..]) => {
+                Ok([fx, _, cx, cy]) => {
                     let fov = 2.0 * (0.5 * w as f64 / fx).atan().to_degrees();
                     tracker_config.initial_fov_deg = fov;
                     tracker_config.focal_sweep = false;
+                    let inside = (0.0..w as f64).contains(&cx) && (0.0..h as f64).contains(&cy);
+                    if !inside {
+                        tracing::warn!(
+                            "intrinsics: the model's principal point ({cx:.1}, {cy:.1}) lies \
+                             outside the {w}×{h} image; the image centre instead"
+                        );
+                    }
+                    seeded_pp = inside.then_some([cx, cy]);
+                    tracker_config.initial_principal_point = seeded_pp;
                     tracker = Tracker::new(tracker_config, w, h);
                     tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
                     seeded_fov = Some(fov);
-                    tracing::info!("intrinsics: seeded fx {fx:.1} px ({fov:.1}° horizontal)");
+                    tracing::info!(
+                        "intrinsics: seeded fx {fx:.1} px ({fov:.1}° horizontal), principal \
+                         point {seeded_pp:?}"
+                    );
                 }
                 Err(e) => {
                     tracing::warn!("intrinsics: model failed on the first frame ({e}); focal sweep")
@@ -274,6 +289,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "dropped_frames": 0,
         "features": label,
         "seeded_fov_deg": seeded_fov,
+        "seeded_principal_point": seeded_pp,
         "intrinsics_given": tracker_config.intrinsics.is_some(),
         "focal_sweep": tracker.focal_sweep(),
         "covisibility_links": tracker.covisibility_links(),

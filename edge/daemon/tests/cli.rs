@@ -322,6 +322,69 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
 }
 
 #[test]
+fn an_intrinsics_model_seeds_the_focal_length_and_the_principal_point() {
+    // The tiny model answers (fx/W, fy/H, cx/W, cy/H) = (0.8, 1.1, 0.52, 0.47) for any
+    // image (scripts/models.py).
+    let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.models/tiny");
+    assert!(
+        tiny.join("intrinsics.onnx").is_file(),
+        "tiny models missing: bash scripts/setup.sh --deps"
+    );
+    let dir = scratch("intrinsics");
+    std::fs::create_dir_all(&dir).unwrap();
+    let manifest = dir.join("models.toml");
+    std::fs::write(
+        &manifest,
+        format!(
+            "[intrinsics]\nfile = \"{}\"\ninput_size = [64, 48]\nmean = [0.5, 0.5, 0.5]\n\
+             std = [0.25, 0.25, 0.25]\nkind = \"normalised\"\n",
+            tiny.join("intrinsics.onnx").display()
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let (m, o) = (manifest.display().to_string(), out.display().to_string());
+    let report = run_report(
+        &[
+            "run",
+            "--input",
+            "sim:static_xyz:160x120",
+            "--frames",
+            "40",
+            "--features",
+            "none",
+            "--keyframe-flow",
+            "0.5",
+            "--models",
+            &m,
+            "--out",
+            &o,
+        ],
+        &out,
+    );
+    let fov = report["seeded_fov_deg"].as_f64().expect("seeded");
+    assert!(
+        (fov - 2.0 * 0.625f64.atan().to_degrees()).abs() < 1e-3,
+        "{fov}"
+    );
+    let pp = &report["seeded_principal_point"];
+    let (cx, cy) = (pp[0].as_f64().expect("cx"), pp[1].as_f64().expect("cy"));
+    assert!((cx - 83.2).abs() < 1e-3 && (cy - 56.4).abs() < 1e-3, "{pp}");
+    assert!(
+        report["focal_sweep"].is_null(),
+        "no sweep: {}",
+        report["focal_sweep"]
+    );
+    // The run keeps them: nothing refines a principal point the sweep did not find.
+    let k: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("intrinsics.json")).unwrap()).unwrap();
+    assert!((k["cx"].as_f64().unwrap() - cx).abs() < 1e-9, "{k}");
+    assert!((k["cy"].as_f64().unwrap() - cy).abs() < 1e-9, "{k}");
+    assert!((k["fx"].as_f64().unwrap() - 128.0).abs() < 1e-3, "{k}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn the_map_keeps_to_its_voxel_budget() {
     let dir = scratch("budget");
     let report_of = |budget: &str| -> serde_json::Value {

@@ -39,8 +39,13 @@ pub struct TrackerConfig {
     pub neighbours: usize,
     /// Keyframes collected before the first (initialising) solve.
     pub warmup: usize,
-    /// Initial horizontal field of view, degrees (principal point at the image centre).
+    /// Initial horizontal field of view, degrees.
     pub initial_fov_deg: f64,
+    /// Initial principal point `[cx, cy]`, pixels of the input frames (an intrinsics
+    /// model's); `None`: the image centre. The focal sweep, when it runs, searches from
+    /// the centre as before.
+    #[serde(skip)]
+    pub initial_principal_point: Option<[f64; 2]>,
     /// Known intrinsics at full resolution: used as given and never optimised (the
     /// field of view guess and the warm-up's calibration are skipped).
     #[serde(skip)]
@@ -228,6 +233,7 @@ impl Default for TrackerConfig {
             neighbours: 2,
             warmup: 6,
             initial_fov_deg: 60.0,
+            initial_principal_point: None,
             intrinsics: None,
             initial_disparity: 0.5,
             kernel: Kernel::Huber { delta_px: 0.5 },

@@ -206,12 +206,10 @@ impl Tracker {
     pub fn new(config: TrackerConfig, width: usize, height: usize) -> Self {
         let (gw, gh) = (width / 8, height / 8);
         let f = 0.5 * width as f64 / (0.5 * config.initial_fov_deg.to_radians()).tan();
-        let full = config.intrinsics.unwrap_or(Pinhole::new(
-            f,
-            f,
-            0.5 * (width as f64 - 1.0),
-            0.5 * (height as f64 - 1.0),
-        ));
+        let [cx, cy] = config
+            .initial_principal_point
+            .unwrap_or([0.5 * (width as f64 - 1.0), 0.5 * (height as f64 - 1.0)]);
+        let full = config.intrinsics.unwrap_or(Pinhole::new(f, f, cx, cy));
         Self {
             graph: Graph {
                 width: gw,
