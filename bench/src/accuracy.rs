@@ -42,6 +42,8 @@ pub struct AccuracyBench {
     /// The tracker's parameters (the keyframe threshold and the prior's agreement
     /// residual then scaled to the width).
     pub tracker: rvipe_slam::tracker::TrackerConfig,
+    /// Model manifest (`rvipe run --models`).
+    pub models: Option<std::path::PathBuf>,
 }
 
 /// One run's figures.
@@ -86,6 +88,7 @@ fn one_run(
     opts.depth = depth;
     opts.features = b.features;
     opts.tracker = b.tracker;
+    opts.models.clone_from(&b.models);
     scale_to_width(&mut opts, b.keyframe_flow, b.width);
     let report = run(&opts)?;
     let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt"))?;

@@ -65,6 +65,10 @@ enum Command {
         /// `--keyframe-flow` still sets the keyframe threshold).
         #[arg(long)]
         config: Option<std::path::PathBuf>,
+        /// Model manifest for every run, as `rvipe run --models` (e.g. an `[intrinsics]`
+        /// model seeding the focal length and the principal point).
+        #[arg(long)]
+        models: Option<std::path::PathBuf>,
     },
     /// Semantic map accuracy: GT-pose vs estimated-pose maps (SIMULATED oracle
     /// embeddings), RayFronts protocol, per scene.
@@ -357,6 +361,7 @@ fn main() -> ExitCode {
             features,
             no_prior,
             config,
+            models,
         } => features
             .parse()
             .and_then(|features| {
@@ -370,6 +375,7 @@ fn main() -> ExitCode {
                     features,
                     prior: !no_prior,
                     tracker: tracker_config(config.as_deref())?,
+                    models,
                 })
             })
             .map(|json| println!("{json}")),
