@@ -159,11 +159,11 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             && tracker_config.intrinsics.is_none()
             && let Some(m) = models.intrinsics.as_mut()
         {
-            // An intrinsics model gives the focal length instead of the warm-up's sweep,
+            // An intrinsics model gives the focal lengths instead of the warm-up's sweep,
             // and the principal point (which a camera that translates without turning
             // cannot give: README, Numbers) where it lies inside the image.
             match m.estimate(&pixels, w, h) {
-                Ok([fx, _, cx, cy]) => {
+                Ok([fx, fy, cx, cy]) => {
                     let fov = 2.0 * (0.5 * w as f64 / fx).atan().to_degrees();
                     tracker_config.initial_fov_deg = fov;
                     tracker_config.focal_sweep = false;
@@ -175,13 +175,16 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
                         );
                     }
                     seeded_pp = inside.then_some([cx, cy]);
-                    tracker_config.initial_principal_point = seeded_pp;
+                    let [cx, cy] =
+                        seeded_pp.unwrap_or([0.5 * (w as f64 - 1.0), 0.5 * (h as f64 - 1.0)]);
+                    tracker_config.initial_intrinsics =
+                        Some(rvipe_calib::Pinhole::new(fx, fy, cx, cy));
                     tracker = Tracker::new(tracker_config, w, h);
                     tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
                     seeded_fov = Some(fov);
                     tracing::info!(
-                        "intrinsics: seeded fx {fx:.1} px ({fov:.1}° horizontal), principal \
-                         point {seeded_pp:?}"
+                        "intrinsics: seeded fx {fx:.1}, fy {fy:.1} px ({fov:.1}° horizontal), \
+                         principal point ({cx:.1}, {cy:.1})"
                     );
                 }
                 Err(e) => {

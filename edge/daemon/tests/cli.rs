@@ -381,6 +381,7 @@ fn an_intrinsics_model_seeds_the_focal_length_and_the_principal_point() {
     assert!((k["cx"].as_f64().unwrap() - cx).abs() < 1e-9, "{k}");
     assert!((k["cy"].as_f64().unwrap() - cy).abs() < 1e-9, "{k}");
     assert!((k["fx"].as_f64().unwrap() - 128.0).abs() < 1e-3, "{k}");
+    assert!((k["fy"].as_f64().unwrap() - 132.0).abs() < 1e-3, "{k}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -41,11 +41,12 @@ pub struct TrackerConfig {
     pub warmup: usize,
     /// Initial horizontal field of view, degrees.
     pub initial_fov_deg: f64,
-    /// Initial principal point `[cx, cy]`, pixels of the input frames (an intrinsics
-    /// model's); `None`: the image centre. The focal sweep, when it runs, searches from
-    /// the centre as before.
+    /// Initial intrinsics at full resolution (an intrinsics model's estimate) in place of
+    /// `initial_fov_deg` at the image centre: BA starts from them and, as from the
+    /// field of view, refines them only where the warm-up is set to. The focal sweep,
+    /// when it runs, searches from the centre as before.
     #[serde(skip)]
-    pub initial_principal_point: Option<[f64; 2]>,
+    pub initial_intrinsics: Option<Pinhole>,
     /// Known intrinsics at full resolution: used as given and never optimised (the
     /// field of view guess and the warm-up's calibration are skipped).
     #[serde(skip)]
@@ -233,7 +234,7 @@ impl Default for TrackerConfig {
             neighbours: 2,
             warmup: 6,
             initial_fov_deg: 60.0,
-            initial_principal_point: None,
+            initial_intrinsics: None,
             intrinsics: None,
             initial_disparity: 0.5,
             kernel: Kernel::Huber { delta_px: 0.5 },

@@ -206,10 +206,15 @@ impl Tracker {
     pub fn new(config: TrackerConfig, width: usize, height: usize) -> Self {
         let (gw, gh) = (width / 8, height / 8);
         let f = 0.5 * width as f64 / (0.5 * config.initial_fov_deg.to_radians()).tan();
-        let [cx, cy] = config
-            .initial_principal_point
-            .unwrap_or([0.5 * (width as f64 - 1.0), 0.5 * (height as f64 - 1.0)]);
-        let full = config.intrinsics.unwrap_or(Pinhole::new(f, f, cx, cy));
+        let full = config
+            .intrinsics
+            .or(config.initial_intrinsics)
+            .unwrap_or(Pinhole::new(
+                f,
+                f,
+                0.5 * (width as f64 - 1.0),
+                0.5 * (height as f64 - 1.0),
+            ));
         Self {
             graph: Graph {
                 width: gw,
