@@ -131,7 +131,7 @@ pub mod feature_source {
 /// features (`dim·cells`, pixel-major); `cells = (width/8)·(height/8)`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("rvipe::FeaturesHeader.v1")]
+#[type_name("rvipe::FeaturesHeader.v2")]
 pub struct FeaturesHeader {
     /// The frame's sequence number.
     pub seq: u64,
@@ -151,6 +151,9 @@ pub struct FeaturesHeader {
     pub infer_ms: f32,
     /// What made the features: one of [`feature_source`].
     pub source: u32,
+    /// An intrinsics model's estimate for the stream `[fx, fy, cx, cy]` (pixels of the
+    /// working size), from the first frame the stage saw; all zero without one.
+    pub intrinsics: [f32; 4],
 }
 
 impl FeaturesHeader {
@@ -216,6 +219,11 @@ impl Header for FeaturesHeader {
         }
         if self.status != feature_status::OK && self.dim != 0 {
             return reject("features marked absent with a dimension".into());
+        }
+        let [fx, fy, cx, cy] = self.intrinsics;
+        let camera = fx > 0.0 && fy > 0.0 && [fx, fy, cx, cy].iter().all(|v| v.is_finite());
+        if self.intrinsics != [0.0; 4] && !camera {
+            return reject(format!("intrinsics {:?} are no camera", self.intrinsics));
         }
         check_len(self.payload_len(), payload_len)
     }

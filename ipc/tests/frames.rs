@@ -326,6 +326,14 @@ fn headers_reject_what_they_do_not_describe() {
         FeaturesHeader { status: 9, ..f },
         FeaturesHeader { width: 4, ..f },
         FeaturesHeader { dim: 1 << 20, ..f },
+        FeaturesHeader {
+            intrinsics: [f32::NAN, 100.0, 32.0, 24.0],
+            ..f
+        },
+        FeaturesHeader {
+            intrinsics: [100.0, 0.0, 32.0, 24.0],
+            ..f
+        },
     ] {
         assert!(b.validate(b.payload_len()).is_err(), "{b:?} accepted");
     }
@@ -335,6 +343,11 @@ fn headers_reject_what_they_do_not_describe() {
         ..f
     };
     assert!(none.validate(none.payload_len()).is_ok());
+    let seeded = FeaturesHeader {
+        intrinsics: [100.0, 101.0, 33.0, 23.0],
+        ..f
+    };
+    assert!(seeded.validate(seeded.payload_len()).is_ok());
 }
 
 type SendUnchecked<'a> = &'a mut dyn FnMut(FeaturesHeader, usize, &mut dyn FnMut(&mut [f32]));

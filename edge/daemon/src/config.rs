@@ -55,6 +55,38 @@ pub fn tracker_config(
     Ok(tracker)
 }
 
+/// Seeds `tracker` for `width × height` frames from an intrinsics model's estimate
+/// `[fx, fy, cx, cy]` (pixels): the focal lengths in place of the warm-up's sweep, and
+/// the principal point (which a camera that translates without turning cannot give:
+/// README, Numbers) where it lies inside the image, else the image centre. Returns the
+/// seeded horizontal field of view (degrees) and principal point, if it was taken.
+pub fn seed_intrinsics(
+    tracker: &mut rvipe_slam::tracker::TrackerConfig,
+    [fx, fy, cx, cy]: [f64; 4],
+    width: usize,
+    height: usize,
+) -> (f64, Option<[f64; 2]>) {
+    let (w, h) = (width as f64, height as f64);
+    let fov = 2.0 * (0.5 * w / fx).atan().to_degrees();
+    let inside = (0.0..w).contains(&cx) && (0.0..h).contains(&cy);
+    if !inside {
+        tracing::warn!(
+            "intrinsics: the model's principal point ({cx:.1}, {cy:.1}) lies outside the \
+             {width}×{height} image; the image centre instead"
+        );
+    }
+    let seeded = inside.then_some([cx, cy]);
+    let [px, py] = seeded.unwrap_or([0.5 * (w - 1.0), 0.5 * (h - 1.0)]);
+    tracker.initial_fov_deg = fov;
+    tracker.focal_sweep = false;
+    tracker.initial_intrinsics = Some(rvipe_calib::Pinhole::new(fx, fy, px, py));
+    tracing::info!(
+        "intrinsics: seeded fx {fx:.1}, fy {fy:.1} px ({fov:.1}° horizontal), principal \
+         point ({px:.1}, {py:.1})"
+    );
+    (fov, seeded)
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]

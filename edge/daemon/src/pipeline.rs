@@ -159,33 +159,13 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             && tracker_config.intrinsics.is_none()
             && let Some(m) = models.intrinsics.as_mut()
         {
-            // An intrinsics model gives the focal lengths instead of the warm-up's sweep,
-            // and the principal point (which a camera that translates without turning
-            // cannot give: README, Numbers) where it lies inside the image.
             match m.estimate(&pixels, w, h) {
-                Ok([fx, fy, cx, cy]) => {
-                    let fov = 2.0 * (0.5 * w as f64 / fx).atan().to_degrees();
-                    tracker_config.initial_fov_deg = fov;
-                    tracker_config.focal_sweep = false;
-                    let inside = (0.0..w as f64).contains(&cx) && (0.0..h as f64).contains(&cy);
-                    if !inside {
-                        tracing::warn!(
-                            "intrinsics: the model's principal point ({cx:.1}, {cy:.1}) lies \
-                             outside the {w}×{h} image; the image centre instead"
-                        );
-                    }
-                    seeded_pp = inside.then_some([cx, cy]);
-                    let [cx, cy] =
-                        seeded_pp.unwrap_or([0.5 * (w as f64 - 1.0), 0.5 * (h as f64 - 1.0)]);
-                    tracker_config.initial_intrinsics =
-                        Some(rvipe_calib::Pinhole::new(fx, fy, cx, cy));
+                Ok(k) => {
+                    let (fov, pp) = crate::config::seed_intrinsics(&mut tracker_config, k, w, h);
                     tracker = Tracker::new(tracker_config, w, h);
                     tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
                     seeded_fov = Some(fov);
-                    tracing::info!(
-                        "intrinsics: seeded fx {fx:.1}, fy {fy:.1} px ({fov:.1}° horizontal), \
-                         principal point ({cx:.1}, {cy:.1})"
-                    );
+                    seeded_pp = pp;
                 }
                 Err(e) => {
                     tracing::warn!("intrinsics: model failed on the first frame ({e}); focal sweep")

@@ -48,10 +48,34 @@ fn backend(prefix: &str, out: &Path, idle_exit: &str, ba_budget_ms: &str) -> Chi
     .unwrap()
 }
 
-fn infer(prefix: &str) -> Child {
-    rvipe(&["infer", "--prefix", prefix, "--features", "descriptor"])
-        .spawn()
-        .unwrap()
+fn infer(prefix: &str, models: Option<&Path>) -> Child {
+    let mut c = rvipe(&["infer", "--prefix", prefix, "--features", "descriptor"]);
+    if let Some(m) = models {
+        c.arg("--models").arg(m);
+    }
+    c.spawn().unwrap()
+}
+
+/// A manifest naming the SIMULATED intrinsics model (the simulator's true camera for
+/// any image, `scripts/models.py`), written into `dir`.
+fn sim_intrinsics_manifest(dir: &Path) -> PathBuf {
+    let model =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.models/tiny/sim_intrinsics.onnx");
+    assert!(
+        model.is_file(),
+        "tiny models missing: bash scripts/setup.sh --deps"
+    );
+    std::fs::create_dir_all(dir).unwrap();
+    let manifest = dir.join("models.toml");
+    std::fs::write(
+        &manifest,
+        format!(
+            "[intrinsics]\nfile = \"{}\"\ninput_size = [64, 48]\nkind = \"normalised\"\n",
+            model.display()
+        ),
+    )
+    .unwrap();
+    manifest
 }
 
 /// Waits until every stage in `stages` has published its first stats message.
@@ -109,7 +133,11 @@ fn three_processes_track_like_one() {
     let mut poses = ShmMessageSubscriber::<PoseMessage>::create(&prefix).unwrap();
     // Any start order: the consumers first here, so that no frame is lost.
     let mut back = backend(&prefix, &out, "4", "0");
-    let mut inf = infer(&prefix);
+    // The inference stage runs the intrinsics model on its first frame; the backend
+    // starts its tracker from it (as `rvipe run --models` below).
+    let manifest_dir = temp("manifest");
+    let manifest = sim_intrinsics_manifest(&manifest_dir);
+    let mut inf = infer(&prefix, Some(&manifest));
     wait_for(&prefix, &["backend", "infer"]);
     let mut cap = rvipe(&[
         "capture", "--prefix", &prefix, "--input", INPUT, "--rate", "5",
@@ -155,11 +183,29 @@ fn three_processes_track_like_one() {
         "--keyframe-flow",
         "1",
     ])
-    .args(["--frames", &frames.to_string(), "--out"])
+    .args(["--frames", &frames.to_string(), "--models"])
+    .arg(&manifest)
+    .arg("--out")
     .arg(&single)
     .status()
     .unwrap();
     assert!(status.success());
+    // Both took the model's principal point (the truth's within half a pixel: 164.3,
+    // 114.7 at 320×240) and kept it.
+    for r in [&r, &report(&single)] {
+        let pp = &r["seeded_principal_point"];
+        let (cx, cy) = (
+            pp[0].as_f64().expect("seeded"),
+            pp[1].as_f64().expect("seeded"),
+        );
+        assert!((cx - 164.3).abs() < 0.5 && (cy - 114.7).abs() < 0.5, "{pp}");
+    }
+    for d in [&out, &single] {
+        let k: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join("intrinsics.json")).unwrap()).unwrap();
+        assert!((k["cx"].as_f64().unwrap() - 164.3).abs() < 0.5, "{k}");
+        assert!((k["fy"].as_f64().unwrap() - 269.6).abs() < 0.01, "{k}");
+    }
     let ((a3, k3), (a1, k1)) = (ate(&out), ate(&single));
     eprintln!("ATE sim3: three processes {a3:.4} m ({k3} keyframes), one {a1:.4} m ({k1})");
     assert!(
@@ -171,7 +217,7 @@ fn three_processes_track_like_one() {
         // The same frames in: the same keyframes out.
         assert_eq!(k3, k1);
     }
-    for d in [out, single] {
+    for d in [out, single, manifest_dir] {
         let _ = std::fs::remove_dir_all(d);
     }
 }
@@ -184,7 +230,7 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
     // A 1 ms time box: every keyframe after the warm-up runs one refresh and one GN
     // iteration only, and the trajectory stays valid.
     let mut back = backend(&prefix, &out, "6", "1");
-    let mut inf = infer(&prefix);
+    let mut inf = infer(&prefix, None);
     wait_for(&prefix, &["backend", "infer"]);
     let mut cap = rvipe(&[
         "capture", "--prefix", &prefix, "--input", INPUT, "--rate", "8",
@@ -259,7 +305,7 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
         )
         .unwrap();
 
-    let mut inf = infer(&prefix);
+    let mut inf = infer(&prefix, None);
     let deadline = Instant::now() + Duration::from_secs(60);
     while last < killed_at + 20 {
         assert!(

@@ -92,6 +92,9 @@ pub struct Backend {
     last_seq: Option<u64>,
     feature_failures_in: u64,
     rejected_local: u64,
+    /// The inference stage's intrinsics model's seed, if the tracker took one: the
+    /// horizontal field of view (degrees) and the principal point, if taken.
+    seeded: Option<(f64, Option<[f64; 2]>)>,
     /// The current frame's BA deadline, monotonic nanoseconds (read by the tracker's budget).
     deadline_ns: Arc<AtomicU64>,
     /// Counters and latencies.
@@ -124,6 +127,7 @@ impl Backend {
             last_seq: None,
             feature_failures_in: 0,
             rejected_local: 0,
+            seeded: None,
             deadline_ns: Arc::new(AtomicU64::new(u64::MAX)),
             meter: Meter::new("backend"),
             memory: MemoryTrace::new(Duration::from_secs(10)),
@@ -165,11 +169,16 @@ impl Backend {
     ) -> Result<bool> {
         let t0 = Instant::now();
         if self.builder.is_none() {
-            let config = TrackerConfig {
+            let mut config = TrackerConfig {
                 kernel: self.kernel,
                 ..self.opts.tracker
             };
-            let mut tracker = Tracker::new(config, h.width as usize, h.height as usize);
+            let (w, hh) = (h.width as usize, h.height as usize);
+            if config.intrinsics.is_none() && h.intrinsics != [0.0; 4] {
+                let k = h.intrinsics.map(f64::from);
+                self.seeded = Some(crate::config::seed_intrinsics(&mut config, k, w, hh));
+            }
+            let mut tracker = Tracker::new(config, w, hh);
             if self.opts.ba_budget_ms > 0.0 {
                 let deadline = Arc::clone(&self.deadline_ns);
                 tracker.set_ba_budget(Some(BaBudget(Box::new(move || {
@@ -384,6 +393,8 @@ impl Backend {
             "latency": self.meter.report(),
             "memory": self.memory.report(),
             "focal_sweep": self.tracker.as_ref().and_then(|t| t.focal_sweep()),
+            "seeded_fov_deg": self.seeded.map(|s| s.0),
+            "seeded_principal_point": self.seeded.and_then(|s| s.1),
             "initialised": self.tracker.as_ref().map(|t| t.initialised()),
             "short_warm_up_keyframes": self.tracker.as_ref().and_then(|t| t.short_warm_up()),
             "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",

@@ -85,6 +85,9 @@ pub struct Infer {
     max_len: usize,
     buf: Vec<f32>,
     rejected_here: u64,
+    /// The intrinsics model's estimate (zeros: none, or it failed), once it has run on
+    /// the first frame.
+    intrinsics: Option<[f32; 4]>,
     /// Counters and latencies.
     pub meter: Meter,
 }
@@ -114,6 +117,7 @@ impl Infer {
             max_len: 0,
             buf: Vec::new(),
             rejected_here: 0,
+            intrinsics: None,
             meter: Meter::new("infer"),
         })
     }
@@ -186,6 +190,18 @@ impl Infer {
             return Ok(false);
         }
         let (w, hh) = (h.width as usize, h.height as usize);
+        let intrinsics = *self.intrinsics.get_or_insert_with(|| {
+            let Some(m) = self.models.intrinsics.as_mut() else {
+                return [0.0; 4];
+            };
+            match m.estimate(pixels, w, hh) {
+                Ok(k) => k.map(|v| v as f32),
+                Err(e) => {
+                    tracing::warn!("infer: intrinsics model failed on the first frame ({e})");
+                    [0.0; 4]
+                }
+            }
+        });
         let features = self.features.as_mut().context("feature source")?;
         let (dim, status) = if features.is_some() {
             match features.compute(pixels, w, hh, h.seq as usize, &mut self.buf) {
@@ -208,6 +224,7 @@ impl Infer {
             status,
             infer_ms: (t0.elapsed().as_secs_f64() * 1e3) as f32,
             source: self.source_kind,
+            intrinsics,
         };
         let buf = &self.buf;
         out.publisher(self.max_len)?
