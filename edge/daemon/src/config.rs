@@ -77,7 +77,6 @@ pub fn seed_intrinsics(
     }
     let seeded = inside.then_some([cx, cy]);
     let [px, py] = seeded.unwrap_or([0.5 * (w - 1.0), 0.5 * (h - 1.0)]);
-    tracker.initial_fov_deg = fov;
     tracker.focal_sweep = false;
     tracker.initial_intrinsics = Some(rvipe_calib::Pinhole::new(fx, fy, px, py));
     tracing::info!(

@@ -115,8 +115,9 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     };
     let mut tracker = Tracker::new(tracker_config, w, h);
     tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
-    let mut seeded_fov = None;
-    let mut seeded_pp: Option<[f64; 2]> = None;
+    // An intrinsics model's seed: the field of view (degrees) and the principal point
+    // if taken (`config::seed_intrinsics`).
+    let mut seeded: Option<(f64, Option<[f64; 2]>)> = None;
     let voxel = opts
         .voxel
         .or_else(|| depth.is_metric().then_some(crate::mapping::METRIC_VOXEL_M));
@@ -161,11 +162,9 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         {
             match m.estimate(&pixels, w, h) {
                 Ok(k) => {
-                    let (fov, pp) = crate::config::seed_intrinsics(&mut tracker_config, k, w, h);
+                    seeded = Some(crate::config::seed_intrinsics(&mut tracker_config, k, w, h));
                     tracker = Tracker::new(tracker_config, w, h);
                     tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
-                    seeded_fov = Some(fov);
-                    seeded_pp = pp;
                 }
                 Err(e) => {
                     tracing::warn!("intrinsics: model failed on the first frame ({e}); focal sweep")
@@ -271,8 +270,8 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": opts.kernel,
         "dropped_frames": 0,
         "features": label,
-        "seeded_fov_deg": seeded_fov,
-        "seeded_principal_point": seeded_pp,
+        "seeded_fov_deg": seeded.map(|s| s.0),
+        "seeded_principal_point": seeded.and_then(|s| s.1),
         "intrinsics_given": tracker_config.intrinsics.is_some(),
         "focal_sweep": tracker.focal_sweep(),
         "covisibility_links": tracker.covisibility_links(),

@@ -268,24 +268,30 @@ fn run_report(args: &[&str], out: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap()
 }
 
-#[test]
-fn a_depth_model_gives_the_keyframes_their_priors() {
-    let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.models/tiny");
+/// `dir/models.toml` (`dir` created) naming the tiny model `file` (64×48 input,
+/// `scripts/models.py`) for `role`, with the role's `rest` lines.
+fn tiny_manifest(dir: &Path, role: &str, file: &str, rest: &str) -> PathBuf {
+    let model = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../.models/tiny")
+        .join(file);
     assert!(
-        tiny.join("depth.onnx").is_file(),
+        model.is_file(),
         "tiny models missing: bash scripts/setup.sh --deps"
     );
-    let dir = scratch("depth");
-    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::create_dir_all(dir).unwrap();
     let manifest = dir.join("models.toml");
-    std::fs::write(
-        &manifest,
-        format!(
-            "[depth]\nfile = \"{}\"\ninput_size = [64, 48]\nkind = \"inverse\"\n",
-            tiny.join("depth.onnx").display()
-        ),
-    )
-    .unwrap();
+    let text = format!(
+        "[{role}]\nfile = \"{}\"\ninput_size = [64, 48]\n{rest}",
+        model.display()
+    );
+    std::fs::write(&manifest, text).unwrap();
+    manifest
+}
+
+#[test]
+fn a_depth_model_gives_the_keyframes_their_priors() {
+    let dir = scratch("depth");
+    let manifest = tiny_manifest(&dir, "depth", "depth.onnx", "kind = \"inverse\"\n");
     let out = dir.join("out");
     let (m, o) = (manifest.display().to_string(), out.display().to_string());
     let args = [
@@ -325,23 +331,9 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
 fn an_intrinsics_model_seeds_the_focal_length_and_the_principal_point() {
     // The tiny model answers (fx/W, fy/H, cx/W, cy/H) = (0.8, 1.1, 0.52, 0.47) for any
     // image (scripts/models.py).
-    let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.models/tiny");
-    assert!(
-        tiny.join("intrinsics.onnx").is_file(),
-        "tiny models missing: bash scripts/setup.sh --deps"
-    );
     let dir = scratch("intrinsics");
-    std::fs::create_dir_all(&dir).unwrap();
-    let manifest = dir.join("models.toml");
-    std::fs::write(
-        &manifest,
-        format!(
-            "[intrinsics]\nfile = \"{}\"\ninput_size = [64, 48]\nmean = [0.5, 0.5, 0.5]\n\
-             std = [0.25, 0.25, 0.25]\nkind = \"normalised\"\n",
-            tiny.join("intrinsics.onnx").display()
-        ),
-    )
-    .unwrap();
+    let rest = "mean = [0.5, 0.5, 0.5]\nstd = [0.25, 0.25, 0.25]\nkind = \"normalised\"\n";
+    let manifest = tiny_manifest(&dir, "intrinsics", "intrinsics.onnx", rest);
     let out = dir.join("out");
     let (m, o) = (manifest.display().to_string(), out.display().to_string());
     let report = run_report(
