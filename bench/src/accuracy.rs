@@ -84,6 +84,7 @@ fn one_run(
 ) -> Result<RunFigures> {
     let mut opts = RunOptions::new(&format!("sim:{scene}:{}x{}", b.width, b.height), out);
     opts.frames = Some(b.frames);
+    opts.existing = rvipe_daemon::out_dir::Existing::Replace;
     opts.kernel = kernel.to_string();
     opts.depth = depth;
     opts.features = b.features;

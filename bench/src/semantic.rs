@@ -50,6 +50,7 @@ pub fn semantic(
         let est = root.join(name).join("est");
         let mut opts = RunOptions::new(&format!("sim:{name}:{width}x{height}"), &est);
         opts.frames = Some(frames);
+        opts.existing = rvipe_daemon::out_dir::Existing::Replace;
         opts.depth = depth;
         opts.tracker = tracker;
         crate::accuracy::scale_to_width(&mut opts, keyframe_flow, width);

@@ -80,6 +80,12 @@ fn service_name(prefix: &str, topic: &str) -> Result<ServiceName, IpcError> {
         .map_err(shm("service name"))
 }
 
+/// Whether SIGINT or SIGTERM arrived since the last call that said so (the first call
+/// installs the handlers: call it once at start). For a loop without a node.
+pub fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}
+
 /// A process's own node: on creation it removes what dead nodes (killed processes) left
 /// behind, so a restarted stage rejoins; [`ShmNode::wait`] sleeps and tells whether
 /// SIGTERM or SIGINT arrived.

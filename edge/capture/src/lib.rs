@@ -60,6 +60,9 @@ pub enum CaptureError {
         /// The sequence's height.
         h: usize,
     },
+    /// One file of an image sequence could not be read; it is skipped (transient).
+    #[error("frame skipped: {0}")]
+    UnreadableFrame(tum::TumError),
     /// A camera cannot be used (absent at start, no usable format, changed its size).
     #[error("camera {device}: {source}")]
     Camera {
@@ -131,9 +134,16 @@ impl CaptureError {
     /// Whether the source may give frames again after this error (a camera reconnecting,
     /// one bad buffer): the caller counts it and reads on.
     pub fn is_transient(&self) -> bool {
+        self.is_bad_frame() || matches!(self, Self::CameraUnavailable { .. })
+    }
+
+    /// Whether this one frame is bad and the source goes on with the next (a file that
+    /// does not decode or has another size, a camera buffer that does not convert): a
+    /// consumer counts these in a row against its limit.
+    pub fn is_bad_frame(&self) -> bool {
         matches!(
             self,
-            Self::CameraUnavailable { .. } | Self::BadBuffer { .. }
+            Self::UnreadableFrame(_) | Self::SizeChanged { .. } | Self::BadBuffer { .. }
         )
     }
 }
@@ -246,7 +256,10 @@ impl FileFrames {
         let Some((t, path)) = self.files.get(self.next) else {
             return Ok(None);
         };
-        let img = tum::read_rgb(path)?;
+        // A bad file is passed: the next call reads the one after it.
+        let seq = self.next as u64;
+        self.next += 1;
+        let img = tum::read_rgb(path).map_err(CaptureError::UnreadableFrame)?;
         if (img.width, img.height) != (w, h) {
             return Err(CaptureError::SizeChanged {
                 path: path.clone(),
@@ -257,12 +270,10 @@ impl FileFrames {
             });
         }
         dst.copy_from_slice(&img.data);
-        let meta = FrameMeta {
-            seq: self.next as u64,
+        Ok(Some(FrameMeta {
+            seq,
             timestamp_s: *t,
-        };
-        self.next += 1;
-        Ok(Some(meta))
+        }))
     }
 }
 

@@ -1,7 +1,8 @@
 //! The edge daemon's subcommands: `capture`, `infer`, `backend` (one process each,
 //! over iceoryx2 services under `--prefix`) and `stats` (their live counters).
 
-use anyhow::{Result, bail};
+use anyhow::Result;
+use rvipe_daemon::args;
 use rvipe_daemon::stages::{backend, capture, infer};
 use rvipe_ipc::shm::ShmMessageSubscriber;
 use rvipe_ipc::{MessageSubscriber, StatsMessage};
@@ -22,7 +23,7 @@ pub struct CaptureArgs {
     #[arg(long, default_value = DEFAULT_PREFIX)]
     prefix: String,
     /// Frames per second (0: as fast as the source gives them; cameras pace themselves).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = args::frame_rate)]
     rate: f64,
     /// Stop after this many frames.
     #[arg(long)]
@@ -45,7 +46,7 @@ pub struct InferArgs {
     #[arg(long)]
     models: Option<PathBuf>,
     /// Skip frames older than this at intake, milliseconds (0: never).
-    #[arg(long, default_value_t = 1000.0)]
+    #[arg(long, default_value_t = 1000.0, value_parser = args::milliseconds)]
     max_age_ms: f64,
 }
 
@@ -59,7 +60,7 @@ pub struct BackendArgs {
     prefix: String,
     /// Robust kernel: off, l2, huber, ark, ark-cauchy, cauchy, gm; NAME:SCALE sets its
     /// scale in grid pixels (default 1).
-    #[arg(long, default_value = rvipe_daemon::pipeline::DEFAULT_KERNEL)]
+    #[arg(long, default_value = rvipe_daemon::pipeline::DEFAULT_KERNEL, value_parser = args::kernel_name)]
     kernel: String,
     /// The capture's --input (for groundtruth.txt of sim: inputs).
     #[arg(long)]
@@ -68,7 +69,7 @@ pub struct BackendArgs {
     #[arg(long)]
     models: Option<PathBuf>,
     /// Map voxel side in map units (default: 2.5% of the first keyframe's median depth).
-    #[arg(long)]
+    #[arg(long, value_parser = args::voxel)]
     voxel: Option<f64>,
     /// The most voxels the map keeps (0: no bound); past it the least supported go.
     #[arg(long, default_value_t = rvipe_slam::map::MapConfig::default().max_voxels)]
@@ -77,16 +78,16 @@ pub struct BackendArgs {
     #[arg(long, default_value_t = 10)]
     save_every: usize,
     /// Skip features older than this at intake, milliseconds (0: never).
-    #[arg(long, default_value_t = 5000.0)]
+    #[arg(long, default_value_t = 5000.0, value_parser = args::milliseconds)]
     max_age_ms: f64,
     /// Stop after this many frames.
     #[arg(long)]
     frames: Option<usize>,
     /// Finish after this many seconds without input, once input was seen (0: never).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = args::seconds)]
     idle_exit: f64,
     /// Keyframe when the mean confident flow exceeds this many grid pixels.
-    #[arg(long)]
+    #[arg(long, value_parser = args::grid_pixels)]
     keyframe_flow: Option<f32>,
     /// Known intrinsics `fx,fy,cx,cy` in pixels of the input frames: used as given, no
     /// calibration.
@@ -99,7 +100,7 @@ pub struct BackendArgs {
     /// (at least one flow refresh and one GN iteration always run; 0: none). Default:
     /// none with `--mapping thread` (no frame waits for the BA; cut short, it cost
     /// walking_xyz 0.4 → 5 cm), 250 with `--mapping inline`.
-    #[arg(long)]
+    #[arg(long, value_parser = args::milliseconds)]
     ba_budget_ms: Option<f64>,
     /// Where the keyframe work runs: `thread` (its own thread: a frame's pose never
     /// waits for it) or `inline` (each frame tracked to the end before the next: the
@@ -115,14 +116,11 @@ pub struct StatsArgs {
     prefix: String,
     /// Listen this long, print the newest counters of every stage as one JSON object
     /// and exit (instead of a refreshing table).
-    #[arg(long)]
+    #[arg(long, value_parser = args::seconds)]
     once: Option<f64>,
 }
 
 pub fn capture(args: &CaptureArgs) -> Result<()> {
-    if !(args.rate.is_finite() && args.rate >= 0.0) {
-        bail!("--rate must be a non-negative number of frames per second");
-    }
     capture::run(&capture::CaptureOptions {
         input: args.input.clone(),
         prefix: args.prefix.clone(),
@@ -154,9 +152,6 @@ pub fn backend(args: &BackendArgs) -> Result<()> {
     let ba_budget_ms = args
         .ba_budget_ms
         .unwrap_or(if thread { 0.0 } else { 250.0 });
-    if !(ba_budget_ms.is_finite() && ba_budget_ms >= 0.0) {
-        bail!("--ba-budget-ms must be a non-negative number of milliseconds");
-    }
     backend::run(backend::BackendOptions {
         prefix: args.prefix.clone(),
         out: args.out.clone(),
@@ -192,7 +187,7 @@ pub fn stats(args: &StatsArgs) -> Result<()> {
     let mut rx = ShmMessageSubscriber::<StatsMessage>::create(&args.prefix)?;
     let mut latest: BTreeMap<String, StatsMessage> = BTreeMap::new();
     if let Some(seconds) = args.once {
-        let deadline = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
+        let deadline = Instant::now() + Duration::from_secs_f64(seconds);
         while Instant::now() < deadline {
             rx.drain(&mut |s| {
                 latest.insert(s.stage_name().to_string(), *s);

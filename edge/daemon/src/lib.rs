@@ -2,6 +2,7 @@
 //! ([`features`]), the fused map ([`mapping`]), grounding queries ([`grounding`]) and
 //! the semantic map metrics ([`semantic_eval`]).
 
+pub mod args;
 pub mod config;
 pub mod depth_prior;
 pub mod features;
@@ -10,6 +11,7 @@ pub mod gt_map;
 pub mod log;
 pub mod mapping;
 pub mod memory;
+pub mod out_dir;
 pub mod outputs;
 pub mod pipeline;
 pub mod semantic_eval;

@@ -8,6 +8,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
+use rvipe_daemon::args;
 use rvipe_sim::{SceneName, SimConfig, Simulator};
 use rvipe_slam::eval::{Alignment, evaluate};
 use std::path::PathBuf;
@@ -63,10 +64,10 @@ struct SimArgs {
     #[arg(long)]
     out: PathBuf,
     /// Image width, pixels.
-    #[arg(long, default_value_t = 640)]
+    #[arg(long, default_value_t = 640, value_parser = args::image_side)]
     width: usize,
     /// Image height, pixels.
-    #[arg(long, default_value_t = 480)]
+    #[arg(long, default_value_t = 480, value_parser = args::image_side)]
     height: usize,
     /// Seed of textures, motion phases and noise.
     #[arg(long, default_value_t = 0)]
@@ -75,10 +76,10 @@ struct SimArgs {
 
 #[derive(clap::Args, Debug)]
 struct RunArgs {
-    /// sim:SCENE[:WxH], images:DIR or tum:DIR.
+    /// sim:SCENE[:WxH], images:DIR, tum:DIR or v4l2:/dev/videoN[:WxH[@FPS]].
     #[arg(long)]
     input: String,
-    /// Output folder (created).
+    /// Output folder (created; one holding a run is refused without --resume or --force).
     #[arg(long)]
     out: PathBuf,
     /// Stop after this many frames (simulated inputs are endless; default 300 for them).
@@ -86,7 +87,7 @@ struct RunArgs {
     frames: Option<usize>,
     /// Robust kernel: off, l2, huber, ark, ark-cauchy, cauchy, gm; NAME:SCALE sets its
     /// scale in grid pixels (default 1).
-    #[arg(long, default_value = rvipe_daemon::pipeline::DEFAULT_KERNEL)]
+    #[arg(long, default_value = rvipe_daemon::pipeline::DEFAULT_KERNEL, value_parser = args::kernel_name)]
     kernel: String,
     /// Keyframe features: auto (the manifest's model; SIMULATED oracle embeddings for
     /// sim: inputs; else the built-in descriptor), oracle, descriptor, model, none.
@@ -97,7 +98,7 @@ struct RunArgs {
     models: Option<PathBuf>,
     /// Map voxel side in map units (default: 5 cm with a metric depth prior, else 2.5%
     /// of the first keyframe's median depth).
-    #[arg(long)]
+    #[arg(long, value_parser = args::voxel)]
     voxel: Option<f64>,
     /// The most voxels the map keeps (0: no bound); past it the least supported go.
     #[arg(long, default_value_t = rvipe_slam::map::MapConfig::default().max_voxels)]
@@ -110,7 +111,7 @@ struct RunArgs {
     live: Option<String>,
     /// Keyframe when the mean confident flow exceeds this many grid pixels (default 2 at
     /// 640 px width; halve it at half the width).
-    #[arg(long)]
+    #[arg(long, value_parser = args::grid_pixels)]
     keyframe_flow: Option<f32>,
     /// Known intrinsics `fx,fy,cx,cy` in pixels of the input frames: used as given (no
     /// calibration, no intrinsics model).
@@ -123,18 +124,29 @@ struct RunArgs {
     /// Tracker parameters (TOML, `[tracker]`; `config/default.toml` lists them all).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// `--out` holds an earlier run: keep it (moved into OUT/segments/NNN/) and start a
+    /// new segment.
+    #[arg(long, conflicts_with = "force")]
+    resume: bool,
+    /// `--out` holds an earlier run: replace it.
+    #[arg(long)]
+    force: bool,
+    /// End the run after this many unreadable frames in a row (each one is skipped,
+    /// counted and logged).
+    #[arg(long, default_value_t = rvipe_daemon::pipeline::DEFAULT_MAX_BAD_FRAMES)]
+    max_bad_frames: usize,
 }
 
 #[derive(clap::Args, Debug)]
 struct QueryArgs {
     /// The run's output folder (or its map.bin).
-    #[arg(long, required_unless_present = "live")]
+    #[arg(long)]
     map: Option<PathBuf>,
     /// Ask a running `rvipe run --live PREFIX` over iceoryx2 instead.
     #[arg(long, conflicts_with = "map")]
     live: Option<String>,
     /// Seconds to wait for a live answer.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = args::seconds)]
     timeout: f64,
     /// Text to ground.
     #[arg(long, conflicts_with = "example")]
@@ -147,7 +159,7 @@ struct QueryArgs {
     top_k: usize,
     /// Voxels scoring at least this form clusters (relevancy in [0, 1], or cosine with
     /// --no-negatives / --example).
-    #[arg(long)]
+    #[arg(long, value_parser = args::score)]
     threshold: Option<f32>,
     /// Score by plain cosine instead of relevancy against the canonical negatives.
     #[arg(long)]
@@ -207,7 +219,7 @@ struct AteArgs {
     #[arg(long, value_enum, default_value = "sim3")]
     align: AlignArg,
     /// Largest timestamp difference for associating poses, seconds.
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = 0.02, value_parser = args::seconds)]
     max_diff: f64,
 }
 
@@ -241,6 +253,7 @@ fn sim(args: &SimArgs) -> Result<()> {
 }
 
 fn run(args: &RunArgs) -> Result<()> {
+    use rvipe_daemon::out_dir::Existing;
     use rvipe_daemon::pipeline::{RunOptions, run};
     let mut opts = RunOptions {
         frames: args.frames,
@@ -252,6 +265,12 @@ fn run(args: &RunArgs) -> Result<()> {
         save_every: args.save_every,
         live: args.live.clone(),
         depth: args.depth_prior.parse()?,
+        existing: match (args.resume, args.force) {
+            (true, _) => Existing::NewSegment,
+            (_, true) => Existing::Replace,
+            _ => Existing::Refuse,
+        },
+        max_bad_frames: args.max_bad_frames,
         ..RunOptions::new(&args.input, &args.out)
     };
     opts.tracker = rvipe_daemon::config::tracker_config(
@@ -272,6 +291,26 @@ fn parse_point(s: &str) -> Result<[f32; 3]> {
         [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
         _ => bail!("--example '{s}': expected three numbers X,Y,Z"),
     }
+}
+
+/// Refuses a `--ply` path that holds anything but a PLY file (a run's `map.bin`, say):
+/// the query never overwrites what it did not write.
+fn check_ply_target(ply: &std::path::Path) -> Result<()> {
+    use std::io::Read;
+    if ply.is_dir() {
+        bail!("--ply {}: is a folder; give a file name", ply.display());
+    }
+    if let Ok(mut file) = std::fs::File::open(ply) {
+        let mut head = [0u8; 4];
+        let is_ply = file.read_exact(&mut head).is_ok() && &head == b"ply\n";
+        if !is_ply {
+            bail!(
+                "--ply {}: exists and is not a PLY file; not overwritten (choose another name)",
+                ply.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 fn query(args: &QueryArgs) -> Result<()> {
@@ -302,7 +341,7 @@ fn query(args: &QueryArgs) -> Result<()> {
             body["threshold"] = serde_json::json!(t);
         }
         let mut client = rvipe_ipc::query::QueryClient::create(prefix)?;
-        let timeout = std::time::Duration::from_secs_f64(args.timeout.max(0.0));
+        let timeout = std::time::Duration::from_secs_f64(args.timeout);
         let reply = client
             .ask(body.to_string().as_bytes(), timeout)?
             .with_context(|| format!("no answer on {prefix}/query within {:.1} s (is `rvipe run --live {prefix}` running?)", args.timeout))?;
@@ -314,7 +353,13 @@ fn query(args: &QueryArgs) -> Result<()> {
         println!("{json}");
         return Ok(());
     }
-    let map = args.map.as_deref().context("give --map or --live")?;
+    let map = args
+        .map
+        .as_deref()
+        .context("give --map OUT (a run's folder or its map.bin) or --live PREFIX")?;
+    if let Some(ply) = &args.ply {
+        check_ply_target(ply)?;
+    }
     let t0 = std::time::Instant::now();
     let mut g = Grounder::open(map, args.models.as_deref())?;
     let load_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -344,9 +389,6 @@ fn eval_semantic(args: &SemanticArgs) -> Result<()> {
 }
 
 fn eval_ate(args: &AteArgs) -> Result<()> {
-    if !(args.max_diff.is_finite() && args.max_diff >= 0.0) {
-        bail!("--max-diff must be a non-negative number of seconds");
-    }
     let gt = rvipe_sim::tum::read_trajectory(&args.gt)?;
     let est = rvipe_sim::tum::read_trajectory(&args.est)?;
     let alignment = match args.align {
@@ -385,9 +427,18 @@ fn main() -> ExitCode {
                 let _ = e.print();
                 return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
             }
-            // One line: clap's first line names the problem; the rest is usage.
+            // One line: clap's first line names the problem, with the indented lines
+            // under it (the arguments it means); the rest is usage.
             let text = e.render().to_string();
-            let first = text.lines().next().unwrap_or("error: invalid arguments");
+            let mut lines = text.lines();
+            let mut first = lines
+                .next()
+                .unwrap_or("error: invalid arguments")
+                .to_string();
+            for named in lines.take_while(|l| l.starts_with("  ")) {
+                first.push(' ');
+                first.push_str(named.trim());
+            }
             eprintln!("{first} (see 'rvipe --help')");
             return ExitCode::from(2);
         }

@@ -30,6 +30,10 @@ pub struct MapBuilder {
     since_save: usize,
     /// Keyframes whose fusion failed (counted, logged, skipped).
     pub failures: usize,
+    /// Periodic saves that failed (counted, logged, tried again).
+    pub save_failures: usize,
+    /// The keyframe count at the last save of the window's map.
+    previewed_at: Option<usize>,
 }
 
 fn median_depth(kf: &RetiredKeyframe) -> Option<f64> {
@@ -58,6 +62,8 @@ impl MapBuilder {
             max_voxels: MapConfig::default().max_voxels,
             since_save: 0,
             failures: 0,
+            save_failures: 0,
+            previewed_at: None,
         }
     }
 
@@ -103,17 +109,43 @@ impl MapBuilder {
         }
         self.since_save += 1;
         if self.save_every > 0 && self.since_save >= self.save_every {
-            self.save()?;
+            // A periodic save that fails (a full disk) is counted and tried again at
+            // the next; the map on disk stays the last complete one.
+            if let Err(e) = self.save() {
+                self.save_failures += 1;
+                tracing::warn!("map: not saved ({e:#}); {} failed saves", self.save_failures);
+            }
         }
         Ok(())
     }
 
-    /// Fuses everything the tracker retired since the last call.
+    /// Fuses everything the tracker retired since the last call. Until a keyframe has
+    /// left the window, every `save_every` keyframes saves a map of the window's
+    /// keyframes as they stand (not kept): a run stopped early still has a map.
     pub fn fuse_retired(&mut self, tracker: &mut Tracker) -> Result<()> {
         let k = tracker.grid_intrinsics();
         let retired = tracker.take_retired();
         for kf in &retired {
             self.fuse(kf, &k, tracker.pca())?;
+        }
+        let keyframes = tracker.keyframe_count();
+        if self.map.is_none()
+            && self.save_every > 0
+            && tracker.initialised()
+            && keyframes % self.save_every == 0
+            && self.previewed_at != Some(keyframes)
+        {
+            self.previewed_at = Some(keyframes);
+            let window = tracker.window_records();
+            let mut preview = Self::new(&self.out, self.voxel, &self.label, 0);
+            preview.max_voxels = self.max_voxels;
+            for kf in &window {
+                preview.fuse(kf, &k, tracker.pca())?;
+            }
+            if let Err(e) = preview.save() {
+                self.save_failures += 1;
+                tracing::warn!("map: window map not saved ({e:#})");
+            }
         }
         Ok(())
     }

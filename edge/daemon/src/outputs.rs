@@ -1,7 +1,6 @@
 //! The files a run or a backend writes into its output folder, each with an atomic
-//! rename (a crash leaves the previous complete version, never a torn file) — except
-//! the trajectory while a run goes on ([`TrajectoryWriter`]), whose final poses are
-//! appended once and never rewritten.
+//! rename: a crash or a full disk leaves the previous complete version, never a torn
+//! or shorter file.
 
 use anyhow::{Context, Result};
 use rvipe_calib::StampedPose;
@@ -34,15 +33,14 @@ pub fn write_trajectories(out: &Path, tracker: &Tracker) -> Result<usize> {
     Ok(keyframes.len())
 }
 
-/// `trajectory.txt` and `keyframes.txt` kept up to date while a run goes on, at a cost
-/// bounded by what changed rather than by the run's length: the poses that will not
-/// change again ([`Tracker::final_poses_since`]) are appended once, and only the
-/// window's ([`Tracker::live_poses`]) are rewritten after them (the file is cut back
-/// to its final part first); the keyframe stamps are appended. (Rewriting everything
-/// at each keyframe, as the end of a run does, would write ~860k lines a second after
-/// a day at 10 FPS.) A crash in the middle of an update can tear the file's last line;
-/// the final poses before it stay as written. Should the tracker ever hand over poses
-/// out of time order, the writer falls back to rewriting both files whole.
+/// `trajectory.txt` and `keyframes.txt` kept up to date while a run goes on, each
+/// update a new file renamed over the old one, so a reader never sees either torn or
+/// shorter: the poses that will not change again ([`Tracker::final_poses_since`]) are
+/// formatted once and kept as the file's first part, which the kernel copies
+/// (`std::fs::copy`) into the new file before the window's poses
+/// ([`Tracker::live_poses`]) are written after them; the keyframe stamps are appended
+/// the same way. Should the tracker ever hand over poses out of time order, the writer
+/// falls back to rewriting both files whole.
 #[derive(Debug, Default)]
 pub struct TrajectoryWriter {
     /// The final poses written so far.
@@ -52,6 +50,8 @@ pub struct TrajectoryWriter {
     /// The newest final pose's stamp (none written yet: none).
     final_until_s: Option<f64>,
     keyframes_written: usize,
+    /// Bytes of `keyframes.txt` written so far.
+    stamp_bytes: u64,
     /// Whether each file was started (a stale one from an earlier run cut to nothing).
     started: bool,
     stamps_started: bool,
@@ -60,6 +60,33 @@ pub struct TrajectoryWriter {
     /// Bytes the last update wrote.
     last_bytes: usize,
     text: String,
+}
+
+/// Replaces `path` by its first `kept` bytes (none: nothing of it) followed by `text`,
+/// through `PATH.tmp` and a rename; a failed write (a full disk) leaves `path` as it
+/// was and no temporary file.
+fn replace_keeping(path: &Path, kept: Option<u64>, text: &str) -> std::io::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    let written = (|| {
+        let mut file = match kept {
+            Some(bytes) => {
+                std::fs::copy(path, &tmp)?;
+                let file = std::fs::OpenOptions::new().write(true).open(&tmp)?;
+                file.set_len(bytes)?;
+                file
+            }
+            None => std::fs::File::create(&tmp)?,
+        };
+        file.seek(SeekFrom::End(0))?;
+        file.write_all(text.as_bytes())?;
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
 }
 
 /// Whether final poses `fresh` and then the window's `live` (each in time order) all
@@ -98,39 +125,25 @@ impl TrajectoryWriter {
         let final_len = self.text.len() as u64;
         push_trajectory_lines(&mut self.text, &live);
         let path = out.join("trajectory.txt");
-        let written = (|| {
-            let mut file = std::fs::OpenOptions::new()
-                .create(true)
-                .write(true)
-                .truncate(!self.started)
-                .open(&path)?;
-            file.set_len(self.final_bytes)?;
-            file.seek(SeekFrom::Start(self.final_bytes))?;
-            file.write_all(self.text.as_bytes())
-        })();
-        written.with_context(|| format!("{}", path.display()))?;
+        let kept = self.started.then_some(self.final_bytes);
+        replace_keeping(&path, kept, &self.text)
+            .with_context(|| format!("{}", path.display()))?;
         (self.cursor, self.final_until_s) = (cursor, until);
         self.final_bytes += final_len;
         self.last_bytes = self.text.len();
+        // The trajectory's part stands whatever happens to the stamps.
+        self.started = true;
         self.text.clear();
         let count = tracker.keyframe_count();
         for t in (self.keyframes_written..count).filter_map(|n| tracker.keyframe_stamp(n)) {
             self.text.push_str(&format!("{t:.6}\n"));
         }
         let list = out.join("keyframes.txt");
-        // The trajectory's part stands whatever happens to the stamps.
-        self.started = true;
-        let mut options = std::fs::OpenOptions::new();
-        if self.stamps_started {
-            options.append(true);
-        } else {
-            options.create(true).write(true).truncate(true);
-        }
-        options
-            .open(&list)
-            .and_then(|mut file| file.write_all(self.text.as_bytes()))
+        let kept = self.stamps_started.then_some(self.stamp_bytes);
+        replace_keeping(&list, kept, &self.text)
             .with_context(|| format!("{}", list.display()))?;
         self.stamps_started = true;
+        self.stamp_bytes += self.text.len() as u64;
         self.last_bytes += self.text.len();
         self.keyframes_written = count;
         Ok(count)

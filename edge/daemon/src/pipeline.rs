@@ -1,5 +1,7 @@
 //! `rvipe run`: frames from a source through the tracker, keyframe features, the fused
-//! map; trajectory, intrinsics, map and a report written into the output folder.
+//! map; trajectory, intrinsics, map and a report written into the output folder, after
+//! every keyframe and on every way out (end of input, frame limit, SIGINT or SIGTERM,
+//! an error).
 
 use crate::features::{FeatureChoice, FeatureSource};
 use crate::mapping::MapBuilder;
@@ -7,8 +9,8 @@ use crate::outputs::{
     TrajectoryWriter, percentiles, write_groundtruth, write_intrinsics, write_report,
     write_trajectories,
 };
-use anyhow::{Context, Result, bail};
-use rvipe_slam::kernel::Kernel;
+use crate::out_dir::Existing;
+use anyhow::{Result, anyhow, bail};
 use rvipe_slam::tracker::{Tracker, TrackerConfig};
 use std::path::{Path, PathBuf};
 
@@ -19,6 +21,9 @@ use std::path::{Path, PathBuf};
 /// features; 3.1 cm with the SIMULATED oracle features); at 0.3 by 4.4 cm (0.9 cm), and
 /// every simulator scene's 300-frame ATE went down or stayed (README, Numbers).
 pub const DEFAULT_KERNEL: &str = "huber:0.3";
+
+/// Unreadable frames in a row that end a run unless `--max-bad-frames` says otherwise.
+pub const DEFAULT_MAX_BAD_FRAMES: usize = 30;
 
 /// Everything `rvipe run` takes.
 #[derive(Debug, Clone)]
@@ -48,6 +53,10 @@ pub struct RunOptions {
     pub tracker: TrackerConfig,
     /// Keyframe depth priors.
     pub depth: crate::depth_prior::DepthChoice,
+    /// What to do with an output folder that holds an earlier run.
+    pub existing: Existing,
+    /// Unreadable frames in a row (each skipped, counted and logged) that end the run.
+    pub max_bad_frames: usize,
 }
 
 impl RunOptions {
@@ -66,27 +75,147 @@ impl RunOptions {
             live: None,
             tracker: TrackerConfig::default(),
             depth: crate::depth_prior::DepthChoice::None,
+            existing: Existing::Refuse,
+            max_bad_frames: DEFAULT_MAX_BAD_FRAMES,
         }
     }
 }
 
-/// Runs the pipeline; returns the report (also written to `OUT/report.json`).
+/// How a run's frame loop ended.
+#[derive(Debug)]
+enum Ended {
+    /// The input has no more frames.
+    Input,
+    /// `--frames` were tracked.
+    FrameLimit,
+    /// SIGINT or SIGTERM.
+    Interrupted,
+    /// An error; everything tracked before it is written, then the run fails with it.
+    Error(anyhow::Error),
+}
+
+impl Ended {
+    fn label(&self) -> String {
+        match self {
+            Ended::Input => "end of input".into(),
+            Ended::FrameLimit => "frame limit".into(),
+            Ended::Interrupted => "interrupted".into(),
+            Ended::Error(e) => format!("error: {e:#}"),
+        }
+    }
+}
+
+/// Per-frame latencies (ms) and counters of a run, for its report.
+#[derive(Debug, Default)]
+struct RunStats {
+    read_ms: Vec<f64>,
+    frame_ms: Vec<f64>,
+    keyframe_ms: Vec<f64>,
+    feature_ms: Vec<f64>,
+    keyframe_split: crate::stages::SplitStats,
+    /// Frames that could not be read (skipped, logged).
+    skipped_frames: usize,
+    /// Output updates that failed (logged; the next one writes everything again).
+    write_failures: usize,
+}
+
+impl RunStats {
+    fn latency(&self) -> serde_json::Value {
+        let p = |v: &[f64]| percentiles(&mut v.to_vec());
+        serde_json::json!({
+            "read": p(&self.read_ms),
+            "track_non_keyframe": p(&self.frame_ms),
+            "track_keyframe": p(&self.keyframe_ms),
+            "keyframe_split": self.keyframe_split.summary(),
+            "features": p(&self.feature_ms),
+        })
+    }
+}
+
+/// What the report says that the frame loop collected.
+struct ReportInputs<'a> {
+    opts: &'a RunOptions,
+    tracker: &'a Tracker,
+    tracker_config: &'a TrackerConfig,
+    builder: &'a MapBuilder,
+    stats: &'a RunStats,
+    frames: usize,
+    keyframes: usize,
+    seconds: f64,
+    features: &'a str,
+    depth: &'a str,
+    seeded: Option<(f64, Option<[f64; 2]>)>,
+    memory: serde_json::Value,
+    live_answered: Option<usize>,
+    /// `None` while the run goes on.
+    ended: Option<&'a Ended>,
+    segment_kept: Option<&'a Path>,
+}
+
+fn report_of(r: &ReportInputs) -> serde_json::Value {
+    let tracker = r.tracker;
+    let map = r.builder.map();
+    let refreshed = tracker.refreshed_cells();
+    // The map's scale against a metric prior, over the keyframes (1: metric).
+    let mut scales = tracker.prior_scales().to_vec();
+    scales.sort_by(f64::total_cmp);
+    let at = |q: f64| scales.get(((scales.len() as f64 - 1.0) * q).round() as usize);
+    let prior_scale = (!scales.is_empty()).then(|| {
+        serde_json::json!({"keyframes": scales.len(), "p10": at(0.1), "median": at(0.5), "p90": at(0.9)})
+    });
+    let mut report = serde_json::json!({
+        "input": r.opts.input, "frames": r.frames, "keyframes": r.keyframes,
+        "seconds": r.seconds, "fps": r.frames as f64 / r.seconds.max(1e-9), "kernel": r.opts.kernel,
+        "dropped_frames": 0,
+        "features": r.features,
+        "seeded_fov_deg": r.seeded.map(|s| s.0),
+        "seeded_principal_point": r.seeded.and_then(|s| s.1),
+        "intrinsics_given": r.tracker_config.intrinsics.is_some(),
+        "focal_sweep": tracker.focal_sweep(),
+        "covisibility_links": tracker.covisibility_links(),
+        "proximity_links": tracker.proximity_links(),
+        "anchor_links": tracker.anchor_links().0, "anchors": tracker.anchor_links().1,
+        "refreshed_cells": refreshed.0, "refresh_kept_cells": refreshed.1,
+        "depth_prior": r.depth, "prior_failures": tracker.prior_failures(),
+        "prior_scale": prior_scale,
+        "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
+        "initialised": tracker.initialised(), "short_warm_up_keyframes": tracker.short_warm_up(),
+        "lost_frames": tracker.lost_frames(),
+        "feature_failures": tracker.feature_failures(),
+        "pca": tracker.pca().map(|p| serde_json::json!({
+            "input_dim": p.input_dim, "components": p.components(), "explained": p.explained(),
+        })),
+        "map": map.map(|m| serde_json::json!({
+            "voxels": m.len(), "voxel_size": m.config().voxel, "fused_keyframes": m.fused_keyframes(),
+            "skipped_unstable_points": m.skipped_unstable(), "memory_bytes": m.memory_bytes(),
+            "dropped_voxels": m.dropped(),
+            "failed_keyframes": r.builder.failures,
+            "failed_saves": r.builder.save_failures,
+        })),
+        "latency": r.stats.latency(),
+        "memory": r.memory,
+        "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
+        "live_queries_answered": r.live_answered,
+    });
+    report["complete"] = r.ended.is_some().into();
+    report["ended"] = r.ended.map(Ended::label).into();
+    report["earlier_run_kept_in"] = r.segment_kept.map(|p| p.display().to_string()).into();
+    report["skipped_frames"] = r.stats.skipped_frames.into();
+    report["write_failures"] = r.stats.write_failures.into();
+    report
+}
+
+/// Runs the pipeline; returns the report (also written to `OUT/report.json`). The
+/// outputs are brought up to date after every keyframe and written whole however the
+/// frame loop ends; an error that ended it is returned after that.
 pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
+    let kernel = crate::args::kernel(&opts.kernel).map_err(|e| anyhow!(e))?;
     // Read (decoded, rendered) two frames ahead on a thread of its own.
     let mut source = rvipe_capture::ReadAhead::new(rvipe_capture::open(&opts.input)?, 2);
-    let kernel = Kernel::parse(&opts.kernel).with_context(|| {
-        format!(
-            "unknown kernel '{}' ({})",
-            opts.kernel,
-            rvipe_slam::kernel::KERNEL_NAMES
-        )
-    })?;
     let simulated = opts.input.starts_with("sim:");
     let limit = opts
         .frames
         .unwrap_or(if simulated { 300 } else { usize::MAX });
-    std::fs::create_dir_all(&opts.out)
-        .with_context(|| format!("cannot create output folder {}", opts.out.display()))?;
     let (w, h) = source.frame_size();
 
     let manifest = match &opts.models {
@@ -108,6 +237,11 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     let mut depth =
         crate::depth_prior::DepthSource::choose(opts.depth, &opts.input, w, h, &mut models)?;
     tracing::info!("depth prior: {}", depth.label());
+    let depth_label = depth.label();
+    // Every option is taken: only now is the output folder touched.
+    let segment_kept = crate::out_dir::claim(&opts.out, opts.existing)?;
+    // Installs the SIGINT / SIGTERM handlers: from here a signal ends the frame loop.
+    rvipe_ipc::shm::termination_requested();
 
     let mut tracker_config = TrackerConfig {
         kernel,
@@ -136,11 +270,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     };
     let mut pixels = vec![0u8; 3 * w * h];
     let mut stamps = Vec::new();
-    // Per-frame latency (ms) of waiting for the frame, tracking (keyframes apart) and
-    // features.
-    let (mut read_ms, mut frame_ms, mut keyframe_ms, mut feature_ms) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut keyframe_split = crate::stages::SplitStats::default();
+    let mut stats = RunStats::default();
     let mut trajectory = TrajectoryWriter::default();
     let mut memory = crate::memory::MemoryTrace::new(std::time::Duration::from_secs(10));
     let start = std::time::Instant::now();
@@ -148,11 +278,42 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         .total_frames()
         .map(|n| n.min(limit))
         .filter(|_| std::io::IsTerminal::is_terminal(&std::io::stderr()));
-    while stamps.len() < limit {
+    let (mut bad_in_row, mut waiting) = (0usize, 0u64);
+    let ended = loop {
+        if stamps.len() >= limit {
+            break Ended::FrameLimit;
+        }
+        if rvipe_ipc::shm::termination_requested() {
+            tracing::info!("run: termination requested; writing what is tracked");
+            break Ended::Interrupted;
+        }
         let t0 = std::time::Instant::now();
-        let Some(meta) = source.next_into(&mut pixels)? else {
-            break;
+        let meta = match source.next_into(&mut pixels) {
+            Ok(Some(meta)) => meta,
+            Ok(None) => break Ended::Input,
+            Err(e) if e.is_bad_frame() => {
+                stats.skipped_frames += 1;
+                bad_in_row += 1;
+                tracing::warn!("run: {e} ({bad_in_row} in a row, {} in all)", stats.skipped_frames);
+                if bad_in_row > opts.max_bad_frames {
+                    break Ended::Error(anyhow!(
+                        "{bad_in_row} unreadable frames in a row (--max-bad-frames {}); the last: {e}",
+                        opts.max_bad_frames
+                    ));
+                }
+                continue;
+            }
+            Err(e) if e.is_transient() => {
+                // A camera reconnecting: its source waits between tries.
+                waiting += 1;
+                if waiting.is_power_of_two() {
+                    tracing::warn!("run: {e} ({waiting} in a row)");
+                }
+                continue;
+            }
+            Err(e) => break Ended::Error(e.into()),
         };
+        (bad_in_row, waiting) = (0, 0);
         let t1 = std::time::Instant::now();
         memory.tick();
         let index = stamps.len();
@@ -190,27 +351,66 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         } else {
             None
         };
-        let result = tracker.process_with_prior(&pixels, meta.timestamp_s, with, with_prior)?;
+        let result = match tracker.process_with_prior(&pixels, meta.timestamp_s, with, with_prior)
+        {
+            Ok(result) => result,
+            Err(e) => break Ended::Error(e.into()),
+        };
         let ms = t1.elapsed().as_secs_f64() * 1e3;
-        read_ms.push((t1 - t0).as_secs_f64() * 1e3);
+        stats.read_ms.push((t1 - t0).as_secs_f64() * 1e3);
+        stamps.push(meta.timestamp_s);
         if result.keyframe {
-            // What is tracked so far is on disk should the run be stopped.
-            trajectory.update(&opts.out, &tracker)?;
             if let Some(split) = tracker.keyframe_split() {
-                keyframe_split.push(&split);
+                stats.keyframe_split.push(&split);
             }
-            keyframe_ms.push(ms);
+            stats.keyframe_ms.push(ms);
             if spent > 0.0 {
-                feature_ms.push(spent);
+                stats.feature_ms.push(spent);
             }
         } else {
-            frame_ms.push(ms);
+            stats.frame_ms.push(ms);
         }
-        builder.fuse_retired(&mut tracker)?;
-        if let Some((server, answerer)) = live.as_mut() {
-            server.serve(&mut |req| answerer.reply(req, builder.map()))?;
+        // What is tracked so far is on disk should the run be stopped.
+        let updated = result
+            .keyframe
+            .then(|| trajectory.update(&opts.out, &tracker));
+        if let Err(e) = builder.fuse_retired(&mut tracker) {
+            break Ended::Error(e);
         }
-        stamps.push(meta.timestamp_s);
+        if let Some(updated) = updated {
+            let written = updated.and_then(|keyframes| {
+                write_intrinsics(&opts.out, &tracker, w, h)?;
+                let report = report_of(&ReportInputs {
+                    opts,
+                    tracker: &tracker,
+                    tracker_config: &tracker_config,
+                    builder: &builder,
+                    stats: &stats,
+                    frames: stamps.len(),
+                    keyframes,
+                    seconds: start.elapsed().as_secs_f64(),
+                    features: &label,
+                    depth: &depth_label,
+                    seeded,
+                    memory: memory.report(),
+                    live_answered: live.as_ref().map(|(_, a)| a.answered),
+                    ended: None,
+                    segment_kept: segment_kept.as_deref(),
+                });
+                write_report(&opts.out, &report)
+            });
+            if let Err(e) = written {
+                // A full disk: the files keep their last complete versions; the next
+                // keyframe tries again.
+                stats.write_failures += 1;
+                tracing::warn!("run: outputs not updated ({e:#}); {} failures", stats.write_failures);
+            }
+        }
+        if let Some((server, answerer)) = live.as_mut()
+            && let Err(e) = server.serve(&mut |req| answerer.reply(req, builder.map()))
+        {
+            break Ended::Error(e.into());
+        }
         match progress {
             // File input on a terminal: one line rewritten in place.
             Some(total) if stamps.len() % 5 == 0 || stamps.len() == total => {
@@ -232,79 +432,45 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             ),
             _ => {}
         }
-    }
+    };
     if stamps.is_empty() {
-        bail!("{}: no frames", opts.input);
+        return Err(match ended {
+            Ended::Error(e) => e,
+            _ => anyhow!("{}: no frames", opts.input),
+        });
     }
-    tracker.finish()?;
-    if let Some(k) = tracker.short_warm_up() {
-        tracing::warn!(
-            "the input ended during the warm-up: initialised at the end on {k} keyframes \
-             (of {}): focal length and depth from less motion than the warm-up's",
-            tracker.config().warmup
-        );
-    }
-    builder.fuse_retired(&mut tracker)?;
-    builder.save()?;
+    let keyframes = match (finish_outputs(&mut tracker, &mut builder, opts, &stamps, w, h), &ended) {
+        (Ok(k), _) => k,
+        (Err(f), Ended::Error(_)) => {
+            tracing::warn!("run: the outputs could not be written either: {f:#}");
+            tracker.keyframe_count()
+        }
+        (Err(f), _) => return Err(f),
+    };
     let seconds = start.elapsed().as_secs_f64();
-
-    let keyframes = write_trajectories(&opts.out, &tracker)?;
-    write_intrinsics(&opts.out, &tracker, w, h)?;
-    let frames: Vec<(u64, f64)> = stamps
-        .iter()
-        .enumerate()
-        .map(|(k, &t)| (k as u64, t))
-        .collect();
-    write_groundtruth(&opts.out, &opts.input, w, h, &frames)?;
-    let map = builder.map();
-    let refreshed = tracker.refreshed_cells();
-    // The map's scale against a metric prior, over the keyframes (1: metric).
-    let mut scales = tracker.prior_scales().to_vec();
-    scales.sort_by(f64::total_cmp);
-    let at = |q: f64| scales.get(((scales.len() as f64 - 1.0) * q).round() as usize);
-    let prior_scale = (!scales.is_empty()).then(|| {
-        serde_json::json!({"keyframes": scales.len(), "p10": at(0.1), "median": at(0.5), "p90": at(0.9)})
+    let report = report_of(&ReportInputs {
+        opts,
+        tracker: &tracker,
+        tracker_config: &tracker_config,
+        builder: &builder,
+        stats: &stats,
+        frames: stamps.len(),
+        keyframes,
+        seconds,
+        features: &label,
+        depth: &depth_label,
+        seeded,
+        memory: memory.report(),
+        live_answered: live.as_ref().map(|(_, a)| a.answered),
+        ended: Some(&ended),
+        segment_kept: segment_kept.as_deref(),
     });
-    let report = serde_json::json!({
-        "input": opts.input, "frames": stamps.len(), "keyframes": keyframes,
-        "seconds": seconds, "fps": stamps.len() as f64 / seconds, "kernel": opts.kernel,
-        "dropped_frames": 0,
-        "features": label,
-        "seeded_fov_deg": seeded.map(|s| s.0),
-        "seeded_principal_point": seeded.and_then(|s| s.1),
-        "intrinsics_given": tracker_config.intrinsics.is_some(),
-        "focal_sweep": tracker.focal_sweep(),
-        "covisibility_links": tracker.covisibility_links(),
-        "proximity_links": tracker.proximity_links(),
-        "anchor_links": tracker.anchor_links().0, "anchors": tracker.anchor_links().1,
-        "refreshed_cells": refreshed.0, "refresh_kept_cells": refreshed.1,
-        "depth_prior": depth.label(), "prior_failures": tracker.prior_failures(),
-        "prior_scale": prior_scale,
-        "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
-        "initialised": tracker.initialised(), "short_warm_up_keyframes": tracker.short_warm_up(),
-        "lost_frames": tracker.lost_frames(),
-        "feature_failures": tracker.feature_failures(),
-        "pca": tracker.pca().map(|p| serde_json::json!({
-            "input_dim": p.input_dim, "components": p.components(), "explained": p.explained(),
-        })),
-        "map": map.map(|m| serde_json::json!({
-            "voxels": m.len(), "voxel_size": m.config().voxel, "fused_keyframes": m.fused_keyframes(),
-            "skipped_unstable_points": m.skipped_unstable(), "memory_bytes": m.memory_bytes(),
-            "dropped_voxels": m.dropped(),
-            "failed_keyframes": builder.failures,
-        })),
-        "latency": {
-            "read": percentiles(&mut read_ms),
-            "track_non_keyframe": percentiles(&mut frame_ms),
-            "track_keyframe": percentiles(&mut keyframe_ms),
-            "keyframe_split": keyframe_split.summary(),
-            "features": percentiles(&mut feature_ms),
-        },
-        "memory": memory.report(),
-        "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
-        "live_queries_answered": live.as_ref().map(|(_, a)| a.answered),
-    });
-    write_report(&opts.out, &report)?;
+    let written = write_report(&opts.out, &report);
+    if let Ended::Error(e) = ended {
+        tracing::warn!("run: {keyframes} keyframes written before the error");
+        return Err(e);
+    }
+    written?;
     if !tracker.initialised() {
         bail!(
             "{}: too short to track: {} frames made {keyframes} keyframe, the warm-up needs 2 \
@@ -318,12 +484,48 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         );
     }
     tracing::info!(
-        "tracked {} frames ({} keyframes) at {:.1} FPS into {}; map: {} voxels",
+        "tracked {} frames ({} keyframes) at {:.1} FPS into {}{}; map: {} voxels",
         stamps.len(),
         keyframes,
         stamps.len() as f64 / seconds,
         opts.out.display(),
-        map.map_or(0, |m| m.len())
+        match ended {
+            Ended::Interrupted => " (interrupted)",
+            _ => "",
+        },
+        builder.map().map_or(0, |m| m.len())
     );
     Ok(report)
+}
+
+/// The end of a run: the window solved and retired into the map, every output written
+/// whole; returns how many keyframes.
+fn finish_outputs(
+    tracker: &mut Tracker,
+    builder: &mut MapBuilder,
+    opts: &RunOptions,
+    stamps: &[f64],
+    w: usize,
+    h: usize,
+) -> Result<usize> {
+    let finished = tracker.finish();
+    if let Some(k) = tracker.short_warm_up() {
+        tracing::warn!(
+            "the input ended during the warm-up: initialised at the end on {k} keyframes \
+             (of {}): focal length and depth from less motion than the warm-up's",
+            tracker.config().warmup
+        );
+    }
+    builder.fuse_retired(tracker)?;
+    builder.save()?;
+    let keyframes = write_trajectories(&opts.out, tracker)?;
+    write_intrinsics(&opts.out, tracker, w, h)?;
+    let frames: Vec<(u64, f64)> = stamps
+        .iter()
+        .enumerate()
+        .map(|(k, &t)| (k as u64, t))
+        .collect();
+    write_groundtruth(&opts.out, &opts.input, w, h, &frames)?;
+    finished?;
+    Ok(keyframes)
 }

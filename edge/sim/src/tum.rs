@@ -75,8 +75,14 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<(), TumError> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
-    fs::write(&tmp, contents).map_err(io_err(&tmp))?;
-    fs::rename(&tmp, path).map_err(io_err(path))
+    let written = fs::write(&tmp, contents)
+        .map_err(io_err(&tmp))
+        .and_then(|()| fs::rename(&tmp, path).map_err(io_err(path)));
+    if written.is_err() {
+        // A full disk leaves no partial temporary file behind.
+        let _ = fs::remove_file(&tmp);
+    }
+    written
 }
 
 /// Data lines of a TUM text file: `(1-based line number, fields)`, comments and blank
@@ -178,20 +184,30 @@ pub fn write_trajectory(path: &Path, poses: &[StampedPose]) -> Result<(), TumErr
     write_atomic(path, s.as_bytes())
 }
 
-/// Parses a file list (`timestamp filename` per line).
+/// Parses a file list (`timestamp filename` per line, stamps strictly increasing: a
+/// duplicate or an earlier stamp is an error naming its line).
 pub fn parse_file_list(text: &str, path: &Path) -> Result<Vec<(f64, String)>, TumError> {
-    data_lines(text)
-        .map(|(line, fields)| {
-            if fields.len() < 2 {
-                return Err(TumError::Parse {
-                    path: path.to_path_buf(),
-                    line,
-                    message: "expected 'timestamp filename'".into(),
-                });
-            }
-            Ok((parse_f64(path, line, fields[0])?, fields[1].to_string()))
-        })
-        .collect()
+    let mut out: Vec<(f64, String)> = Vec::new();
+    for (line, fields) in data_lines(text) {
+        let parse_error = |message: String| TumError::Parse {
+            path: path.to_path_buf(),
+            line,
+            message,
+        };
+        if fields.len() < 2 {
+            return Err(parse_error("expected 'timestamp filename'".into()));
+        }
+        let t = parse_f64(path, line, fields[0])?;
+        if let Some((before, _)) = out.last()
+            && t <= *before
+        {
+            return Err(parse_error(format!(
+                "stamp {t} is not after the line before's {before} (a duplicate or out of order)"
+            )));
+        }
+        out.push((t, fields[1].to_string()));
+    }
+    Ok(out)
 }
 
 /// Associates two stamp lists like the TUM benchmark's `associate.py`: every pair within
@@ -328,10 +344,21 @@ pub struct Decoded<T> {
     pub data: Vec<T>,
 }
 
+/// The largest image side read, pixels: the header is checked before anything is
+/// allocated (16384² RGBA16 is 2 GiB).
+pub const MAX_IMAGE_SIDE: usize = 16384;
+
 fn decode(path: &Path) -> Result<(png::OutputInfo, Vec<u8>), TumError> {
     let file = fs::File::open(path).map_err(io_err(path))?;
     let decoder = png::Decoder::new(std::io::BufReader::new(file));
     let mut reader = decoder.read_info().map_err(|e| img_err(path, e))?;
+    let (w, h) = (reader.info().width as usize, reader.info().height as usize);
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
+        return Err(img_err(
+            path,
+            format!("{w}×{h} is larger than {MAX_IMAGE_SIDE} pixels a side"),
+        ));
+    }
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| img_err(path, "image too large"))?;

@@ -15,6 +15,7 @@ use crate::memory::MemoryTrace;
 use crate::outputs::{
     TrajectoryWriter, write_groundtruth, write_intrinsics, write_report, write_trajectories,
 };
+use crate::out_dir::{Existing, claim};
 use anyhow::{Context, Result, anyhow};
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_ipc::query::QueryServer;
@@ -97,6 +98,10 @@ pub struct Backend {
     seeded: Option<(f64, Option<[f64; 2]>)>,
     /// The current frame's BA deadline, monotonic nanoseconds (read by the tracker's budget).
     deadline_ns: Arc<AtomicU64>,
+    /// Where the run found in the output folder at start went, if it held one.
+    segment_kept: Option<PathBuf>,
+    /// New segments started because the capture restarted.
+    segments: u64,
     /// Counters and latencies.
     pub meter: Meter,
     /// Resident and allocator memory over the run.
@@ -106,16 +111,12 @@ pub struct Backend {
 impl Backend {
     /// A backend writing into `opts.out` (created).
     pub fn new(opts: BackendOptions) -> Result<Self> {
-        let kernel = Kernel::parse(&opts.kernel).with_context(|| {
-            format!(
-                "unknown kernel '{}' ({})",
-                opts.kernel,
-                rvipe_slam::kernel::KERNEL_NAMES
-            )
-        })?;
-        std::fs::create_dir_all(&opts.out)
-            .with_context(|| format!("cannot create output folder {}", opts.out.display()))?;
+        let kernel = crate::args::kernel(&opts.kernel).map_err(|e| anyhow!(e))?;
+        // A backend restarted on its folder keeps the killed run as a segment.
+        let segment_kept = claim(&opts.out, Existing::NewSegment)?;
         Ok(Self {
+            segment_kept,
+            segments: 0,
             opts,
             kernel,
             tracker: None,
@@ -168,6 +169,17 @@ impl Backend {
         poses: &mut dyn MessagePublisher<PoseMessage>,
     ) -> Result<bool> {
         let t0 = Instant::now();
+        if self.last_seq.is_some_and(|last| h.seq <= last) {
+            // A restarted capture numbers from 0 again: its frames are a new stretch,
+            // never sorted into the one before.
+            tracing::warn!(
+                "backend: the capture restarted (frame {} after {:?}): the run so far is \
+                 written and kept as a segment, a new one starts",
+                h.seq,
+                self.last_seq
+            );
+            self.new_segment()?;
+        }
         if self.builder.is_none() {
             let mut config = TrackerConfig {
                 kernel: self.kernel,
@@ -223,14 +235,6 @@ impl Backend {
             && h.seq > last + 1
         {
             self.meter.counts().dropped += h.seq - last - 1;
-        }
-        if self.last_seq.is_some_and(|last| h.seq <= last) {
-            // A restarted capture starts again at 0: a new stretch of the same stream.
-            tracing::warn!(
-                "backend: sequence restarted at {} (after {:?})",
-                h.seq,
-                self.last_seq
-            );
         }
         self.last_seq = Some(h.seq);
         if too_old(h.capture_time_ns, self.opts.max_age_ms) {
@@ -320,6 +324,7 @@ impl Backend {
         let result = tracker.process_intensity(intensity, timestamp_s, colours, with)?;
         if result.keyframe {
             self.trajectory.update(&self.opts.out, tracker)?;
+            write_intrinsics(&self.opts.out, tracker, self.size.0 as usize, self.size.1 as usize)?;
             if let Some(b) = self.builder.as_ref() {
                 let mut b = b.lock().map_err(|_| anyhow!("map builder poisoned"))?;
                 b.fuse_retired(tracker)?;
@@ -330,6 +335,35 @@ impl Backend {
             world_from_camera: tracker.latest_pose().map(|p| p.world_from_camera),
             keyframe_number: result.keyframe.then(|| tracker.keyframe_count() - 1),
         })
+    }
+
+    /// Finishes the current segment (every output written) and moves it into
+    /// `segments/NNN/`; the next frame starts a new tracker, map and trajectory.
+    fn new_segment(&mut self) -> Result<()> {
+        self.finish()?;
+        self.segment_kept = claim(&self.opts.out, Existing::NewSegment)?;
+        self.segments += 1;
+        self.tracker = None;
+        self.mapper = None;
+        self.builder = None;
+        self.trajectory = TrajectoryWriter::default();
+        self.frames.clear();
+        self.last_seq = None;
+        self.seeded = None;
+        Ok(())
+    }
+
+    /// `report.json` while the backend runs: the frame path's counters in `s`.
+    pub fn write_running_report(&self, s: &StatsMessage) -> Result<()> {
+        let report = serde_json::json!({
+            "stage": "backend", "complete": false, "prefix": self.opts.prefix,
+            "kernel": self.opts.kernel, "frames": self.frames.len(), "keyframes": s.keyframes,
+            "fps": s.fps, "dropped_frames": s.dropped, "skipped_stale": s.skipped_stale,
+            "rejected": s.rejected, "errors": s.errors,
+            "earlier_run_kept_in": self.segment_kept.as_ref().map(|p| p.display().to_string()),
+            "capture_restarts": self.segments,
+        });
+        write_report(&self.opts.out, &report)
     }
 
     /// Retires the window into the map and writes every output; returns the report.
@@ -380,7 +414,9 @@ impl Backend {
             )
         });
         let report = serde_json::json!({
-            "stage": "backend", "prefix": self.opts.prefix, "kernel": self.opts.kernel,
+            "stage": "backend", "complete": true, "prefix": self.opts.prefix, "kernel": self.opts.kernel,
+            "earlier_run_kept_in": self.segment_kept.as_ref().map(|p| p.display().to_string()),
+            "capture_restarts": self.segments,
             "frames": self.frames.len(), "keyframes": keyframes,
             "fps": s.processed as f64 / s.uptime_s.max(1e-9),
             "dropped_frames": s.dropped, "skipped_stale": s.skipped_stale,
@@ -450,6 +486,9 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
         queries.serve(&mut |req| backend.with_map(|m| answerer.reply(req, m)))?;
         if let Some(s) = backend.meter.due() {
             stats.send(&s)?;
+            if let Err(e) = backend.write_running_report(&s) {
+                tracing::warn!("backend: report.json not updated: {e:#}");
+            }
         }
         notifier.alive();
         backend.memory.tick();

@@ -10,6 +10,9 @@ use rvipe_ipc::shm::{FrameServiceConfig, ShmFramePublisher, ShmMessagePublisher,
 use rvipe_ipc::{FrameHeader, MessagePublisher, SlicePublisher, StatsMessage, pixel_format};
 use std::time::{Duration, Instant};
 
+/// The longest wait between frames, seconds (a rate below one frame a day waits a day).
+const MAX_PERIOD_S: f64 = 86_400.0;
+
 /// What `rvipe capture` takes.
 #[derive(Debug, Clone)]
 pub struct CaptureOptions {
@@ -48,7 +51,7 @@ pub fn run(opts: &CaptureOptions) -> Result<serde_json::Value> {
     )?;
     let mut stats = ShmMessagePublisher::<StatsMessage>::create(&opts.prefix)?;
     let period = (opts.rate > 0.0 && !source.paces_itself())
-        .then(|| Duration::from_secs_f64(1.0 / opts.rate));
+        .then(|| Duration::from_secs_f64((1.0 / opts.rate).min(MAX_PERIOD_S)));
     let mut meter = Meter::new("capture");
     let mut notifier = Notifier::from_env();
     notifier.ready(&format!("capturing {} at {w}×{h}", opts.input));

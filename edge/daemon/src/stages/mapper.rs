@@ -15,7 +15,7 @@
 
 use super::{Recent, SplitStats};
 use crate::mapping::MapBuilder;
-use crate::outputs::TrajectoryWriter;
+use crate::outputs::{TrajectoryWriter, write_intrinsics};
 use anyhow::{Context, Result, anyhow};
 use rvipe_calib::Se3;
 use rvipe_ipc::clock::monotonic_ns;
@@ -158,7 +158,9 @@ impl ThreadedMapper {
                                     let _ = reply.send(Reply::Snapshot(Box::new(s)));
                                 }
                                 let t1 = Instant::now();
-                                let written = trajectory.update(&out, &tracker).map(|_| ());
+                                let written = trajectory.update(&out, &tracker).and_then(|_| {
+                                    write_intrinsics(&out, &tracker, width, height)
+                                });
                                 let t2 = Instant::now();
                                 let fused = fuse(&mut tracker, &builder);
                                 for e in [written, fused].into_iter().filter_map(Result::err) {

@@ -1,5 +1,6 @@
 //! The map's files: `map.bin` (little-endian, versioned, with the PCA that decodes the
-//! features) and an ASCII PLY, both written through a temporary file and a rename.
+//! features, closed by a CRC-32 of everything before it) and an ASCII PLY, both
+//! written through a temporary file and a rename.
 
 use super::{MapConfig, MapError, VoxelMap};
 use crate::pca::Pca;
@@ -7,7 +8,10 @@ use std::io::{Read, Write};
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"RVIPEMAP";
-const VERSION: u32 = 2;
+/// The version written: 3 closes the file with a CRC-32 (IEEE) of the bytes before it.
+const VERSION: u32 = 3;
+/// The version before the checksum, still read.
+const VERSION_UNCHECKED: u32 = 2;
 
 impl VoxelMap {
     /// Writes the map to `path` (binary, atomic).
@@ -67,6 +71,8 @@ impl VoxelMap {
                 .iter()
                 .for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
         }
+        let crc = crc32fast::hash(&b);
+        put_u32(&mut b, crc);
         write_atomic(path, &b)
     }
 
@@ -84,16 +90,35 @@ impl VoxelMap {
             path: name.clone(),
             detail: detail.to_string(),
         };
-        let mut r = Reader { b: &bytes, at: 0 };
+        Self::decode(&bytes).map_err(|detail| format(&detail))
+    }
+
+    /// Reads a map from the bytes of a `map.bin`; the error says what is wrong.
+    pub fn decode(bytes: &[u8]) -> Result<Self, String> {
+        let format = |detail: &str| detail.to_string();
+        let mut r = Reader { b: bytes, at: 0 };
         if r.take(8).ok_or_else(|| format("too short"))? != MAGIC {
             return Err(format("wrong magic"));
         }
         let version = r.u32().ok_or_else(|| format("truncated header"))?;
-        if version != VERSION {
-            return Err(format(&format!(
-                "version {version}, this build reads {VERSION}"
-            )));
-        }
+        let bytes = match version {
+            VERSION => {
+                let body = bytes.len().checked_sub(4).ok_or_else(|| format("truncated"))?;
+                let (body, trailer) = bytes.split_at(body);
+                let stored = u32::from_le_bytes([trailer[0], trailer[1], trailer[2], trailer[3]]);
+                if crc32fast::hash(body) != stored {
+                    return Err(format("checksum mismatch: the file is damaged"));
+                }
+                body
+            }
+            VERSION_UNCHECKED => bytes,
+            _ => {
+                return Err(format!(
+                    "version {version}, this build reads {VERSION_UNCHECKED} and {VERSION}"
+                ));
+            }
+        };
+        r.b = bytes;
         let trunc = || format("truncated");
         let config = MapConfig {
             voxel: r.f64().ok_or_else(trunc)?,
@@ -245,7 +270,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), MapError> {
         "{}.tmp",
         path.extension().and_then(|e| e.to_str()).unwrap_or("")
     ));
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    f.write_all(bytes).and_then(|()| f.sync_all()).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    let written = std::fs::File::create(&tmp)
+        .and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
+        .and_then(|()| std::fs::rename(&tmp, path));
+    if written.is_err() {
+        // A full disk leaves no partial temporary file behind.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.map_err(io)
 }

@@ -141,6 +141,12 @@ fn save_and_load_round_trip_and_damage_is_an_error() {
         VoxelMap::load(&path),
         Err(MapError::Format { .. })
     ));
+    // One flipped byte anywhere in the middle is found by the checksum.
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 2] ^= 0x10;
+    std::fs::write(&path, &flipped).unwrap();
+    let e = VoxelMap::load(&path).unwrap_err().to_string();
+    assert!(e.contains("checksum"), "{e}");
     std::fs::write(&path, b"not a map at all").unwrap();
     assert!(
         VoxelMap::load(&path)

@@ -101,7 +101,7 @@ impl Tracker {
             self.warm_up()?;
             self.short_warm_up = Some(collected);
         }
-        let records = self.retire_records(self.graph.keyframes.len());
+        let records = self.retire_records(self.graph.keyframes.len(), true);
         self.retired_out.extend(records);
         // No next keyframe will come: the last frames take the one before instead.
         self.bracket_frames(true)?;
@@ -125,12 +125,12 @@ impl Tracker {
     /// NaN stability (not fused). The window keeps the BA's disparities, against which
     /// its frames are still solved. Also records the keyframes' metric scales (from the
     /// BA's disparities).
-    fn retire_records(&mut self, n: usize) -> Vec<RetiredKeyframe> {
+    fn retire_records(&mut self, n: usize, record_scales: bool) -> Vec<RetiredKeyframe> {
         let mut ba_disparities = Vec::with_capacity(n);
         let mut mapped = Vec::with_capacity(n);
         for k in 0..n {
             let weighed = self.weighed_cells(k);
-            if let Some(scale) = self.metric_scale_of(k, &weighed) {
+            if let Some(scale) = self.metric_scale_of(k, &weighed).filter(|_| record_scales) {
                 self.prior_scales.push(scale);
             }
             let (disparity, cells) = self.map_disparity(k, weighed);
@@ -167,6 +167,12 @@ impl Tracker {
                 }
             })
             .collect()
+    }
+
+    /// What the window's keyframes would leave for the map if they left it now, the
+    /// window unchanged: for a map saved before any keyframe has left it.
+    pub fn window_records(&mut self) -> Vec<RetiredKeyframe> {
+        self.retire_records(self.graph.keyframes.len(), false)
     }
 
     /// The disparities window keyframe `k` is mapped at, and which of its cells have a
@@ -238,7 +244,7 @@ impl Tracker {
         if !self.initialised || self.graph.keyframes.len() <= self.config.window {
             return;
         }
-        let records = self.retire_records(1);
+        let records = self.retire_records(1, true);
         self.retired_out.extend(records);
         self.finish_frames_of(0);
         self.keep_anchor();
