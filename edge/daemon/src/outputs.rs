@@ -268,6 +268,28 @@ mod tests {
         let mut pixels = vec![0u8; 3 * w * h];
         let mut writer = TrajectoryWriter::default();
         let (mut updates, mut retired) = (0, 0);
+        // A reader polling the file the whole time: every version it sees parses whole
+        // and holds no fewer poses than the one before.
+        let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let reader = {
+            let (done, path) = (std::sync::Arc::clone(&done), live.join("trajectory.txt"));
+            std::thread::spawn(move || {
+                let (mut reads, mut most) = (0usize, 0usize);
+                while !done.load(std::sync::atomic::Ordering::Relaxed) {
+                    let Ok(text) = std::fs::read_to_string(&path) else {
+                        continue;
+                    };
+                    if !text.starts_with("stale") {
+                        let poses = rvipe_sim::tum::parse_trajectory(&text, &path)
+                            .unwrap_or_else(|e| panic!("torn: {e}"));
+                        assert!(poses.len() >= most, "{} poses after {most}", poses.len());
+                        most = poses.len();
+                        reads += 1;
+                    }
+                }
+                reads
+            })
+        };
         for _ in 0..220 {
             let meta = source.next_frame(&mut pixels).unwrap().unwrap();
             if !tracker.process(&pixels, meta.timestamp_s).unwrap().keyframe {
@@ -301,6 +323,9 @@ mod tests {
             retired > 6 && updates > 12,
             "{retired} retired, {updates} updates"
         );
+        done.store(true, std::sync::atomic::Ordering::Relaxed);
+        let reads = reader.join().unwrap();
+        assert!(reads > updates, "{reads} reads");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
