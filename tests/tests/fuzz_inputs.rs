@@ -1,7 +1,8 @@
 //! Bounded fuzzing of every decoder that reads what a user or another process hands
 //! over: `map.bin`, the TUM text files, the `--config` file, PNG images and the IPC
 //! headers. Each gets arbitrary and mutated inputs and must answer `Ok` or `Err`,
-//! never panic or allocate without bound (the whole file runs in seconds).
+//! never panic or allocate without bound (the whole file runs in seconds; set
+//! `RVIPE_FUZZ_CASES` for a long run).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -10,6 +11,15 @@ use rvipe_ipc::{FeaturesHeader, FrameHeader, Header};
 use rvipe_sim::tum;
 use rvipe_slam::map::{MapConfig, VoxelMap};
 use std::path::{Path, PathBuf};
+
+/// `default` cases, or `RVIPE_FUZZ_CASES` for a long run
+/// (`RVIPE_FUZZ_CASES=100000 cargo test --release -p rvipe-tests --test fuzz_inputs`).
+fn cases(default: u32) -> u32 {
+    std::env::var("RVIPE_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("rvipe-fuzz-{name}-{}", std::process::id()));
@@ -37,12 +47,20 @@ fn map_bytes() -> Vec<u8> {
 fn png_bytes() -> Vec<u8> {
     let dir = scratch("png-seed");
     let path = dir.join("a.png");
-    tum::write_png(&path, 4, 3, png::ColorType::Rgb, png::BitDepth::Eight, &[7u8; 36]).unwrap();
+    tum::write_png(
+        &path,
+        4,
+        3,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        &[7u8; 36],
+    )
+    .unwrap();
     std::fs::read(&path).unwrap()
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: cases(256), failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
     fn map_bin_decoding_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
@@ -87,7 +105,7 @@ proptest! {
 
 proptest! {
     // Each case writes a file: fewer cases.
-    #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: cases(64), failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
     fn png_decoding_never_panics_nor_allocates_what_a_header_claims(
@@ -131,7 +149,11 @@ fn crc32(bytes: &[u8]) -> u32 {
     for &b in bytes {
         crc ^= u32::from(b);
         for _ in 0..8 {
-            crc = if crc & 1 == 1 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+            crc = if crc & 1 == 1 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
         }
     }
     !crc

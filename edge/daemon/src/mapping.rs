@@ -113,7 +113,10 @@ impl MapBuilder {
             // the next; the map on disk stays the last complete one.
             if let Err(e) = self.save() {
                 self.save_failures += 1;
-                tracing::warn!("map: not saved ({e:#}); {} failed saves", self.save_failures);
+                tracing::warn!(
+                    "map: not saved ({e:#}); {} failed saves",
+                    self.save_failures
+                );
             }
         }
         Ok(())

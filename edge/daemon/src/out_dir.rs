@@ -66,7 +66,11 @@ pub fn claim(out: &Path, existing: Existing) -> Result<Option<PathBuf>> {
                     format!("cannot move {} to {}", from.display(), to.display())
                 })?;
             }
-            tracing::info!("the earlier run in {} kept as {}", out.display(), segment.display());
+            tracing::info!(
+                "the earlier run in {} kept as {}",
+                out.display(),
+                segment.display()
+            );
             Ok(Some(segment))
         }
     }
@@ -122,11 +126,17 @@ mod tests {
         std::fs::write(out.join("map.bin.tmp"), "partial").unwrap();
         std::fs::write(out.join("notes.txt"), "the user's").unwrap();
         let e = claim(&out, Existing::Refuse).unwrap_err().to_string();
-        assert!(e.contains("--resume") && e.contains("trajectory.txt"), "{e}");
+        assert!(
+            e.contains("--resume") && e.contains("trajectory.txt"),
+            "{e}"
+        );
         assert!(!out.join("map.bin.tmp").exists(), "leftover removed");
         let kept = claim(&out, Existing::NewSegment).unwrap().unwrap();
         assert_eq!(kept, out.join("segments/000"));
-        assert_eq!(std::fs::read_to_string(kept.join("trajectory.txt")).unwrap(), "run 1\n");
+        assert_eq!(
+            std::fs::read_to_string(kept.join("trajectory.txt")).unwrap(),
+            "run 1\n"
+        );
         std::fs::write(out.join("trajectory.txt"), "run 2\n").unwrap();
         let kept = claim(&out, Existing::NewSegment).unwrap().unwrap();
         assert_eq!(kept, out.join("segments/001"));

@@ -126,8 +126,7 @@ impl TrajectoryWriter {
         push_trajectory_lines(&mut self.text, &live);
         let path = out.join("trajectory.txt");
         let kept = self.started.then_some(self.final_bytes);
-        replace_keeping(&path, kept, &self.text)
-            .with_context(|| format!("{}", path.display()))?;
+        replace_keeping(&path, kept, &self.text).with_context(|| format!("{}", path.display()))?;
         (self.cursor, self.final_until_s) = (cursor, until);
         self.final_bytes += final_len;
         self.last_bytes = self.text.len();
@@ -140,8 +139,7 @@ impl TrajectoryWriter {
         }
         let list = out.join("keyframes.txt");
         let kept = self.stamps_started.then_some(self.stamp_bytes);
-        replace_keeping(&list, kept, &self.text)
-            .with_context(|| format!("{}", list.display()))?;
+        replace_keeping(&list, kept, &self.text).with_context(|| format!("{}", list.display()))?;
         self.stamps_started = true;
         self.stamp_bytes += self.text.len() as u64;
         self.last_bytes += self.text.len();

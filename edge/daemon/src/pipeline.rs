@@ -5,11 +5,11 @@
 
 use crate::features::{FeatureChoice, FeatureSource};
 use crate::mapping::MapBuilder;
+use crate::out_dir::Existing;
 use crate::outputs::{
     TrajectoryWriter, percentiles, write_groundtruth, write_intrinsics, write_report,
     write_trajectories,
 };
-use crate::out_dir::Existing;
 use anyhow::{Result, anyhow, bail};
 use rvipe_slam::tracker::{Tracker, TrackerConfig};
 use std::path::{Path, PathBuf};
@@ -294,7 +294,10 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             Err(e) if e.is_bad_frame() => {
                 stats.skipped_frames += 1;
                 bad_in_row += 1;
-                tracing::warn!("run: {e} ({bad_in_row} in a row, {} in all)", stats.skipped_frames);
+                tracing::warn!(
+                    "run: {e} ({bad_in_row} in a row, {} in all)",
+                    stats.skipped_frames
+                );
                 if bad_in_row > opts.max_bad_frames {
                     break Ended::Error(anyhow!(
                         "{bad_in_row} unreadable frames in a row (--max-bad-frames {}); the last: {e}",
@@ -351,8 +354,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         } else {
             None
         };
-        let result = match tracker.process_with_prior(&pixels, meta.timestamp_s, with, with_prior)
-        {
+        let result = match tracker.process_with_prior(&pixels, meta.timestamp_s, with, with_prior) {
             Ok(result) => result,
             Err(e) => break Ended::Error(e.into()),
         };
@@ -403,7 +405,10 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
                 // A full disk: the files keep their last complete versions; the next
                 // keyframe tries again.
                 stats.write_failures += 1;
-                tracing::warn!("run: outputs not updated ({e:#}); {} failures", stats.write_failures);
+                tracing::warn!(
+                    "run: outputs not updated ({e:#}); {} failures",
+                    stats.write_failures
+                );
             }
         }
         if let Some((server, answerer)) = live.as_mut()
@@ -439,13 +444,18 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
             _ => anyhow!("{}: no frames", opts.input),
         });
     }
-    let keyframes = match (finish_outputs(&mut tracker, &mut builder, opts, &stamps, w, h), &ended) {
-        (Ok(k), _) => k,
-        (Err(f), Ended::Error(_)) => {
-            tracing::warn!("run: the outputs could not be written either: {f:#}");
-            tracker.keyframe_count()
+    let (keyframes, ended) = match finish_outputs(&mut tracker, &mut builder, opts, &stamps, w, h) {
+        Ok(k) => (k, ended),
+        Err(f) => {
+            let ended = match ended {
+                Ended::Error(e) => {
+                    tracing::warn!("run: the outputs could not be written either: {f:#}");
+                    Ended::Error(e)
+                }
+                _ => Ended::Error(f),
+            };
+            (tracker.keyframe_count(), ended)
         }
-        (Err(f), _) => return Err(f),
     };
     let seconds = start.elapsed().as_secs_f64();
     let report = report_of(&ReportInputs {
@@ -499,7 +509,8 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
 }
 
 /// The end of a run: the window solved and retired into the map, every output written
-/// whole; returns how many keyframes.
+/// whole, each tried even when one before it failed (a full disk: the trajectory comes
+/// first); returns how many keyframes, or the first failure.
 fn finish_outputs(
     tracker: &mut Tracker,
     builder: &mut MapBuilder,
@@ -516,16 +527,19 @@ fn finish_outputs(
             tracker.config().warmup
         );
     }
-    builder.fuse_retired(tracker)?;
-    builder.save()?;
-    let keyframes = write_trajectories(&opts.out, tracker)?;
-    write_intrinsics(&opts.out, tracker, w, h)?;
+    let keyframes = write_trajectories(&opts.out, tracker);
     let frames: Vec<(u64, f64)> = stamps
         .iter()
         .enumerate()
         .map(|(k, &t)| (k as u64, t))
         .collect();
-    write_groundtruth(&opts.out, &opts.input, w, h, &frames)?;
-    finished?;
+    let rest = [
+        write_intrinsics(&opts.out, tracker, w, h),
+        write_groundtruth(&opts.out, &opts.input, w, h, &frames),
+        builder.fuse_retired(tracker).and_then(|()| builder.save()),
+        finished.map_err(anyhow::Error::from),
+    ];
+    let keyframes = keyframes?;
+    rest.into_iter().collect::<Result<Vec<()>>>()?;
     Ok(keyframes)
 }

@@ -321,7 +321,8 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
     assert!(!run.status.success());
     assert!(String::from_utf8_lossy(&run.stderr).contains("needs a manifest with [depth]"));
     // The metric oracle holds the map at metric scale: 5 cm voxels, as the ground truth.
-    let report = report_of(&[&args[..args.len() - 1], &["oracle", "--out", &o, "--force"]].concat());
+    let report =
+        report_of(&[&args[..args.len() - 1], &["oracle", "--out", &o, "--force"]].concat());
     assert_eq!(report["depth_prior"], "SIMULATED oracle depth (metric)");
     assert_eq!(voxel(&report), 0.05);
     let _ = std::fs::remove_dir_all(&dir);

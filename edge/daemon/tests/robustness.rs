@@ -61,7 +61,11 @@ fn sequence(dir: &Path, frames: usize) -> PathBuf {
         "--out",
         &s(&seq),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     seq
 }
 
@@ -87,23 +91,105 @@ const RUN: [&str; 6] = [
 #[test]
 fn numbers_out_of_range_are_one_error_line_not_a_panic() {
     for (args, says) in [
-        (vec!["query", "--live", "p", "--text", "chair", "--timeout", "inf"], "seconds"),
+        (
+            vec![
+                "query",
+                "--live",
+                "p",
+                "--text",
+                "chair",
+                "--timeout",
+                "inf",
+            ],
+            "seconds",
+        ),
         (vec!["stats", "--once", "inf"], "seconds"),
-        (vec!["capture", "--input", "sim:static_xyz:320x240", "--rate", "1e-300", "--frames", "3"], "frames per second"),
-        (vec!["run", "--input", "sim:static_xyz", "--out", "x", "--voxel", "0"], "map units"),
-        (vec!["run", "--input", "sim:static_xyz", "--out", "x", "--voxel", "nan"], "map units"),
-        (vec!["run", "--input", "sim:static_xyz", "--out", "x", "--voxel", "inf"], "map units"),
-        (vec!["run", "--input", "sim:static_xyz", "--out", "x", "--voxel=-1"], "map units"),
-        (vec!["run", "--input", "sim:static_xyz", "--out", "x", "--kernel", "huber:-1"], "scale"),
+        (
+            vec![
+                "capture",
+                "--input",
+                "sim:static_xyz:320x240",
+                "--rate",
+                "1e-300",
+                "--frames",
+                "3",
+            ],
+            "frames per second",
+        ),
+        (
+            vec![
+                "run",
+                "--input",
+                "sim:static_xyz",
+                "--out",
+                "x",
+                "--voxel",
+                "0",
+            ],
+            "map units",
+        ),
+        (
+            vec![
+                "run",
+                "--input",
+                "sim:static_xyz",
+                "--out",
+                "x",
+                "--voxel",
+                "nan",
+            ],
+            "map units",
+        ),
+        (
+            vec![
+                "run",
+                "--input",
+                "sim:static_xyz",
+                "--out",
+                "x",
+                "--voxel",
+                "inf",
+            ],
+            "map units",
+        ),
+        (
+            vec![
+                "run",
+                "--input",
+                "sim:static_xyz",
+                "--out",
+                "x",
+                "--voxel=-1",
+            ],
+            "map units",
+        ),
+        (
+            vec![
+                "run",
+                "--input",
+                "sim:static_xyz",
+                "--out",
+                "x",
+                "--kernel",
+                "huber:-1",
+            ],
+            "scale",
+        ),
         (vec!["backend", "--out", "x", "--idle-exit=-3"], "seconds"),
-        (vec!["query", "--map", "x", "--text", "chair", "--threshold", "7"], "score"),
+        (
+            vec!["query", "--map", "x", "--text", "chair", "--threshold", "7"],
+            "score",
+        ),
     ] {
         let out = rvipe(&args);
         let line = error_line(&out);
         assert!(line.contains(says), "{args:?}: {line}");
         assert_eq!(out.status.code(), Some(2), "{args:?}");
     }
-    assert!(!Path::new("x").exists(), "no output folder for refused arguments");
+    assert!(
+        !Path::new("x").exists(),
+        "no output folder for refused arguments"
+    );
 }
 
 #[test]
@@ -113,7 +199,15 @@ fn a_query_without_a_map_names_both_ways_and_never_overwrites_a_map_with_ply() {
     let dir = scratch("ply");
     let map = dir.join("map.bin");
     std::fs::write(&map, b"RVIPEMAP the run's map").unwrap();
-    let line = error_line(&rvipe(&["query", "--map", &s(&dir), "--text", "chair", "--ply", &s(&map)]));
+    let line = error_line(&rvipe(&[
+        "query",
+        "--map",
+        &s(&dir),
+        "--text",
+        "chair",
+        "--ply",
+        &s(&map),
+    ]));
     assert!(line.contains("not a PLY file"), "{line}");
     assert_eq!(std::fs::read(&map).unwrap(), b"RVIPEMAP the run's map");
     let _ = std::fs::remove_dir_all(&dir);
@@ -129,7 +223,13 @@ fn tum_stamps_that_repeat_or_go_back_are_refused_with_their_line() {
     rows.push(rows[1]);
     std::fs::write(&list, rows.join("\n")).unwrap();
     let input = format!("tum:{}", s(&seq));
-    let line = error_line(&rvipe(&["run", "--input", &input, "--out", &s(&dir.join("out"))]));
+    let line = error_line(&rvipe(&[
+        "run",
+        "--input",
+        &input,
+        "--out",
+        &s(&dir.join("out")),
+    ]));
     assert!(line.contains("not after") && line.contains(":4"), "{line}");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -139,31 +239,58 @@ fn a_corrupt_frame_is_skipped_and_counted_and_an_earlier_run_is_kept_or_refused(
     let dir = scratch("corrupt");
     let seq = sequence(&dir, 40);
     let rgb = seq.join("rgb");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&rgb).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&rgb)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     files.sort();
     std::fs::write(&files[20], b"\x89PNG not really").unwrap();
     let input = format!("images:{}", s(&rgb));
     let out = dir.join("out");
     let run = |extra: &[&str]| {
-        rvipe(&[&RUN[..], &["2", "--input", &input, "--out", &s(&out)], extra].concat())
+        rvipe(
+            &[
+                &RUN[..],
+                &["2", "--input", &input, "--out", &s(&out)],
+                extra,
+            ]
+            .concat(),
+        )
     };
     let first = run(&[]);
-    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
     let report = json(&out.join("report.json"));
     assert_eq!(report["skipped_frames"], 1, "{report}");
     assert_eq!(report["frames"], 39);
     assert_eq!(report["complete"], true);
-    assert_eq!(lines(&out.join("trajectory.txt")), 39, "every readable frame tracked");
+    assert_eq!(
+        lines(&out.join("trajectory.txt")),
+        39,
+        "every readable frame tracked"
+    );
     // The same folder again: refused, the run untouched.
     let before = std::fs::read(out.join("trajectory.txt")).unwrap();
     let line = error_line(&run(&[]));
-    assert!(line.contains("--resume") && line.contains("--force"), "{line}");
+    assert!(
+        line.contains("--resume") && line.contains("--force"),
+        "{line}"
+    );
     assert_eq!(std::fs::read(out.join("trajectory.txt")).unwrap(), before);
     // --resume keeps it as a segment; --force replaces the newest.
     assert!(run(&["--resume"]).status.success());
-    assert_eq!(std::fs::read(out.join("segments/000/trajectory.txt")).unwrap(), before);
+    assert_eq!(
+        std::fs::read(out.join("segments/000/trajectory.txt")).unwrap(),
+        before
+    );
     assert!(out.join("segments/000/map.bin").exists());
-    assert_eq!(json(&out.join("report.json"))["earlier_run_kept_in"], s(&out.join("segments/000")));
+    assert_eq!(
+        json(&out.join("report.json"))["earlier_run_kept_in"],
+        s(&out.join("segments/000"))
+    );
     assert!(run(&["--force"]).status.success());
     assert!(!out.join("segments/001").exists());
     // Too many bad frames in a row end the run, with what was tracked before them written.
@@ -173,7 +300,11 @@ fn a_corrupt_frame_is_skipped_and_counted_and_an_earlier_run_is_kept_or_refused(
     let failed = run(&["--force", "--max-bad-frames", "5"]);
     let line = error_line(&failed);
     assert!(line.contains("6 unreadable frames in a row"), "{line}");
-    assert_eq!(lines(&out.join("trajectory.txt")), 24, "the frames before the error");
+    assert_eq!(
+        lines(&out.join("trajectory.txt")),
+        24,
+        "the frames before the error"
+    );
     assert!(out.join("map.bin").exists() && out.join("intrinsics.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -184,7 +315,14 @@ fn an_interrupted_run_writes_everything_it_tracked() {
     let out = dir.join("out");
     let child = Command::new(env!("CARGO_BIN_EXE_rvipe"))
         .args(RUN)
-        .args(["2", "--input", "sim:static_xyz:160x120", "--frames", "100000", "--out"])
+        .args([
+            "2",
+            "--input",
+            "sim:static_xyz:160x120",
+            "--frames",
+            "100000",
+            "--out",
+        ])
         .arg(&out)
         .env("RVIPE_LOG", "error")
         .stderr(Stdio::null())
@@ -201,7 +339,9 @@ fn an_interrupted_run_writes_everything_it_tracked() {
     assert_eq!(running["complete"], false);
     assert!(out.join("intrinsics.json").exists());
     assert!(out.join("map.bin").exists(), "saved with --save-every 2");
-    let kill = Command::new("kill").args(["-INT", &child.0.id().to_string()]).status();
+    let kill = Command::new("kill")
+        .args(["-INT", &child.0.id().to_string()])
+        .status();
     assert!(kill.unwrap().success());
     let status = child.0.wait().unwrap();
     assert!(status.success(), "an interrupted run exits 0");
@@ -209,6 +349,57 @@ fn an_interrupted_run_writes_everything_it_tracked() {
     assert_eq!(report["complete"], true);
     assert_eq!(report["ended"], "interrupted");
     let frames = report["frames"].as_u64().unwrap() as usize;
-    assert_eq!(lines(&out.join("trajectory.txt")), frames, "every frame tracked is written");
+    assert_eq!(
+        lines(&out.join("trajectory.txt")),
+        frames,
+        "every frame tracked is written"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_full_disk_leaves_the_last_complete_files_and_no_temporaries() {
+    // A 200 KiB tmpfs fills up within the run (needs root to mount; else skipped).
+    let dir = scratch("full");
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=200k", "tmpfs", &s(&dir)])
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|st| st.success());
+    if !mounted {
+        eprintln!("skipped: cannot mount a tmpfs here (not root)");
+        return;
+    }
+    let out = dir.join("out");
+    let run = rvipe(
+        &[
+            &RUN[..],
+            &[
+                "1",
+                "--input",
+                "sim:static_xyz:160x120",
+                "--frames",
+                "150",
+                "--out",
+                &s(&out),
+            ],
+        ]
+        .concat(),
+    );
+    let line = error_line(&run);
+    assert!(line.contains("No space left"), "{line}");
+    let names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{names:?}");
+    let poses = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt")).unwrap();
+    assert!(
+        poses.len() > 30,
+        "the last complete trajectory: {} poses",
+        poses.len()
+    );
+    assert!(rvipe_slam::map::VoxelMap::load(&out.join("map.bin")).is_ok());
+    assert!(Command::new("umount").arg(&dir).status().unwrap().success());
     let _ = std::fs::remove_dir_all(&dir);
 }

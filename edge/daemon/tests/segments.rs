@@ -19,7 +19,14 @@ fn rvipe(args: &[&str]) -> Command {
 
 fn backend(prefix: &str, out: &Path) -> Child {
     rvipe(&["backend", "--prefix", prefix, "--input", INPUT])
-        .args(["--keyframe-flow", "0.5", "--idle-exit", "4", "--save-every", "2"])
+        .args([
+            "--keyframe-flow",
+            "0.5",
+            "--idle-exit",
+            "4",
+            "--save-every",
+            "2",
+        ])
         .args(["--mapping", "inline", "--out"])
         .arg(out)
         .spawn()
@@ -51,7 +58,11 @@ fn wait_exit(child: &mut Child, seconds: u64) -> std::process::ExitStatus {
 fn stamps(dir: &Path) -> Vec<f64> {
     let t = rvipe_sim::tum::read_trajectory(&dir.join("trajectory.txt")).unwrap();
     let stamps: Vec<f64> = t.iter().map(|p| p.timestamp_s).collect();
-    assert!(stamps.windows(2).all(|w| w[0] < w[1]), "{}: not increasing", dir.display());
+    assert!(
+        stamps.windows(2).all(|w| w[0] < w[1]),
+        "{}: not increasing",
+        dir.display()
+    );
     stamps
 }
 
@@ -74,8 +85,16 @@ fn a_restarted_capture_or_backend_starts_a_segment_and_keeps_the_one_before() {
     assert!(wait_exit(&mut back, 60).success(), "idle exit");
     let first = stamps(&out.join("segments/000"));
     let second = stamps(&out);
-    assert!(!first.is_empty() && first.len() <= 40, "{} frames", first.len());
-    assert!(!second.is_empty() && second.len() <= 40, "{} frames", second.len());
+    assert!(
+        !first.is_empty() && first.len() <= 40,
+        "{} frames",
+        first.len()
+    );
+    assert!(
+        !second.is_empty() && second.len() <= 40,
+        "{} frames",
+        second.len()
+    );
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["capture_restarts"], 1, "{report}");
@@ -97,7 +116,11 @@ fn a_restarted_capture_or_backend_starts_a_segment_and_keeps_the_one_before() {
     let killed = stamps(&out);
     let mut back = backend(&prefix, &out);
     std::thread::sleep(Duration::from_secs(1));
-    assert_eq!(stamps(&out.join("segments/002")), killed, "the killed run, as it was");
+    assert_eq!(
+        stamps(&out.join("segments/002")),
+        killed,
+        "the killed run, as it was"
+    );
     for c in [&mut cap, &mut back, &mut inf] {
         let _ = c.kill();
         let _ = c.wait();

@@ -12,10 +12,10 @@ use crate::features::{DESCRIPTOR_LABEL, ORACLE_LABEL};
 use crate::grounding::LiveAnswerer;
 use crate::mapping::MapBuilder;
 use crate::memory::MemoryTrace;
+use crate::out_dir::{Existing, claim};
 use crate::outputs::{
     TrajectoryWriter, write_groundtruth, write_intrinsics, write_report, write_trajectories,
 };
-use crate::out_dir::{Existing, claim};
 use anyhow::{Context, Result, anyhow};
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_ipc::query::QueryServer;
@@ -324,7 +324,12 @@ impl Backend {
         let result = tracker.process_intensity(intensity, timestamp_s, colours, with)?;
         if result.keyframe {
             self.trajectory.update(&self.opts.out, tracker)?;
-            write_intrinsics(&self.opts.out, tracker, self.size.0 as usize, self.size.1 as usize)?;
+            write_intrinsics(
+                &self.opts.out,
+                tracker,
+                self.size.0 as usize,
+                self.size.1 as usize,
+            )?;
             if let Some(b) = self.builder.as_ref() {
                 let mut b = b.lock().map_err(|_| anyhow!("map builder poisoned"))?;
                 b.fuse_retired(tracker)?;

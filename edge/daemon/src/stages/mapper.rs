@@ -158,9 +158,9 @@ impl ThreadedMapper {
                                     let _ = reply.send(Reply::Snapshot(Box::new(s)));
                                 }
                                 let t1 = Instant::now();
-                                let written = trajectory.update(&out, &tracker).and_then(|_| {
-                                    write_intrinsics(&out, &tracker, width, height)
-                                });
+                                let written = trajectory
+                                    .update(&out, &tracker)
+                                    .and_then(|_| write_intrinsics(&out, &tracker, width, height));
                                 let t2 = Instant::now();
                                 let fused = fuse(&mut tracker, &builder);
                                 for e in [written, fused].into_iter().filter_map(Result::err) {

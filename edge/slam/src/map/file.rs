@@ -103,7 +103,10 @@ impl VoxelMap {
         let version = r.u32().ok_or_else(|| format("truncated header"))?;
         let bytes = match version {
             VERSION => {
-                let body = bytes.len().checked_sub(4).ok_or_else(|| format("truncated"))?;
+                let body = bytes
+                    .len()
+                    .checked_sub(4)
+                    .ok_or_else(|| format("truncated"))?;
                 let (body, trailer) = bytes.split_at(body);
                 let stored = u32::from_le_bytes([trailer[0], trailer[1], trailer[2], trailer[3]]);
                 if crc32fast::hash(body) != stored {
