@@ -135,7 +135,7 @@ impl MapBuilder {
         if self.map.is_none()
             && self.save_every > 0
             && tracker.initialised()
-            && keyframes % self.save_every == 0
+            && keyframes.is_multiple_of(self.save_every)
             && self.previewed_at != Some(keyframes)
         {
             self.previewed_at = Some(keyframes);

@@ -479,8 +479,16 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
     stats.send(&backend.meter.snapshot())?;
     tracing::info!("backend: on {prefix}/features → {prefix}/poses, queries on {prefix}/query");
     let mut last_input = Instant::now();
+    // An error ends the loop, but everything tracked is written first.
+    let mut failure: Option<anyhow::Error> = None;
     while backend.processed() < limit {
-        let worked = backend.step(&mut features, &mut poses)?;
+        let worked = match backend.step(&mut features, &mut poses) {
+            Ok(worked) => worked,
+            Err(e) => {
+                failure = Some(e);
+                break;
+            }
+        };
         let mapping_depth = backend.mapper.as_ref().map_or(0, ThreadedMapper::depth);
         let counts = backend.meter.counts();
         counts.queue_depth = features.queue_depth() as u32;
@@ -488,9 +496,14 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
         if worked {
             last_input = Instant::now();
         }
-        queries.serve(&mut |req| backend.with_map(|m| answerer.reply(req, m)))?;
+        if let Err(e) = queries.serve(&mut |req| backend.with_map(|m| answerer.reply(req, m))) {
+            failure = Some(e.into());
+            break;
+        }
         if let Some(s) = backend.meter.due() {
-            stats.send(&s)?;
+            if let Err(e) = stats.send(&s) {
+                tracing::warn!("backend: stats not sent: {e}");
+            }
             if let Err(e) = backend.write_running_report(&s) {
                 tracing::warn!("backend: report.json not updated: {e:#}");
             }
@@ -514,7 +527,14 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
         }
     }
     notifier.stopping();
-    let report = backend.finish()?;
+    let report = backend.finish();
+    if let Some(e) = failure {
+        if let Err(f) = report {
+            tracing::warn!("backend: the outputs could not be written either: {f:#}");
+        }
+        return Err(e);
+    }
+    let report = report?;
     stats.send(&backend.meter.snapshot())?;
     tracing::info!(
         "backend: {} frames ({} keyframes) into {}",
