@@ -2,8 +2,8 @@
 # Kill test: `rvipe run` and each daemon stage killed with SIGKILL at random times.
 # After every kill each output in the folder must parse (trajectory.txt, keyframes.txt,
 # report.json, intrinsics.json, map.bin with its checksum), and the trajectory must hold
-# every frame up to the newest keyframe the report names: at most the frames since the
-# last keyframe are lost. Prints one line per kill and a summary; exits non-zero on the
+# every frame up to the newest keyframe the report names once the warm-up is solved
+# (before it, frames have no poses): at most the frames since the last keyframe are lost. Prints one line per kill and a summary; exits non-zero on the
 # first output that does not parse.
 #
 #   scripts/kill.sh                 20 kills of `rvipe run`, 20 of the daemon's stages
@@ -31,7 +31,7 @@ export RVIPE_LOG=error
 
 # check OUT [strict]: prints "poses keyframes report_frames"; fails on a file that does
 # not parse or, with strict (`rvipe run`, whose report is written at each keyframe after
-# the trajectory), a trajectory shorter than the report says.
+# the trajectory), a trajectory shorter than the report says once it is initialised.
 check() {
     python3 - "$1" "${2:-}" <<'PY'
 import json, os, struct, sys, zlib
@@ -54,10 +54,11 @@ if path("trajectory.txt"):
 keyframes = 0
 if path("keyframes.txt"):
     keyframes = sum(1 for l in open(path("keyframes.txt")) if float(l) >= 0)
-frames = 0
+frames, initialised = 0, False
 if path("report.json"):
     report = json.load(open(path("report.json")))
     frames = report.get("frames", 0)
+    initialised = report.get("initialised") is True
 if path("intrinsics.json"):
     k = json.load(open(path("intrinsics.json")))
     assert k["fx"] > 0 and k["fy"] > 0
@@ -68,7 +69,8 @@ if path("map.bin"):
     if version >= 3:
         (crc,) = struct.unpack("<I", b[-4:])
         assert zlib.crc32(b[:-4]) == crc, "map checksum"
-assert poses >= frames or not strict, f"{poses} poses, the report says {frames} frames tracked"
+# Before the warm-up's solve the frames have no poses yet: nothing to lose.
+assert poses >= frames or not (strict and initialised), f"{poses} poses, the report says {frames} frames tracked"
 print(poses, keyframes, frames)
 PY
 }
@@ -79,7 +81,7 @@ echo "== rvipe run, $kills kills"
 run_ok=0
 for i in $(seq 1 "$kills"); do
     out="$work/run-$i"
-    "$bin" run --input "$input" --frames 100000 --features none --save-every 2 --out "$out" 2>/dev/null &
+    "$bin" run --input "$input" --frames 100000 --features none --save-every 2 --out "$out" >/dev/null 2>&1 &
     pid=$!
     sleep_random 1 8
     kill -9 "$pid" 2>/dev/null || true
@@ -94,9 +96,9 @@ echo "== daemon stages, $kills kills"
 out="$work/daemon"
 start() {
     case $1 in
-        capture) "$bin" capture --prefix "$prefix" --input "$input" --rate 20 2>/dev/null & ;;
-        infer) "$bin" infer --prefix "$prefix" --features descriptor 2>/dev/null & ;;
-        backend) "$bin" backend --prefix "$prefix" --input "$input" --save-every 2 --out "$out" 2>/dev/null & ;;
+        capture) "$bin" capture --prefix "$prefix" --input "$input" --rate 20 >/dev/null 2>&1 & ;;
+        infer) "$bin" infer --prefix "$prefix" --features descriptor >/dev/null 2>&1 & ;;
+        backend) "$bin" backend --prefix "$prefix" --input "$input" --save-every 2 --out "$out" >/dev/null 2>&1 & ;;
     esac
     echo $!
 }

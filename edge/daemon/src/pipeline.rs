@@ -278,6 +278,28 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         .total_frames()
         .map(|n| n.min(limit))
         .filter(|_| std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    // The report from the run as it stands (`ended`: none while it goes on).
+    macro_rules! report {
+        ($keyframes:expr, $ended:expr) => {
+            report_of(&ReportInputs {
+                opts,
+                tracker: &tracker,
+                tracker_config: &tracker_config,
+                builder: &builder,
+                stats: &stats,
+                frames: stamps.len(),
+                keyframes: $keyframes,
+                seconds: start.elapsed().as_secs_f64(),
+                features: &label,
+                depth: &depth_label,
+                seeded,
+                memory: memory.report(),
+                live_answered: live.as_ref().map(|(_, a)| a.answered),
+                ended: $ended,
+                segment_kept: segment_kept.as_deref(),
+            })
+        };
+    }
     let (mut bad_in_row, mut waiting) = (0usize, 0u64);
     let ended = loop {
         if stamps.len() >= limit {
@@ -382,23 +404,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         if let Some(updated) = updated {
             let written = updated.and_then(|keyframes| {
                 write_intrinsics(&opts.out, &tracker, w, h)?;
-                let report = report_of(&ReportInputs {
-                    opts,
-                    tracker: &tracker,
-                    tracker_config: &tracker_config,
-                    builder: &builder,
-                    stats: &stats,
-                    frames: stamps.len(),
-                    keyframes,
-                    seconds: start.elapsed().as_secs_f64(),
-                    features: &label,
-                    depth: &depth_label,
-                    seeded,
-                    memory: memory.report(),
-                    live_answered: live.as_ref().map(|(_, a)| a.answered),
-                    ended: None,
-                    segment_kept: segment_kept.as_deref(),
-                });
+                let report = report!(keyframes, None);
                 write_report(&opts.out, &report)
             });
             if let Err(e) = written {
@@ -458,23 +464,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
         }
     };
     let seconds = start.elapsed().as_secs_f64();
-    let report = report_of(&ReportInputs {
-        opts,
-        tracker: &tracker,
-        tracker_config: &tracker_config,
-        builder: &builder,
-        stats: &stats,
-        frames: stamps.len(),
-        keyframes,
-        seconds,
-        features: &label,
-        depth: &depth_label,
-        seeded,
-        memory: memory.report(),
-        live_answered: live.as_ref().map(|(_, a)| a.answered),
-        ended: Some(&ended),
-        segment_kept: segment_kept.as_deref(),
-    });
+    let report = report!(keyframes, Some(&ended));
     let written = write_report(&opts.out, &report);
     if let Ended::Error(e) = ended {
         tracing::warn!("run: {keyframes} keyframes written before the error");

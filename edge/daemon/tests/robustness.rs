@@ -90,7 +90,8 @@ const RUN: [&str; 6] = [
 
 #[test]
 fn numbers_out_of_range_are_one_error_line_not_a_panic() {
-    for (args, says) in [
+    let run = ["run", "--input", "sim:static_xyz", "--out", "x"];
+    let mut cases: Vec<(Vec<&str>, &str)> = vec![
         (
             vec![
                 "query",
@@ -111,76 +112,20 @@ fn numbers_out_of_range_are_one_error_line_not_a_panic() {
                 "sim:static_xyz:320x240",
                 "--rate",
                 "1e-300",
-                "--frames",
-                "3",
             ],
             "frames per second",
-        ),
-        (
-            vec![
-                "run",
-                "--input",
-                "sim:static_xyz",
-                "--out",
-                "x",
-                "--voxel",
-                "0",
-            ],
-            "map units",
-        ),
-        (
-            vec![
-                "run",
-                "--input",
-                "sim:static_xyz",
-                "--out",
-                "x",
-                "--voxel",
-                "nan",
-            ],
-            "map units",
-        ),
-        (
-            vec![
-                "run",
-                "--input",
-                "sim:static_xyz",
-                "--out",
-                "x",
-                "--voxel",
-                "inf",
-            ],
-            "map units",
-        ),
-        (
-            vec![
-                "run",
-                "--input",
-                "sim:static_xyz",
-                "--out",
-                "x",
-                "--voxel=-1",
-            ],
-            "map units",
-        ),
-        (
-            vec![
-                "run",
-                "--input",
-                "sim:static_xyz",
-                "--out",
-                "x",
-                "--kernel",
-                "huber:-1",
-            ],
-            "scale",
         ),
         (vec!["backend", "--out", "x", "--idle-exit=-3"], "seconds"),
         (
             vec!["query", "--map", "x", "--text", "chair", "--threshold", "7"],
             "score",
         ),
-    ] {
+        ([&run[..], &["--kernel", "huber:-1"]].concat(), "scale"),
+    ];
+    for voxel in ["--voxel=0", "--voxel=nan", "--voxel=inf", "--voxel=-1"] {
+        cases.push(([&run[..], &[voxel]].concat(), "map units"));
+    }
+    for (args, says) in cases {
         let out = rvipe(&args);
         let line = error_line(&out);
         assert!(line.contains(says), "{args:?}: {line}");

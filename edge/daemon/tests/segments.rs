@@ -5,6 +5,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+use common::wait_exit;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -38,20 +41,6 @@ fn capture(prefix: &str, frames: &str) -> Child {
         .args(["--rate", "20", "--frames", frames])
         .spawn()
         .unwrap()
-}
-
-fn wait_exit(child: &mut Child, seconds: u64) -> std::process::ExitStatus {
-    let deadline = Instant::now() + Duration::from_secs(seconds);
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return status;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("process did not exit within {seconds} s");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 /// The stamps of `dir/trajectory.txt`, which must parse and increase.

@@ -6,6 +6,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+use common::wait_exit;
+
 use rvipe_ipc::shm::{ShmFeaturesPublisher, ShmMessageSubscriber, SliceServiceConfig};
 use rvipe_ipc::{
     FeaturesHeader, Header, MessageSubscriber, PoseMessage, StatsMessage, feature_status,
@@ -87,20 +90,6 @@ fn wait_for(prefix: &str, stages: &[&str]) {
         assert!(Instant::now() < deadline, "stages up: {seen:?}");
         rx.drain(&mut |m| seen.push(m.stage_name().to_string()))
             .unwrap();
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn wait_exit(child: &mut Child, seconds: u64) -> std::process::ExitStatus {
-    let deadline = Instant::now() + Duration::from_secs(seconds);
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return status;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("process did not exit within {seconds} s");
-        }
         std::thread::sleep(Duration::from_millis(50));
     }
 }
