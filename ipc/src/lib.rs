@@ -14,6 +14,7 @@
 //! ```
 
 pub mod clock;
+pub mod error;
 pub mod local;
 pub mod messages;
 pub mod query;

@@ -5,7 +5,7 @@
 //! ([`Header::validate`]): a publisher that sends garbage of the right type (a rogue or
 //! a buggy process) has its samples rejected and counted, never trusted.
 
-use crate::transport::IpcError;
+use crate::error::IpcError;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Largest accepted image side, pixels.

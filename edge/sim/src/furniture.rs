@@ -1,7 +1,7 @@
 //! The furniture of the simulated room: table, monitor, two chairs (one of which is
 //! moved halfway through), sofa, bookshelf, cabinet and plant, as groups of primitives.
 
-use crate::scene::{Shape, class, tex};
+use crate::primitives::{Shape, class, tex};
 use nalgebra::Vector3;
 
 #[derive(Debug, Clone)]

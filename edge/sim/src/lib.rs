@@ -23,6 +23,7 @@ pub mod motion;
 pub mod oracle;
 mod people;
 pub mod photos;
+mod primitives;
 pub mod render;
 pub mod rng;
 pub mod scene;

@@ -1,7 +1,7 @@
 //! The people of the simulated world: bodies made of cylinders and a sphere, standing
 //! (with swinging legs and arms) or sitting.
 
-use crate::scene::{Primitive, Shape, class, tex};
+use crate::primitives::{Primitive, Shape, class, tex};
 use nalgebra::Vector3;
 
 /// Appends a person standing (or sitting) at `pos` facing `heading`.

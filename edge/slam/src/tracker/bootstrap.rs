@@ -11,7 +11,8 @@
 //! score is a trimmed mean, so that people walking through the first frames do not
 //! choose the intrinsics.
 
-use super::frames::MIN_WEIGHT;
+use super::correspondence::MIN_WEIGHT;
+use super::search::{argmin, parabola_vertex, trimmed_mean};
 use super::{TrackError, Tracker};
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
@@ -38,11 +39,7 @@ const REFINE_GAIN: [f64; 3] = [0.03, 0.03, 0.01];
 /// round walks no axis).
 const REFINE_ROUNDS: usize = 3;
 
-/// The share of the confident correspondences whose reprojection error scores a
-/// candidate (the smallest ones: moving people and bad flow fall in the rest).
-pub(super) const TRIM: f64 = 0.5;
-
-/// The mean squared reprojection error (grid pixels) of the best [`TRIM`] share of the
+/// The mean squared reprojection error (grid pixels) of the best [`super::search::TRIM`] share of the
 /// confident correspondences of every edge under the current estimate; `squares` is
 /// scratch.
 fn trimmed_error(graph: &Graph, squares: &mut Vec<f64>) -> f64 {
@@ -63,16 +60,6 @@ fn trimmed_error(graph: &Graph, squares: &mut Vec<f64>) -> f64 {
         }
     }
     trimmed_mean(squares)
-}
-
-/// The mean of the smallest [`TRIM`] share of `squares` (reordered; NaN when empty).
-pub(super) fn trimmed_mean(squares: &mut [f64]) -> f64 {
-    let keep = ((squares.len() as f64 * TRIM) as usize).max(1);
-    if squares.len() < keep {
-        return f64::NAN;
-    }
-    squares.select_nth_unstable_by(keep - 1, f64::total_cmp);
-    squares[..keep].iter().sum::<f64>() / keep as f64
 }
 
 /// The mean length (grid pixels) of the confident correspondences of every edge (0
@@ -127,28 +114,6 @@ pub struct FocalSweep {
     /// at the image centre), measured for comparison and not applied; none where no
     /// edge had enough confident correspondences.
     pub two_view: Option<super::two_view::TwoViewFocal>,
-}
-
-/// The vertex of the parabola through `(-1, a)`, `(0, b)`, `(1, c)`, clamped to
-/// `[-0.5, 0.5]` (0 where the three points do not curve upwards).
-pub(super) fn parabola_vertex(a: f64, b: f64, c: f64) -> f64 {
-    let curvature = a - 2.0 * b + c;
-    if curvature > 0.0 && curvature.is_finite() {
-        (0.5 * (a - c) / curvature).clamp(-0.5, 0.5)
-    } else {
-        0.0
-    }
-}
-
-/// The index of the smallest score (the first of equals; NaN never wins).
-pub(super) fn argmin(points: &[(f64, f64)]) -> usize {
-    let mut best = 0;
-    for (k, p) in points.iter().enumerate() {
-        if p.1 < points[best].1 || points[best].1.is_nan() {
-            best = k;
-        }
-    }
-    best
 }
 
 impl Tracker {

@@ -2,7 +2,7 @@
 //! or made a keyframe with its edges, the warm-up solve or the flow refresh and BA.
 
 use super::anchors::WINDOW_FIXED;
-use super::frames::MIN_CELLS;
+use super::correspondence::MIN_CELLS;
 use super::front::{FrameBuffers, Measurement};
 use super::split::KeyframePart;
 use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackingState};

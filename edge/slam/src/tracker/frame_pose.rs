@@ -2,7 +2,7 @@
 //! Huber-reweighted flow residuals of its correspondences against the keyframes'
 //! fixed poses and disparities (`frames.rs` decides which frames and when).
 
-use super::frames::{Correspondence, MIN_CELLS};
+use super::correspondence::{Correspondence, MIN_CELLS};
 use crate::ba::project::{EdgeFrame, reproject_point, reproject_with_jacobians};
 use crate::kernel::huber_weight;
 use nalgebra::{Matrix6, Vector6};

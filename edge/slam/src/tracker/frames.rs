@@ -17,6 +17,7 @@
 //! keyframe leaves the window.
 
 use super::Tracker;
+use super::correspondence::{Correspondence, MIN_WEIGHT};
 use super::frame_pose::{Anchor, solve_pose};
 use super::refresh::{FlowWorker, reproject_cells};
 use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid};
@@ -36,12 +37,6 @@ pub const MAX_HELD_PYRAMIDS: usize = 24;
 /// Frames per keyframe that keep their correspondences before the warm-up's solve has
 /// posed anything (about 25 MB at 640×480); past it the oldest is given up, unposed.
 pub const MAX_UNPOSED_HELD: usize = 256;
-/// Confidence both axes of a correspondence must exceed to be kept.
-pub(super) const MIN_WEIGHT: f32 = 0.5;
-/// Fewest confident cells a frame's pose is solved from, and that a frame needs to
-/// become a keyframe.
-pub(super) const MIN_CELLS: usize = 12;
-
 /// The camera-to-world pose at `timestamp_s` of a `camera_from_world` estimate, as the
 /// trajectory holds it.
 pub(super) fn stamped(timestamp_s: f64, camera_from_world: &Se3) -> StampedPose {
@@ -57,17 +52,6 @@ pub(super) fn stamped(timestamp_s: f64, camera_from_world: &Se3) -> StampedPose 
 pub struct FinalCursor {
     keyframes: usize,
     frames: usize,
-}
-
-/// One correspondence of a keyframe cell in a frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct Correspondence {
-    /// Cell index in the keyframe's grid.
-    pub cell: u32,
-    /// Where the cell is seen in the frame, grid pixels.
-    pub target: [f32; 2],
-    /// Confidence per axis.
-    pub weight: [f32; 2],
 }
 
 /// A frame that did not become a keyframe.

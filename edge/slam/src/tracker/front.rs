@@ -10,8 +10,9 @@
 //! against a keyframe that is no longer the newest when they are committed stay frames
 //! (their edge is to that keyframe; the next keyframe's edge comes as for any frame).
 
+use super::correspondence::{Correspondence, MIN_CELLS, MIN_WEIGHT};
 use super::frame_pose::{Anchor, solve_pose};
-use super::frames::{Correspondence, FrameObservation, MIN_CELLS, MIN_WEIGHT};
+use super::frames::FrameObservation;
 use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackerConfig, TrackingState};
 use crate::ba::Graph;
 use crate::flow::{AlignerConfig, FlowField, FlowOperator, GrayPyramid, PatchAligner};

@@ -29,6 +29,7 @@ mod anchors;
 mod bootstrap;
 mod commit;
 mod config;
+mod correspondence;
 mod covis;
 mod features;
 mod frame_pose;
@@ -38,6 +39,7 @@ mod prior;
 mod proximity;
 mod refresh;
 mod rotation;
+mod search;
 mod split;
 mod state;
 mod two_view;
@@ -183,7 +185,7 @@ pub struct Tracker {
     /// idle for [`crate::pool::TRIM_PERIODS`] keyframes are dropped.
     spare_pyramids: SparePool<GrayPyramid>,
     /// Correspondence buffers of finished frames, for reuse.
-    spare_cells: SparePool<Vec<frames::Correspondence>>,
+    spare_cells: SparePool<Vec<correspondence::Correspondence>>,
     /// The warm-up's focal sweep, once it ran.
     sweep: Option<FocalSweep>,
     /// Co-visibility pairs linked so far.

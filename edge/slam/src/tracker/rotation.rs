@@ -18,7 +18,8 @@
 //! rotation-only focal length replaces the swept one where the motion is a rotation,
 //! and the window is solved again.
 
-use super::frames::MIN_WEIGHT;
+use super::correspondence::MIN_WEIGHT;
+use super::search::{argmin, parabola_vertex, trimmed_mean};
 use super::{TrackError, Tracker};
 use crate::ba::Graph;
 use nalgebra::{Matrix3, Vector3};
@@ -160,7 +161,7 @@ fn rotation_score(
             squares.push(r2);
         }
     }
-    super::bootstrap::trimmed_mean(squares)
+    trimmed_mean(squares)
 }
 
 /// One axis of the coordinate search: `[cx, cy, ln f]` in grid pixels, its step and
@@ -191,11 +192,11 @@ fn fit_rotation(samples: &Samples, start: [f64; 3]) -> ([f64; 3], f64, bool) {
                     (at[axis], score_at(at))
                 })
                 .collect();
-            let best = super::bootstrap::argmin(&line);
+            let best = argmin(&line);
             let mut value = line[best].0;
             if best > 0 && best + 1 < line.len() {
                 let (a, b, cc) = (line[best - 1].1, line[best].1, line[best + 1].1);
-                value += step * super::bootstrap::parabola_vertex(a, b, cc);
+                value += step * parabola_vertex(a, b, cc);
             } else {
                 on_edge = true;
             }

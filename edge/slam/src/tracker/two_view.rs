@@ -13,8 +13,8 @@
 //! focal length) or only turns (a homography fits every candidate): the BA sweep
 //! resolves the first from the window's small turns and the rotation check the second.
 
-use super::bootstrap::{argmin, parabola_vertex, trimmed_mean};
 use super::rotation::{Samples, sample};
+use super::search::{argmin, parabola_vertex, trimmed_mean};
 use crate::ba::Graph;
 use nalgebra::{Matrix3, SMatrix, SymmetricEigen, Vector3};
 
