@@ -163,3 +163,55 @@ impl MapBuilder {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rvipe_capture::FrameSource;
+    use rvipe_slam::tracker::TrackerConfig;
+
+    #[test]
+    fn a_map_is_saved_before_any_keyframe_leaves_the_window() {
+        let dir = std::env::temp_dir().join(format!("rvipe-window-map-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (w, h) = (160, 120);
+        let config = rvipe_sim::SimConfig {
+            width: w,
+            height: h,
+            ..rvipe_sim::SimConfig::new(rvipe_sim::SceneName::StaticXyz)
+        };
+        let tracker_config = TrackerConfig {
+            keyframe_flow: 0.5,
+            ..TrackerConfig::default()
+        };
+        let mut tracker = Tracker::new(tracker_config, w, h);
+        let mut source = rvipe_capture::SimSource::new(config).unwrap();
+        let mut pixels = vec![0u8; 3 * w * h];
+        let mut builder = MapBuilder::new(&dir, None, "test", 2);
+        let mut saved_before_retiring = false;
+        for _ in 0..400 {
+            let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+            tracker.process(&pixels, meta.timestamp_s).unwrap();
+            builder.fuse_retired(&mut tracker).unwrap();
+            if builder.map().is_some() {
+                break;
+            }
+            if dir.join("map.bin").exists() {
+                saved_before_retiring = true;
+                let map = VoxelMap::load(&dir.join("map.bin")).unwrap();
+                assert!(
+                    map.len() > 0 && map.fused_keyframes() >= 2,
+                    "{} voxels",
+                    map.len()
+                );
+            }
+        }
+        assert!(
+            saved_before_retiring,
+            "no map saved while the window filled"
+        );
+        assert!(builder.map().is_some(), "a keyframe left the window");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -276,14 +276,16 @@ fn an_interrupted_run_writes_everything_it_tracked() {
     let mut child = KillOnDrop(child);
     // Mid-run: the report, intrinsics and trajectory are there before the end.
     let deadline = Instant::now() + Duration::from_secs(120);
-    while !(out.join("report.json").exists() && lines(&out.join("keyframes.txt")) >= 6) {
-        assert!(Instant::now() < deadline, "no keyframes written");
+    let written = ["report.json", "intrinsics.json", "keyframes.txt", "map.bin"];
+    while !written.iter().all(|f| out.join(f).exists()) {
+        assert!(
+            Instant::now() < deadline,
+            "not every output written mid-run"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
     let running = json(&out.join("report.json"));
     assert_eq!(running["complete"], false);
-    assert!(out.join("intrinsics.json").exists());
-    assert!(out.join("map.bin").exists(), "saved with --save-every 2");
     let kill = Command::new("kill")
         .args(["-INT", &child.0.id().to_string()])
         .status();

@@ -6,7 +6,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::wait_exit;
+use common::{wait_exit, wait_for};
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -43,6 +43,19 @@ fn capture(prefix: &str, frames: &str) -> Child {
         .unwrap()
 }
 
+/// Waits (60 s at most) until `path` exists.
+fn wait_for_file(path: &Path) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !path.exists() {
+        assert!(
+            Instant::now() < deadline,
+            "{} never written",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 /// The stamps of `dir/trajectory.txt`, which must parse and increase.
 fn stamps(dir: &Path) -> Vec<f64> {
     let t = rvipe_sim::tum::read_trajectory(&dir.join("trajectory.txt")).unwrap();
@@ -64,7 +77,7 @@ fn a_restarted_capture_or_backend_starts_a_segment_and_keeps_the_one_before() {
     let mut inf = rvipe(&["infer", "--prefix", &prefix, "--features", "none"])
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_secs(2));
+    wait_for(&prefix, &["backend", "infer"]);
     // Two capture runs, one after the other: the second numbers its frames from 0.
     for _ in 0..2 {
         let mut cap = capture(&prefix, "40");
@@ -92,19 +105,14 @@ fn a_restarted_capture_or_backend_starts_a_segment_and_keeps_the_one_before() {
     // A backend restarted on the folder keeps the finished run (segments/001), and one
     // killed mid-run keeps what it wrote (segments/002).
     let mut back = backend(&prefix, &out);
-    std::thread::sleep(Duration::from_secs(1));
-    assert!(out.join("segments/001/trajectory.txt").exists());
+    wait_for_file(&out.join("segments/001/trajectory.txt"));
     let mut cap = capture(&prefix, "200");
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while !out.join("trajectory.txt").exists() {
-        assert!(Instant::now() < deadline, "no trajectory written");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_file(&out.join("trajectory.txt"));
     back.kill().unwrap();
     back.wait().unwrap();
     let killed = stamps(&out);
     let mut back = backend(&prefix, &out);
-    std::thread::sleep(Duration::from_secs(1));
+    wait_for_file(&out.join("segments/002/trajectory.txt"));
     assert_eq!(
         stamps(&out.join("segments/002")),
         killed,

@@ -7,12 +7,10 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::wait_exit;
+use common::{wait_exit, wait_for};
 
 use rvipe_ipc::shm::{ShmFeaturesPublisher, ShmMessageSubscriber, SliceServiceConfig};
-use rvipe_ipc::{
-    FeaturesHeader, Header, MessageSubscriber, PoseMessage, StatsMessage, feature_status,
-};
+use rvipe_ipc::{FeaturesHeader, Header, MessageSubscriber, PoseMessage, feature_status};
 use rvipe_slam::eval::{Alignment, evaluate};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -79,19 +77,6 @@ fn sim_intrinsics_manifest(dir: &Path) -> PathBuf {
     )
     .unwrap();
     manifest
-}
-
-/// Waits until every stage in `stages` has published its first stats message.
-fn wait_for(prefix: &str, stages: &[&str]) {
-    let mut rx = ShmMessageSubscriber::<StatsMessage>::create(prefix).unwrap();
-    let mut seen: Vec<String> = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while !stages.iter().all(|s| seen.iter().any(|x| x == s)) {
-        assert!(Instant::now() < deadline, "stages up: {seen:?}");
-        rx.drain(&mut |m| seen.push(m.stage_name().to_string()))
-            .unwrap();
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 fn terminate(child: &mut Child) -> std::process::ExitStatus {
