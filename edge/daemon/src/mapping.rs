@@ -201,7 +201,7 @@ mod tests {
                 saved_before_retiring = true;
                 let map = VoxelMap::load(&dir.join("map.bin")).unwrap();
                 assert!(
-                    map.len() > 0 && map.fused_keyframes() >= 2,
+                    !map.is_empty() && map.fused_keyframes() >= 2,
                     "{} voxels",
                     map.len()
                 );
