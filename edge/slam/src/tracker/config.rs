@@ -1,7 +1,8 @@
 //! The tracker's parameters and their defaults. A `[tracker]` table of a TOML file
 //! (`rvipe run --config FILE`) sets any of them by name (`config/default.toml` lists
 //! every one with its default); the kernel and known intrinsics come from the command
-//! line (`--kernel`, `--intrinsics`).
+//! line (`--kernel`, `--intrinsics`). Why each default is what it is, with the runs
+//! that chose it: `docs/tracker-parameters.md`.
 
 use crate::kernel::Kernel;
 use rvipe_calib::Pinhole;
@@ -17,21 +18,11 @@ pub struct TrackerConfig {
     pub keyframe_flow: f32,
     /// A frame also becomes a keyframe when this many frames have been measured against
     /// the newest keyframe and its mean flow is at least half of `keyframe_flow` (slow
-    /// motion; a camera standing still gets none); 0: only the flow threshold decides.
-    /// Measured at 20 against 0 (300 frames, ARK, the built-in descriptor, one run
-    /// each): walking_halfsphere ATE 1.61 → 1.35 cm (a stretch of 40 frames without a
-    /// keyframe on its orbit), sitting_xyz 1.85 → 1.75, static_xyz 0.46 → 0.41,
-    /// walking_xyz, walking_rpy and walking_static unchanged; 0–1 more keyframes.
+    /// motion); 0: only the flow threshold decides.
     pub keyframe_max_gap: usize,
     /// A frame also becomes a keyframe when this many frames have been measured against
-    /// the newest keyframe, whatever its flow: a camera standing still keeps making
-    /// keyframes, so that its map has a stability field (people walking through its
-    /// view are told from the scene by their keyframes disagreeing) and a warm-up; 0:
-    /// a still camera makes one keyframe. At 24 (`MAX_HELD_PYRAMIDS`: every frame keeps
-    /// both edges) walking_static (300 frames) makes 12 keyframes instead of 1; its map
-    /// with the oracle prior scores 0.740 mIoU (0.92 of the GT-pose map; it had none),
-    /// its trajectory 1.3 mm against 1.0 (huber:0.3; ℓ2 2.2, ARK 1.8 against 1.0); the
-    /// other scenes' keyframes come from the flow first and did not change.
+    /// the newest keyframe, whatever its flow, so a still camera's map gets a stability
+    /// field and a warm-up; 0: a still camera makes one keyframe.
     pub keyframe_still_gap: usize,
     /// Keyframes in the sliding window.
     pub window: usize,
@@ -68,78 +59,33 @@ pub struct TrackerConfig {
     /// The per-frame motion check aligns every `motion_stride`-th cell in each direction
     /// (its mean flow needs no dense field; 1: every cell).
     pub motion_stride: usize,
-    /// Gauss–Newton iterations of the flow's patch alignment once tracking, at the
-    /// finest level and at each coarser one (the warm-up, whose flow the focal sweep
-    /// scores, keeps the operator's 12 and 12: at 6 and 12 the sweep on walking_rpy at
-    /// 320×240 lands 9% low instead of 2.7%). Measured on walking_xyz,
-    /// walking_halfsphere and sitting_xyz (300 frames, huber, one run each), 6 and 4
-    /// against 12 and 12: ATE 1.04 → 0.58, 1.71 → 1.50, 1.66 → 1.60 cm, 1.1–1.5× the
-    /// FPS.
+    /// Gauss–Newton iterations of the flow's patch alignment once tracking, `[finest
+    /// level, each coarser one]`, each ≥ 1 (the warm-up keeps the operator's 12 and 12).
     pub flow_iterations: [usize; 2],
     /// The keyframe flow's fill pass with `AlignerConfig::structure_fill` (measured and
     /// off: see its documentation).
     pub flow_structure_fill: bool,
-    /// Weight α_disp of the BA's disparity prior (where keyframes have one), with its
-    /// Huber threshold `prior_huber`. Measured with the SIMULATED oracle (metric)
-    /// depth, 640×480, huber, against the paper's quadratic prior at 1: trajectory
-    /// scale over 300 frames walking_halfsphere 0.836 → 0.984 (Sim(3) ATE 4.0 → 1.7 cm,
-    /// SE(3) 20 → 2.4 cm), walking_xyz 0.991 → 0.995 (0.52 → 0.41 cm); over 120 frames
-    /// static_xyz 0.998 → 1.002, sitting_xyz 1.003 → 1.004. Quadratic at 100 the prior
-    /// held the orbit (1.014) but pulled short runs 1–2% long (static_xyz 1.010,
-    /// sitting_xyz 1.014): the cells where the flow and the depth disagree (depth
-    /// edges) then outweigh the rest; at 1 and 10 the flow terms outweigh the prior and
-    /// the orbit's scale drifts (0.836, 0.859).
+    /// Weight α_disp of the BA's disparity prior (where keyframes have one), ≥ 0, with
+    /// its Huber threshold `prior_huber`.
     pub prior_weight: f64,
     /// Huber threshold of the disparity prior, as a fraction of the prior's value.
     pub prior_huber: f64,
-    /// Cells of stability below this get no disparity prior (`BaConfig::
-    /// prior_min_stability`). Measured with the SIMULATED oracle depth, 300 frames of
-    /// walking_halfsphere: ARK 1.33 → 0.70 cm Sim(3) (0.99 without a prior; the prior
-    /// masked on the simulator's person pixels: 0.66), huber 1.74 → 0.65 cm (0.98); at
-    /// 0.6 0.69 / 0.63 cm. The ARK field (confident correspondences only) in its place
-    /// made ARK worse: 2.57 cm at 0.35. Raised to 0.9 (a cell keeps its prior only where
-    /// every edge's reprojection lands on what it saw, and agrees with its
-    /// correspondence): on walking_rpy (a camera turning in place, a person near it;
-    /// true intrinsics, 150 frames) the person's cells between 0.35 and 0.9 had turned
-    /// the estimate 9.8° too far (orientation drift) and moved it 28 cm (SE(3) ATE);
-    /// with the agreement gate at 0.5 px, at 0.9 0.27° and 0.44 cm, at 0.7 still 5.1° /
-    /// 16 cm. With the built-in
-    /// descriptor, 150 frames of walking_xyz keep the metric scale (0.996 at 0.35,
-    /// 0.994 at 0.9). Keyframes without features are not judged by it.
+    /// Cells of stability below this (in [0, 1]) get no disparity prior (`BaConfig::
+    /// prior_min_stability`); keyframes without features are not judged by it.
     pub prior_min_stability: f64,
     /// Cells whose confident correspondences agree with their reprojections on fewer
-    /// than this fraction of their edges get no disparity prior (`BaConfig::
-    /// prior_min_agreement`). It is the gate that works without features: with the
-    /// SIMULATED oracle depth, the true intrinsics and `--features none`, 150 frames of
-    /// walking_rpy, orientation drift 17.0° → 6.6°, SE(3) ATE 43 → 18 cm (0 → 1.0);
-    /// with the oracle features and `prior_min_stability` 0.35, 9.8° → 5.6° (both at
-    /// a residual of 0.5 grid pixels; see `prior_agreement_px`).
+    /// than this fraction (in [0, 1]) of their edges get no disparity prior
+    /// (`BaConfig::prior_min_agreement`): the gate that works without features.
     pub prior_min_agreement: f64,
-    /// The residual (grid pixels; halve it at half the width) within which a
-    /// correspondence agrees for `prior_min_agreement`. Measured with the SIMULATED
-    /// oracle depth, 150 frames at 640×480, 0.5 → 0.3: walking_rpy SE(3) ATE 10.7 →
-    /// 5.8 cm, orientation drift 4.4 → 2.8° (calibration-free), walking_xyz 0.23 →
-    /// 0.24, walking_halfsphere 0.50 → 0.51, sitting_xyz 0.67 → 0.68 cm; 0.15: 4.9 cm
-    /// and 2.5° on walking_rpy but the others 0.01–0.11 cm worse. At 320×240 (true
-    /// intrinsics) walking_rpy drifted 8.1° at 0.5, 2.2° at 0.25 and 0.30° at 0.15.
+    /// The residual (grid pixels, > 0; halve it at half the width) within which a
+    /// correspondence agrees for `prior_min_agreement`.
     pub prior_agreement_px: f64,
-    /// A retiring keyframe's cells are mapped at its disparity prior (where it has
-    /// one, after the warm-up, and an edge leaves the keyframe to judge their
-    /// stability) when no edge
-    /// weighed them, or when the BA's disparity lies further than `map_prior_band` of
-    /// the prior from it; off: every cell at the BA's disparity, those no edge weighed
-    /// left out. Measured with the SIMULATED metric oracle depth (`rvipe-bench
-    /// semantic --depth-prior oracle`, 150 frames, 640×480): estimated-pose mIoU
-    /// static_xyz 0.774 → 0.851, sitting_xyz 0.711 → 0.835, walking_xyz 0.759 →
-    /// 0.860, walking_rpy 0.907 → 0.920, walking_halfsphere 0.675 → 0.832, the person
-    /// share of walking_halfsphere's map 1.13 → 0.97%.
+    /// A retiring keyframe's cells are mapped at its disparity prior (after the warm-up,
+    /// where an edge leaves the keyframe) when no edge weighed them or the BA's disparity
+    /// lies further than `map_prior_band` from it; off: every cell at the BA's disparity.
     pub map_prior: bool,
-    /// See `map_prior`; a fraction of the prior (`inf`: only the cells no edge
-    /// weighed). Measured as there: at 0.02 the same mIoU within 0.008; at 0.01 and 0
-    /// (every cell at its prior) walking_halfsphere 0.849 and 0.846 but its person
-    /// share 1.15 and 1.27%; at inf 0.807 / 0.798 / 0.803 / 0.915 / 0.816 (the flow
-    /// followed a walking person: their cells at the BA's disparity reprojected onto
-    /// the same person, stable) and 1.70%.
+    /// See `map_prior`: a fraction of the prior, ≥ 0 (`inf`: only the cells no edge
+    /// weighed).
     pub map_prior_band: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
@@ -162,9 +108,6 @@ pub struct TrackerConfig {
     pub proximity_nms: usize,
     /// Anchors (keyframes kept after leaving the window, to be linked again when the
     /// camera comes back; see the tracker's `anchors.rs`) stored at most (0: none).
-    /// Measured on walking_xyz (the built-in descriptor, huber:0.3, 640×480, 3000
-    /// frames), 0 against 32: Sim(3) ATE 2.58 → 0.56 cm, the scale of each 300-frame
-    /// window 1.59 falling to 1.42 → within 1.58–1.61, the map 33,944 → 24,124 voxels.
     pub anchors: usize,
     /// A new keyframe is linked to the nearest anchor whose flow distance (as for
     /// `proximity_flow`) is below this.
@@ -174,10 +117,7 @@ pub struct TrackerConfig {
     pub anchor_spacing: f64,
     /// Anchor links live at most (the oldest goes).
     pub anchor_links: usize,
-    /// Edges in the window at most (co-visibility edges are not added past it). 80,
-    /// not DROID's 48: with 16 keyframes the neighbour edges alone take ~60, and the
-    /// co-visibility edges past them are what holds the scale over the window
-    /// (300 frames of sitting_xyz, ARK: 48 edges 2.6 cm, 80 edges 1.7 cm).
+    /// Edges in the window at most (co-visibility edges are not added past it).
     pub max_edges: usize,
     /// Without known intrinsics, the warm-up first sweeps the focal length (see
     /// [`FocalSweep`](super::FocalSweep)); off: it starts from `initial_fov_deg`.
@@ -193,33 +133,21 @@ pub struct TrackerConfig {
     pub sweep_scale_px: f64,
     /// Without known intrinsics, the sweep's score then refines the focal length and
     /// the principal point together in small steps (off: the principal point stays at
-    /// the image centre). Measured, 100 frames at 640×480: the focal error +2.7 →
-    /// +0.3% on walking_halfsphere, whose principal point (as every scene's, TUM fr1's)
-    /// lies 10 px from the centre.
+    /// the image centre).
     pub refine_principal_point: bool,
     /// Without known intrinsics, the warm-up's solves refine them after the sweep (off
-    /// by default: measured, the refinement moved the swept focal length 2–7% away
-    /// from the truth on the simulator's scenes, with Huber or Geman–McClure).
+    /// by default).
     pub refine_intrinsics: bool,
     /// A flow refresh keeps a cell's previous target (and weight) where the current
-    /// estimate reprojects the cell within this many grid pixels of it, instead of
-    /// aligning it again from nearly the same start (0: every refresh measures every
-    /// cell). Measured at 0.25: 40–60% of the refreshed cells kept, ATE within 1%.
+    /// estimate reprojects the cell within this many grid pixels of it (0: every refresh
+    /// measures every cell).
     pub refresh_keep_px: f32,
     /// A BA solve ends once an accepted step lowers its energy by less than this
-    /// fraction (0: every iteration runs). Not applied to the focal sweep, whose
-    /// candidates are compared after equal iterations. Measured (300 frames of
-    /// walking_xyz, walking_halfsphere, sitting_xyz, descriptor, huber): at 1e-6 every
-    /// keyframe's second solve ran all 6 iterations for a 3–7% lower energy; 1e-3 (and
-    /// 1e-2) left the ATE within 0.02 mm (3.58, 3.18, 6.39 mm) and took the solves from
-    /// 183–220 to 128–131 ms a keyframe.
+    /// fraction, ≥ 0 (0: every iteration runs); not applied to the focal sweep.
     pub ba_min_decrease: f64,
-    /// Flow refresh + BA rounds for each keyframe after the warm-up (at least 1; the
-    /// second re-measures the cells the first solve moved). Measured (300 frames of
-    /// walking_xyz, walking_halfsphere, sitting_xyz, descriptor, huber, one run each):
-    /// 1 round against 2 cut the keyframe work p50 by 20–25% (refresh −30%, solve
-    /// −40%) for ATE 0.37 / 0.31 / 0.65 cm against 0.36 / 0.32 / 0.64: 2 by default, 1
-    /// for a machine whose mapping thread falls behind.
+    /// Flow refresh + BA rounds for each keyframe after the warm-up, ≥ 1 (the second
+    /// re-measures the cells the first solve moved; 1 for a machine whose mapping thread
+    /// falls behind).
     pub refine_rounds: usize,
 }
 
