@@ -98,8 +98,8 @@ pub struct BackendArgs {
     config: Option<std::path::PathBuf>,
     /// Time box of each keyframe's BA, milliseconds from the start of its processing
     /// (at least one flow refresh and one GN iteration always run; 0: none). Default:
-    /// none with `--mapping thread` (no frame waits for the BA; cut short, it cost
-    /// walking_xyz 0.4 → 5 cm), 250 with `--mapping inline`.
+    /// none with `--mapping thread` (no frame waits for the BA), 250 with `--mapping
+    /// inline`.
     #[arg(long, value_parser = args::milliseconds)]
     ba_budget_ms: Option<f64>,
     /// Where the keyframe work runs: `thread` (its own thread: a frame's pose never

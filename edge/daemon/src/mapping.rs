@@ -10,9 +10,7 @@ use std::path::{Path, PathBuf};
 pub const VOXEL_OF_MEDIAN_DEPTH: f64 = 0.025;
 
 /// Voxel side, metres, when not given and a metric depth prior fixes the map's scale:
-/// the ground truth's (`rvipe eval semantic`). On sitting_xyz (150 frames, SIMULATED
-/// oracle features and depth) 2.5% of the median depth gave 8.1 cm voxels and mIoU
-/// 0.672; 5 cm gave 0.690.
+/// the ground truth's (`rvipe eval semantic`; why: docs/tracker-parameters.md).
 pub const METRIC_VOXEL_M: f64 = 0.05;
 
 /// Collects retired keyframes into a [`VoxelMap`] and writes it periodically.

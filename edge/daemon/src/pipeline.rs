@@ -15,11 +15,7 @@ use rvipe_slam::tracker::{Tracker, TrackerConfig};
 use std::path::{Path, PathBuf};
 
 /// The tracker's robust kernel unless `--kernel` names another: Huber at 0.3 grid
-/// pixels (2.4 px at full resolution, ~3× the flow's median error). Why: at the
-/// library's default threshold of 1 grid pixel a person crossing a quarter of the view
-/// pulled walking_xyz's trajectory by 13 cm (frames 300–375, built-in descriptor or no
-/// features; 3.1 cm with the SIMULATED oracle features); at 0.3 by 4.4 cm (0.9 cm), and
-/// every simulator scene's 300-frame ATE went down or stayed (README, Numbers).
+/// pixels (2.4 px at full resolution; why: docs/tracker-parameters.md).
 pub const DEFAULT_KERNEL: &str = "huber:0.3";
 
 /// Unreadable frames in a row that end a run unless `--max-bad-frames` says otherwise.
