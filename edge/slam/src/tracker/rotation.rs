@@ -1,22 +1,13 @@
 //! A camera that turns in place: its focal length again, from the full window's
 //! correspondences under a rotation-only model.
 //!
-//! The warm-up's sweep scores each focal length by how well a BA solve reprojects the
-//! flow; a camera that barely translates lets per-cell depth and a small translation
-//! absorb a wrong focal length (walking_rpy's swept focal length sat 2.7% low, 7% low
-//! without its people). Between two views of a turning camera the flow is the
-//! homography `K R K⁻¹`, which depends on the focal length but not on depth: per edge
-//! the best rotation between the unit rays of its confident correspondences (Kabsch),
-//! scored by the trimmed mean squared reprojection error. A camera that translates
-//! leaves parallax no rotation explains, and the score tells the two apart by orders
-//! of magnitude (true correspondences over 25 frames: walking_xyz 78 px², static_xyz
-//! 31, walking_halfsphere 520, walking_rpy 0.08–0.25 at full resolution). The short
-//! warm-up window holds ~8° of walking_rpy's turn, which leaves the minimum 2–3% low
-//! (true correspondences, principal point at the centre); the full window of 16
-//! keyframes holds ~30°, where it sits within 1%. So once the window is full for the
-//! first time — no keyframe has left it, nothing has been fused or written — the
-//! rotation-only focal length replaces the swept one where the motion is a rotation,
-//! and the window is solved again.
+//! Between two views of a turning camera the flow is the homography `K R K⁻¹`, which
+//! depends on the focal length but not on depth: per edge the best rotation between the
+//! unit rays of its confident correspondences (Kabsch), scored by the trimmed mean
+//! squared reprojection error, which also tells a rotation from a translation. Once the
+//! window is full for the first time (nothing fused or written yet) the rotation-only
+//! focal length replaces the swept one where the motion is a rotation, and the window
+//! is solved again. Why, with the runs that showed it: `docs/rotation-check.md`.
 
 use super::correspondence::MIN_WEIGHT;
 use super::search::{argmin, parabola_vertex, trimmed_mean};
@@ -25,9 +16,7 @@ use crate::ba::Graph;
 use nalgebra::{Matrix3, Vector3};
 use rvipe_calib::Pinhole;
 
-/// The rotation-only score (grid pixels²) below which the motion counts as a rotation
-/// (the full windows of `rvipe run` at 640×480: walking_xyz 0.12, static_xyz 0.16,
-/// walking_halfsphere 0.66, walking_rpy 6·10⁻⁴).
+/// The rotation-only score (grid pixels²) below which the motion counts as a rotation.
 const ROTATION_SCORE_MAX: f64 = 0.01;
 /// The step of `ln f` in the search.
 const STEP_LOG_F: f64 = 0.01;
@@ -36,10 +25,7 @@ const RAYS_PER_EDGE: usize = 256;
 /// Relative change of the focal length below which the window is left as it is.
 const MIN_CHANGE: f64 = 0.003;
 /// The turn (degrees) the window's largest edge rotation must reach: over a few
-/// degrees the score hardly depends on the focal length (a camera that barely moves,
-/// or one that slides sideways before a distant scene, whose flow a small rotation
-/// also explains). walking_rpy's window reaches 7.4° without features (neighbour
-/// edges only) and 13.6° with them (co-visibility edges).
+/// degrees the score hardly depends on the focal length.
 const MIN_TURN_DEG: f64 = 5.0;
 
 /// What the rotation-only check found once the window was first full.
@@ -217,9 +203,8 @@ fn fit_rotation(samples: &Samples, start: [f64; 3]) -> ([f64; 3], f64, bool) {
 impl Tracker {
     /// The rotation-only check (see the module): where the window's motion is a
     /// rotation, the focal length and principal point that fit it best (a coordinate
-    /// search over `cx`, `cy`, `ln f`: with the principal point held at the image
-    /// centre, 10 px from walking_rpy's, the focal length came out 3% high) replace the
-    /// current ones and the window is solved again.
+    /// search over `cx`, `cy`, `ln f`) replace the current ones and the window is
+    /// solved again.
     pub(super) fn check_rotation(&mut self) -> Result<RotationCheck, TrackError> {
         let k = self.graph.intrinsics;
         let samples = sample(&self.graph);
