@@ -154,7 +154,7 @@ fn a_metric_depth_prior_gives_the_metric_scale_and_no_worse_poses() {
         assert!(se3 < 2.0 * sim3 + 0.005, "{scene:?}: SE(3) ATE {se3}");
         // The calibration issue's bar: no worse with the prior. Measured: static_xyz
         // 1.2 against 1.3 mm, sitting_xyz 5.9 against 6.7 mm (at 640×480 over 300
-        // frames static_xyz sits at its intrinsics floor either way: README, Numbers).
+        // frames static_xyz sits at its intrinsics floor either way: docs/measurements.md).
         assert!(sim3 <= sim3_free, "{scene:?}: {sim3} vs {sim3_free}");
     }
 }

@@ -58,7 +58,7 @@ pub fn tracker_config(
 /// Seeds `tracker` for `width × height` frames from an intrinsics model's estimate
 /// `[fx, fy, cx, cy]` (pixels): the focal lengths in place of the warm-up's sweep, and
 /// the principal point (which a camera that translates without turning cannot give:
-/// README, Numbers) where it lies inside the image, else the image centre. Returns the
+/// docs/measurements.md) where it lies inside the image, else the image centre. Returns the
 /// seeded horizontal field of view (degrees) and principal point, if it was taken.
 pub fn seed_intrinsics(
     tracker: &mut rvipe_slam::tracker::TrackerConfig,
