@@ -125,15 +125,20 @@ fn one_run(
         full: sim3.ate_m.rmse,
         keyframes: kf,
         keyframes_under_full: kf_under_full,
-        fps: report["fps"].as_f64().unwrap_or(f64::NAN),
+        fps: report.fps,
         focal_error_pct: 100.0 * (fx / truth.fx - 1.0),
-        two_view_error_pct: report["focal_sweep"]["two_view"]["focal"]
-            .as_f64()
-            .map_or(f64::NAN, |f| 100.0 * (f / truth.fx - 1.0)),
+        two_view_error_pct: report
+            .intrinsics
+            .focal_sweep
+            .and_then(|s| s.two_view)
+            .map_or(f64::NAN, |t| 100.0 * (t.focal / truth.fx - 1.0)),
         intrinsics_floor: floor.ate_m.rmse,
         se3: se3.ate_m.rmse,
         scale: sim3.alignment.scale,
-        map_scale: report["prior_scale"]["median"].as_f64().unwrap_or(f64::NAN),
+        map_scale: report
+            .tracking
+            .and_then(|t| t.prior_scale)
+            .map_or(f64::NAN, |s| s.median),
         drift_deg: sim3.rotation_drift_deg.max,
     })
 }

@@ -44,10 +44,13 @@ fn static_scene_map_answers_queries_where_the_objects_are() {
     opts.existing = rvipe_daemon::out_dir::Existing::Replace;
     opts.tracker.keyframe_flow = 1.0;
     let report = run(&opts).unwrap();
-    assert_eq!(report["features"], rvipe_daemon::features::ORACLE_LABEL);
-    assert_eq!(report["feature_failures"], 0);
-    assert_eq!(report["pca"]["components"], 256);
-    assert!(report["map"]["voxels"].as_u64().unwrap() > 1000);
+    assert_eq!(
+        report.features.as_deref(),
+        Some(rvipe_daemon::features::ORACLE_LABEL)
+    );
+    assert_eq!(report.tracking.as_ref().unwrap().feature_failures, 0);
+    assert_eq!(report.pca.as_ref().unwrap().components, 256);
+    assert!(report.map.as_ref().unwrap().voxels > 1000);
 
     // "chair" through MiniLM: the best cluster sits on one of the two chairs.
     let mut g = Grounder::open(&est, None).unwrap();

@@ -18,7 +18,7 @@ mod read_ahead;
 pub use read_ahead::ReadAhead;
 
 use rvipe_sim::tum;
-use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
+use rvipe_sim::{Image, SimConfig, SimSpec, Simulator};
 use std::path::{Path, PathBuf};
 
 /// Why a source cannot be opened or read.
@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 pub enum CaptureError {
     /// The `--input` specification is not understood.
     #[error(
-        "unknown input '{0}' (expected sim:SCENE[:WxH], images:DIR, tum:DIR or v4l2:/dev/videoN[:WxH[@FPS]])"
+        "unknown input '{0}' (expected sim:SCENE[:WxH][:seed=N], images:DIR, tum:DIR or v4l2:/dev/videoN[:WxH[@FPS]])"
     )]
     BadSpec(String),
     /// The simulator refused the scene or size.
@@ -159,7 +159,7 @@ pub(crate) fn check_dst(dst: &[u8], w: usize, h: usize) -> Result<(), CaptureErr
     }
 }
 
-/// Opens `spec`: `sim:SCENE[:WxH]` (endless), `images:DIR` (PNG files in name order, 30
+/// Opens `spec`: `sim:SCENE[:WxH][:seed=N]` (endless), `images:DIR` (PNG files in name order, 30
 /// FPS timestamps), `tum:DIR` (`rgb.txt` and its images only — no calibration, depth
 /// or ground truth is read) or `v4l2:/dev/videoN[:WxH[@FPS]]` (a live camera, default
 /// 640×480 at 30 FPS; it must start now, and is restarted with back-off if lost later).
@@ -168,19 +168,16 @@ pub fn open(spec: &str) -> Result<Box<dyn FrameSource>, CaptureError> {
     let (kind, rest) = spec.split_once(':').ok_or_else(bad)?;
     match kind {
         "sim" => {
-            let mut parts = rest.split(':');
-            let scene: SceneName = parts.next().ok_or_else(bad)?.parse()?;
-            let (width, height) = match parts.next() {
-                None => (640, 480),
-                Some(size) => {
-                    let (w, h) = size.split_once('x').ok_or_else(bad)?;
-                    (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?)
-                }
-            };
+            let spec = SimSpec::parse(rest).map_err(|e| match e {
+                rvipe_sim::SimError::BadSpec(_) => bad(),
+                e => e.into(),
+            })?;
+            let (width, height) = spec.size.unwrap_or((640, 480));
             Ok(Box::new(SimSource::new(SimConfig {
                 width,
                 height,
-                ..SimConfig::new(scene)
+                seed: spec.seed,
+                ..SimConfig::new(spec.scene)
             })?))
         }
         "images" => Ok(Box::new(ImageFolder::open(Path::new(rest))?)),

@@ -16,7 +16,7 @@ pub const DEFAULT_PREFIX: &str = "rvipe";
 
 #[derive(clap::Args, Debug)]
 pub struct CaptureArgs {
-    /// sim:SCENE[:WxH], images:DIR, tum:DIR or v4l2:/dev/videoN[:WxH@FPS].
+    /// sim:SCENE[:WxH][:seed=N], images:DIR, tum:DIR or v4l2:/dev/videoN[:WxH@FPS].
     #[arg(long)]
     input: String,
     /// Service prefix shared by the pipeline's processes.

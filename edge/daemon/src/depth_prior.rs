@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result, bail};
 use rvipe_models::{DepthKind, DepthModel};
-use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
+use rvipe_sim::{Image, SimSpec, Simulator};
 use rvipe_slam::tracker::DepthPriorKind;
 
 /// What the user asked for.
@@ -57,16 +57,8 @@ impl DepthSource {
         Ok(match choice {
             DepthChoice::None => Self::None,
             DepthChoice::Oracle => {
-                let scene: SceneName = input
-                    .strip_prefix("sim:")
-                    .map(|s| s.split(':').next().unwrap_or(s))
-                    .context("--depth-prior oracle needs a sim: input")?
-                    .parse()?;
-                let config = SimConfig {
-                    width,
-                    height,
-                    ..SimConfig::new(scene)
-                };
+                let config = SimSpec::config_of(input, width, height)?
+                    .context("--depth-prior oracle needs a sim: input")?;
                 Self::Oracle(Box::new((
                     Simulator::new(config)?,
                     Image::new(width, height),

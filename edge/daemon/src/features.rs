@@ -6,7 +6,7 @@
 use anyhow::{Context, Result, bail};
 use rvipe_models::{DenseEmbedder, TextEncoder};
 use rvipe_sim::oracle::SimulatedEmbeddings;
-use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
+use rvipe_sim::{Image, SimConfig, SimSpec, Simulator};
 use rvipe_slam::descriptor::{DESCRIPTOR_DIM, describe};
 use rvipe_slam::flow::GrayPyramid;
 
@@ -83,7 +83,7 @@ impl FeatureSource {
         })))
     }
 
-    /// Resolves `choice` for `input` (`sim:SCENE[:WxH]`, ...) at `width × height`.
+    /// Resolves `choice` for `input` (`sim:SCENE[:WxH][:seed=N]`, ...) at `width × height`.
     pub fn choose(
         choice: FeatureChoice,
         input: &str,
@@ -92,24 +92,14 @@ impl FeatureSource {
         models: &mut rvipe_models::Models,
         model_name: Option<String>,
     ) -> Result<Self> {
-        let sim_scene = input
-            .strip_prefix("sim:")
-            .map(|s| s.split(':').next().unwrap_or(s).parse::<SceneName>())
-            .transpose()?;
+        let sim = SimSpec::config_of(input, width, height)?;
         let oracle = |models: &mut rvipe_models::Models| -> Result<Self> {
-            let scene = sim_scene.context("oracle features need a sim: input")?;
+            let config = sim.context("oracle features need a sim: input")?;
             let text = models
                 .text
                 .as_mut()
                 .context("oracle features need the text encoder (bash scripts/setup.sh --deps)")?;
-            Self::oracle(
-                SimConfig {
-                    width,
-                    height,
-                    ..SimConfig::new(scene)
-                },
-                text,
-            )
+            Self::oracle(config, text)
         };
         Ok(match choice {
             FeatureChoice::None => Self::None,
@@ -121,7 +111,7 @@ impl FeatureSource {
             },
             FeatureChoice::Auto => match models.embeddings.take() {
                 Some(e) => Self::Model(Box::new(e), model_name.unwrap_or_default()),
-                None if sim_scene.is_some() && models.text.is_some() => oracle(models)?,
+                None if sim.is_some() && models.text.is_some() => oracle(models)?,
                 None => Self::Descriptor(Box::new(GrayPyramid::new())),
             },
         })

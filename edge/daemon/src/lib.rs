@@ -14,5 +14,6 @@ pub mod memory;
 pub mod out_dir;
 pub mod outputs;
 pub mod pipeline;
+pub mod report;
 pub mod semantic_eval;
 pub mod stages;

@@ -76,7 +76,7 @@ struct SimArgs {
 
 #[derive(clap::Args, Debug)]
 struct RunArgs {
-    /// sim:SCENE[:WxH], images:DIR, tum:DIR or v4l2:/dev/videoN[:WxH[@FPS]].
+    /// sim:SCENE[:WxH][:seed=N], images:DIR, tum:DIR or v4l2:/dev/videoN[:WxH[@FPS]].
     #[arg(long)]
     input: String,
     /// Output folder (created; one holding a run is refused without --resume or --force).

@@ -5,6 +5,7 @@
 //! The allocator's figures come from glibc's `mallinfo2`; on other C libraries only the
 //! resident size is sampled.
 
+use crate::report::{MemoryMax, MemoryReport};
 use std::time::{Duration, Instant};
 
 /// Samples kept; when full, every other one is dropped and the period doubles, so a run
@@ -141,30 +142,35 @@ impl MemoryTrace {
         &self.samples
     }
 
-    /// `{period_s, columns, samples: [[t_s, rss, in_use, free, mmapped], ...], last,
-    /// max}` (MiB, one decimal; `null` where unknown).
-    pub fn report(&self) -> serde_json::Value {
+    /// The samples for a report: `[t_s, rss, in_use, free, mmapped]` each (MiB, one
+    /// decimal; `None` where unknown), the last and the largest.
+    pub fn report(&self) -> MemoryReport {
         let round = |v: f64| v.is_finite().then(|| (v * 10.0).round() / 10.0);
         let row = |s: &MemorySample| {
-            serde_json::json!([
-                (s.t_secs * 10.0).round() / 10.0,
+            [
+                Some((s.t_secs * 10.0).round() / 10.0),
                 round(s.rss_mib),
                 round(s.in_use_mib),
                 round(s.free_mib),
-                round(s.mmapped_mib)
-            ])
+                round(s.mmapped_mib),
+            ]
         };
         let max = |f: fn(&MemorySample) -> f64| {
             round(self.samples.iter().map(f).fold(f64::NAN, f64::max))
         };
-        serde_json::json!({
-            "period_s": self.every.as_secs_f64(),
-            "columns": ["t_s", "rss_mib", "in_use_mib", "free_mib", "mmapped_mib"],
-            "samples": self.samples.iter().map(row).collect::<Vec<_>>(),
-            "last": self.samples.last().map(row),
-            "max": {"rss_mib": max(|s| s.rss_mib), "in_use_mib": max(|s| s.in_use_mib),
-                    "free_mib": max(|s| s.free_mib)},
-        })
+        MemoryReport {
+            period_s: self.every.as_secs_f64(),
+            columns: ["t_s", "rss_mib", "in_use_mib", "free_mib", "mmapped_mib"]
+                .map(String::from)
+                .to_vec(),
+            samples: self.samples.iter().map(row).collect(),
+            last: self.samples.last().map(row),
+            max: MemoryMax {
+                rss_mib: max(|s| s.rss_mib),
+                in_use_mib: max(|s| s.in_use_mib),
+                free_mib: max(|s| s.free_mib),
+            },
+        }
     }
 }
 
@@ -209,8 +215,8 @@ mod tests {
         let gaps: Vec<f64> = s.windows(2).map(|w| w[1].t_secs - w[0].t_secs).collect();
         assert!(gaps.iter().all(|&g| g <= 4.0), "{gaps:?}");
         let r = t.report();
-        assert_eq!(r["samples"].as_array().map(Vec::len), Some(s.len()));
-        assert!(r["max"]["rss_mib"].as_f64().is_some_and(|m| m > 0.0));
+        assert_eq!(r.samples.len(), s.len());
+        assert!(r.max.rss_mib.is_some_and(|m| m > 0.0));
     }
 
     #[cfg(all(target_os = "linux", target_env = "gnu"))]

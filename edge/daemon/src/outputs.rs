@@ -5,20 +5,10 @@
 use anyhow::{Context, Result};
 use rvipe_calib::StampedPose;
 use rvipe_sim::tum::{TRAJECTORY_HEADER, push_trajectory_lines, write_atomic, write_trajectory};
-use rvipe_sim::{SceneName, SimConfig, Simulator};
+use rvipe_sim::{SimSpec, Simulator};
 use rvipe_slam::tracker::{FinalCursor, Tracker};
 use std::io::{Seek, SeekFrom, Write};
 use std::path::Path;
-
-/// `{count, p50_ms, p99_ms}` of `v` (sorted in place).
-pub fn percentiles(v: &mut [f64]) -> serde_json::Value {
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| {
-        v.get(((v.len() as f64 * q) as usize).min(v.len().saturating_sub(1)))
-            .copied()
-    };
-    serde_json::json!({"count": v.len(), "p50_ms": at(0.5), "p99_ms": at(0.99)})
-}
 
 /// `trajectory.txt` (every frame with a pose, TUM, camera-to-world) and
 /// `keyframes.txt` (the keyframes' stamps); returns how many keyframes.
@@ -192,15 +182,10 @@ pub fn write_groundtruth(
     height: usize,
     frames: &[(u64, f64)],
 ) -> Result<()> {
-    let Some(rest) = input.strip_prefix("sim:") else {
+    let Some(config) = SimSpec::config_of(input, width, height)? else {
         return Ok(());
     };
-    let scene: SceneName = rest.split(':').next().unwrap_or(rest).parse()?;
-    let sim = Simulator::new(SimConfig {
-        width,
-        height,
-        ..SimConfig::new(scene)
-    })?;
+    let sim = Simulator::new(config)?;
     let truth: Vec<rvipe_calib::StampedPose> = frames
         .iter()
         .map(|&(seq, t)| rvipe_calib::StampedPose {
@@ -213,8 +198,10 @@ pub fn write_groundtruth(
 }
 
 /// `report.json`.
-pub fn write_report(out: &Path, report: &serde_json::Value) -> Result<()> {
-    write_atomic(&out.join("report.json"), format!("{report:#}\n").as_bytes())?;
+pub fn write_report(out: &Path, report: &crate::report::Report) -> Result<()> {
+    let mut json = serde_json::to_string_pretty(report)?;
+    json.push('\n');
+    write_atomic(&out.join("report.json"), json.as_bytes())?;
     Ok(())
 }
 
@@ -222,6 +209,7 @@ pub fn write_report(out: &Path, report: &serde_json::Value) -> Result<()> {
 mod tests {
     use super::*;
     use rvipe_capture::FrameSource;
+    use rvipe_sim::{SceneName, SimConfig};
     use rvipe_slam::tracker::TrackerConfig;
 
     #[test]

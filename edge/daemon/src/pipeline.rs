@@ -7,8 +7,11 @@ use crate::features::{FeatureChoice, FeatureSource};
 use crate::mapping::MapBuilder;
 use crate::out_dir::Existing;
 use crate::outputs::{
-    TrajectoryWriter, percentiles, write_groundtruth, write_intrinsics, write_report,
-    write_trajectories,
+    TrajectoryWriter, write_groundtruth, write_intrinsics, write_report, write_trajectories,
+};
+use crate::report::{
+    Intake, IntrinsicsSource, Latency, MapSummary, MemoryReport, PcaSummary, Percentiles, Producer,
+    Report, Tracking,
 };
 use anyhow::{Result, anyhow, bail};
 use rvipe_slam::tracker::{Tracker, TrackerConfig};
@@ -24,7 +27,7 @@ pub const DEFAULT_MAX_BAD_FRAMES: usize = 30;
 /// Everything `rvipe run` takes.
 #[derive(Debug, Clone)]
 pub struct RunOptions {
-    /// `sim:SCENE[:WxH]`, `images:DIR` or `tum:DIR`.
+    /// `sim:SCENE[:WxH][:seed=N]`, `images:DIR`, `tum:DIR` or `v4l2:/dev/videoN[...]`.
     pub input: String,
     /// Output folder (created).
     pub out: PathBuf,
@@ -116,15 +119,16 @@ struct RunStats {
 }
 
 impl RunStats {
-    fn latency(&self) -> serde_json::Value {
-        let p = |v: &[f64]| percentiles(&mut v.to_vec());
-        serde_json::json!({
-            "read": p(&self.read_ms),
-            "track_non_keyframe": p(&self.frame_ms),
-            "track_keyframe": p(&self.keyframe_ms),
-            "keyframe_split": self.keyframe_split.summary(),
-            "features": p(&self.feature_ms),
-        })
+    fn latency(&self) -> Latency {
+        let p = |v: &[f64]| Some(Percentiles::of(&mut v.to_vec()));
+        Latency {
+            read: p(&self.read_ms),
+            track_non_keyframe: p(&self.frame_ms),
+            track_keyframe: p(&self.keyframe_ms),
+            keyframe_split: Some(self.keyframe_split.summary()),
+            features: p(&self.feature_ms),
+            ..Latency::default()
+        }
     }
 }
 
@@ -141,70 +145,52 @@ struct ReportInputs<'a> {
     features: &'a str,
     depth: &'a str,
     seeded: Option<(f64, Option<[f64; 2]>)>,
-    memory: serde_json::Value,
+    memory: MemoryReport,
     live_answered: Option<usize>,
     /// `None` while the run goes on.
     ended: Option<&'a Ended>,
     segment_kept: Option<&'a Path>,
 }
 
-fn report_of(r: &ReportInputs) -> serde_json::Value {
+fn report_of(r: ReportInputs) -> Report {
     let tracker = r.tracker;
-    let map = r.builder.map();
-    let refreshed = tracker.refreshed_cells();
-    // The map's scale against a metric prior, over the keyframes (1: metric).
-    let mut scales = tracker.prior_scales().to_vec();
-    scales.sort_by(f64::total_cmp);
-    let at = |q: f64| scales.get(((scales.len() as f64 - 1.0) * q).round() as usize);
-    let prior_scale = (!scales.is_empty()).then(|| {
-        serde_json::json!({"keyframes": scales.len(), "p10": at(0.1), "median": at(0.5), "p90": at(0.9)})
-    });
-    let mut report = serde_json::json!({
-        "input": r.opts.input, "frames": r.frames, "keyframes": r.keyframes,
-        "seconds": r.seconds, "fps": r.frames as f64 / r.seconds.max(1e-9), "kernel": r.opts.kernel,
-        "dropped_frames": 0,
-        "features": r.features,
-        "seeded_fov_deg": r.seeded.map(|s| s.0),
-        "seeded_principal_point": r.seeded.and_then(|s| s.1),
-        "intrinsics_given": r.tracker_config.intrinsics.is_some(),
-        "focal_sweep": tracker.focal_sweep(),
-        "covisibility_links": tracker.covisibility_links(),
-        "proximity_links": tracker.proximity_links(),
-        "anchor_links": tracker.anchor_links().0, "anchors": tracker.anchor_links().1,
-        "refreshed_cells": refreshed.0, "refresh_kept_cells": refreshed.1,
-        "depth_prior": r.depth, "prior_failures": tracker.prior_failures(),
-        "prior_scale": prior_scale,
-        "poses": tracker.trajectory().len(), "unposed_frames": tracker.unposed_frames(),
-        "initialised": tracker.initialised(), "short_warm_up_keyframes": tracker.short_warm_up(),
-        "lost_frames": tracker.lost_frames(),
-        "feature_failures": tracker.feature_failures(),
-        "pca": tracker.pca().map(|p| serde_json::json!({
-            "input_dim": p.input_dim, "components": p.components(), "explained": p.explained(),
-        })),
-        "map": map.map(|m| serde_json::json!({
-            "voxels": m.len(), "voxel_size": m.config().voxel, "fused_keyframes": m.fused_keyframes(),
-            "skipped_unstable_points": m.skipped_unstable(), "memory_bytes": m.memory_bytes(),
-            "dropped_voxels": m.dropped(),
-            "failed_keyframes": r.builder.failures,
-            "failed_saves": r.builder.save_failures,
-        })),
-        "latency": r.stats.latency(),
-        "memory": r.memory,
-        "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
-        "live_queries_answered": r.live_answered,
-    });
-    report["complete"] = r.ended.is_some().into();
-    report["ended"] = r.ended.map(Ended::label).into();
-    report["earlier_run_kept_in"] = r.segment_kept.map(|p| p.display().to_string()).into();
-    report["skipped_frames"] = r.stats.skipped_frames.into();
-    report["write_failures"] = r.stats.write_failures.into();
-    report
+    Report {
+        complete: r.ended.is_some(),
+        ended: r.ended.map(Ended::label),
+        input: Some(r.opts.input.clone()),
+        kernel: r.opts.kernel.clone(),
+        features: Some(r.features.to_string()),
+        depth_prior: Some(r.depth.to_string()),
+        frames: r.frames,
+        keyframes: r.keyframes,
+        seconds: r.seconds,
+        fps: r.frames as f64 / r.seconds.max(1e-9),
+        intake: Intake {
+            skipped_frames: r.stats.skipped_frames,
+            write_failures: r.stats.write_failures,
+            ..Intake::default()
+        },
+        intrinsics: IntrinsicsSource {
+            given: r.tracker_config.intrinsics.is_some(),
+            seeded_fov_deg: r.seeded.map(|s| s.0),
+            seeded_principal_point: r.seeded.and_then(|s| s.1),
+            focal_sweep: tracker.focal_sweep().cloned(),
+        },
+        tracking: Some(Tracking::of(tracker)),
+        pca: tracker.pca().map(PcaSummary::of),
+        map: r.builder.map().map(|m| MapSummary::of(m, r.builder)),
+        latency: r.stats.latency(),
+        memory: Some(r.memory),
+        live_queries_answered: r.live_answered,
+        earlier_run_kept_in: r.segment_kept.map(|p| p.display().to_string()),
+        ..Report::new(Producer::Run)
+    }
 }
 
 /// Runs the pipeline; returns the report (also written to `OUT/report.json`). The
 /// outputs are brought up to date after every keyframe and written whole however the
 /// frame loop ends; an error that ended it is returned after that.
-pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
+pub fn run(opts: &RunOptions) -> Result<Report> {
     let kernel = crate::args::kernel(&opts.kernel).map_err(|e| anyhow!(e))?;
     // Read (decoded, rendered) two frames ahead on a thread of its own.
     let mut source = rvipe_capture::ReadAhead::new(rvipe_capture::open(&opts.input)?, 2);
@@ -277,7 +263,7 @@ pub fn run(opts: &RunOptions) -> Result<serde_json::Value> {
     // The report from the run as it stands (`ended`: none while it goes on).
     macro_rules! report {
         ($keyframes:expr, $ended:expr) => {
-            report_of(&ReportInputs {
+            report_of(ReportInputs {
                 opts,
                 tracker: &tracker,
                 tracker_config: &tracker_config,

@@ -3,6 +3,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use rvipe_daemon::report::Report;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -250,22 +251,21 @@ fn an_input_too_short_to_track_is_a_clear_error_that_keeps_the_outputs() {
         line.contains("too short to track") && line.contains("10 frames made 1 keyframe"),
         "{line}"
     );
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
-    assert_eq!(report["initialised"], false);
-    assert_eq!(report["poses"], 10);
+    let tracking = Report::read(&dir).unwrap().tracking.expect("a tracker");
+    assert!(!tracking.initialised);
+    assert_eq!(tracking.poses, 10);
     assert!(dir.join("trajectory.txt").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-fn run_report(args: &[&str], out: &Path) -> serde_json::Value {
+fn run_report(args: &[&str], out: &Path) -> Report {
     let run = rvipe(args);
     assert!(
         run.status.success(),
         "{}",
         String::from_utf8_lossy(&run.stderr)
     );
-    serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap()
+    Report::read(out).unwrap()
 }
 
 /// `dir/models.toml` (`dir` created) naming the tiny model `file` (64×48 input,
@@ -309,12 +309,13 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
     ];
     let report_of = |args: &[&str]| run_report(args, &out);
     let report = report_of(&[&args[..], &["--models", &m, "--out", &o]].concat());
-    assert_eq!(report["depth_prior"], "model (inverse)");
-    assert_eq!(report["prior_failures"], 0);
-    assert_eq!(report["poses"], 60, "every frame has a pose");
+    assert_eq!(report.depth_prior.as_deref(), Some("model (inverse)"));
+    let tracking = report.tracking.as_ref().expect("a tracker");
+    assert_eq!(tracking.prior_failures, 0);
+    assert_eq!(tracking.poses, 60, "every frame has a pose");
     // An inverse-depth model leaves the map's scale free: its voxels are a fraction of
     // the first keyframe's depth.
-    let voxel = |report: &serde_json::Value| report["map"]["voxel_size"].as_f64().expect("map");
+    let voxel = |report: &Report| report.map.as_ref().expect("map").voxel_size;
     assert_ne!(voxel(&report), 0.05);
     // Without a manifest naming a depth model: a clear error, no run.
     let run = rvipe(&[&args[..], &["--out", &o]].concat());
@@ -323,7 +324,10 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
     // The metric oracle holds the map at metric scale: 5 cm voxels, as the ground truth.
     let report =
         report_of(&[&args[..args.len() - 1], &["oracle", "--out", &o, "--force"]].concat());
-    assert_eq!(report["depth_prior"], "SIMULATED oracle depth (metric)");
+    assert_eq!(
+        report.depth_prior.as_deref(),
+        Some("SIMULATED oracle depth (metric)")
+    );
     assert_eq!(voxel(&report), 0.05);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -355,18 +359,20 @@ fn an_intrinsics_model_seeds_the_focal_length_and_the_principal_point() {
         ],
         &out,
     );
-    let fov = report["seeded_fov_deg"].as_f64().expect("seeded");
+    let fov = report.intrinsics.seeded_fov_deg.expect("seeded");
     assert!(
         (fov - 2.0 * 0.625f64.atan().to_degrees()).abs() < 1e-3,
         "{fov}"
     );
-    let pp = &report["seeded_principal_point"];
-    let (cx, cy) = (pp[0].as_f64().expect("cx"), pp[1].as_f64().expect("cy"));
-    assert!((cx - 83.2).abs() < 1e-3 && (cy - 56.4).abs() < 1e-3, "{pp}");
+    let [cx, cy] = report.intrinsics.seeded_principal_point.expect("seeded");
     assert!(
-        report["focal_sweep"].is_null(),
-        "no sweep: {}",
-        report["focal_sweep"]
+        (cx - 83.2).abs() < 1e-3 && (cy - 56.4).abs() < 1e-3,
+        "{cx}, {cy}"
+    );
+    assert!(
+        report.intrinsics.focal_sweep.is_none(),
+        "no sweep: {:?}",
+        report.intrinsics.focal_sweep
     );
     // The run keeps them: nothing refines a principal point the sweep did not find.
     let k: serde_json::Value =
@@ -381,7 +387,7 @@ fn an_intrinsics_model_seeds_the_focal_length_and_the_principal_point() {
 #[test]
 fn the_map_keeps_to_its_voxel_budget() {
     let dir = scratch("budget");
-    let report_of = |budget: &str| -> serde_json::Value {
+    let report_of = |budget: &str| -> Report {
         let out = dir.join(budget);
         let args = [
             "run",
@@ -401,15 +407,16 @@ fn the_map_keeps_to_its_voxel_budget() {
         run_report(&args, &out)
     };
     let free = report_of("0");
-    let all = free["map"]["voxels"].as_u64().expect("a map");
-    assert_eq!(free["map"]["dropped_voxels"]["over_budget"], 0);
+    let all = free.map.as_ref().expect("a map").voxels;
+    assert_eq!(free.map.as_ref().unwrap().dropped_voxels.over_budget, 0);
     let budget = all / 2;
     let bounded = report_of(&budget.to_string());
-    let kept = bounded["map"]["voxels"].as_u64().expect("a map");
+    let bounded = bounded.map.expect("a map");
+    let kept = bounded.voxels;
     assert!(
         kept <= budget && kept > 0,
         "{kept} voxels for a budget of {budget}"
     );
-    assert!(bounded["map"]["dropped_voxels"]["over_budget"].as_u64() > Some(0));
+    assert!(bounded.dropped_voxels.over_budget > 0);
     let _ = std::fs::remove_dir_all(&dir);
 }

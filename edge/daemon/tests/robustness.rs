@@ -3,6 +3,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use rvipe_daemon::report::Report;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -36,8 +37,8 @@ fn s(p: &Path) -> String {
     p.display().to_string()
 }
 
-fn json(path: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+fn report(out: &Path) -> Report {
+    Report::read(out).unwrap()
 }
 
 fn lines(path: &Path) -> usize {
@@ -208,10 +209,10 @@ fn a_corrupt_frame_is_skipped_and_counted_and_an_earlier_run_is_kept_or_refused(
         "{}",
         String::from_utf8_lossy(&first.stderr)
     );
-    let report = json(&out.join("report.json"));
-    assert_eq!(report["skipped_frames"], 1, "{report}");
-    assert_eq!(report["frames"], 39);
-    assert_eq!(report["complete"], true);
+    let written = report(&out);
+    assert_eq!(written.intake.skipped_frames, 1, "{written:?}");
+    assert_eq!(written.frames, 39);
+    assert!(written.complete);
     assert_eq!(
         lines(&out.join("trajectory.txt")),
         39,
@@ -233,8 +234,8 @@ fn a_corrupt_frame_is_skipped_and_counted_and_an_earlier_run_is_kept_or_refused(
     );
     assert!(out.join("segments/000/map.bin").exists());
     assert_eq!(
-        json(&out.join("report.json"))["earlier_run_kept_in"],
-        s(&out.join("segments/000"))
+        report(&out).earlier_run_kept_in,
+        Some(s(&out.join("segments/000")))
     );
     assert!(run(&["--force"]).status.success());
     assert!(!out.join("segments/001").exists());
@@ -284,18 +285,18 @@ fn an_interrupted_run_writes_everything_it_tracked() {
         );
         std::thread::sleep(Duration::from_millis(100));
     }
-    let running = json(&out.join("report.json"));
-    assert_eq!(running["complete"], false);
+    let running = report(&out);
+    assert!(!running.complete);
     let kill = Command::new("kill")
         .args(["-INT", &child.0.id().to_string()])
         .status();
     assert!(kill.unwrap().success());
     let status = child.0.wait().unwrap();
     assert!(status.success(), "an interrupted run exits 0");
-    let report = json(&out.join("report.json"));
-    assert_eq!(report["complete"], true);
-    assert_eq!(report["ended"], "interrupted");
-    let frames = report["frames"].as_u64().unwrap() as usize;
+    let ended = report(&out);
+    assert!(ended.complete);
+    assert_eq!(ended.ended.as_deref(), Some("interrupted"));
+    let frames = ended.frames;
     assert_eq!(
         lines(&out.join("trajectory.txt")),
         frames,

@@ -97,10 +97,9 @@ fn a_restarted_capture_or_backend_starts_a_segment_and_keeps_the_one_before() {
         "{} frames",
         second.len()
     );
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
-    assert_eq!(report["capture_restarts"], 1, "{report}");
-    assert_eq!(report["complete"], true);
+    let report = rvipe_daemon::report::Report::read(&out).unwrap();
+    assert_eq!(report.capture_restarts, 1, "{report:?}");
+    assert!(report.complete);
 
     // A backend restarted on the folder keeps the finished run (segments/001), and one
     // killed mid-run keeps what it wrote (segments/002).

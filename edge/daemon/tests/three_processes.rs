@@ -9,6 +9,7 @@
 mod common;
 use common::{wait_exit, wait_for};
 
+use rvipe_daemon::report::Report;
 use rvipe_ipc::shm::{ShmFeaturesPublisher, ShmMessageSubscriber, SliceServiceConfig};
 use rvipe_ipc::{FeaturesHeader, Header, MessageSubscriber, PoseMessage, feature_status};
 use rvipe_slam::eval::{Alignment, evaluate};
@@ -95,8 +96,8 @@ fn ate(out: &Path) -> (f64, usize) {
     (e.ate_m.rmse, est.len())
 }
 
-fn report(out: &Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap()
+fn report(out: &Path) -> Report {
+    Report::read(out).unwrap()
 }
 
 #[test]
@@ -128,14 +129,14 @@ fn three_processes_track_like_one() {
     assert!(wait_exit(&mut cap, 10).success());
     assert!(terminate(&mut inf).success(), "infer drains on SIGTERM");
     let r = report(&out);
-    let processed = r["frames"].as_u64().unwrap();
-    let accounted =
-        processed + r["dropped_frames"].as_u64().unwrap() + r["skipped_stale"].as_u64().unwrap();
-    eprintln!("three processes: {r:#}");
+    let processed = r.frames as u64;
+    let accounted = processed + r.intake.dropped_frames + r.intake.skipped_stale;
+    eprintln!("three processes: {r:#?}");
     assert_eq!(accounted, frames, "every frame processed or counted");
     // The keyframe work ran on the mapping thread and committed every frame.
-    assert_eq!(r["mapping_thread"]["dropped_frames"], 0, "{r}");
-    assert_eq!(r["mapping_thread"]["errors"], 0, "{r}");
+    let mapping = r.mapping_thread.as_ref().expect("a mapping thread");
+    assert_eq!(mapping.dropped_frames, 0, "{r:?}");
+    assert_eq!(mapping.errors, 0, "{r:?}");
     // The pose subscriber holds 16: a slow test thread may lose some, never most.
     assert!(
         received.len() as u64 >= processed / 2,
@@ -167,12 +168,12 @@ fn three_processes_track_like_one() {
     // Both took the model's principal point (the truth's within half a pixel: 164.3,
     // 114.7 at 320×240) and kept it.
     for r in [&r, &report(&single)] {
-        let pp = &r["seeded_principal_point"];
-        let (cx, cy) = (
-            pp[0].as_f64().expect("seeded"),
-            pp[1].as_f64().expect("seeded"),
+        let pp = r.intrinsics.seeded_principal_point.expect("seeded");
+        let [cx, cy] = pp;
+        assert!(
+            (cx - 164.3).abs() < 0.5 && (cy - 114.7).abs() < 0.5,
+            "{pp:?}"
         );
-        assert!((cx - 164.3).abs() < 0.5 && (cy - 114.7).abs() < 0.5, "{pp}");
     }
     for d in [&out, &single] {
         let k: serde_json::Value =
@@ -187,7 +188,7 @@ fn three_processes_track_like_one() {
         "three-process ATE {a3} over {k3} keyframes"
     );
     assert!((a3 - a1).abs() < 0.005, "{a3} vs {a1}");
-    if r["dropped_frames"] == 0 && r["skipped_stale"] == 0 {
+    if r.intake.dropped_frames == 0 && r.intake.skipped_stale == 0 {
         // The same frames in: the same keyframes out.
         assert_eq!(k3, k1);
     }
@@ -296,13 +297,13 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
     assert!(wait_exit(&mut back, 60).success());
     assert!(terminate(&mut inf).success());
     let r = report(&out);
-    eprintln!("after the restart: {r:#}");
-    assert_eq!(r["rejected"], 3, "the rogue's three messages");
+    eprintln!("after the restart: {r:#?}");
+    assert_eq!(r.intake.rejected, 3, "the rogue's three messages");
     assert!(
-        r["dropped_frames"].as_u64().unwrap() > 0,
+        r.intake.dropped_frames > 0,
         "frames lost while inference was down are counted"
     );
-    assert!(r["frames"].as_u64().unwrap() > killed_at + 20);
+    assert!(r.frames as u64 > killed_at + 20);
     assert!(
         rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))
             .unwrap()
@@ -310,8 +311,8 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
             >= 6
     );
     assert!(out.join("map.bin").exists());
-    let cut = r["ba_cut_keyframes"].as_u64().unwrap();
-    let keyframes = r["keyframes"].as_u64().unwrap();
+    let cut = r.tracking.as_ref().expect("a tracker").ba_cut_keyframes;
+    let keyframes = r.keyframes;
     assert!(
         cut > 0 && cut < keyframes,
         "{cut} of {keyframes} keyframes cut"

@@ -27,12 +27,14 @@ mod primitives;
 pub mod render;
 pub mod rng;
 pub mod scene;
+mod spec;
 pub mod texture;
 pub mod tum;
 
 pub use motion::{CameraMotion, CameraPath};
 pub use render::{Image, Renderer};
 pub use scene::{Agents, CLASSES, ClassInfo, World};
+pub use spec::SimSpec;
 
 use rvipe_calib::{Pinhole, Se3};
 use std::fmt;
@@ -130,6 +132,9 @@ pub enum SimError {
         /// Height asked for.
         height: usize,
     },
+    /// A `sim:` input that does not parse.
+    #[error("bad sim input '{0}' (expected SCENE[:WxH][:seed=N])")]
+    BadSpec(String),
     /// Frame rate or length out of range.
     #[error("frame rate {fps} must be in (0, 1000] and the sequence at least 1 frame long")]
     BadTiming {

@@ -16,6 +16,10 @@ use crate::out_dir::{Existing, claim};
 use crate::outputs::{
     TrajectoryWriter, write_groundtruth, write_intrinsics, write_report, write_trajectories,
 };
+use crate::report::{
+    Intake, IntrinsicsSource, Latency, MapSummary, MappingThread, PcaSummary, Producer, Report,
+    Tracking,
+};
 use anyhow::{Context, Result, anyhow};
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_ipc::query::QueryServer;
@@ -358,36 +362,51 @@ impl Backend {
         Ok(())
     }
 
+    /// The report's fields every backend report has: the frame path's counters in `s`.
+    fn report_base(&self, s: &StatsMessage) -> Report {
+        Report {
+            input: self.opts.input.clone(),
+            prefix: Some(self.opts.prefix.clone()),
+            kernel: self.opts.kernel.clone(),
+            frames: self.frames.len(),
+            keyframes: s.keyframes as usize,
+            fps: f64::from(s.fps),
+            intake: Intake {
+                dropped_frames: s.dropped,
+                skipped_stale: s.skipped_stale,
+                rejected: s.rejected,
+                errors: s.errors,
+                ..Intake::default()
+            },
+            earlier_run_kept_in: self.segment_kept.as_ref().map(|p| p.display().to_string()),
+            capture_restarts: self.segments,
+            ..Report::new(Producer::Backend)
+        }
+    }
+
     /// `report.json` while the backend runs: the frame path's counters in `s`.
     pub fn write_running_report(&self, s: &StatsMessage) -> Result<()> {
-        let report = serde_json::json!({
-            "stage": "backend", "complete": false, "prefix": self.opts.prefix,
-            "kernel": self.opts.kernel, "frames": self.frames.len(), "keyframes": s.keyframes,
-            "fps": s.fps, "dropped_frames": s.dropped, "skipped_stale": s.skipped_stale,
-            "rejected": s.rejected, "errors": s.errors,
-            "earlier_run_kept_in": self.segment_kept.as_ref().map(|p| p.display().to_string()),
-            "capture_restarts": self.segments,
-        });
-        write_report(&self.opts.out, &report)
+        write_report(&self.opts.out, &self.report_base(s))
     }
 
     /// Retires the window into the map and writes every output; returns the report.
-    pub fn finish(&mut self) -> Result<serde_json::Value> {
+    pub fn finish(&mut self) -> Result<Report> {
         let out = self.opts.out.clone();
         let (w, h) = (self.size.0 as usize, self.size.1 as usize);
         let mut keyframes = 0;
-        let mut mapper = serde_json::Value::Null;
+        let mut mapper = None;
         if let Some(m) = self.mapper.take() {
             let (shared, dropped) = (Arc::clone(&m.shared), m.dropped);
             let max_depth = m.max_depth;
             // Everything queued is committed first.
             self.tracker = Some(m.finish()?);
-            mapper = serde_json::json!({
-                "queue": MAPPER_QUEUE, "max_queue_depth": max_depth,
-                "dropped_frames": dropped,
-                "errors": shared.errors.load(Ordering::Relaxed),
-                "keyframe_work": shared.keyframe_ms.lock().map(|r| r.summary()).ok(),
-                "keyframe_split": shared.keyframe_split.lock().map(|s| s.summary()).ok(),
+            mapper = Some(MappingThread {
+                queue: MAPPER_QUEUE,
+                max_queue_depth: max_depth,
+                dropped_frames: dropped,
+                errors: shared.errors.load(Ordering::Relaxed),
+                keyframe_work: shared.keyframe_ms.lock().map(|r| r.summary()).ok(),
+                keyframe_split: shared.keyframe_split.lock().map(|s| s.summary()).ok(),
             });
         }
         if let Some(tracker) = self.tracker.as_mut() {
@@ -413,40 +432,49 @@ impl Backend {
             }
         }
         let s = self.meter.snapshot();
-        let map = self.with_map(|m| {
-            m.map(
-                |m| serde_json::json!({"voxels": m.len(), "fused_keyframes": m.fused_keyframes(), "memory_bytes": m.memory_bytes(), "dropped_voxels": m.dropped()}),
-            )
+        let stage = self.meter.report();
+        let map = self.builder.as_ref().and_then(|b| {
+            let b = b.lock().ok()?;
+            b.map().map(|m| MapSummary::of(m, &b))
         });
-        let report = serde_json::json!({
-            "stage": "backend", "complete": true, "prefix": self.opts.prefix, "kernel": self.opts.kernel,
-            "earlier_run_kept_in": self.segment_kept.as_ref().map(|p| p.display().to_string()),
-            "capture_restarts": self.segments,
-            "frames": self.frames.len(), "keyframes": keyframes,
-            "fps": s.processed as f64 / s.uptime_s.max(1e-9),
-            "dropped_frames": s.dropped, "skipped_stale": s.skipped_stale,
-            "rejected": s.rejected, "errors": s.errors,
-            "feature_failures_upstream": self.feature_failures_in,
-            "feature_failures": self.tracker.as_ref().map(|t| t.feature_failures()),
-            "ba_budget_ms": self.opts.ba_budget_ms,
-            "ba_cut_keyframes": self.tracker.as_ref().map(|t| t.ba_cut_keyframes()),
-            "map": map, "mapping_thread": mapper,
-            "latency": self.meter.report(),
-            "memory": self.memory.report(),
-            "focal_sweep": self.tracker.as_ref().and_then(|t| t.focal_sweep()),
-            "seeded_fov_deg": self.seeded.map(|s| s.0),
-            "seeded_principal_point": self.seeded.and_then(|s| s.1),
-            "initialised": self.tracker.as_ref().map(|t| t.initialised()),
-            "short_warm_up_keyframes": self.tracker.as_ref().and_then(|t| t.short_warm_up()),
-            "trajectory": "every frame (camera-to-world); keyframes.txt: the keyframes",
+        let tracking = self.tracker.as_ref().map(|t| Tracking {
+            feature_failures_upstream: self.feature_failures_in,
+            ba_budget_ms: (self.opts.ba_budget_ms > 0.0).then_some(self.opts.ba_budget_ms),
+            ..Tracking::of(t)
         });
+        let report = Report {
+            complete: true,
+            keyframes,
+            seconds: stage.seconds,
+            fps: s.processed as f64 / s.uptime_s.max(1e-9),
+            intrinsics: IntrinsicsSource {
+                given: self.opts.tracker.intrinsics.is_some(),
+                seeded_fov_deg: self.seeded.map(|s| s.0),
+                seeded_principal_point: self.seeded.and_then(|s| s.1),
+                focal_sweep: self.tracker.as_ref().and_then(|t| t.focal_sweep().cloned()),
+            },
+            tracking,
+            pca: self
+                .tracker
+                .as_ref()
+                .and_then(|t| t.pca().map(PcaSummary::of)),
+            map,
+            latency: Latency {
+                work: Some(stage.work),
+                age: Some(stage.age),
+                ..Latency::default()
+            },
+            mapping_thread: mapper,
+            memory: Some(self.memory.report()),
+            ..self.report_base(&s)
+        };
         write_report(&out, &report)?;
         Ok(report)
     }
 }
 
 /// Runs until SIGTERM (or `frames` / `idle_exit_s`), then writes everything.
-pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
+pub fn run(opts: BackendOptions) -> Result<Report> {
     let node = ShmNode::create("rvipe-backend")?;
     if node.cleaned_dead_nodes > 0 {
         tracing::warn!(
@@ -538,8 +566,8 @@ pub fn run(opts: BackendOptions) -> Result<serde_json::Value> {
     stats.send(&backend.meter.snapshot())?;
     tracing::info!(
         "backend: {} frames ({} keyframes) into {}",
-        report["frames"],
-        report["keyframes"],
+        report.frames,
+        report.keyframes,
         backend.opts.out.display()
     );
     Ok(report)

@@ -16,7 +16,7 @@ const MAX_PERIOD_S: f64 = 86_400.0;
 /// What `rvipe capture` takes.
 #[derive(Debug, Clone)]
 pub struct CaptureOptions {
-    /// `sim:SCENE[:WxH]`, `images:DIR`, `tum:DIR` or `v4l2:/dev/videoN[:WxH@FPS]`.
+    /// `sim:SCENE[:WxH][:seed=N]`, `images:DIR`, `tum:DIR` or `v4l2:/dev/videoN[:WxH@FPS]`.
     pub input: String,
     /// Service prefix.
     pub prefix: String,

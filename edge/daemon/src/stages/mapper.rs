@@ -384,7 +384,15 @@ mod tests {
     /// Frames of a 320×240 stream through the mapping thread with a queue of `queue`,
     /// as fast as they can be measured; returns the finished tracker and the mapper.
     /// Also the keyframe work's split ([`SplitStats::summary`]).
-    fn run(queue: usize, frames: usize) -> (Tracker, u64, usize, serde_json::Value) {
+    fn run(
+        queue: usize,
+        frames: usize,
+    ) -> (
+        Tracker,
+        u64,
+        usize,
+        std::collections::BTreeMap<String, crate::report::Percentiles>,
+    ) {
         let (w, h) = (320, 240);
         let sim = rvipe_sim::SimConfig {
             width: w,
@@ -456,14 +464,11 @@ mod tests {
         // Every keyframe after the first was timed, part by part.
         let timed = tracker.keyframe_count() as u64 - 1;
         for part in ["insert", "refresh", "solve", "slide", "write", "fuse"] {
-            assert_eq!(
-                split[part]["count"].as_u64(),
-                Some(timed),
-                "{part}: {split}"
-            );
+            let count = split.get(part).map(|p| p.count as u64);
+            assert_eq!(count, Some(timed), "{part}: {split:?}");
         }
-        let mean = |part: &str| split[part]["mean_ms"].as_f64().unwrap_or(0.0);
-        assert!(mean("refresh") > 0.0 && mean("solve") > 0.0, "{split}");
+        let mean = |part: &str| split.get(part).and_then(|p| p.mean_ms).unwrap_or(0.0);
+        assert!(mean("refresh") > 0.0 && mean("solve") > 0.0, "{split:?}");
         // The same stream tracked in step picks the same keyframes.
         let mut in_step = Tracker::new(
             TrackerConfig {

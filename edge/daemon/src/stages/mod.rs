@@ -14,9 +14,11 @@ pub mod infer;
 pub mod mapper;
 pub mod notify;
 
+use crate::report::Percentiles;
 use rvipe_ipc::StatsMessage;
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_slam::tracker::{KeyframePart, KeyframeSplit};
+use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 /// Samples kept for the run's percentiles (the oldest are overwritten: bounded memory).
@@ -49,9 +51,9 @@ impl Recent {
         self.next = (self.next + 1) % KEPT;
     }
 
-    /// `{count, p50_ms, p99_ms}` of the kept samples.
-    pub fn summary(&self) -> serde_json::Value {
-        crate::outputs::percentiles(&mut self.values.clone())
+    /// Count, median and 99th percentile of the kept samples.
+    pub fn summary(&self) -> Percentiles {
+        Percentiles::of(&mut self.values.clone())
     }
 
     fn quantiles(&self, since: usize) -> (f32, f32) {
@@ -104,17 +106,41 @@ impl SplitStats {
         part.2 += ms;
     }
 
-    /// `{part: {count, p50_ms, p99_ms, mean_ms}}` (the mean over every keyframe
-    /// timed, so the means add up to the mean keyframe's work).
-    pub fn summary(&self) -> serde_json::Value {
+    /// Per part, its percentiles and its mean over every keyframe timed (so the means
+    /// add up to the mean keyframe's work).
+    pub fn summary(&self) -> BTreeMap<String, Percentiles> {
         let n = self.keyframes.max(1) as f64;
         let parts = self.parts.iter().map(|(name, recent, sum)| {
-            let mut s = recent.summary();
-            s["mean_ms"] = serde_json::json!(sum / n);
+            let s = Percentiles {
+                mean_ms: Some(sum / n),
+                ..recent.summary()
+            };
             (name.to_string(), s)
         });
-        serde_json::Value::Object(parts.collect())
+        parts.collect()
     }
+}
+
+/// A stage's counters over its whole run, its work per input and the inputs' age at
+/// the end of it (milliseconds).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct StageReport {
+    /// Inputs processed.
+    pub processed: u64,
+    /// Inputs skipped as older than the stage's budget.
+    pub skipped_stale: u64,
+    /// Sequence gaps: inputs that never reached the stage.
+    pub dropped: u64,
+    /// Messages whose header did not describe their payload.
+    pub rejected: u64,
+    /// Inputs whose processing failed.
+    pub errors: u64,
+    /// Seconds since the stage started.
+    pub seconds: f64,
+    /// Work per input.
+    pub work: Percentiles,
+    /// Input age when its work finished.
+    pub age: Percentiles,
 }
 
 /// One stage's counters, latencies and input ages, turned into a [`StatsMessage`]
@@ -183,14 +209,18 @@ impl Meter {
     }
 
     /// The whole run for a report.
-    pub fn report(&self) -> serde_json::Value {
+    pub fn report(&self) -> StageReport {
         let m = &self.message;
-        serde_json::json!({
-            "processed": m.processed, "skipped_stale": m.skipped_stale, "dropped": m.dropped,
-            "rejected": m.rejected, "errors": m.errors,
-            "seconds": self.started.elapsed().as_secs_f64(),
-            "work": self.work_ms.summary(), "age": self.age_ms.summary(),
-        })
+        StageReport {
+            processed: m.processed,
+            skipped_stale: m.skipped_stale,
+            dropped: m.dropped,
+            rejected: m.rejected,
+            errors: m.errors,
+            seconds: self.started.elapsed().as_secs_f64(),
+            work: self.work_ms.summary(),
+            age: self.age_ms.summary(),
+        }
     }
 }
 

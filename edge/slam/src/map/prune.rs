@@ -5,7 +5,7 @@
 use super::VoxelMap;
 
 /// Voxels dropped from a map since it was created (not kept in the saved map).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Dropped {
     /// Their misses outnumbered their keyframes by `drop_misses`.
     pub carved: u64,

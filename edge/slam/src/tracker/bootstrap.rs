@@ -88,7 +88,7 @@ type Calibration = [f64; 3];
 type Solved = (Calibration, f64, State);
 
 /// What the bootstrap tried and chose.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FocalSweep {
     /// `(focal length, score)` of every candidate of the sweep (principal point at the
     /// image centre) in the order tried: full-resolution pixels, and the trimmed mean

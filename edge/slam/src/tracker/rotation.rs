@@ -29,7 +29,7 @@ const MIN_CHANGE: f64 = 0.003;
 const MIN_TURN_DEG: f64 = 5.0;
 
 /// What the rotation-only check found once the window was first full.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RotationCheck {
     /// The focal length before it, full-resolution pixels.
     pub focal_before: f64,

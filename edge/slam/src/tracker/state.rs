@@ -1,7 +1,7 @@
 //! What the tracker says about each frame.
 
 /// Where tracking stands after a frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TrackingState {
     /// Keyframes are being collected; no frame has a pose yet.

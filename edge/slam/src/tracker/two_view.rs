@@ -29,7 +29,7 @@ const FITS: usize = 3;
 const MIN_SAMPLES: usize = 16;
 
 /// The two-view criterion's choice.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TwoViewFocal {
     /// Its focal length, full-resolution pixels.
     pub focal: f64,
