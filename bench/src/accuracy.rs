@@ -16,6 +16,7 @@
 //! asked (by default the pipeline's for `sim:` inputs: the SIMULATED MiniLM oracle when
 //! installed).
 
+use crate::results::{AccuracyResult, AccuracyRow, PriorRow, finite};
 use anyhow::{Context, Result};
 use rvipe_daemon::depth_prior::DepthChoice;
 use rvipe_daemon::features::FeatureChoice;
@@ -29,6 +30,8 @@ use std::path::Path;
 #[derive(Debug, Clone)]
 pub struct AccuracyBench {
     pub scenes: Vec<String>,
+    /// Simulator seeds: each scene runs once per seed.
+    pub seeds: Vec<u64>,
     pub kernels: Vec<String>,
     pub frames: usize,
     pub width: usize,
@@ -48,6 +51,7 @@ pub struct AccuracyBench {
 
 /// One run's figures.
 struct RunFigures {
+    keyframes_made: usize,
     full: f64,
     keyframes: f64,
     /// The keyframes' ATE under the full-rate trajectory's Sim(3) alignment.
@@ -77,12 +81,13 @@ pub fn scale_to_width(opts: &mut RunOptions, keyframe_flow: f32, width: usize) {
 
 fn one_run(
     b: &AccuracyBench,
-    scene: &str,
+    (scene, seed): (&str, u64),
     kernel: &str,
     depth: DepthChoice,
     out: &Path,
 ) -> Result<RunFigures> {
-    let mut opts = RunOptions::new(&format!("sim:{scene}:{}x{}", b.width, b.height), out);
+    let input = format!("sim:{scene}:{}x{}:seed={seed}", b.width, b.height);
+    let mut opts = RunOptions::new(&input, out);
     opts.frames = Some(b.frames);
     opts.existing = rvipe_daemon::out_dir::Existing::Replace;
     opts.kernel = kernel.to_string();
@@ -122,6 +127,7 @@ fn one_run(
         1e-4,
     )?;
     Ok(RunFigures {
+        keyframes_made: report.keyframes,
         full: sim3.ate_m.rmse,
         keyframes: kf,
         keyframes_under_full: kf_under_full,
@@ -143,57 +149,97 @@ fn one_run(
     })
 }
 
-/// Runs the table; returns its JSON rows.
-pub fn accuracy(b: &AccuracyBench) -> Result<serde_json::Value> {
+/// Runs the table; returns its rows.
+pub fn accuracy(b: &AccuracyBench) -> Result<AccuracyResult> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-accuracy-{}", std::process::id()));
     let mut rows = Vec::new();
     println!(
-        "scene                kernel      ATE full  ATE kf   full/kf  kf@full   FPS   focal err  2-view err  K floor  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
+        "scene                seed kernel      ATE full  ATE kf   full/kf  kf@full   FPS   focal err  2-view err  K floor  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
     );
     for scene in &b.scenes {
-        for (k, kernel) in b.kernels.iter().enumerate() {
-            let out = root.join(scene).join(kernel);
-            let r = one_run(b, scene, kernel, DepthChoice::None, &out)?;
-            let prior = if k == 0 && b.prior {
-                let out = root.join(scene).join(format!("{kernel}-depth"));
-                Some(one_run(b, scene, kernel, DepthChoice::Oracle, &out)?)
-            } else {
-                None
-            };
-            let tail = prior.as_ref().map_or(String::new(), |p| {
-                format!(
-                    "{:>26.4} {:>8.4} {:>7.3} {:>10.3} {:>8.2}°",
-                    p.se3, p.full, p.scale, p.map_scale, p.drift_deg
-                )
-            });
-            println!(
-                "{scene:<20} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>8.4} {:>6.1} {:>+8.1}% {:>+10.1}% {:>8.4} {:>8.2}° |{tail}",
-                r.full,
-                r.keyframes,
-                r.full / r.keyframes,
-                r.keyframes_under_full,
-                r.fps,
-                r.focal_error_pct,
-                r.two_view_error_pct,
-                r.intrinsics_floor,
-                r.drift_deg
-            );
-            rows.push(serde_json::json!({
-                "scene": scene, "kernel": kernel, "ate_sim3_m": r.full,
-                "ate_sim3_keyframes_m": r.keyframes,
-                "ate_keyframes_under_full_alignment_m": r.keyframes_under_full, "fps": r.fps,
-                "focal_error_pct": r.focal_error_pct,
-                "two_view_focal_error_pct": r.two_view_error_pct,
-                "intrinsics_floor_sim3_m": r.intrinsics_floor,
-                "rotation_drift_max_deg": r.drift_deg,
-                "with_oracle_depth": prior.map(|p| serde_json::json!({
-                    "ate_se3_m": p.se3, "ate_sim3_m": p.full,
-                    "sim3_scale": p.scale, "map_scale_vs_prior": p.map_scale, "fps": p.fps,
-                    "focal_error_pct": p.focal_error_pct, "rotation_drift_max_deg": p.drift_deg,
-                })),
-            }));
+        for &seed in &b.seeds {
+            for (k, kernel) in b.kernels.iter().enumerate() {
+                let out = root.join(format!("{scene}-{seed}")).join(kernel);
+                let r = one_run(b, (scene, seed), kernel, DepthChoice::None, &out)?;
+                let prior = if k == 0 && b.prior {
+                    let out = root
+                        .join(format!("{scene}-{seed}"))
+                        .join(format!("{kernel}-depth"));
+                    Some(one_run(
+                        b,
+                        (scene, seed),
+                        kernel,
+                        DepthChoice::Oracle,
+                        &out,
+                    )?)
+                } else {
+                    None
+                };
+                print_row(scene, seed, kernel, &r, prior.as_ref());
+                rows.push(row_of(scene, seed, kernel, &r, prior.as_ref()));
+            }
         }
     }
     let _ = std::fs::remove_dir_all(&root);
-    Ok(serde_json::Value::Array(rows))
+    Ok(AccuracyResult {
+        bench: "accuracy".into(),
+        features: format!("{:?}", b.features).to_lowercase(),
+        frames: b.frames,
+        width: b.width,
+        height: b.height,
+        rows,
+    })
+}
+
+fn print_row(scene: &str, seed: u64, kernel: &str, r: &RunFigures, prior: Option<&RunFigures>) {
+    let tail = prior.map_or(String::new(), |p| {
+        format!(
+            "{:>26.4} {:>8.4} {:>7.3} {:>10.3} {:>8.2}°",
+            p.se3, p.full, p.scale, p.map_scale, p.drift_deg
+        )
+    });
+    println!(
+        "{scene:<20} {seed:>4} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>8.4} {:>6.1} {:>+8.1}% {:>+10.1}% {:>8.4} {:>8.2}° |{tail}",
+        r.full,
+        r.keyframes,
+        r.full / r.keyframes,
+        r.keyframes_under_full,
+        r.fps,
+        r.focal_error_pct,
+        r.two_view_error_pct,
+        r.intrinsics_floor,
+        r.drift_deg
+    );
+}
+
+fn row_of(
+    scene: &str,
+    seed: u64,
+    kernel: &str,
+    r: &RunFigures,
+    prior: Option<&RunFigures>,
+) -> AccuracyRow {
+    AccuracyRow {
+        scene: scene.to_string(),
+        seed,
+        kernel: kernel.to_string(),
+        keyframes: r.keyframes_made,
+        ate_sim3_m: r.full,
+        ate_sim3_keyframes_m: finite(r.keyframes),
+        ate_keyframes_under_full_alignment_m: finite(r.keyframes_under_full),
+        fps: r.fps,
+        focal_error_pct: r.focal_error_pct,
+        two_view_focal_error_pct: finite(r.two_view_error_pct),
+        intrinsics_floor_sim3_m: r.intrinsics_floor,
+        rotation_drift_max_deg: r.drift_deg,
+        with_oracle_depth: prior.map(|p| PriorRow {
+            ate_se3_m: p.se3,
+            ate_sim3_m: p.full,
+            sim3_scale: p.scale,
+            map_scale_vs_prior: finite(p.map_scale),
+            fps: p.fps,
+            focal_error_pct: p.focal_error_pct,
+            rotation_drift_max_deg: p.drift_deg,
+        }),
+    }
 }

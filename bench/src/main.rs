@@ -7,6 +7,8 @@ mod flow;
 mod ipc;
 mod models;
 mod pipeline;
+mod report;
+mod results;
 mod semantic;
 
 use anyhow::Result;
@@ -38,6 +40,9 @@ enum Command {
             default_value = "walking_xyz,walking_rpy,walking_halfsphere,walking_static,sitting_xyz,static_xyz"
         )]
         scenes: Vec<String>,
+        /// Simulator seeds (comma separated): each scene runs once per seed.
+        #[arg(long, value_delimiter = ',', default_value = "0")]
+        seeds: Vec<u64>,
         /// Robust kernels (comma separated; the first one also runs with the depth prior).
         #[arg(long, value_delimiter = ',', default_value = "huber:0.3,l2,ark:0.3")]
         kernels: Vec<String>,
@@ -197,6 +202,9 @@ enum Command {
         #[arg(long, default_value_t = 20)]
         runs: usize,
     },
+    /// Runs the benches behind `docs/numbers.md` (or reads their saved results) and
+    /// writes it.
+    Report(report::ReportArgs),
     /// Dense BA: one GN iteration and one full solve per embedding size and thread count.
     Ba {
         /// Keyframes in the window.
@@ -336,7 +344,9 @@ fn main() -> ExitCode {
             features,
             frames,
             rates,
-        } => pipeline::run(&input, &features, frames.max(1), &rates).map(|json| println!("{json}")),
+        } => pipeline::run(&input, &features, frames.max(1), &rates)
+            .and_then(|result| print_json(&result)),
+        Command::Report(args) => report::run(&args),
         Command::Models {
             dims,
             components,
@@ -353,6 +363,7 @@ fn main() -> ExitCode {
         .map(|json| println!("{json}")),
         Command::Accuracy {
             scenes,
+            seeds,
             kernels,
             frames,
             width,
@@ -367,6 +378,7 @@ fn main() -> ExitCode {
             .and_then(|features| {
                 accuracy::accuracy(&accuracy::AccuracyBench {
                     scenes,
+                    seeds,
                     kernels,
                     frames,
                     width,
@@ -378,7 +390,7 @@ fn main() -> ExitCode {
                     models,
                 })
             })
-            .map(|json| println!("{json}")),
+            .and_then(|result| print_json(&result)),
         Command::Semantic {
             scenes,
             frames,
@@ -446,6 +458,12 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Prints `result` as one line of JSON (a bench's last line).
+fn print_json(result: &impl serde::Serialize) -> Result<()> {
+    println!("{}", serde_json::to_string(result)?);
+    Ok(())
 }
 
 /// The tracker's parameters of a bench's runs: `config/default.toml`'s defaults, or a

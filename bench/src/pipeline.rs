@@ -5,7 +5,9 @@
 //! with the backend's keyframe work on its mapping thread and inline, side by side —
 //! and the single-process `rvipe run` on the same input for the FPS it should sustain.
 
-use anyhow::{Context, Result, bail};
+use crate::results::{PipelineResult, PipelineRow};
+use anyhow::{Result, bail};
+use rvipe_daemon::report::Report;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -22,10 +24,8 @@ fn rvipe() -> Result<PathBuf> {
     Ok(bin)
 }
 
-fn report(out: &Path) -> Result<serde_json::Value> {
-    let bytes = std::fs::read(out.join("report.json"))
-        .with_context(|| format!("{}/report.json", out.display()))?;
-    Ok(serde_json::from_slice(&bytes)?)
+fn report(out: &Path) -> Result<Report> {
+    Report::read(out)
 }
 
 fn three_processes(
@@ -35,7 +35,7 @@ fn three_processes(
     (rate, mapping): (f64, &str),
     frames: usize,
     out: &Path,
-) -> Result<serde_json::Value> {
+) -> Result<Report> {
     let prefix = format!(
         "rvipe-bench-pipe-{}-{}-{mapping}",
         std::process::id(),
@@ -90,7 +90,7 @@ fn three_processes(
 }
 
 /// Each rate in `rates`.
-pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<serde_json::Value> {
+pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<PipelineResult> {
     let bin = rvipe()?;
     let base = std::env::temp_dir().join(format!("rvipe-bench-pipeline-{}", std::process::id()));
     let single_out = base.join("single");
@@ -112,7 +112,7 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
     if !status.success() {
         bail!("rvipe run failed");
     }
-    let single_fps = report(&single_out)?["fps"].as_f64().unwrap_or(0.0);
+    let single_fps = report(&single_out)?.fps;
     println!(
         "pipeline {input}: single process (rvipe run) {single_fps:.2} FPS over {frames} frames"
     );
@@ -120,43 +120,53 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
     for (&rate, mapping) in rates.iter().flat_map(|r| [(r, "thread"), (r, "inline")]) {
         let out = base.join(format!("rate{rate}-{mapping}"));
         let r = three_processes(&bin, input, features, (rate, mapping), frames, &out)?;
-        let age = &r["latency"]["age"];
+        let age = r.latency.age.clone().unwrap_or_default();
         // Poses per second of input: the stream lasts frames / rate seconds.
-        let tracked = r["frames"].as_f64().unwrap_or(0.0);
-        let fps = tracked * rate / frames as f64;
-        let (p50, p99) = (
-            age["p50_ms"].as_f64().unwrap_or(0.0),
-            age["p99_ms"].as_f64().unwrap_or(0.0),
-        );
-        let ate = ate_m(&out).ok();
-        let mapper = &r["mapping_thread"];
+        let fps = r.frames as f64 * rate / frames as f64;
+        let mapper = r.mapping_thread.clone().unwrap_or_default();
+        let work = mapper.keyframe_work.clone().unwrap_or_default();
+        let row = PipelineRow {
+            rate,
+            mapping: mapping.to_string(),
+            tracked: r.frames,
+            dropped: r.intake.dropped_frames,
+            stale: r.intake.skipped_stale,
+            mapping_dropped: mapper.dropped_frames,
+            poses_per_s: fps,
+            keyframes: r.keyframes,
+            ba_cut_keyframes: r.tracking.as_ref().map_or(0, |t| t.ba_cut_keyframes),
+            capture_to_pose_p50_ms: age.p50_ms,
+            capture_to_pose_p99_ms: age.p99_ms,
+            keyframe_work_p50_ms: work.p50_ms,
+            keyframe_work_p99_ms: work.p99_ms,
+            ate_sim3_m: ate_m(&out).ok(),
+        };
+        let ms = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.0}"));
         println!(
-            "pipeline {input} at {rate} FPS in, mapping {mapping}: {fps:.2} poses/s, tracked {} of {frames} frames ({} dropped, {} stale, {} not committed by the mapping thread), capture->pose p50 {p50:.0} ms p99 {p99:.0} ms, keyframe work p50 {:.0} ms p99 {:.0} ms, ATE {} m, BA cut on {} of {} keyframes",
-            r["frames"],
-            r["dropped_frames"],
-            r["skipped_stale"],
-            mapper["dropped_frames"],
-            mapper["keyframe_work"]["p50_ms"]
-                .as_f64()
-                .unwrap_or(f64::NAN),
-            mapper["keyframe_work"]["p99_ms"]
-                .as_f64()
-                .unwrap_or(f64::NAN),
-            ate.map_or("-".into(), |a| format!("{a:.4}")),
-            r["ba_cut_keyframes"],
-            r["keyframes"]
+            "pipeline {input} at {rate} FPS in, mapping {mapping}: {fps:.2} poses/s, tracked {} of {frames} frames ({} dropped, {} stale, {} not committed by the mapping thread), capture->pose p50 {} ms p99 {} ms, keyframe work p50 {} ms p99 {} ms, ATE {} m, BA cut on {} of {} keyframes",
+            row.tracked,
+            row.dropped,
+            row.stale,
+            row.mapping_dropped,
+            ms(row.capture_to_pose_p50_ms),
+            ms(row.capture_to_pose_p99_ms),
+            ms(row.keyframe_work_p50_ms),
+            ms(row.keyframe_work_p99_ms),
+            row.ate_sim3_m.map_or("-".into(), |a| format!("{a:.4}")),
+            row.ba_cut_keyframes,
+            row.keyframes
         );
-        rows.push(serde_json::json!({
-            "rate": rate, "mapping": mapping, "tracked": r["frames"], "dropped": r["dropped_frames"], "stale": r["skipped_stale"],
-            "poses_per_s": fps, "ba_cut_keyframes": r["ba_cut_keyframes"], "keyframes": r["keyframes"], "capture_to_pose_p50_ms": p50, "capture_to_pose_p99_ms": p99,
-            "work": r["latency"]["work"], "mapping_thread": mapper, "ate_sim3_m": ate,
-        }));
+        rows.push(row);
     }
     let _ = std::fs::remove_dir_all(&base);
-    Ok(
-        serde_json::json!({"bench": "pipeline", "input": input, "features": features, "frames": frames,
-        "single_process_fps": single_fps, "rates": rows}),
-    )
+    Ok(PipelineResult {
+        bench: "pipeline".into(),
+        input: input.to_string(),
+        features: features.to_string(),
+        frames,
+        single_process_fps: single_fps,
+        rates: rows,
+    })
 }
 
 /// Sim(3) ATE of a backend's `trajectory.txt` against its `groundtruth.txt`.

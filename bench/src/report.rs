@@ -1,0 +1,364 @@
+//! `rvipe-bench report`: runs the benches behind `docs/numbers.md` as child processes
+//! (this binary), saves each one's JSON with the command, machine, date and commit in
+//! `bench/results/NAME.json`, and writes the tables from those files. `--reuse` only
+//! reads them.
+
+use crate::results::{AccuracyResult, AccuracyRow, PipelineResult};
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// `rvipe-bench report`'s options.
+#[derive(clap::Args, Debug)]
+pub struct ReportArgs {
+    /// Read the saved results in `--results` instead of running the benches.
+    #[arg(long)]
+    reuse: bool,
+    /// Folder of the saved results, one JSON file per bench.
+    #[arg(long, default_value = "bench/results")]
+    results: PathBuf,
+    /// The file written.
+    #[arg(long, default_value = "docs/numbers.md")]
+    out: PathBuf,
+    /// Simulator seeds of the accuracy tables (seed 0 is the one the defaults were
+    /// tuned on: leave it out).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5")]
+    seeds: Vec<u64>,
+    /// Frames per accuracy run.
+    #[arg(long, default_value_t = 300)]
+    frames: usize,
+    /// Frames per daemon run.
+    #[arg(long, default_value_t = 300)]
+    pipeline_frames: usize,
+    /// Run only these benches (comma separated names, see `docs/numbers.md`); the
+    /// others are read from `--results`.
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
+}
+
+/// A bench's saved result.
+#[derive(Debug, Serialize, Deserialize)]
+struct Saved {
+    /// The bench's name in the report.
+    name: String,
+    /// `rvipe-bench` arguments that produced it.
+    command: Vec<String>,
+    /// UTC date and time of the run.
+    date: String,
+    /// `git describe` of the tree it ran on.
+    commit: String,
+    machine: Machine,
+    /// Wall-clock seconds the bench took.
+    seconds: f64,
+    /// Its last line of output.
+    result: serde_json::Value,
+}
+
+/// Where a bench ran.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Machine {
+    /// CPU model.
+    cpu: String,
+    /// Cores available to the process.
+    cores: usize,
+    /// Memory, GiB.
+    memory_gib: f64,
+}
+
+/// The benches of the report: name and `rvipe-bench` arguments.
+fn benches(a: &ReportArgs) -> Vec<(&'static str, Vec<String>)> {
+    let seeds = a
+        .seeds
+        .iter()
+        .map(u64::to_string)
+        .collect::<Vec<_>>()
+        .join(",");
+    let words = |s: &str| s.split_whitespace().map(String::from).collect::<Vec<_>>();
+    let accuracy = |features: &str| {
+        words(&format!(
+            "accuracy --features {features} --kernels huber:0.3 --seeds {seeds} --frames {}",
+            a.frames
+        ))
+    };
+    let pipeline = |input: &str| {
+        words(&format!(
+            "pipeline --input {input} --features descriptor --rates 10,30 --frames {}",
+            a.pipeline_frames
+        ))
+    };
+    // The daemon first: its real-time figures suffer most from other work on the cores.
+    vec![
+        ("pipeline-translating", pipeline("sim:walking_xyz")),
+        ("pipeline-turning", pipeline("sim:walking_rpy")),
+        ("accuracy", accuracy("descriptor")),
+    ]
+}
+
+/// Runs (or reads) every bench and writes the report.
+pub fn run(a: &ReportArgs) -> Result<()> {
+    let all = benches(a);
+    if let Some(unknown) = a.only.iter().find(|o| !all.iter().any(|(n, _)| n == o)) {
+        let names: Vec<_> = all.iter().map(|(n, _)| *n).collect();
+        bail!("unknown bench '{unknown}' (one of {})", names.join(", "));
+    }
+    std::fs::create_dir_all(&a.results)?;
+    let mut saved = Vec::new();
+    for (name, args) in &all {
+        let path = a.results.join(format!("{name}.json"));
+        let wanted = !a.reuse && (a.only.is_empty() || a.only.iter().any(|o| o == name));
+        let s = if wanted {
+            let s = run_bench(name, args)?;
+            let mut json = serde_json::to_string_pretty(&s)?;
+            json.push('\n');
+            rvipe_sim::tum::write_atomic(&path, json.as_bytes())?;
+            s
+        } else {
+            let bytes = std::fs::read(&path)
+                .with_context(|| format!("{}: run `rvipe-bench report` first", path.display()))?;
+            serde_json::from_slice(&bytes).with_context(|| format!("{}", path.display()))?
+        };
+        saved.push(s);
+    }
+    let text = render(&saved)?;
+    rvipe_sim::tum::write_atomic(&a.out, text.as_bytes())?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+fn run_bench(name: &str, args: &[String]) -> Result<Saved> {
+    eprintln!("report: {name}: rvipe-bench {}", args.join(" "));
+    // The tree and the time at the start (the tree may change while it runs).
+    let commit = shell(&["git", "describe", "--always", "--dirty"]);
+    let date = shell(&["date", "-u", "+%Y-%m-%d %H:%M UTC"]);
+    let start = Instant::now();
+    let out = std::process::Command::new(std::env::current_exe()?)
+        .args(args)
+        .stderr(std::process::Stdio::null())
+        .output()?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    print!("{stdout}");
+    if !out.status.success() {
+        bail!("{name}: rvipe-bench {} failed", args.join(" "));
+    }
+    let last = stdout.lines().rev().find(|l| !l.trim().is_empty());
+    let result = serde_json::from_str(last.context("no output")?)
+        .with_context(|| format!("{name}: its last line is not JSON"))?;
+    Ok(Saved {
+        name: name.to_string(),
+        command: args.to_vec(),
+        date,
+        commit,
+        machine: machine(),
+        seconds: start.elapsed().as_secs_f64(),
+        result,
+    })
+}
+
+/// A command's first line of output, or `unknown`.
+fn shell(cmd: &[&str]) -> String {
+    std::process::Command::new(cmd[0])
+        .args(&cmd[1..])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .and_then(|s| s.lines().next().map(str::to_string))
+        .unwrap_or_else(|| "unknown".into())
+}
+
+fn machine() -> Machine {
+    let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default();
+    let field = |text: &str, key: &str| {
+        text.lines()
+            .find(|l| l.starts_with(key))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    };
+    let kib: f64 = field(&read("/proc/meminfo"), "MemTotal")
+        .and_then(|v| v.trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(f64::NAN);
+    Machine {
+        cpu: field(&read("/proc/cpuinfo"), "model name").unwrap_or_else(|| "unknown".into()),
+        cores: std::thread::available_parallelism().map_or(0, |n| n.get()),
+        memory_gib: (kib / (1024.0 * 1024.0) * 10.0).round() / 10.0,
+    }
+}
+
+/// Median and largest of `v` (the worst, for errors).
+fn median_max(v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => (f64::NAN, f64::NAN),
+        n if n % 2 == 1 => (v[n / 2], v[n - 1]),
+        n => (0.5 * (v[n / 2 - 1] + v[n / 2]), v[n - 1]),
+    }
+}
+
+/// Median and worst (largest magnitude, signed) of `v`.
+fn median_worst_signed(v: &[f64]) -> (f64, f64) {
+    let (median, _) = median_max(&mut v.to_vec());
+    let worst = v
+        .iter()
+        .copied()
+        .fold(0.0, |w: f64, x| if x.abs() > w.abs() { x } else { w });
+    (median, worst)
+}
+
+fn scenes(rows: &[AccuracyRow]) -> Vec<String> {
+    let mut names: Vec<String> = Vec::new();
+    for r in rows {
+        if !names.contains(&r.scene) {
+            names.push(r.scene.clone());
+        }
+    }
+    names
+}
+
+fn seeds_of(rows: &[AccuracyRow]) -> String {
+    let mut seeds: Vec<u64> = rows.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    seeds
+        .iter()
+        .map(u64::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn accuracy_table(t: &mut String, a: &AccuracyResult, prior: bool) -> Result<()> {
+    writeln!(
+        t,
+        "{}×{}, {} frames, features `{}`, seeds {}; Sim(3) ATE RMSE of every frame in cm, the focal length's error against the truth in %, the largest orientation drift from the first frame in degrees. Median / worst over the seeds.\n",
+        a.width,
+        a.height,
+        a.frames,
+        a.features,
+        seeds_of(&a.rows)
+    )?;
+    let head = if prior {
+        "| scene | ATE cm | focal error % | drift ° | keyframes | FPS | with the SIMULATED oracle depth prior: SE(3) ATE cm | Sim(3) scale |\n|---|---|---|---|---|---|---|---|"
+    } else {
+        "| scene | ATE cm | focal error % | drift ° | keyframes | FPS |\n|---|---|---|---|---|---|"
+    };
+    writeln!(t, "{head}")?;
+    for scene in scenes(&a.rows) {
+        let rows: Vec<&AccuracyRow> = a.rows.iter().filter(|r| r.scene == scene).collect();
+        let col = |f: fn(&AccuracyRow) -> f64| rows.iter().map(|r| f(r)).collect::<Vec<f64>>();
+        let (ate, ate_worst) = median_max(&mut col(|r| 100.0 * r.ate_sim3_m));
+        let (focal, focal_worst) = median_worst_signed(&col(|r| r.focal_error_pct));
+        let (drift, drift_worst) = median_max(&mut col(|r| r.rotation_drift_max_deg));
+        let (keyframes, _) = median_max(&mut col(|r| r.keyframes as f64));
+        let (fps, _) = median_max(&mut col(|r| r.fps));
+        write!(
+            t,
+            "| {scene} | {ate:.2} / {ate_worst:.2} | {focal:+.1} / {focal_worst:+.1} | {drift:.2} / {drift_worst:.2} | {keyframes:.0} | {fps:.1} |"
+        )?;
+        if prior {
+            let p: Vec<_> = rows
+                .iter()
+                .filter_map(|r| r.with_oracle_depth.as_ref())
+                .collect();
+            let (se3, se3_worst) =
+                median_max(&mut p.iter().map(|p| 100.0 * p.ate_se3_m).collect::<Vec<_>>());
+            let (scale, _) = median_max(&mut p.iter().map(|p| p.sim3_scale).collect::<Vec<_>>());
+            write!(t, " {se3:.2} / {se3_worst:.2} | {scale:.3} |")?;
+        }
+        writeln!(t)?;
+    }
+    Ok(())
+}
+
+fn pipeline_table(t: &mut String, p: &PipelineResult) -> Result<()> {
+    writeln!(
+        t,
+        "`{}`, features `{}`, {} frames published per run; `rvipe run` on the same input: {:.1} FPS.\n",
+        p.input, p.features, p.frames, p.single_process_fps
+    )?;
+    writeln!(
+        t,
+        "| rate Hz | mapping | posed | dropped before the backend | stale | dropped by the mapping thread | capture → pose p50 / p99 ms | keyframe work p50 / p99 ms | keyframes | ATE cm |\n|---|---|---|---|---|---|---|---|---|---|"
+    )?;
+    let ms = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.0}"));
+    for r in &p.rates {
+        writeln!(
+            t,
+            "| {} | {} | {} of {} | {} | {} | {} | {} / {} | {} / {} | {} | {} |",
+            r.rate,
+            r.mapping,
+            r.tracked,
+            p.frames,
+            r.dropped,
+            r.stale,
+            r.mapping_dropped,
+            ms(r.capture_to_pose_p50_ms),
+            ms(r.capture_to_pose_p99_ms),
+            ms(r.keyframe_work_p50_ms),
+            ms(r.keyframe_work_p99_ms),
+            r.keyframes,
+            r.ate_sim3_m
+                .map_or("–".into(), |a| format!("{:.2}", 100.0 * a)),
+        )?;
+    }
+    Ok(())
+}
+
+/// `docs/numbers.md` from the saved results.
+fn render(saved: &[Saved]) -> Result<String> {
+    let mut t = String::new();
+    writeln!(t, "# Numbers\n")?;
+    writeln!(
+        t,
+        "Written by `rvipe-bench report` from the results it saved in `bench/results/` (`--reuse` rewrites this file from them without running anything); not edited by hand. Each section names the command, the machine, the date and the commit of its run. The simulator's scenes are `sim:SCENE:seed=N`: the defaults were tuned on seed 0, these tables use seeds the tuning never looked at. Timings vary with the machine's load (a shared 2-core VM here: up to ±25 % between runs).\n"
+    )?;
+    for s in saved {
+        let title = match s.name.as_str() {
+            "accuracy" => {
+                "Tracking on the user's path: built-in descriptor, no depth prior, no calibration (last columns: the same runs with the SIMULATED oracle depth prior)"
+            }
+            "pipeline-translating" => "The daemon's three processes, translating camera",
+            "pipeline-turning" => "The daemon's three processes, turning camera",
+            other => other,
+        };
+        writeln!(t, "## {title}\n")?;
+        writeln!(
+            t,
+            "`rvipe-bench {}` — {}, commit {}, {} ({} cores, {} GiB), {:.0} s.\n",
+            s.command.join(" "),
+            s.date,
+            s.commit,
+            s.machine.cpu,
+            s.machine.cores,
+            s.machine.memory_gib,
+            s.seconds
+        )?;
+        if s.name.starts_with("accuracy") {
+            let a: AccuracyResult = serde_json::from_value(s.result.clone())
+                .with_context(|| format!("{}: not an accuracy result", s.name))?;
+            accuracy_table(
+                &mut t,
+                &a,
+                a.rows.iter().any(|r| r.with_oracle_depth.is_some()),
+            )?;
+        } else {
+            let p: PipelineResult = serde_json::from_value(s.result.clone())
+                .with_context(|| format!("{}: not a pipeline result", s.name))?;
+            pipeline_table(&mut t, &p)?;
+        }
+        writeln!(t)?;
+    }
+    Ok(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn medians_and_worsts() {
+        assert_eq!(median_max(&mut [3.0, 1.0, 2.0]), (2.0, 3.0));
+        assert_eq!(median_max(&mut [4.0, 1.0, 2.0, 3.0]), (2.5, 4.0));
+        assert_eq!(median_worst_signed(&[1.0, -5.0, 2.0]), (1.0, -5.0));
+    }
+}
