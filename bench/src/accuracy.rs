@@ -97,8 +97,8 @@ fn one_run(
     opts.models.clone_from(&b.models);
     scale_to_width(&mut opts, b.keyframe_flow, b.width);
     let report = run(&opts)?;
-    let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt"))?;
-    let full = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;
+    let gt = rvipe_formats::tum::read_trajectory(&out.join("groundtruth.txt"))?;
+    let full = rvipe_formats::tum::read_trajectory(&out.join("trajectory.txt"))?;
     let keyframes = read_keyframe_trajectory(out)?;
     let sim3 = evaluate(&gt, &full, Alignment::Sim3, 1e-4)?;
     let se3 = evaluate(&gt, &full, Alignment::Se3, 1e-4)?;

@@ -112,7 +112,7 @@ pub fn run(a: &ReportArgs) -> Result<()> {
             let s = run_bench(name, args)?;
             let mut json = serde_json::to_string_pretty(&s)?;
             json.push('\n');
-            rvipe_sim::tum::write_atomic(&path, json.as_bytes())?;
+            rvipe_formats::write_atomic(&path, json.as_bytes())?;
             s
         } else {
             let bytes = std::fs::read(&path)
@@ -122,7 +122,7 @@ pub fn run(a: &ReportArgs) -> Result<()> {
         saved.push(s);
     }
     let text = render(&saved)?;
-    rvipe_sim::tum::write_atomic(&a.out, text.as_bytes())?;
+    rvipe_formats::write_atomic(&a.out, text.as_bytes())?;
     println!("wrote {}", a.out.display());
     Ok(())
 }

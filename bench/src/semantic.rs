@@ -44,7 +44,7 @@ pub fn semantic(
         let seq = root.join(name).join("seq");
         std::fs::create_dir_all(&seq)?;
         let mut sim = Simulator::new(config)?;
-        rvipe_sim::tum::write_sequence(&seq, &mut sim, frames, |_| {})?;
+        rvipe_sim::write_sequence(&seq, &mut sim, frames, |_| {})?;
         let gt = root.join(name).join("gt");
         rvipe_daemon::gt_map::gt_map(config, frames, 10, &mut text, &gt)?;
         let est = root.join(name).join("est");

@@ -151,7 +151,7 @@ fn at_centre(values: &[f32], w: usize, cx: usize, cy: usize) -> Option<f64> {
 pub fn middlebury_motorcycle() -> Result<FlowPair, DataError> {
     let dir = data_dir().join("middlebury");
     let png = |name: &str| -> Result<(usize, usize, Vec<u8>), DataError> {
-        let img = rvipe_sim::tum::read_rgb(&dir.join(name)).map_err(|e| {
+        let img = rvipe_formats::tum::read_rgb(&dir.join(name)).map_err(|e| {
             format!("{e} (install the data sets with: bash scripts/setup.sh --deps)")
         })?;
         Ok((img.width, img.height, img.data))

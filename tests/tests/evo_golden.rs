@@ -9,7 +9,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use rvipe_sim::tum::read_trajectory;
+use rvipe_formats::tum::read_trajectory;
 use rvipe_slam::eval::{Alignment, ErrorStats, evaluate};
 use serde_json::Value;
 use std::path::{Path, PathBuf};

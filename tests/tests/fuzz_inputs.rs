@@ -7,8 +7,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use proptest::prelude::*;
+use rvipe_formats::tum;
 use rvipe_ipc::{FeaturesHeader, FrameHeader, Header};
-use rvipe_sim::tum;
 use rvipe_slam::map::{MapConfig, VoxelMap};
 use std::path::{Path, PathBuf};
 
@@ -37,10 +37,7 @@ fn map_bytes() -> Vec<u8> {
         0,
     );
     map.set_features("fuzz");
-    let dir = scratch("map-seed");
-    let path = dir.join("map.bin");
-    map.save(&path).unwrap();
-    std::fs::read(&path).unwrap()
+    map.encode()
 }
 
 /// A small valid PNG's bytes.

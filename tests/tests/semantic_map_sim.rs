@@ -36,7 +36,7 @@ fn static_scene_map_answers_queries_where_the_objects_are() {
     };
     let seq = root.join("seq");
     let mut sim = Simulator::new(config).unwrap();
-    rvipe_sim::tum::write_sequence(&seq, &mut sim, FRAMES, |_| {}).unwrap();
+    rvipe_sim::write_sequence(&seq, &mut sim, FRAMES, |_| {}).unwrap();
 
     let est = root.join("est");
     let mut opts = RunOptions::new(&format!("sim:static_xyz:{W}x{H}"), &est);
@@ -59,7 +59,7 @@ fn static_scene_map_answers_queries_where_the_objects_are() {
         .unwrap();
     let hits = g.hits(&scores, &QueryConfig::default());
     assert!(!hits.is_empty());
-    let gt = rvipe_sim::tum::read_trajectory(&seq.join("groundtruth.txt")).unwrap();
+    let gt = rvipe_formats::tum::read_trajectory(&seq.join("groundtruth.txt")).unwrap();
     let traj = rvipe_daemon::outputs::read_keyframe_trajectory(&est).unwrap();
     let align = evaluate(&gt, &traj, Alignment::Sim3, 0.02)
         .unwrap()

@@ -2,8 +2,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use rvipe_sim::tum::{TumSequence, read_depth, read_rgb, read_u8, read_u16};
-use rvipe_sim::{Image, SceneName, SimConfig, Simulator, tum};
+use rvipe_formats::tum;
+use rvipe_formats::tum::{TumSequence, read_depth, read_rgb, read_u8, read_u16};
+use rvipe_sim::{Image, SceneName, SimConfig, Simulator, write_sequence};
 use std::path::PathBuf;
 
 fn scratch(name: &str) -> PathBuf {
@@ -23,7 +24,7 @@ fn simulated_sequence_reads_back_exactly() {
         ..SimConfig::new(SceneName::WalkingRpy)
     };
     let mut sim = Simulator::new(config).expect("config");
-    tum::write_sequence(&dir, &mut sim, 8, |_| {}).expect("written");
+    write_sequence(&dir, &mut sim, 8, |_| {}).expect("written");
 
     let seq = TumSequence::open(&dir).expect("opens");
     let frames = seq.frames(0.02);

@@ -17,7 +17,7 @@ mod read_ahead;
 
 pub use read_ahead::ReadAhead;
 
-use rvipe_sim::tum;
+use rvipe_formats::tum;
 use rvipe_sim::{Image, SimConfig, SimSpec, Simulator};
 use std::path::{Path, PathBuf};
 

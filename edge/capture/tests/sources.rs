@@ -3,7 +3,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rvipe_capture::{CaptureError, open};
-use rvipe_sim::{Image, SceneName, SimConfig, Simulator, tum};
+use rvipe_formats::tum;
+use rvipe_sim::{Image, SceneName, SimConfig, Simulator, write_sequence};
 use std::path::PathBuf;
 
 fn scratch(name: &str) -> PathBuf {
@@ -47,7 +48,7 @@ fn tum_source_reads_a_written_sequence_in_order() {
         ..SimConfig::new(SceneName::StaticXyz)
     })
     .unwrap();
-    tum::write_sequence(&dir, &mut sim, 5, |_| {}).unwrap();
+    write_sequence(&dir, &mut sim, 5, |_| {}).unwrap();
     // Only rgb.txt matters: a broken ground truth does not stop the source.
     std::fs::write(dir.join("groundtruth.txt"), "garbage\n").unwrap();
     let mut source = open(&format!("tum:{}", dir.display())).unwrap();

@@ -36,7 +36,7 @@ impl Grounder {
     /// (text encoder, language adaptor; the built-in MiniLM when none is named).
     pub fn open(map: &Path, manifest: Option<&Path>) -> Result<Self> {
         let file = map_file(map);
-        let map = VoxelMap::load(&file)?;
+        let map = crate::map_files::load_map(&file)?;
         Self::from_map(map, manifest).with_context(|| file.display().to_string())
     }
 

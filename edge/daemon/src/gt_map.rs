@@ -94,6 +94,6 @@ pub fn gt_map(
         builder.fuse(&kf, &grid_k, Some(&pca))?;
     }
     builder.save()?;
-    rvipe_sim::tum::write_trajectory(&out.join("trajectory.txt"), &trajectory)?;
+    rvipe_formats::tum::write_trajectory(&out.join("trajectory.txt"), &trajectory)?;
     Ok(())
 }

@@ -9,6 +9,7 @@ pub mod features;
 pub mod grounding;
 pub mod gt_map;
 pub mod log;
+pub mod map_files;
 pub mod mapping;
 pub mod memory;
 pub mod out_dir;

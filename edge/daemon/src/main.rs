@@ -237,7 +237,7 @@ fn sim(args: &SimArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create output folder {}", args.out.display()))?;
     let every = (args.frames / 10).max(1);
-    rvipe_sim::tum::write_sequence(&args.out, &mut simulator, args.frames, |k| {
+    rvipe_sim::write_sequence(&args.out, &mut simulator, args.frames, |k| {
         if (k + 1) % every == 0 || k + 1 == args.frames {
             eprintln!("rendered {}/{} frames", k + 1, args.frames);
         }
@@ -366,7 +366,7 @@ fn query(args: &QueryArgs) -> Result<()> {
     let (mut json, scores) = answer(&mut g, &request)?;
     json["load_ms"] = serde_json::json!(load_ms);
     if let Some(ply) = &args.ply {
-        g.map.write_ply(ply, Some(&scores))?;
+        rvipe_daemon::map_files::save_ply(ply, &g.map, Some(&scores))?;
     }
     println!("{json}");
     Ok(())
@@ -389,8 +389,8 @@ fn eval_semantic(args: &SemanticArgs) -> Result<()> {
 }
 
 fn eval_ate(args: &AteArgs) -> Result<()> {
-    let gt = rvipe_sim::tum::read_trajectory(&args.gt)?;
-    let est = rvipe_sim::tum::read_trajectory(&args.est)?;
+    let gt = rvipe_formats::tum::read_trajectory(&args.gt)?;
+    let est = rvipe_formats::tum::read_trajectory(&args.est)?;
     let alignment = match args.align {
         AlignArg::Se3 => Alignment::Se3,
         AlignArg::Sim3 => Alignment::Sim3,

@@ -155,8 +155,8 @@ impl MapBuilder {
     pub fn save(&mut self) -> Result<()> {
         self.since_save = 0;
         if let Some(map) = &self.map {
-            map.save(&self.out.join("map.bin"))?;
-            map.write_ply(&self.out.join("map.ply"), None)?;
+            crate::map_files::save_map(&self.out.join("map.bin"), map)?;
+            crate::map_files::save_ply(&self.out.join("map.ply"), map, None)?;
         }
         Ok(())
     }
@@ -197,7 +197,7 @@ mod tests {
             }
             if dir.join("map.bin").exists() {
                 saved_before_retiring = true;
-                let map = VoxelMap::load(&dir.join("map.bin")).unwrap();
+                let map = crate::map_files::load_map(&dir.join("map.bin")).unwrap();
                 assert!(
                     !map.is_empty() && map.fused_keyframes() >= 2,
                     "{} voxels",

@@ -4,7 +4,8 @@
 
 use anyhow::{Context, Result};
 use rvipe_calib::StampedPose;
-use rvipe_sim::tum::{TRAJECTORY_HEADER, push_trajectory_lines, write_atomic, write_trajectory};
+use rvipe_formats::tum::{TRAJECTORY_HEADER, push_trajectory_lines, write_trajectory};
+use rvipe_formats::write_atomic;
 use rvipe_sim::{SimSpec, Simulator};
 use rvipe_slam::tracker::{FinalCursor, Tracker};
 use std::io::{Seek, SeekFrom, Write};
@@ -147,7 +148,7 @@ impl TrajectoryWriter {
 /// stamps `keyframes.txt` lists (every line where there is no `keyframes.txt`). The map
 /// was fused from the keyframes, so it is aligned by them.
 pub fn read_keyframe_trajectory(out: &Path) -> Result<Vec<rvipe_calib::StampedPose>> {
-    let mut poses = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))?;
+    let mut poses = rvipe_formats::tum::read_trajectory(&out.join("trajectory.txt"))?;
     let list = out.join("keyframes.txt");
     if list.exists() {
         let text = std::fs::read_to_string(&list).with_context(|| format!("{}", list.display()))?;
@@ -266,7 +267,7 @@ mod tests {
                         continue;
                     };
                     if !text.starts_with("stale") {
-                        let poses = rvipe_sim::tum::parse_trajectory(&text, &path)
+                        let poses = rvipe_formats::tum::parse_trajectory(&text, &path)
                             .unwrap_or_else(|e| panic!("torn: {e}"));
                         assert!(poses.len() >= most, "{} poses after {most}", poses.len());
                         most = poses.len();

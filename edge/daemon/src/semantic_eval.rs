@@ -115,7 +115,7 @@ pub fn gt_voxels(
             .with_context(|| format!("intrinsics_gt.json: no {key}"))
     };
     let (fx, fy, cx, cy) = (f("fx")?, f("fy")?, f("cx")?, f("cy")?);
-    let sequence = rvipe_sim::tum::TumSequence::open(seq)?;
+    let sequence = rvipe_formats::tum::TumSequence::open(seq)?;
     let mut points = Vec::new();
     let frames = sequence.frames(0.02);
     for frame in frames.iter().step_by(params.frame_stride.max(1)) {
@@ -123,8 +123,8 @@ pub fn gt_voxels(
         else {
             continue;
         };
-        let depth = rvipe_sim::tum::read_depth(d)?;
-        let labels = rvipe_sim::tum::read_u8(l)?;
+        let depth = rvipe_formats::tum::read_depth(d)?;
+        let labels = rvipe_formats::tum::read_u8(l)?;
         if (depth.width, depth.height) != (labels.width, labels.height) {
             bail!("{}: depth and labels differ in size", d.display());
         }
@@ -311,7 +311,7 @@ pub fn evaluate_run(
         classes.iter().map(|c| c.id as usize + 1).max().unwrap_or(0),
         &people,
     )?;
-    let gt_traj = rvipe_sim::tum::read_trajectory(&seq.join("groundtruth.txt"))?;
+    let gt_traj = rvipe_formats::tum::read_trajectory(&seq.join("groundtruth.txt"))?;
     let est_traj = crate::outputs::read_keyframe_trajectory(out)?;
     let align = pose_alignment(&gt_traj, &est_traj, 0.02, params.metric)?;
     // A metric map of one keyframe has no trajectory error to report.

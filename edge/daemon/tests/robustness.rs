@@ -341,13 +341,13 @@ fn a_full_disk_leaves_the_last_complete_files_and_no_temporaries() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{names:?}");
-    let poses = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt")).unwrap();
+    let poses = rvipe_formats::tum::read_trajectory(&out.join("trajectory.txt")).unwrap();
     assert!(
         poses.len() > 30,
         "the last complete trajectory: {} poses",
         poses.len()
     );
-    assert!(rvipe_slam::map::VoxelMap::load(&out.join("map.bin")).is_ok());
+    assert!(rvipe_daemon::map_files::load_map(&out.join("map.bin")).is_ok());
     assert!(Command::new("umount").arg(&dir).status().unwrap().success());
     let _ = std::fs::remove_dir_all(&dir);
 }

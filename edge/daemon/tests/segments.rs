@@ -58,7 +58,7 @@ fn wait_for_file(path: &Path) {
 
 /// The stamps of `dir/trajectory.txt`, which must parse and increase.
 fn stamps(dir: &Path) -> Vec<f64> {
-    let t = rvipe_sim::tum::read_trajectory(&dir.join("trajectory.txt")).unwrap();
+    let t = rvipe_formats::tum::read_trajectory(&dir.join("trajectory.txt")).unwrap();
     let stamps: Vec<f64> = t.iter().map(|p| p.timestamp_s).collect();
     assert!(
         stamps.windows(2).all(|w| w[0] < w[1]),

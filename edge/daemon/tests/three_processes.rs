@@ -90,8 +90,8 @@ fn terminate(child: &mut Child) -> std::process::ExitStatus {
 }
 
 fn ate(out: &Path) -> (f64, usize) {
-    let gt = rvipe_sim::tum::read_trajectory(&out.join("groundtruth.txt")).unwrap();
-    let est = rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt")).unwrap();
+    let gt = rvipe_formats::tum::read_trajectory(&out.join("groundtruth.txt")).unwrap();
+    let est = rvipe_formats::tum::read_trajectory(&out.join("trajectory.txt")).unwrap();
     let e = evaluate(&gt, &est, Alignment::Sim3, 1e-6).unwrap();
     (e.ate_m.rmse, est.len())
 }
@@ -228,7 +228,7 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
     let killed_at = last;
     // While inference is gone the backend's files stay valid.
     std::thread::sleep(Duration::from_millis(500));
-    assert!(rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt")).is_ok());
+    assert!(rvipe_formats::tum::read_trajectory(&out.join("trajectory.txt")).is_ok());
 
     // A rogue publisher on the features service: wrong lengths, nonsense fields.
     let probe = FeaturesHeader {
@@ -305,7 +305,7 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
     );
     assert!(r.frames as u64 > killed_at + 20);
     assert!(
-        rvipe_sim::tum::read_trajectory(&out.join("trajectory.txt"))
+        rvipe_formats::tum::read_trajectory(&out.join("trajectory.txt"))
             .unwrap()
             .len()
             >= 6

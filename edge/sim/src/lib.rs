@@ -5,7 +5,7 @@
 //! chair moved halfway through, seen by a camera moving like the TUM RGB-D fr3
 //! sequences. Each frame comes with RGB, depth, class and instance labels, the pose and
 //! the intrinsics. [`oracle`] holds SIMULATED stand-ins for an embedding model and a
-//! depth network; [`tum`] writes and reads the TUM RGB-D layout.
+//! depth network; [`write_sequence`] writes a sequence in the TUM RGB-D layout.
 //!
 //! ```
 //! use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
@@ -27,13 +27,14 @@ mod primitives;
 pub mod render;
 pub mod rng;
 pub mod scene;
+mod sequence;
 mod spec;
 pub mod texture;
-pub mod tum;
 
 pub use motion::{CameraMotion, CameraPath};
 pub use render::{Image, Renderer};
 pub use scene::{Agents, CLASSES, ClassInfo, World};
+pub use sequence::write_sequence;
 pub use spec::SimSpec;
 
 use rvipe_calib::{Pinhole, Se3};

@@ -9,10 +9,10 @@
 //! through at least as often as seen are transient (a person who walked on, a chair
 //! that was moved) and are left out of queries and metrics.
 //!
-//! Persistence: [`VoxelMap::save`] writes a little-endian binary file (`map.bin`: the
-//! voxels and the PCA needed to decode their features) and [`VoxelMap::write_ply`] an
-//! ASCII PLY (xyz, rgb, optionally a per-voxel score), both through a temporary file
-//! renamed into place, so a reader never sees half a file.
+//! Encodings: [`VoxelMap::encode`] gives the bytes of `map.bin` (little-endian: the
+//! voxels and the PCA needed to decode their features, with a checksum),
+//! [`VoxelMap::decode`] reads them back, and [`VoxelMap::ply`] gives an ASCII PLY (xyz,
+//! rgb, optionally a per-voxel score). The core opens no file.
 
 use crate::pca::Pca;
 use crate::tracker::RetiredKeyframe;
@@ -20,10 +20,9 @@ use rvipe_calib::Pinhole;
 use std::collections::HashMap;
 
 mod carve;
-mod file;
+mod codec;
 mod prune;
 use carve::CarveView;
-pub use file::write_atomic;
 pub use prune::Dropped;
 
 /// Parameters of the fusion.
@@ -74,7 +73,7 @@ impl Default for MapConfig {
     }
 }
 
-/// Errors of map input and persistence.
+/// Errors of map input.
 #[derive(Debug, thiserror::Error)]
 pub enum MapError {
     /// A keyframe whose buffers do not fit the grid or the map's feature dimension.
@@ -83,22 +82,6 @@ pub enum MapError {
         /// The keyframe's timestamp.
         timestamp_s: f64,
         /// What does not fit.
-        detail: String,
-    },
-    /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The error.
-        source: std::io::Error,
-    },
-    /// A map file that is not one, or is damaged.
-    #[error("{path}: not a radio-vipe map ({detail})")]
-    Format {
-        /// The file.
-        path: String,
-        /// What is wrong.
         detail: String,
     },
 }

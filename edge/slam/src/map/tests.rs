@@ -119,11 +119,8 @@ fn save_and_load_round_trip_and_damage_is_an_error() {
         )
         .unwrap(),
     ));
-    let dir = std::env::temp_dir().join(format!("rvipe-map-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("map.bin");
-    map.save(&path).unwrap();
-    let back = VoxelMap::load(&path).unwrap();
+    let bytes = map.encode();
+    let back = VoxelMap::decode(&bytes).unwrap();
     assert_eq!(back.len(), map.len());
     assert_eq!(back.pca(), map.pca());
     assert_eq!(back.fused_keyframes(), 1);
@@ -135,33 +132,22 @@ fn save_and_load_round_trip_and_damage_is_an_error() {
         back.feature(v, &mut b);
         assert_eq!(a, b);
     }
-    let bytes = std::fs::read(&path).unwrap();
-    std::fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
-    assert!(matches!(
-        VoxelMap::load(&path),
-        Err(MapError::Format { .. })
-    ));
+    assert!(VoxelMap::decode(&bytes[..bytes.len() - 3]).is_err());
     // One flipped byte anywhere in the middle is found by the checksum.
     let mut flipped = bytes.clone();
     flipped[bytes.len() / 2] ^= 0x10;
-    std::fs::write(&path, &flipped).unwrap();
-    let e = VoxelMap::load(&path).unwrap_err().to_string();
+    let e = VoxelMap::decode(&flipped).unwrap_err();
     assert!(e.contains("checksum"), "{e}");
-    std::fs::write(&path, b"not a map at all").unwrap();
     assert!(
-        VoxelMap::load(&path)
+        VoxelMap::decode(b"not a map at all")
             .unwrap_err()
-            .to_string()
             .contains("magic")
     );
     // PLY with scores.
-    let ply = dir.join("map.ply");
-    map.write_ply(&ply, Some(&vec![0.25; map.len()])).unwrap();
-    let text = std::fs::read_to_string(&ply).unwrap();
+    let text = map.ply(Some(&vec![0.25; map.len()]));
     assert!(text.contains(&format!("element vertex {}\n", map.len())));
     assert!(text.contains("property float score"));
     assert_eq!(text.lines().count(), 12 + map.len());
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -1,11 +1,9 @@
-//! The map's files: `map.bin` (little-endian, versioned, with the PCA that decodes the
-//! features, closed by a CRC-32 of everything before it) and an ASCII PLY, both
-//! written through a temporary file and a rename.
+//! The map's encodings, in memory: `map.bin` (little-endian, versioned, with the PCA
+//! that decodes the features, closed by a CRC-32 of everything before it) and an ASCII
+//! PLY. Files are the caller's (the daemon writes them atomically).
 
-use super::{MapConfig, MapError, VoxelMap};
+use super::{MapConfig, VoxelMap};
 use crate::pca::Pca;
-use std::io::{Read, Write};
-use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"RVIPEMAP";
 /// The version written: 3 closes the file with a CRC-32 (IEEE) of the bytes before it.
@@ -14,8 +12,8 @@ const VERSION: u32 = 3;
 const VERSION_UNCHECKED: u32 = 2;
 
 impl VoxelMap {
-    /// Writes the map to `path` (binary, atomic).
-    pub fn save(&self, path: &Path) -> Result<(), MapError> {
+    /// The map's `map.bin` bytes.
+    pub fn encode(&self) -> Vec<u8> {
         let mut b = Vec::with_capacity(64 + self.len() * (48 + 4 * self.dim));
         b.extend_from_slice(MAGIC);
         put_u32(&mut b, VERSION);
@@ -73,24 +71,7 @@ impl VoxelMap {
         }
         let crc = crc32fast::hash(&b);
         put_u32(&mut b, crc);
-        write_atomic(path, &b)
-    }
-
-    /// Reads a map written by [`Self::save`].
-    pub fn load(path: &Path) -> Result<Self, MapError> {
-        let name = path.display().to_string();
-        let mut bytes = Vec::new();
-        std::fs::File::open(path)
-            .and_then(|mut f| f.read_to_end(&mut bytes))
-            .map_err(|source| MapError::Io {
-                path: name.clone(),
-                source,
-            })?;
-        let format = |detail: &str| MapError::Format {
-            path: name.clone(),
-            detail: detail.to_string(),
-        };
-        Self::decode(&bytes).map_err(|detail| format(&detail))
+        b
     }
 
     /// Reads a map from the bytes of a `map.bin`; the error says what is wrong.
@@ -194,9 +175,9 @@ impl VoxelMap {
         Ok(map)
     }
 
-    /// Writes an ASCII PLY of the voxels (mean position and colour) with an optional
-    /// per-voxel `score` property (atomic).
-    pub fn write_ply(&self, path: &Path, scores: Option<&[f32]>) -> Result<(), MapError> {
+    /// An ASCII PLY of the voxels (mean position and colour) with an optional
+    /// per-voxel `score` property.
+    pub fn ply(&self, scores: Option<&[f32]>) -> String {
         let mut s = String::with_capacity(64 * self.len() + 256);
         s.push_str("ply\nformat ascii 1.0\ncomment radio-vipe voxel map\n");
         s.push_str(&format!("element vertex {}\n", self.len()));
@@ -216,7 +197,7 @@ impl VoxelMap {
             }
             s.push('\n');
         }
-        write_atomic(path, s.as_bytes())
+        s
     }
 }
 
@@ -261,24 +242,4 @@ impl Reader<'_> {
                 .collect(),
         )
     }
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), MapError> {
-    let io = |source| MapError::Io {
-        path: path.display().to_string(),
-        source,
-    };
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    let written = std::fs::File::create(&tmp)
-        .and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
-        .and_then(|()| std::fs::rename(&tmp, path));
-    if written.is_err() {
-        // A full disk leaves no partial temporary file behind.
-        let _ = std::fs::remove_file(&tmp);
-    }
-    written.map_err(io)
 }
