@@ -22,8 +22,8 @@ use rvipe_daemon::depth_prior::DepthChoice;
 use rvipe_daemon::features::FeatureChoice;
 use rvipe_daemon::outputs::read_keyframe_trajectory;
 use rvipe_daemon::pipeline::{RunOptions, run};
+use rvipe_eval::{Alignment, at_intrinsics, ate_under, evaluate};
 use rvipe_sim::{SceneName, SimConfig, Simulator};
-use rvipe_slam::eval::{Alignment, at_intrinsics, ate_under, evaluate};
 use std::path::Path;
 
 /// What the table runs.

@@ -173,6 +173,6 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
 fn ate_m(out: &Path) -> Result<f64> {
     let gt = rvipe_formats::tum::read_trajectory(&out.join("groundtruth.txt"))?;
     let est = rvipe_formats::tum::read_trajectory(&out.join("trajectory.txt"))?;
-    let e = rvipe_slam::eval::evaluate(&gt, &est, rvipe_slam::eval::Alignment::Sim3, 1e-6)?;
+    let e = rvipe_eval::evaluate(&gt, &est, rvipe_eval::Alignment::Sim3, 1e-6)?;
     Ok(e.ate_m.rmse)
 }

@@ -6,8 +6,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rvipe_capture::FrameSource;
+use rvipe_eval::{Alignment, evaluate};
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
-use rvipe_slam::eval::{Alignment, evaluate};
 use rvipe_slam::tracker::{Tracker, TrackerConfig};
 
 fn main() {

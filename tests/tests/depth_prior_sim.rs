@@ -6,9 +6,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rvipe_capture::FrameSource;
+use rvipe_eval::{Alignment, evaluate};
 use rvipe_sim::oracle::SimulatedEmbeddings;
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
-use rvipe_slam::eval::{Alignment, evaluate};
 use rvipe_slam::tracker::{DepthPriorKind, Tracker, TrackerConfig};
 
 /// ATE (Sim(3) RMSE, SE(3) RMSE), the Sim(3) scale, the keyframes, the largest

@@ -9,8 +9,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use rvipe_eval::{Alignment, ErrorStats, evaluate};
 use rvipe_formats::tum::read_trajectory;
-use rvipe_slam::eval::{Alignment, ErrorStats, evaluate};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 

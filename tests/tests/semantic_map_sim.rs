@@ -9,8 +9,8 @@
 use rvipe_daemon::grounding::Grounder;
 use rvipe_daemon::pipeline::{RunOptions, run};
 use rvipe_daemon::semantic_eval::{EvalParams, evaluate_run};
+use rvipe_eval::{Alignment, evaluate};
 use rvipe_sim::{SceneName, SimConfig, Simulator};
-use rvipe_slam::eval::{Alignment, evaluate};
 use rvipe_slam::query::QueryConfig;
 use std::path::PathBuf;
 

@@ -4,8 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rvipe_capture::FrameSource;
+use rvipe_eval::{Alignment, evaluate};
 use rvipe_sim::{SceneName, SimConfig};
-use rvipe_slam::eval::{Alignment, evaluate};
 use rvipe_slam::tracker::{Tracker, TrackerConfig};
 
 /// A 320×240 stream of `scene`, its simulator (for the truth) and a tracker made with

@@ -9,8 +9,8 @@
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use rvipe_daemon::args;
+use rvipe_eval::{Alignment, evaluate};
 use rvipe_sim::{SceneName, SimConfig, Simulator};
-use rvipe_slam::eval::{Alignment, evaluate};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

@@ -17,7 +17,7 @@ use crate::grounding::Grounder;
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use rvipe_calib::StampedPose;
-use rvipe_slam::eval::{Alignment, Similarity, associate, evaluate};
+use rvipe_eval::{Alignment, Similarity, associate, evaluate};
 use rvipe_slam::semantic::{LabelledVoxel, SemanticMetrics, knn_vote, metrics, voxelize_majority};
 use std::path::Path;
 

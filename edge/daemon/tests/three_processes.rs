@@ -10,9 +10,9 @@ mod common;
 use common::{wait_exit, wait_for};
 
 use rvipe_daemon::report::Report;
+use rvipe_eval::{Alignment, evaluate};
 use rvipe_ipc::shm::{ShmFeaturesPublisher, ShmMessageSubscriber, SliceServiceConfig};
 use rvipe_ipc::{FeaturesHeader, Header, MessageSubscriber, PoseMessage, feature_status};
-use rvipe_slam::eval::{Alignment, evaluate};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

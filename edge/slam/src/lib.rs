@@ -1,23 +1,8 @@
-//! The pure core of radio-vipe: geometry, estimation and evaluation. No IO, no clocks, no
-//! threads of its own: data in, estimates out.
-//!
-//! ```
-//! use rvipe_calib::Se3;
-//! use rvipe_slam::eval::{evaluate, Alignment, StampedPose};
-//!
-//! let gt: Vec<StampedPose> = (0..10)
-//!     .map(|k| StampedPose {
-//!         timestamp_s: k as f64,
-//!         world_from_camera: Se3::new(Default::default(), [k as f64, (k * k) as f64, 0.0].into()),
-//!     })
-//!     .collect();
-//! let errors = evaluate(&gt, &gt, Alignment::Sim3, 0.02).unwrap();
-//! assert!(errors.ate_m.rmse < 1e-12);
-//! ```
+//! The pure core of radio-vipe: geometry and estimation. No IO, no clocks, no threads of
+//! its own: data in, estimates out. Trajectory evaluation is `rvipe-eval`.
 
 pub mod ba;
 pub mod descriptor;
-pub mod eval;
 pub mod flow;
 pub mod kernel;
 pub mod map;

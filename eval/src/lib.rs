@@ -7,6 +7,20 @@
 //! longer one may serve twice); the estimate is aligned onto the reference; ATE is the
 //! translation error after alignment; RPE compares consecutive associated poses,
 //! `E = (Q_i⁻¹ Q_j)⁻¹ (P_i⁻¹ P_j)` with `Q` the reference and `P` the aligned estimate.
+//!
+//! ```
+//! use rvipe_calib::Se3;
+//! use rvipe_eval::{evaluate, Alignment, StampedPose};
+//!
+//! let gt: Vec<StampedPose> = (0..10)
+//!     .map(|k| StampedPose {
+//!         timestamp_s: k as f64,
+//!         world_from_camera: Se3::new(Default::default(), [k as f64, (k * k) as f64, 0.0].into()),
+//!     })
+//!     .collect();
+//! let errors = evaluate(&gt, &gt, Alignment::Sim3, 0.02).unwrap();
+//! assert!(errors.ate_m.rmse < 1e-12);
+//! ```
 
 use nalgebra::{Matrix3, Vector3};
 pub use rvipe_calib::StampedPose;
