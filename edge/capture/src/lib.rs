@@ -14,11 +14,14 @@
 
 pub mod camera;
 mod read_ahead;
+#[cfg(feature = "sim")]
+mod sim_source;
 
 pub use read_ahead::ReadAhead;
+#[cfg(feature = "sim")]
+pub use sim_source::SimSource;
 
 use rvipe_formats::tum;
-use rvipe_sim::{Image, SimConfig, SimSpec, Simulator};
 use std::path::{Path, PathBuf};
 
 /// Why a source cannot be opened or read.
@@ -30,8 +33,13 @@ pub enum CaptureError {
     )]
     BadSpec(String),
     /// The simulator refused the scene or size.
+    #[cfg(feature = "sim")]
     #[error(transparent)]
     Sim(#[from] rvipe_sim::SimError),
+    /// A `sim:` input in a build without the simulator.
+    #[cfg(not(feature = "sim"))]
+    #[error("'{0}': this build has no simulator (built without the `sim` feature)")]
+    NoSimulator(String),
     /// A file could not be read or decoded.
     #[error(transparent)]
     Tum(#[from] tum::TumError),
@@ -167,7 +175,11 @@ pub fn open(spec: &str) -> Result<Box<dyn FrameSource>, CaptureError> {
     let bad = || CaptureError::BadSpec(spec.to_string());
     let (kind, rest) = spec.split_once(':').ok_or_else(bad)?;
     match kind {
+        #[cfg(not(feature = "sim"))]
+        "sim" => Err(CaptureError::NoSimulator(spec.to_string())),
+        #[cfg(feature = "sim")]
         "sim" => {
+            use rvipe_sim::{SimConfig, SimSpec};
             let spec = SimSpec::parse(rest).map_err(|e| match e {
                 rvipe_sim::SimError::BadSpec(_) => bad(),
                 e => e.into(),
@@ -184,45 +196,6 @@ pub fn open(spec: &str) -> Result<Box<dyn FrameSource>, CaptureError> {
         "tum" => Ok(Box::new(TumSource::open(Path::new(rest))?)),
         "v4l2" => Ok(Box::new(camera::open_v4l2(rest)?)),
         _ => Err(bad()),
-    }
-}
-
-/// The simulator as an endless camera.
-#[derive(Debug)]
-pub struct SimSource {
-    sim: Simulator,
-    image: Image,
-    seq: u64,
-}
-
-impl SimSource {
-    /// A camera on the simulated `config`.
-    pub fn new(config: SimConfig) -> Result<Self, CaptureError> {
-        let sim = Simulator::new(config)?;
-        Ok(Self {
-            image: Image::new(config.width, config.height),
-            sim,
-            seq: 0,
-        })
-    }
-}
-
-impl FrameSource for SimSource {
-    fn frame_size(&self) -> (usize, usize) {
-        (self.image.width, self.image.height)
-    }
-
-    fn next_frame(&mut self, dst: &mut [u8]) -> Result<Option<FrameMeta>, CaptureError> {
-        check_dst(dst, self.image.width, self.image.height)?;
-        let k = self.seq as usize;
-        self.sim.render(k, &mut self.image);
-        dst.copy_from_slice(&self.image.rgb);
-        let meta = FrameMeta {
-            seq: self.seq,
-            timestamp_s: self.sim.timestamp_us(k) as f64 * 1e-6,
-        };
-        self.seq += 1;
-        Ok(Some(meta))
     }
 }
 

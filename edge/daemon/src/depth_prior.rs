@@ -2,9 +2,9 @@
 //! oracle depth (for `sim:` inputs: the simulator's own depth of the frame, metric), or
 //! nothing (the default).
 
-use anyhow::{Context, Result, bail};
+use crate::simulated::OracleDepth;
+use anyhow::{Result, bail};
 use rvipe_models::{DepthKind, DepthModel};
-use rvipe_sim::{Image, SimSpec, Simulator};
 use rvipe_slam::tracker::DepthPriorKind;
 
 /// What the user asked for.
@@ -39,8 +39,8 @@ pub const ORACLE_DEPTH_LABEL: &str = "SIMULATED oracle depth (metric)";
 pub enum DepthSource {
     /// None.
     None,
-    /// The simulator re-rendering frame `index`, and a block of scratch.
-    Oracle(Box<(Simulator, Image, Vec<f32>)>),
+    /// The simulator re-rendering frame `index`.
+    Oracle(Box<OracleDepth>),
     /// An ONNX depth model.
     Model(Box<DepthModel>),
 }
@@ -56,15 +56,7 @@ impl DepthSource {
     ) -> Result<Self> {
         Ok(match choice {
             DepthChoice::None => Self::None,
-            DepthChoice::Oracle => {
-                let config = SimSpec::config_of(input, width, height)?
-                    .context("--depth-prior oracle needs a sim: input")?;
-                Self::Oracle(Box::new((
-                    Simulator::new(config)?,
-                    Image::new(width, height),
-                    Vec::new(),
-                )))
-            }
+            DepthChoice::Oracle => Self::Oracle(Box::new(OracleDepth::new(input, width, height)?)),
             DepthChoice::Model => match models.depth.take() {
                 Some(m) => Self::Model(Box::new(m)),
                 None => bail!("--depth-prior model needs a manifest with [depth]"),
@@ -108,9 +100,7 @@ impl DepthSource {
         match self {
             Self::None => Err("no depth prior".into()),
             Self::Oracle(o) => {
-                let (sim, image, block) = &mut **o;
-                sim.render(index, image);
-                image.grid_depth(8, out, block);
+                o.compute(index, out);
                 Ok(DepthPriorKind::Metric)
             }
             Self::Model(m) => {

@@ -3,10 +3,9 @@
 //! plus surface variation, noise and blur), the built-in descriptor (not
 //! language-aligned), or nothing.
 
+use crate::simulated::OracleFeatures;
 use anyhow::{Context, Result, bail};
-use rvipe_models::{DenseEmbedder, TextEncoder};
-use rvipe_sim::oracle::SimulatedEmbeddings;
-use rvipe_sim::{Image, SimConfig, SimSpec, Simulator};
+use rvipe_models::DenseEmbedder;
 use rvipe_slam::descriptor::{DESCRIPTOR_DIM, describe};
 use rvipe_slam::flow::GrayPyramid;
 
@@ -53,34 +52,19 @@ pub enum FeatureSource {
     /// The built-in 40-d descriptor.
     Descriptor(Box<GrayPyramid>),
     /// SIMULATED embeddings of the simulator's own frame `index`.
-    Oracle(Box<Oracle>),
+    Oracle(Box<OracleFeatures>),
     /// An ONNX dense model.
     Model(Box<DenseEmbedder>, String),
 }
 
-/// The simulator and oracle re-rendering a keyframe for its SIMULATED embeddings.
-#[derive(Debug)]
-pub struct Oracle {
-    sim: Simulator,
-    embeddings: SimulatedEmbeddings,
-    image: Image,
-    channel_major: Vec<f32>,
-}
-
 impl FeatureSource {
     /// The SIMULATED oracle for `config`'s scene, its class vectors from `text`.
-    pub fn oracle(config: SimConfig, text: &mut TextEncoder) -> Result<Self> {
-        let dim = text.dim();
-        let embeddings =
-            SimulatedEmbeddings::from_class_names(dim, config.seed + 11, |names, out| {
-                text.encode(names, out).map_err(anyhow::Error::from)
-            })?;
-        Ok(Self::Oracle(Box::new(Oracle {
-            sim: Simulator::new(config)?,
-            embeddings,
-            image: Image::new(config.width, config.height),
-            channel_major: Vec::new(),
-        })))
+    #[cfg(feature = "sim")]
+    pub fn oracle(
+        config: rvipe_sim::SimConfig,
+        text: &mut rvipe_models::TextEncoder,
+    ) -> Result<Self> {
+        Ok(Self::Oracle(Box::new(OracleFeatures::of(config, text)?)))
     }
 
     /// Resolves `choice` for `input` (`sim:SCENE[:WxH][:seed=N]`, ...) at `width × height`.
@@ -92,14 +76,15 @@ impl FeatureSource {
         models: &mut rvipe_models::Models,
         model_name: Option<String>,
     ) -> Result<Self> {
-        let sim = SimSpec::config_of(input, width, height)?;
+        let simulated = crate::simulated::sim_config(input, width, height)?.is_some();
         let oracle = |models: &mut rvipe_models::Models| -> Result<Self> {
-            let config = sim.context("oracle features need a sim: input")?;
             let text = models
                 .text
                 .as_mut()
                 .context("oracle features need the text encoder (bash scripts/setup.sh --deps)")?;
-            Self::oracle(config, text)
+            Ok(Self::Oracle(Box::new(OracleFeatures::new(
+                input, width, height, text,
+            )?)))
         };
         Ok(match choice {
             FeatureChoice::None => Self::None,
@@ -111,7 +96,7 @@ impl FeatureSource {
             },
             FeatureChoice::Auto => match models.embeddings.take() {
                 Some(e) => Self::Model(Box::new(e), model_name.unwrap_or_default()),
-                None if sim.is_some() && models.text.is_some() => oracle(models)?,
+                None if simulated && models.text.is_some() => oracle(models)?,
                 None => Self::Descriptor(Box::new(GrayPyramid::new())),
             },
         })
@@ -132,7 +117,7 @@ impl FeatureSource {
         match self {
             Self::None => 0,
             Self::Descriptor(_) => DESCRIPTOR_DIM,
-            Self::Oracle(o) => o.embeddings.dim(),
+            Self::Oracle(o) => o.dim(),
             Self::Model(e, _) => e.dim(),
         }
     }
@@ -163,21 +148,7 @@ impl FeatureSource {
                 describe(rgb, &pyramid.levels[0], 8, out).map_err(|e| e.to_string())?;
                 Ok(DESCRIPTOR_DIM)
             }
-            Self::Oracle(o) => {
-                let dim = o.embeddings.dim();
-                o.sim.render(index, &mut o.image);
-                o.channel_major.resize(dim * cells, 0.0);
-                o.embeddings
-                    .embed(&o.image, index as u64, &mut o.channel_major)
-                    .map_err(|e| e.to_string())?;
-                out.resize(dim * cells, 0.0);
-                for c in 0..cells {
-                    for k in 0..dim {
-                        out[c * dim + k] = o.channel_major[k * cells + c];
-                    }
-                }
-                Ok(dim)
-            }
+            Self::Oracle(o) => o.compute(index, out),
             Self::Model(e, _) => {
                 out.resize(cells * e.dim(), 0.0);
                 e.embed(rgb, width, height, out)

@@ -7,6 +7,7 @@ pub mod config;
 pub mod depth_prior;
 pub mod features;
 pub mod grounding;
+#[cfg(feature = "sim")]
 pub mod gt_map;
 pub mod log;
 pub mod map_files;
@@ -17,4 +18,5 @@ pub mod outputs;
 pub mod pipeline;
 pub mod report;
 pub mod semantic_eval;
+pub mod simulated;
 pub mod stages;

@@ -10,7 +10,6 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use rvipe_daemon::args;
 use rvipe_eval::{Alignment, evaluate};
-use rvipe_sim::{SceneName, SimConfig, Simulator};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -35,6 +34,7 @@ enum Command {
     /// Ground a text (or an example point) in a saved map; prints one JSON object.
     Query(QueryArgs),
     /// Render a simulated sequence into the TUM RGB-D layout.
+    #[cfg(feature = "sim")]
     Sim(SimArgs),
     /// Evaluate estimates against ground truth.
     #[command(subcommand)]
@@ -51,6 +51,7 @@ enum Command {
     Stats(daemon_cli::StatsArgs),
 }
 
+#[cfg(feature = "sim")]
 #[derive(clap::Args, Debug)]
 struct SimArgs {
     /// Scene: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz,
@@ -223,7 +224,9 @@ struct AteArgs {
     max_diff: f64,
 }
 
+#[cfg(feature = "sim")]
 fn sim(args: &SimArgs) -> Result<()> {
+    use rvipe_sim::{SceneName, SimConfig, Simulator};
     let scene: SceneName = args.scene.parse()?;
     let config = SimConfig {
         scene,
@@ -450,6 +453,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Run(args) => run(args),
         Command::Query(args) => query(args),
+        #[cfg(feature = "sim")]
         Command::Sim(args) => sim(args),
         Command::Eval(EvalCommand::Ate(args)) => eval_ate(args),
         Command::Eval(EvalCommand::Semantic(args)) => eval_semantic(args),

@@ -6,7 +6,6 @@ use anyhow::{Context, Result};
 use rvipe_calib::StampedPose;
 use rvipe_formats::tum::{TRAJECTORY_HEADER, push_trajectory_lines, write_trajectory};
 use rvipe_formats::write_atomic;
-use rvipe_sim::{SimSpec, Simulator};
 use rvipe_slam::tracker::{FinalCursor, Tracker};
 use std::io::{Seek, SeekFrom, Write};
 use std::path::Path;
@@ -171,30 +170,6 @@ pub fn write_intrinsics(out: &Path, tracker: &Tracker, width: usize, height: usi
         &out.join("intrinsics.json"),
         format!("{intrinsics:#}\n").as_bytes(),
     )?;
-    Ok(())
-}
-
-/// For `sim:` inputs, `groundtruth.txt`: the simulator's true poses of frames `seqs`
-/// stamped `stamps` (for `rvipe eval ate`). Nothing for other inputs.
-pub fn write_groundtruth(
-    out: &Path,
-    input: &str,
-    width: usize,
-    height: usize,
-    frames: &[(u64, f64)],
-) -> Result<()> {
-    let Some(config) = SimSpec::config_of(input, width, height)? else {
-        return Ok(());
-    };
-    let sim = Simulator::new(config)?;
-    let truth: Vec<rvipe_calib::StampedPose> = frames
-        .iter()
-        .map(|&(seq, t)| rvipe_calib::StampedPose {
-            timestamp_s: t,
-            world_from_camera: sim.world_from_camera(seq as usize),
-        })
-        .collect();
-    write_trajectory(&out.join("groundtruth.txt"), &truth)?;
     Ok(())
 }
 

@@ -6,9 +6,7 @@
 use crate::features::{FeatureChoice, FeatureSource};
 use crate::mapping::MapBuilder;
 use crate::out_dir::Existing;
-use crate::outputs::{
-    TrajectoryWriter, write_groundtruth, write_intrinsics, write_report, write_trajectories,
-};
+use crate::outputs::{TrajectoryWriter, write_intrinsics, write_report, write_trajectories};
 use crate::report::{
     Intake, IntrinsicsSource, Latency, MapSummary, MemoryReport, PcaSummary, Percentiles, Producer,
     Report, Tracking,
@@ -507,7 +505,7 @@ fn finish_outputs(
         .collect();
     let rest = [
         write_intrinsics(&opts.out, tracker, w, h),
-        write_groundtruth(&opts.out, &opts.input, w, h, &frames),
+        crate::simulated::write_groundtruth(&opts.out, &opts.input, w, h, &frames),
         builder.fuse_retired(tracker).and_then(|()| builder.save()),
         finished.map_err(anyhow::Error::from),
     ];

@@ -13,9 +13,7 @@ use crate::grounding::LiveAnswerer;
 use crate::mapping::MapBuilder;
 use crate::memory::MemoryTrace;
 use crate::out_dir::{Existing, claim};
-use crate::outputs::{
-    TrajectoryWriter, write_groundtruth, write_intrinsics, write_report, write_trajectories,
-};
+use crate::outputs::{TrajectoryWriter, write_intrinsics, write_report, write_trajectories};
 use crate::report::{
     Intake, IntrinsicsSource, Latency, MapSummary, MappingThread, PcaSummary, Producer, Report,
     Tracking,
@@ -428,7 +426,7 @@ impl Backend {
             keyframes = write_trajectories(&out, tracker)?;
             write_intrinsics(&out, tracker, w, h)?;
             if let Some(input) = &self.opts.input {
-                write_groundtruth(&out, input, w, h, &self.frames)?;
+                crate::simulated::write_groundtruth(&out, input, w, h, &self.frames)?;
             }
         }
         let s = self.meter.snapshot();
