@@ -211,9 +211,7 @@ pub enum StabilityCells {
 }
 
 impl StabilityCells {
-    /// The map's choice. (0.5 grid px, measured with `rvipe-bench semantic`: estimated
-    /// mIoU +0.01 to +0.02 on static_xyz, sitting_xyz and walking_xyz against no
-    /// residual check; 1 and 2 px gave about half of that.)
+    /// The map's choice, 0.5 grid px (measured: docs/design-notes.md).
     pub const MAP: Self = Self::Map {
         max_residual_px: Self::MAP_MAX_RESIDUAL_PX,
     };

@@ -98,10 +98,8 @@ pub struct AlignerConfig {
     pub patch: usize,
     /// Coarsest pyramid level used (0 = full resolution only).
     pub top_level: usize,
-    /// Gauss–Newton iterations at the finest level (the update need not fall below
-    /// `tolerance_px`: at 12, 43% of the alignments of a `rvipe run` on walking_xyz
-    /// stop at the limit, wandering near the optimum at the bilinear interpolation's
-    /// scale; the tracker uses fewer once initialised, `TrackerConfig::flow_iterations`).
+    /// Gauss–Newton iterations at the finest level, 1–64 (the tracker uses fewer once
+    /// initialised: `TrackerConfig::flow_iterations`; why: docs/design-notes.md).
     pub iterations: usize,
     /// Gauss–Newton iterations at each coarser level.
     pub coarse_iterations: usize,
@@ -131,15 +129,8 @@ pub struct AlignerConfig {
     /// prior with zero weight): for a motion estimate that needs no dense field.
     pub cell_stride: usize,
     /// Predict an unconfident cell by the affine flow that best explains every aligned
-    /// cell within the fill radius, each weighed by its structure tensor (an edge
-    /// constrains its normal only, so edges around a flat face fix the face's flow),
-    /// before the confident cells' prediction; from which a failed re-alignment is
-    /// tried again. Measured (`rvipe-bench flow`): Castle-simu median end-point error
-    /// 0.87 → 0.59 px (OpenCV's DIS 0.76), Middlebury 0.69 → 0.65 px but its mean 4.1 →
-    /// 4.6 px, ~1.4× the time. Off: in the tracker it moved static_xyz's 320×240
-    /// keyframe ATE 1.5 → 0.7 mm and full-rate 1.5 → 1.1 mm (the full-rate bar of 1.2×
-    /// the keyframes' then fails) and walking_halfsphere's swept focal length −0.3 →
-    /// −2.7% (tests `tracker_sim full_rate`, `focal_bootstrap walking_halfsphere`).
+    /// cell within the fill radius, weighed by their structure tensors, before the
+    /// confident cells' prediction. Off by default (measured: docs/design-notes.md).
     pub structure_fill: bool,
 }
 

@@ -37,10 +37,8 @@ pub struct MapConfig {
     /// Points nearer than this are not fused.
     pub min_depth: f64,
     /// A voxel is carved by a keyframe when it lies nearer than `(1 − carve_margin)` of
-    /// the depth the keyframe sees along its ray, minus one voxel. (0.05: with the true
-    /// depth of the simulator's walking_xyz, 0.15 left 6.4% of the map's voxels on
-    /// people who walked through, 0.05 leaves 1.9%; the estimated maps' mIoU moved by
-    /// less than 0.01 either way.)
+    /// the depth the keyframe sees along its ray, minus one voxel; 0–1 (why 0.05:
+    /// docs/design-notes.md).
     pub carve_margin: f64,
     /// How many of the latest fused keyframes a newly created voxel is also carved
     /// against (a person fused now was seen through by the keyframes before it, while
@@ -106,11 +104,8 @@ pub struct Voxel {
 }
 
 impl Voxel {
-    /// Seen through at least as often as seen: a transient. (A voxel one keyframe saw
-    /// and another saw through is as likely a person who walked on as a surface: with
-    /// the simulator's true depth and poses, `misses > keyframes` kept twice the person
-    /// voxels on walking_halfsphere, 4.1% of the map against 2.0%, for 0.6% of the
-    /// other voxels.)
+    /// Seen through at least as often as seen: a transient (why not `misses >
+    /// keyframes`: docs/design-notes.md).
     pub fn is_transient(&self) -> bool {
         self.misses > 0 && self.misses >= self.keyframes
     }

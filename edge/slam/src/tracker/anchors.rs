@@ -77,8 +77,7 @@ impl Tracker {
         };
         let number = self.retired.len();
         // The warm-up's keyframes, solved from identity poses and one constant
-        // disparity, are no reference (on walking_xyz at 320×240 with a window of 6,
-        // anchors among them took the ATE from 1.12 to 1.27 cm, without 1.14).
+        // disparity, are no reference (measured: docs/design-notes.md).
         if c.anchors == 0 || number < c.warmup {
             return;
         }

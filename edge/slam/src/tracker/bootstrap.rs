@@ -6,8 +6,7 @@
 //! 30°–120° of horizontal field of view on a log scale, a finer one around the best,
 //! and a parabola through the best fine point and its neighbours. The same score then
 //! refines the focal length and the principal point together, one axis at a time in
-//! small steps (a principal point 10 px from the centre had biased the swept focal
-//! length by 2.7% on walking_halfsphere). The solves use a Geman–McClure kernel and the
+//! small steps (why: docs/design-notes.md). The solves use a Geman–McClure kernel and the
 //! score is a trimmed mean, so that people walking through the first frames do not
 //! choose the intrinsics.
 
@@ -102,7 +101,7 @@ pub struct FocalSweep {
     /// The mean length of the warm-up edges' confident correspondences, grid pixels.
     /// Below half the keyframe threshold (keyframes the flow rules would not have made:
     /// a camera standing still) the principal point stays at the image centre, as the
-    /// flow cannot place it (walking_static's refinement walked cx 38 px away on noise).
+    /// flow cannot place it (docs/design-notes.md).
     pub window_flow: f64,
     /// The chosen focal length, full-resolution pixels.
     pub focal: f64,
@@ -175,10 +174,9 @@ impl Tracker {
 
     /// Sweeps the focal length over the warm-up window (see the module) and leaves the
     /// graph at the chosen focal length's solution. Each coarse candidate is solved from
-    /// the warm-up's starting state and from the previous candidate's solution (from
-    /// the identity poses alone, walking_xyz fell into a forward-motion solution at
-    /// the true focal length), keeping the better; the fine ones start from the best
-    /// coarse solution.
+    /// the warm-up's starting state and from the previous candidate's solution,
+    /// keeping the better (why: docs/design-notes.md); the fine ones start from the
+    /// best coarse solution.
     pub(super) fn bootstrap_focal(&mut self, iterations: usize) -> Result<FocalSweep, TrackError> {
         self.refresh_edges(0)?;
         let start = self.snapshot();
@@ -268,8 +266,8 @@ impl Tracker {
     /// the same iterations); where a neighbour is better the search walks on that way
     /// (at most [`REFINE_WALK`] steps), otherwise it tries the parabola's vertex. An
     /// axis's first move needs the gain [`REFINE_GAIN`], and the focal length moves only
-    /// once the principal point has (the sweep chose it for the centre; re-fitted
-    /// there, walking_rpy's flat score pulled it from −2.7% to −4.6% at 320×240).
+    /// once the principal point has (the sweep chose it for the centre:
+    /// docs/design-notes.md).
     /// Rounds repeat until one walks no axis. Every candidate is logged in `tried` as
     /// `[f, cx, cy, score]`.
     fn refine_calibration(

@@ -172,9 +172,8 @@ impl Tracker {
         self.initialised = true;
         self.use_tracking_flow();
         if self.adopt_priors() {
-            // Once more with the priors, the intrinsics fixed (left free, a metric
-            // prior pulled the focal length 7% low on sitting_xyz and doubled it on
-            // walking_halfsphere).
+            // Once more with the priors, the intrinsics fixed (why:
+            // docs/design-notes.md).
             self.refresh_edges(0)?;
             self.solve(30, false, 1, false)?;
         }
@@ -195,9 +194,8 @@ impl Tracker {
     ) -> Result<(), TrackError> {
         self.split.start();
         let kf = &self.graph.keyframes[last];
-        // The new keyframe starts at the last one's pose (starting from the frame's own
-        // solved pose was tried: on walking_halfsphere it let a bad frame pose steer
-        // the newest keyframe, ATE 4.4 cm against 2.8 cm).
+        // The new keyframe starts at the last one's pose, not the frame's own solved
+        // pose (docs/design-notes.md).
         let pose = kf.camera_from_world;
         let disparity = kf.disparity.clone();
         let embeddings = self.keyframe_features(features);

@@ -28,11 +28,7 @@ use rvipe_calib::{Pinhole, Se3, StampedPose};
 /// pyramid up and keeps only the first edge; after the warm-up, its pose is final then
 /// (relative to its keyframe) and its correspondences go back to the pool as well.
 /// Above the default `keyframe_max_gap` (20), so that a camera slow enough to need it
-/// keeps both edges for every frame: at 16, the first three frames after each keyframe
-/// of walking_halfsphere with `keyframe_flow = 4` (19 frames between keyframes) had
-/// one edge and 2–4 cm of error (300 frames, ARK: ATE 1.43 → 1.16 cm, before the
-/// frames after the last keyframe started from the carried-on motion; with the
-/// default `keyframe_flow` no keyframe is followed by that many frames there).
+/// keeps both edges for every frame (measured: docs/design-notes.md).
 pub const MAX_HELD_PYRAMIDS: usize = 24;
 /// Frames per keyframe that keep their correspondences before the warm-up's solve has
 /// posed anything (about 25 MB at 640×480); past it the oldest is given up, unposed.
@@ -254,8 +250,8 @@ impl Tracker {
             let (Some(relative), Some(_)) = (f.relative, f.pyramid.as_ref()) else {
                 continue;
             };
-            // Not the frame's own pose, which lags on walking_halfsphere's orbit (300
-            // frames, ARK: 1.98 cm from it, 1.64 cm from the interpolated one).
+            // Not the frame's own pose, which lags behind an orbiting camera
+            // (docs/design-notes.md).
             let relative = match (self.interpolated(f), at_end) {
                 (Some(r), _) => r,
                 // After the last keyframe: measured and then solved from here (the

@@ -10,7 +10,7 @@
 //!   `s·v + t` fitted to the current disparities by Huber-reweighted least squares.
 //!
 //! The warm-up solve runs without the priors (with intrinsics free, a metric prior
-//! pulls the focal length along with the scale: on walking_halfsphere it doubled).
+//! pulls the focal length along with the scale: docs/design-notes.md).
 //! After it the window is rescaled to the metric priors (the median ratio of the SLAM
 //! disparities to the priors) or relative priors are aligned again to the solved
 //! disparities, one more solve runs with them (intrinsics fixed), and from then on BA

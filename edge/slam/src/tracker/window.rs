@@ -34,9 +34,8 @@ impl Tracker {
 
     /// The pose of frame `f` relative to its keyframe, interpolated in time between
     /// that keyframe and the next (on the geodesic), where both are in the window: the
-    /// start of its solve against both. (From its own earlier pose instead, the frames
-    /// of walking_halfsphere's slow orbit stayed behind their keyframes: 300-frame
-    /// ATE 2.9 cm, keyframes 1.0 cm; from this start 2.1 cm.)
+    /// start of its solve against both (why not its own earlier pose:
+    /// docs/design-notes.md).
     pub(super) fn interpolated(&self, f: &FrameObservation) -> Option<Se3> {
         let a = self.window_index(f.keyframe)?;
         let (ta, tb) = (*self.timestamps.get(a)?, *self.timestamps.get(a + 1)?);
@@ -50,10 +49,7 @@ impl Tracker {
     /// The pose of frame `f` after the window's newest keyframe relative to it, carried
     /// on from the motion between the two newest keyframes, at the rate the frame's own
     /// cells (measured on arrival) say: the start of its solve when no next keyframe
-    /// will come. (From its own pose, solved on arrival against the newest keyframe
-    /// alone, the five frames after walking_halfsphere's last keyframe stood nearly
-    /// still: 2.7 → 9 cm off. At the keyframes' rate without the cells' say, a camera
-    /// that stopped after its last keyframe was carried on 0.7 m.)
+    /// will come (why: docs/design-notes.md).
     pub(super) fn extrapolated(&self, f: &FrameObservation) -> Option<Se3> {
         let a = self.window_index(f.keyframe)?;
         if a + 1 != self.graph.keyframes.len() || a == 0 {
