@@ -173,6 +173,41 @@ pub fn write_intrinsics(out: &Path, tracker: &Tracker, width: usize, height: usi
     Ok(())
 }
 
+/// The end of a run (`rvipe run` or a backend): the window solved and retired into the
+/// map, every output written whole, each tried even when one before it failed (a full
+/// disk: the trajectory comes first); returns how many keyframes, or the first failure.
+/// `frames` are the `(sequence number, stamp)` of the frames tracked (for the ground
+/// truth of a `sim:` input).
+pub fn finish_outputs(
+    out: &Path,
+    tracker: &mut Tracker,
+    builder: Option<&mut crate::mapping::MapBuilder>,
+    input: Option<&str>,
+    frames: &[(u64, f64)],
+    (w, h): (usize, usize),
+) -> Result<usize> {
+    let finished = tracker.finish();
+    if let Some(k) = tracker.short_warm_up() {
+        tracing::warn!(
+            "the input ended during the warm-up: initialised at the end on {k} keyframes \
+             (of {}): focal length and depth from less motion than the warm-up's",
+            tracker.config().warmup
+        );
+    }
+    let keyframes = write_trajectories(out, tracker);
+    let rest = [
+        write_intrinsics(out, tracker, w, h),
+        input.map_or(Ok(()), |input| {
+            crate::simulated::write_groundtruth(out, input, w, h, frames)
+        }),
+        builder.map_or(Ok(()), |b| b.fuse_retired(tracker).and_then(|()| b.save())),
+        finished.map_err(anyhow::Error::from),
+    ];
+    let keyframes = keyframes?;
+    rest.into_iter().collect::<Result<Vec<()>>>()?;
+    Ok(keyframes)
+}
+
 /// `report.json`.
 pub fn write_report(out: &Path, report: &crate::report::Report) -> Result<()> {
     let mut json = serde_json::to_string_pretty(report)?;

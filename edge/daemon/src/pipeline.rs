@@ -6,7 +6,7 @@
 use crate::features::{FeatureChoice, FeatureSource};
 use crate::mapping::MapBuilder;
 use crate::out_dir::Existing;
-use crate::outputs::{TrajectoryWriter, write_intrinsics, write_report, write_trajectories};
+use crate::outputs::{TrajectoryWriter, write_intrinsics, write_report};
 use crate::report::{
     Intake, IntrinsicsSource, Latency, MapSummary, MemoryReport, PcaSummary, Percentiles, Producer,
     Report, Tracking,
@@ -430,7 +430,20 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
             _ => anyhow!("{}: no frames", opts.input),
         });
     }
-    let (keyframes, ended) = match finish_outputs(&mut tracker, &mut builder, opts, &stamps, w, h) {
+    let frames: Vec<(u64, f64)> = stamps
+        .iter()
+        .enumerate()
+        .map(|(k, &t)| (k as u64, t))
+        .collect();
+    let finished = crate::outputs::finish_outputs(
+        &opts.out,
+        &mut tracker,
+        Some(&mut builder),
+        Some(&opts.input),
+        &frames,
+        (w, h),
+    );
+    let (keyframes, ended) = match finished {
         Ok(k) => (k, ended),
         Err(f) => {
             let ended = match ended {
@@ -476,40 +489,4 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         builder.map().map_or(0, |m| m.len())
     );
     Ok(report)
-}
-
-/// The end of a run: the window solved and retired into the map, every output written
-/// whole, each tried even when one before it failed (a full disk: the trajectory comes
-/// first); returns how many keyframes, or the first failure.
-fn finish_outputs(
-    tracker: &mut Tracker,
-    builder: &mut MapBuilder,
-    opts: &RunOptions,
-    stamps: &[f64],
-    w: usize,
-    h: usize,
-) -> Result<usize> {
-    let finished = tracker.finish();
-    if let Some(k) = tracker.short_warm_up() {
-        tracing::warn!(
-            "the input ended during the warm-up: initialised at the end on {k} keyframes \
-             (of {}): focal length and depth from less motion than the warm-up's",
-            tracker.config().warmup
-        );
-    }
-    let keyframes = write_trajectories(&opts.out, tracker);
-    let frames: Vec<(u64, f64)> = stamps
-        .iter()
-        .enumerate()
-        .map(|(k, &t)| (k as u64, t))
-        .collect();
-    let rest = [
-        write_intrinsics(&opts.out, tracker, w, h),
-        crate::simulated::write_groundtruth(&opts.out, &opts.input, w, h, &frames),
-        builder.fuse_retired(tracker).and_then(|()| builder.save()),
-        finished.map_err(anyhow::Error::from),
-    ];
-    let keyframes = keyframes?;
-    rest.into_iter().collect::<Result<Vec<()>>>()?;
-    Ok(keyframes)
 }

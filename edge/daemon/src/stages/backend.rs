@@ -13,7 +13,7 @@ use crate::grounding::LiveAnswerer;
 use crate::mapping::MapBuilder;
 use crate::memory::MemoryTrace;
 use crate::out_dir::{Existing, claim};
-use crate::outputs::{TrajectoryWriter, write_intrinsics, write_report, write_trajectories};
+use crate::outputs::{TrajectoryWriter, finish_outputs, write_intrinsics, write_report};
 use crate::report::{
     Intake, IntrinsicsSource, Latency, MapSummary, MappingThread, PcaSummary, Producer, Report,
     Tracking,
@@ -408,25 +408,20 @@ impl Backend {
             });
         }
         if let Some(tracker) = self.tracker.as_mut() {
-            tracker.finish()?;
-            match tracker.short_warm_up() {
-                Some(k) => tracing::warn!(
-                    "backend: stopped during the warm-up: initialised at the end on {k} keyframes"
-                ),
-                None if !tracker.initialised() => tracing::warn!(
-                    "backend: stopped before a second keyframe: the poses are unsolved"
-                ),
-                None => {}
-            }
-            if let Some(b) = self.builder.as_ref() {
-                let mut b = b.lock().map_err(|_| anyhow!("map builder poisoned"))?;
-                b.fuse_retired(tracker)?;
-                b.save()?;
-            }
-            keyframes = write_trajectories(&out, tracker)?;
-            write_intrinsics(&out, tracker, w, h)?;
-            if let Some(input) = &self.opts.input {
-                crate::simulated::write_groundtruth(&out, input, w, h, &self.frames)?;
+            let mut builder = match self.builder.as_ref() {
+                Some(b) => Some(b.lock().map_err(|_| anyhow!("map builder poisoned"))?),
+                None => None,
+            };
+            keyframes = finish_outputs(
+                &out,
+                tracker,
+                builder.as_deref_mut(),
+                self.opts.input.as_deref(),
+                &self.frames,
+                (w, h),
+            )?;
+            if !tracker.initialised() {
+                tracing::warn!("backend: stopped before a second keyframe: the poses are unsolved");
             }
         }
         let s = self.meter.snapshot();
