@@ -43,7 +43,7 @@ fn track(
         });
     }
     tracker.finish().unwrap();
-    assert_eq!(tracker.prior_failures(), 0);
+    assert_eq!(tracker.stats().prior_failures, 0);
     let est = tracker.trajectory();
     let sim3 = evaluate(&truth, &est, Alignment::Sim3, 1e-6).unwrap();
     let se3 = evaluate(&truth, &est, Alignment::Se3, 1e-6).unwrap();

@@ -68,7 +68,7 @@ fn tracks_static_xyz_from_no_calibration() {
         });
     }
     let est = tracker.keyframe_trajectory();
-    assert_eq!(tracker.feature_failures(), 2);
+    assert_eq!(tracker.stats().feature_failures, 2);
     let pca = tracker.pca().expect("PCA fitted at the warm-up");
     assert_eq!((pca.input_dim, pca.components()), (40, 40));
     tracker.finish().unwrap();
@@ -124,7 +124,10 @@ fn tracks_static_xyz_from_no_calibration() {
     assert!(e.ate_m.rmse < 0.02, "ATE {}", e.ate_m.rmse);
     assert!(fx_err < 0.05, "focal error {fx_err}");
     // The refreshes measured the new edges' cells and kept some converged ones.
-    let (cells, kept) = tracker.refreshed_cells();
+    let (cells, kept) = (
+        tracker.stats().refreshed_cells,
+        tracker.stats().refresh_kept_cells,
+    );
     eprintln!("refreshes: {kept} of {cells} cells kept");
     assert!(kept > 0 && kept < cells, "{kept} of {cells}");
 }
@@ -336,8 +339,8 @@ fn proximity_edges_link_keyframes_seen_from_nearby() {
             },
             true,
         );
-        assert_eq!(tracker.covisibility_links(), 0);
-        let links = tracker.proximity_links();
+        assert_eq!(tracker.stats().covisibility_links, 0);
+        let links = tracker.stats().proximity_links;
         assert_eq!(links > 0, proximity_max > 0, "{links} links");
         let e = evaluate(&truth, &tracker.trajectory(), Alignment::Sim3, 1e-6).unwrap();
         eprintln!(
@@ -375,7 +378,7 @@ fn anchors_link_the_camera_back_to_places_it_left() {
             600,
             (320, 240),
         );
-        let (links, stored) = tracker.anchor_links();
+        let (links, stored) = (tracker.stats().anchor_links, tracker.stats().anchors);
         assert_eq!(
             links > 0 && stored > 0,
             anchors > 0,
@@ -554,7 +557,7 @@ fn frames_with_nothing_to_track_are_lost_counted_and_survived() {
         assert!(cells < 12, "frame {k}: {cells} confident cells");
     }
     let blanked = grey.len() + noise.len();
-    assert_eq!(tracker.lost_frames(), blanked);
+    assert_eq!(tracker.stats().lost_frames, blanked);
     assert!(
         states[67..].iter().all(|s| s.0 == Tracking),
         "tracking resumes: {:?}",

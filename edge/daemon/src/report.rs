@@ -310,26 +310,25 @@ pub struct MemoryMax {
 impl Tracking {
     /// The counters of `t`.
     pub fn of(t: &rvipe_slam::tracker::Tracker) -> Self {
-        let (anchor_links, anchors) = t.anchor_links();
-        let (refreshed_cells, refresh_kept_cells) = t.refreshed_cells();
+        let s = t.stats();
         Self {
             poses: t.trajectory().len(),
-            unposed_frames: t.unposed_frames(),
+            unposed_frames: s.unposed_frames,
             initialised: t.initialised(),
             short_warm_up_keyframes: t.short_warm_up(),
-            lost_frames: t.lost_frames(),
-            feature_failures: t.feature_failures(),
+            lost_frames: s.lost_frames,
+            feature_failures: s.feature_failures,
             feature_failures_upstream: 0,
-            covisibility_links: t.covisibility_links(),
-            proximity_links: t.proximity_links(),
-            anchor_links,
-            anchors,
-            refreshed_cells,
-            refresh_kept_cells,
-            prior_failures: t.prior_failures(),
+            covisibility_links: s.covisibility_links,
+            proximity_links: s.proximity_links,
+            anchor_links: s.anchor_links,
+            anchors: s.anchors,
+            refreshed_cells: s.refreshed_cells,
+            refresh_kept_cells: s.refresh_kept_cells,
+            prior_failures: s.prior_failures,
             prior_scale: Spread::of(t.prior_scales()),
             ba_budget_ms: None,
-            ba_cut_keyframes: t.ba_cut_keyframes(),
+            ba_cut_keyframes: s.ba_cut_keyframes,
         }
     }
 }

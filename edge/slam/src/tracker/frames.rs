@@ -415,13 +415,6 @@ impl Tracker {
         self.unposed_frames
     }
 
-    /// Frames reported [`TrackingState::Lost`](super::TrackingState::Lost) on arrival
-    /// (after the warm-up). The next keyframe's flow may still give one a pose; those it
-    /// cannot are in [`Self::unposed_frames`] too.
-    pub fn lost_frames(&self) -> usize {
-        self.lost_frames
-    }
-
     /// Frames between keyframes still holding correspondences (bounded per keyframe by
     /// [`MAX_UNPOSED_HELD`] before the warm-up, by the window after it), and pyramids
     /// (bounded per keyframe, see [`MAX_HELD_PYRAMIDS`]).

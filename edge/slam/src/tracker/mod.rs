@@ -42,6 +42,7 @@ mod rotation;
 mod search;
 mod split;
 mod state;
+mod stats;
 mod two_view;
 mod window;
 
@@ -56,6 +57,7 @@ use refresh::{FlowJob, FlowWorker};
 pub use rotation::RotationCheck;
 pub use split::{Clock, KeyframePart, KeyframeSplit};
 pub use state::{FrameResult, TrackingState};
+pub use stats::TrackerStats;
 pub use two_view::TwoViewFocal;
 
 /// Why a frame could not be processed.
@@ -314,29 +316,6 @@ impl Tracker {
         self.sweep.as_ref()
     }
 
-    /// Keyframe pairs linked by co-visibility so far (both ways each).
-    pub fn covisibility_links(&self) -> usize {
-        self.covis_links
-    }
-
-    /// Keyframe pairs linked by proximity (flow distance) so far (both ways each).
-    pub fn proximity_links(&self) -> usize {
-        self.proximity_links
-    }
-
-    /// Keyframes linked to an anchor (a keyframe stored after it left the window) so
-    /// far, and anchors stored now.
-    pub fn anchor_links(&self) -> (usize, usize) {
-        (self.anchor_linked, self.anchors.len())
-    }
-
-    /// Cells the keyframe edges' flow refreshes have covered so far, and of them those
-    /// that kept their previous target (see `TrackerConfig::refresh_keep_px`).
-    pub fn refreshed_cells(&self) -> (usize, usize) {
-        let w = &self.workers;
-        (w[0].cells + w[1].cells, w[0].kept + w[1].kept)
-    }
-
     /// Whether the warm-up has run (the focal length swept, the window solved): until
     /// then frames are tracked against unsolved keyframes at the starting intrinsics.
     pub fn initialised(&self) -> bool {
@@ -357,11 +336,6 @@ impl Tracker {
     /// The PCA of the keyframe features, once fitted (end of the warm-up).
     pub fn pca(&self) -> Option<&Pca> {
         self.pca.as_ref()
-    }
-
-    /// Keyframes whose features could not be computed or were rejected (kept without).
-    pub fn feature_failures(&self) -> usize {
-        self.feature_failures
     }
 
     /// Keyframes that left the window since the last call, oldest first.
@@ -451,11 +425,6 @@ impl Tracker {
     /// The report of the newest BA solve.
     pub fn last_ba_report(&self) -> Option<&crate::ba::BaReport> {
         self.last_report.as_ref()
-    }
-
-    /// Keyframes whose BA the budget cut short.
-    pub fn ba_cut_keyframes(&self) -> usize {
-        self.ba_cut
     }
 
     /// Processes one RGB frame without features.

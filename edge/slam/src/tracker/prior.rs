@@ -198,12 +198,6 @@ impl Tracker {
         }
     }
 
-    /// Keyframes whose depth prior could not be computed or was rejected (they were
-    /// kept without one).
-    pub fn prior_failures(&self) -> usize {
-        self.prior_failures
-    }
-
     /// Per keyframe that left the window with a metric depth prior, in order, the
     /// median over its estimated cells of the map's disparity over the prior's: 1 where
     /// the map has the prior's metric scale, above 1 where it is smaller. It measures

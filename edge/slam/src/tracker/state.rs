@@ -10,7 +10,7 @@ pub enum TrackingState {
     Tracking,
     /// The frame's pose could not be solved (too few confident correspondences: no
     /// texture, the view covered, motion beyond the flow's reach). It never becomes a
-    /// keyframe and is counted ([`super::Tracker::lost_frames`]); the next frame is
+    /// keyframe and is counted ([`super::TrackerStats::lost_frames`]); the next frame is
     /// tried against the same keyframe.
     Lost,
 }
