@@ -356,6 +356,34 @@ mod tests {
     use super::*;
 
     #[test]
+    fn numbers_md_is_what_the_saved_results_render() {
+        // docs/numbers.md is generated: `rvipe-bench report --reuse` must rewrite it
+        // unchanged from bench/results/.
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let args = ReportArgs {
+            reuse: true,
+            results: root.join("bench/results"),
+            out: root.join("docs/numbers.md"),
+            seeds: vec![1, 2, 3, 4, 5],
+            frames: 300,
+            pipeline_frames: 300,
+            only: Vec::new(),
+        };
+        let saved: Vec<Saved> = benches(&args)
+            .iter()
+            .map(|(name, _)| {
+                let bytes = std::fs::read(args.results.join(format!("{name}.json"))).unwrap();
+                serde_json::from_slice(&bytes).unwrap()
+            })
+            .collect();
+        let on_disk = std::fs::read_to_string(&args.out).unwrap();
+        assert!(
+            render(&saved).unwrap() == on_disk,
+            "docs/numbers.md differs from what bench/results/ render: run `rvipe-bench report --reuse`"
+        );
+    }
+
+    #[test]
     fn medians_and_worsts() {
         assert_eq!(median_max(&mut [3.0, 1.0, 2.0]), (2.0, 3.0));
         assert_eq!(median_max(&mut [4.0, 1.0, 2.0, 3.0]), (2.5, 4.0));
