@@ -52,6 +52,10 @@ struct Saved {
     machine: Machine,
     /// Wall-clock seconds the bench took.
     seconds: f64,
+    /// The machine's 1-minute load average at the bench's start and end (other work
+    /// on the cores slows the timings; null where unknown).
+    #[serde(default)]
+    load: Option<[f64; 2]>,
     /// Its last line of output.
     result: serde_json::Value,
 }
@@ -132,6 +136,7 @@ fn run_bench(name: &str, args: &[String]) -> Result<Saved> {
     // The tree and the time at the start (the tree may change while it runs).
     let commit = shell(&["git", "describe", "--always", "--dirty"]);
     let date = shell(&["date", "-u", "+%Y-%m-%d %H:%M UTC"]);
+    let load_before = load_average();
     let start = Instant::now();
     let out = std::process::Command::new(std::env::current_exe()?)
         .args(args)
@@ -152,6 +157,7 @@ fn run_bench(name: &str, args: &[String]) -> Result<Saved> {
         commit,
         machine: machine(),
         seconds: start.elapsed().as_secs_f64(),
+        load: load_before.zip(load_average()).map(|(a, b)| [a, b]),
         result,
     })
 }
@@ -166,6 +172,12 @@ fn shell(cmd: &[&str]) -> String {
         .and_then(|o| String::from_utf8(o.stdout).ok())
         .and_then(|s| s.lines().next().map(str::to_string))
         .unwrap_or_else(|| "unknown".into())
+}
+
+/// The 1-minute load average (`/proc/loadavg`).
+fn load_average() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    text.split_whitespace().next()?.parse().ok()
 }
 
 fn machine() -> Machine {
@@ -333,6 +345,12 @@ fn render(saved: &[Saved]) -> Result<String> {
             s.machine.memory_gib,
             s.seconds
         )?;
+        if let Some([before, after]) = s.load {
+            writeln!(
+                t,
+                "Load average (1 min) {before:.1} at the start, {after:.1} at the end.\n"
+            )?;
+        }
         if s.name.starts_with("accuracy") {
             let a: AccuracyResult = serde_json::from_value(s.result.clone())
                 .with_context(|| format!("{}: not an accuracy result", s.name))?;
