@@ -32,7 +32,9 @@ fn main() {
     let mut retired = Vec::new();
     for k in 0..frames {
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-        tracker.process(&pixels, meta.timestamp_s).unwrap();
+        tracker
+            .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
+            .unwrap();
         truth.push(rvipe_calib::StampedPose {
             timestamp_s: meta.timestamp_s,
             world_from_camera: sim.world_from_camera(k),

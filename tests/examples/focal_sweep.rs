@@ -42,7 +42,9 @@ fn main() {
                 break;
             }
             let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-            tracker.process(&pixels, meta.timestamp_s).unwrap();
+            tracker
+                .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
+                .unwrap();
         }
         let Some(sweep) = tracker.focal_sweep() else {
             println!("{name}: no warm-up in 300 frames");

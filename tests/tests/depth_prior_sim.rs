@@ -35,7 +35,7 @@ fn track(
         };
         let depth = prior.then_some(&mut depth as rvipe_slam::tracker::DepthFn);
         tracker
-            .process_with_prior(&pixels, meta.timestamp_s, None, depth)
+            .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s).depth(depth))
             .unwrap();
         truth.push(rvipe_calib::StampedPose {
             timestamp_s: meta.timestamp_s,
@@ -220,11 +220,10 @@ fn mapped_cells(scene: SceneName, frames: usize, tracker: TrackerConfig) -> Mapp
             Ok(DepthPriorKind::Metric)
         };
         tracker
-            .process_with_prior(
-                &pixels,
-                meta.timestamp_s,
-                Some(&mut features),
-                Some(&mut depth),
+            .process(
+                rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s)
+                    .features(Some(&mut features))
+                    .depth(Some(&mut depth)),
             )
             .unwrap();
         retired.extend(tracker.take_retired());

@@ -41,7 +41,9 @@ fn swept_with(scene: SceneName, fov_deg: f64, refine_principal_point: bool) -> (
             break;
         }
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-        tracker.process(&pixels, meta.timestamp_s).unwrap();
+        tracker
+            .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
+            .unwrap();
     }
     let sweep = tracker.focal_sweep().expect("the warm-up ran");
     let k = tracker.intrinsics();
@@ -162,7 +164,9 @@ fn walking_rpy_at_640_takes_its_focal_length_from_the_rotation_once_the_window_i
             break;
         }
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-        tracker.process(&pixels, meta.timestamp_s).unwrap();
+        tracker
+            .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
+            .unwrap();
     }
     let sweep = tracker.focal_sweep().expect("the warm-up ran");
     let check = checked(&tracker).expect("the window filled");
@@ -207,7 +211,9 @@ fn a_still_camera_warms_up_with_the_principal_point_at_the_centre() {
             break;
         }
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-        tracker.process(&pixels, meta.timestamp_s).unwrap();
+        tracker
+            .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
+            .unwrap();
     }
     let sweep = tracker.focal_sweep().expect("the still gap gave a warm-up");
     assert!(sweep.window_flow < 0.5 * f64::from(tracker_config.keyframe_flow));

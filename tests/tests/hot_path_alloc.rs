@@ -160,7 +160,13 @@ fn tracking_a_frame_between_keyframes_allocates_nothing_after_warm_up() {
         sim.render(k, &mut image);
         let mut result = None;
         let t = k as f64 / 30.0;
-        let n = allocations(|| result = Some(tracker.process(&image.rgb, t).unwrap()));
+        let n = allocations(|| {
+            result = Some(
+                tracker
+                    .process(rvipe_slam::tracker::Frame::rgb(&image.rgb, t))
+                    .unwrap(),
+            )
+        });
         steady |= !tracker.take_retired().is_empty();
         if steady && !result.unwrap().keyframe {
             checked += 1;

@@ -59,7 +59,9 @@ fn frames_measured_ahead_of_the_keyframe_work_track_like_frames_in_step() {
     let (frames, truth) = stream();
     let mut in_step = Tracker::new(config(), W, H);
     for (t, rgb) in &frames {
-        in_step.process(rgb, *t).unwrap();
+        in_step
+            .process(rvipe_slam::tracker::Frame::rgb(rgb, *t))
+            .unwrap();
     }
     in_step.finish().unwrap();
 

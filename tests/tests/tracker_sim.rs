@@ -6,7 +6,7 @@
 use rvipe_capture::FrameSource;
 use rvipe_eval::{Alignment, evaluate};
 use rvipe_sim::{SceneName, SimConfig};
-use rvipe_slam::tracker::{Tracker, TrackerConfig};
+use rvipe_slam::tracker::{Frame, Tracker, TrackerConfig};
 
 /// A 320×240 stream of `scene`, its simulator (for the truth) and a tracker made with
 /// `config`.
@@ -59,7 +59,7 @@ fn tracks_static_xyz_from_no_calibration() {
             Ok(dim)
         };
         tracker
-            .process_with(&pixels, meta.timestamp_s, Some(&mut features))
+            .process(Frame::rgb(&pixels, meta.timestamp_s).features(Some(&mut features)))
             .unwrap();
         retired.extend(tracker.take_retired());
         truth.push(rvipe_calib::StampedPose {
@@ -167,7 +167,9 @@ fn track_frames(
     let mut truth = Vec::new();
     for k in 0..frames {
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-        tracker.process(&pixels, meta.timestamp_s).unwrap();
+        tracker
+            .process(Frame::rgb(&pixels, meta.timestamp_s))
+            .unwrap();
         truth.push(rvipe_calib::StampedPose {
             timestamp_s: meta.timestamp_s,
             world_from_camera: sim.world_from_camera(k),
@@ -448,12 +450,14 @@ fn a_camera_standing_still_holds_bounded_buffers() {
     while tracker.focal_sweep().is_none() {
         let meta = source.next_frame(&mut pixels).unwrap().unwrap();
         t = meta.timestamp_s;
-        tracker.process(&pixels, t).unwrap();
+        tracker.process(Frame::rgb(&pixels, t)).unwrap();
     }
     let keyframes = tracker.keyframe_count();
     let mut held = Vec::new();
     for k in 1..=80 {
-        let r = tracker.process(&pixels, t + k as f64 * 0.033).unwrap();
+        let r = tracker
+            .process(Frame::rgb(&pixels, t + k as f64 * 0.033))
+            .unwrap();
         assert!(!r.keyframe, "a still camera makes no keyframe");
         held.push(tracker.held_frame_buffers());
     }
@@ -487,7 +491,7 @@ fn a_camera_still_from_the_start_holds_bounded_buffers_and_counts_what_it_drops(
     let still = 300;
     for k in 0..=still {
         let r = tracker
-            .process(&pixels, meta.timestamp_s + k as f64 * 0.033)
+            .process(Frame::rgb(&pixels, meta.timestamp_s + k as f64 * 0.033))
             .unwrap();
         assert_eq!(r.keyframe, k == 0);
         let (cells, pyramids) = tracker.held_frame_buffers();
@@ -542,7 +546,9 @@ fn frames_with_nothing_to_track_are_lost_counted_and_survived() {
                 *p = (seed >> 24) as u8;
             }
         }
-        let r = tracker.process(&pixels, meta.timestamp_s).unwrap();
+        let r = tracker
+            .process(Frame::rgb(&pixels, meta.timestamp_s))
+            .unwrap();
         states.push((r.state, r.keyframe, r.confident_cells));
         truth.push(rvipe_calib::StampedPose {
             timestamp_s: meta.timestamp_s,

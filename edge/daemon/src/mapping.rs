@@ -190,7 +190,9 @@ mod tests {
         let mut saved_before_retiring = false;
         for _ in 0..400 {
             let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-            tracker.process(&pixels, meta.timestamp_s).unwrap();
+            tracker
+                .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
+                .unwrap();
             builder.fuse_retired(&mut tracker).unwrap();
             if builder.map().is_some() {
                 break;

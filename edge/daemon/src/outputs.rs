@@ -289,7 +289,11 @@ mod tests {
         };
         for _ in 0..220 {
             let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-            if !tracker.process(&pixels, meta.timestamp_s).unwrap().keyframe {
+            if !tracker
+                .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
+                .unwrap()
+                .keyframe
+            {
                 continue;
             }
             retired += tracker.take_retired().len();

@@ -356,7 +356,10 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         } else {
             None
         };
-        let result = match tracker.process_with_prior(&pixels, meta.timestamp_s, with, with_prior) {
+        let frame = rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s)
+            .features(with)
+            .depth(with_prior);
+        let result = match tracker.process(frame) {
             Ok(result) => result,
             Err(e) => break Ended::Error(e.into()),
         };

@@ -323,7 +323,9 @@ impl Backend {
             Ok(dim)
         };
         let with = features.is_some().then_some(&mut copy as FeatureFn);
-        let result = tracker.process_intensity(intensity, timestamp_s, colours, with)?;
+        let pixels = rvipe_slam::tracker::Pixels::Intensity { intensity, colours };
+        let result =
+            tracker.process(rvipe_slam::tracker::Frame::of(pixels, timestamp_s).features(with))?;
         if result.keyframe {
             self.trajectory.update(&self.opts.out, tracker)?;
             write_intrinsics(

@@ -487,7 +487,9 @@ mod tests {
         let mut pixels = vec![0u8; 3 * 320 * 240];
         for _ in 0..frames {
             let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-            in_step.process(&pixels, meta.timestamp_s).unwrap();
+            in_step
+                .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
+                .unwrap();
         }
         in_step.finish().unwrap();
         let stamps = |t: &Tracker| -> Vec<f64> {

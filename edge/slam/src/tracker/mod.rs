@@ -10,7 +10,7 @@
 //! ([`FocalSweep`]); they are fixed after it.
 //!
 //! Dense features (a model's embeddings, or SIMULATED ones) may be handed in for the
-//! frames that become keyframes ([`Tracker::process_with`]): they are kept raw through
+//! frames that become keyframes ([`Frame::features`]): they are kept raw through
 //! the warm-up, a PCA is fitted on them when the warm-up solve runs, and from then on
 //! every keyframe stores them compressed (leading components first). With them the ARK
 //! kernel gets its stability signal. Keyframes leaving the window are handed out
@@ -94,6 +94,61 @@ pub enum TrackError {
 /// Computes a keyframe's dense features: fills the buffer with `dim` values per grid
 /// cell (pixel-major, `width/8 · height/8` cells) and returns `dim`, or says why not.
 pub type FeatureFn<'a> = &'a mut dyn FnMut(&mut Vec<f32>) -> Result<usize, String>;
+
+/// A frame's pixels as [`Tracker::process`] takes them.
+pub enum Pixels<'a> {
+    /// RGB, 8 bits per channel, `width·height·3` bytes.
+    Rgb(&'a [u8]),
+    /// What [`GrayPyramid::build`] makes of the pixels (intensity in `[0, 1]`,
+    /// `width·height` values) and the mean colour per grid cell, asked for only when the
+    /// frame becomes a keyframe: for a backend that receives the frame prepared by
+    /// another process (the same result as the RGB).
+    Intensity {
+        /// Intensity per pixel, 0–1.
+        intensity: &'a [f32],
+        /// The frame's mean colour per 8×8 cell.
+        colours: &'a mut dyn FnMut() -> Vec<[u8; 3]>,
+    },
+}
+
+/// One frame for [`Tracker::process`]: its pixels, its time stamp (seconds) and what
+/// the tracker asks for only when it becomes a keyframe (dense features, a depth prior).
+pub struct Frame<'a> {
+    pixels: Pixels<'a>,
+    timestamp_s: f64,
+    features: Option<FeatureFn<'a>>,
+    depth: Option<DepthFn<'a>>,
+}
+
+impl<'a> Frame<'a> {
+    /// An RGB frame at `timestamp_s` seconds.
+    pub fn rgb(rgb: &'a [u8], timestamp_s: f64) -> Self {
+        Self::of(Pixels::Rgb(rgb), timestamp_s)
+    }
+
+    /// A frame of `pixels` at `timestamp_s` seconds.
+    pub fn of(pixels: Pixels<'a>, timestamp_s: f64) -> Self {
+        Self {
+            pixels,
+            timestamp_s,
+            features: None,
+            depth: None,
+        }
+    }
+
+    /// `features` is asked for the frame's dense features if it becomes a keyframe.
+    pub fn features(mut self, features: Option<FeatureFn<'a>>) -> Self {
+        self.features = features;
+        self
+    }
+
+    /// `depth` is asked for the frame's depth prediction if it becomes a keyframe
+    /// (see [`DepthPriorKind`]).
+    pub fn depth(mut self, depth: Option<DepthFn<'a>>) -> Self {
+        self.depth = depth;
+        self
+    }
+}
 
 /// A keyframe that left the window, with what a map needs.
 #[derive(Debug, Clone, PartialEq)]
@@ -427,60 +482,30 @@ impl Tracker {
         self.last_report.as_ref()
     }
 
-    /// Processes one RGB frame without features.
-    pub fn process(&mut self, rgb: &[u8], timestamp_s: f64) -> Result<FrameResult, TrackError> {
-        self.process_with(rgb, timestamp_s, None)
-    }
-
-    /// Processes one RGB frame; `features` is asked for the dense features of the frame
-    /// only when it becomes a keyframe.
-    pub fn process_with(
-        &mut self,
-        rgb: &[u8],
-        timestamp_s: f64,
-        features: Option<FeatureFn>,
-    ) -> Result<FrameResult, TrackError> {
-        self.process_with_prior(rgb, timestamp_s, features, None)
-    }
-
-    /// [`Self::process_with`] with a depth prior: `depth` is asked for the frame's depth
-    /// prediction only when it becomes a keyframe (see [`DepthPriorKind`]).
-    pub fn process_with_prior(
-        &mut self,
-        rgb: &[u8],
-        timestamp_s: f64,
-        features: Option<FeatureFn>,
-        depth: Option<DepthFn>,
-    ) -> Result<FrameResult, TrackError> {
-        self.scratch
-            .build(rgb, self.width, self.height, self.config.levels)?;
-        let (w, h) = (self.width, self.height);
-        self.track(
+    /// Tracks one frame (see [`Frame`]): its pose against the newest keyframe, a new
+    /// keyframe when the flow says so, and the window's work that a keyframe brings.
+    pub fn process(&mut self, frame: Frame<'_>) -> Result<FrameResult, TrackError> {
+        let Frame {
+            pixels,
             timestamp_s,
-            &mut || cell_colours(rgb, w, h),
             features,
             depth,
-        )
-    }
-
-    /// Processes one frame given as what [`GrayPyramid::build`] makes of its pixels
-    /// (intensity in `[0, 1]`, `width·height` values) and its mean colour per grid cell
-    /// (asked for only when it becomes a keyframe): the same result as
-    /// [`Tracker::process_with`] on the pixels, for a backend that receives the frame
-    /// prepared by another process.
-    pub fn process_intensity(
-        &mut self,
-        intensity: &[f32],
-        timestamp_s: f64,
-        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
-        features: Option<FeatureFn>,
-    ) -> Result<FrameResult, TrackError> {
-        self.scratch.build_from_intensity(
-            intensity,
-            self.width,
-            self.height,
-            self.config.levels,
-        )?;
-        self.track(timestamp_s, colours, features, None)
+        } = frame;
+        let (w, h, levels) = (self.width, self.height, self.config.levels);
+        match pixels {
+            Pixels::Rgb(rgb) => {
+                self.scratch.build(rgb, w, h, levels)?;
+                self.track(
+                    timestamp_s,
+                    &mut || cell_colours(rgb, w, h),
+                    features,
+                    depth,
+                )
+            }
+            Pixels::Intensity { intensity, colours } => {
+                self.scratch.build_from_intensity(intensity, w, h, levels)?;
+                self.track(timestamp_s, colours, features, depth)
+            }
+        }
     }
 }
