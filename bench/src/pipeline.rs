@@ -134,7 +134,7 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
             mapping_dropped: mapper.dropped_frames,
             poses_per_s: fps,
             keyframes: r.keyframes,
-            ba_cut_keyframes: r.tracking.as_ref().map_or(0, |t| t.ba_cut_keyframes),
+            ba_cut_keyframes: r.tracking.as_ref().map_or(0, |t| t.counts.ba_cut_keyframes),
             capture_to_pose_p50_ms: age.p50_ms,
             capture_to_pose_p99_ms: age.p99_ms,
             keyframe_work_p50_ms: work.p50_ms,

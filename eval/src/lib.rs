@@ -26,8 +26,8 @@ use nalgebra::{Matrix3, Vector3};
 
 mod intrinsics_floor;
 pub use intrinsics_floor::at_intrinsics;
-pub use rvipe_calib::StampedPose;
 use rvipe_calib::Se3;
+pub use rvipe_calib::StampedPose;
 
 /// Which similarity the estimate is aligned with before the errors are taken.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

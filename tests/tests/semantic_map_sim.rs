@@ -48,7 +48,7 @@ fn static_scene_map_answers_queries_where_the_objects_are() {
         report.features.as_deref(),
         Some(rvipe_daemon::features::ORACLE_LABEL)
     );
-    assert_eq!(report.tracking.as_ref().unwrap().feature_failures, 0);
+    assert_eq!(report.tracking.as_ref().unwrap().counts.feature_failures, 0);
     assert_eq!(report.pca.as_ref().unwrap().components, 256);
     assert!(report.map.as_ref().unwrap().voxels > 1000);
 

@@ -2,7 +2,7 @@
 //! versioned schema for both. Sections a producer has nothing for are `null`.
 
 use rvipe_slam::map::Dropped;
-use rvipe_slam::tracker::FocalSweep;
+use rvipe_slam::tracker::{FocalSweep, TrackerStats};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -113,38 +113,19 @@ pub struct IntrinsicsSource {
 pub struct Tracking {
     /// Frames with a pose.
     pub poses: usize,
-    /// Frames without a pose (before the first keyframe, or lost).
-    pub unposed_frames: usize,
     /// The warm-up has run.
     pub initialised: bool,
     /// Keyframes of a warm-up cut short by the end of the input.
     pub short_warm_up_keyframes: Option<usize>,
-    /// Frames tracking lost.
-    pub lost_frames: usize,
-    /// Keyframes whose features failed (they go on without).
-    pub feature_failures: usize,
+    /// The tracker's own counters (`Tracker::stats`), as fields of this section.
+    #[serde(flatten)]
+    pub counts: TrackerStats,
     /// Frames whose features the inference stage could not compute (backend).
     pub feature_failures_upstream: u64,
-    /// Keyframe pairs linked by co-visibility (both ways each).
-    pub covisibility_links: usize,
-    /// Keyframe pairs linked by proximity.
-    pub proximity_links: usize,
-    /// Keyframes linked to an anchor.
-    pub anchor_links: usize,
-    /// Anchors kept.
-    pub anchors: usize,
-    /// Cells the edges' flow refreshes covered, and of them those that kept their target.
-    pub refreshed_cells: usize,
-    /// Of the refreshed cells, those that kept their target.
-    pub refresh_kept_cells: usize,
-    /// Keyframes whose depth prior failed.
-    pub prior_failures: usize,
     /// The map's median disparity over a metric prior's, per keyframe (1: metric).
     pub prior_scale: Option<Spread>,
     /// Per-keyframe BA budget, milliseconds (backend; null without one).
     pub ba_budget_ms: Option<f64>,
-    /// Keyframes whose BA the budget cut short.
-    pub ba_cut_keyframes: usize,
 }
 
 /// Quantiles of a per-keyframe ratio.
@@ -310,25 +291,14 @@ pub struct MemoryMax {
 impl Tracking {
     /// The counters of `t`.
     pub fn of(t: &rvipe_slam::tracker::Tracker) -> Self {
-        let s = t.stats();
         Self {
             poses: t.trajectory().len(),
-            unposed_frames: s.unposed_frames,
             initialised: t.initialised(),
             short_warm_up_keyframes: t.short_warm_up(),
-            lost_frames: s.lost_frames,
-            feature_failures: s.feature_failures,
+            counts: t.stats(),
             feature_failures_upstream: 0,
-            covisibility_links: s.covisibility_links,
-            proximity_links: s.proximity_links,
-            anchor_links: s.anchor_links,
-            anchors: s.anchors,
-            refreshed_cells: s.refreshed_cells,
-            refresh_kept_cells: s.refresh_kept_cells,
-            prior_failures: s.prior_failures,
             prior_scale: Spread::of(t.prior_scales()),
             ba_budget_ms: None,
-            ba_cut_keyframes: s.ba_cut_keyframes,
         }
     }
 }

@@ -311,7 +311,7 @@ fn a_depth_model_gives_the_keyframes_their_priors() {
     let report = report_of(&[&args[..], &["--models", &m, "--out", &o]].concat());
     assert_eq!(report.depth_prior.as_deref(), Some("model (inverse)"));
     let tracking = report.tracking.as_ref().expect("a tracker");
-    assert_eq!(tracking.prior_failures, 0);
+    assert_eq!(tracking.counts.prior_failures, 0);
     assert_eq!(tracking.poses, 60, "every frame has a pose");
     // An inverse-depth model leaves the map's scale free: its voxels are a fraction of
     // the first keyframe's depth.

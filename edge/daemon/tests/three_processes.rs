@@ -311,7 +311,12 @@ fn a_killed_inference_process_is_restarted_alone_and_garbage_is_counted() {
             >= 6
     );
     assert!(out.join("map.bin").exists());
-    let cut = r.tracking.as_ref().expect("a tracker").ba_cut_keyframes;
+    let cut = r
+        .tracking
+        .as_ref()
+        .expect("a tracker")
+        .counts
+        .ba_cut_keyframes;
     let keyframes = r.keyframes;
     assert!(
         cut > 0 && cut < keyframes,

@@ -3,7 +3,8 @@
 use super::Tracker;
 
 /// What the tracker has counted so far (since it was created).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct TrackerStats {
     /// Frames processed.
     pub frames: usize,
