@@ -24,10 +24,6 @@ fn rvipe() -> Result<PathBuf> {
     Ok(bin)
 }
 
-fn report(out: &Path) -> Result<Report> {
-    Report::read(out)
-}
-
 fn three_processes(
     bin: &Path,
     input: &str,
@@ -86,7 +82,7 @@ fn three_processes(
     if !cap_status.success() {
         bail!("capture failed");
     }
-    report(out)
+    Report::read(out)
 }
 
 /// Each rate in `rates`.
@@ -112,7 +108,7 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
     if !status.success() {
         bail!("rvipe run failed");
     }
-    let single_fps = report(&single_out)?.fps;
+    let single_fps = Report::read(&single_out)?.fps;
     println!(
         "pipeline {input}: single process (rvipe run) {single_fps:.2} FPS over {frames} frames"
     );

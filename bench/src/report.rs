@@ -119,9 +119,7 @@ pub fn run(a: &ReportArgs) -> Result<()> {
             rvipe_formats::write_atomic(&path, json.as_bytes())?;
             s
         } else {
-            let bytes = std::fs::read(&path)
-                .with_context(|| format!("{}: run `rvipe-bench report` first", path.display()))?;
-            serde_json::from_slice(&bytes).with_context(|| format!("{}", path.display()))?
+            read_saved(&path)?
         };
         saved.push(s);
     }
@@ -129,6 +127,13 @@ pub fn run(a: &ReportArgs) -> Result<()> {
     rvipe_formats::write_atomic(&a.out, text.as_bytes())?;
     println!("wrote {}", a.out.display());
     Ok(())
+}
+
+/// A result saved by an earlier run.
+fn read_saved(path: &std::path::Path) -> Result<Saved> {
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("{}: run `rvipe-bench report` first", path.display()))?;
+    serde_json::from_slice(&bytes).with_context(|| format!("{}", path.display()))
 }
 
 fn run_bench(name: &str, args: &[String]) -> Result<Saved> {
@@ -389,10 +394,7 @@ mod tests {
         };
         let saved: Vec<Saved> = benches(&args)
             .iter()
-            .map(|(name, _)| {
-                let bytes = std::fs::read(args.results.join(format!("{name}.json"))).unwrap();
-                serde_json::from_slice(&bytes).unwrap()
-            })
+            .map(|(name, _)| read_saved(&args.results.join(format!("{name}.json"))).unwrap())
             .collect();
         let on_disk = std::fs::read_to_string(&args.out).unwrap();
         assert!(
