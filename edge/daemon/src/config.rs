@@ -65,7 +65,7 @@ pub fn seed_intrinsics(
     [fx, fy, cx, cy]: [f64; 4],
     width: usize,
     height: usize,
-) -> (f64, Option<[f64; 2]>) {
+) -> IntrinsicsSeed {
     let (w, h) = (width as f64, height as f64);
     let fov = 2.0 * (0.5 * w / fx).atan().to_degrees();
     let inside = (0.0..w).contains(&cx) && (0.0..h).contains(&cy);
@@ -83,7 +83,19 @@ pub fn seed_intrinsics(
         "intrinsics: seeded fx {fx:.1}, fy {fy:.1} px ({fov:.1}° horizontal), principal \
          point ({px:.1}, {py:.1})"
     );
-    (fov, seeded)
+    IntrinsicsSeed {
+        fov_deg: fov,
+        principal_point: seeded,
+    }
+}
+
+/// What an intrinsics model's estimate seeded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntrinsicsSeed {
+    /// Horizontal field of view, degrees.
+    pub fov_deg: f64,
+    /// Principal point, pixels, where it was taken (inside the image).
+    pub principal_point: Option<[f64; 2]>,
 }
 
 #[cfg(test)]

@@ -18,5 +18,6 @@ pub mod outputs;
 pub mod pipeline;
 pub mod report;
 pub mod semantic_eval;
+pub mod session;
 pub mod simulated;
 pub mod stages;

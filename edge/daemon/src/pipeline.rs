@@ -4,15 +4,13 @@
 //! an error).
 
 use crate::features::{FeatureChoice, FeatureSource};
-use crate::mapping::MapBuilder;
 use crate::out_dir::Existing;
-use crate::outputs::{TrajectoryWriter, write_intrinsics, write_report};
-use crate::report::{
-    Intake, IntrinsicsSource, Latency, MapSummary, MemoryReport, PcaSummary, Percentiles, Producer,
-    Report, Tracking,
-};
+use crate::outputs::write_report;
+use crate::report::{Intake, Latency, MemoryReport, Percentiles, Producer, Report};
+use crate::session::{Session, SessionOptions};
 use anyhow::{Result, anyhow, bail};
-use rvipe_slam::tracker::{Tracker, TrackerConfig};
+use rvipe_slam::map::VoxelMap;
+use rvipe_slam::tracker::TrackerConfig;
 use std::path::{Path, PathBuf};
 
 /// The tracker's robust kernel unless `--kernel` names another: Huber at 0.3 grid
@@ -109,10 +107,9 @@ struct RunStats {
     frame_ms: Vec<f64>,
     keyframe_ms: Vec<f64>,
     feature_ms: Vec<f64>,
-    keyframe_split: crate::stages::SplitStats,
     /// Frames that could not be read (skipped, logged).
     skipped_frames: usize,
-    /// Output updates that failed (logged; the next one writes everything again).
+    /// Report updates that failed (logged; the next one writes everything again).
     write_failures: usize,
 }
 
@@ -123,7 +120,6 @@ impl RunStats {
             read: p(&self.read_ms),
             track_non_keyframe: p(&self.frame_ms),
             track_keyframe: p(&self.keyframe_ms),
-            keyframe_split: Some(self.keyframe_split.summary()),
             features: p(&self.feature_ms),
             ..Latency::default()
         }
@@ -133,16 +129,12 @@ impl RunStats {
 /// What the report says that the frame loop collected.
 struct ReportInputs<'a> {
     opts: &'a RunOptions,
-    tracker: &'a Tracker,
-    tracker_config: &'a TrackerConfig,
-    builder: &'a MapBuilder,
+    session: &'a Session,
     stats: &'a RunStats,
-    frames: usize,
     keyframes: usize,
     seconds: f64,
     features: &'a str,
     depth: &'a str,
-    seeded: Option<(f64, Option<[f64; 2]>)>,
     memory: MemoryReport,
     live_answered: Option<usize>,
     /// `None` while the run goes on.
@@ -151,38 +143,30 @@ struct ReportInputs<'a> {
 }
 
 fn report_of(r: ReportInputs) -> Report {
-    let tracker = r.tracker;
-    Report {
+    let frames = r.session.frames();
+    let report = Report {
         complete: r.ended.is_some(),
         ended: r.ended.map(Ended::label),
         input: Some(r.opts.input.clone()),
         kernel: r.opts.kernel.clone(),
         features: Some(r.features.to_string()),
         depth_prior: Some(r.depth.to_string()),
-        frames: r.frames,
+        frames,
         keyframes: r.keyframes,
         seconds: r.seconds,
-        fps: r.frames as f64 / r.seconds.max(1e-9),
+        fps: frames as f64 / r.seconds.max(1e-9),
         intake: Intake {
             skipped_frames: r.stats.skipped_frames,
             write_failures: r.stats.write_failures,
             ..Intake::default()
         },
-        intrinsics: IntrinsicsSource {
-            given: r.tracker_config.intrinsics.is_some(),
-            seeded_fov_deg: r.seeded.map(|s| s.0),
-            seeded_principal_point: r.seeded.and_then(|s| s.1),
-            focal_sweep: tracker.focal_sweep().cloned(),
-        },
-        tracking: Some(Tracking::of(tracker)),
-        pca: tracker.pca().map(PcaSummary::of),
-        map: r.builder.map().map(|m| MapSummary::of(m, r.builder)),
         latency: r.stats.latency(),
         memory: Some(r.memory),
         live_queries_answered: r.live_answered,
         earlier_run_kept_in: r.segment_kept.map(|p| p.display().to_string()),
         ..Report::new(Producer::Run)
-    }
+    };
+    r.session.fill_report(report)
 }
 
 /// Runs the pipeline; returns the report (also written to `OUT/report.json`). The
@@ -223,20 +207,23 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
     // Installs the SIGINT / SIGTERM handlers: from here a signal ends the frame loop.
     rvipe_ipc::shm::termination_requested();
 
-    let mut tracker_config = TrackerConfig {
-        kernel,
-        ..opts.tracker
+    let session_options = SessionOptions {
+        out: opts.out.clone(),
+        tracker: TrackerConfig {
+            kernel,
+            ..opts.tracker
+        },
+        voxel: opts
+            .voxel
+            .or_else(|| depth.is_metric().then_some(crate::mapping::METRIC_VOXEL_M)),
+        map_max_voxels: opts.map_max_voxels,
+        save_every: opts.save_every,
+        features_label: label.clone(),
+        ba_budget_ms: 0.0,
+        mapping_queue: None,
     };
-    let mut tracker = Tracker::new(tracker_config, w, h);
-    tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
-    // An intrinsics model's seed: the field of view (degrees) and the principal point
-    // if taken (`config::seed_intrinsics`).
-    let mut seeded: Option<(f64, Option<[f64; 2]>)> = None;
-    let voxel = opts
-        .voxel
-        .or_else(|| depth.is_metric().then_some(crate::mapping::METRIC_VOXEL_M));
-    let mut builder = MapBuilder::new(&opts.out, voxel, &label, opts.save_every);
-    builder.max_voxels = opts.map_max_voxels;
+    // Made at the first frame, which an intrinsics model may seed the intrinsics from.
+    let mut session: Option<Session> = None;
     let wanted = features.is_some();
     let mut live = match &opts.live {
         Some(prefix) => {
@@ -249,9 +236,7 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         None => None,
     };
     let mut pixels = vec![0u8; 3 * w * h];
-    let mut stamps = Vec::new();
     let mut stats = RunStats::default();
-    let mut trajectory = TrajectoryWriter::default();
     let mut memory = crate::memory::MemoryTrace::new(std::time::Duration::from_secs(10));
     let start = std::time::Instant::now();
     let progress = source
@@ -260,19 +245,15 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         .filter(|_| std::io::IsTerminal::is_terminal(&std::io::stderr()));
     // The report from the run as it stands (`ended`: none while it goes on).
     macro_rules! report {
-        ($keyframes:expr, $ended:expr) => {
+        ($session:expr, $keyframes:expr, $ended:expr) => {
             report_of(ReportInputs {
                 opts,
-                tracker: &tracker,
-                tracker_config: &tracker_config,
-                builder: &builder,
+                session: $session,
                 stats: &stats,
-                frames: stamps.len(),
                 keyframes: $keyframes,
                 seconds: start.elapsed().as_secs_f64(),
                 features: &label,
                 depth: &depth_label,
-                seeded,
                 memory: memory.report(),
                 live_answered: live.as_ref().map(|(_, a)| a.answered),
                 ended: $ended,
@@ -282,7 +263,8 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
     }
     let (mut bad_in_row, mut waiting) = (0usize, 0u64);
     let ended = loop {
-        if stamps.len() >= limit {
+        let tracked = session.as_ref().map_or(0, Session::frames);
+        if tracked >= limit {
             break Ended::FrameLimit;
         }
         if rvipe_ipc::shm::termination_requested() {
@@ -321,22 +303,29 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         (bad_in_row, waiting) = (0, 0);
         let t1 = std::time::Instant::now();
         memory.tick();
-        let index = stamps.len();
-        if index == 0
-            && tracker_config.intrinsics.is_none()
-            && let Some(m) = models.intrinsics.as_mut()
-        {
-            match m.estimate(&pixels, w, h) {
-                Ok(k) => {
-                    seeded = Some(crate::config::seed_intrinsics(&mut tracker_config, k, w, h));
-                    tracker = Tracker::new(tracker_config, w, h);
-                    tracker.set_clock(Some(rvipe_ipc::clock::monotonic_ns));
-                }
-                Err(e) => {
-                    tracing::warn!("intrinsics: model failed on the first frame ({e}); focal sweep")
+        let index = tracked;
+        let s = match session.as_mut() {
+            Some(s) => s,
+            None => {
+                let seed = models
+                    .intrinsics
+                    .as_mut()
+                    .filter(|_| session_options.tracker.intrinsics.is_none())
+                    .and_then(|m| match m.estimate(&pixels, w, h) {
+                        Ok(k) => Some(k),
+                        Err(e) => {
+                            tracing::warn!(
+                                "intrinsics: model failed on the first frame ({e}); focal sweep"
+                            );
+                            None
+                        }
+                    });
+                match Session::new(&session_options, w, h, seed) {
+                    Ok(s) => session.insert(s),
+                    Err(e) => break Ended::Error(e),
                 }
             }
-        }
+        };
         let mut spent = 0.0;
         let mut compute = |out: &mut Vec<f32>| {
             let t = std::time::Instant::now();
@@ -359,94 +348,61 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         let frame = rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s)
             .features(with)
             .depth(with_prior);
-        let result = match tracker.process(frame) {
-            Ok(result) => result,
-            Err(e) => break Ended::Error(e.into()),
+        let outcome = match s.frame(index as u64, frame) {
+            Ok(outcome) => outcome,
+            Err(e) => break Ended::Error(e),
         };
         let ms = t1.elapsed().as_secs_f64() * 1e3;
         stats.read_ms.push((t1 - t0).as_secs_f64() * 1e3);
-        stamps.push(meta.timestamp_s);
-        if result.keyframe {
-            if let Some(split) = tracker.keyframe_split() {
-                stats.keyframe_split.push(&split);
-            }
+        if outcome.result.keyframe {
             stats.keyframe_ms.push(ms);
             if spent > 0.0 {
                 stats.feature_ms.push(spent);
             }
-        } else {
-            stats.frame_ms.push(ms);
-        }
-        // What is tracked so far is on disk should the run be stopped.
-        let updated = result
-            .keyframe
-            .then(|| trajectory.update(&opts.out, &tracker));
-        if let Err(e) = builder.fuse_retired(&mut tracker) {
-            break Ended::Error(e);
-        }
-        if let Some(updated) = updated {
-            let written = updated.and_then(|keyframes| {
-                write_intrinsics(&opts.out, &tracker, w, h)?;
-                let report = report!(keyframes, None);
-                write_report(&opts.out, &report)
-            });
-            if let Err(e) = written {
-                // A full disk: the files keep their last complete versions; the next
-                // keyframe tries again.
+            // What is tracked so far is on disk should the run be stopped.
+            let keyframes = s.keyframes().unwrap_or(0);
+            let report = report!(s, keyframes, None);
+            if let Err(e) = write_report(&opts.out, &report) {
                 stats.write_failures += 1;
                 tracing::warn!(
-                    "run: outputs not updated ({e:#}); {} failures",
+                    "run: report not updated ({e:#}); {} failures",
                     stats.write_failures
                 );
             }
+        } else {
+            stats.frame_ms.push(ms);
         }
         if let Some((server, answerer)) = live.as_mut()
-            && let Err(e) = server.serve(&mut |req| answerer.reply(req, builder.map()))
+            && let Err(e) = server.serve(&mut |req| s.with_map(|m| answerer.reply(req, m)))
         {
             break Ended::Error(e.into());
         }
+        let done = s.frames();
+        let keyframes = s.keyframes().unwrap_or(0);
         match progress {
             // File input on a terminal: one line rewritten in place.
-            Some(total) if stamps.len() % 5 == 0 || stamps.len() == total => {
-                let done = stamps.len().min(total);
+            Some(total) if done % 5 == 0 || done == total => {
+                let done = done.min(total);
                 let bar = "#".repeat(30 * done / total.max(1));
                 eprint!(
-                    "\r[{bar:<30}] {done}/{total} frames, {} keyframes, {:.1} FPS ",
-                    tracker.keyframe_count(),
+                    "\r[{bar:<30}] {done}/{total} frames, {keyframes} keyframes, {:.1} FPS ",
                     done as f64 / start.elapsed().as_secs_f64().max(1e-9)
                 );
                 if done == total {
                     eprintln!();
                 }
             }
-            None if stamps.len() % 50 == 0 => tracing::info!(
-                "{} frames, {} keyframes",
-                stamps.len(),
-                tracker.keyframe_count()
-            ),
+            None if done % 50 == 0 => tracing::info!("{done} frames, {keyframes} keyframes"),
             _ => {}
         }
     };
-    if stamps.is_empty() {
+    let Some(mut session) = session.filter(|s| s.frames() > 0) else {
         return Err(match ended {
             Ended::Error(e) => e,
             _ => anyhow!("{}: no frames", opts.input),
         });
-    }
-    let frames: Vec<(u64, f64)> = stamps
-        .iter()
-        .enumerate()
-        .map(|(k, &t)| (k as u64, t))
-        .collect();
-    let finished = crate::outputs::finish_outputs(
-        &opts.out,
-        &mut tracker,
-        Some(&mut builder),
-        Some(&opts.input),
-        &frames,
-        (w, h),
-    );
-    let (keyframes, ended) = match finished {
+    };
+    let (keyframes, ended) = match session.finish(Some(&opts.input)) {
         Ok(k) => (k, ended),
         Err(f) => {
             let ended = match ended {
@@ -456,40 +412,38 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
                 }
                 _ => Ended::Error(f),
             };
-            (tracker.keyframe_count(), ended)
+            (session.keyframes().unwrap_or(0), ended)
         }
     };
     let seconds = start.elapsed().as_secs_f64();
-    let report = report!(keyframes, Some(&ended));
+    let report = report!(&session, keyframes, Some(&ended));
     let written = write_report(&opts.out, &report);
     if let Ended::Error(e) = ended {
         tracing::warn!("run: {keyframes} keyframes written before the error");
         return Err(e);
     }
     written?;
-    if !tracker.initialised() {
+    let frames = session.frames();
+    if !session.initialised() {
         bail!(
-            "{}: too short to track: {} frames made {keyframes} keyframe, the warm-up needs 2 \
+            "{}: too short to track: {frames} frames made {keyframes} keyframe, the warm-up needs 2 \
              (a camera that moves by keyframe_flow = {} grid px, or a still one for \
              keyframe_still_gap = {} frames); {} holds the unsolved poses",
             opts.input,
-            stamps.len(),
-            tracker_config.keyframe_flow,
-            tracker_config.keyframe_still_gap,
+            opts.tracker.keyframe_flow,
+            opts.tracker.keyframe_still_gap,
             opts.out.display()
         );
     }
     tracing::info!(
-        "tracked {} frames ({} keyframes) at {:.1} FPS into {}{}; map: {} voxels",
-        stamps.len(),
-        keyframes,
-        stamps.len() as f64 / seconds,
+        "tracked {frames} frames ({keyframes} keyframes) at {:.1} FPS into {}{}; map: {} voxels",
+        frames as f64 / seconds,
         opts.out.display(),
         match ended {
             Ended::Interrupted => " (interrupted)",
             _ => "",
         },
-        builder.map().map_or(0, |m| m.len())
+        session.with_map(|m| m.map_or(0, VoxelMap::len))
     );
     Ok(report)
 }

@@ -5,21 +5,17 @@
 //! measured (`keyframe`: the keyframe number it proposes, else −1); the keyframe work
 //! runs on the mapping thread ([`super::mapper`]) unless `mapping_thread` is off.
 
-use super::mapper::{FrameOutcome, MAPPER_QUEUE, ThreadedMapper};
+use super::mapper::{MAPPER_QUEUE, ThreadedMapper};
 use super::notify::Notifier;
 use super::{Meter, too_old};
 use crate::features::{DESCRIPTOR_LABEL, ORACLE_LABEL};
 use crate::grounding::LiveAnswerer;
-use crate::mapping::MapBuilder;
 use crate::memory::MemoryTrace;
 use crate::out_dir::{Existing, claim};
-use crate::outputs::{TrajectoryWriter, finish_outputs, write_intrinsics, write_report};
-use crate::report::{
-    Intake, IntrinsicsSource, Latency, MapSummary, MappingThread, PcaSummary, Producer, Report,
-    Tracking,
-};
+use crate::outputs::write_report;
+use crate::report::{Intake, Latency, Producer, Report};
+use crate::session::{Session, SessionOptions};
 use anyhow::{Context, Result, anyhow};
-use rvipe_ipc::clock::monotonic_ns;
 use rvipe_ipc::query::QueryServer;
 use rvipe_ipc::shm::{ShmFeaturesSubscriber, ShmMessagePublisher, ShmNode, SliceServiceConfig};
 use rvipe_ipc::{
@@ -27,10 +23,8 @@ use rvipe_ipc::{
     feature_source, feature_status, tracking_state,
 };
 use rvipe_slam::kernel::Kernel;
-use rvipe_slam::tracker::{BaBudget, FeatureFn, Tracker, TrackerConfig, TrackingState};
+use rvipe_slam::tracker::{FeatureFn, Frame, Pixels, TrackerConfig, TrackingState};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// What `rvipe backend` takes.
@@ -83,23 +77,11 @@ fn label_of(source: u32) -> &'static str {
 pub struct Backend {
     opts: BackendOptions,
     kernel: Kernel,
-    /// The tracker, inline; with the mapping thread, until the first frame starts it.
-    tracker: Option<Tracker>,
-    mapper: Option<ThreadedMapper>,
-    size: (u32, u32),
-    builder: Option<Arc<Mutex<MapBuilder>>>,
-    /// `trajectory.txt` and `keyframes.txt` after each keyframe (inline tracker).
-    trajectory: TrajectoryWriter,
-    /// `(seq, timestamp)` of every processed frame.
-    frames: Vec<(u64, f64)>,
+    /// Made at the first frame of a segment (its size and intrinsics seed come with it).
+    session: Option<Session>,
     last_seq: Option<u64>,
     feature_failures_in: u64,
     rejected_local: u64,
-    /// The inference stage's intrinsics model's seed, if the tracker took one: the
-    /// horizontal field of view (degrees) and the principal point, if taken.
-    seeded: Option<(f64, Option<[f64; 2]>)>,
-    /// The current frame's BA deadline, monotonic nanoseconds (read by the tracker's budget).
-    deadline_ns: Arc<AtomicU64>,
     /// Where the run found in the output folder at start went, if it held one.
     segment_kept: Option<PathBuf>,
     /// New segments started because the capture restarted.
@@ -121,17 +103,10 @@ impl Backend {
             segments: 0,
             opts,
             kernel,
-            tracker: None,
-            mapper: None,
-            size: (0, 0),
-            builder: None,
-            trajectory: TrajectoryWriter::default(),
-            frames: Vec::new(),
+            session: None,
             last_seq: None,
             feature_failures_in: 0,
             rejected_local: 0,
-            seeded: None,
-            deadline_ns: Arc::new(AtomicU64::new(u64::MAX)),
             meter: Meter::new("backend"),
             memory: MemoryTrace::new(Duration::from_secs(10)),
         })
@@ -139,14 +114,22 @@ impl Backend {
 
     /// Frames processed so far.
     pub fn processed(&self) -> usize {
-        self.frames.len()
+        self.session.as_ref().map_or(0, Session::frames)
+    }
+
+    /// Frames queued for the mapping thread or being committed there.
+    pub fn mapping_depth(&self) -> u64 {
+        self.session
+            .as_ref()
+            .and_then(Session::mapper)
+            .map_or(0, ThreadedMapper::depth)
     }
 
     /// `f` of the fused map so far (none before the first keyframe leaves the window).
     pub fn with_map<R>(&self, f: impl FnOnce(Option<&rvipe_slam::map::VoxelMap>) -> R) -> R {
-        match self.builder.as_ref().map(|b| b.lock()) {
-            Some(Ok(b)) => f(b.map()),
-            _ => f(None),
+        match self.session.as_ref() {
+            Some(s) => s.with_map(f),
+            None => f(None),
         }
     }
 
@@ -182,44 +165,23 @@ impl Backend {
             );
             self.new_segment()?;
         }
-        if self.builder.is_none() {
-            let mut config = TrackerConfig {
-                kernel: self.kernel,
-                ..self.opts.tracker
-            };
+        if self.session.is_none() {
             let (w, hh) = (h.width as usize, h.height as usize);
-            if config.intrinsics.is_none() && h.intrinsics != [0.0; 4] {
-                let k = h.intrinsics.map(f64::from);
-                self.seeded = Some(crate::config::seed_intrinsics(&mut config, k, w, hh));
-            }
-            let mut tracker = Tracker::new(config, w, hh);
-            if self.opts.ba_budget_ms > 0.0 {
-                let deadline = Arc::clone(&self.deadline_ns);
-                tracker.set_ba_budget(Some(BaBudget(Box::new(move || {
-                    monotonic_ns() >= deadline.load(Ordering::Relaxed)
-                }))));
-            }
-            self.size = (h.width, h.height);
-            let mut builder = MapBuilder::new(
-                &self.opts.out,
-                self.opts.voxel,
-                label_of(h.source),
-                self.opts.save_every,
-            );
-            builder.max_voxels = self.opts.map_max_voxels;
-            let builder = Arc::new(Mutex::new(builder));
-            if self.opts.mapping_thread {
-                self.mapper = Some(ThreadedMapper::spawn(
-                    tracker,
-                    (h.width as usize, h.height as usize, MAPPER_QUEUE),
-                    Arc::clone(&builder),
-                    self.opts.out.clone(),
-                    (Arc::clone(&self.deadline_ns), self.opts.ba_budget_ms),
-                )?);
-            } else {
-                self.tracker = Some(tracker);
-            }
-            self.builder = Some(builder);
+            let seed = (h.intrinsics != [0.0; 4]).then(|| h.intrinsics.map(f64::from));
+            let options = SessionOptions {
+                out: self.opts.out.clone(),
+                tracker: TrackerConfig {
+                    kernel: self.kernel,
+                    ..self.opts.tracker
+                },
+                voxel: self.opts.voxel,
+                map_max_voxels: self.opts.map_max_voxels,
+                save_every: self.opts.save_every,
+                features_label: label_of(h.source).to_string(),
+                ba_budget_ms: self.opts.ba_budget_ms,
+                mapping_queue: self.opts.mapping_thread.then_some(MAPPER_QUEUE),
+            };
+            self.session = Some(Session::new(&options, w, hh, seed)?);
             tracing::info!(
                 "backend: {}×{} frames, features: {}",
                 h.width,
@@ -227,8 +189,10 @@ impl Backend {
                 label_of(h.source)
             );
         }
+        let session = self.session.as_mut().context("session")?;
         let intensity = h.intensity(payload);
-        if (h.width, h.height) != self.size || intensity.iter().any(|v| !v.is_finite()) {
+        let size = (h.width as usize, h.height as usize);
+        if size != session.size() || intensity.iter().any(|v| !v.is_finite()) {
             // Another size than the stream started with, or a broken image.
             self.rejected_local += 1;
             return Ok(false);
@@ -253,16 +217,22 @@ impl Backend {
                 .map(|c| [c[0] as u8, c[1] as u8, c[2] as u8])
                 .collect::<Vec<[u8; 3]>>()
         };
-        let features =
-            (h.status == feature_status::OK).then(|| (h.features(payload), h.dim as usize));
-        let tracked = match self.mapper.as_mut() {
-            Some(mapper) => mapper.frame(intensity, h.timestamp_s, &mut cell_colours, features),
-            None => self.track_inline(intensity, h.timestamp_s, &mut cell_colours, features),
+        let features = (h.status == feature_status::OK).then(|| h.features(payload));
+        let mut copy = |out: &mut Vec<f32>| {
+            out.clear();
+            out.extend_from_slice(features.unwrap_or_default());
+            Ok(h.dim as usize)
         };
+        let with = features.is_some().then_some(&mut copy as FeatureFn);
+        let pixels = Pixels::Intensity {
+            intensity,
+            colours: &mut cell_colours,
+        };
+        let tracked = session.frame(h.seq, Frame::of(pixels, h.timestamp_s).features(with));
         let outcome = match tracked {
             Ok(o) => o,
             // No mapping thread, no map: exit (non-zero), for the supervisor to restart.
-            Err(e) if self.mapper.as_ref().is_some_and(|m| m.is_gone()) => {
+            Err(e) if session.mapper_is_gone() => {
                 return Err(e.context("the backend's mapping thread ended"));
             }
             Err(e) => {
@@ -271,7 +241,6 @@ impl Backend {
                 return Ok(false);
             }
         };
-        self.frames.push((h.seq, h.timestamp_s));
         if outcome.result.keyframe {
             self.meter.counts().keyframes += 1;
         }
@@ -303,62 +272,14 @@ impl Backend {
         Ok(true)
     }
 
-    /// One frame tracked to the end (keyframe work included), the outputs written
-    /// after a keyframe.
-    fn track_inline(
-        &mut self,
-        intensity: &[f32],
-        timestamp_s: f64,
-        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
-        features: Option<(&[f32], usize)>,
-    ) -> Result<FrameOutcome> {
-        let tracker = self.tracker.as_mut().context("tracker")?;
-        let budget_ns = (self.opts.ba_budget_ms * 1e6) as u64;
-        self.deadline_ns
-            .store(monotonic_ns().saturating_add(budget_ns), Ordering::Relaxed);
-        let mut copy = |out: &mut Vec<f32>| {
-            let (values, dim) = features.unwrap_or_default();
-            out.clear();
-            out.extend_from_slice(values);
-            Ok(dim)
-        };
-        let with = features.is_some().then_some(&mut copy as FeatureFn);
-        let pixels = rvipe_slam::tracker::Pixels::Intensity { intensity, colours };
-        let result =
-            tracker.process(rvipe_slam::tracker::Frame::of(pixels, timestamp_s).features(with))?;
-        if result.keyframe {
-            self.trajectory.update(&self.opts.out, tracker)?;
-            write_intrinsics(
-                &self.opts.out,
-                tracker,
-                self.size.0 as usize,
-                self.size.1 as usize,
-            )?;
-            if let Some(b) = self.builder.as_ref() {
-                let mut b = b.lock().map_err(|_| anyhow!("map builder poisoned"))?;
-                b.fuse_retired(tracker)?;
-            }
-        }
-        Ok(FrameOutcome {
-            result,
-            world_from_camera: tracker.latest_pose().map(|p| p.world_from_camera),
-            keyframe_number: result.keyframe.then(|| tracker.keyframe_count() - 1),
-        })
-    }
-
     /// Finishes the current segment (every output written) and moves it into
     /// `segments/NNN/`; the next frame starts a new tracker, map and trajectory.
     fn new_segment(&mut self) -> Result<()> {
         self.finish()?;
         self.segment_kept = claim(&self.opts.out, Existing::NewSegment)?;
         self.segments += 1;
-        self.tracker = None;
-        self.mapper = None;
-        self.builder = None;
-        self.trajectory = TrajectoryWriter::default();
-        self.frames.clear();
+        self.session = None;
         self.last_seq = None;
-        self.seeded = None;
         Ok(())
     }
 
@@ -368,7 +289,7 @@ impl Backend {
             input: self.opts.input.clone(),
             prefix: Some(self.opts.prefix.clone()),
             kernel: self.opts.kernel.clone(),
-            frames: self.frames.len(),
+            frames: self.processed(),
             keyframes: s.keyframes as usize,
             fps: f64::from(s.fps),
             intake: Intake {
@@ -391,79 +312,37 @@ impl Backend {
 
     /// Retires the window into the map and writes every output; returns the report.
     pub fn finish(&mut self) -> Result<Report> {
-        let out = self.opts.out.clone();
-        let (w, h) = (self.size.0 as usize, self.size.1 as usize);
         let mut keyframes = 0;
-        let mut mapper = None;
-        if let Some(m) = self.mapper.take() {
-            let (shared, dropped) = (Arc::clone(&m.shared), m.dropped);
-            let max_depth = m.max_depth;
-            // Everything queued is committed first.
-            self.tracker = Some(m.finish()?);
-            mapper = Some(MappingThread {
-                queue: MAPPER_QUEUE,
-                max_queue_depth: max_depth,
-                dropped_frames: dropped,
-                errors: shared.errors.load(Ordering::Relaxed),
-                keyframe_work: shared.keyframe_ms.lock().map(|r| r.summary()).ok(),
-                keyframe_split: shared.keyframe_split.lock().map(|s| s.summary()).ok(),
-            });
-        }
-        if let Some(tracker) = self.tracker.as_mut() {
-            let mut builder = match self.builder.as_ref() {
-                Some(b) => Some(b.lock().map_err(|_| anyhow!("map builder poisoned"))?),
-                None => None,
-            };
-            keyframes = finish_outputs(
-                &out,
-                tracker,
-                builder.as_deref_mut(),
-                self.opts.input.as_deref(),
-                &self.frames,
-                (w, h),
-            )?;
-            if !tracker.initialised() {
+        if let Some(session) = self.session.as_mut() {
+            keyframes = session.finish(self.opts.input.as_deref())?;
+            if !session.initialised() {
                 tracing::warn!("backend: stopped before a second keyframe: the poses are unsolved");
             }
         }
         let s = self.meter.snapshot();
         let stage = self.meter.report();
-        let map = self.builder.as_ref().and_then(|b| {
-            let b = b.lock().ok()?;
-            b.map().map(|m| MapSummary::of(m, &b))
-        });
-        let tracking = self.tracker.as_ref().map(|t| Tracking {
-            feature_failures_upstream: self.feature_failures_in,
-            ba_budget_ms: (self.opts.ba_budget_ms > 0.0).then_some(self.opts.ba_budget_ms),
-            ..Tracking::of(t)
-        });
         let report = Report {
             complete: true,
             keyframes,
             seconds: stage.seconds,
             fps: s.processed as f64 / s.uptime_s.max(1e-9),
-            intrinsics: IntrinsicsSource {
-                given: self.opts.tracker.intrinsics.is_some(),
-                seeded_fov_deg: self.seeded.map(|s| s.0),
-                seeded_principal_point: self.seeded.and_then(|s| s.1),
-                focal_sweep: self.tracker.as_ref().and_then(|t| t.focal_sweep().cloned()),
-            },
-            tracking,
-            pca: self
-                .tracker
-                .as_ref()
-                .and_then(|t| t.pca().map(PcaSummary::of)),
-            map,
             latency: Latency {
                 work: Some(stage.work),
                 age: Some(stage.age),
                 ..Latency::default()
             },
-            mapping_thread: mapper,
             memory: Some(self.memory.report()),
             ..self.report_base(&s)
         };
-        write_report(&out, &report)?;
+        let mut report = match self.session.as_ref() {
+            Some(session) => session.fill_report(report),
+            None => report,
+        };
+        if let Some(t) = report.tracking.as_mut() {
+            t.feature_failures_upstream = self.feature_failures_in;
+            t.ba_budget_ms = (self.opts.ba_budget_ms > 0.0).then_some(self.opts.ba_budget_ms);
+        }
+        write_report(&self.opts.out, &report)?;
         Ok(report)
     }
 }
@@ -512,7 +391,7 @@ pub fn run(opts: BackendOptions) -> Result<Report> {
                 break;
             }
         };
-        let mapping_depth = backend.mapper.as_ref().map_or(0, ThreadedMapper::depth);
+        let mapping_depth = backend.mapping_depth();
         let counts = backend.meter.counts();
         counts.queue_depth = features.queue_depth() as u32;
         counts.mapping_queue_depth = u32::try_from(mapping_depth).unwrap_or(u32::MAX);

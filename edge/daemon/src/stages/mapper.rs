@@ -21,7 +21,8 @@ use rvipe_calib::Se3;
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_slam::pool::SparePool;
 use rvipe_slam::tracker::{
-    FeatureFn, FrameBuffers, FrameFront, FrameResult, KeyframeSnapshot, Measurement, Tracker,
+    DepthFn, DepthPriorKind, FeatureFn, Frame, FrameBuffers, FrameFront, FrameResult,
+    KeyframeSnapshot, Measurement, Pixels, Tracker, cell_colours,
 };
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -52,8 +53,12 @@ struct Job {
     m: Measurement,
     /// Mean RGB per cell (filled for keyframe proposals only).
     colours: Vec<[u8; 3]>,
-    /// Features and their dimension (keyframe proposals with features only).
-    features: Option<(Vec<f32>, usize)>,
+    /// Features and their dimension, or why there are none (keyframe proposals with a
+    /// feature source only).
+    features: Option<Result<(Vec<f32>, usize), String>>,
+    /// The depth prediction and its kind, or why there is none (keyframe proposals with
+    /// a depth source only).
+    depth: Option<Result<(Vec<f32>, DepthPriorKind), String>>,
 }
 
 enum Reply {
@@ -216,16 +221,15 @@ impl ThreadedMapper {
         }
     }
 
-    /// Measures one frame (its intensity image, `width·height` values) and queues it
-    /// for the mapping thread; `colours` and `features` (values, dimension) are asked
-    /// for only when it proposes a keyframe.
-    pub fn frame(
-        &mut self,
-        intensity: &[f32],
-        timestamp_s: f64,
-        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
-        features: Option<(&[f32], usize)>,
-    ) -> Result<FrameOutcome> {
+    /// Measures one frame and queues it for the mapping thread; its colours, features
+    /// and depth prior are asked for (on this thread) only when it proposes a keyframe.
+    pub fn frame(&mut self, frame: Frame) -> Result<FrameOutcome> {
+        let Frame {
+            pixels,
+            timestamp_s,
+            features,
+            depth: depth_prior,
+        } = frame;
         loop {
             match self.replies.try_recv() {
                 Ok(r) => self.take_reply(r),
@@ -237,9 +241,12 @@ impl ThreadedMapper {
         }
         let (w, h, levels) = self.size;
         let mut buffers = self.spare.take_or_default();
-        buffers
-            .pyramid_mut()
-            .build_from_intensity(intensity, w, h, levels)?;
+        match &pixels {
+            Pixels::Rgb(rgb) => buffers.pyramid_mut().build(rgb, w, h, levels)?,
+            Pixels::Intensity { intensity, .. } => buffers
+                .pyramid_mut()
+                .build_from_intensity(intensity, w, h, levels)?,
+        }
         // The first keyframe has no work behind it: its snapshot is on the way.
         let deadline = Instant::now() + FIRST_SNAPSHOT;
         while self.front.needs_keyframe() {
@@ -280,16 +287,23 @@ impl ThreadedMapper {
         }
         // From the next frame on, measured against the proposal, if it is one.
         self.front.accept(&m);
-        let job = Job {
-            colours: if result.keyframe {
-                colours()
-            } else {
-                Vec::new()
-            },
-            features: features
-                .filter(|_| result.keyframe)
-                .map(|(f, d)| (f.to_vec(), d)),
-            m,
+        let job = if result.keyframe {
+            Job {
+                colours: match pixels {
+                    Pixels::Rgb(rgb) => cell_colours(rgb, w, h),
+                    Pixels::Intensity { colours, .. } => colours(),
+                },
+                features: features.map(computed_features),
+                depth: depth_prior.map(computed_depth),
+                m,
+            }
+        } else {
+            Job {
+                colours: Vec::new(),
+                features: None,
+                depth: None,
+                m,
+            }
         };
         let jobs = self.jobs.as_ref().context("mapper finished")?;
         jobs.try_send(job).map_err(|e| match e {
@@ -302,6 +316,11 @@ impl ThreadedMapper {
             world_from_camera,
             keyframe_number,
         })
+    }
+
+    /// The queue's capacity, frames.
+    pub fn queue_len(&self) -> usize {
+        self.queue_len
     }
 
     /// Whether the mapping thread has ended (it only does when the queue closes, or by
@@ -328,22 +347,48 @@ impl ThreadedMapper {
     }
 }
 
-/// Commits one queued frame.
+/// A keyframe proposal's features, computed on the frame path.
+fn computed_features(f: FeatureFn) -> Result<(Vec<f32>, usize), String> {
+    let mut values = Vec::new();
+    let dim = f(&mut values)?;
+    Ok((values, dim))
+}
+
+/// A keyframe proposal's depth prediction, computed on the frame path.
+fn computed_depth(d: DepthFn) -> Result<(Vec<f32>, DepthPriorKind), String> {
+    let mut values = Vec::new();
+    let kind = d(&mut values)?;
+    Ok((values, kind))
+}
+
+/// Commits one queued frame: the tracker asks for what the frame path computed.
 fn commit(
     tracker: &mut Tracker,
     job: Job,
 ) -> Result<(FrameResult, FrameBuffers), rvipe_slam::tracker::TrackError> {
     let mut colours = Some(job.colours);
     let mut cell_colours = || colours.take().unwrap_or_default();
-    let mut copy = job.features.map(|(values, dim)| {
-        let mut values = Some(values);
+    let mut copy_features = job.features.map(|computed| {
+        let mut computed = Some(computed);
         move |out: &mut Vec<f32>| {
-            *out = values.take().unwrap_or_default();
+            let (values, dim) = computed.take().unwrap_or(Ok((Vec::new(), 0)))?;
+            *out = values;
             Ok(dim)
         }
     });
-    let with = copy.as_mut().map(|c| c as FeatureFn);
-    tracker.commit(job.m, &mut cell_colours, with, None)
+    let mut copy_depth = job.depth.map(|computed| {
+        let mut computed = Some(computed);
+        move |out: &mut Vec<f32>| {
+            let (values, kind) = computed
+                .take()
+                .unwrap_or_else(|| Err("asked twice".to_string()))?;
+            *out = values;
+            Ok(kind)
+        }
+    });
+    let features = copy_features.as_mut().map(|c| c as FeatureFn);
+    let depth = copy_depth.as_mut().map(|c| c as DepthFn);
+    tracker.commit(job.m, &mut cell_colours, features, depth)
 }
 
 /// The retired keyframes fused into the map.
@@ -417,9 +462,11 @@ mod tests {
             let meta = source.next_frame(&mut pixels).unwrap().unwrap();
             rvipe_slam::flow::rgb_to_intensity(&pixels, &mut intensity);
             let mut colours = || rvipe_slam::tracker::cell_colours(&pixels, w, h);
-            let o = mapper
-                .frame(&intensity, meta.timestamp_s, &mut colours, None)
-                .unwrap();
+            let pixels = Pixels::Intensity {
+                intensity: &intensity,
+                colours: &mut colours,
+            };
+            let o = mapper.frame(Frame::of(pixels, meta.timestamp_s)).unwrap();
             posed += usize::from(o.world_from_camera.is_some());
             // What the backend's stats report: never past the queue.
             assert!(mapper.depth() <= queue as u64, "depth {}", mapper.depth());

@@ -114,10 +114,14 @@ pub enum Pixels<'a> {
 /// One frame for [`Tracker::process`]: its pixels, its time stamp (seconds) and what
 /// the tracker asks for only when it becomes a keyframe (dense features, a depth prior).
 pub struct Frame<'a> {
-    pixels: Pixels<'a>,
-    timestamp_s: f64,
-    features: Option<FeatureFn<'a>>,
-    depth: Option<DepthFn<'a>>,
+    /// The pixels.
+    pub pixels: Pixels<'a>,
+    /// Time stamp, seconds.
+    pub timestamp_s: f64,
+    /// Asked for the frame's dense features if it becomes a keyframe.
+    pub features: Option<FeatureFn<'a>>,
+    /// Asked for the frame's depth prediction if it becomes a keyframe.
+    pub depth: Option<DepthFn<'a>>,
 }
 
 impl<'a> Frame<'a> {
