@@ -17,7 +17,7 @@
 //! installed).
 
 use crate::results::{AccuracyResult, AccuracyRow, PriorRow, finite};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use rvipe_daemon::depth_prior::DepthChoice;
 use rvipe_daemon::features::FeatureChoice;
 use rvipe_daemon::outputs::read_keyframe_trajectory;
@@ -105,7 +105,7 @@ fn one_run(
     let kf = evaluate(&gt, &keyframes, Alignment::Sim3, 1e-4).map_or(f64::NAN, |e| e.ate_m.rmse);
     let kf_under_full =
         ate_under(&gt, &keyframes, &sim3.alignment, 1e-4).map_or(f64::NAN, |e| e.rmse);
-    let intrinsics: serde_json::Value =
+    let k: rvipe_daemon::outputs::IntrinsicsFile =
         serde_json::from_slice(&std::fs::read(out.join("intrinsics.json"))?)?;
     let truth = Simulator::new(SimConfig {
         width: b.width,
@@ -113,13 +113,8 @@ fn one_run(
         ..SimConfig::new(scene.parse::<SceneName>()?)
     })?
     .intrinsics();
-    let value = |k: &str| {
-        intrinsics[k]
-            .as_f64()
-            .with_context(|| format!("intrinsics.json: {k}"))
-    };
-    let fx = value("fx")?;
-    let estimated = rvipe_calib::Pinhole::new(fx, value("fy")?, value("cx")?, value("cy")?);
+    let fx = k.fx;
+    let estimated = rvipe_calib::Pinhole::new(k.fx, k.fy, k.cx, k.cy);
     let floor = evaluate(
         &gt,
         &at_intrinsics(&gt, &truth, &estimated),

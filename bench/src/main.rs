@@ -4,6 +4,7 @@
 mod accuracy;
 mod ba;
 mod flow;
+mod intrinsics;
 mod ipc;
 mod models;
 mod pipeline;
@@ -29,6 +30,26 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Calibration-free intrinsics on cameras with other fields of view than the
+    /// default prior's: focal error, reported σ, what determined it (JSON last).
+    Intrinsics {
+        /// Scenes (comma separated).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "walking_xyz,walking_rpy,walking_halfsphere,walking_static,static_xyz"
+        )]
+        scenes: Vec<String>,
+        /// Horizontal fields of view of the simulated camera, degrees (comma separated).
+        #[arg(long, value_delimiter = ',', default_value = "45,62,90")]
+        fovs: Vec<f64>,
+        /// Simulator seeds (comma separated).
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5")]
+        seeds: Vec<u64>,
+        /// Frames per run.
+        #[arg(long, default_value_t = 120)]
+        frames: usize,
+    },
     /// Tracking accuracy: `rvipe run` per scene and kernel (ATE of every frame and of
     /// the keyframes, FPS, focal error), and per scene with the SIMULATED oracle depth
     /// prior (SE(3) ATE, scale).
@@ -361,6 +382,18 @@ fn main() -> ExitCode {
             runs.max(1),
         )
         .map(|json| println!("{json}")),
+        Command::Intrinsics {
+            scenes,
+            fovs,
+            seeds,
+            frames,
+        } => intrinsics::intrinsics(&intrinsics::IntrinsicsBench {
+            scenes,
+            fovs,
+            seeds,
+            frames,
+        })
+        .and_then(|result| print_json(&result)),
         Command::Accuracy {
             scenes,
             seeds,

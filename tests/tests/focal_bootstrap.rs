@@ -7,7 +7,9 @@
 
 use rvipe_capture::FrameSource;
 use rvipe_sim::{SceneName, SimConfig, Simulator};
-use rvipe_slam::tracker::{SWEEP_FOV_DEG, Tracker, TrackerConfig};
+use rvipe_slam::tracker::{
+    MAX_LOG_FOCAL_SIGMA, ObservedBy, SWEEP_FOV_DEG, Tracker, TrackerConfig, Unobserved,
+};
 
 /// The focal length the warm-up's bootstrap chose on `scene`, against the truth
 /// (relative error), with the start guess `fov_deg`; the principal point's offset from
@@ -221,4 +223,80 @@ fn a_still_camera_warms_up_with_the_principal_point_at_the_centre() {
     let centre = [0.5 * (w as f64 - 1.0), 0.5 * (h as f64 - 1.0)];
     assert_eq!(sweep.principal_point, centre);
     assert_eq!([tracker.intrinsics().cx, tracker.intrinsics().cy], centre);
+}
+
+/// The warm-up of a calibration-free tracker on `config`'s frames (320×240 scenes);
+/// returns the tracker once its sweep has run.
+fn warmed_up(config: SimConfig) -> Tracker {
+    let (w, h) = (config.width, config.height);
+    let mut tracker = Tracker::new(
+        TrackerConfig {
+            keyframe_flow: 1.0,
+            ..TrackerConfig::default()
+        },
+        w,
+        h,
+    );
+    let mut source = rvipe_capture::SimSource::new(config).unwrap();
+    let mut pixels = vec![0u8; 3 * w * h];
+    for _ in 0..200 {
+        if tracker.focal_sweep().is_some() {
+            break;
+        }
+        let meta = source.next_frame(&mut pixels).unwrap().unwrap();
+        tracker
+            .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
+            .unwrap();
+    }
+    tracker
+}
+
+#[test]
+fn a_wide_camera_far_from_the_prior_is_observed_with_a_sigma_that_covers_its_error() {
+    // 90° of field of view: the prior (60°) is 73 % off; the translating camera's motion
+    // gives the focal length, with a σ from the sweep's curvature.
+    let config = SimConfig {
+        width: 320,
+        height: 240,
+        fov_deg: Some(90.0),
+        ..SimConfig::new(SceneName::WalkingXyz)
+    };
+    let truth = config.camera();
+    let tracker = warmed_up(config);
+    let sweep = tracker.focal_sweep().expect("the warm-up ran");
+    let k = tracker.intrinsics();
+    let error = k.fx / truth.fx - 1.0;
+    let sigma = sweep.focal_sigma(k.fx).expect("a σ") / k.fx;
+    eprintln!(
+        "fov 90: error {error:+.4}, σ {sigma:.4}, {:?}",
+        sweep.unobserved
+    );
+    assert_eq!(sweep.observed_by, ObservedBy::Motion);
+    assert!(error.abs() < 0.03, "focal error {error}");
+    assert!(error.abs() < 3.0 * sigma && sigma < MAX_LOG_FOCAL_SIGMA);
+}
+
+#[test]
+fn a_camera_narrower_than_the_search_range_keeps_the_prior_never_the_bound() {
+    // 20° of field of view lies outside the sweep's 30°–120°: its best candidate is the
+    // range's end, which is no estimate; the prior (60°) is kept and said to be.
+    let config = SimConfig {
+        width: 320,
+        height: 240,
+        fov_deg: Some(20.0),
+        ..SimConfig::new(SceneName::WalkingXyz)
+    };
+    let tracker = warmed_up(config);
+    let sweep = tracker.focal_sweep().expect("the warm-up ran");
+    let prior = 160.0 / (30f64).to_radians().tan();
+    eprintln!(
+        "fov 20: {:?}, swept {:.1}, kept {:.1}",
+        sweep.unobserved,
+        sweep.swept_focal,
+        tracker.intrinsics().fx
+    );
+    assert_eq!(sweep.unobserved, Some(Unobserved::RangeEnd));
+    assert_eq!(sweep.observed_by, ObservedBy::Prior);
+    assert!((tracker.intrinsics().fx - prior).abs() < 1e-6 * prior);
+    assert!((sweep.prior_focal - prior).abs() < 1e-6 * prior);
 }

@@ -179,18 +179,11 @@ pub fn open(spec: &str) -> Result<Box<dyn FrameSource>, CaptureError> {
         "sim" => Err(CaptureError::NoSimulator(spec.to_string())),
         #[cfg(feature = "sim")]
         "sim" => {
-            use rvipe_sim::{SimConfig, SimSpec};
-            let spec = SimSpec::parse(rest).map_err(|e| match e {
+            let spec = rvipe_sim::SimSpec::parse(rest).map_err(|e| match e {
                 rvipe_sim::SimError::BadSpec(_) => bad(),
                 e => e.into(),
             })?;
-            let (width, height) = spec.size.unwrap_or((640, 480));
-            Ok(Box::new(SimSource::new(SimConfig {
-                width,
-                height,
-                seed: spec.seed,
-                ..SimConfig::new(spec.scene)
-            })?))
+            Ok(Box::new(SimSource::new(spec.config())?))
         }
         "images" => Ok(Box::new(ImageFolder::open(Path::new(rest))?)),
         "tum" => Ok(Box::new(TumSource::open(Path::new(rest))?)),

@@ -162,14 +162,61 @@ pub fn read_keyframe_trajectory(out: &Path) -> Result<Vec<rvipe_calib::StampedPo
     Ok(poses)
 }
 
-/// `intrinsics.json`: the tracker's current estimate at `width × height`.
+/// `intrinsics.json`: the estimate in use, full-resolution pixels, and how well it is
+/// known.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct IntrinsicsFile {
+    /// Focal lengths, pixels.
+    pub fx: f64,
+    /// See `fx`.
+    pub fy: f64,
+    /// Principal point, pixels.
+    pub cx: f64,
+    /// See `cx`.
+    pub cy: f64,
+    /// Image size, pixels.
+    pub width: usize,
+    /// See `width`.
+    pub height: usize,
+    /// One standard deviation of `fx` (and `fy`), pixels; null where unknown (given,
+    /// seeded, or set by the rotation check).
+    #[serde(default)]
+    pub fx_sigma: Option<f64>,
+    /// What determined the focal length: `given`, `seeded`, `motion`, `rotation` or
+    /// `prior` (the motion did not: the default field of view is kept).
+    #[serde(default)]
+    pub source: String,
+}
+
+impl IntrinsicsFile {
+    /// What `tracker` uses now at `width × height`.
+    pub fn of(tracker: &Tracker, width: usize, height: usize) -> Self {
+        let k = tracker.intrinsics();
+        let sweep = tracker.focal_sweep();
+        let source = match sweep {
+            _ if tracker.config().intrinsics.is_some() => "given".to_string(),
+            Some(s) => s.observed_by.name().to_string(),
+            None if tracker.config().initial_intrinsics.is_some() => "seeded".to_string(),
+            None => "prior".to_string(),
+        };
+        Self {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            width,
+            height,
+            fx_sigma: sweep.and_then(|s| s.focal_sigma(k.fx)),
+            source,
+        }
+    }
+}
+
+/// Writes [`IntrinsicsFile`] of `tracker` into `out`.
 pub fn write_intrinsics(out: &Path, tracker: &Tracker, width: usize, height: usize) -> Result<()> {
-    let k = tracker.intrinsics();
-    let intrinsics = serde_json::json!({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": width, "height": height});
-    write_atomic(
-        &out.join("intrinsics.json"),
-        format!("{intrinsics:#}\n").as_bytes(),
-    )?;
+    let mut json = serde_json::to_string_pretty(&IntrinsicsFile::of(tracker, width, height))?;
+    json.push('\n');
+    write_atomic(&out.join("intrinsics.json"), json.as_bytes())?;
     Ok(())
 }
 

@@ -170,6 +170,8 @@ pub struct SimConfig {
     pub frames: usize,
     /// Frames per second.
     pub fps: f64,
+    /// Horizontal field of view of the camera, degrees (10–170); none: [`true_intrinsics`].
+    pub fov_deg: Option<f64>,
 }
 
 impl SimConfig {
@@ -182,6 +184,20 @@ impl SimConfig {
             seed: 0,
             frames: 300,
             fps: 30.0,
+            fov_deg: None,
+        }
+    }
+
+    /// The camera's intrinsics: [`true_intrinsics`], with the focal lengths of
+    /// `fov_deg` where given (their ratio and the principal point kept).
+    pub fn camera(&self) -> Pinhole {
+        let k = true_intrinsics(self.width, self.height);
+        match self.fov_deg {
+            Some(fov) => {
+                let fx = 0.5 * self.width as f64 / (0.5 * fov.to_radians()).tan();
+                Pinhole::new(fx, fx * k.fy / k.fx, k.cx, k.cy)
+            }
+            None => k,
         }
     }
 }
@@ -222,6 +238,12 @@ impl Simulator {
         if !(config.fps > 0.0 && config.fps <= 1000.0) || config.frames == 0 {
             return Err(SimError::BadTiming { fps: config.fps });
         }
+        if config.fov_deg.is_some_and(|f| !(10.0..=170.0).contains(&f)) {
+            return Err(SimError::BadSpec(format!(
+                "fov={:?}: the field of view must be 10–170 degrees",
+                config.fov_deg
+            )));
+        }
         let duration_s = if config.scene.has_displaced_object() {
             config.frames as f64 / config.fps
         } else {
@@ -230,7 +252,7 @@ impl Simulator {
         Ok(Self {
             world: World::new(config.scene.agents(), duration_s, config.seed),
             path: CameraPath::new(config.scene.motion(), config.seed),
-            camera: true_intrinsics(config.width, config.height),
+            camera: config.camera(),
             renderer: Renderer::new(),
             config,
         })

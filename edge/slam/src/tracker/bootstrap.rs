@@ -11,6 +11,9 @@
 //! choose the intrinsics.
 
 use super::correspondence::MIN_WEIGHT;
+use super::observability::{
+    ObservedBy, PRIOR_LOG_FOCAL_SIGMA, Unobserved, log_focal_sigma, unobserved,
+};
 use super::search::{argmin, parabola_vertex, trimmed_mean};
 use super::{TrackError, Tracker};
 use crate::ba::Graph;
@@ -113,6 +116,32 @@ pub struct FocalSweep {
     /// at the image centre), measured for comparison and not applied; none where no
     /// edge had enough confident correspondences.
     pub two_view: Option<super::two_view::TwoViewFocal>,
+    /// `σ(ln f)` of the sweep's estimate from its score's curvature (none: the score
+    /// does not curve; see [`log_focal_sigma`]).
+    #[serde(default)]
+    pub log_focal_sigma: Option<f64>,
+    /// Why the sweep's estimate was not taken and the prior kept (none: it was taken).
+    #[serde(default)]
+    pub unobserved: Option<Unobserved>,
+    /// The focal length the prior gives (the default field of view or a seed), pixels.
+    #[serde(default)]
+    pub prior_focal: f64,
+    /// What determined the focal length in the end.
+    #[serde(default)]
+    pub observed_by: ObservedBy,
+}
+
+impl FocalSweep {
+    /// `σ` of the focal length in use, pixels: the sweep's where the motion gave it,
+    /// the prior's where the prior is kept; none after the rotation check replaced it or
+    /// where the score does not curve.
+    pub fn focal_sigma(&self, focal: f64) -> Option<f64> {
+        match self.observed_by {
+            ObservedBy::Motion => self.log_focal_sigma.map(|s| s * focal),
+            ObservedBy::Prior => Some(PRIOR_LOG_FOCAL_SIGMA * focal),
+            ObservedBy::Rotation => None,
+        }
+    }
 }
 
 impl Tracker {
@@ -242,7 +271,17 @@ impl Tracker {
         let mut refinement = Vec::new();
         let window_flow = mean_flow(&self.graph);
         let still = window_flow < 0.5 * f64::from(self.config.keyframe_flow);
-        if self.config.refine_principal_point && !still {
+        let sigma = log_focal_sigma(&points, step);
+        let why = unobserved(coarse_best, COARSE, sigma);
+        let prior = match self.config.initial_intrinsics {
+            Some(k) => [k.cx, k.cy, k.fx.ln()],
+            None => self.centred(focal_of(self.config.initial_fov_deg).ln()),
+        };
+        if why.is_some() {
+            // The motion does not tell the focal length: the prior's, never a bound.
+            let (score, state) = self.solve_at(prior, &chosen.2, iterations, &mut squares)?;
+            chosen = (prior, score, state);
+        } else if self.config.refine_principal_point && !still {
             chosen = self.refine_calibration(chosen, iterations, &mut squares, &mut refinement)?;
         }
         let (calibration @ [cx, cy, log_f], _, state) = chosen;
@@ -257,6 +296,14 @@ impl Tracker {
             principal_point: [cx, cy],
             rotation_check: None,
             two_view,
+            log_focal_sigma: sigma.is_finite().then_some(sigma),
+            unobserved: why,
+            prior_focal: prior[2].exp(),
+            observed_by: if why.is_some() {
+                ObservedBy::Prior
+            } else {
+                ObservedBy::Motion
+            },
         })
     }
 

@@ -236,6 +236,9 @@ impl Tracker {
             {
                 let check = self.check_rotation()?;
                 if let Some(sweep) = &mut self.sweep {
+                    if check.applied {
+                        sweep.observed_by = super::observability::ObservedBy::Rotation;
+                    }
                     sweep.rotation_check = Some(check);
                 }
                 self.split.lap(KeyframePart::Warmup);
