@@ -3,6 +3,7 @@
 //! `bench/results/NAME.json`, and writes the tables from those files. `--reuse` only
 //! reads them.
 
+use crate::intrinsics::IntrinsicsResult;
 use crate::results::{AccuracyResult, AccuracyRow, PipelineResult};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
@@ -97,6 +98,7 @@ fn benches(a: &ReportArgs) -> Vec<(&'static str, Vec<String>)> {
         ("pipeline-translating", pipeline("sim:walking_xyz")),
         ("pipeline-turning", pipeline("sim:walking_rpy")),
         ("accuracy", accuracy("descriptor")),
+        ("intrinsics", words(&format!("intrinsics --seeds {seeds}"))),
     ]
 }
 
@@ -321,6 +323,70 @@ fn pipeline_table(t: &mut String, p: &PipelineResult) -> Result<()> {
     Ok(())
 }
 
+fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
+    let mut seeds: Vec<u64> = r.rows.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    writeln!(
+        t,
+        "640×480, {} frames, features `descriptor`, seeds {}, the simulated camera's horizontal field of view as given (the prior: 60°); the focal length's error against the truth in %, median / worst over the seeds; σ: the reported one, median; what determined the estimate, runs of each.\n",
+        r.frames,
+        seeds.join(", ")
+    )?;
+    writeln!(
+        t,
+        "| scene | fov ° | focal error % | σ % | motion | rotation | prior |\n|---|---|---|---|---|---|---|"
+    )?;
+    let mut groups: Vec<(String, f64)> = Vec::new();
+    for row in &r.rows {
+        if !groups
+            .iter()
+            .any(|g| g.0 == row.scene && g.1 == row.fov_deg)
+        {
+            groups.push((row.scene.clone(), row.fov_deg));
+        }
+    }
+    for (scene, fov) in groups {
+        let rows: Vec<_> = r
+            .rows
+            .iter()
+            .filter(|x| x.scene == scene && x.fov_deg == fov)
+            .collect();
+        let errors: Vec<f64> = rows.iter().map(|x| x.focal_error_pct).collect();
+        let (median, worst) = median_worst_signed(&errors);
+        let mut sigmas: Vec<f64> = rows.iter().filter_map(|x| x.sigma_pct).collect();
+        let sigma = match median_max(&mut sigmas).0 {
+            s if s.is_nan() => "–".to_string(),
+            s => format!("{s:.1}"),
+        };
+        let count = |source: &str| rows.iter().filter(|x| x.source == source).count();
+        writeln!(
+            t,
+            "| {scene} | {fov:.0} | {median:+.1} / {worst:+.1} | {sigma} | {} | {} | {} |",
+            count("motion"),
+            count("rotation"),
+            count("prior")
+        )?;
+    }
+    let line = |s: &Option<crate::intrinsics::ErrorSummary>| {
+        s.as_ref().map_or("none".to_string(), |s| {
+            format!(
+                "{} runs, |error| median {:.1} %, worst {:.1} %",
+                s.runs, s.median_pct, s.worst_pct
+            )
+        })
+    };
+    writeln!(
+        t,
+        "\nDetermined by the motion or the rotation check: {}. The prior kept: {}. Runs with a σ whose error lies within 3σ: {:.0} %.",
+        line(&r.observed),
+        line(&r.prior),
+        100.0 * r.within_3_sigma
+    )?;
+    Ok(())
+}
+
 /// `docs/numbers.md` from the saved results.
 fn render(saved: &[Saved]) -> Result<String> {
     let mut t = String::new();
@@ -336,6 +402,9 @@ fn render(saved: &[Saved]) -> Result<String> {
             }
             "pipeline-translating" => "The daemon's three processes, translating camera",
             "pipeline-turning" => "The daemon's three processes, turning camera",
+            "intrinsics" => {
+                "Intrinsics on the user's path, cameras far from the prior (SIMULATED scenes)"
+            }
             other => other,
         };
         writeln!(t, "## {title}\n")?;
@@ -364,6 +433,10 @@ fn render(saved: &[Saved]) -> Result<String> {
                 &a,
                 a.rows.iter().any(|r| r.with_oracle_depth.is_some()),
             )?;
+        } else if s.name == "intrinsics" {
+            let r: IntrinsicsResult = serde_json::from_value(s.result.clone())
+                .with_context(|| format!("{}: not an intrinsics result", s.name))?;
+            intrinsics_table(&mut t, &r)?;
         } else {
             let p: PipelineResult = serde_json::from_value(s.result.clone())
                 .with_context(|| format!("{}: not a pipeline result", s.name))?;
