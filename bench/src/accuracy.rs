@@ -3,8 +3,7 @@
 //! trajectory and of its keyframes (and the keyframes' under the full-rate
 //! trajectory's alignment, `kf@full`: a fit to a few keyframes absorbs part of their
 //! error), FPS, the focal length's error against the
-//! simulator's true intrinsics (and the two-view criterion's, measured beside the BA
-//! sweep and not applied), the intrinsics floor (`K floor`: the Sim(3) ATE a tracker
+//! simulator's true intrinsics, the intrinsics floor (`K floor`: the Sim(3) ATE a tracker
 //! exact but for the run's intrinsics leaves a camera that keeps its first orientation,
 //! `eval::at_intrinsics` — for a camera that translates without turning, what neither
 //! flow nor a metric depth prior can remove), the largest orientation drift from the first frame
@@ -58,8 +57,6 @@ struct RunFigures {
     keyframes_under_full: f64,
     fps: f64,
     focal_error_pct: f64,
-    /// The two-view criterion's focal length against the truth (measured, not applied).
-    two_view_error_pct: f64,
     /// The Sim(3) ATE a tracker exact but for the run's intrinsics leaves a camera that
     /// keeps its first orientation (`eval::at_intrinsics`).
     intrinsics_floor: f64,
@@ -128,11 +125,6 @@ fn one_run(
         keyframes_under_full: kf_under_full,
         fps: report.fps,
         focal_error_pct: 100.0 * (fx / truth.fx - 1.0),
-        two_view_error_pct: report
-            .intrinsics
-            .focal_sweep
-            .and_then(|s| s.two_view)
-            .map_or(f64::NAN, |t| 100.0 * (t.focal / truth.fx - 1.0)),
         intrinsics_floor: floor.ate_m.rmse,
         se3: se3.ate_m.rmse,
         scale: sim3.alignment.scale,
@@ -149,7 +141,7 @@ pub fn accuracy(b: &AccuracyBench) -> Result<AccuracyResult> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-accuracy-{}", std::process::id()));
     let mut rows = Vec::new();
     println!(
-        "scene                seed kernel      ATE full  ATE kf   full/kf  kf@full   FPS   focal err  2-view err  K floor  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
+        "scene                seed kernel      ATE full  ATE kf   full/kf  kf@full   FPS   focal err  K floor  rot drift | with oracle depth: SE(3)   Sim(3)   scale  map scale  rot drift"
     );
     for scene in &b.scenes {
         for &seed in &b.seeds {
@@ -194,14 +186,13 @@ fn print_row(scene: &str, seed: u64, kernel: &str, r: &RunFigures, prior: Option
         )
     });
     println!(
-        "{scene:<20} {seed:>4} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>8.4} {:>6.1} {:>+8.1}% {:>+10.1}% {:>8.4} {:>8.2}° |{tail}",
+        "{scene:<20} {seed:>4} {kernel:<10} {:>8.4} {:>8.4} {:>8.2} {:>8.4} {:>6.1} {:>+8.1}% {:>8.4} {:>8.2}° |{tail}",
         r.full,
         r.keyframes,
         r.full / r.keyframes,
         r.keyframes_under_full,
         r.fps,
         r.focal_error_pct,
-        r.two_view_error_pct,
         r.intrinsics_floor,
         r.drift_deg
     );
@@ -224,7 +215,6 @@ fn row_of(
         ate_keyframes_under_full_alignment_m: finite(r.keyframes_under_full),
         fps: r.fps,
         focal_error_pct: r.focal_error_pct,
-        two_view_focal_error_pct: finite(r.two_view_error_pct),
         intrinsics_floor_sim3_m: r.intrinsics_floor,
         rotation_drift_max_deg: r.drift_deg,
         with_oracle_depth: prior.map(|p| PriorRow {

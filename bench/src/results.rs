@@ -46,8 +46,6 @@ pub struct AccuracyRow {
     pub fps: f64,
     /// The focal length's error against the truth, percent.
     pub focal_error_pct: f64,
-    /// The two-view criterion's focal error (measured, not applied), percent.
-    pub two_view_focal_error_pct: Option<f64>,
     /// The Sim(3) ATE the run's intrinsics alone leave (`eval::at_intrinsics`), metres.
     pub intrinsics_floor_sim3_m: f64,
     /// Largest orientation drift from the first frame, degrees.

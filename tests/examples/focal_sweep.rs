@@ -1,9 +1,8 @@
 //! The warm-up's intrinsics bootstrap on simulator scenes: every sweep candidate's
 //! score, the swept focal length (principal point at the image centre), the refined
 //! focal length and principal point, and the focal length after the warm-up (`refine`:
-//! with the intrinsics refined by its solves), against the truth; beside them the
-//! two-view criterion's focal length (`FocalSweep::two_view`). A scene whose camera barely moves (walking_static)
-//! may not finish a warm-up in 300 frames.
+//! with the intrinsics refined by its solves), against the truth. A scene whose camera
+//! barely moves (walking_static) may not finish a warm-up in 300 frames.
 //! `cargo run --release -p rvipe-tests --example focal_sweep -- WIDTH [refine] SCENE...`
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -56,18 +55,9 @@ fn main() {
             .map(|(f, e)| format!("{:.0}:{:.5}", f, e))
             .collect();
         let [cx, cy] = sweep.principal_point;
-        let two_view = sweep.two_view.as_ref().map_or("none".to_string(), |t| {
-            format!(
-                "{:.1} ({:+.1}%, score {:.4})",
-                t.focal,
-                100.0 * (t.focal / truth.fx - 1.0),
-                t.score
-            )
-        });
         println!(
             "{name}: true {:.1} swept {:.1} ({:+.1}%) refined {:.1} ({:+.1}%) at ({cx:.1}, {cy:.1}), \
-             true ({:.1}, {:.1}), {} refinement solves; after warm-up {:.1} ({:+.1}%), {:.1} s; \
-             two-view {two_view}\n  {}",
+             true ({:.1}, {:.1}), {} refinement solves; after warm-up {:.1} ({:+.1}%), {:.1} s\n  {}",
             truth.fx,
             sweep.swept_focal,
             100.0 * (sweep.swept_focal / truth.fx - 1.0),

@@ -110,10 +110,10 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         let file: ConfigFile = toml::from_str(&text).unwrap();
         assert_eq!(file.tracker, rvipe_slam::tracker::TrackerConfig::default());
-        // Every field is written out: TrackerConfig's 45 less the kernel and the
-        // intrinsics, which come from the command line.
+        // Every field is written out but those the command line or a model sets
+        // (`#[serde(skip)]`: the kernel and the intrinsics).
         let table: toml::Table = toml::from_str(&text).unwrap();
-        assert_eq!(table["tracker"].as_table().unwrap().len(), 44);
+        assert_eq!(table["tracker"].as_table().unwrap().len(), 43);
         let c = tracker_config(Some(&path), Some(1.0), Some("500,500,319.5,239.5")).unwrap();
         assert_eq!(c.keyframe_flow, 1.0);
         assert!(c.intrinsics.is_some());

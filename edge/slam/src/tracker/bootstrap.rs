@@ -112,10 +112,6 @@ pub struct FocalSweep {
     pub principal_point: [f64; 2],
     /// The rotation-only check once the window was first full (none before).
     pub rotation_check: Option<super::rotation::RotationCheck>,
-    /// The two-view criterion on the same correspondences and range (principal point
-    /// at the image centre), measured for comparison and not applied; none where no
-    /// edge had enough confident correspondences.
-    pub two_view: Option<super::two_view::TwoViewFocal>,
     /// `σ(ln f)` of the sweep's estimate from its score's curvature (none: the score
     /// does not curve; see [`log_focal_sigma`]).
     #[serde(default)]
@@ -212,10 +208,6 @@ impl Tracker {
         let w = self.width as f64;
         let focal_of = |fov_deg: f64| 0.5 * w / (0.5 * fov_deg.to_radians()).tan();
         let (wide, narrow) = (focal_of(SWEEP_FOV_DEG[1]), focal_of(SWEEP_FOV_DEG[0]));
-        let [cx, cy, _] = self.centred(0.0);
-        let centre = Pinhole::new(1.0, 1.0, cx, cy).scaled(1.0 / 8.0);
-        let two_view =
-            super::two_view::two_view_focal(&self.graph, [wide, narrow], (centre.cx, centre.cy));
         let step = (narrow / wide).ln() / (COARSE - 1) as f64;
         let mut squares = Vec::new();
         let mut points: Vec<(f64, f64)> = Vec::with_capacity(COARSE + 2 * FINE);
@@ -295,7 +287,6 @@ impl Tracker {
             focal: log_f.exp(),
             principal_point: [cx, cy],
             rotation_check: None,
-            two_view,
             log_focal_sigma: sigma.is_finite().then_some(sigma),
             unobserved: why,
             prior_focal: prior[2].exp(),

@@ -62,9 +62,6 @@ pub struct TrackerConfig {
     /// Gauss–Newton iterations of the flow's patch alignment once tracking, `[finest
     /// level, each coarser one]`, each ≥ 1 (the warm-up keeps the operator's 12 and 12).
     pub flow_iterations: [usize; 2],
-    /// The keyframe flow's fill pass with `AlignerConfig::structure_fill` (measured and
-    /// off: see its documentation).
-    pub flow_structure_fill: bool,
     /// Weight α_disp of the BA's disparity prior (where keyframes have one), ≥ 0, with
     /// its Huber threshold `prior_huber`.
     pub prior_weight: f64,
@@ -172,7 +169,6 @@ impl Default for TrackerConfig {
             embed_weight: 0.0,
             motion_stride: 2,
             flow_iterations: [6, 4],
-            flow_structure_fill: false,
             frame_delta_px: 0.05,
             prior_weight: 100.0,
             prior_huber: 0.02,

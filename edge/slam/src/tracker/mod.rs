@@ -44,7 +44,6 @@ mod search;
 mod split;
 mod state;
 mod stats;
-mod two_view;
 mod window;
 
 pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
@@ -60,7 +59,6 @@ pub use rotation::RotationCheck;
 pub use split::{Clock, KeyframePart, KeyframeSplit};
 pub use state::{FrameResult, TrackingState};
 pub use stats::TrackerStats;
-pub use two_view::TwoViewFocal;
 
 /// Why a frame could not be processed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -295,7 +293,6 @@ impl Tracker {
             workers: std::array::from_fn(|_| {
                 let aligner = PatchAligner::new(AlignerConfig {
                     top_level: config.levels - 1,
-                    structure_fill: config.flow_structure_fill,
                     ..AlignerConfig::default()
                 });
                 FlowWorker::new(aligner, gw * gh)
