@@ -34,18 +34,20 @@ pub struct IntrinsicsRow {
     pub seed: u64,
     /// True focal length, pixels.
     pub true_fx: f64,
-    /// Estimated focal length, pixels.
-    pub fx: f64,
+    /// Estimated focal length, pixels (null: the run failed).
+    pub fx: Option<f64>,
     /// `fx / true_fx − 1`, percent.
-    pub focal_error_pct: f64,
+    pub focal_error_pct: Option<f64>,
     /// Principal point error (the larger of x and y), percent of the image width.
-    pub principal_point_error_pct: f64,
+    pub principal_point_error_pct: Option<f64>,
     /// Reported σ of `fx`, percent of `fx` (null: none reported).
     pub sigma_pct: Option<f64>,
     /// `|error| / σ` (null without a σ).
     pub error_in_sigma: Option<f64>,
-    /// What determined the focal length (`intrinsics.json` `source`).
+    /// What determined the focal length (`intrinsics.json` `source`), or `failed`.
     pub source: String,
+    /// Why the run failed (it then has no estimate).
+    pub failure: Option<String>,
 }
 
 /// Median and worst `|focal error|` of a group of rows, percent.
@@ -72,12 +74,16 @@ pub struct IntrinsicsResult {
     pub observed: Option<ErrorSummary>,
     /// Runs that kept the prior.
     pub prior: Option<ErrorSummary>,
+    /// Runs that failed (no estimate: too few keyframes, an error).
+    pub failed: usize,
     /// Share of runs with a σ whose error is within 3σ.
     pub within_3_sigma: f64,
 }
 
 fn summary<'a>(rows: impl Iterator<Item = &'a IntrinsicsRow>) -> Option<ErrorSummary> {
-    let mut e: Vec<f64> = rows.map(|r| r.focal_error_pct.abs()).collect();
+    let mut e: Vec<f64> = rows
+        .filter_map(|r| r.focal_error_pct.map(f64::abs))
+        .collect();
     if e.is_empty() {
         return None;
     }
@@ -91,6 +97,21 @@ fn summary<'a>(rows: impl Iterator<Item = &'a IntrinsicsRow>) -> Option<ErrorSum
 
 fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<IntrinsicsRow> {
     let input = format!("sim:{scene}:seed={seed}:fov={fov}");
+    let spec = rvipe_sim::SimSpec::parse(input.trim_start_matches("sim:"))?;
+    let truth = spec.config().camera();
+    let failed = |e: anyhow::Error| IntrinsicsRow {
+        scene: scene.to_string(),
+        fov_deg: fov,
+        seed,
+        true_fx: truth.fx,
+        fx: None,
+        focal_error_pct: None,
+        principal_point_error_pct: None,
+        sigma_pct: None,
+        error_in_sigma: None,
+        source: "failed".into(),
+        failure: Some(format!("{e:#}")),
+    };
     let out = std::env::temp_dir().join(format!(
         "rvipe-bench-intrinsics-{}-{scene}-{fov}-{seed}",
         std::process::id()
@@ -99,13 +120,14 @@ fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<Intr
     opts.frames = Some(b.frames);
     opts.existing = rvipe_daemon::out_dir::Existing::Replace;
     opts.features = FeatureChoice::Descriptor;
-    run(&opts).with_context(|| input.clone())?;
+    let ran = run(&opts);
+    let _ = std::fs::remove_dir_all(&out);
+    if let Err(e) = ran {
+        return Ok(failed(e));
+    }
     let file = out.join("intrinsics.json");
     let k: IntrinsicsFile = serde_json::from_slice(&std::fs::read(&file)?)
         .with_context(|| file.display().to_string())?;
-    let _ = std::fs::remove_dir_all(&out);
-    let spec = rvipe_sim::SimSpec::parse(input.trim_start_matches("sim:"))?;
-    let truth = spec.config().camera();
     let error = k.fx / truth.fx - 1.0;
     let pp = (k.cx - truth.cx).abs().max((k.cy - truth.cy).abs()) / k.width as f64;
     let sigma = k.fx_sigma.map(|s| s / k.fx);
@@ -114,12 +136,13 @@ fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<Intr
         fov_deg: fov,
         seed,
         true_fx: truth.fx,
-        fx: k.fx,
-        focal_error_pct: 100.0 * error,
-        principal_point_error_pct: 100.0 * pp,
+        fx: Some(k.fx),
+        focal_error_pct: Some(100.0 * error),
+        principal_point_error_pct: Some(100.0 * pp),
         sigma_pct: sigma.map(|s| 100.0 * s),
         error_in_sigma: sigma.map(|s| error.abs() / s),
         source: k.source,
+        failure: None,
     })
 }
 
@@ -135,17 +158,20 @@ pub fn intrinsics(b: &IntrinsicsBench) -> Result<IntrinsicsResult> {
                 let r = one_run(b, scene, fov, seed)?;
                 let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
                 println!(
-                    "{:20} {:4.0} {:5} {:9.1} {:7.1} {:+9.1}% {:6.2}% {:>6}% {:>7}  {}",
+                    "{:20} {:4.0} {:5} {:9.1} {:>7} {:>9}% {:>6}% {:>6}% {:>7}  {}{}",
                     r.scene,
                     r.fov_deg,
                     r.seed,
                     r.true_fx,
-                    r.fx,
-                    r.focal_error_pct,
-                    r.principal_point_error_pct,
+                    opt(r.fx),
+                    opt(r.focal_error_pct),
+                    opt(r.principal_point_error_pct),
                     opt(r.sigma_pct),
                     opt(r.error_in_sigma),
-                    r.source
+                    r.source,
+                    r.failure
+                        .as_deref()
+                        .map_or(String::new(), |f| format!(": {f}"))
                 );
                 rows.push(r);
             }
@@ -156,8 +182,12 @@ pub fn intrinsics(b: &IntrinsicsBench) -> Result<IntrinsicsResult> {
     Ok(IntrinsicsResult {
         bench: "intrinsics".into(),
         frames: b.frames,
-        observed: summary(rows.iter().filter(|r| r.source != "prior")),
+        observed: summary(
+            rows.iter()
+                .filter(|r| r.source != "prior" && r.failure.is_none()),
+        ),
         prior: summary(rows.iter().filter(|r| r.source == "prior")),
+        failed: rows.iter().filter(|r| r.failure.is_some()).count(),
         within_3_sigma: within as f64 / with_sigma.len().max(1) as f64,
         rows,
     })

@@ -336,7 +336,7 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
     )?;
     writeln!(
         t,
-        "| scene | fov ° | focal error % | σ % | motion | rotation | prior |\n|---|---|---|---|---|---|---|"
+        "| scene | fov ° | focal error % | σ % | motion | rotation | prior | failed |\n|---|---|---|---|---|---|---|---|"
     )?;
     let mut groups: Vec<(String, f64)> = Vec::new();
     for row in &r.rows {
@@ -353,7 +353,7 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
             .iter()
             .filter(|x| x.scene == scene && x.fov_deg == fov)
             .collect();
-        let errors: Vec<f64> = rows.iter().map(|x| x.focal_error_pct).collect();
+        let errors: Vec<f64> = rows.iter().filter_map(|x| x.focal_error_pct).collect();
         let (median, worst) = median_worst_signed(&errors);
         let mut sigmas: Vec<f64> = rows.iter().filter_map(|x| x.sigma_pct).collect();
         let sigma = match median_max(&mut sigmas).0 {
@@ -363,10 +363,11 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
         let count = |source: &str| rows.iter().filter(|x| x.source == source).count();
         writeln!(
             t,
-            "| {scene} | {fov:.0} | {median:+.1} / {worst:+.1} | {sigma} | {} | {} | {} |",
+            "| {scene} | {fov:.0} | {median:+.1} / {worst:+.1} | {sigma} | {} | {} | {} | {} |",
             count("motion"),
             count("rotation"),
-            count("prior")
+            count("prior"),
+            count("failed")
         )?;
     }
     let line = |s: &Option<crate::intrinsics::ErrorSummary>| {
@@ -379,9 +380,10 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
     };
     writeln!(
         t,
-        "\nDetermined by the motion or the rotation check: {}. The prior kept: {}. Runs with a σ whose error lies within 3σ: {:.0} %.",
+        "\nDetermined by the motion or the rotation check: {}. The prior kept: {}. Failed (no estimate): {}. Runs with a σ whose error lies within 3σ: {:.0} %.",
         line(&r.observed),
         line(&r.prior),
+        r.failed,
         100.0 * r.within_3_sigma
     )?;
     Ok(())

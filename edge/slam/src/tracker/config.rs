@@ -16,6 +16,11 @@ pub struct TrackerConfig {
     /// A frame becomes a keyframe when the mean flow of the confident cells against the
     /// last keyframe exceeds this many grid pixels (1/8 resolution).
     pub keyframe_flow: f32,
+    /// Share of the flow a rotation explains that counts towards `keyframe_flow` once a
+    /// frame has a pose (0–1; 1: the plain mean flow): the rest is the parallax left
+    /// after the frame's estimated rotation is taken out, so a turning camera makes no
+    /// keyframe for flow that gives no baseline.
+    pub keyframe_rotation_share: f32,
     /// A frame also becomes a keyframe when this many frames have been measured against
     /// the newest keyframe and its mean flow is at least half of `keyframe_flow` (slow
     /// motion); 0: only the flow threshold decides.
@@ -153,6 +158,7 @@ impl Default for TrackerConfig {
         Self {
             levels: 4,
             keyframe_flow: 2.0,
+            keyframe_rotation_share: 1.0,
             keyframe_max_gap: 20,
             keyframe_still_gap: 24,
             window: 16,
@@ -231,6 +237,12 @@ impl TrackerConfig {
             return Err(format!(
                 "map_prior_band must be a non-negative number or inf, not {}",
                 self.map_prior_band
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.keyframe_rotation_share) {
+            return Err(format!(
+                "keyframe_rotation_share must lie in [0, 1], not {}",
+                self.keyframe_rotation_share
             ));
         }
         if self.initial_fov_deg >= 179.0 {

@@ -149,6 +149,7 @@ pub struct FrameFront {
     /// against it later stays a frame).
     proposed: Option<usize>,
     keyframe_flow: f32,
+    keyframe_rotation_share: f32,
     keyframe_max_gap: usize,
     keyframe_still_gap: usize,
     /// The keyframe number the last frame was measured against and how many frames
@@ -181,6 +182,7 @@ impl FrameFront {
             previous: None,
             proposed: None,
             keyframe_flow: config.keyframe_flow,
+            keyframe_rotation_share: config.keyframe_rotation_share,
             keyframe_max_gap: config.keyframe_max_gap,
             keyframe_still_gap: config.keyframe_still_gap,
             since: None,
@@ -354,8 +356,16 @@ impl FrameFront {
         let gap = |g: usize| g > 0 && since >= g;
         let stale = (gap(self.keyframe_max_gap) && mean_flow >= 0.5 * self.keyframe_flow)
             || gap(self.keyframe_still_gap);
+        let share = self.keyframe_rotation_share;
+        let distance = match frame.relative {
+            Some(relative) if share < 1.0 => {
+                let parallax = mean_parallax(&self.field, gw, &kf.intrinsics, &relative);
+                share * mean_flow + (1.0 - share) * parallax
+            }
+            _ => mean_flow,
+        };
         let keyframe =
-            !lost && (mean_flow >= self.keyframe_flow || stale) && self.proposed != Some(kf.number);
+            !lost && (distance >= self.keyframe_flow || stale) && self.proposed != Some(kf.number);
         if keyframe {
             self.proposed = Some(kf.number);
         }
@@ -369,6 +379,37 @@ impl FrameFront {
             state,
             keyframe_pose: kf.camera_from_world,
         })
+    }
+}
+
+/// The mean length (grid pixels) of the confident cells' flow in `field` left after the
+/// rotation of `frame_from_keyframe` is taken out: each cell's target against where the
+/// rotation alone (a homography, whatever the depth) takes it.
+fn mean_parallax(
+    field: &FlowField,
+    grid_width: usize,
+    k: &Pinhole,
+    frame_from_keyframe: &Se3,
+) -> f32 {
+    let r = frame_from_keyframe.rotation;
+    let (mut sum, mut count) = (0f64, 0usize);
+    for (u, (t, w)) in field.target.iter().zip(&field.weight).enumerate() {
+        if w[0].min(w[1]) <= MIN_WEIGHT {
+            continue;
+        }
+        let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
+        let ray = r * nalgebra::Vector3::new((x - k.cx) / k.fx, (y - k.cy) / k.fy, 1.0);
+        if ray.z <= 1e-9 {
+            continue;
+        }
+        let (px, py) = (k.fx * ray.x / ray.z + k.cx, k.fy * ray.y / ray.z + k.cy);
+        sum += (f64::from(t[0]) - px).hypot(f64::from(t[1]) - py);
+        count += 1;
+    }
+    if count == 0 {
+        0.0
+    } else {
+        (sum / count as f64) as f32
     }
 }
 
@@ -443,4 +484,54 @@ fn last_keyframe<'a>(
         grid_width: graph.width,
         initialised,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    /// The flow field of an 80×60 grid at 2 m under `frame_from_keyframe`.
+    fn field(k: &Pinhole, frame_from_keyframe: &Se3) -> FlowField {
+        let (w, h) = (80, 60);
+        let mut f = FlowField {
+            width: w,
+            height: h,
+            target: Vec::new(),
+            weight: vec![[1.0; 2]; w * h],
+        };
+        for u in 0..w * h {
+            let (x, y) = ((u % w) as f64, (u / w) as f64);
+            let p = 2.0 * Vector3::new((x - k.cx) / k.fx, (y - k.cy) / k.fy, 1.0);
+            let q = frame_from_keyframe.rotation * p + frame_from_keyframe.translation;
+            let t = [k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy];
+            f.target.push([t[0] as f32, t[1] as f32]);
+        }
+        f
+    }
+
+    #[test]
+    fn a_rotation_leaves_no_parallax_and_a_translation_all_of_it() {
+        let k = Pinhole::new(66.0, 66.0, 39.5, 29.5);
+        let turn = Se3 {
+            rotation: UnitQuaternion::from_euler_angles(0.01, 0.04, 0.0),
+            translation: Vector3::zeros(),
+        };
+        let parallax = mean_parallax(&field(&k, &turn), 80, &k, &turn);
+        assert!(parallax < 1e-3, "{parallax}");
+        let slide = Se3 {
+            rotation: UnitQuaternion::identity(),
+            translation: Vector3::new(0.05, 0.0, 0.0),
+        };
+        // 5 cm at 2 m: 66 · 0.025 = 1.65 grid px for every cell.
+        let parallax = mean_parallax(&field(&k, &slide), 80, &k, &slide);
+        assert!((parallax - 1.65).abs() < 1e-3, "{parallax}");
+        // Both: the rotation's part goes, the translation's stays.
+        let both = Se3 {
+            rotation: turn.rotation,
+            translation: slide.translation,
+        };
+        let parallax = mean_parallax(&field(&k, &both), 80, &k, &both);
+        assert!((parallax - 1.65).abs() < 0.1, "{parallax}");
+    }
 }
