@@ -87,6 +87,13 @@ fn benches(a: &ReportArgs) -> Vec<(&'static str, Vec<String>)> {
             a.frames
         ))
     };
+    // The keyframe rule side by side: turning, translating and still cameras.
+    let keyframes = |config: &str| {
+        words(&format!(
+            "accuracy --features descriptor --kernels huber:0.3 --no-prior --scenes walking_rpy,walking_halfsphere,walking_xyz,walking_static --seeds {seeds} --frames {}{config}",
+            a.frames
+        ))
+    };
     let pipeline = |input: &str| {
         words(&format!(
             "pipeline --input {input} --features descriptor --rates 10,30 --frames {}",
@@ -99,6 +106,11 @@ fn benches(a: &ReportArgs) -> Vec<(&'static str, Vec<String>)> {
         ("pipeline-turning", pipeline("sim:walking_rpy")),
         ("accuracy", accuracy("descriptor")),
         ("intrinsics", words(&format!("intrinsics --seeds {seeds}"))),
+        ("accuracy-keyframes", keyframes("")),
+        (
+            "accuracy-keyframes-plain-flow",
+            keyframes(" --config bench/configs/keyframe-plain-flow.toml"),
+        ),
     ]
 }
 
@@ -404,6 +416,12 @@ fn render(saved: &[Saved]) -> Result<String> {
             }
             "pipeline-translating" => "The daemon's three processes, translating camera",
             "pipeline-turning" => "The daemon's three processes, turning camera",
+            "accuracy-keyframes" => {
+                "Keyframes with the rotation taken out of their distance (the default), user's path"
+            }
+            "accuracy-keyframes-plain-flow" => {
+                "The same runs with the plain mean flow as the keyframe distance (the rule before)"
+            }
             "intrinsics" => {
                 "Intrinsics on the user's path, cameras far from the prior (SIMULATED scenes)"
             }
