@@ -121,13 +121,14 @@ fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<Intr
     opts.existing = rvipe_daemon::out_dir::Existing::Replace;
     opts.features = FeatureChoice::Descriptor;
     let ran = run(&opts);
+    let file = out.join("intrinsics.json");
+    let read = std::fs::read(&file);
     let _ = std::fs::remove_dir_all(&out);
     if let Err(e) = ran {
         return Ok(failed(e));
     }
-    let file = out.join("intrinsics.json");
-    let k: IntrinsicsFile = serde_json::from_slice(&std::fs::read(&file)?)
-        .with_context(|| file.display().to_string())?;
+    let k: IntrinsicsFile =
+        serde_json::from_slice(&read?).with_context(|| file.display().to_string())?;
     let error = k.fx / truth.fx - 1.0;
     let pp = (k.cx - truth.cx).abs().max((k.cy - truth.cy).abs()) / k.width as f64;
     let sigma = k.fx_sigma.map(|s| s / k.fx);

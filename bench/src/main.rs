@@ -41,7 +41,7 @@ enum Command {
         )]
         scenes: Vec<String>,
         /// Horizontal fields of view of the simulated camera, degrees (comma separated).
-        #[arg(long, value_delimiter = ',', default_value = "45,62,90")]
+        #[arg(long, value_delimiter = ',', default_value = "45,90")]
         fovs: Vec<f64>,
         /// Simulator seeds (comma separated).
         #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5")]
