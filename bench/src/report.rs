@@ -106,7 +106,10 @@ fn benches(a: &ReportArgs) -> Vec<(&'static str, Vec<String>)> {
         ("pipeline-turning", pipeline("sim:walking_rpy")),
         ("accuracy", accuracy("descriptor")),
         ("intrinsics", words(&format!("intrinsics --seeds {seeds}"))),
-        ("accuracy-keyframes", keyframes("")),
+        (
+            "accuracy-keyframes",
+            keyframes(" --config bench/configs/keyframe-rotation-share.toml"),
+        ),
         (
             "accuracy-keyframes-plain-flow",
             keyframes(" --config bench/configs/keyframe-plain-flow.toml"),
@@ -417,10 +420,10 @@ fn render(saved: &[Saved]) -> Result<String> {
             "pipeline-translating" => "The daemon's three processes, translating camera",
             "pipeline-turning" => "The daemon's three processes, turning camera",
             "accuracy-keyframes" => {
-                "Keyframes with the rotation taken out of their distance (the default), user's path"
+                "Keyframes with the rotation taken out of their distance (keyframe_rotation_share 0.3, the default at the commit it ran at, not now), user's path"
             }
             "accuracy-keyframes-plain-flow" => {
-                "The same runs with the plain mean flow as the keyframe distance (the rule before)"
+                "The same runs with the plain mean flow as the keyframe distance (keyframe_rotation_share 1, the default)"
             }
             "intrinsics" => {
                 "Intrinsics on the user's path, cameras far from the prior (SIMULATED scenes)"

@@ -158,7 +158,7 @@ impl Default for TrackerConfig {
         Self {
             levels: 4,
             keyframe_flow: 2.0,
-            keyframe_rotation_share: 0.3,
+            keyframe_rotation_share: 1.0,
             keyframe_max_gap: 20,
             keyframe_still_gap: 24,
             window: 16,
