@@ -26,27 +26,15 @@ fn swept_with(scene: SceneName, fov_deg: f64, refine_principal_point: bool) -> (
         ..SimConfig::new(scene)
     };
     let truth = Simulator::new(config).unwrap().intrinsics();
-    let mut tracker = Tracker::new(
+    let tracker = warmed_up(
+        config,
         TrackerConfig {
             keyframe_flow: 1.0,
             initial_fov_deg: fov_deg,
             refine_principal_point,
             ..TrackerConfig::default()
         },
-        w,
-        h,
     );
-    let mut source = rvipe_capture::SimSource::new(config).unwrap();
-    let mut pixels = vec![0u8; 3 * w * h];
-    for _ in 0..200 {
-        if tracker.focal_sweep().is_some() {
-            break;
-        }
-        let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-        tracker
-            .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
-            .unwrap();
-    }
     let sweep = tracker.focal_sweep().expect("the warm-up ran");
     let k = tracker.intrinsics();
     assert_eq!(k.fx, sweep.focal, "the chosen focal length is kept");
@@ -225,18 +213,11 @@ fn a_still_camera_warms_up_with_the_principal_point_at_the_centre() {
     assert_eq!([tracker.intrinsics().cx, tracker.intrinsics().cy], centre);
 }
 
-/// The warm-up of a calibration-free tracker on `config`'s frames (320×240 scenes);
-/// returns the tracker once its sweep has run.
-fn warmed_up(config: SimConfig) -> Tracker {
+/// A calibration-free tracker of `tracker` parameters on `config`'s frames, once its
+/// sweep has run (or after 200 frames).
+fn warmed_up(config: SimConfig, tracker: TrackerConfig) -> Tracker {
     let (w, h) = (config.width, config.height);
-    let mut tracker = Tracker::new(
-        TrackerConfig {
-            keyframe_flow: 1.0,
-            ..TrackerConfig::default()
-        },
-        w,
-        h,
-    );
+    let mut tracker = Tracker::new(tracker, w, h);
     let mut source = rvipe_capture::SimSource::new(config).unwrap();
     let mut pixels = vec![0u8; 3 * w * h];
     for _ in 0..200 {
@@ -251,6 +232,14 @@ fn warmed_up(config: SimConfig) -> Tracker {
     tracker
 }
 
+/// The defaults at a quarter of the size (a lower keyframe threshold).
+fn calibration_free() -> TrackerConfig {
+    TrackerConfig {
+        keyframe_flow: 1.0,
+        ..TrackerConfig::default()
+    }
+}
+
 #[test]
 fn a_wide_camera_far_from_the_prior_is_observed_with_a_sigma_that_covers_its_error() {
     // 90° of field of view: the prior (60°) is 73 % off; the translating camera's motion
@@ -262,7 +251,7 @@ fn a_wide_camera_far_from_the_prior_is_observed_with_a_sigma_that_covers_its_err
         ..SimConfig::new(SceneName::WalkingXyz)
     };
     let truth = config.camera();
-    let tracker = warmed_up(config);
+    let tracker = warmed_up(config, calibration_free());
     let sweep = tracker.focal_sweep().expect("the warm-up ran");
     let k = tracker.intrinsics();
     let error = k.fx / truth.fx - 1.0;
@@ -286,7 +275,7 @@ fn a_camera_narrower_than_the_search_range_keeps_the_prior_never_the_bound() {
         fov_deg: Some(20.0),
         ..SimConfig::new(SceneName::WalkingXyz)
     };
-    let tracker = warmed_up(config);
+    let tracker = warmed_up(config, calibration_free());
     let sweep = tracker.focal_sweep().expect("the warm-up ran");
     let prior = 160.0 / (30f64).to_radians().tan();
     eprintln!(
