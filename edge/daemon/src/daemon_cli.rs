@@ -107,6 +107,8 @@ pub struct BackendArgs {
     /// same results as `rvipe run`).
     #[arg(long, default_value = "thread", value_parser = ["thread", "inline"])]
     mapping: String,
+    #[command(flatten)]
+    viewer: rvipe_daemon::viewer::ViewerArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -167,6 +169,7 @@ pub fn backend(args: &BackendArgs) -> Result<()> {
         idle_exit_s: args.idle_exit,
         ba_budget_ms,
         mapping_thread: thread,
+        viewer: args.viewer.target()?,
     })
     .map(|_| ())
 }

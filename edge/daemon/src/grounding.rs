@@ -219,9 +219,19 @@ fn default_top_k() -> usize {
     5
 }
 
-/// Answers `request` over `g`: the JSON object `rvipe query` prints, and every voxel's
-/// score.
-pub fn answer(g: &mut Grounder, request: &QueryRequest) -> Result<(serde_json::Value, Vec<f32>)> {
+/// What a query found.
+#[derive(Debug, Clone)]
+pub struct Answer {
+    /// The JSON object `rvipe query` prints.
+    pub json: serde_json::Value,
+    /// Every voxel's score, in the map's voxel order.
+    pub scores: Vec<f32>,
+    /// The hits, best first.
+    pub hits: Vec<Hit>,
+}
+
+/// Answers `request` over `g`.
+pub fn answer(g: &mut Grounder, request: &QueryRequest) -> Result<Answer> {
     let negatives = !request.no_negatives && request.example.is_none();
     let mut config = QueryConfig {
         top_k: request.top_k,
@@ -245,7 +255,7 @@ pub fn answer(g: &mut Grounder, request: &QueryRequest) -> Result<(serde_json::V
         "threshold": config.threshold, "hits": hits_json(&hits), "map_voxels": g.map.len(),
         "features": g.map.features(), "query_ms": t.elapsed().as_secs_f64() * 1e3,
     });
-    Ok((json, scores))
+    Ok(Answer { json, scores, hits })
 }
 
 /// Answers live requests (JSON bytes) over a map that grows: the grounder is made on
@@ -283,7 +293,7 @@ impl LiveAnswerer {
             }
             self.fused = map.fused_keyframes();
             let g = self.grounder.as_mut().context("grounder")?;
-            let (mut json, _) = answer(g, &req)?;
+            let mut json = answer(g, &req)?.json;
             json["live"] = serde_json::json!(true);
             json["fused_keyframes"] = serde_json::json!(self.fused);
             Ok(json)

@@ -21,3 +21,4 @@ pub mod semantic_eval;
 pub mod session;
 pub mod simulated;
 pub mod stages;
+pub mod viewer;

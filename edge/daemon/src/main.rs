@@ -136,6 +136,8 @@ struct RunArgs {
     /// counted and logged).
     #[arg(long, default_value_t = rvipe_daemon::pipeline::DEFAULT_MAX_BAD_FRAMES)]
     max_bad_frames: usize,
+    #[command(flatten)]
+    viewer: rvipe_daemon::viewer::ViewerArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -171,6 +173,10 @@ struct QueryArgs {
     /// Also write the map as PLY with every voxel's score.
     #[arg(long)]
     ply: Option<PathBuf>,
+    /// The map coloured by score and the hits as boxes, for the rerun viewer (`--map`
+    /// only).
+    #[command(flatten)]
+    viewer: rvipe_daemon::viewer::ViewerArgs,
 }
 
 #[derive(Subcommand, Debug)]
@@ -274,6 +280,7 @@ fn run(args: &RunArgs) -> Result<()> {
             _ => Existing::Refuse,
         },
         max_bad_frames: args.max_bad_frames,
+        viewer: args.viewer.target()?,
         ..RunOptions::new(&args.input, &args.out)
     };
     opts.tracker = rvipe_daemon::config::tracker_config(
@@ -328,9 +335,10 @@ fn query(args: &QueryArgs) -> Result<()> {
     if request.text.is_none() == request.example.is_none() {
         bail!("give --text or --example");
     }
+    let recording = args.viewer.target()?;
     if let Some(prefix) = &args.live {
-        if args.ply.is_some() {
-            bail!("--ply needs --map");
+        if args.ply.is_some() || recording.is_some() {
+            bail!("--ply and --rerun need --map");
         }
         let mut body =
             serde_json::json!({"top_k": request.top_k, "no_negatives": request.no_negatives});
@@ -363,13 +371,25 @@ fn query(args: &QueryArgs) -> Result<()> {
     if let Some(ply) = &args.ply {
         check_ply_target(ply)?;
     }
+    let recording = recording
+        .map(|t| t.claim(rvipe_daemon::out_dir::Existing::Refuse))
+        .transpose()?;
     let t0 = std::time::Instant::now();
     let mut g = Grounder::open(map, args.models.as_deref())?;
     let load_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let (mut json, scores) = answer(&mut g, &request)?;
+    let rvipe_daemon::grounding::Answer {
+        mut json,
+        scores,
+        hits,
+    } = answer(&mut g, &request)?;
     json["load_ms"] = serde_json::json!(load_ms);
     if let Some(ply) = &args.ply {
         rvipe_daemon::map_files::save_ply(ply, &g.map, Some(&scores))?;
+    }
+    if let Some(target) = recording {
+        let mut viewer = rvipe_daemon::viewer::Viewer::open(&target, "rvipe query")?;
+        viewer.query(&g.map, &scores, &hits);
+        viewer.flush();
     }
     println!("{json}");
     Ok(())

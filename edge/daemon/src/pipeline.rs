@@ -8,6 +8,7 @@ use crate::out_dir::Existing;
 use crate::outputs::write_report;
 use crate::report::{Intake, Latency, MemoryReport, Percentiles, Producer, Report};
 use crate::session::{Session, SessionOptions};
+use crate::viewer::{Viewer, ViewerTarget};
 use anyhow::{Result, anyhow, bail};
 use rvipe_slam::map::VoxelMap;
 use rvipe_slam::tracker::TrackerConfig;
@@ -52,6 +53,8 @@ pub struct RunOptions {
     pub existing: Existing,
     /// Unreadable frames in a row (each skipped, counted and logged) that end the run.
     pub max_bad_frames: usize,
+    /// Record for the rerun viewer.
+    pub viewer: Option<ViewerTarget>,
 }
 
 impl RunOptions {
@@ -72,6 +75,7 @@ impl RunOptions {
             depth: crate::depth_prior::DepthChoice::None,
             existing: Existing::Refuse,
             max_bad_frames: DEFAULT_MAX_BAD_FRAMES,
+            viewer: None,
         }
     }
 }
@@ -202,8 +206,16 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         crate::depth_prior::DepthSource::choose(opts.depth, &opts.input, w, h, &mut models)?;
     tracing::info!("depth prior: {}", depth.label());
     let depth_label = depth.label();
+    let recording = opts
+        .viewer
+        .as_ref()
+        .map(|t| t.claim(opts.existing))
+        .transpose()?;
     // Every option is taken: only now is the output folder touched.
     let segment_kept = crate::out_dir::claim(&opts.out, opts.existing)?;
+    let viewer = recording
+        .map(|t| Viewer::open(&t, "rvipe run"))
+        .transpose()?;
     // Installs the SIGINT / SIGTERM handlers: from here a signal ends the frame loop.
     rvipe_ipc::shm::termination_requested();
 
@@ -221,6 +233,7 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         features_label: label.clone(),
         ba_budget_ms: 0.0,
         mapping_queue: None,
+        viewer,
     };
     // Made at the first frame, which an intrinsics model may seed the intrinsics from.
     let mut session: Option<Session> = None;

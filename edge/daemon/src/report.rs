@@ -73,6 +73,18 @@ pub struct Report {
     pub earlier_run_kept_in: Option<String>,
     /// Times the capture restarted (a new segment each; backend only).
     pub capture_restarts: u64,
+    /// The rerun recording (null without `--rerun` / `--rerun-connect`).
+    pub viewer: Option<ViewerSummary>,
+}
+
+/// Where the session recorded for the rerun viewer.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ViewerSummary {
+    /// The `.rrd` file or the viewer's address.
+    pub recording: String,
+    /// Items the recording refused (logged; the run went on).
+    pub errors: usize,
 }
 
 /// Frames not tracked and outputs not written, each counted where it happened.

@@ -6,13 +6,16 @@
 use crate::config::{IntrinsicsSeed, seed_intrinsics};
 use crate::mapping::MapBuilder;
 use crate::outputs::{TrajectoryWriter, finish_outputs, write_intrinsics};
-use crate::report::{IntrinsicsSource, MapSummary, MappingThread, PcaSummary, Report, Tracking};
+use crate::report::{
+    IntrinsicsSource, MapSummary, MappingThread, PcaSummary, Report, Tracking, ViewerSummary,
+};
 use crate::stages::SplitStats;
 use crate::stages::mapper::{FrameOutcome, ThreadedMapper};
+use crate::viewer::{FramePixels, FrameView, Viewer};
 use anyhow::{Context, Result, anyhow};
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_slam::map::VoxelMap;
-use rvipe_slam::tracker::{BaBudget, Frame, Tracker, TrackerConfig};
+use rvipe_slam::tracker::{BaBudget, Frame, Pixels, Tracker, TrackerConfig};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -38,7 +41,12 @@ pub struct SessionOptions {
     /// The keyframe work on the mapping thread with a queue of this many frames; none:
     /// every frame tracked to the end before the next.
     pub mapping_queue: Option<usize>,
+    /// Where the session records for the rerun viewer, if anywhere.
+    pub viewer: Option<Viewer>,
 }
+
+/// The viewer gets the map after this many keyframes (and at the end).
+const VIEWER_MAP_EVERY: usize = 5;
 
 /// Where the tracker runs.
 #[derive(Debug)]
@@ -70,6 +78,9 @@ pub struct Session {
     write_failures: usize,
     /// The mapping thread's summary, once it has finished.
     mapping_thread: Option<MappingThread>,
+    viewer: Option<Viewer>,
+    /// Keyframes proposed and queued so far (what the viewer is told).
+    keyframes_seen: usize,
 }
 
 impl Session {
@@ -123,6 +134,8 @@ impl Session {
             keyframe_split: SplitStats::default(),
             write_failures: 0,
             mapping_thread: None,
+            viewer: opts.viewer.clone(),
+            keyframes_seen: 0,
         })
     }
 
@@ -182,6 +195,11 @@ impl Session {
     /// happens there.
     pub fn frame(&mut self, seq: u64, frame: Frame) -> Result<FrameOutcome> {
         let timestamp_s = frame.timestamp_s;
+        let started = Instant::now();
+        let pixels = match frame.pixels {
+            Pixels::Rgb(rgb) => FramePixels::Rgb(rgb),
+            Pixels::Intensity { intensity, .. } => FramePixels::Intensity(intensity),
+        };
         let host = self.host.as_mut().context("the session has ended")?;
         let outcome = match host {
             Host::Threaded(mapper) => mapper.frame(frame)?,
@@ -226,11 +244,34 @@ impl Session {
                 FrameOutcome {
                     result,
                     world_from_camera: tracker.latest_pose().map(|p| p.world_from_camera),
+                    intrinsics: Some(tracker.intrinsics()),
                     keyframe_number: result.keyframe.then(|| tracker.keyframe_count() - 1),
                 }
             }
         };
         self.frames.push((seq, timestamp_s));
+        if let Some(n) = outcome.keyframe_number {
+            self.keyframes_seen = n + 1;
+        }
+        if let Some(viewer) = self.viewer.as_mut() {
+            let keyframe = outcome.keyframe_number.is_some();
+            viewer.frame(&FrameView {
+                seq,
+                timestamp_s,
+                // The first keyframe is the world's origin, before it is committed too.
+                world_from_camera: outcome.world_from_camera.or_else(|| {
+                    (outcome.keyframe_number == Some(0)).then(rvipe_calib::Se3::identity)
+                }),
+                intrinsics: outcome.intrinsics,
+                size: self.size,
+                keyframes: self.keyframes_seen,
+                track_ms: started.elapsed().as_secs_f64() * 1e3,
+                keyframe_pixels: keyframe.then_some(pixels),
+            });
+            if keyframe && self.keyframes_seen.is_multiple_of(VIEWER_MAP_EVERY) {
+                record_map(viewer, &self.builder);
+            }
+        }
         Ok(outcome)
     }
 
@@ -274,6 +315,11 @@ impl Session {
             Err(_) => Err(anyhow!("map builder poisoned")),
         };
         self.host = Some(Host::Inline(tracker));
+        if let Some(viewer) = self.viewer.as_mut() {
+            record_map(viewer, &self.builder);
+            viewer.trajectories(&self.out);
+            viewer.flush();
+        }
         finished
     }
 
@@ -302,6 +348,10 @@ impl Session {
             pca: tracker.and_then(|t| t.pca().map(PcaSummary::of)),
             map,
             mapping_thread: self.mapping_thread.clone(),
+            viewer: self.viewer.as_ref().map(|v| ViewerSummary {
+                recording: v.label().to_string(),
+                errors: v.errors(),
+            }),
             ..report
         };
         report.intake.write_failures += self.write_failures;
@@ -309,5 +359,14 @@ impl Session {
             report.latency.keyframe_split = Some(self.keyframe_split.summary());
         }
         report
+    }
+}
+
+/// The fused map so far into the viewer (nothing before the first keyframe is fused).
+fn record_map(viewer: &mut Viewer, builder: &Mutex<MapBuilder>) {
+    if let Ok(b) = builder.lock()
+        && let Some(map) = b.map()
+    {
+        viewer.map(map);
     }
 }

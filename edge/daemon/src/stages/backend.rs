@@ -15,6 +15,7 @@ use crate::out_dir::{Existing, claim};
 use crate::outputs::write_report;
 use crate::report::{Intake, Latency, Producer, Report};
 use crate::session::{Session, SessionOptions};
+use crate::viewer::{Viewer, ViewerTarget};
 use anyhow::{Context, Result, anyhow};
 use rvipe_ipc::query::QueryServer;
 use rvipe_ipc::shm::{ShmFeaturesSubscriber, ShmMessagePublisher, ShmNode, SliceServiceConfig};
@@ -61,6 +62,8 @@ pub struct BackendOptions {
     /// never waits for it; else inline, each frame tracked to the end before the next
     /// (the same results as `rvipe run`).
     pub mapping_thread: bool,
+    /// Record for the rerun viewer (one recording over every segment).
+    pub viewer: Option<ViewerTarget>,
 }
 
 fn label_of(source: u32) -> &'static str {
@@ -90,6 +93,7 @@ pub struct Backend {
     pub meter: Meter,
     /// Resident and allocator memory over the run.
     pub memory: MemoryTrace,
+    viewer: Option<Viewer>,
 }
 
 impl Backend {
@@ -98,7 +102,13 @@ impl Backend {
         let kernel = crate::args::kernel(&opts.kernel).map_err(|e| anyhow!(e))?;
         // A backend restarted on its folder keeps the killed run as a segment.
         let segment_kept = claim(&opts.out, Existing::NewSegment)?;
+        let viewer = opts
+            .viewer
+            .as_ref()
+            .map(|t| Viewer::open(&t.claim(Existing::NewSegment)?, "rvipe backend"))
+            .transpose()?;
         Ok(Self {
+            viewer,
             segment_kept,
             segments: 0,
             opts,
@@ -180,6 +190,7 @@ impl Backend {
                 features_label: label_of(h.source).to_string(),
                 ba_budget_ms: self.opts.ba_budget_ms,
                 mapping_queue: self.opts.mapping_thread.then_some(MAPPER_QUEUE),
+                viewer: self.viewer.clone(),
             };
             self.session = Some(Session::new(&options, w, hh, seed)?);
             tracing::info!(

@@ -17,11 +17,11 @@ use super::{Recent, SplitStats};
 use crate::mapping::MapBuilder;
 use crate::outputs::{TrajectoryWriter, write_intrinsics};
 use anyhow::{Context, Result, anyhow};
-use rvipe_calib::Se3;
+use rvipe_calib::{Pinhole, Se3};
 use rvipe_ipc::clock::monotonic_ns;
 use rvipe_slam::pool::SparePool;
 use rvipe_slam::tracker::{
-    DepthFn, DepthPriorKind, FeatureFn, Frame, FrameBuffers, FrameFront, FrameResult,
+    DepthFn, DepthPriorKind, FeatureFn, Frame, FrameBuffers, FrameFront, FrameResult, GRID_CELL_PX,
     KeyframeSnapshot, Measurement, Pixels, Tracker, cell_colours,
 };
 use std::path::PathBuf;
@@ -87,6 +87,8 @@ pub struct FrameOutcome {
     pub result: FrameResult,
     /// The frame's pose, else the newest keyframe's (as it was copied).
     pub world_from_camera: Option<Se3>,
+    /// The intrinsics the frame was measured with, pixels of the input frames.
+    pub intrinsics: Option<Pinhole>,
     /// The keyframe number it becomes, for a keyframe proposal.
     pub keyframe_number: Option<usize>,
 }
@@ -263,6 +265,7 @@ impl ThreadedMapper {
         let world_from_camera = m
             .world_from_camera()
             .or_else(|| newest.map(|s| s.camera_from_world.inverse()));
+        let intrinsics = newest.map(|s| s.intrinsics.scaled(GRID_CELL_PX));
         let number = newest.map_or(0, |s| s.number + 1);
         let keyframe_number = result.keyframe.then_some(number);
         let depth = self.depth();
@@ -276,6 +279,7 @@ impl ThreadedMapper {
                     ..result
                 },
                 world_from_camera,
+                intrinsics,
                 keyframe_number: None,
             });
         }
@@ -314,6 +318,7 @@ impl ThreadedMapper {
         Ok(FrameOutcome {
             result,
             world_from_camera,
+            intrinsics,
             keyframe_number,
         })
     }

@@ -60,6 +60,10 @@ pub use split::{Clock, KeyframePart, KeyframeSplit};
 pub use state::{FrameResult, TrackingState};
 pub use stats::TrackerStats;
 
+/// Side of a flow grid cell in input pixels: grid intrinsics scaled by this are the
+/// input frames'.
+pub const GRID_CELL_PX: f64 = 8.0;
+
 /// Why a frame could not be processed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TrackError {
@@ -366,7 +370,7 @@ impl Tracker {
 
     /// The current intrinsics at full resolution.
     pub fn intrinsics(&self) -> Pinhole {
-        self.graph.intrinsics.scaled(8.0)
+        self.graph.intrinsics.scaled(GRID_CELL_PX)
     }
 
     /// What the warm-up's focal sweep tried and chose, once it ran.

@@ -224,8 +224,8 @@ impl Tracker {
             }
         }
         let (before, fitted) = (
-            k.scaled(8.0),
-            Pinhole::new(focal, focal, c[0], c[1]).scaled(8.0),
+            k.scaled(super::GRID_CELL_PX),
+            Pinhole::new(focal, focal, c[0], c[1]).scaled(super::GRID_CELL_PX),
         );
         Ok(RotationCheck {
             focal_before: before.fx,
