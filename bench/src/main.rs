@@ -122,10 +122,11 @@ enum Command {
         /// the width).
         #[arg(long, default_value_t = rvipe_slam::tracker::TrackerConfig::default().keyframe_flow)]
         keyframe_flow: f32,
-        /// Depth prior of the estimated runs: none, or oracle (SIMULATED metric depth;
-        /// the map's voxels are then 5 cm like the ground truth's).
-        #[arg(long, default_value = "none")]
-        depth_prior: rvipe_daemon::depth_prior::DepthChoice,
+        /// Depth priors of the estimated runs, each a column (comma separated): none
+        /// (what a user without a depth model has), oracle (SIMULATED metric depth; the
+        /// map's voxels are then 5 cm like the ground truth's).
+        #[arg(long, value_delimiter = ',', default_value = "none,oracle")]
+        depth_prior: Vec<rvipe_daemon::depth_prior::DepthChoice>,
         /// Tracker parameters of the estimated runs (TOML `[tracker]`, as `rvipe run
         /// --config`; `--keyframe-flow` still sets the keyframe threshold).
         #[arg(long)]
@@ -441,7 +442,7 @@ fn main() -> ExitCode {
                     (width, height),
                     min_keyframes,
                     keyframe_flow,
-                    depth_prior,
+                    &depth_prior,
                     tracker,
                 )
             })

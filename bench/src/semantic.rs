@@ -15,15 +15,17 @@ use rvipe_slam::tracker::RetiredKeyframe;
 use std::time::Instant;
 
 /// GT-pose and estimated-pose maps of every scene, scored by the RayFronts protocol;
-/// `keyframe_flow` is the tracker's keyframe threshold at 640 pixels of width, `depth`
-/// the estimated runs' depth prior and `tracker` their other parameters.
+/// the estimated runs once for each of `depths` (no prior: what a user without a depth
+/// model has; the SIMULATED oracle's metric depth), side by side. `keyframe_flow` is the
+/// tracker's keyframe threshold at 640 pixels of width, `tracker` the runs' other
+/// parameters.
 pub fn semantic(
     scenes: &[String],
     frames: usize,
     (width, height): (usize, usize),
     min_keyframes: u32,
     keyframe_flow: f32,
-    depth: DepthChoice,
+    depths: &[DepthChoice],
     tracker: rvipe_slam::tracker::TrackerConfig,
 ) -> Result<serde_json::Value> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-semantic-{}", std::process::id()));
@@ -31,7 +33,7 @@ pub fn semantic(
         rvipe_models::TextEncoder::minilm().context("MiniLM: bash scripts/setup.sh --deps")?;
     let mut rows = Vec::new();
     println!(
-        "scene                 mIoU GT   mIoU est  ratio  (w/o bg: GT / est)   person share GT / est   ATE est"
+        "scene                depth prior   mIoU GT   mIoU est  ratio  (w/o bg: GT / est)   person share GT / est   ATE est"
     );
     for name in scenes {
         let scene: SceneName = name.parse()?;
@@ -47,60 +49,82 @@ pub fn semantic(
         rvipe_sim::write_sequence(&seq, &mut sim, frames, |_| {})?;
         let gt = root.join(name).join("gt");
         rvipe_daemon::gt_map::gt_map(config, frames, 10, &mut text, &gt)?;
-        let est = root.join(name).join("est");
-        let mut opts = RunOptions::new(&format!("sim:{name}:{width}x{height}"), &est);
-        opts.frames = Some(frames);
-        opts.existing = rvipe_daemon::out_dir::Existing::Replace;
-        opts.depth = depth;
-        opts.tracker = tracker;
-        crate::accuracy::scale_to_width(&mut opts, keyframe_flow, width);
-        run(&opts)?;
-        let params = EvalParams {
-            min_keyframes,
-            // The oracle's metric depth holds the estimated map at metric scale.
-            metric: depth == DepthChoice::Oracle,
-            ..EvalParams::default()
-        };
-        let g = evaluate_run(&seq, &gt, None, &params)?;
-        let e = match evaluate_run(&seq, &est, None, &params) {
-            Ok(e) => e,
-            Err(err) => {
-                // A still camera gives one keyframe: no map scale, no alignment.
-                println!(
-                    "{name:<20} {:>8.3}       n/a   ({err:#})",
-                    g["with_background"]["miou"].as_f64().unwrap_or(0.0)
-                );
-                rows.push(serde_json::json!({"scene": name, "gt_poses": g, "estimated": null, "error": format!("{err:#}")}));
-                continue;
-            }
-        };
         let m = |v: &serde_json::Value, k: &str| v[k]["miou"].as_f64().unwrap_or(0.0);
-        let ratio = m(&e, "with_background") / m(&g, "with_background").max(1e-9);
-        let person = e["predicted_share"]["person"].as_f64().unwrap_or(0.0);
-        let person_gt = g["predicted_share"]["person"].as_f64().unwrap_or(0.0);
-        println!(
-            "{name:<20} {:>8.3} {:>9.3} {ratio:>6.2}   ({:.3} / {:.3})     {:>5.2}% / {:>5.2}%     {:.3} m",
-            m(&g, "with_background"),
-            m(&e, "with_background"),
-            m(&g, "without_background"),
-            m(&e, "without_background"),
-            100.0 * person_gt,
-            100.0 * person,
-            e["alignment"]["trajectory_ate_rmse_m"]
-                .as_f64()
-                .unwrap_or(f64::NAN),
-        );
-        rows.push(
-            serde_json::json!({"scene": name, "gt_poses": g, "estimated": e, "ratio_miou": ratio}),
-        );
+        let mut estimated = serde_json::Map::new();
+        let mut g_row = serde_json::Value::Null;
+        for &depth in depths {
+            let label = depth_label(depth);
+            let params = EvalParams {
+                min_keyframes,
+                // The oracle's metric depth holds the estimated map at metric scale.
+                metric: depth == DepthChoice::Oracle,
+                ..EvalParams::default()
+            };
+            let g = evaluate_run(&seq, &gt, None, &params)?;
+            let est = root.join(name).join(format!("est-{label}"));
+            let mut opts = RunOptions::new(&format!("sim:{name}:{width}x{height}"), &est);
+            opts.frames = Some(frames);
+            opts.existing = rvipe_daemon::out_dir::Existing::Replace;
+            opts.depth = depth;
+            opts.tracker = tracker;
+            crate::accuracy::scale_to_width(&mut opts, keyframe_flow, width);
+            run(&opts)?;
+            let e = match evaluate_run(&seq, &est, None, &params) {
+                Ok(e) => e,
+                Err(err) => {
+                    // A still camera gives one keyframe: no map scale, no alignment.
+                    println!(
+                        "{name:<20} {label:<12} {:>8.3}       n/a   ({err:#})",
+                        m(&g, "with_background")
+                    );
+                    estimated.insert(
+                        label.into(),
+                        serde_json::json!({"error": format!("{err:#}")}),
+                    );
+                    g_row = g;
+                    continue;
+                }
+            };
+            let ratio = m(&e, "with_background") / m(&g, "with_background").max(1e-9);
+            let person = e["predicted_share"]["person"].as_f64().unwrap_or(0.0);
+            let person_gt = g["predicted_share"]["person"].as_f64().unwrap_or(0.0);
+            println!(
+                "{name:<20} {label:<12} {:>8.3} {:>9.3} {ratio:>6.2}   ({:.3} / {:.3})     {:>5.2}% / {:>5.2}%     {:.3} m",
+                m(&g, "with_background"),
+                m(&e, "with_background"),
+                m(&g, "without_background"),
+                m(&e, "without_background"),
+                100.0 * person_gt,
+                100.0 * person,
+                e["alignment"]["trajectory_ate_rmse_m"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN),
+            );
+            estimated.insert(
+                label.into(),
+                serde_json::json!({"map": e, "ratio_miou": ratio, "gt_poses": g}),
+            );
+            g_row = g;
+        }
+        rows.push(serde_json::json!({"scene": name, "gt_poses": g_row, "estimated": estimated}));
     }
     let _ = std::fs::remove_dir_all(&root);
     Ok(serde_json::json!({
         "bench": "semantic", "embeddings": "SIMULATED oracle (MiniLM class-name vectors)",
         "frames": frames, "size": [width, height], "min_keyframes": min_keyframes,
-        "depth_prior": format!("{depth:?}").to_lowercase(), "targets": {"ratio_miou": 0.9, "person_share": 0.01},
+        "depth_priors": depths.iter().map(|&d| depth_label(d)).collect::<Vec<_>>(),
+        "targets": {"ratio_miou_none": 0.85, "ratio_miou_oracle": 0.92, "person_share": 0.01},
         "scenes": rows,
     }))
+}
+
+/// The name a depth prior goes by in the bench's table and JSON.
+fn depth_label(depth: DepthChoice) -> &'static str {
+    match depth {
+        DepthChoice::None => "none",
+        DepthChoice::Oracle => "oracle",
+        DepthChoice::Model => "model",
+    }
 }
 
 /// A synthetic map of about `voxels` voxels with `components`-d features of a
