@@ -11,6 +11,7 @@ pub mod grounding;
 pub mod gt_map;
 pub mod log;
 pub mod map_files;
+pub mod map_scale;
 pub mod mapping;
 pub mod memory;
 pub mod out_dir;

@@ -5,9 +5,11 @@ use rvipe_slam::map::{MapConfig, VoxelMap};
 use rvipe_slam::tracker::{RetiredKeyframe, Tracker};
 use std::path::{Path, PathBuf};
 
-/// Voxel side as a fraction of the first fused keyframe's median depth, when not given
-/// (the monocular map's scale is arbitrary: 2.5% of the median depth is 5 cm at 2 m).
-pub const VOXEL_OF_MEDIAN_DEPTH: f64 = 0.025;
+/// The median depth, metres, that [`MapConfig::default`]'s metric sizes (voxel side,
+/// depth range) are meant for. A map without a given voxel side has the monocular
+/// map's arbitrary scale: its sizes are the defaults times the first fused keyframe's
+/// median depth over this (the voxel 2.5% of that median, the depth range 0.05–4×).
+pub const TYPICAL_DEPTH_M: f64 = 2.0;
 
 /// Voxel side, metres, when not given and a metric depth prior fixes the map's scale:
 /// the ground truth's (`rvipe eval semantic`; why: docs/tracker-parameters.md).
@@ -78,10 +80,13 @@ impl MapBuilder {
         pca: Option<&rvipe_slam::pca::Pca>,
     ) -> Result<()> {
         if self.map.is_none() {
-            let voxel = match self.voxel {
-                Some(v) => v,
-                None => VOXEL_OF_MEDIAN_DEPTH * median_depth(kf).unwrap_or(2.0),
+            let metric = MapConfig::default();
+            // The map's units per metre of the defaults' typical scene.
+            let scale = match self.voxel {
+                Some(_) => 1.0,
+                None => median_depth(kf).unwrap_or(TYPICAL_DEPTH_M) / TYPICAL_DEPTH_M,
             };
+            let voxel = self.voxel.unwrap_or(metric.voxel * scale);
             let dim = pca
                 .map(|p| p.components())
                 .or(kf.features.as_ref().map(|f| f.dim))
@@ -89,8 +94,10 @@ impl MapBuilder {
             let mut map = VoxelMap::new(
                 MapConfig {
                     voxel,
+                    min_depth: metric.min_depth * scale,
+                    max_depth: metric.max_depth * scale,
                     max_voxels: self.max_voxels,
-                    ..MapConfig::default()
+                    ..metric
                 },
                 dim,
             );

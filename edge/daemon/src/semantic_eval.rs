@@ -150,15 +150,27 @@ pub fn gt_voxels(
     Ok(voxelize_majority(points, params.voxel, classes))
 }
 
+/// Where the map's scale comes from in [`pose_alignment`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MapScale {
+    /// The map is metric: scale 1 (one pose aligns it).
+    Metric,
+    /// Least squares on the keyframe positions (meaningless for a camera that turns in
+    /// place: its positions have no spread).
+    FromPositions,
+    /// Measured otherwise (the true depths: [`crate::map_scale::depth_scale`]).
+    Given(f64),
+}
+
 /// The similarity `gt ≈ s·R·est + t` from associated keyframe poses: `R` the rotation
-/// nearest `Σ R_gt R_estᵀ`, then `s`, `t` by least squares on the positions (`s = 1`
-/// when `metric`, which needs one pose, not two).
+/// nearest `Σ R_gt R_estᵀ`, `s` as `scale` says, then `t` from the mean positions.
 pub fn pose_alignment(
     gt: &[StampedPose],
     est: &[StampedPose],
     max_diff_s: f64,
-    metric: bool,
+    scale: MapScale,
 ) -> Result<Similarity> {
+    let metric = scale != MapScale::FromPositions;
     let stamps = |t: &[StampedPose]| t.iter().map(|p| p.timestamp_s).collect::<Vec<_>>();
     let pairs = associate(&stamps(gt), &stamps(est), max_diff_s);
     if pairs.len() < if metric { 1 } else { 2 } {
@@ -181,11 +193,15 @@ pub fn pose_alignment(
         d[(2, 2)] = -1.0;
     }
     let rotation = u * d * v_t;
-    if metric {
+    if let MapScale::Metric | MapScale::Given(_) = scale {
+        let s = match scale {
+            MapScale::Given(s) => s,
+            _ => 1.0,
+        };
         return Ok(Similarity {
             rotation,
-            translation: mb - rotation * ma,
-            scale: 1.0,
+            translation: mb - s * rotation * ma,
+            scale: s,
         });
     }
     let (mut num, mut den) = (0.0, 0.0);
@@ -292,6 +308,15 @@ pub fn score_maps(
     (a, o, json)
 }
 
+/// A run's `intrinsics.json`, pixels of its input frames.
+fn read_intrinsics(out: &Path) -> Result<rvipe_calib::Pinhole> {
+    let path = out.join("intrinsics.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?;
+    let k: crate::outputs::IntrinsicsFile =
+        serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    Ok(rvipe_calib::Pinhole::new(k.fx, k.fy, k.cx, k.cy))
+}
+
 /// The whole protocol for a sequence folder and a run's output folder.
 pub fn evaluate_run(
     seq: &Path,
@@ -313,7 +338,23 @@ pub fn evaluate_run(
     )?;
     let gt_traj = rvipe_formats::tum::read_trajectory(&seq.join("groundtruth.txt"))?;
     let est_traj = crate::outputs::read_keyframe_trajectory(out)?;
-    let align = pose_alignment(&gt_traj, &est_traj, 0.02, params.metric)?;
+    let mut g = Grounder::open(out, manifest)?;
+    // Without a metric prior the scale comes from the true depths where the sequence has
+    // them (a map of the ground-truth poses is already in metres).
+    let depth_scale = if params.metric {
+        None
+    } else {
+        read_intrinsics(out)
+            .and_then(|k| crate::map_scale::depth_scale(seq, &est_traj, &g.map, &k))
+            .map_err(|e| tracing::info!("semantic eval: scale from the positions ({e:#})"))
+            .ok()
+    };
+    let scale = match (params.metric, depth_scale) {
+        (true, _) => MapScale::Metric,
+        (false, Some(s)) => MapScale::Given(s),
+        (false, None) => MapScale::FromPositions,
+    };
+    let align = pose_alignment(&gt_traj, &est_traj, 0.02, scale)?;
     // A metric map of one keyframe has no trajectory error to report.
     let alignment = if params.metric {
         Alignment::Se3
@@ -325,7 +366,6 @@ pub fn evaluate_run(
         Err(_) if params.metric && est_traj.len() < 2 => None,
         Err(err) => return Err(err.into()),
     };
-    let mut g = Grounder::open(out, manifest)?;
     let mut predicted = predicted_voxels(&mut g, &classes, &align)?;
     // Transient voxels (carved by later keyframes) and rarely seen ones are left out.
     let keep: Vec<bool> = g
@@ -353,10 +393,10 @@ pub fn evaluate_run(
     json["alignment"] = serde_json::json!({
         "map_scale": align.scale, "trajectory_ate_rmse_m": e.as_ref().map(|e| e.ate_m.rmse),
         "pairs": e.as_ref().map_or(est_traj.len(), |e| e.pairs),
-        "method": if params.metric {
-            "metric: rotation from orientations, translation from positions, scale 1"
-        } else {
-            "rotation from orientations, scale and translation from positions"
+        "method": match scale {
+            MapScale::Metric => "metric: rotation from orientations, translation from positions, scale 1",
+            MapScale::Given(_) => "rotation from orientations, scale from the true depths, translation from positions",
+            MapScale::FromPositions => "rotation from orientations, scale and translation from positions",
         },
     });
     json["features"] = serde_json::json!(g.map.features());
@@ -406,7 +446,7 @@ mod tests {
     fn a_metric_map_is_aligned_with_scale_one_from_as_little_as_one_keyframe() {
         for poses in [1, 6] {
             let (gt, est, est_from_gt) = turning(poses);
-            let a = pose_alignment(&gt, &est, 0.02, true).expect("metric alignment");
+            let a = pose_alignment(&gt, &est, 0.02, MapScale::Metric).expect("metric alignment");
             assert_eq!(a.scale, 1.0);
             // A point of the estimated map lands where the ground truth has it.
             let p_gt = Vector3::new(0.7, -1.2, 3.4);
@@ -415,6 +455,6 @@ mod tests {
         }
         // Without the metric scale one keyframe does not determine the map's alignment.
         let (gt, est, _) = turning(1);
-        assert!(pose_alignment(&gt, &est, 0.02, false).is_err());
+        assert!(pose_alignment(&gt, &est, 0.02, MapScale::FromPositions).is_err());
     }
 }
