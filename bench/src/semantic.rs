@@ -165,6 +165,7 @@ pub fn query(
                     data,
                 }),
                 stability: vec![1.0; gw * gh],
+                dynamic: None,
             },
             &k,
         )?;
@@ -258,6 +259,7 @@ pub fn map_memory(
                     data,
                 }),
                 stability: vec![1.0; gw * gh],
+                dynamic: None,
             },
             &k,
         )?;

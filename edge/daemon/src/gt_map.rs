@@ -63,6 +63,7 @@ pub fn gt_map(
                 colour,
                 features: None,
                 stability: vec![1.0; gw * gh],
+                dynamic: None,
             },
             raw,
             dim,

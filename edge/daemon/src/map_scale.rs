@@ -141,6 +141,7 @@ mod tests {
                 colour: vec![[128; 3]; gw * gh],
                 features: None,
                 stability: vec![1.0; gw * gh],
+                dynamic: None,
             };
             map.fuse(&keyframe, &sim.intrinsics().scaled(1.0 / 8.0))
                 .expect("fused");

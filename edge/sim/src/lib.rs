@@ -20,6 +20,7 @@
 
 mod furniture;
 pub mod motion;
+mod movers;
 pub mod oracle;
 mod people;
 pub mod photos;
@@ -59,18 +60,29 @@ pub enum SceneName {
     SittingXyz,
     /// Nothing moves but the camera (no people, no moved chair).
     StaticXyz,
+    /// Two people pacing 1–2 m in front of a translating camera (a fifth to a third of
+    /// the view each): built to break the tracker.
+    CrowdXyz,
+    /// A board carrying a real photo sliding through the view 0.9 m in front of a
+    /// translating camera from the first frame: built to break the warm-up.
+    OccluderXyz,
 }
 
 impl SceneName {
     /// Every scene.
-    pub const ALL: [SceneName; 6] = [
+    pub const ALL: [SceneName; 8] = [
         SceneName::WalkingXyz,
         SceneName::WalkingRpy,
         SceneName::WalkingHalfsphere,
         SceneName::WalkingStatic,
         SceneName::SittingXyz,
         SceneName::StaticXyz,
+        SceneName::CrowdXyz,
+        SceneName::OccluderXyz,
     ];
+
+    /// The scenes built to break the tracker (moving objects near the camera).
+    pub const HARD: [SceneName; 2] = [SceneName::CrowdXyz, SceneName::OccluderXyz];
 
     /// The scene's name as used on the command line.
     pub fn as_str(&self) -> &'static str {
@@ -81,15 +93,19 @@ impl SceneName {
             SceneName::WalkingStatic => "walking_static",
             SceneName::SittingXyz => "sitting_xyz",
             SceneName::StaticXyz => "static_xyz",
+            SceneName::CrowdXyz => "crowd_xyz",
+            SceneName::OccluderXyz => "occluder_xyz",
         }
     }
 
     /// Camera motion of the scene.
     pub fn motion(&self) -> CameraMotion {
         match self {
-            SceneName::WalkingXyz | SceneName::SittingXyz | SceneName::StaticXyz => {
-                CameraMotion::Xyz
-            }
+            SceneName::WalkingXyz
+            | SceneName::SittingXyz
+            | SceneName::StaticXyz
+            | SceneName::CrowdXyz
+            | SceneName::OccluderXyz => CameraMotion::Xyz,
             SceneName::WalkingRpy => CameraMotion::Rpy,
             SceneName::WalkingHalfsphere => CameraMotion::Halfsphere,
             SceneName::WalkingStatic => CameraMotion::Static,
@@ -101,13 +117,18 @@ impl SceneName {
         match self {
             SceneName::SittingXyz => Agents::Sitting,
             SceneName::StaticXyz => Agents::None,
+            SceneName::CrowdXyz => Agents::Crowd,
+            SceneName::OccluderXyz => Agents::Board,
             _ => Agents::Walking,
         }
     }
 
     /// Whether the chair is moved halfway through.
     pub fn has_displaced_object(&self) -> bool {
-        *self != SceneName::StaticXyz
+        !matches!(
+            self,
+            SceneName::StaticXyz | SceneName::CrowdXyz | SceneName::OccluderXyz
+        )
     }
 }
 
@@ -122,7 +143,7 @@ impl fmt::Display for SceneName {
 pub enum SimError {
     /// An unknown scene name.
     #[error(
-        "unknown scene '{0}' (expected one of: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz, static_xyz)"
+        "unknown scene '{0}' (expected one of: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz, static_xyz, crowd_xyz, occluder_xyz)"
     )]
     UnknownScene(String),
     /// Image size out of range.
@@ -249,9 +270,12 @@ impl Simulator {
         } else {
             f64::INFINITY
         };
+        let path = CameraPath::new(config.scene.motion(), config.seed);
+        let mut world = World::new(config.scene.agents(), duration_s, config.seed);
+        world.board_follows(&path);
         Ok(Self {
-            world: World::new(config.scene.agents(), duration_s, config.seed),
-            path: CameraPath::new(config.scene.motion(), config.seed),
+            world,
+            path,
             camera: config.camera(),
             renderer: Renderer::new(),
             config,

@@ -5,6 +5,7 @@
 //! camera position), `z` up; metres.
 
 use crate::furniture::{Object, furniture};
+use crate::movers::{Board, Crowd};
 use crate::people::person;
 use crate::photos::photo;
 use crate::primitives::tex;
@@ -134,6 +135,11 @@ pub enum Agents {
     Walking,
     /// Two people sit and sway in place.
     Sitting,
+    /// Two people pace across the view 1–2 m in front of the camera.
+    Crowd,
+    /// A board carrying a photo slides through the view about 0.9 m in front of the
+    /// camera from the first frame.
+    Board,
 }
 
 /// The world: static layout, textures and the motion of people and moved objects.
@@ -150,6 +156,8 @@ pub struct World {
     /// Start and end of the quasi-static change, seconds from the sequence start.
     displace_window_s: (f64, f64),
     agent_phase: [f64; 2],
+    crowd: Crowd,
+    board: Option<Board>,
 }
 
 impl World {
@@ -245,6 +253,20 @@ impl World {
             posters.push(poster(axis, true, h, z, texture, class, instance));
         }
         let mid = 0.5 * duration_s;
+        // Drawn after every other scene's draws, so that their worlds stay as they were.
+        let agent_phase = [rng.range(0.0, 1.0), rng.range(0.0, 1.0)];
+        let crowd = Crowd::draw(&mut rng);
+        let board = (agents == Agents::Board).then(|| {
+            let k = (rng.next_u64() % 3) as usize;
+            let name = ["astronaut", "cat", "coffee"][k];
+            let classes = [class::ASTRONAUT, class::CAT, class::COFFEE];
+            let look = match photo(name) {
+                Some(p) => Texture::from_photo(&p.rgb, p.width, p.height, Board::SIZE_M, false),
+                None => Texture::generate(Pattern::Picture, [0.5, 0.5, 0.5], &mut rng),
+            };
+            textures.push(look);
+            Board::draw(textures.len() - 1, classes[k], &mut rng)
+        });
         Self {
             textures,
             posters,
@@ -259,8 +281,29 @@ impl World {
             objects,
             agents,
             displace_window_s: (mid - 0.5, mid + 0.5),
-            agent_phase: [rng.range(0.0, 1.0), rng.range(0.0, 1.0)],
+            agent_phase,
+            crowd,
+            board,
         }
+    }
+
+    /// Makes the sliding board (if any) travel with the camera on `path`.
+    pub fn board_follows(&mut self, path: &crate::motion::CameraPath) {
+        if let Some(board) = &mut self.board {
+            board.follow(path.clone());
+        }
+    }
+
+    /// Whether instance `instance` is moving at `t_s` (people, the board, the chair
+    /// while it is moved): the ground truth of a dynamic-region mask.
+    pub fn is_moving(&self, instance: u16, t_s: f64) -> bool {
+        let people = self.agents != Agents::None
+            && self.agents != Agents::Board
+            && (Self::FIRST_AGENT_INSTANCE..Self::FIRST_AGENT_INSTANCE + 2).contains(&instance);
+        let board = self.board.is_some() && instance == Board::INSTANCE;
+        let (a, b) = self.displace_window_s;
+        let chair = instance == Self::DISPLACED_INSTANCE && (a..=b).contains(&t_s);
+        people || board || chair
     }
 
     /// Instance ids of the room's faces (`-x, +x, -y, +y, floor, ceiling`).
@@ -312,6 +355,18 @@ impl World {
                     person(out, pos, heading, 0.0, true, instance, k);
                 }
             }
+            Agents::Crowd => {
+                for k in 0..2 {
+                    let (pos, heading, stride) = self.crowd.walker(k, t_s);
+                    let instance = Self::FIRST_AGENT_INSTANCE + k as u16;
+                    person(out, pos, heading, stride, false, instance, k);
+                }
+            }
+            Agents::Board => {
+                if let Some(board) = &self.board {
+                    out.push(board.primitive(t_s));
+                }
+            }
         }
     }
 
@@ -326,7 +381,8 @@ impl World {
             return None;
         }
         match self.agents {
-            Agents::None => None,
+            Agents::None | Agents::Board => None,
+            Agents::Crowd => Some(self.crowd.walker(k, t_s).0),
             Agents::Walking => Some(self.walker(k, t_s).0),
             Agents::Sitting => Some(self.sitter(k, t_s)),
         }

@@ -418,6 +418,7 @@ mod tests {
                     .collect(),
             }),
             stability: vec![1.0; w * h],
+            dynamic: None,
         };
         // f = 40 px at 2 m: cells 5 cm apart, one voxel each, neighbours touching.
         map.fuse(&kf, &Pinhole::new(40.0, 40.0, 7.5, 1.5)).unwrap();

@@ -36,6 +36,8 @@ struct ChunkIn {
     px: [PixelIn; CHUNK],
     rn: [f64; CHUNK],
     stability: [f64; CHUNK],
+    /// The source cell's weight from the caller (`BundleAdjuster::set_cell_weights`).
+    cell_weight: [f32; CHUNK],
 }
 
 /// Sums of a linearisation pass: this state's energy and its energy under the previous
@@ -72,7 +74,12 @@ pub(super) fn linearize_keyframe(
         px: [none; CHUNK],
         rn: [0.0; CHUNK],
         stability: [0.5; CHUNK],
+        cell_weight: [1.0; CHUNK],
     };
+    let cell_weights = ctx
+        .cell_weights
+        .and_then(|f| f.get(i))
+        .filter(|f| !f.is_empty());
     for (e, el) in kl.edges.iter_mut().enumerate() {
         let edge = &graph.edges[el.edge];
         let relative = graph.relative_pose(edge);
@@ -131,6 +138,7 @@ pub(super) fn linearize_keyframe(
                     };
                 field[i][u].min(target)
             });
+            chunk.cell_weight[p] = cell_weights.map_or(1.0, |f| f[u]);
             chunk.px[p] = PixelIn {
                 mu: r.mu,
                 res,
@@ -200,6 +208,9 @@ fn finish_chunk(
         .take(n.div_ceil(WEIGHT_LANES))
     {
         *out = cfg.kernel.weights(rn, s);
+    }
+    for (kw, c) in kw.iter_mut().zip(&chunk.cell_weight).take(n) {
+        *kw *= c;
     }
     let mut e_px = [0.0f64; CHUNK];
     for p in 0..n {

@@ -177,6 +177,9 @@ pub(super) struct PixelContext<'a> {
     pub(super) config: &'a BaConfig,
     /// Stability fields of every keyframe (ARK only).
     pub(super) stability: Option<&'a [Vec<f64>]>,
+    /// Per keyframe and cell, a weight in `[0, 1]` on every residual out of the cell
+    /// (empty for a keyframe without one).
+    pub(super) cell_weights: Option<&'a [Vec<f32>]>,
     /// Per keyframe, the leading `embed_k` embedding components packed contiguously
     /// where more are stored (empty otherwise): see [`compact_embeddings`].
     pub(super) compact: &'a [Vec<f32>],

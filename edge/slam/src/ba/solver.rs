@@ -46,6 +46,9 @@ pub struct BundleAdjuster {
     grams: Vec<Vec<CellGram>>,
     /// A stability field given by the caller, used instead of the embedding-based one.
     given_stability: Option<Vec<Vec<f64>>>,
+    /// Per keyframe and cell, the caller's weight on its residuals (see
+    /// [`Self::set_cell_weights`]).
+    cell_weights: Option<Vec<Vec<f32>>>,
     backup_poses: Vec<Se3>,
     backup_k: Pinhole,
     principal_centre: (f64, f64),
@@ -82,6 +85,7 @@ impl BundleAdjuster {
             packed: Vec::new(),
             grams: Vec::new(),
             given_stability: None,
+            cell_weights: None,
             backup_poses: Vec::new(),
             backup_k: Pinhole::new(1.0, 1.0, 0.0, 0.0),
             principal_centre: (0.0, 0.0),
@@ -103,6 +107,18 @@ impl BundleAdjuster {
     /// instead of computing it from the embeddings; `None` returns to the embeddings.
     pub fn set_stability(&mut self, field: Option<Vec<Vec<f64>>>) {
         self.given_stability = field;
+    }
+
+    /// Multiplies every residual out of cell `u` of keyframe `k` by `weights[k][u]`
+    /// (in `[0, 1]`; an empty entry: weight 1), on top of the robust kernel: how the
+    /// tracker keeps what moves out. `None` removes them.
+    pub fn set_cell_weights(&mut self, weights: Option<Vec<Vec<f32>>>) {
+        self.cell_weights = weights;
+    }
+
+    /// The cell weights set, if any (to be refilled by the caller without allocating).
+    pub fn take_cell_weights(&mut self) -> Option<Vec<Vec<f32>>> {
+        self.cell_weights.take()
     }
 
     /// Dimension of the reduced camera system (6 per free pose, 4 for intrinsics).
@@ -247,12 +263,14 @@ impl BundleAdjuster {
     fn linearize_both(&mut self, graph: &Graph) -> Result<(f64, f64), BaError> {
         let config = self.config;
         let stability = self.stability.as_deref();
+        let cell_weights = self.cell_weights.as_deref();
         let (packed, grams) = (&self.packed, &self.grams);
         let work = |(i, kl): (usize, &mut KeyframeLin)| {
             let ctx = PixelContext {
                 graph,
                 config: &config,
                 stability,
+                cell_weights,
                 compact: packed,
                 grams,
             };
@@ -466,6 +484,7 @@ impl BundleAdjuster {
             graph,
             config: &config,
             stability: None,
+            cell_weights: None,
             compact: &self.packed,
             grams: &self.grams,
         };

@@ -19,6 +19,7 @@ fn keyframe(pose: Se3, disparity: f64, stability: f64, feature: f32) -> RetiredK
             data: (0..W * H).flat_map(|_| [feature, 1.0]).collect(),
         }),
         stability: vec![stability; W * H],
+        dynamic: None,
     }
 }
 

@@ -91,6 +91,9 @@ pub struct TrackerConfig {
     pub map_prior_band: f64,
     /// Huber threshold (grid pixels) of the pose solve of the frames between keyframes.
     pub frame_delta_px: f64,
+    /// Weigh each cell in the BA and the frames' pose solve by the evidence that it
+    /// moves (`tracker/dynamic.rs`).
+    pub dynamic_cells: bool,
     /// Co-visibility edges: a new keyframe is linked to older window keyframes at least
     /// this many keyframes back whose global descriptors (normalised mean of the
     /// features) agree with its own above `covis_threshold`.
@@ -176,6 +179,7 @@ impl Default for TrackerConfig {
             motion_stride: 2,
             flow_iterations: [6, 4],
             frame_delta_px: 0.05,
+            dynamic_cells: false,
             prior_weight: 100.0,
             prior_huber: 0.02,
             prior_min_stability: 0.9,

@@ -20,6 +20,8 @@ pub(super) struct Anchor<'a> {
     pub camera_from_world: Se3,
     pub disparity: &'a [f64],
     pub cells: &'a [Correspondence],
+    /// Per keyframe cell, the evidence that it moves (`dynamic.rs`), if weighed by it.
+    pub evidence: Option<&'a [f32]>,
 }
 
 /// Calls `visit` with each anchor's frame-from-keyframe transform and every
@@ -28,15 +30,21 @@ fn for_each_cell(
     grid_width: usize,
     anchors: &[Anchor],
     camera_from_world: &Se3,
-    mut visit: impl FnMut(&EdgeFrame, f64, f64, f64, &Correspondence),
+    mut visit: impl FnMut(&EdgeFrame, f64, f64, f64, &Correspondence, f64),
 ) {
     for a in anchors {
         let frame = EdgeFrame::new(&(*camera_from_world * a.camera_from_world.inverse()));
         for c in a.cells {
             let u = c.cell as usize;
-            if let Some(&d) = a.disparity.get(u) {
+            let weight = a.evidence.map_or(1.0, |e| {
+                e.get(u)
+                    .map_or(1.0, |&d| f64::from(super::dynamic::static_weight(d)))
+            });
+            if let Some(&d) = a.disparity.get(u)
+                && weight > 0.0
+            {
                 let (x, y) = ((u % grid_width) as f64, (u / grid_width) as f64);
-                visit(&frame, x, y, d, c);
+                visit(&frame, x, y, d, c, weight);
             }
         }
     }
@@ -66,11 +74,12 @@ fn linearize(
         grid_width,
         anchors,
         camera_from_world,
-        |frame: &EdgeFrame, x, y, d, c: &Correspondence| {
+        |frame: &EdgeFrame, x, y, d, c: &Correspondence, moving: f64| {
             let Some(p) = reproject_with_jacobians(k, frame, x, y, d, MIN_DEPTH) else {
                 return;
             };
             let (r, robust) = residual(c, p.mu, delta_px);
+            let robust = robust * moving;
             for ((r, jacobian), weight) in r.iter().zip(&p.jj).zip(c.weight) {
                 let w = robust * f64::from(weight);
                 let j = Vector6::from_row_slice(jacobian);
@@ -97,13 +106,14 @@ fn energy(
         grid_width,
         anchors,
         camera_from_world,
-        |frame: &EdgeFrame, x, y, d, c: &Correspondence| {
+        |frame: &EdgeFrame, x, y, d, c: &Correspondence, moving: f64| {
             let Some(mu) = reproject_point(k, frame, x, y, d, MIN_DEPTH) else {
                 // A point that leaves the frame costs what an outlier costs.
-                e += 4.0 * delta_px * delta_px;
+                e += 4.0 * delta_px * delta_px * moving;
                 return;
             };
             let (r, robust) = residual(c, mu, delta_px);
+            let robust = robust * moving;
             e += robust
                 * (f64::from(c.weight[0]) * r[0] * r[0] + f64::from(c.weight[1]) * r[1] * r[1]);
         },
@@ -194,6 +204,7 @@ mod tests {
                 camera_from_world: Se3::identity(),
                 disparity: &disparity,
                 cells: &c,
+                evidence: None,
             }];
             let pose = solve_pose(&k, 40, &anchors, Se3::identity(), 0.05).unwrap();
             let error = (pose * truth.inverse()).log().norm();
@@ -207,6 +218,7 @@ mod tests {
             camera_from_world: Se3::identity(),
             disparity: &disparity,
             cells: &c[..5],
+            evidence: None,
         }];
         assert!(solve_pose(&k, 40, &few, Se3::identity(), 0.05).is_none());
     }

@@ -179,10 +179,12 @@ impl Tracker {
             return;
         };
         let kf = &self.graph.keyframes[a];
+        let evidence = |k: usize| self.dynamic.of(k).filter(|_| self.config.dynamic_cells);
         let first = Anchor {
             camera_from_world: kf.camera_from_world,
             disparity: &kf.disparity,
             cells: &frame.cells,
+            evidence: evidence(a),
         };
         let mut anchors = [first; 2];
         let mut used = 1;
@@ -194,6 +196,7 @@ impl Tracker {
                 camera_from_world: kf.camera_from_world,
                 disparity: &kf.disparity,
                 cells,
+                evidence: evidence(b),
             };
             used = 2;
         }

@@ -324,6 +324,7 @@ impl FrameFront {
                     camera_from_world: kf.camera_from_world,
                     disparity: kf.disparity,
                     cells: &frame.cells,
+                    evidence: None,
                 };
                 let start = self
                     .previous

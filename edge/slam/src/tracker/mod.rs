@@ -31,6 +31,7 @@ mod commit;
 mod config;
 mod correspondence;
 mod covis;
+pub mod dynamic;
 mod features;
 mod frame_pose;
 mod frames;
@@ -178,6 +179,9 @@ pub struct RetiredKeyframe {
     /// of the keyframe weighed the cell when it left the window and no depth prior
     /// gave it a disparity (its disparity is the one it started from, not estimated).
     pub stability: Vec<f64>,
+    /// Evidence per cell in `[0, 1]` that it moved against the camera
+    /// (`TrackerConfig::dynamic_cells`; `None` when off).
+    pub dynamic: Option<Vec<f32>>,
 }
 
 /// Says when the caller's time for the current keyframe's BA is spent (the backend
@@ -266,6 +270,10 @@ pub struct Tracker {
     anchor_linked: usize,
     /// The parts of the keyframe being committed, timed (with a clock set).
     split: split::SplitTimer,
+    /// Per window keyframe and cell, the evidence that it moves (`dynamic.rs`).
+    dynamic: dynamic::DynamicCells,
+    /// The BA's cell weights from it, reused between solves.
+    cell_weights: Vec<Vec<f32>>,
 }
 
 impl Tracker {
@@ -351,6 +359,8 @@ impl Tracker {
             attached: Vec::new(),
             anchor_linked: 0,
             split: split::SplitTimer::default(),
+            dynamic: dynamic::DynamicCells::default(),
+            cell_weights: Vec::new(),
             config,
             width,
             height,
@@ -376,6 +386,12 @@ impl Tracker {
     /// What the warm-up's focal sweep tried and chose, once it ran.
     pub fn focal_sweep(&self) -> Option<&FocalSweep> {
         self.sweep.as_ref()
+    }
+
+    /// The dynamic signal's disagreement threshold at its last update, grid pixels (0
+    /// before one; see `TrackerConfig::dynamic_cells`).
+    pub fn dynamic_threshold_px(&self) -> f64 {
+        self.dynamic.threshold_px()
     }
 
     /// Whether the warm-up has run (the focal length swept, the window solved): until
@@ -468,12 +484,23 @@ impl Tracker {
     ) -> Result<bool, TrackError> {
         self.ba
             .set_config(self.ba_config(iterations, optimize_intrinsics, fixed));
+        if self.config.dynamic_cells {
+            let mut weights = std::mem::take(&mut self.cell_weights);
+            self.dynamic
+                .weights_into(&self.graph, self.attached.len(), &mut weights);
+            self.ba.set_cell_weights(Some(weights));
+        }
         let report = match (&mut self.budget, budgeted) {
-            (Some(BaBudget(exhausted)), true) => self
-                .ba
-                .optimize_within(&mut self.graph, exhausted.as_mut())?,
-            _ => self.ba.optimize(&mut self.graph)?,
+            (Some(BaBudget(exhausted)), true) => {
+                self.ba.optimize_within(&mut self.graph, exhausted.as_mut())
+            }
+            _ => self.ba.optimize(&mut self.graph),
         };
+        if let Some(weights) = self.ba.take_cell_weights() {
+            self.cell_weights = weights;
+            self.dynamic.update(&self.graph, self.attached.len());
+        }
+        let report = report?;
         let cut = report.cut;
         self.last_report = Some(report);
         Ok(cut)

@@ -112,6 +112,7 @@ impl Tracker {
         self.pyramids.clear();
         self.timestamps.clear();
         self.colours.clear();
+        self.dynamic.clear();
         Ok(())
     }
 
@@ -151,6 +152,17 @@ impl Tracker {
                         *s = f64::NAN;
                     }
                 }
+                let dynamic = self
+                    .dynamic
+                    .of(k)
+                    .filter(|_| self.config.dynamic_cells)
+                    .map(<[f32]>::to_vec);
+                // What the signal calls moving is not fused (the map skips stability 0).
+                for (s, d) in stability.iter_mut().zip(dynamic.iter().flatten()) {
+                    if super::dynamic::static_weight(*d) == 0.0 && !s.is_nan() {
+                        *s = 0.0;
+                    }
+                }
                 let kf = &mut self.graph.keyframes[k];
                 RetiredKeyframe {
                     timestamp_s: self.timestamps[k],
@@ -160,6 +172,7 @@ impl Tracker {
                     colour: self.colours[k].clone(),
                     features: kf.embeddings.clone(),
                     stability,
+                    dynamic,
                 }
             })
             .collect()
@@ -233,6 +246,7 @@ impl Tracker {
         self.pyramids.push(pyramid);
         self.timestamps.push(timestamp_s);
         self.colours.push(colours);
+        self.dynamic.push(self.graph.pixels());
     }
 
     /// Retires the oldest keyframe once the window is full (after the warm-up).
@@ -248,6 +262,7 @@ impl Tracker {
         let pyramid = self.pyramids.remove(0);
         self.spare_pyramids.give(pyramid);
         self.colours.remove(0);
+        self.dynamic.remove_oldest();
         let t = self.timestamps.remove(0);
         self.retired.push((t, kf.camera_from_world));
         self.graph.edges.retain(|e| e.i != 0 && e.j != 0);
