@@ -3,6 +3,7 @@
 
 mod accuracy;
 mod ba;
+mod dynamic;
 mod flow;
 mod intrinsics;
 mod ipc;
@@ -30,6 +31,27 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Moving objects on the user's path (descriptor features, true intrinsics): per
+    /// scene and seed the ATE, rotation drift, FPS and the dynamic masks' precision and
+    /// recall, the dynamic-region signal off and on (JSON last).
+    Dynamic {
+        /// Scenes (comma separated).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "crowd_xyz,occluder_xyz,walking_xyz"
+        )]
+        scenes: Vec<String>,
+        /// Simulator seeds (comma separated; 0 and 1 were used to tune the signal).
+        #[arg(long, value_delimiter = ',', default_value = "2,3,4,5,6")]
+        seeds: Vec<u64>,
+        /// Frames per run.
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+        /// Tracker parameters (TOML `[tracker]`, over `config/default.toml`'s defaults).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+    },
     /// Calibration-free intrinsics on cameras with other fields of view than the
     /// default prior's: focal error, reported σ, what determined it (JSON last).
     Intrinsics {
@@ -383,6 +405,21 @@ fn main() -> ExitCode {
             runs.max(1),
         )
         .map(|json| println!("{json}")),
+        Command::Dynamic {
+            scenes,
+            seeds,
+            frames,
+            config,
+        } => tracker_config(config.as_deref())
+            .and_then(|tracker| {
+                dynamic::dynamic(&dynamic::DynamicBench {
+                    scenes,
+                    seeds,
+                    frames,
+                    tracker,
+                })
+            })
+            .and_then(|result| print_json(&result)),
         Command::Intrinsics {
             scenes,
             fovs,

@@ -13,6 +13,7 @@ pub mod log;
 pub mod map_files;
 pub mod map_scale;
 pub mod mapping;
+pub mod masks;
 pub mod memory;
 pub mod out_dir;
 pub mod outputs;

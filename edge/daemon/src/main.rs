@@ -136,6 +136,10 @@ struct RunArgs {
     /// counted and logged).
     #[arg(long, default_value_t = rvipe_daemon::pipeline::DEFAULT_MAX_BAD_FRAMES)]
     max_bad_frames: usize,
+    /// Write each keyframe's dynamic-region evidence as a grey PNG into OUT/masks/
+    /// (white: moving; needs `dynamic_cells`, on by default).
+    #[arg(long)]
+    debug_masks: bool,
     #[command(flatten)]
     viewer: rvipe_daemon::viewer::ViewerArgs,
 }
@@ -281,6 +285,7 @@ fn run(args: &RunArgs) -> Result<()> {
         },
         max_bad_frames: args.max_bad_frames,
         viewer: args.viewer.target()?,
+        debug_masks: args.debug_masks,
         ..RunOptions::new(&args.input, &args.out)
     };
     opts.tracker = rvipe_daemon::config::tracker_config(

@@ -34,6 +34,8 @@ pub struct MapBuilder {
     pub save_failures: usize,
     /// The keyframe count at the last save of the window's map.
     previewed_at: Option<usize>,
+    /// The retired keyframes' dynamic-region masks.
+    pub masks: crate::masks::DynamicMasks,
 }
 
 fn median_depth(kf: &RetiredKeyframe) -> Option<f64> {
@@ -64,6 +66,7 @@ impl MapBuilder {
             failures: 0,
             save_failures: 0,
             previewed_at: None,
+            masks: crate::masks::DynamicMasks::default(),
         }
     }
 
@@ -134,6 +137,7 @@ impl MapBuilder {
         let k = tracker.grid_intrinsics();
         let retired = tracker.take_retired();
         for kf in &retired {
+            self.masks.record(kf);
             self.fuse(kf, &k, tracker.pca())?;
         }
         let keyframes = tracker.keyframe_count();

@@ -55,6 +55,8 @@ pub struct RunOptions {
     pub max_bad_frames: usize,
     /// Record for the rerun viewer.
     pub viewer: Option<ViewerTarget>,
+    /// Write each keyframe's dynamic-region mask into `OUT/masks/` (`--debug-masks`).
+    pub debug_masks: bool,
 }
 
 impl RunOptions {
@@ -76,6 +78,7 @@ impl RunOptions {
             existing: Existing::Refuse,
             max_bad_frames: DEFAULT_MAX_BAD_FRAMES,
             viewer: None,
+            debug_masks: false,
         }
     }
 }
@@ -234,6 +237,7 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         ba_budget_ms: 0.0,
         mapping_queue: None,
         viewer,
+        debug_masks: opts.debug_masks,
     };
     // Made at the first frame, which an intrinsics model may seed the intrinsics from.
     let mut session: Option<Session> = None;

@@ -75,6 +75,41 @@ pub struct Report {
     pub capture_restarts: u64,
     /// The rerun recording (null without `--rerun` / `--rerun-connect`).
     pub viewer: Option<ViewerSummary>,
+    /// The dynamic-region signal over the keyframes that left the window (null when
+    /// `dynamic_cells` is off).
+    pub dynamic: Option<DynamicSummary>,
+}
+
+/// What the dynamic-region signal did (`tracker/dynamic.rs`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DynamicSummary {
+    /// Keyframes with a signal.
+    pub keyframes: usize,
+    /// Share of their cells weighed less than fully, 0–1.
+    pub down_weighted_share: f64,
+    /// Share of their cells weighed 0 (kept out of the BA and the map), 0–1.
+    pub excluded_share: f64,
+    /// The disagreement threshold at the end, grid pixels.
+    pub threshold_px: f64,
+    /// Masks written (`--debug-masks`, `OUT/masks/`).
+    pub masks_written: usize,
+    /// Masks that could not be written.
+    pub mask_failures: usize,
+}
+
+impl DynamicSummary {
+    /// Of `masks`, with the tracker's last threshold; `None` without any signal.
+    pub fn of(masks: &crate::masks::DynamicMasks, threshold_px: f64) -> Option<Self> {
+        let share = |n: u64| n as f64 / masks.cells.max(1) as f64;
+        (masks.keyframes > 0).then(|| Self {
+            keyframes: masks.keyframes,
+            down_weighted_share: share(masks.down_weighted),
+            excluded_share: share(masks.excluded),
+            threshold_px,
+            masks_written: masks.written,
+            mask_failures: masks.failures,
+        })
+    }
 }
 
 /// Where the session recorded for the rerun viewer.

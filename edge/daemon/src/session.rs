@@ -7,7 +7,8 @@ use crate::config::{IntrinsicsSeed, seed_intrinsics};
 use crate::mapping::MapBuilder;
 use crate::outputs::{TrajectoryWriter, finish_outputs, write_intrinsics};
 use crate::report::{
-    IntrinsicsSource, MapSummary, MappingThread, PcaSummary, Report, Tracking, ViewerSummary,
+    DynamicSummary, IntrinsicsSource, MapSummary, MappingThread, PcaSummary, Report, Tracking,
+    ViewerSummary,
 };
 use crate::stages::SplitStats;
 use crate::stages::mapper::{FrameOutcome, ThreadedMapper};
@@ -43,6 +44,8 @@ pub struct SessionOptions {
     pub mapping_queue: Option<usize>,
     /// Where the session records for the rerun viewer, if anywhere.
     pub viewer: Option<Viewer>,
+    /// Write each retired keyframe's dynamic-region mask into `OUT/masks/`.
+    pub debug_masks: bool,
 }
 
 /// The viewer gets the map after this many keyframes (and at the end).
@@ -109,6 +112,8 @@ impl Session {
         let mut builder =
             MapBuilder::new(&opts.out, opts.voxel, &opts.features_label, opts.save_every);
         builder.max_voxels = opts.map_max_voxels;
+        builder.masks =
+            crate::masks::DynamicMasks::new(opts.debug_masks.then(|| opts.out.join("masks")));
         let builder = Arc::new(Mutex::new(builder));
         let host = match opts.mapping_queue {
             Some(queue) => Host::Threaded(Box::new(ThreadedMapper::spawn(
@@ -337,6 +342,11 @@ impl Session {
             .builder()
             .ok()
             .and_then(|b| b.map().map(|m| MapSummary::of(m, &b)));
+        let threshold = tracker.map_or(0.0, |t| t.dynamic_threshold_px());
+        let dynamic = self
+            .builder()
+            .ok()
+            .and_then(|b| DynamicSummary::of(&b.masks, threshold));
         let mut report = Report {
             intrinsics: IntrinsicsSource {
                 given: self.given,
@@ -347,6 +357,7 @@ impl Session {
             tracking: tracker.map(Tracking::of),
             pca: tracker.and_then(|t| t.pca().map(PcaSummary::of)),
             map,
+            dynamic,
             mapping_thread: self.mapping_thread.clone(),
             viewer: self.viewer.as_ref().map(|v| ViewerSummary {
                 recording: v.label().to_string(),

@@ -131,6 +131,18 @@ pub fn write_png(
     w.finish().map_err(|e| img_err(path, e))
 }
 
+/// Writes an 8-bit single-channel PNG (`width · height` values, row-major).
+pub fn write_grey(path: &Path, width: usize, height: usize, data: &[u8]) -> Result<(), TumError> {
+    write_png(
+        path,
+        width,
+        height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Eight,
+        data,
+    )
+}
+
 /// Depth in metres to TUM's 16-bit encoding (0 = invalid, saturating at 13.1 m).
 pub fn encode_depth(depth_m: f32) -> u16 {
     if depth_m.is_finite() && depth_m > 0.0 {

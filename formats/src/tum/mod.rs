@@ -10,7 +10,7 @@ pub use error::TumError;
 use error::io_err;
 pub use images::{
     DEPTH_FACTOR, Decoded, MAX_IMAGE_SIDE, encode_depth, read_depth, read_rgb, read_u8, read_u16,
-    write_png,
+    write_grey, write_png,
 };
 use rvipe_calib::{Se3, StampedPose};
 use std::fmt::Write as _;

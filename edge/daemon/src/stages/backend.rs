@@ -191,6 +191,7 @@ impl Backend {
                 ba_budget_ms: self.opts.ba_budget_ms,
                 mapping_queue: self.opts.mapping_thread.then_some(MAPPER_QUEUE),
                 viewer: self.viewer.clone(),
+                debug_masks: false,
             };
             self.session = Some(Session::new(&options, w, hh, seed)?);
             tracing::info!(
