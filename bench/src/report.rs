@@ -3,6 +3,7 @@
 //! `bench/results/NAME.json`, and writes the tables from those files. `--reuse` only
 //! reads them.
 
+use crate::dynamic::DynamicResult;
 use crate::intrinsics::IntrinsicsResult;
 use crate::results::{AccuracyResult, AccuracyRow, PipelineResult};
 use anyhow::{Context, Result, bail};
@@ -106,6 +107,8 @@ fn benches(a: &ReportArgs) -> Vec<(&'static str, Vec<String>)> {
         ("pipeline-turning", pipeline("sim:walking_rpy")),
         ("accuracy", accuracy("descriptor")),
         ("intrinsics", words(&format!("intrinsics --seeds {seeds}"))),
+        // Seeds 0 and 1 tuned the signal.
+        ("dynamic", words("dynamic --seeds 2,3,4,5,6")),
         (
             "accuracy-keyframes",
             keyframes(" --config bench/configs/keyframe-rotation-share.toml"),
@@ -404,6 +407,39 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
     Ok(())
 }
 
+fn dynamic_table(t: &mut String, r: &DynamicResult) -> Result<()> {
+    let mut seeds: Vec<u64> = r.rows.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    writeln!(
+        t,
+        "640×480, {} frames, features `descriptor`, the true intrinsics given, seeds {} (0 and 1 tuned the signal); Sim(3) ATE in cm, median / worst over the seeds; the worst RMS orientation drift; the masks' precision and recall against the simulator's moving objects, medians.\n",
+        r.frames,
+        seeds.join(", ")
+    )?;
+    writeln!(
+        t,
+        "| scene | signal | ATE cm | rotation drift ° | FPS | mask precision | mask recall |\n|---|---|---|---|---|---|---|"
+    )?;
+    let opt = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.2}"));
+    for s in &r.summary {
+        writeln!(
+            t,
+            "| {} | {} | {:.2} / {:.2} | {:.2} | {:.1} | {} | {} |",
+            s.scene,
+            if s.dynamic_cells { "on" } else { "off" },
+            100.0 * s.ate_median_m,
+            100.0 * s.ate_worst_m,
+            s.rotation_worst_deg,
+            s.fps_median,
+            opt(s.precision_median),
+            opt(s.recall_median),
+        )?;
+    }
+    Ok(())
+}
+
 /// `docs/numbers.md` from the saved results.
 fn render(saved: &[Saved]) -> Result<String> {
     let mut t = String::new();
@@ -427,6 +463,9 @@ fn render(saved: &[Saved]) -> Result<String> {
             }
             "intrinsics" => {
                 "Intrinsics on the user's path, cameras far from the prior (SIMULATED scenes)"
+            }
+            "dynamic" => {
+                "Moving objects near the camera on the user's path, the dynamic-region signal off and on (SIMULATED scenes)"
             }
             other => other,
         };
@@ -456,6 +495,10 @@ fn render(saved: &[Saved]) -> Result<String> {
                 &a,
                 a.rows.iter().any(|r| r.with_oracle_depth.is_some()),
             )?;
+        } else if s.name == "dynamic" {
+            let r: DynamicResult = serde_json::from_value(s.result.clone())
+                .with_context(|| format!("{}: not a dynamic result", s.name))?;
+            dynamic_table(&mut t, &r)?;
         } else if s.name == "intrinsics" {
             let r: IntrinsicsResult = serde_json::from_value(s.result.clone())
                 .with_context(|| format!("{}: not an intrinsics result", s.name))?;

@@ -101,9 +101,12 @@ fn a_camera_turning_in_place_keeps_its_orientation_with_a_metric_prior() {
         .unwrap()
         .intrinsics();
     let run = |prior_min_agreement: f64| {
+        // The agreement gate alone: the dynamic signal, which also keeps the person
+        // out, off.
         let tracker = TrackerConfig {
             intrinsics: Some(truth),
             prior_min_agreement,
+            dynamic_cells: false,
             ..TrackerConfig::default()
         };
         let (sim3, se3, scale, keyframes, drift, map_scale) =

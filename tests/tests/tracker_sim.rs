@@ -366,9 +366,11 @@ fn proximity_edges_link_keyframes_seen_from_nearby() {
 /// included): ATE 1.7 against 13.1 cm, orientation drift 1.5° against 4.4°.
 #[test]
 fn anchors_link_the_camera_back_to_places_it_left() {
+    // The anchors alone: the dynamic signal, which also keeps the person out, off.
     let config = TrackerConfig {
         keyframe_flow: 1.0,
         window: 6,
+        dynamic_cells: false,
         ..TrackerConfig::default()
     };
     let mut ate = Vec::new();

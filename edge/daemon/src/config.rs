@@ -113,7 +113,7 @@ mod tests {
         // Every field is written out but those the command line or a model sets
         // (`#[serde(skip)]`: the kernel and the intrinsics).
         let table: toml::Table = toml::from_str(&text).unwrap();
-        assert_eq!(table["tracker"].as_table().unwrap().len(), 44);
+        assert_eq!(table["tracker"].as_table().unwrap().len(), 46);
         let c = tracker_config(Some(&path), Some(1.0), Some("500,500,319.5,239.5")).unwrap();
         assert_eq!(c.keyframe_flow, 1.0);
         assert!(c.intrinsics.is_some());

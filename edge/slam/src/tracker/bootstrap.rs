@@ -190,9 +190,12 @@ impl Tracker {
         let own = std::mem::replace(&mut self.config.kernel, sweep_kernel);
         // Every candidate runs all its iterations, so their errors compare.
         let min_decrease = std::mem::replace(&mut self.config.ba_min_decrease, 0.0);
+        // Nor does one candidate's dynamic evidence weigh the next's.
+        let dynamic = std::mem::replace(&mut self.config.dynamic_cells, false);
         let solved = self.solve(iterations, false, 1, false);
         self.config.kernel = own;
         self.config.ba_min_decrease = min_decrease;
+        self.config.dynamic_cells = dynamic;
         solved?;
         Ok((trimmed_error(&self.graph, squares), self.snapshot()))
     }

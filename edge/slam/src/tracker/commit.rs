@@ -164,9 +164,20 @@ impl Tracker {
             self.sweep = Some(self.bootstrap_focal(self.config.sweep_iterations)?);
         }
         let calibrate = unknown && self.config.refine_intrinsics;
-        for _ in 0..4 {
+        let kernel = self.config.kernel;
+        for round in 0..4 {
             self.refresh_edges(0)?;
-            self.solve(30, calibrate, 1, false)?;
+            // The first round with a redescending kernel: the motion nearest to none,
+            // not the strongest flow, wins (`warmup_gm_px`).
+            if round == 0 && self.config.warmup_gm_px > 0.0 {
+                self.config.kernel = crate::kernel::Kernel::Barron {
+                    alpha: -2.0,
+                    scale_px: self.config.warmup_gm_px,
+                };
+            }
+            let solved = self.solve(30, calibrate, 1, false);
+            self.config.kernel = kernel;
+            solved?;
         }
         self.fit_pca()?;
         self.initialised = true;

@@ -94,6 +94,9 @@ pub struct TrackerConfig {
     /// Weigh each cell in the BA and the frames' pose solve by the evidence that it
     /// moves (`tracker/dynamic.rs`).
     pub dynamic_cells: bool,
+    /// Geman–McClure scale (grid pixels) of the warm-up's first solve (0: the BA's
+    /// kernel throughout).
+    pub warmup_gm_px: f64,
     /// Co-visibility edges: a new keyframe is linked to older window keyframes at least
     /// this many keyframes back whose global descriptors (normalised mean of the
     /// features) agree with its own above `covis_threshold`.
@@ -179,7 +182,8 @@ impl Default for TrackerConfig {
             motion_stride: 2,
             flow_iterations: [6, 4],
             frame_delta_px: 0.05,
-            dynamic_cells: false,
+            dynamic_cells: true,
+            warmup_gm_px: 1.0,
             prior_weight: 100.0,
             prior_huber: 0.02,
             prior_min_stability: 0.9,
@@ -236,6 +240,12 @@ impl TrackerConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} must be a positive number, not {v}"));
             }
+        }
+        if !(self.warmup_gm_px.is_finite() && self.warmup_gm_px >= 0.0) {
+            return Err(format!(
+                "warmup_gm_px must be a non-negative number, not {}",
+                self.warmup_gm_px
+            ));
         }
         if self.map_prior_band.is_nan() || self.map_prior_band < 0.0 {
             return Err(format!(

@@ -151,6 +151,22 @@ impl DynamicCells {
     }
 }
 
+impl DynamicCells {
+    /// ARK's stability field from the evidence, `S = 1 − evidence` (anchors, the first
+    /// `offset` keyframes, `S = 1`): the shape `α` per cell comes from the signal.
+    pub(super) fn stability(&self, graph: &Graph, offset: usize) -> Vec<Vec<f64>> {
+        let n = graph.pixels();
+        (0..graph.keyframes.len())
+            .map(
+                |k| match k.checked_sub(offset).and_then(|k| self.evidence.get(k)) {
+                    Some(d) => d.iter().map(|&d| f64::from(1.0 - d)).collect(),
+                    None => vec![1.0; n],
+                },
+            )
+            .collect()
+    }
+}
+
 /// Calls `visit(i, u, r)` with the residual `r` (grid pixels) of every confident
 /// correspondence out of the window keyframes (graph index ≥ `offset`).
 fn visit_residuals(graph: &Graph, offset: usize, mut visit: impl FnMut(usize, usize, f64)) {
@@ -280,6 +296,36 @@ mod tests {
         }
         // The threshold comes from the residuals, not the block: a few noise levels.
         assert!(d.threshold_px() < 0.5, "{}", d.threshold_px());
+    }
+
+    #[test]
+    fn ark_takes_its_shape_per_cell_from_the_signal() {
+        let g = graph(1.5);
+        let mut d = DynamicCells::default();
+        for _ in 0..3 {
+            d.push(W * H);
+        }
+        for _ in 0..3 {
+            d.update(&g, 0);
+        }
+        // One anchor in front: static.
+        let mut with_anchor = g.clone();
+        with_anchor.keyframes.insert(0, g.keyframes[0].clone());
+        let field = d.stability(&with_anchor, 1);
+        assert!(field[0].iter().all(|&s| s == 1.0));
+        let ark = crate::kernel::ArkConfig::default();
+        let evidence = d.of(1).unwrap();
+        for (u, (&s, &e)) in field[2].iter().zip(evidence).enumerate() {
+            let alpha = ark.alpha(s);
+            if on_block(u) && e > 0.8 {
+                assert!(alpha < 0.0, "cell {u}: α {alpha}");
+            } else if e == 0.0 {
+                assert_eq!(alpha, 2.0, "cell {u}");
+            }
+        }
+        let moving = (0..W * H).filter(|&u| ark.alpha(field[2][u]) < 0.0).count();
+        let block = (0..W * H).filter(|&u| on_block(u)).count();
+        assert!(moving > block * 9 / 10, "{moving} of {block}");
     }
 
     #[test]

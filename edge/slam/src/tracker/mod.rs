@@ -484,10 +484,15 @@ impl Tracker {
     ) -> Result<bool, TrackError> {
         self.ba
             .set_config(self.ba_config(iterations, optimize_intrinsics, fixed));
-        if self.config.dynamic_cells {
+        let offset = self.attached.len();
+        let ark = matches!(self.config.kernel, crate::kernel::Kernel::Ark(_));
+        if self.config.dynamic_cells && ark {
+            // ARK takes its shape per cell from the signal instead of weights.
+            let field = self.dynamic.stability(&self.graph, offset);
+            self.ba.set_stability(Some(field));
+        } else if self.config.dynamic_cells {
             let mut weights = std::mem::take(&mut self.cell_weights);
-            self.dynamic
-                .weights_into(&self.graph, self.attached.len(), &mut weights);
+            self.dynamic.weights_into(&self.graph, offset, &mut weights);
             self.ba.set_cell_weights(Some(weights));
         }
         let report = match (&mut self.budget, budgeted) {
@@ -498,7 +503,9 @@ impl Tracker {
         };
         if let Some(weights) = self.ba.take_cell_weights() {
             self.cell_weights = weights;
-            self.dynamic.update(&self.graph, self.attached.len());
+        }
+        if self.config.dynamic_cells {
+            self.dynamic.update(&self.graph, offset);
         }
         let report = report?;
         let cut = report.cut;
