@@ -270,16 +270,22 @@ mod tests {
         g
     }
 
-    #[test]
-    fn the_moving_block_is_flagged_and_the_wall_is_not() {
-        let g = graph(1.5);
+    /// The evidence of `g`'s three keyframes after three updates.
+    fn updated_three_times(g: &Graph) -> DynamicCells {
         let mut d = DynamicCells::default();
         for _ in 0..3 {
             d.push(W * H);
         }
         for _ in 0..3 {
-            d.update(&g, 0);
+            d.update(g, 0);
         }
+        d
+    }
+
+    #[test]
+    fn the_moving_block_is_flagged_and_the_wall_is_not() {
+        let g = graph(1.5);
+        let d = updated_three_times(&g);
         for k in 0..3 {
             let ev = d.of(k).unwrap();
             let flagged = |u: usize| static_weight(ev[u]) == 0.0;
@@ -301,13 +307,7 @@ mod tests {
     #[test]
     fn ark_takes_its_shape_per_cell_from_the_signal() {
         let g = graph(1.5);
-        let mut d = DynamicCells::default();
-        for _ in 0..3 {
-            d.push(W * H);
-        }
-        for _ in 0..3 {
-            d.update(&g, 0);
-        }
+        let d = updated_three_times(&g);
         // One anchor in front: static.
         let mut with_anchor = g.clone();
         with_anchor.keyframes.insert(0, g.keyframes[0].clone());
