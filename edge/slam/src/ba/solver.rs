@@ -19,6 +19,7 @@ use nalgebra::Vector6;
 use rayon::prelude::*;
 use rvipe_calib::{Pinhole, Se3};
 
+mod given;
 mod priors;
 
 /// Dense bundle adjustment with reusable scratch space.
@@ -101,24 +102,6 @@ impl BundleAdjuster {
     pub fn set_config(&mut self, config: BaConfig) {
         self.config = config;
         self.structure.clear();
-    }
-
-    /// Uses `field` (per keyframe, per grid pixel, in `[0, 1]`) as the ARK stability
-    /// instead of computing it from the embeddings; `None` returns to the embeddings.
-    pub fn set_stability(&mut self, field: Option<Vec<Vec<f64>>>) {
-        self.given_stability = field;
-    }
-
-    /// Multiplies every residual out of cell `u` of keyframe `k` by `weights[k][u]`
-    /// (in `[0, 1]`; an empty entry: weight 1), on top of the robust kernel: how the
-    /// tracker keeps what moves out. `None` removes them.
-    pub fn set_cell_weights(&mut self, weights: Option<Vec<Vec<f32>>>) {
-        self.cell_weights = weights;
-    }
-
-    /// The cell weights set, if any (to be refilled by the caller without allocating).
-    pub fn take_cell_weights(&mut self) -> Option<Vec<Vec<f32>>> {
-        self.cell_weights.take()
     }
 
     /// Dimension of the reduced camera system (6 per free pose, 4 for intrinsics).
