@@ -2,16 +2,19 @@
 //! `[0, 1]` that the cell does not move with the camera. After every solve each cell's
 //! flow correspondences are held against their reprojection under the estimate; the
 //! share of its edges that disagree by more than a threshold taken from the window's own
-//! residuals is blended into the evidence it had (decay [`DECAY`]). A new keyframe starts
-//! from its predecessor's evidence where its flow lands there, so a region once seen
-//! moving stays flagged while it is tracked. The BA and the frames' pose solve weigh each
-//! cell by [`static_weight`] of its evidence.
+//! residuals is blended into the evidence it had (fast up, [`DECAY`]; slowly down,
+//! [`DECAY_FALLING`]). A new keyframe starts from its predecessor's evidence where its
+//! flow lands there, so a region once seen moving stays flagged while it is tracked. The
+//! BA and the frames' pose solve weigh each cell by [`static_weight`] of its evidence.
 
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
 
-/// Share of the old evidence kept at each update (`0..1`).
+/// Share of the old evidence kept at an update that raises it (`0..1`).
 pub const DECAY: f32 = 0.5;
+/// Share of the old evidence kept at an update that lowers it (`0..1`): evidence rises
+/// fast and falls slowly, so a region seen moving stays flagged while it looks still.
+pub const DECAY_FALLING: f32 = 0.95;
 /// Disagreement threshold as a multiple of the window's median residual.
 pub const RESIDUAL_MEDIANS: f64 = 4.0;
 /// Smallest disagreement threshold, grid pixels.
@@ -109,7 +112,8 @@ impl DynamicCells {
             for (d, c) in self.evidence[k].iter_mut().zip(&self.counts) {
                 if c[0] > 0 {
                     let share = f32::from(c[1]) / f32::from(c[0]);
-                    *d = DECAY * *d + (1.0 - DECAY) * share;
+                    let keep = if share >= *d { DECAY } else { DECAY_FALLING };
+                    *d = keep * *d + (1.0 - keep) * share;
                 }
             }
         }
@@ -293,8 +297,10 @@ mod tests {
             let called = (0..W * H).filter(|&u| flagged(u)).count();
             let moving = (0..W * H).filter(|&u| on_block(u)).count();
             let (precision, recall) = (hits as f64 / called as f64, hits as f64 / moving as f64);
+            // The newest keyframe also keeps the column beside the block that its
+            // seed took over (evidence falls slowly): precision 0.94 there.
             assert!(
-                precision > 0.95 && recall > 0.9,
+                precision > 0.93 && recall > 0.9,
                 "keyframe {k}: {precision} {recall}"
             );
             let full = (0..W * H).filter(|&u| !on_block(u) && ev[u] <= STATIC_BELOW);
@@ -302,6 +308,29 @@ mod tests {
         }
         // The threshold comes from the residuals, not the block: a few noise levels.
         assert!(d.threshold_px() < 0.5, "{}", d.threshold_px());
+    }
+
+    #[test]
+    fn a_block_that_stops_stays_flagged_for_a_while() {
+        let mut d = updated_three_times(&graph(1.5));
+        let still = graph(0.0);
+        let flagged = |d: &DynamicCells| {
+            (0..W * H)
+                .filter(|&u| on_block(u) && static_weight(d.of(1).unwrap()[u]) == 0.0)
+                .count()
+        };
+        let block = (0..W * H).filter(|&u| on_block(u)).count();
+        // Evidence ≥ 0.875 after three updates falls by 5 % per still update.
+        for _ in 0..3 {
+            d.update(&still, 0);
+        }
+        assert!(flagged(&d) > block * 9 / 10, "{} of {block}", flagged(&d));
+        // It does go, and the wall was never flagged.
+        for _ in 0..40 {
+            d.update(&still, 0);
+        }
+        assert_eq!(flagged(&d), 0);
+        assert!(d.of(1).unwrap().iter().all(|&e| e <= STATIC_BELOW));
     }
 
     #[test]
