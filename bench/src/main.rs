@@ -42,7 +42,7 @@ enum Command {
             default_value = "crowd_xyz,occluder_xyz,walking_xyz"
         )]
         scenes: Vec<String>,
-        /// Simulator seeds (comma separated; 0 and 1 were used to tune the signal).
+        /// Simulator seeds (comma separated; 0, 1 and 7–12 were used to tune the signal).
         #[arg(long, value_delimiter = ',', default_value = "2,3,4,5,6")]
         seeds: Vec<u64>,
         /// Frames per run.

@@ -107,7 +107,7 @@ fn benches(a: &ReportArgs) -> Vec<(&'static str, Vec<String>)> {
         ("pipeline-turning", pipeline("sim:walking_rpy")),
         ("accuracy", accuracy("descriptor")),
         ("intrinsics", words(&format!("intrinsics --seeds {seeds}"))),
-        // Seeds 0 and 1 tuned the signal.
+        // Seeds 0, 1 and 7–12 tuned the signal.
         ("dynamic", words("dynamic --seeds 2,3,4,5,6")),
         (
             "accuracy-keyframes",
@@ -414,7 +414,7 @@ fn dynamic_table(t: &mut String, r: &DynamicResult) -> Result<()> {
     let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
     writeln!(
         t,
-        "640×480, {} frames, features `descriptor`, the true intrinsics given, seeds {} (0 and 1 tuned the signal); Sim(3) ATE in cm, median / worst over the seeds; the worst RMS orientation drift; the masks' precision and recall against the simulator's moving objects, medians.\n",
+        "640×480, {} frames, features `descriptor`, the true intrinsics given, seeds {} (0, 1 and 7–12 tuned the signal); Sim(3) ATE in cm, median / worst over the seeds; the worst RMS orientation drift; the masks' precision and recall against the simulator's moving objects, medians.\n",
         r.frames,
         seeds.join(", ")
     )?;
