@@ -325,7 +325,7 @@ mod tests {
             d.update(&still, 0);
         }
         assert!(flagged(&d) > block * 9 / 10, "{} of {block}", flagged(&d));
-        // It does go, and the wall was never flagged.
+        // It does go: after 40 still updates every cell weighs fully again.
         for _ in 0..40 {
             d.update(&still, 0);
         }
