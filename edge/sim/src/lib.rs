@@ -27,6 +27,7 @@ pub mod photos;
 mod primitives;
 pub mod render;
 pub mod rng;
+mod rooms;
 pub mod scene;
 mod sequence;
 mod spec;
@@ -34,6 +35,7 @@ pub mod texture;
 
 pub use motion::{CameraMotion, CameraPath};
 pub use render::{Image, Renderer};
+pub use rooms::RoomLook;
 pub use scene::{Agents, CLASSES, ClassInfo, World};
 pub use sequence::write_sequence;
 pub use spec::SimSpec;
@@ -66,11 +68,16 @@ pub enum SceneName {
     /// A board carrying a real photo sliding through the view 0.9 m in front of a
     /// translating camera from the first frame: built to break the warm-up.
     OccluderXyz,
+    /// The crowd of `crowd_xyz` in a room with bare painted walls and ceiling: built to
+    /// break the flow where only furniture and the floor carry texture.
+    PlainXyz,
+    /// The crowd of `crowd_xyz` in a room whose walls and ceiling are real photos.
+    PhotoXyz,
 }
 
 impl SceneName {
     /// Every scene.
-    pub const ALL: [SceneName; 8] = [
+    pub const ALL: [SceneName; 10] = [
         SceneName::WalkingXyz,
         SceneName::WalkingRpy,
         SceneName::WalkingHalfsphere,
@@ -79,10 +86,17 @@ impl SceneName {
         SceneName::StaticXyz,
         SceneName::CrowdXyz,
         SceneName::OccluderXyz,
+        SceneName::PlainXyz,
+        SceneName::PhotoXyz,
     ];
 
     /// The scenes built to break the tracker (moving objects near the camera).
-    pub const HARD: [SceneName; 2] = [SceneName::CrowdXyz, SceneName::OccluderXyz];
+    pub const HARD: [SceneName; 4] = [
+        SceneName::CrowdXyz,
+        SceneName::OccluderXyz,
+        SceneName::PlainXyz,
+        SceneName::PhotoXyz,
+    ];
 
     /// The scene's name as used on the command line.
     pub fn as_str(&self) -> &'static str {
@@ -95,6 +109,8 @@ impl SceneName {
             SceneName::StaticXyz => "static_xyz",
             SceneName::CrowdXyz => "crowd_xyz",
             SceneName::OccluderXyz => "occluder_xyz",
+            SceneName::PlainXyz => "plain_xyz",
+            SceneName::PhotoXyz => "photo_xyz",
         }
     }
 
@@ -105,7 +121,9 @@ impl SceneName {
             | SceneName::SittingXyz
             | SceneName::StaticXyz
             | SceneName::CrowdXyz
-            | SceneName::OccluderXyz => CameraMotion::Xyz,
+            | SceneName::OccluderXyz
+            | SceneName::PlainXyz
+            | SceneName::PhotoXyz => CameraMotion::Xyz,
             SceneName::WalkingRpy => CameraMotion::Rpy,
             SceneName::WalkingHalfsphere => CameraMotion::Halfsphere,
             SceneName::WalkingStatic => CameraMotion::Static,
@@ -117,7 +135,7 @@ impl SceneName {
         match self {
             SceneName::SittingXyz => Agents::Sitting,
             SceneName::StaticXyz => Agents::None,
-            SceneName::CrowdXyz => Agents::Crowd,
+            SceneName::CrowdXyz | SceneName::PlainXyz | SceneName::PhotoXyz => Agents::Crowd,
             SceneName::OccluderXyz => Agents::Board,
             _ => Agents::Walking,
         }
@@ -127,8 +145,21 @@ impl SceneName {
     pub fn has_displaced_object(&self) -> bool {
         !matches!(
             self,
-            SceneName::StaticXyz | SceneName::CrowdXyz | SceneName::OccluderXyz
+            SceneName::StaticXyz
+                | SceneName::CrowdXyz
+                | SceneName::OccluderXyz
+                | SceneName::PlainXyz
+                | SceneName::PhotoXyz
         )
+    }
+
+    /// How the room's walls and ceiling look.
+    pub fn look(&self) -> RoomLook {
+        match self {
+            SceneName::PlainXyz => RoomLook::Bare,
+            SceneName::PhotoXyz => RoomLook::Photos,
+            _ => RoomLook::Procedural,
+        }
     }
 }
 
@@ -143,7 +174,7 @@ impl fmt::Display for SceneName {
 pub enum SimError {
     /// An unknown scene name.
     #[error(
-        "unknown scene '{0}' (expected one of: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz, static_xyz, crowd_xyz, occluder_xyz)"
+        "unknown scene '{0}' (expected one of: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz, static_xyz, crowd_xyz, occluder_xyz, plain_xyz, photo_xyz)"
     )]
     UnknownScene(String),
     /// Image size out of range.
@@ -271,7 +302,12 @@ impl Simulator {
             f64::INFINITY
         };
         let path = CameraPath::new(config.scene.motion(), config.seed);
-        let mut world = World::new(config.scene.agents(), duration_s, config.seed);
+        let mut world = World::new(
+            config.scene.agents(),
+            config.scene.look(),
+            duration_s,
+            config.seed,
+        );
         world.board_follows(&path);
         Ok(Self {
             world,

@@ -11,6 +11,7 @@ use crate::photos::photo;
 use crate::primitives::tex;
 pub use crate::primitives::{Primitive, Shape, class};
 use crate::rng::Rng;
+use crate::rooms::{RoomLook, dress};
 use crate::texture::{Pattern, Texture};
 use nalgebra::Vector3;
 
@@ -161,9 +162,9 @@ pub struct World {
 }
 
 impl World {
-    /// Builds the world for a sequence of `duration_s` seconds; `seed` varies textures
-    /// and the people's phases.
-    pub fn new(agents: Agents, duration_s: f64, seed: u64) -> Self {
+    /// Builds the world for a sequence of `duration_s` seconds with walls and ceiling
+    /// dressed as `look`; `seed` varies textures and the people's phases.
+    pub fn new(agents: Agents, look: RoomLook, duration_s: f64, seed: u64) -> Self {
         let mut rng = Rng::stream(seed, 1);
         let looks: [(Pattern, [f32; 3]); 17] = [
             (Pattern::Plaster, [0.78, 0.74, 0.66]),
@@ -267,10 +268,9 @@ impl World {
             textures.push(look);
             Board::draw(textures.len() - 1, classes[k], &mut rng)
         });
-        Self {
-            textures,
-            posters,
-            face_textures: [
+        let face_textures = match dress(look, seed, &mut textures) {
+            Some([a, b, c, d, ceiling]) => [a, b, c, d, tex::FLOOR, ceiling],
+            None => [
                 tex::WALL_B,
                 tex::WALL_B,
                 tex::WALL_A,
@@ -278,6 +278,11 @@ impl World {
                 tex::FLOOR,
                 tex::CEILING,
             ],
+        };
+        Self {
+            textures,
+            posters,
+            face_textures,
             objects,
             agents,
             displace_window_s: (mid - 0.5, mid + 0.5),
@@ -435,7 +440,7 @@ mod tests {
 
     #[test]
     fn the_chair_moves_only_around_the_midpoint() {
-        let w = World::new(Agents::None, 10.0, 1);
+        let w = World::new(Agents::None, RoomLook::Procedural, 10.0, 1);
         let chair_x = |t: f64| {
             let mut prims = Vec::new();
             w.primitives_at(t, &mut prims);
@@ -452,7 +457,7 @@ mod tests {
 
     #[test]
     fn walkers_stay_in_the_room_and_move() {
-        let w = World::new(Agents::Walking, 10.0, 5);
+        let w = World::new(Agents::Walking, RoomLook::Procedural, 10.0, 5);
         let mut prims = Vec::new();
         let mut last = None;
         for k in 0..300 {

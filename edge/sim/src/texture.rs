@@ -177,6 +177,18 @@ impl Texture {
         }
     }
 
+    /// A bare painted surface of colour `base`: two octaves of smooth noise with
+    /// wavelengths of 64–128 texels (0.6–1.3 m), ±4 % brightness at most.
+    pub fn bare(base: [f32; 3], rng: &mut Rng) -> Self {
+        let mut n = vec![0.0; TEXTURE_SIZE * TEXTURE_SIZE];
+        value_noise(rng, 128, &mut n, 0.025);
+        value_noise(rng, 64, &mut n, 0.015);
+        Self {
+            rgb: n.iter().map(|a| scale(base, 1.0 + a)).collect(),
+            texels_per_m: [TEXELS_PER_M; 2],
+        }
+    }
+
     /// A photo (RGB8, row-major, top row first) stretched over a `width_m × height_m`
     /// rectangle whose `v` runs upwards (posters: `v` is height above the bottom edge);
     /// `mirror` flips it left–right (for walls whose `u` runs right to left as seen from
@@ -265,6 +277,20 @@ mod tests {
             }
         }
         assert!(weakest > 0.01, "weakest patch contrast {weakest}");
+    }
+
+    #[test]
+    fn a_bare_surface_has_almost_no_contrast() {
+        let base = [0.8, 0.78, 0.74];
+        let t = Texture::bare(base, &mut Rng::new(5));
+        let g: Vec<f32> = t.rgb.iter().map(|c| c[1] / base[1]).collect();
+        let (lo, hi) = g.iter().fold((f32::MAX, f32::MIN), |(l, h), v| (l.min(*v), h.max(*v)));
+        assert!(lo > 0.96 && hi < 1.04 && hi - lo > 0.01, "{lo} {hi}");
+        // Across any 8 texels (8 cm) the brightness changes by under 0.8 %.
+        let step = (0..TEXTURE_SIZE * (TEXTURE_SIZE - 8))
+            .map(|i| (g[i + 8 * TEXTURE_SIZE] - g[i]).abs())
+            .fold(0.0f32, f32::max);
+        assert!(step < 0.008, "{step}");
     }
 
     #[test]
