@@ -39,7 +39,7 @@ enum Command {
         #[arg(
             long,
             value_delimiter = ',',
-            default_value = "crowd_xyz,occluder_xyz,walking_xyz"
+            default_value = "crowd_xyz,occluder_xyz,plain_xyz,photo_xyz,walking_xyz"
         )]
         scenes: Vec<String>,
         /// Simulator seeds (comma separated; 0, 1 and 7–12 were used to tune the signal).

@@ -269,7 +269,7 @@ impl World {
             Board::draw(textures.len() - 1, classes[k], &mut rng)
         });
         let face_textures = match dress(look, seed, &mut textures) {
-            Some([a, b, c, d, ceiling]) => [a, b, c, d, tex::FLOOR, ceiling],
+            Some(faces) => faces,
             None => [
                 tex::WALL_B,
                 tex::WALL_B,
