@@ -157,10 +157,6 @@ pub struct TrackerConfig {
     /// re-measures the cells the first solve moved; 1 for a machine whose mapping thread
     /// falls behind).
     pub refine_rounds: usize,
-    /// Semantic flow initialisation (paper Eq. 1) of the keyframe edges' refresh: each
-    /// cell's prior blended with its best embedding match within this many grid cells
-    /// (0: the reprojection alone).
-    pub semantic_flow_radius: usize,
 }
 
 impl Default for TrackerConfig {
@@ -215,7 +211,6 @@ impl Default for TrackerConfig {
             refresh_keep_px: 0.25,
             ba_min_decrease: 1e-3,
             refine_rounds: 2,
-            semantic_flow_radius: 0,
         }
     }
 }

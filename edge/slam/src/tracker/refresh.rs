@@ -4,7 +4,6 @@
 use super::{TrackError, Tracker};
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
-use crate::descriptor::semantic_prior;
 use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner};
 use rvipe_calib::{Pinhole, Se3};
 
@@ -29,24 +28,6 @@ pub(super) struct FlowWorker {
     /// Cells refreshed so far, and of them those kept.
     pub(super) cells: usize,
     pub(super) kept: usize,
-    /// The semantic initialisation's scratch: unit embeddings of the edge's two
-    /// keyframes, each cell's previous confidence (0–1) and the blended prior.
-    unit_i: Vec<f32>,
-    unit_j: Vec<f32>,
-    confidence: Vec<f32>,
-    blended: Vec<[f32; 2]>,
-}
-
-/// `z` (`dim` values per cell) with every cell scaled to unit length, into `out`.
-fn unit_cells(z: &[f32], dim: usize, out: &mut Vec<f32>) {
-    out.clear();
-    out.extend_from_slice(z);
-    for cell in out.chunks_exact_mut(dim.max(1)) {
-        let norm = cell.iter().map(|v| v * v).sum::<f32>().sqrt();
-        if norm > 1e-12 {
-            cell.iter_mut().for_each(|v| *v /= norm);
-        }
-    }
 }
 
 impl FlowWorker {
@@ -59,44 +40,6 @@ impl FlowWorker {
             keep: vec![false; cells],
             cells: 0,
             kept: 0,
-            unit_i: Vec::new(),
-            unit_j: Vec::new(),
-            confidence: Vec::new(),
-            blended: Vec::new(),
-        }
-    }
-
-    /// Blends the prior with the best embedding match of each cell within `radius`
-    /// cells (paper Eq. 1), where both keyframes of `job` carry embeddings of one size.
-    fn semantic_init(&mut self, graph: &Graph, job: &FlowJob, radius: usize) {
-        let (Some(zi), Some(zj)) = (
-            &graph.keyframes[job.i].embeddings,
-            &graph.keyframes[job.j].embeddings,
-        ) else {
-            return;
-        };
-        if radius == 0 || zi.dim != zj.dim {
-            return;
-        }
-        unit_cells(&zi.data, zi.dim, &mut self.unit_i);
-        unit_cells(&zj.data, zj.dim, &mut self.unit_j);
-        self.confidence.clear();
-        self.confidence
-            .extend(job.weight.iter().map(|w| 0.5 * (w[0] + w[1])));
-        self.blended.resize(self.prior.len(), [0.0; 2]);
-        let done = semantic_prior(
-            &self.unit_i,
-            &self.unit_j,
-            zi.dim,
-            graph.width,
-            graph.height,
-            &self.prior,
-            &self.confidence,
-            radius,
-            &mut self.blended,
-        );
-        if done.is_ok() {
-            std::mem::swap(&mut self.prior, &mut self.blended);
         }
     }
 
@@ -110,7 +53,6 @@ impl FlowWorker {
         pyramids: &[GrayPyramid],
         jobs: &mut [FlowJob],
         keep_px: f32,
-        semantic_radius: usize,
     ) -> Result<(), FlowError> {
         for job in jobs {
             reprojection_prior(graph, job.i, job.j, &mut self.prior);
@@ -125,7 +67,6 @@ impl FlowWorker {
             }
             self.cells += self.prior.len();
             self.kept += kept;
-            self.semantic_init(graph, job, semantic_radius);
             // The edge's buffers go through the operator and back (nothing kept on a new
             // edge: every cell measured, as `flow` would).
             std::mem::swap(&mut self.field.target, &mut job.target);
@@ -206,10 +147,10 @@ impl Tracker {
         let [w0, w1] = &mut self.workers;
         let half = self.jobs.len().div_ceil(2);
         let (left, right) = self.jobs.split_at_mut(half);
-        let (keep_px, radius) = (self.config.refresh_keep_px, self.config.semantic_flow_radius);
+        let keep_px = self.config.refresh_keep_px;
         let (a, b) = rayon::join(
-            || w0.run(graph, pyramids, left, keep_px, radius),
-            || w1.run(graph, pyramids, right, keep_px, radius),
+            || w0.run(graph, pyramids, left, keep_px),
+            || w1.run(graph, pyramids, right, keep_px),
         );
         for job in self.jobs.drain(..) {
             let edge = &mut self.graph.edges[job.edge];
