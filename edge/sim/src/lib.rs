@@ -68,8 +68,8 @@ pub enum SceneName {
     /// A board carrying a real photo sliding through the view 0.9 m in front of a
     /// translating camera from the first frame: built to break the warm-up.
     OccluderXyz,
-    /// The crowd of `crowd_xyz` in a room with bare painted walls and ceiling: built to
-    /// break the flow where only furniture and the floor carry texture.
+    /// The crowd of `crowd_xyz` in a room with bare walls, ceiling and floor: built to
+    /// break the flow where only the furniture, the posters and the people carry texture.
     PlainXyz,
     /// The crowd of `crowd_xyz` in a room whose walls and ceiling are real photos.
     PhotoXyz,
@@ -153,7 +153,7 @@ impl SceneName {
         )
     }
 
-    /// How the room's walls and ceiling look.
+    /// How the room's walls, ceiling and floor look.
     pub fn look(&self) -> RoomLook {
         match self {
             SceneName::PlainXyz => RoomLook::Bare,

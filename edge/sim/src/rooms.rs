@@ -1,12 +1,12 @@
-//! How the room's walls and ceiling look: the procedural surfaces every scene has by
-//! default, bare paint with almost no texture, or real photos tiled over them.
+//! How the room's walls, ceiling and floor look: the procedural surfaces every scene
+//! has by default, bare paint with almost no texture, or real photos tiled over them.
 
 use crate::photos::{PHOTOS, photo};
 use crate::primitives::tex;
 use crate::rng::Rng;
 use crate::texture::{Pattern, Texture};
 
-/// The walls' and ceiling's look.
+/// The look of the room's walls, ceiling and floor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RoomLook {
     /// Plaster and wallpaper with detail at every scale.
@@ -36,7 +36,11 @@ pub(crate) fn dress(look: RoomLook, seed: u64, textures: &mut Vec<Texture>) -> O
         RoomLook::Procedural => return None,
         RoomLook::Bare => {
             for (k, face) in faces.iter_mut().enumerate() {
-                let grey = if k == FLOOR { rng.range(0.35, 0.5) } else { rng.range(0.7, 0.9) } as f32;
+                let grey = if k == FLOOR {
+                    rng.range(0.35, 0.5)
+                } else {
+                    rng.range(0.7, 0.9)
+                } as f32;
                 let tint = [grey, grey * rng.range(0.95, 1.0) as f32, grey * 0.93];
                 textures.push(Texture::bare(tint, &mut rng));
                 *face = textures.len() - 1;

@@ -284,7 +284,9 @@ mod tests {
         let base = [0.8, 0.78, 0.74];
         let t = Texture::bare(base, &mut Rng::new(5));
         let g: Vec<f32> = t.rgb.iter().map(|c| c[1] / base[1]).collect();
-        let (lo, hi) = g.iter().fold((f32::MAX, f32::MIN), |(l, h), v| (l.min(*v), h.max(*v)));
+        let (lo, hi) = g
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(l, h), v| (l.min(*v), h.max(*v)));
         assert!(lo > 0.96 && hi < 1.04 && hi - lo > 0.01, "{lo} {hi}");
         // Across any 8 texels (8 cm) the brightness changes by under 0.8 %.
         let step = (0..TEXTURE_SIZE * (TEXTURE_SIZE - 8))
