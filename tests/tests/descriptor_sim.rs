@@ -15,26 +15,53 @@ struct Pair {
     gh: usize,
 }
 
-/// Descriptors of static_xyz frames 30 and 36, and the true target cell of each cell.
-fn pair() -> Pair {
+/// Frames `i` and `j` of `scene` at 640×480 with their poses, grey pyramids (four
+/// levels) and descriptors on the 80×60 grid.
+struct Rendered {
+    sim: Simulator,
+    images: [Image; 2],
+    world_from_camera: [rvipe_calib::Se3; 2],
+    pyramids: Vec<GrayPyramid>,
+    descriptors: Vec<Vec<f32>>,
+}
+
+fn render_pair(scene: SceneName, i: usize, j: usize) -> Rendered {
     let mut sim = Simulator::new(SimConfig {
         frames: 300,
-        ..SimConfig::new(SceneName::StaticXyz)
+        ..SimConfig::new(scene)
     })
     .unwrap();
-    let k = sim.intrinsics();
-    let (mut ia, mut ib) = (Image::new(640, 480), Image::new(640, 480));
-    let ta = sim.render(30, &mut ia);
-    let tb = sim.render(36, &mut ib);
-    let (gw, gh) = (80, 60);
-    let mut out = Vec::new();
-    for img in [&ia, &ib] {
+    let mut images = [Image::new(640, 480), Image::new(640, 480)];
+    let world_from_camera = [sim.render(i, &mut images[0]), sim.render(j, &mut images[1])];
+    let (mut pyramids, mut descriptors) = (Vec::new(), Vec::new());
+    for img in &images {
         let mut p = GrayPyramid::new();
-        p.build(&img.rgb, 640, 480, 1).unwrap();
-        let mut d = vec![0.0; gw * gh * DESCRIPTOR_DIM];
-        describe(&img.rgb, &p.levels[0], 8, &mut d).unwrap();
-        out.push(d);
+        p.build(&img.rgb, 640, 480, 4).unwrap();
+        let mut z = vec![0.0; 80 * 60 * DESCRIPTOR_DIM];
+        describe(&img.rgb, &p.levels[0], 8, &mut z).unwrap();
+        pyramids.push(p);
+        descriptors.push(z);
     }
+    Rendered {
+        sim,
+        images,
+        world_from_camera,
+        pyramids,
+        descriptors,
+    }
+}
+
+/// Descriptors of static_xyz frames 30 and 36, and the true target cell of each cell.
+fn pair() -> Pair {
+    let Rendered {
+        sim,
+        images: [ia, _],
+        world_from_camera: [ta, tb],
+        mut descriptors,
+        ..
+    } = render_pair(SceneName::StaticXyz, 30, 36);
+    let k = sim.intrinsics();
+    let (gw, gh) = (80, 60);
     let b_from_a = tb.inverse() * ta;
     let truth = (0..gw * gh)
         .map(|c| {
@@ -48,8 +75,8 @@ fn pair() -> Pair {
                 .then_some(g)
         })
         .collect();
-    let b = out.pop().unwrap();
-    let a = out.pop().unwrap();
+    let b = descriptors.pop().unwrap();
+    let a = descriptors.pop().unwrap();
     Pair {
         a,
         b,
@@ -111,26 +138,15 @@ fn auc(moving: &[f32], still: &[f32]) -> f64 {
 /// residual of the flow target under the true motion, grid pixels)`.
 fn moving_cell_scores(scene: SceneName, i: usize, j: usize) -> Vec<(bool, f32, f32)> {
     use rvipe_slam::flow::{AlignerConfig, FlowField, FlowOperator, PatchAligner};
-    let mut sim = Simulator::new(SimConfig {
-        frames: 300,
-        ..SimConfig::new(scene)
-    })
-    .unwrap();
+    let Rendered {
+        sim,
+        images: [ia, _],
+        world_from_camera: [ta, tb],
+        pyramids,
+        descriptors,
+    } = render_pair(scene, i, j);
     let k = sim.intrinsics();
-    let (mut ia, mut ib) = (Image::new(640, 480), Image::new(640, 480));
-    let ta = sim.render(i, &mut ia);
-    let tb = sim.render(j, &mut ib);
     let (gw, gh, d) = (80, 60, DESCRIPTOR_DIM);
-    let mut pyramids = Vec::new();
-    let mut descriptors = Vec::new();
-    for img in [&ia, &ib] {
-        let mut p = GrayPyramid::new();
-        p.build(&img.rgb, 640, 480, 4).unwrap();
-        let mut z = vec![0.0; gw * gh * d];
-        describe(&img.rgb, &p.levels[0], 8, &mut z).unwrap();
-        pyramids.push(p);
-        descriptors.push(z);
-    }
     let prior: Vec<[f32; 2]> = (0..gw * gh)
         .map(|c| [(c % gw) as f32, (c / gw) as f32])
         .collect();
