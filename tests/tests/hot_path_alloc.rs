@@ -7,7 +7,7 @@
 
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
 use rvipe_slam::ba::{BaConfig, BundleAdjuster};
-use rvipe_slam::descriptor::{DESCRIPTOR_DIM, describe};
+use rvipe_slam::descriptor::{DESCRIPTOR_DIM, Describer};
 use rvipe_slam::flow::{AlignerConfig, FlowField, FlowOperator, GrayPyramid, PatchAligner};
 use rvipe_tests::fixtures::{Setup, build, perturb};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -91,11 +91,14 @@ fn pyramids_flow_and_descriptors_allocate_nothing_after_warm_up() {
     let mut op = PatchAligner::new(AlignerConfig::default());
     let mut field = FlowField::default();
     let mut descriptors = vec![0.0; gw * gh * DESCRIPTOR_DIM];
+    let mut describer = Describer::new();
     let mut step = || {
         pa.build(&a.rgb, 320, 240, 4).unwrap();
         pb.build(&b.rgb, 320, 240, 4).unwrap();
         op.flow(&pa, &pb, &prior, &mut field).unwrap();
-        describe(&a.rgb, &pa.levels[0], 8, &mut descriptors).unwrap();
+        describer
+            .describe(&a.rgb, &pa.levels[0], 8, &mut descriptors)
+            .unwrap();
     };
     step();
     let n = allocations(step);

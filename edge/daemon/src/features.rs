@@ -6,7 +6,7 @@
 use crate::simulated::OracleFeatures;
 use anyhow::{Context, Result, bail};
 use rvipe_models::DenseEmbedder;
-use rvipe_slam::descriptor::{DESCRIPTOR_DIM, describe};
+use rvipe_slam::descriptor::{DESCRIPTOR_DIM, Describer};
 use rvipe_slam::flow::GrayPyramid;
 
 /// What the user asked for.
@@ -49,8 +49,8 @@ pub const DESCRIPTOR_LABEL: &str = "built-in descriptor (not language-aligned)";
 pub enum FeatureSource {
     /// No features.
     None,
-    /// The built-in 40-d descriptor.
-    Descriptor(Box<GrayPyramid>),
+    /// The built-in 40-d descriptor, with the pyramid and buffers it reuses.
+    Descriptor(Box<(GrayPyramid, Describer)>),
     /// SIMULATED embeddings of the simulator's own frame `index`.
     Oracle(Box<OracleFeatures>),
     /// An ONNX dense model.
@@ -88,7 +88,7 @@ impl FeatureSource {
         };
         Ok(match choice {
             FeatureChoice::None => Self::None,
-            FeatureChoice::Descriptor => Self::Descriptor(Box::new(GrayPyramid::new())),
+            FeatureChoice::Descriptor => Self::Descriptor(Box::default()),
             FeatureChoice::Oracle => oracle(models)?,
             FeatureChoice::Model => match models.embeddings.take() {
                 Some(e) => Self::Model(Box::new(e), model_name.unwrap_or_default()),
@@ -97,7 +97,7 @@ impl FeatureSource {
             FeatureChoice::Auto => match models.embeddings.take() {
                 Some(e) => Self::Model(Box::new(e), model_name.unwrap_or_default()),
                 None if simulated && models.text.is_some() => oracle(models)?,
-                None => Self::Descriptor(Box::new(GrayPyramid::new())),
+                None => Self::Descriptor(Box::default()),
             },
         })
     }
@@ -140,12 +140,15 @@ impl FeatureSource {
         let cells = (width / 8) * (height / 8);
         match self {
             Self::None => Err("no features".into()),
-            Self::Descriptor(pyramid) => {
+            Self::Descriptor(parts) => {
+                let (pyramid, describer) = &mut **parts;
                 pyramid
                     .build(rgb, width, height, 1)
                     .map_err(|e| e.to_string())?;
                 out.resize(cells * DESCRIPTOR_DIM, 0.0);
-                describe(rgb, &pyramid.levels[0], 8, out).map_err(|e| e.to_string())?;
+                describer
+                    .describe(rgb, &pyramid.levels[0], 8, out)
+                    .map_err(|e| e.to_string())?;
                 Ok(DESCRIPTOR_DIM)
             }
             Self::Oracle(o) => o.compute(index, out),
