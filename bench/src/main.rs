@@ -226,6 +226,10 @@ enum Command {
         /// Input rates, frames per second (comma separated).
         #[arg(long, value_delimiter = ',', default_value = "10,30")]
         rates: Vec<f64>,
+        /// Where the backend does its keyframe work, each rate run with each: `thread`
+        /// (the mapping thread), `inline` (on the frame path), comma separated.
+        #[arg(long, value_delimiter = ',', default_value = "thread,inline")]
+        mappings: Vec<String>,
     },
     /// Model latencies (none yet) and PCA fit time on 12 keyframes of SIMULATED embeddings.
     Models {
@@ -388,7 +392,8 @@ fn main() -> ExitCode {
             features,
             frames,
             rates,
-        } => pipeline::run(&input, &features, frames.max(1), &rates)
+            mappings,
+        } => pipeline::run(&input, &features, frames.max(1), &rates, &mappings)
             .and_then(|result| print_json(&result)),
         Command::Report(args) => report::run(&args),
         Command::Models {

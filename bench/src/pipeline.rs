@@ -85,8 +85,20 @@ fn three_processes(
     Report::read(out)
 }
 
-/// Each rate in `rates`.
-pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<PipelineResult> {
+/// Each rate in `rates` with each of `mappings` (`thread`, `inline`).
+pub fn run(
+    input: &str,
+    features: &str,
+    frames: usize,
+    rates: &[f64],
+    mappings: &[String],
+) -> Result<PipelineResult> {
+    if let Some(m) = mappings
+        .iter()
+        .find(|m| !matches!(m.as_str(), "thread" | "inline"))
+    {
+        bail!("unknown mapping '{m}' (thread, inline)");
+    }
     let bin = rvipe()?;
     let base = std::env::temp_dir().join(format!("rvipe-bench-pipeline-{}", std::process::id()));
     let single_out = base.join("single");
@@ -113,7 +125,10 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
         "pipeline {input}: single process (rvipe run) {single_fps:.2} FPS over {frames} frames"
     );
     let mut rows = Vec::new();
-    for (&rate, mapping) in rates.iter().flat_map(|r| [(r, "thread"), (r, "inline")]) {
+    let runs = rates
+        .iter()
+        .flat_map(|r| mappings.iter().map(move |m| (r, m.as_str())));
+    for (&rate, mapping) in runs {
         let out = base.join(format!("rate{rate}-{mapping}"));
         let r = three_processes(&bin, input, features, (rate, mapping), frames, &out)?;
         let age = r.latency.age.clone().unwrap_or_default();
@@ -125,9 +140,11 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
             rate,
             mapping: mapping.to_string(),
             tracked: r.frames,
+            poses: r.tracking.as_ref().map(|t| t.poses),
             dropped: r.intake.dropped_frames,
             stale: r.intake.skipped_stale,
             mapping_dropped: mapper.dropped_frames,
+            deferred_keyframes: mapper.deferred_keyframes,
             poses_per_s: fps,
             keyframes: r.keyframes,
             ba_cut_keyframes: r.tracking.as_ref().map_or(0, |t| t.counts.ba_cut_keyframes),
@@ -139,11 +156,13 @@ pub fn run(input: &str, features: &str, frames: usize, rates: &[f64]) -> Result<
         };
         let ms = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.0}"));
         println!(
-            "pipeline {input} at {rate} FPS in, mapping {mapping}: {fps:.2} poses/s, tracked {} of {frames} frames ({} dropped, {} stale, {} not committed by the mapping thread), capture->pose p50 {} ms p99 {} ms, keyframe work p50 {} ms p99 {} ms, ATE {} m, BA cut on {} of {} keyframes",
+            "pipeline {input} at {rate} FPS in, mapping {mapping}: {fps:.2} poses/s, tracked {} of {frames} frames, {} with a pose in trajectory.txt ({} dropped, {} stale, {} not committed by the mapping thread, {} keyframes deferred), capture->pose p50 {} ms p99 {} ms, keyframe work p50 {} ms p99 {} ms, ATE {} m, BA cut on {} of {} keyframes",
             row.tracked,
+            row.poses.map_or("-".into(), |p| p.to_string()),
             row.dropped,
             row.stale,
             row.mapping_dropped,
+            row.deferred_keyframes,
             ms(row.capture_to_pose_p50_ms),
             ms(row.capture_to_pose_p99_ms),
             ms(row.keyframe_work_p50_ms),

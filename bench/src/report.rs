@@ -315,20 +315,22 @@ fn pipeline_table(t: &mut String, p: &PipelineResult) -> Result<()> {
     )?;
     writeln!(
         t,
-        "| rate Hz | mapping | posed | dropped before the backend | stale | dropped by the mapping thread | capture → pose p50 / p99 ms | keyframe work p50 / p99 ms | keyframes | ATE cm |\n|---|---|---|---|---|---|---|---|---|---|"
+        "| rate Hz | mapping | tracked | with a pose in `trajectory.txt` | dropped before the backend | stale | dropped by the mapping thread | keyframes deferred | capture → pose p50 / p99 ms | keyframe work p50 / p99 ms | keyframes | ATE cm |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
     let ms = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.0}"));
     for r in &p.rates {
         writeln!(
             t,
-            "| {} | {} | {} of {} | {} | {} | {} | {} / {} | {} / {} | {} | {} |",
+            "| {} | {} | {} of {} | {} | {} | {} | {} | {} | {} / {} | {} / {} | {} | {} |",
             r.rate,
             r.mapping,
             r.tracked,
             p.frames,
+            r.poses.map_or("–".into(), |n| n.to_string()),
             r.dropped,
             r.stale,
             r.mapping_dropped,
+            r.deferred_keyframes,
             ms(r.capture_to_pose_p50_ms),
             ms(r.capture_to_pose_p99_ms),
             ms(r.keyframe_work_p50_ms),

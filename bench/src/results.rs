@@ -99,12 +99,20 @@ pub struct PipelineRow {
     pub mapping: String,
     /// Frames the backend tracked.
     pub tracked: usize,
+    /// Frames with a pose in `trajectory.txt` (absent from results saved before it was
+    /// counted).
+    #[serde(default)]
+    pub poses: Option<usize>,
     /// Frames lost before the backend (sequence gaps).
     pub dropped: u64,
     /// Frames skipped as too old.
     pub stale: u64,
     /// Frames the mapping thread's full queue dropped (none inline).
     pub mapping_dropped: u64,
+    /// Keyframe proposals the mapping thread deferred: as many keyframes in flight as
+    /// it allows (none inline; absent from results saved before it was counted).
+    #[serde(default)]
+    pub deferred_keyframes: u64,
     /// Poses per second of input.
     pub poses_per_s: f64,
     /// Keyframes made.

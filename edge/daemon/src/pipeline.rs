@@ -235,7 +235,7 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
         save_every: opts.save_every,
         features_label: label.clone(),
         ba_budget_ms: 0.0,
-        mapping_queue: None,
+        mapping: None,
         viewer,
         debug_masks: opts.debug_masks,
     };

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The schema's version; a change to a field's meaning or name raises it.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// Which command wrote the report.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -298,8 +298,13 @@ pub struct MappingThread {
     pub queue: usize,
     /// The deepest its queue got, frames.
     pub max_queue_depth: u64,
+    /// Keyframe proposals queued or being committed at most (`usize::MAX`: no limit).
+    pub keyframes_in_flight: usize,
     /// Frames dropped because the queue was full (missing from `trajectory.txt`).
     pub dropped_frames: u64,
+    /// Keyframe proposals committed as plain frames: as many keyframes were in flight
+    /// as allowed (the keyframe rate fell to what the mapping thread sustains).
+    pub deferred_keyframes: u64,
     /// Keyframe work that failed.
     pub errors: u64,
     /// A keyframe's whole work, and per part.

@@ -11,7 +11,7 @@ use crate::report::{
     ViewerSummary,
 };
 use crate::stages::SplitStats;
-use crate::stages::mapper::{FrameOutcome, ThreadedMapper};
+use crate::stages::mapper::{FrameOutcome, MapperLimits, ThreadedMapper};
 use crate::viewer::{FramePixels, FrameView, Viewer};
 use anyhow::{Context, Result, anyhow};
 use rvipe_ipc::clock::monotonic_ns;
@@ -39,9 +39,9 @@ pub struct SessionOptions {
     pub features_label: String,
     /// Time box of each keyframe's BA from the start of its frame, milliseconds (0: none).
     pub ba_budget_ms: f64,
-    /// The keyframe work on the mapping thread with a queue of this many frames; none:
-    /// every frame tracked to the end before the next.
-    pub mapping_queue: Option<usize>,
+    /// The keyframe work on the mapping thread within these limits; none: every frame
+    /// tracked to the end before the next.
+    pub mapping: Option<MapperLimits>,
     /// Where the session records for the rerun viewer, if anywhere.
     pub viewer: Option<Viewer>,
     /// Write each retired keyframe's dynamic-region mask into `OUT/masks/`.
@@ -115,10 +115,11 @@ impl Session {
         builder.masks =
             crate::masks::DynamicMasks::new(opts.debug_masks.then(|| opts.out.join("masks")));
         let builder = Arc::new(Mutex::new(builder));
-        let host = match opts.mapping_queue {
-            Some(queue) => Host::Threaded(Box::new(ThreadedMapper::spawn(
+        let host = match opts.mapping {
+            Some(limits) => Host::Threaded(Box::new(ThreadedMapper::spawn(
                 tracker,
-                (width, height, queue),
+                (width, height),
+                limits,
                 Arc::clone(&builder),
                 opts.out.clone(),
                 (Arc::clone(&deadline_ns), opts.ba_budget_ms),
@@ -293,14 +294,21 @@ impl Session {
         let mut tracker = match host {
             Host::Inline(t) => t,
             Host::Threaded(m) => {
-                let (shared, dropped, max_depth, queue) =
-                    (Arc::clone(&m.shared), m.dropped, m.max_depth, m.queue_len());
+                let (shared, dropped, deferred, max_depth, limits) = (
+                    Arc::clone(&m.shared),
+                    m.dropped,
+                    m.deferred,
+                    m.max_depth,
+                    m.limits(),
+                );
                 // Everything queued is committed first.
                 let tracker = m.finish()?;
                 self.mapping_thread = Some(MappingThread {
-                    queue,
+                    queue: limits.queue,
+                    keyframes_in_flight: limits.keyframes_in_flight,
                     max_queue_depth: max_depth,
                     dropped_frames: dropped,
+                    deferred_keyframes: deferred,
                     errors: shared.errors.load(Ordering::Relaxed),
                     keyframe_work: shared.keyframe_ms.lock().map(|r| r.summary()).ok(),
                     keyframe_split: shared.keyframe_split.lock().map(|s| s.summary()).ok(),

@@ -5,7 +5,7 @@
 //! measured (`keyframe`: the keyframe number it proposes, else −1); the keyframe work
 //! runs on the mapping thread ([`super::mapper`]) unless `mapping_thread` is off.
 
-use super::mapper::{MAPPER_QUEUE, ThreadedMapper};
+use super::mapper::{MapperLimits, ThreadedMapper};
 use super::notify::Notifier;
 use super::{Meter, too_old};
 use crate::features::{DESCRIPTOR_LABEL, ORACLE_LABEL};
@@ -189,7 +189,7 @@ impl Backend {
                 save_every: self.opts.save_every,
                 features_label: label_of(h.source).to_string(),
                 ba_budget_ms: self.opts.ba_budget_ms,
-                mapping_queue: self.opts.mapping_thread.then_some(MAPPER_QUEUE),
+                mapping: self.opts.mapping_thread.then(MapperLimits::default),
                 viewer: self.viewer.clone(),
                 debug_masks: false,
             };

@@ -8,10 +8,15 @@
 //! proposes a keyframe, the frames after it are measured against that frame
 //! ([`FrameFront::accept`]: its measured pose, the last keyframe's disparity) until
 //! the committed keyframe's snapshot comes back ([`FrameFront::adopt`]), so tracking goes on
-//! however long the keyframe work takes (the warm-up solve: seconds). A frame that
-//! finds the queue full keeps its published pose but is not committed (counted as the
-//! mapper's `dropped_frames`: it is missing from `trajectory.txt`); a keyframe proposal
-//! that finds it full is withdrawn, and the next frame proposes again.
+//! however long the keyframe work takes (the warm-up solve: seconds).
+//!
+//! Where the keyframe work cannot keep up with the camera, keyframes give way, not
+//! frames: a proposal made while [`KEYFRAMES_IN_FLIGHT`] are queued or being committed
+//! is committed as a plain frame (counted as `deferred_keyframes`), and the next frame
+//! proposes again, so the keyframe rate falls to what the mapping thread sustains and
+//! the queue stays a few keyframes' work deep. A frame that still finds the queue full
+//! keeps its published pose but is not committed (counted as `dropped_frames`: it is
+//! missing from `trajectory.txt`); a keyframe proposal that finds it full is withdrawn.
 
 use super::{Recent, SplitStats};
 use crate::mapping::MapBuilder;
@@ -31,9 +36,33 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// Frames the mapping thread may be behind the frame path (about 13 s at 10 FPS: the
-/// warm-up solve, the longest keyframe work, takes 4–7 s here).
-pub const MAPPER_QUEUE: usize = 128;
+/// Frames the mapping thread may be behind the frame path (about 17 s at 30 FPS: the
+/// warm-up solve, the longest keyframe work, takes 4–9 s here).
+pub const MAPPER_QUEUE: usize = 512;
+/// Keyframe proposals queued or being committed at most; one more is deferred.
+pub const KEYFRAMES_IN_FLIGHT: usize = 2;
+/// A proposal whose mean flow reaches this many times the tracker's `keyframe_flow` is
+/// never deferred: frames measured against an ever older keyframe would lose track.
+pub const DEFER_UP_TO_FLOW: f32 = 2.0;
+
+/// How far the mapping thread may fall behind the frame path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MapperLimits {
+    /// Frames queued at most ([`MAPPER_QUEUE`] in the backend).
+    pub queue: usize,
+    /// Keyframe proposals queued or being committed at most ([`KEYFRAMES_IN_FLIGHT`]);
+    /// `usize::MAX`: no limit.
+    pub keyframes_in_flight: usize,
+}
+
+impl Default for MapperLimits {
+    fn default() -> Self {
+        Self {
+            queue: MAPPER_QUEUE,
+            keyframes_in_flight: KEYFRAMES_IN_FLIGHT,
+        }
+    }
+}
 /// Queued frames past this many go without their pyramid (about 5 MB at 640×480):
 /// only their edge from the keyframe they were measured against is kept, about 0.1 MB.
 pub const QUEUED_PYRAMIDS: u64 = 16;
@@ -104,11 +133,15 @@ pub struct ThreadedMapper {
     pub shared: Arc<MapperShared>,
     /// Frames measured but not committed: the queue was full.
     pub dropped: u64,
+    /// Keyframe proposals committed as plain frames: too many keyframes in flight.
+    pub deferred: u64,
     sent: u64,
     /// The deepest the queue was seen.
     pub max_depth: u64,
     size: (usize, usize, usize),
-    queue_len: usize,
+    limits: MapperLimits,
+    /// The tracker's `keyframe_flow`, grid pixels.
+    keyframe_flow: f32,
 }
 
 impl std::fmt::Debug for ThreadedMapper {
@@ -126,21 +159,21 @@ impl ThreadedMapper {
         self.sent - self.shared.committed.load(Ordering::Relaxed)
     }
 
-    /// Starts the mapping thread with `tracker` (fresh: no frame committed yet) and a
-    /// queue of `queue` frames ([`MAPPER_QUEUE`] in the backend), which fuses into
-    /// `builder`, writes the trajectory into `out` after every keyframe and sets
-    /// `deadline_ns` (what the tracker's BA budget reads) from `budget_ms` before each
-    /// commit.
+    /// Starts the mapping thread with `tracker` (fresh: no frame committed yet) for
+    /// `width × height` frames within `limits`, which fuses into `builder`, writes the
+    /// trajectory into `out` after every keyframe and sets `deadline_ns` (what the
+    /// tracker's BA budget reads) from `budget_ms` before each commit.
     pub fn spawn(
         tracker: Tracker,
-        (width, height, queue_len): (usize, usize, usize),
+        (width, height): (usize, usize),
+        limits: MapperLimits,
         builder: Arc<Mutex<MapBuilder>>,
         out: PathBuf,
         (deadline_ns, budget_ms): (Arc<AtomicU64>, f64),
     ) -> Result<Self> {
         let front = FrameFront::new(tracker.config());
-        let levels = tracker.config().levels;
-        let (jobs, queue) = std::sync::mpsc::sync_channel::<Job>(queue_len);
+        let (levels, keyframe_flow) = (tracker.config().levels, tracker.config().keyframe_flow);
+        let (jobs, queue) = std::sync::mpsc::sync_channel::<Job>(limits.queue);
         let (reply, replies) = std::sync::mpsc::channel();
         let shared = Arc::new(MapperShared::default());
         let inside = Arc::clone(&shared);
@@ -204,10 +237,12 @@ impl ThreadedMapper {
             worker: Some(worker),
             shared,
             dropped: 0,
+            deferred: 0,
             sent: 0,
             max_depth: 0,
             size: (width, height, levels),
-            queue_len,
+            limits,
+            keyframe_flow,
         })
     }
 
@@ -259,7 +294,15 @@ impl ThreadedMapper {
                 .map_err(|_| anyhow!("no first keyframe from the mapping thread"))?;
             self.take_reply(r);
         }
-        let m = self.front.measure(buffers, timestamp_s)?;
+        let mut m = self.front.measure(buffers, timestamp_s)?;
+        let proposal = m.result();
+        if proposal.keyframe
+            && self.front.proposals_in_flight() >= self.limits.keyframes_in_flight
+            && proposal.mean_flow < DEFER_UP_TO_FLOW * self.keyframe_flow
+        {
+            self.front.defer(&mut m);
+            self.deferred += 1;
+        }
         let result = m.result();
         let newest = self.front.keyframe();
         let world_from_camera = m
@@ -270,7 +313,7 @@ impl ThreadedMapper {
         let keyframe_number = result.keyframe.then_some(number);
         let depth = self.depth();
         self.max_depth = self.max_depth.max(depth);
-        if depth >= self.queue_len as u64 {
+        if depth >= self.limits.queue as u64 {
             self.dropped += 1;
             self.front.withdraw(&m);
             return Ok(FrameOutcome {
@@ -283,7 +326,6 @@ impl ThreadedMapper {
                 keyframe_number: None,
             });
         }
-        let mut m = m;
         if depth >= QUEUED_PYRAMIDS
             && let Some(p) = m.release_pyramid()
         {
@@ -323,9 +365,9 @@ impl ThreadedMapper {
         })
     }
 
-    /// The queue's capacity, frames.
-    pub fn queue_len(&self) -> usize {
-        self.queue_len
+    /// How far it may fall behind.
+    pub fn limits(&self) -> MapperLimits {
+        self.limits
     }
 
     /// Whether the mapping thread has ended (it only does when the queue closes, or by
@@ -424,132 +466,5 @@ pub fn lower_pool_priority() {
 }
 
 #[cfg(test)]
-mod tests {
-    #![allow(clippy::unwrap_used, clippy::expect_used)]
-
-    use super::*;
-    use rvipe_capture::FrameSource;
-    use rvipe_slam::tracker::TrackerConfig;
-
-    /// Frames of a 320×240 stream through the mapping thread with a queue of `queue`,
-    /// as fast as they can be measured; returns the finished tracker and the mapper.
-    /// Also the keyframe work's split ([`SplitStats::summary`]).
-    fn run(
-        queue: usize,
-        frames: usize,
-    ) -> (
-        Tracker,
-        u64,
-        usize,
-        std::collections::BTreeMap<String, crate::report::Percentiles>,
-    ) {
-        let (w, h) = (320, 240);
-        let sim = rvipe_sim::SimConfig {
-            width: w,
-            height: h,
-            ..rvipe_sim::SimConfig::new(rvipe_sim::SceneName::StaticXyz)
-        };
-        let mut source = rvipe_capture::SimSource::new(sim).unwrap();
-        let config = TrackerConfig {
-            keyframe_flow: 1.0,
-            ..TrackerConfig::default()
-        };
-        let out = std::env::temp_dir().join(format!("rvipe-mapper-{}-{queue}", std::process::id()));
-        std::fs::create_dir_all(&out).unwrap();
-        let builder = Arc::new(Mutex::new(MapBuilder::new(&out, None, "none", 0)));
-        let budget = (Arc::new(AtomicU64::new(u64::MAX)), 0.0);
-        let tracker = Tracker::new(config, w, h);
-        let mut mapper =
-            ThreadedMapper::spawn(tracker, (w, h, queue), builder, out.clone(), budget).unwrap();
-        let (mut pixels, mut intensity) = (vec![0u8; 3 * w * h], vec![0f32; w * h]);
-        let mut posed = 0;
-        for _ in 0..frames {
-            let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-            rvipe_slam::flow::rgb_to_intensity(&pixels, &mut intensity);
-            let mut colours = || rvipe_slam::tracker::cell_colours(&pixels, w, h);
-            let pixels = Pixels::Intensity {
-                intensity: &intensity,
-                colours: &mut colours,
-            };
-            let o = mapper.frame(Frame::of(pixels, meta.timestamp_s)).unwrap();
-            posed += usize::from(o.world_from_camera.is_some());
-            // What the backend's stats report: never past the queue.
-            assert!(mapper.depth() <= queue as u64, "depth {}", mapper.depth());
-        }
-        let dropped = mapper.dropped;
-        assert_eq!(mapper.shared.errors.load(Ordering::Relaxed), 0);
-        let shared = Arc::clone(&mapper.shared);
-        let mut tracker = mapper.finish().unwrap();
-        let split = shared.keyframe_split.lock().unwrap().summary();
-        tracker.finish().unwrap();
-        let _ = std::fs::remove_dir_all(out);
-        (tracker, dropped, posed, split)
-    }
-
-    #[test]
-    fn a_full_queue_drops_frames_counted_and_keeps_every_other() {
-        let frames = 100;
-        let (tracker, dropped, posed, _) = run(2, frames);
-        eprintln!(
-            "queue 2: {dropped} dropped, {} keyframes, {posed} posed at once",
-            tracker.keyframe_count()
-        );
-        // Frames come as fast as they are measured: the keyframe work keeps the queue
-        // full.
-        assert!(dropped > 0, "nothing dropped");
-        let committed = tracker.trajectory().len() + tracker.unposed_frames();
-        assert_eq!(
-            committed as u64 + dropped,
-            frames as u64,
-            "every frame accounted for"
-        );
-        // Keyframe proposals that found it full were made again later.
-        assert!(tracker.keyframe_count() >= 2);
-    }
-
-    #[test]
-    fn with_room_every_frame_is_committed_and_the_keyframes_match_in_step() {
-        let frames = 100;
-        let (tracker, dropped, _, split) = run(MAPPER_QUEUE, frames);
-        assert_eq!(dropped, 0);
-        assert_eq!(tracker.trajectory().len(), frames);
-        // Every keyframe after the first was timed, part by part.
-        let timed = tracker.keyframe_count() as u64 - 1;
-        for part in ["insert", "refresh", "solve", "slide", "write", "fuse"] {
-            let count = split.get(part).map(|p| p.count as u64);
-            assert_eq!(count, Some(timed), "{part}: {split:?}");
-        }
-        let mean = |part: &str| split.get(part).and_then(|p| p.mean_ms).unwrap_or(0.0);
-        assert!(mean("refresh") > 0.0 && mean("solve") > 0.0, "{split:?}");
-        // The same stream tracked in step picks the same keyframes.
-        let mut in_step = Tracker::new(
-            TrackerConfig {
-                keyframe_flow: 1.0,
-                ..TrackerConfig::default()
-            },
-            320,
-            240,
-        );
-        let sim = rvipe_sim::SimConfig {
-            width: 320,
-            height: 240,
-            ..rvipe_sim::SimConfig::new(rvipe_sim::SceneName::StaticXyz)
-        };
-        let mut source = rvipe_capture::SimSource::new(sim).unwrap();
-        let mut pixels = vec![0u8; 3 * 320 * 240];
-        for _ in 0..frames {
-            let meta = source.next_frame(&mut pixels).unwrap().unwrap();
-            in_step
-                .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
-                .unwrap();
-        }
-        in_step.finish().unwrap();
-        let stamps = |t: &Tracker| -> Vec<f64> {
-            t.keyframe_trajectory()
-                .iter()
-                .map(|p| p.timestamp_s)
-                .collect()
-        };
-        assert_eq!(stamps(&tracker), stamps(&in_step));
-    }
-}
+#[path = "mapper_tests.rs"]
+mod tests;

@@ -294,6 +294,21 @@ impl FrameFront {
         }
     }
 
+    /// Makes `m`'s keyframe proposal a plain frame, committed as one (the next frame
+    /// measured against the same keyframe may propose again).
+    pub fn defer(&mut self, m: &mut Measurement) {
+        if m.keyframe && !m.first {
+            self.proposed = None;
+            m.keyframe = false;
+        }
+    }
+
+    /// Keyframe proposals accepted ([`Self::accept`]) whose committed keyframe has not
+    /// come back yet ([`Self::adopt`]).
+    pub fn proposals_in_flight(&self) -> usize {
+        self.chain.len()
+    }
+
     pub(super) fn measure_against(
         &mut self,
         kf: LastKeyframe,
