@@ -11,10 +11,10 @@
 //! however long the keyframe work takes (the warm-up solve: seconds).
 //!
 //! Where the keyframe work cannot keep up with the camera, keyframes give way, not
-//! frames: a proposal made while [`KEYFRAMES_IN_FLIGHT`] are queued or being committed
-//! is committed as a plain frame (counted as `deferred_keyframes`), and the next frame
-//! proposes again, so the keyframe rate falls to what the mapping thread sustains and
-//! the queue stays a few keyframes' work deep. A frame that still finds the queue full
+//! frames: after the warm-up, a proposal made while [`KEYFRAMES_IN_FLIGHT`] are queued
+//! or being committed is committed as a plain frame (counted as `deferred_keyframes`)
+//! unless its flow reached [`DEFER_UP_TO_FLOW`] × `keyframe_flow`, and the next frame
+//! proposes again, so the keyframe rate falls towards what the mapping thread sustains. A frame that still finds the queue full
 //! keeps its published pose but is not committed (counted as `dropped_frames`: it is
 //! missing from `trajectory.txt`); a keyframe proposal that finds it full is withdrawn.
 
@@ -142,6 +142,9 @@ pub struct ThreadedMapper {
     limits: MapperLimits,
     /// The tracker's `keyframe_flow`, grid pixels.
     keyframe_flow: f32,
+    /// Whether a committed keyframe came back after the warm-up solve (before it,
+    /// no proposal is deferred: the frames have no pose to hold them).
+    warmed_up: bool,
 }
 
 impl std::fmt::Debug for ThreadedMapper {
@@ -243,6 +246,7 @@ impl ThreadedMapper {
             size: (width, height, levels),
             limits,
             keyframe_flow,
+            warmed_up: false,
         })
     }
 
@@ -250,6 +254,7 @@ impl ThreadedMapper {
         match reply {
             Reply::Buffers(b) => self.spare.give(b),
             Reply::Snapshot(s) => {
+                self.warmed_up |= s.initialised;
                 self.front.adopt(*s);
                 // A keyframe is a period of the spare pool: buffers a deep queue left
                 // behind go once the queue has stayed shallow for a few keyframes.
@@ -297,6 +302,7 @@ impl ThreadedMapper {
         let mut m = self.front.measure(buffers, timestamp_s)?;
         let proposal = m.result();
         if proposal.keyframe
+            && self.warmed_up
             && self.front.proposals_in_flight() >= self.limits.keyframes_in_flight
             && proposal.mean_flow < DEFER_UP_TO_FLOW * self.keyframe_flow
         {

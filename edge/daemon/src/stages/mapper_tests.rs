@@ -17,8 +17,10 @@ struct Run {
 }
 
 /// Frames of a 320×240 stream through the mapping thread within `limits`, as fast
-/// as they can be measured; the finished tracker and the mapper's counts.
-fn run(limits: MapperLimits, frames: usize) -> Run {
+/// as they can be measured (with `warm_up_in_step`, each waits for the frames before
+/// it to be committed until the warm-up is done); the finished tracker and the
+/// mapper's counts.
+fn run(limits: MapperLimits, frames: usize, warm_up_in_step: bool) -> Run {
     let (w, h) = (320, 240);
     let sim = rvipe_sim::SimConfig {
         width: w,
@@ -48,6 +50,9 @@ fn run(limits: MapperLimits, frames: usize) -> Run {
             intensity: &intensity,
             colours: &mut colours,
         };
+        while warm_up_in_step && !mapper.warmed_up && mapper.depth() > 0 {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
         let o = mapper.frame(Frame::of(pixels, meta.timestamp_s)).unwrap();
         posed += usize::from(o.world_from_camera.is_some());
         // What the backend's stats report: never past the queue.
@@ -86,7 +91,7 @@ fn a_full_queue_drops_frames_counted_and_keeps_every_other() {
         dropped,
         posed,
         ..
-    } = run(queue_only(2), frames);
+    } = run(queue_only(2), frames, false);
     eprintln!(
         "queue 2: {dropped} dropped, {} keyframes, {posed} posed at once",
         tracker.keyframe_count()
@@ -112,7 +117,7 @@ fn with_room_every_frame_is_committed_and_the_keyframes_match_in_step() {
         dropped,
         split,
         ..
-    } = run(queue_only(MAPPER_QUEUE), frames);
+    } = run(queue_only(MAPPER_QUEUE), frames, false);
     assert_eq!(dropped, 0);
     assert_eq!(tracker.trajectory().len(), frames);
     // Every keyframe after the first was timed, part by part.
@@ -168,7 +173,7 @@ fn keyframes_give_way_to_frames_when_the_keyframe_work_falls_behind() {
         deferred,
         posed,
         ..
-    } = run(limits, frames);
+    } = run(limits, frames, true);
     eprintln!(
         "one keyframe in flight: {deferred} deferred, {} keyframes, {posed} posed at once",
         tracker.keyframe_count()
