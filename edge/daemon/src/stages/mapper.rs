@@ -14,9 +14,10 @@
 //! frames: after the warm-up, a proposal made while [`KEYFRAMES_IN_FLIGHT`] are queued
 //! or being committed is committed as a plain frame (counted as `deferred_keyframes`)
 //! unless its flow reached [`DEFER_UP_TO_FLOW`] × `keyframe_flow`, and the next frame
-//! proposes again, so the keyframe rate falls towards what the mapping thread sustains. A frame that still finds the queue full
-//! keeps its published pose but is not committed (counted as `dropped_frames`: it is
-//! missing from `trajectory.txt`); a keyframe proposal that finds it full is withdrawn.
+//! proposes again, so the keyframe rate falls towards what the mapping thread
+//! sustains. A frame that still finds the queue full keeps its published pose but is
+//! not committed (counted as `dropped_frames`: it is missing from `trajectory.txt`); a
+//! keyframe proposal that finds it full is withdrawn.
 
 use super::{Recent, SplitStats};
 use crate::mapping::MapBuilder;
@@ -45,6 +46,20 @@ pub const KEYFRAMES_IN_FLIGHT: usize = 2;
 /// never deferred: frames measured against an ever older keyframe would lose track.
 pub const DEFER_UP_TO_FLOW: f32 = 2.0;
 
+/// Queued frames past this many go without their pyramid (about 5 MB at 640×480):
+/// only their edge from the keyframe they were measured against is kept, about 0.1 MB.
+pub const QUEUED_PYRAMIDS: u64 = 16;
+/// Frame buffers the frame path keeps for reuse at most: as many as the queue holds with
+/// their pyramids, and a few. Those a deep queue left behind go once it has stayed
+/// shallow for [`rvipe_slam::pool::TRIM_PERIODS`] keyframes, back to the system (buffers
+/// this large are mapped on their own: [`crate::memory::pin_mmap_threshold`]).
+const SPARE_BUFFERS: usize = QUEUED_PYRAMIDS as usize + 4;
+/// The mapping thread's and the BA pool's nice value: the frame path (and the capture
+/// and inference processes) come first on a shared CPU.
+pub const MAPPER_NICE: i32 = 10;
+/// How long the frame path waits for the first keyframe's snapshot.
+const FIRST_SNAPSHOT: Duration = Duration::from_secs(10);
+
 /// How far the mapping thread may fall behind the frame path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MapperLimits {
@@ -63,19 +78,6 @@ impl Default for MapperLimits {
         }
     }
 }
-/// Queued frames past this many go without their pyramid (about 5 MB at 640×480):
-/// only their edge from the keyframe they were measured against is kept, about 0.1 MB.
-pub const QUEUED_PYRAMIDS: u64 = 16;
-/// Frame buffers the frame path keeps for reuse at most: as many as the queue holds with
-/// their pyramids, and a few. Those a deep queue left behind go once it has stayed
-/// shallow for [`rvipe_slam::pool::TRIM_PERIODS`] keyframes, back to the system (buffers
-/// this large are mapped on their own: [`crate::memory::pin_mmap_threshold`]).
-const SPARE_BUFFERS: usize = QUEUED_PYRAMIDS as usize + 4;
-/// The mapping thread's and the BA pool's nice value: the frame path (and the capture
-/// and inference processes) come first on a shared CPU.
-pub const MAPPER_NICE: i32 = 10;
-/// How long the frame path waits for the first keyframe's snapshot.
-const FIRST_SNAPSHOT: Duration = Duration::from_secs(10);
 
 /// A measured frame with what a keyframe needs.
 struct Job {
