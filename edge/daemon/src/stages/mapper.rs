@@ -142,8 +142,6 @@ pub struct ThreadedMapper {
     pub max_depth: u64,
     size: (usize, usize, usize),
     limits: MapperLimits,
-    /// The tracker's `keyframe_flow`, grid pixels.
-    keyframe_flow: f32,
     /// Whether a committed keyframe came back after the warm-up solve (before it,
     /// no proposal is deferred: the frames have no pose to hold them).
     warmed_up: bool,
@@ -177,7 +175,7 @@ impl ThreadedMapper {
         (deadline_ns, budget_ms): (Arc<AtomicU64>, f64),
     ) -> Result<Self> {
         let front = FrameFront::new(tracker.config());
-        let (levels, keyframe_flow) = (tracker.config().levels, tracker.config().keyframe_flow);
+        let levels = tracker.config().levels;
         let (jobs, queue) = std::sync::mpsc::sync_channel::<Job>(limits.queue);
         let (reply, replies) = std::sync::mpsc::channel();
         let shared = Arc::new(MapperShared::default());
@@ -247,7 +245,6 @@ impl ThreadedMapper {
             max_depth: 0,
             size: (width, height, levels),
             limits,
-            keyframe_flow,
             warmed_up: false,
         })
     }
@@ -302,13 +299,11 @@ impl ThreadedMapper {
             self.take_reply(r);
         }
         let mut m = self.front.measure(buffers, timestamp_s)?;
-        let proposal = m.result();
-        if proposal.keyframe
-            && self.warmed_up
-            && self.front.proposals_in_flight() >= self.limits.keyframes_in_flight
-            && proposal.mean_flow < DEFER_UP_TO_FLOW * self.keyframe_flow
+        if self.warmed_up
+            && self
+                .front
+                .defer_if_busy(&mut m, self.limits.keyframes_in_flight, DEFER_UP_TO_FLOW)
         {
-            self.front.defer(&mut m);
             self.deferred += 1;
         }
         let result = m.result();

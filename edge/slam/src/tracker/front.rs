@@ -294,19 +294,24 @@ impl FrameFront {
         }
     }
 
-    /// Makes `m`'s keyframe proposal a plain frame, committed as one (the next frame
-    /// measured against the same keyframe may propose again).
-    pub fn defer(&mut self, m: &mut Measurement) {
-        if m.keyframe && !m.first {
+    /// Makes `m`'s keyframe proposal a plain frame, committed as one, when `limit`
+    /// proposals are already accepted ([`Self::accept`]) and not yet back
+    /// ([`Self::adopt`]), unless its mean flow reached `max_flow_factor` ×
+    /// `keyframe_flow`; returns whether it did (the next frame may propose again).
+    pub fn defer_if_busy(
+        &mut self,
+        m: &mut Measurement,
+        limit: usize,
+        max_flow_factor: f32,
+    ) -> bool {
+        let busy = self.chain.len() >= limit;
+        let defer =
+            m.keyframe && !m.first && busy && m.mean_flow < max_flow_factor * self.keyframe_flow;
+        if defer {
             self.proposed = None;
             m.keyframe = false;
         }
-    }
-
-    /// Keyframe proposals accepted ([`Self::accept`]) whose committed keyframe has not
-    /// come back yet ([`Self::adopt`]).
-    pub fn proposals_in_flight(&self) -> usize {
-        self.chain.len()
+        defer
     }
 
     pub(super) fn measure_against(
