@@ -69,11 +69,11 @@ struct RunFigures {
 }
 
 /// `opts`'s tracker for images `width` pixels wide: the keyframe threshold
-/// `keyframe_flow` (grid pixels at 640 pixels of width) and the prior's agreement
+/// `keyframes.flow` (grid pixels at 640 pixels of width) and the prior's agreement
 /// residual scaled with the width, as `config/default.toml` says.
 pub fn scale_to_width(opts: &mut RunOptions, keyframe_flow: f32, width: usize) {
-    opts.tracker.keyframe_flow = keyframe_flow * width as f32 / 640.0;
-    opts.tracker.prior_agreement_px *= width as f64 / 640.0;
+    opts.tracker.keyframes.flow = keyframe_flow * width as f32 / 640.0;
+    opts.tracker.priors.agreement_px *= width as f64 / 640.0;
 }
 
 fn one_run(

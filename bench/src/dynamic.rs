@@ -24,7 +24,7 @@ pub struct DynamicBench {
     pub seeds: Vec<u64>,
     /// Frames per run.
     pub frames: usize,
-    /// The tracker's parameters (`dynamic_cells` set per column).
+    /// The tracker's parameters (`ba.dynamic_cells` set per column).
     pub tracker: rvipe_slam::tracker::TrackerConfig,
 }
 
@@ -145,11 +145,9 @@ fn one_run(b: &DynamicBench, scene: &str, seed: u64, dynamic: bool) -> Result<Dy
     opts.existing = rvipe_daemon::out_dir::Existing::Replace;
     opts.features = FeatureChoice::Descriptor;
     opts.debug_masks = dynamic;
-    opts.tracker = rvipe_slam::tracker::TrackerConfig {
-        intrinsics: Some(k),
-        dynamic_cells: dynamic,
-        ..b.tracker
-    };
+    opts.tracker = b.tracker;
+    opts.tracker.calibration.intrinsics = Some(k);
+    opts.tracker.ba.dynamic_cells = dynamic;
     let result = (|| {
         let report = run(&opts)?;
         let gt = rvipe_formats::tum::read_trajectory(&out.join("groundtruth.txt"))?;

@@ -48,7 +48,7 @@ enum Command {
         /// Frames per run.
         #[arg(long, default_value_t = 200)]
         frames: usize,
-        /// Tracker parameters (TOML `[tracker]`, over `config/default.toml`'s defaults).
+        /// Tracker parameters (TOML `[tracker.SECTION]`, over `config/default.toml`'s defaults).
         #[arg(long)]
         config: Option<std::path::PathBuf>,
     },
@@ -100,7 +100,7 @@ enum Command {
         height: usize,
         /// Keyframe threshold, mean flow in pixels at 640 pixels of width (scaled with
         /// the width).
-        #[arg(long, default_value_t = rvipe_slam::tracker::TrackerConfig::default().keyframe_flow)]
+        #[arg(long, default_value_t = rvipe_slam::tracker::TrackerConfig::default().keyframes.flow)]
         keyframe_flow: f32,
         /// Keyframe features, as `rvipe run --features` (auto: the SIMULATED oracle
         /// where MiniLM is installed).
@@ -109,7 +109,7 @@ enum Command {
         /// Skip the runs with the SIMULATED oracle depth prior.
         #[arg(long)]
         no_prior: bool,
-        /// Tracker parameters for every run (TOML `[tracker]`, as `rvipe run --config`;
+        /// Tracker parameters for every run (TOML `[tracker.SECTION]`, as `rvipe run --config`;
         /// `--keyframe-flow` still sets the keyframe threshold).
         #[arg(long)]
         config: Option<std::path::PathBuf>,
@@ -142,14 +142,14 @@ enum Command {
         min_keyframes: u32,
         /// Keyframe threshold, mean flow in pixels at 640 pixels of width (scaled with
         /// the width).
-        #[arg(long, default_value_t = rvipe_slam::tracker::TrackerConfig::default().keyframe_flow)]
+        #[arg(long, default_value_t = rvipe_slam::tracker::TrackerConfig::default().keyframes.flow)]
         keyframe_flow: f32,
         /// Depth priors of the estimated runs, each a column (comma separated): none
         /// (what a user without a depth model has), oracle (SIMULATED metric depth; the
         /// map's voxels are then 5 cm like the ground truth's).
         #[arg(long, value_delimiter = ',', default_value = "none,oracle")]
         depth_prior: Vec<rvipe_daemon::depth_prior::DepthChoice>,
-        /// Tracker parameters of the estimated runs (TOML `[tracker]`, as `rvipe run
+        /// Tracker parameters of the estimated runs (TOML `[tracker.SECTION]`, as `rvipe run
         /// --config`; `--keyframe-flow` still sets the keyframe threshold).
         #[arg(long)]
         config: Option<std::path::PathBuf>,
@@ -543,7 +543,7 @@ fn print_json(result: &impl serde::Serialize) -> Result<()> {
 }
 
 /// The tracker's parameters of a bench's runs: `config/default.toml`'s defaults, or a
-/// `--config` file's `[tracker]` table over them.
+/// `--config` file's `[tracker.*]` tables over them.
 fn tracker_config(
     config: Option<&std::path::Path>,
 ) -> anyhow::Result<rvipe_slam::tracker::TrackerConfig> {

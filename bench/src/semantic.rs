@@ -16,7 +16,7 @@ use std::time::Instant;
 
 /// GT-pose and estimated-pose maps of every scene, scored by the RayFronts protocol;
 /// the estimated runs once for each of `depths` (no prior: what a user without a depth
-/// model has; the SIMULATED oracle's metric depth), side by side. `keyframe_flow` is the
+/// model has; the SIMULATED oracle's metric depth), side by side. `keyframes.flow` is the
 /// tracker's keyframe threshold at 640 pixels of width, `tracker` the runs' other
 /// parameters.
 pub fn semantic(

@@ -9,7 +9,7 @@
 
 use rvipe_capture::FrameSource;
 use rvipe_sim::{SceneName, SimConfig, Simulator};
-use rvipe_slam::tracker::{Tracker, TrackerConfig};
+use rvipe_slam::tracker::{CalibrationConfig, KeyframeConfig, Tracker, TrackerConfig};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -26,8 +26,14 @@ fn main() {
         let truth = Simulator::new(config).unwrap().intrinsics();
         let mut tracker = Tracker::new(
             TrackerConfig {
-                keyframe_flow: 2.0 * w as f32 / 640.0,
-                refine_intrinsics: refine,
+                keyframes: KeyframeConfig {
+                    flow: 2.0 * w as f32 / 640.0,
+                    ..Default::default()
+                },
+                calibration: CalibrationConfig {
+                    refine_intrinsics: refine,
+                    ..Default::default()
+                },
                 ..TrackerConfig::default()
             },
             w,

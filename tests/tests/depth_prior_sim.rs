@@ -9,7 +9,10 @@ use rvipe_capture::FrameSource;
 use rvipe_eval::{Alignment, evaluate};
 use rvipe_sim::oracle::SimulatedEmbeddings;
 use rvipe_sim::{Image, SceneName, SimConfig, Simulator};
-use rvipe_slam::tracker::{DepthPriorKind, Tracker, TrackerConfig};
+use rvipe_slam::tracker::{
+    CalibrationConfig, DepthPriorKind, KeyframeConfig, PriorConfig, SolveConfig, Tracker,
+    TrackerConfig,
+};
 
 /// ATE (Sim(3) RMSE, SE(3) RMSE), the Sim(3) scale, the keyframes, the largest
 /// orientation drift (degrees) and the map's median scale against the prior
@@ -80,8 +83,14 @@ fn median(values: &[f64]) -> f64 {
 /// halved).
 fn run(scene: SceneName, prior: bool) -> (f64, f64, f64, usize, f64) {
     let tracker = TrackerConfig {
-        keyframe_flow: 1.0,
-        prior_agreement_px: 0.15,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
+        priors: PriorConfig {
+            agreement_px: 0.15,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let (sim3, se3, scale, keyframes, _, map_scale) = track(scene, (320, 240), 120, tracker, prior);
@@ -104,9 +113,18 @@ fn a_camera_turning_in_place_keeps_its_orientation_with_a_metric_prior() {
         // The agreement gate alone: the dynamic signal, which also keeps the person
         // out, off.
         let tracker = TrackerConfig {
-            intrinsics: Some(truth),
-            prior_min_agreement,
-            dynamic_cells: false,
+            calibration: CalibrationConfig {
+                intrinsics: Some(truth),
+                ..Default::default()
+            },
+            priors: PriorConfig {
+                min_agreement: prior_min_agreement,
+                ..Default::default()
+            },
+            ba: SolveConfig {
+                dynamic_cells: false,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         let (sim3, se3, scale, keyframes, drift, map_scale) =
@@ -179,12 +197,15 @@ struct Mapped {
 
 /// Over `frames` frames of `scene` at 320×240 with the oracle prior and SIMULATED
 /// oracle features (random class vectors: the map's stability compares them), tracked
-/// with `tracker` (its `keyframe_flow`, `map_prior` and `keyframe_still_gap` as given).
+/// with `tracker` (its `keyframes.flow`, `priors.map_prior` and `keyframes.still_gap` as given).
 fn mapped_cells(scene: SceneName, frames: usize, tracker: TrackerConfig) -> Mapped {
     let (w, h) = (320, 240);
     let (mut source, mut oracle) = sources(scene, (w, h));
     let tracker = TrackerConfig {
-        prior_agreement_px: 0.15,
+        priors: PriorConfig {
+            agreement_px: 0.15,
+            ..tracker.priors
+        },
         ..tracker
     };
     let mut tracker = Tracker::new(tracker, w, h);
@@ -274,8 +295,14 @@ fn mapped_cells(scene: SceneName, frames: usize, tracker: TrackerConfig) -> Mapp
 #[test]
 fn keyframes_are_mapped_at_their_metric_prior_where_the_flow_gave_no_depth() {
     let config = |map_prior: bool| TrackerConfig {
-        keyframe_flow: 1.0,
-        map_prior,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
+        priors: PriorConfig {
+            map_prior,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let off = mapped_cells(SceneName::StaticXyz, 120, config(false));
@@ -301,8 +328,11 @@ fn keyframes_are_mapped_at_their_metric_prior_where_the_flow_gave_no_depth() {
     // still gap) has no edge to judge its cells' stability: none is mapped at the prior
     // (its walking people would be).
     let single = TrackerConfig {
-        keyframe_flow: 8.0,
-        keyframe_still_gap: 0,
+        keyframes: KeyframeConfig {
+            flow: 8.0,
+            still_gap: 0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let still = mapped_cells(SceneName::WalkingStatic, 120, single);
@@ -310,16 +340,19 @@ fn keyframes_are_mapped_at_their_metric_prior_where_the_flow_gave_no_depth() {
     assert_eq!(still.share, 0.0, "walking_static: {}", still.share);
 }
 
-/// `keyframe_still_gap`: a camera standing still while people walk through its view
+/// `keyframes.still_gap`: a camera standing still while people walk through its view
 /// keeps making keyframes, warms up and maps its keyframes at the prior, their people
 /// left out by the stability the keyframes judge together.
 #[test]
 fn a_still_camera_maps_its_scene_and_not_its_people() {
     let config = TrackerConfig {
-        keyframe_flow: 1.0,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
-    let gap = config.keyframe_still_gap;
+    let gap = config.keyframes.still_gap;
     let frames = 7 * gap + 2;
     let still = mapped_cells(SceneName::WalkingStatic, frames, config);
     eprintln!(

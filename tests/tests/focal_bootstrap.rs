@@ -8,7 +8,8 @@
 use rvipe_capture::FrameSource;
 use rvipe_sim::{SceneName, SimConfig, Simulator};
 use rvipe_slam::tracker::{
-    MAX_LOG_FOCAL_SIGMA, ObservedBy, SWEEP_FOV_DEG, Tracker, TrackerConfig, Unobserved,
+    CalibrationConfig, KeyframeConfig, MAX_LOG_FOCAL_SIGMA, ObservedBy, SWEEP_FOV_DEG, Tracker,
+    TrackerConfig, Unobserved,
 };
 
 /// The focal length the warm-up's bootstrap chose on `scene`, against the truth
@@ -29,9 +30,15 @@ fn swept_with(scene: SceneName, fov_deg: f64, refine_principal_point: bool) -> (
     let tracker = warmed_up(
         config,
         TrackerConfig {
-            keyframe_flow: 1.0,
-            initial_fov_deg: fov_deg,
-            refine_principal_point,
+            keyframes: KeyframeConfig {
+                flow: 1.0,
+                ..Default::default()
+            },
+            calibration: CalibrationConfig {
+                initial_fov_deg: fov_deg,
+                refine_principal_point,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         },
     );
@@ -189,13 +196,16 @@ fn a_still_camera_warms_up_with_the_principal_point_at_the_centre() {
         ..SimConfig::new(SceneName::WalkingStatic)
     };
     let tracker_config = TrackerConfig {
-        keyframe_flow: 1.0,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let mut tracker = Tracker::new(tracker_config, w, h);
     let mut source = rvipe_capture::SimSource::new(config).unwrap();
     let mut pixels = vec![0u8; 3 * w * h];
-    let frames = (tracker_config.warmup + 1) * tracker_config.keyframe_still_gap;
+    let frames = (tracker_config.window.warmup + 1) * tracker_config.keyframes.still_gap;
     for _ in 0..frames {
         if tracker.focal_sweep().is_some() {
             break;
@@ -206,7 +216,7 @@ fn a_still_camera_warms_up_with_the_principal_point_at_the_centre() {
             .unwrap();
     }
     let sweep = tracker.focal_sweep().expect("the still gap gave a warm-up");
-    assert!(sweep.window_flow < 0.5 * f64::from(tracker_config.keyframe_flow));
+    assert!(sweep.window_flow < 0.5 * f64::from(tracker_config.keyframes.flow));
     assert!(sweep.refinement.is_empty());
     let centre = [0.5 * (w as f64 - 1.0), 0.5 * (h as f64 - 1.0)];
     assert_eq!(sweep.principal_point, centre);
@@ -235,7 +245,10 @@ fn warmed_up(config: SimConfig, tracker: TrackerConfig) -> Tracker {
 /// The defaults at a quarter of the size (a lower keyframe threshold).
 fn calibration_free() -> TrackerConfig {
     TrackerConfig {
-        keyframe_flow: 1.0,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     }
 }

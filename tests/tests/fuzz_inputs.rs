@@ -132,7 +132,9 @@ proptest! {
     }
 
     #[test]
-    fn config_files_never_panic(text in "(\\[tracker\\]\n)?([a-z_]{1,24} = [-0-9.a-z\"]{0,10}\n){0,4}") {
+    fn config_files_never_panic(
+        text in "(\\[tracker(\\.(keyframes|window|anchors|calibration|priors|flow|ba|features))?\\]\n)?([a-z_]{1,24} = [-0-9.a-z\"]{0,10}\n){0,4}"
+    ) {
         let dir = scratch("config");
         let path = dir.join("c.toml");
         std::fs::write(&path, &text).unwrap();

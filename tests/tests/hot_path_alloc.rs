@@ -148,10 +148,16 @@ fn tracking_a_frame_between_keyframes_allocates_nothing_after_warm_up() {
     let mut sim = Simulator::new(config).expect("config");
     let mut tracker = rvipe_slam::tracker::Tracker::new(
         rvipe_slam::tracker::TrackerConfig {
-            keyframe_flow: 1.0,
+            keyframes: rvipe_slam::tracker::KeyframeConfig {
+                flow: 1.0,
+                ..Default::default()
+            },
             // A short window, so that it fills (and starts handing buffers back) well
             // within the 200 frames.
-            window: 10,
+            window: rvipe_slam::tracker::WindowConfig {
+                size: 10,
+                ..Default::default()
+            },
             ..rvipe_slam::tracker::TrackerConfig::default()
         },
         w,

@@ -42,7 +42,7 @@ fn static_scene_map_answers_queries_where_the_objects_are() {
     let mut opts = RunOptions::new(&format!("sim:static_xyz:{W}x{H}"), &est);
     opts.frames = Some(FRAMES);
     opts.existing = rvipe_daemon::out_dir::Existing::Replace;
-    opts.tracker.keyframe_flow = 1.0;
+    opts.tracker.keyframes.flow = 1.0;
     let report = run(&opts).unwrap();
     assert_eq!(
         report.features.as_deref(),

@@ -9,7 +9,7 @@ use rvipe_capture::FrameSource;
 use rvipe_eval::{Alignment, evaluate};
 use rvipe_sim::{SceneName, SimConfig};
 use rvipe_slam::tracker::{
-    FrameBuffers, FrameFront, KeyframeSnapshot, Measurement, Tracker, TrackerConfig,
+    FrameBuffers, FrameFront, KeyframeConfig, KeyframeSnapshot, Measurement, Tracker, TrackerConfig,
 };
 use std::collections::VecDeque;
 
@@ -20,7 +20,10 @@ const FRAMES: usize = 120;
 fn config() -> TrackerConfig {
     // A quarter-size image moves half as many grid pixels: a lower keyframe threshold.
     TrackerConfig {
-        keyframe_flow: 1.0,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     }
 }
@@ -91,7 +94,7 @@ fn frames_measured_ahead_of_the_keyframe_work_track_like_frames_in_step() {
             in_flight.push_back((1, mapper.keyframe_snapshot().unwrap()));
         }
     };
-    let warmup = config().warmup;
+    let warmup = config().window.warmup;
     for (k, (t, rgb)) in frames.iter().enumerate() {
         // Snapshots that arrived.
         for (wait, _) in in_flight.iter_mut() {
@@ -103,7 +106,7 @@ fn frames_measured_ahead_of_the_keyframe_work_track_like_frames_in_step() {
         let mut buffers = spare.pop().unwrap_or_default();
         buffers
             .pyramid_mut()
-            .build(rgb, W, H, config().levels)
+            .build(rgb, W, H, config().flow.levels)
             .unwrap();
         assert!(!front.needs_keyframe(), "the first keyframe came back");
         let mut m = front.measure(buffers, *t).unwrap();
@@ -173,7 +176,7 @@ fn frames_measured_ahead_of_the_keyframe_work_track_like_frames_in_step() {
     );
     // After the warm-up solve every frame had its pose at once, but those that came
     // while it ran and until the keyframes proposed meanwhile were committed.
-    let warmup_done = stamps(&in_step)[config().warmup - 1];
+    let warmup_done = stamps(&in_step)[config().window.warmup - 1];
     let after = frames.iter().filter(|(t, _)| *t > warmup_done).count();
     eprintln!(
         "{} poses published, {after} frames after the warm-up",

@@ -6,7 +6,10 @@
 use rvipe_capture::FrameSource;
 use rvipe_eval::{Alignment, evaluate};
 use rvipe_sim::{SceneName, SimConfig};
-use rvipe_slam::tracker::{Frame, Tracker, TrackerConfig};
+use rvipe_slam::tracker::{
+    AnchorConfig, CalibrationConfig, Frame, KeyframeConfig, SolveConfig, Tracker, TrackerConfig,
+    WindowConfig,
+};
 
 /// A 320×240 stream of `scene`, its simulator (for the truth) and a tracker made with
 /// `config`.
@@ -30,7 +33,10 @@ fn tracks_static_xyz_from_no_calibration() {
     let (w, h) = (320, 240);
     // A quarter-size image moves half as many grid pixels: a lower keyframe threshold.
     let config = TrackerConfig {
-        keyframe_flow: 1.0,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let (mut source, sim, mut tracker) = setup(SceneName::StaticXyz, config);
@@ -159,7 +165,10 @@ fn track_frames(
     let mut source = rvipe_capture::SimSource::new(sim_config).unwrap();
     let sim = rvipe_sim::Simulator::new(sim_config).unwrap();
     let config = TrackerConfig {
-        intrinsics: known.then(|| sim.intrinsics()),
+        calibration: CalibrationConfig {
+            intrinsics: known.then(|| sim.intrinsics()),
+            ..config.calibration
+        },
         ..config
     };
     let mut tracker = Tracker::new(config, w, h);
@@ -179,12 +188,12 @@ fn track_frames(
     (tracker, truth, sim.intrinsics())
 }
 
-/// An input that ends during the warm-up (fewer keyframes than `warmup`) is initialised
+/// An input that ends during the warm-up (fewer keyframes than `window.warmup`) is initialised
 /// at its end on the keyframes it has; with one keyframe nothing can be solved.
 #[test]
 fn an_input_ending_during_the_warm_up_is_initialised_at_its_end() {
     let config = TrackerConfig::default();
-    let warmup = config.warmup;
+    let warmup = config.window.warmup;
     let (tracker, truth, intrinsics) =
         track_frames(SceneName::StaticXyz, config, false, 40, (320, 240));
     let keyframes = tracker.keyframe_trajectory().len();
@@ -219,7 +228,10 @@ fn full_rate_poses_are_as_accurate_as_the_keyframes_with_known_intrinsics() {
     let (tracker, truth, intrinsics) = track(
         SceneName::StaticXyz,
         TrackerConfig {
-            keyframe_flow: 1.0,
+            keyframes: KeyframeConfig {
+                flow: 1.0,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         },
         true,
@@ -255,8 +267,14 @@ fn one_refine_round_per_keyframe_tracks_nearly_as_well_as_two() {
     // keyframe work): the second round re-measures what the first solve moved.
     let ate = |rounds: usize| {
         let config = TrackerConfig {
-            keyframe_flow: 1.0,
-            refine_rounds: rounds,
+            keyframes: KeyframeConfig {
+                flow: 1.0,
+                ..Default::default()
+            },
+            ba: SolveConfig {
+                refine_rounds: rounds,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         let (tracker, truth, _) =
@@ -333,7 +351,10 @@ fn the_frames_after_the_last_keyframe_follow_the_camera() {
 #[test]
 fn proximity_edges_link_keyframes_seen_from_nearby() {
     let config = TrackerConfig {
-        keyframe_flow: 1.0,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let mut ate = Vec::new();
@@ -341,7 +362,10 @@ fn proximity_edges_link_keyframes_seen_from_nearby() {
         let (tracker, truth, _) = track(
             SceneName::SittingXyz,
             TrackerConfig {
-                proximity_max,
+                window: WindowConfig {
+                    proximity_max,
+                    ..config.window
+                },
                 ..config
             },
             true,
@@ -373,16 +397,31 @@ fn proximity_edges_link_keyframes_seen_from_nearby() {
 fn anchors_link_the_camera_back_to_places_it_left() {
     // The anchors alone: the dynamic signal, which also keeps the person out, off.
     let config = TrackerConfig {
-        keyframe_flow: 1.0,
-        window: 6,
-        dynamic_cells: false,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
+        window: WindowConfig {
+            size: 6,
+            ..Default::default()
+        },
+        ba: SolveConfig {
+            dynamic_cells: false,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let mut ate = Vec::new();
     for anchors in [32, 0] {
         let (tracker, truth, _) = track_frames(
             SceneName::WalkingXyz,
-            TrackerConfig { anchors, ..config },
+            TrackerConfig {
+                anchors: AnchorConfig {
+                    count: anchors,
+                    ..config.anchors
+                },
+                ..config
+            },
             true,
             600,
             (320, 240),
@@ -411,16 +450,19 @@ fn anchors_link_the_camera_back_to_places_it_left() {
     );
 }
 
-/// `keyframe_max_gap`: in slow motion a keyframe comes after that many frames even
+/// `keyframes.max_gap`: in slow motion a keyframe comes after that many frames even
 /// below the flow threshold (once the flow reaches half of it); a camera standing still
 /// gets none.
 #[test]
 fn a_keyframe_gap_adds_keyframes_in_slow_motion_and_none_standing_still() {
     let keyframes = |scene: SceneName, gap: usize| {
         let config = TrackerConfig {
-            keyframe_flow: 1.0,
-            keyframe_max_gap: gap,
-            keyframe_still_gap: 0,
+            keyframes: KeyframeConfig {
+                flow: 1.0,
+                max_gap: gap,
+                still_gap: 0,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         track(scene, config, true).0.keyframe_count()
@@ -447,8 +489,11 @@ fn a_keyframe_gap_adds_keyframes_in_slow_motion_and_none_standing_still() {
 #[test]
 fn a_camera_standing_still_holds_bounded_buffers() {
     let config = TrackerConfig {
-        keyframe_flow: 1.0,
-        keyframe_still_gap: 0,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            still_gap: 0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let (mut source, _, mut tracker) = setup(SceneName::StaticXyz, config);
@@ -489,7 +534,10 @@ fn a_camera_standing_still_holds_bounded_buffers() {
 fn a_camera_still_from_the_start_holds_bounded_buffers_and_counts_what_it_drops() {
     // One keyframe for the whole run: no still gap.
     let config = TrackerConfig {
-        keyframe_still_gap: 0,
+        keyframes: KeyframeConfig {
+            still_gap: 0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let (mut source, _, mut tracker) = setup(SceneName::StaticXyz, config);
@@ -529,12 +577,18 @@ fn a_camera_still_from_the_start_holds_bounded_buffers_and_counts_what_it_drops(
 #[test]
 fn frames_with_nothing_to_track_are_lost_counted_and_survived() {
     let config = TrackerConfig {
-        keyframe_flow: 1.0,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let (mut source, sim, _) = setup(SceneName::StaticXyz, config);
     let config = TrackerConfig {
-        intrinsics: Some(sim.intrinsics()),
+        calibration: CalibrationConfig {
+            intrinsics: Some(sim.intrinsics()),
+            ..config.calibration
+        },
         ..config
     };
     let mut tracker = Tracker::new(config, 320, 240);

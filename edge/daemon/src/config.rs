@@ -1,10 +1,10 @@
-//! The tracker's parameters from a `--config` file (`[tracker]`, by name; every one
-//! with its default in `config/default.toml`) and the command line's overrides, shared
-//! by `rvipe run`, `rvipe backend` and the benches.
+//! The tracker's parameters from a `--config` file (`[tracker.SECTION]`, by name; every
+//! one with its default in `config/default.toml`) and the command line's overrides,
+//! shared by `rvipe run`, `rvipe backend` and the benches.
 
 use anyhow::{Result, bail};
 
-/// A `--config` file: `[tracker]` parameters by name.
+/// A `--config` file: `[tracker.SECTION]` parameters by name.
 #[derive(serde::Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct ConfigFile {
@@ -12,7 +12,7 @@ struct ConfigFile {
     tracker: rvipe_slam::tracker::TrackerConfig,
 }
 
-/// The tracker's parameters: defaults, then the `--config` file's `[tracker]` table,
+/// The tracker's parameters: defaults, then the `--config` file's `[tracker.*]` tables,
 /// then the command line's `--keyframe-flow` and `--intrinsics`.
 pub fn tracker_config(
     config: Option<&std::path::Path>,
@@ -23,8 +23,9 @@ pub fn tracker_config(
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?;
-            let file: ConfigFile = toml::from_str(&text)
-                .map_err(|e| anyhow::anyhow!("--config {}: {}", path.display(), e.message()))?;
+            let file: ConfigFile = toml::from_str(&text).map_err(|e| {
+                anyhow::anyhow!("--config {}: {}{}", path.display(), e.message(), hint(&e))
+            })?;
             file.tracker
         }
         None => rvipe_slam::tracker::TrackerConfig::default(),
@@ -33,7 +34,7 @@ pub fn tracker_config(
         if !(f.is_finite() && f > 0.0) {
             bail!("--keyframe-flow must be a positive number of grid pixels");
         }
-        tracker.keyframe_flow = f;
+        tracker.keyframes.flow = f;
     }
     if let Some(s) = intrinsics {
         let v: Vec<f64> = s
@@ -47,12 +48,24 @@ pub fn tracker_config(
         if !(fx > 0.0 && fy > 0.0 && [fx, fy, cx, cy].iter().all(|v| v.is_finite())) {
             bail!("--intrinsics '{s}': focal lengths must be positive, all values finite");
         }
-        tracker.intrinsics = Some(rvipe_calib::Pinhole::new(fx, fy, cx, cy));
+        tracker.calibration.intrinsics = Some(rvipe_calib::Pinhole::new(fx, fy, cx, cy));
     }
     tracker
         .validate()
         .map_err(|e| anyhow::anyhow!("tracker parameters: {e}"))?;
     Ok(tracker)
+}
+
+/// For an unknown name directly under `[tracker]` (a file from before the parameters
+/// sat in sections): where they are now.
+fn hint(e: &toml::de::Error) -> &'static str {
+    let flat = e.message().contains("expected one of `keyframes`");
+    if flat {
+        " (the tracker's parameters sit in sections, [tracker.keyframes], [tracker.window], \
+         ...: config/default.toml lists each one under its section)"
+    } else {
+        ""
+    }
 }
 
 /// Seeds `tracker` for `width × height` frames from an intrinsics model's estimate
@@ -77,8 +90,8 @@ pub fn seed_intrinsics(
     }
     let seeded = inside.then_some([cx, cy]);
     let [px, py] = seeded.unwrap_or([0.5 * (w - 1.0), 0.5 * (h - 1.0)]);
-    tracker.focal_sweep = false;
-    tracker.initial_intrinsics = Some(rvipe_calib::Pinhole::new(fx, fy, px, py));
+    tracker.calibration.focal_sweep = false;
+    tracker.calibration.initial_intrinsics = Some(rvipe_calib::Pinhole::new(fx, fy, px, py));
     tracing::info!(
         "intrinsics: seeded fx {fx:.1}, fy {fy:.1} px ({fov:.1}° horizontal), principal \
          point ({px:.1}, {py:.1})"
@@ -110,13 +123,28 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         let file: ConfigFile = toml::from_str(&text).unwrap();
         assert_eq!(file.tracker, rvipe_slam::tracker::TrackerConfig::default());
-        // Every field is written out but those the command line or a model sets
-        // (`#[serde(skip)]`: the kernel and the intrinsics).
+        // Every section and field is written out but those the command line or a model
+        // sets (`#[serde(skip)]`: the kernel and the intrinsics).
         let table: toml::Table = toml::from_str(&text).unwrap();
-        assert_eq!(table["tracker"].as_table().unwrap().len(), 46);
+        let sections = table["tracker"].as_table().unwrap();
+        let fields: Vec<(&str, usize)> = sections
+            .iter()
+            .map(|(name, s)| (name.as_str(), s.as_table().unwrap().len()))
+            .collect();
+        let expected = [
+            ("anchors", 4),
+            ("ba", 8),
+            ("calibration", 7),
+            ("features", 2),
+            ("flow", 4),
+            ("keyframes", 4),
+            ("priors", 7),
+            ("window", 10),
+        ];
+        assert_eq!(fields, expected);
         let c = tracker_config(Some(&path), Some(1.0), Some("500,500,319.5,239.5")).unwrap();
-        assert_eq!(c.keyframe_flow, 1.0);
-        assert!(c.intrinsics.is_some());
+        assert_eq!(c.keyframes.flow, 1.0);
+        assert!(c.calibration.intrinsics.is_some());
     }
 
     #[test]
@@ -124,20 +152,24 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("rvipe-config-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         for (text, says) in [
+            ("[tracker.keyframes]\nflo = 2.0\n", "unknown field `flo`"),
             (
-                "[tracker]\nkeyframe_flo = 2.0\n",
-                "unknown field `keyframe_flo`",
+                "[tracker]\nkeyframe_flow = 2.0\n",
+                "config/default.toml lists",
             ),
-            ("[tracker]\nwindow = \"ten\"\n", "invalid type"),
-            ("[tracker]\nlevels = 0\n", "levels must be at least 1"),
+            ("[tracker.window]\nsize = \"ten\"\n", "invalid type"),
             (
-                "[tracker]\nrefine_rounds = 0\n",
-                "refine_rounds must be at least 1",
+                "[tracker.flow]\nlevels = 0\n",
+                "flow.levels must be at least 1",
             ),
-            ("[tracker]\nwarmup = 20\n", "window at least warmup"),
             (
-                "[tracker]\nmap_prior_band = -0.1\n",
-                "map_prior_band must be a non-negative number or inf",
+                "[tracker.ba]\nrefine_rounds = 0\n",
+                "ba.refine_rounds must be at least 1",
+            ),
+            ("[tracker.window]\nwarmup = 20\n", "size at least warmup"),
+            (
+                "[tracker.priors]\nmap_prior_band = -0.1\n",
+                "priors.map_prior_band must be a non-negative number or inf",
             ),
             ("[trackers]\n", "unknown field `trackers`"),
         ] {

@@ -93,7 +93,7 @@ pub struct BackendArgs {
     /// calibration.
     #[arg(long)]
     intrinsics: Option<String>,
-    /// Tracker parameters (TOML, `[tracker]`; `config/default.toml` lists them all).
+    /// Tracker parameters (TOML, `[tracker.SECTION]`; `config/default.toml` lists them all).
     #[arg(long)]
     config: Option<std::path::PathBuf>,
     /// Time box of each keyframe's BA, milliseconds from the start of its processing

@@ -122,7 +122,7 @@ struct RunArgs {
     /// (the manifest's [depth])
     #[arg(long, default_value = "none")]
     depth_prior: String,
-    /// Tracker parameters (TOML, `[tracker]`; `config/default.toml` lists them all).
+    /// Tracker parameters (TOML, `[tracker.SECTION]`; `config/default.toml` lists them all).
     #[arg(long)]
     config: Option<PathBuf>,
     /// `--out` holds an earlier run: keep it (moved into OUT/segments/NNN/) and start a
@@ -137,7 +137,7 @@ struct RunArgs {
     #[arg(long, default_value_t = rvipe_daemon::pipeline::DEFAULT_MAX_BAD_FRAMES)]
     max_bad_frames: usize,
     /// Write each keyframe's dynamic-region evidence as a grey PNG into OUT/masks/
-    /// (white: moving; needs `dynamic_cells`, on by default).
+    /// (white: moving; needs `ba.dynamic_cells`, on by default).
     #[arg(long)]
     debug_masks: bool,
     #[command(flatten)]

@@ -177,7 +177,7 @@ impl MapBuilder {
 mod tests {
     use super::*;
     use rvipe_capture::FrameSource;
-    use rvipe_slam::tracker::TrackerConfig;
+    use rvipe_slam::tracker::{KeyframeConfig, TrackerConfig};
 
     #[test]
     fn a_map_is_saved_before_any_keyframe_leaves_the_window() {
@@ -191,7 +191,10 @@ mod tests {
             ..rvipe_sim::SimConfig::new(rvipe_sim::SceneName::StaticXyz)
         };
         let tracker_config = TrackerConfig {
-            keyframe_flow: 0.5,
+            keyframes: KeyframeConfig {
+                flow: 0.5,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         let mut tracker = Tracker::new(tracker_config, w, h);

@@ -194,9 +194,11 @@ impl IntrinsicsFile {
         let k = tracker.intrinsics();
         let sweep = tracker.focal_sweep();
         let source = match sweep {
-            _ if tracker.config().intrinsics.is_some() => "given".to_string(),
+            _ if tracker.config().calibration.intrinsics.is_some() => "given".to_string(),
             Some(s) => s.observed_by.name().to_string(),
-            None if tracker.config().initial_intrinsics.is_some() => "seeded".to_string(),
+            None if tracker.config().calibration.initial_intrinsics.is_some() => {
+                "seeded".to_string()
+            }
             None => "prior".to_string(),
         };
         Self {
@@ -238,7 +240,7 @@ pub fn finish_outputs(
         tracing::warn!(
             "the input ended during the warm-up: initialised at the end on {k} keyframes \
              (of {}): focal length and depth from less motion than the warm-up's",
-            tracker.config().warmup
+            tracker.config().window.warmup
         );
     }
     let keyframes = write_trajectories(out, tracker);
@@ -268,7 +270,7 @@ mod tests {
     use super::*;
     use rvipe_capture::FrameSource;
     use rvipe_sim::{SceneName, SimConfig};
-    use rvipe_slam::tracker::TrackerConfig;
+    use rvipe_slam::tracker::{KeyframeConfig, TrackerConfig, WindowConfig};
 
     #[test]
     fn the_final_part_stays_only_while_the_poses_come_in_time_order() {
@@ -303,8 +305,14 @@ mod tests {
             ..SimConfig::new(SceneName::StaticXyz)
         };
         let tracker_config = TrackerConfig {
-            keyframe_flow: 1.0,
-            window: 6,
+            keyframes: KeyframeConfig {
+                flow: 1.0,
+                ..Default::default()
+            },
+            window: WindowConfig {
+                size: 6,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         let mut tracker = Tracker::new(tracker_config, w, h);

@@ -11,7 +11,7 @@ use crate::session::{Session, SessionOptions};
 use crate::viewer::{Viewer, ViewerTarget};
 use anyhow::{Result, anyhow, bail};
 use rvipe_slam::map::VoxelMap;
-use rvipe_slam::tracker::TrackerConfig;
+use rvipe_slam::tracker::{SolveConfig, TrackerConfig};
 use std::path::{Path, PathBuf};
 
 /// The tracker's robust kernel unless `--kernel` names another: Huber at 0.3 grid
@@ -225,7 +225,10 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
     let session_options = SessionOptions {
         out: opts.out.clone(),
         tracker: TrackerConfig {
-            kernel,
+            ba: SolveConfig {
+                kernel,
+                ..opts.tracker.ba
+            },
             ..opts.tracker
         },
         voxel: opts
@@ -327,7 +330,7 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
                 let seed = models
                     .intrinsics
                     .as_mut()
-                    .filter(|_| session_options.tracker.intrinsics.is_none())
+                    .filter(|_| session_options.tracker.calibration.intrinsics.is_none())
                     .and_then(|m| match m.estimate(&pixels, w, h) {
                         Ok(k) => Some(k),
                         Err(e) => {
@@ -447,8 +450,8 @@ pub fn run(opts: &RunOptions) -> Result<Report> {
              (a camera that moves by keyframe_flow = {} grid px, or a still one for \
              keyframe_still_gap = {} frames); {} holds the unsolved poses",
             opts.input,
-            opts.tracker.keyframe_flow,
-            opts.tracker.keyframe_still_gap,
+            opts.tracker.keyframes.flow,
+            opts.tracker.keyframes.still_gap,
             opts.out.display()
         );
     }

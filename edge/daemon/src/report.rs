@@ -76,7 +76,7 @@ pub struct Report {
     /// The rerun recording (null without `--rerun` / `--rerun-connect`).
     pub viewer: Option<ViewerSummary>,
     /// The dynamic-region signal over the keyframes that left the window (null when
-    /// `dynamic_cells` is off).
+    /// `ba.dynamic_cells` is off).
     pub dynamic: Option<DynamicSummary>,
 }
 

@@ -96,7 +96,7 @@ impl Session {
         seed: Option<[f64; 4]>,
     ) -> Result<Self> {
         let mut config = opts.tracker;
-        let given = config.intrinsics.is_some();
+        let given = config.calibration.intrinsics.is_some();
         let seeded = seed
             .filter(|_| !given)
             .map(|k| seed_intrinsics(&mut config, k, width, height));

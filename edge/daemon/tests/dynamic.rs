@@ -16,12 +16,16 @@ fn scratch(name: &str) -> PathBuf {
     p
 }
 
-/// `rvipe run` on the occluder scene with `dynamic_cells` as given; its report and ATE.
+/// `rvipe run` on the occluder scene with `ba.dynamic_cells` as given; its report and ATE.
 fn run(dir: &Path, dynamic: bool) -> (Report, f64) {
     let out = dir.join(if dynamic { "on" } else { "off" });
     std::fs::create_dir_all(dir).unwrap();
     let config = dir.join(format!("{dynamic}.toml"));
-    std::fs::write(&config, format!("[tracker]\ndynamic_cells = {dynamic}\n")).unwrap();
+    std::fs::write(
+        &config,
+        format!("[tracker.ba]\ndynamic_cells = {dynamic}\n"),
+    )
+    .unwrap();
     let k = rvipe_sim::true_intrinsics(640, 480);
     let run = Command::new(env!("CARGO_BIN_EXE_rvipe"))
         .args([

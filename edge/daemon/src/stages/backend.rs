@@ -24,7 +24,7 @@ use rvipe_ipc::{
     feature_source, feature_status, tracking_state,
 };
 use rvipe_slam::kernel::Kernel;
-use rvipe_slam::tracker::{FeatureFn, Frame, Pixels, TrackerConfig, TrackingState};
+use rvipe_slam::tracker::{FeatureFn, Frame, Pixels, SolveConfig, TrackerConfig, TrackingState};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -181,7 +181,10 @@ impl Backend {
             let options = SessionOptions {
                 out: self.opts.out.clone(),
                 tracker: TrackerConfig {
-                    kernel: self.kernel,
+                    ba: SolveConfig {
+                        kernel: self.kernel,
+                        ..self.opts.tracker.ba
+                    },
                     ..self.opts.tracker
                 },
                 voxel: self.opts.voxel,

@@ -13,7 +13,7 @@
 //! Where the keyframe work cannot keep up with the camera, keyframes give way, not
 //! frames: after the warm-up, a proposal made while [`KEYFRAMES_IN_FLIGHT`] are queued
 //! or being committed is committed as a plain frame (counted as `deferred_keyframes`)
-//! unless its flow reached [`DEFER_UP_TO_FLOW`] × `keyframe_flow`, and the next frame
+//! unless its flow reached [`DEFER_UP_TO_FLOW`] × `keyframes.flow`, and the next frame
 //! proposes again, so the keyframe rate falls towards what the mapping thread
 //! sustains. A frame that still finds the queue full keeps its published pose but is
 //! not committed (counted as `dropped_frames`: it is missing from `trajectory.txt`); a
@@ -42,7 +42,7 @@ use std::time::{Duration, Instant};
 pub const MAPPER_QUEUE: usize = 512;
 /// Keyframe proposals queued or being committed at most; one more is deferred.
 pub const KEYFRAMES_IN_FLIGHT: usize = 2;
-/// A proposal whose mean flow reaches this many times the tracker's `keyframe_flow` is
+/// A proposal whose mean flow reaches this many times the tracker's `keyframes.flow` is
 /// never deferred: frames measured against an ever older keyframe would lose track.
 pub const DEFER_UP_TO_FLOW: f32 = 2.0;
 
@@ -175,7 +175,7 @@ impl ThreadedMapper {
         (deadline_ns, budget_ms): (Arc<AtomicU64>, f64),
     ) -> Result<Self> {
         let front = FrameFront::new(tracker.config());
-        let levels = tracker.config().levels;
+        let levels = tracker.config().flow.levels;
         let (jobs, queue) = std::sync::mpsc::sync_channel::<Job>(limits.queue);
         let (reply, replies) = std::sync::mpsc::channel();
         let shared = Arc::new(MapperShared::default());

@@ -3,7 +3,7 @@
 
 use super::*;
 use rvipe_capture::FrameSource;
-use rvipe_slam::tracker::TrackerConfig;
+use rvipe_slam::tracker::{KeyframeConfig, TrackerConfig};
 
 /// What [`run`] gives back.
 struct Run {
@@ -29,7 +29,10 @@ fn run(limits: MapperLimits, frames: usize, warm_up_in_step: bool) -> Run {
     };
     let mut source = rvipe_capture::SimSource::new(sim).unwrap();
     let config = TrackerConfig {
-        keyframe_flow: 1.0,
+        keyframes: KeyframeConfig {
+            flow: 1.0,
+            ..Default::default()
+        },
         ..TrackerConfig::default()
     };
     let tag = format!("{}-{}", limits.queue, limits.keyframes_in_flight);
@@ -131,7 +134,10 @@ fn with_room_every_frame_is_committed_and_the_keyframes_match_in_step() {
     // The same stream tracked in step picks the same keyframes.
     let mut in_step = Tracker::new(
         TrackerConfig {
-            keyframe_flow: 1.0,
+            keyframes: KeyframeConfig {
+                flow: 1.0,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         },
         320,

@@ -99,7 +99,7 @@ pub struct AlignerConfig {
     /// Coarsest pyramid level used (0 = full resolution only).
     pub top_level: usize,
     /// Gauss–Newton iterations at the finest level, 1–64 (the tracker uses fewer once
-    /// initialised: `TrackerConfig::flow_iterations`; why: docs/design-notes.md).
+    /// initialised: `flow.iterations`; why: docs/design-notes.md).
     pub iterations: usize,
     /// Gauss–Newton iterations at each coarser level.
     pub coarse_iterations: usize,

@@ -1,16 +1,16 @@
 //! Anchors: keyframes that left the window, kept (pose, disparities, grey image) so that
 //! a camera coming back to a place it saw before is tied to what it estimated there.
 //! A new keyframe is linked both ways to the nearest stored anchor (flow distance under
-//! the current estimate below `anchor_flow`, the anchor out of the window for at least a
+//! the current estimate below `anchors.flow`, the anchor out of the window for at least a
 //! window's length). For the new keyframe's solves the linked anchors are put in front
 //! of the window, pose and disparities held (`BaConfig::frozen_disparities`), and taken
 //! out after: the window can no longer drift away from them in scale or pose. A local
 //! loop closure without a pose graph: the trajectory already retired is not corrected.
 //!
-//! At most `anchors` are stored: a retired keyframe is not stored where an anchor sees
-//! nearly the same (flow distance below `anchor_spacing`), so the oldest views of a
+//! At most `anchors.count` are stored: a retired keyframe is not stored where an anchor sees
+//! nearly the same (flow distance below `anchors.spacing`), so the oldest views of a
 //! place stay its references; past the capacity the anchor unused longest goes. At most
-//! `anchor_links` pairs are live; a link leaves once its window keyframe is among the
+//! `anchors.links` pairs are live; a link leaves once its window keyframe is among the
 //! window's fixed ones (then neither end of it can move). An anchor's edges out of it
 //! give no weight to the cells it never estimated.
 
@@ -78,7 +78,7 @@ impl Tracker {
         let number = self.retired.len();
         // The warm-up's keyframes, solved from identity poses and one constant
         // disparity, are no reference (measured: docs/design-notes.md).
-        if c.anchors == 0 || number < c.warmup {
+        if c.anchors.count == 0 || number < c.window.warmup {
             return;
         }
         let redundant = self.anchors.iter().any(|a| {
@@ -87,12 +87,12 @@ impl Tracker {
                 (&kf.camera_from_world, &kf.disparity),
                 a.view(),
             );
-            d.is_some_and(|d| d < c.anchor_spacing)
+            d.is_some_and(|d| d < c.anchors.spacing)
         });
         if redundant {
             return;
         }
-        if self.anchors.len() >= c.anchors {
+        if self.anchors.len() >= c.anchors.count {
             // The one unused longest, never one a live link needs.
             let links = &self.anchor_links;
             let Some(out) = self
@@ -139,9 +139,9 @@ impl Tracker {
         let nearest = self
             .anchors
             .iter_mut()
-            .filter(|a| a.number + c.window <= retired)
+            .filter(|a| a.number + c.window.size <= retired)
             .filter_map(|a| Some((mutual_flow(g, view, a.view())?, a)))
-            .filter(|(d, _)| *d < c.anchor_flow)
+            .filter(|(d, _)| *d < c.anchors.flow)
             .min_by(|a, b| a.0.total_cmp(&b.0));
         let Some((_, anchor)) = nearest else {
             return 0;
@@ -154,7 +154,7 @@ impl Tracker {
             keyframe,
             edges: [unmeasured_edge(0, 0, n), unmeasured_edge(0, 0, n)],
         });
-        if self.anchor_links.len() > c.anchor_links {
+        if self.anchor_links.len() > c.anchors.links {
             self.anchor_links.remove(0);
         }
         1
@@ -178,7 +178,7 @@ impl Tracker {
             };
             let mut pyramid = self.spare_pyramids.take_or_default();
             if pyramid
-                .build(&a.grey, self.width, self.height, self.config.levels)
+                .build(&a.grey, self.width, self.height, self.config.flow.levels)
                 .is_err()
             {
                 self.spare_pyramids.give(pyramid);
@@ -283,7 +283,7 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::flow::GrayPyramid;
-    use crate::tracker::TrackerConfig;
+    use crate::tracker::{AnchorConfig, TrackerConfig, WindowConfig};
     use nalgebra::Vector6;
     use rvipe_calib::Pinhole;
 
@@ -309,7 +309,7 @@ mod tests {
                 embeddings: None,
             });
             let mut p = GrayPyramid::new();
-            p.build(&grey, W * 8, H * 8, config.levels).unwrap();
+            p.build(&grey, W * 8, H * 8, config.flow.levels).unwrap();
             t.pyramids.push(p);
         }
         t.retired = vec![(0.0, Se3::identity()); retired];
@@ -327,9 +327,15 @@ mod tests {
     #[test]
     fn a_retiring_keyframe_is_kept_unless_an_anchor_sees_the_same() {
         let config = TrackerConfig {
-            anchors: 2,
-            anchor_spacing: 2.0,
-            warmup: 0,
+            anchors: AnchorConfig {
+                count: 2,
+                spacing: 2.0,
+                ..Default::default()
+            },
+            window: WindowConfig {
+                warmup: 0,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         // Flow distances 12·|Δx| grid pixels: 0.1 apart is 1.2 (redundant), 0.5 is 6.
@@ -356,7 +362,10 @@ mod tests {
         let kept: Vec<usize> = t.anchors.iter().map(|a| a.number).collect();
         assert_eq!(kept, [3, 4]);
         let off = TrackerConfig {
-            anchors: 0,
+            anchors: AnchorConfig {
+                count: 0,
+                ..config.anchors
+            },
             ..config
         };
         let mut t = window(&[0.0, 1.0], 0, off);
@@ -364,7 +373,10 @@ mod tests {
         assert!(t.anchors.is_empty());
         // Nor the warm-up's keyframes.
         let warmup = TrackerConfig {
-            warmup: 6,
+            window: WindowConfig {
+                warmup: 6,
+                ..config.window
+            },
             ..config
         };
         let mut t = window(&[0.0, 1.0], 5, warmup);
@@ -381,10 +393,16 @@ mod tests {
     #[test]
     fn a_new_keyframe_links_the_nearest_anchor_left_long_enough_ago() {
         let config = TrackerConfig {
-            window: 3,
-            anchor_flow: 7.0,
-            anchor_spacing: 0.5,
-            warmup: 0,
+            window: WindowConfig {
+                size: 3,
+                warmup: 0,
+                ..Default::default()
+            },
+            anchors: AnchorConfig {
+                flow: 7.0,
+                spacing: 0.5,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         // Anchors at 0.0 (number 0), 0.3 (1), 0.05 (2), 1.0 (3); the newest at 0.0.
@@ -406,7 +424,10 @@ mod tests {
         // At most anchor_links live: the oldest goes.
         t.graph.keyframes[2].camera_from_world = at(0.3);
         let capped = TrackerConfig {
-            anchor_links: 1,
+            anchors: AnchorConfig {
+                links: 1,
+                ..config.anchors
+            },
             ..config
         };
         t.config = capped;
@@ -418,9 +439,15 @@ mod tests {
     #[test]
     fn attached_anchors_sit_in_front_held_and_go_back_with_their_measurements() {
         let config = TrackerConfig {
-            window: 2,
-            anchor_spacing: 0.5,
-            warmup: 0,
+            window: WindowConfig {
+                size: 2,
+                warmup: 0,
+                ..Default::default()
+            },
+            anchors: AnchorConfig {
+                spacing: 0.5,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         let mut t = window(&[0.0, 1.0, 0.5, 0.4, 0.0], 0, config);

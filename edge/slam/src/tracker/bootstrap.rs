@@ -185,17 +185,17 @@ impl Tracker {
         // length 14–21% low).
         let sweep_kernel = Kernel::Barron {
             alpha: -2.0,
-            scale_px: self.config.sweep_scale_px,
+            scale_px: self.config.calibration.sweep_scale_px,
         };
-        let own = std::mem::replace(&mut self.config.kernel, sweep_kernel);
+        let own = std::mem::replace(&mut self.config.ba.kernel, sweep_kernel);
         // Every candidate runs all its iterations, so their errors compare.
-        let min_decrease = std::mem::replace(&mut self.config.ba_min_decrease, 0.0);
+        let min_decrease = std::mem::replace(&mut self.config.ba.min_decrease, 0.0);
         // Nor does one candidate's dynamic evidence weigh the next's.
-        let dynamic = std::mem::replace(&mut self.config.dynamic_cells, false);
+        let dynamic = std::mem::replace(&mut self.config.ba.dynamic_cells, false);
         let solved = self.solve(iterations, false, 1, false);
-        self.config.kernel = own;
-        self.config.ba_min_decrease = min_decrease;
-        self.config.dynamic_cells = dynamic;
+        self.config.ba.kernel = own;
+        self.config.ba.min_decrease = min_decrease;
+        self.config.ba.dynamic_cells = dynamic;
         solved?;
         Ok((trimmed_error(&self.graph, squares), self.snapshot()))
     }
@@ -265,18 +265,18 @@ impl Tracker {
         let swept_focal = chosen.0[2].exp();
         let mut refinement = Vec::new();
         let window_flow = mean_flow(&self.graph);
-        let still = window_flow < 0.5 * f64::from(self.config.keyframe_flow);
+        let still = window_flow < 0.5 * f64::from(self.config.keyframes.flow);
         let sigma = log_focal_sigma(&points, step);
         let why = unobserved(coarse_best, COARSE, sigma);
-        let prior = match self.config.initial_intrinsics {
+        let prior = match self.config.calibration.initial_intrinsics {
             Some(k) => [k.cx, k.cy, k.fx.ln()],
-            None => self.centred(focal_of(self.config.initial_fov_deg).ln()),
+            None => self.centred(focal_of(self.config.calibration.initial_fov_deg).ln()),
         };
         if why.is_some() {
             // The motion does not tell the focal length: the prior's, never a bound.
             let (score, state) = self.solve_at(prior, &chosen.2, iterations, &mut squares)?;
             chosen = (prior, score, state);
-        } else if self.config.refine_principal_point && !still {
+        } else if self.config.calibration.refine_principal_point && !still {
             chosen = self.refine_calibration(chosen, iterations, &mut squares, &mut refinement)?;
         }
         let (calibration @ [cx, cy, log_f], _, state) = chosen;

@@ -58,7 +58,7 @@ impl Tracker {
         let Some(last) = self.pyramids.len().checked_sub(1) else {
             let embeddings = self.keyframe_features(features);
             let (disparity, prior) =
-                self.keyframe_prior(depth, vec![self.config.initial_disparity; n], true);
+                self.keyframe_prior(depth, vec![self.config.ba.initial_disparity; n], true);
             self.push_keyframe(
                 Se3::identity(),
                 disparity,
@@ -159,24 +159,24 @@ impl Tracker {
     /// re-linearisation alternating with BA, the intrinsics refined; the PCA fit, the
     /// depth priors adopted, the frames waiting for a pose solved.
     pub(super) fn warm_up(&mut self) -> Result<(), TrackError> {
-        let unknown = self.config.intrinsics.is_none();
-        if unknown && self.config.focal_sweep {
-            self.sweep = Some(self.bootstrap_focal(self.config.sweep_iterations)?);
+        let unknown = self.config.calibration.intrinsics.is_none();
+        if unknown && self.config.calibration.focal_sweep {
+            self.sweep = Some(self.bootstrap_focal(self.config.calibration.sweep_iterations)?);
         }
-        let calibrate = unknown && self.config.refine_intrinsics;
-        let kernel = self.config.kernel;
+        let calibrate = unknown && self.config.calibration.refine_intrinsics;
+        let kernel = self.config.ba.kernel;
         for round in 0..4 {
             self.refresh_edges(0)?;
             // The first round with a redescending kernel: the motion nearest to none,
-            // not the strongest flow, wins (`warmup_gm_px`).
-            if round == 0 && self.config.warmup_gm_px > 0.0 {
-                self.config.kernel = crate::kernel::Kernel::Barron {
+            // not the strongest flow, wins (`ba.warmup_gm_px`).
+            if round == 0 && self.config.ba.warmup_gm_px > 0.0 {
+                self.config.ba.kernel = crate::kernel::Kernel::Barron {
                     alpha: -2.0,
-                    scale_px: self.config.warmup_gm_px,
+                    scale_px: self.config.ba.warmup_gm_px,
                 };
             }
             let solved = self.solve(30, calibrate, 1, false);
-            self.config.kernel = kernel;
+            self.config.ba.kernel = kernel;
             solved?;
         }
         self.fit_pca()?;
@@ -215,7 +215,7 @@ impl Tracker {
         self.set_newest_prior(prior);
         self.split.lap(KeyframePart::Insert);
         let newest = self.graph.keyframes.len() - 1;
-        for back in 1..=self.config.neighbours.min(newest) {
+        for back in 1..=self.config.window.neighbours.min(newest) {
             self.link_both_ways(newest, newest - back);
         }
         if self.initialised {
@@ -225,7 +225,7 @@ impl Tracker {
         }
         self.split.lap(KeyframePart::Link);
         if !self.initialised {
-            if self.graph.keyframes.len() >= self.config.warmup {
+            if self.graph.keyframes.len() >= self.config.window.warmup {
                 self.warm_up()?;
                 self.split.lap(KeyframePart::Warmup);
                 self.bracket_frames(false)?;
@@ -242,8 +242,8 @@ impl Tracker {
                 .as_ref()
                 .is_some_and(|s| s.rotation_check.is_none());
             if unchecked
-                && self.config.rotation_check
-                && self.graph.keyframes.len() >= self.config.window
+                && self.config.calibration.rotation_check
+                && self.graph.keyframes.len() >= self.config.window.size
             {
                 let check = self.check_rotation()?;
                 if let Some(sweep) = &mut self.sweep {
@@ -274,20 +274,20 @@ impl Tracker {
         Ok(())
     }
 
-    /// After the warm-up, a new keyframe's solves: `refine_rounds` rounds of flow refresh
+    /// After the warm-up, a new keyframe's solves: `ba.refine_rounds` rounds of flow refresh
     /// (the edges of the newest two keyframes, graph index `newest` the newest) and BA,
     /// those after the first unless the budget is spent. Returns whether the budget cut
     /// them.
     fn refine_newest(&mut self, newest: usize) -> Result<bool, TrackError> {
         let mut cut = false;
-        for round in 0..self.config.refine_rounds.max(1) {
+        for round in 0..self.config.ba.refine_rounds.max(1) {
             if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
                 return Ok(true);
             }
             self.refresh_edges(newest.saturating_sub(1))?;
             self.mask_anchor_edges();
             self.split.lap(KeyframePart::Refresh);
-            cut |= self.solve(self.config.iterations, false, WINDOW_FIXED, true)?;
+            cut |= self.solve(self.config.ba.iterations, false, WINDOW_FIXED, true)?;
             self.split.lap(KeyframePart::Solve);
         }
         Ok(cut)

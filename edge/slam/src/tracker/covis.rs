@@ -1,8 +1,8 @@
 //! Embedding co-visibility edges (paper Sec. III-A item 3): each keyframe's global
 //! descriptor is the normalised mean of its dense features; a new keyframe is linked
-//! both ways to the older window keyframes (at least `covis_gap` keyframes back and
-//! never a neighbour) whose descriptors agree with its own above `covis_threshold`, the
-//! most similar first, at most `covis_max` of them and never past `max_edges`.
+//! both ways to the older window keyframes (at least `window.covis_gap` keyframes back and
+//! never a neighbour) whose descriptors agree with its own above `window.covis_threshold`, the
+//! most similar first, at most `window.covis_max` of them and never past `window.max_edges`.
 
 use super::Tracker;
 use crate::ba::Embeddings;
@@ -37,8 +37,8 @@ impl Tracker {
         let Some(newest) = keyframes.len().checked_sub(1) else {
             return 0;
         };
-        let gap = c.covis_gap.max(c.neighbours + 1);
-        if c.covis_max == 0 || newest < gap {
+        let gap = c.window.covis_gap.max(c.window.neighbours + 1);
+        if c.window.covis_max == 0 || newest < gap {
             return 0;
         }
         let Some(own) = keyframes[newest]
@@ -54,12 +54,12 @@ impl Tracker {
                 (other.len() == own.len())
                     .then(|| (k, own.iter().zip(&other).map(|(a, b)| a * b).sum::<f64>()))
             })
-            .filter(|&(_, cosine)| cosine > c.covis_threshold)
+            .filter(|&(_, cosine)| cosine > c.window.covis_threshold)
             .collect();
         candidates.sort_by(|a, b| b.1.total_cmp(&a.1));
         let mut linked = 0;
-        for (other, _) in candidates.into_iter().take(c.covis_max) {
-            if self.graph.edges.len() + 2 > c.max_edges {
+        for (other, _) in candidates.into_iter().take(c.window.covis_max) {
+            if self.graph.edges.len() + 2 > c.window.max_edges {
                 break;
             }
             self.link_both_ways(newest, other);
@@ -73,7 +73,7 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::ba::Keyframe;
-    use crate::tracker::TrackerConfig;
+    use crate::tracker::{TrackerConfig, WindowConfig};
     use rvipe_calib::Se3;
 
     /// A tracker whose window holds keyframes with one-cell features `features`.
@@ -105,7 +105,10 @@ mod tests {
             [1.0, 0.2],
         ];
         let config = TrackerConfig {
-            covis_max: 1,
+            window: WindowConfig {
+                covis_max: 1,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         let mut t = window(&features, config);
@@ -117,7 +120,10 @@ mod tests {
         assert!(t.graph.edges.iter().all(|e| e.i != 1 && e.j != 1));
         // Never past the edge budget, never without features.
         let config = TrackerConfig {
-            max_edges: 1,
+            window: WindowConfig {
+                max_edges: 1,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         assert_eq!(window(&features, config).link_covisible(), 0);

@@ -69,8 +69,8 @@ impl Tracker {
             .filter_map(|k| k.embeddings.as_ref().filter(|e| e.dim == dim))
             .flat_map(|e| e.data.iter().copied())
             .collect();
-        let d = self.config.feature_components.clamp(1, dim);
-        let pca = Pca::fit(&samples, dim, d, self.config.pca_samples)?;
+        let d = self.config.features.components.clamp(1, dim);
+        let pca = Pca::fit(&samples, dim, d, self.config.features.pca_samples)?;
         let n = self.graph.pixels();
         for kf in self.graph.keyframes.iter_mut() {
             kf.embeddings = match kf.embeddings.take() {

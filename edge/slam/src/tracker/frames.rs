@@ -27,7 +27,7 @@ use rvipe_calib::{Pinhole, Se3, StampedPose};
 /// come (a slow camera), the oldest held frame, the nearest to its keyframe, gives its
 /// pyramid up and keeps only the first edge; after the warm-up, its pose is final then
 /// (relative to its keyframe) and its correspondences go back to the pool as well.
-/// Above the default `keyframe_max_gap` (20), so that a camera slow enough to need it
+/// Above the default `keyframes.max_gap` (20), so that a camera slow enough to need it
 /// keeps both edges for every frame (measured: docs/design-notes.md).
 pub const MAX_HELD_PYRAMIDS: usize = 24;
 /// Frames per keyframe that keep their correspondences before the warm-up's solve has
@@ -179,7 +179,7 @@ impl Tracker {
             return;
         };
         let kf = &self.graph.keyframes[a];
-        let evidence = |k: usize| self.dynamic.of(k).filter(|_| self.config.dynamic_cells);
+        let evidence = |k: usize| self.dynamic.of(k).filter(|_| self.config.ba.dynamic_cells);
         let first = Anchor {
             camera_from_world: kf.camera_from_world,
             disparity: &kf.disparity,
@@ -207,7 +207,7 @@ impl Tracker {
             self.graph.width,
             anchors,
             start * kf.camera_from_world,
-            self.config.frame_delta_px,
+            self.config.ba.frame_delta_px,
         ) {
             frame.relative = Some(pose * kf.camera_from_world.inverse());
         }

@@ -171,22 +171,22 @@ impl FrameFront {
     pub fn new(config: &TrackerConfig) -> Self {
         Self {
             motion: PatchAligner::new(AlignerConfig {
-                top_level: config.levels - 1,
+                top_level: config.flow.levels - 1,
                 forward_backward: false,
                 fill_radius: 0,
-                cell_stride: config.motion_stride,
+                cell_stride: config.flow.motion_stride,
                 ..AlignerConfig::default()
             }),
             field: FlowField::default(),
             prior: Vec::new(),
             previous: None,
             proposed: None,
-            keyframe_flow: config.keyframe_flow,
-            keyframe_rotation_share: config.keyframe_rotation_share,
-            keyframe_max_gap: config.keyframe_max_gap,
-            keyframe_still_gap: config.keyframe_still_gap,
+            keyframe_flow: config.keyframes.flow,
+            keyframe_rotation_share: config.keyframes.rotation_share,
+            keyframe_max_gap: config.keyframes.max_gap,
+            keyframe_still_gap: config.keyframes.still_gap,
             since: None,
-            frame_delta_px: config.frame_delta_px,
+            frame_delta_px: config.ba.frame_delta_px,
             keyframe: None,
             chain: Vec::new(),
             started: false,
@@ -297,7 +297,7 @@ impl FrameFront {
     /// Makes `m`'s keyframe proposal a plain frame, committed as one, when `limit`
     /// proposals are already accepted ([`Self::accept`]) and not yet back
     /// ([`Self::adopt`]), unless its mean flow reached `max_flow_factor` ×
-    /// `keyframe_flow`; returns whether it did (the next frame may propose again).
+    /// `keyframes.flow`; returns whether it did (the next frame may propose again).
     pub fn defer_if_busy(
         &mut self,
         m: &mut Measurement,

@@ -48,7 +48,10 @@ mod stats;
 mod window;
 
 pub use bootstrap::{FocalSweep, SWEEP_FOV_DEG};
-pub use config::TrackerConfig;
+pub use config::{
+    AnchorConfig, CalibrationConfig, FeatureConfig, FlowConfig, KeyframeConfig, PriorConfig,
+    SolveConfig, TrackerConfig, WindowConfig,
+};
 pub use features::cell_colours;
 use frames::FrameObservation;
 pub use frames::{FinalCursor, MAX_HELD_PYRAMIDS, MAX_UNPOSED_HELD};
@@ -169,7 +172,7 @@ pub struct RetiredKeyframe {
     /// Cells per grid row.
     pub grid_width: usize,
     /// Disparity per grid cell (1/m in the map's units), row-major: the BA's, or the
-    /// depth prior's where `TrackerConfig::map_prior` takes it.
+    /// depth prior's where `priors.map_prior` takes it.
     pub disparity: Vec<f64>,
     /// Mean RGB of each grid cell.
     pub colour: Vec<[u8; 3]>,
@@ -180,7 +183,7 @@ pub struct RetiredKeyframe {
     /// gave it a disparity (its disparity is the one it started from, not estimated).
     pub stability: Vec<f64>,
     /// Evidence per cell in `[0, 1]` that it moved against the camera
-    /// (`TrackerConfig::dynamic_cells`; `None` when off).
+    /// (`ba.dynamic_cells`; `None` when off).
     pub dynamic: Option<Vec<f32>>,
 }
 
@@ -280,10 +283,11 @@ impl Tracker {
     /// A tracker for `width × height` RGB frames.
     pub fn new(config: TrackerConfig, width: usize, height: usize) -> Self {
         let (gw, gh) = (width / 8, height / 8);
-        let f = 0.5 * width as f64 / (0.5 * config.initial_fov_deg.to_radians()).tan();
+        let f = 0.5 * width as f64 / (0.5 * config.calibration.initial_fov_deg.to_radians()).tan();
         let full = config
+            .calibration
             .intrinsics
-            .or(config.initial_intrinsics)
+            .or(config.calibration.initial_intrinsics)
             .unwrap_or(Pinhole::new(
                 f,
                 f,
@@ -304,7 +308,7 @@ impl Tracker {
             scratch: GrayPyramid::new(),
             workers: std::array::from_fn(|_| {
                 let aligner = PatchAligner::new(AlignerConfig {
-                    top_level: config.levels - 1,
+                    top_level: config.flow.levels - 1,
                     ..AlignerConfig::default()
                 });
                 FlowWorker::new(aligner, gw * gh)
@@ -331,10 +335,11 @@ impl Tracker {
             // keyframes as far apart as the gaps let them be (a still camera's), so that
             // the frame path does not grow it mid-run.
             pending_frames: Vec::with_capacity(
-                config.window
+                config.window.size
                     * config
-                        .keyframe_max_gap
-                        .max(config.keyframe_still_gap)
+                        .keyframes
+                        .max_gap
+                        .max(config.keyframes.still_gap)
                         .max(4),
             ),
             finished_frames: Vec::new(),
@@ -342,9 +347,9 @@ impl Tracker {
             lost_frames: 0,
             frame_workers: std::array::from_fn(|_| {
                 let aligner = PatchAligner::new(AlignerConfig {
-                    top_level: config.levels - 1,
+                    top_level: config.flow.levels - 1,
                     fill_radius: 0,
-                    cell_stride: config.motion_stride,
+                    cell_stride: config.flow.motion_stride,
                     ..AlignerConfig::default()
                 });
                 FlowWorker::new(aligner, gw * gh)
@@ -389,7 +394,7 @@ impl Tracker {
     }
 
     /// The dynamic signal's disagreement threshold at its last update, grid pixels (0
-    /// before one; see `TrackerConfig::dynamic_cells`).
+    /// before one; see `ba.dynamic_cells`).
     pub fn dynamic_threshold_px(&self) -> f64 {
         self.dynamic.threshold_px()
     }
@@ -401,7 +406,7 @@ impl Tracker {
     }
 
     /// `Some(k)` when the input ended during the warm-up and [`Self::finish`] ran it on
-    /// the `k` keyframes there were (fewer than `TrackerConfig::warmup`).
+    /// the `k` keyframes there were (fewer than `window.warmup`).
     pub fn short_warm_up(&self) -> Option<usize> {
         self.short_warm_up
     }
@@ -456,20 +461,20 @@ impl Tracker {
             // Anchors in front of the window are held, pose and disparities.
             fixed_poses: fixed + self.attached.len(),
             frozen_disparities: self.attached.len(),
-            gamma_embed: self.config.embed_weight,
+            gamma_embed: self.config.ba.embed_weight,
             // The warm-up calibrates without the priors (a metric prior there pulls the
             // focal length with the scale); they are adopted after it.
             alpha_disp: if self.initialised {
-                self.config.prior_weight
+                self.config.priors.weight
             } else {
                 0.0
             },
-            prior_huber: self.config.prior_huber,
-            prior_min_stability: self.config.prior_min_stability,
-            prior_min_agreement: self.config.prior_min_agreement,
-            prior_agreement_px: self.config.prior_agreement_px,
-            kernel: self.config.kernel,
-            min_relative_decrease: self.config.ba_min_decrease,
+            prior_huber: self.config.priors.huber,
+            prior_min_stability: self.config.priors.min_stability,
+            prior_min_agreement: self.config.priors.min_agreement,
+            prior_agreement_px: self.config.priors.agreement_px,
+            kernel: self.config.ba.kernel,
+            min_relative_decrease: self.config.ba.min_decrease,
             ..BaConfig::default()
         }
     }
@@ -485,12 +490,12 @@ impl Tracker {
         self.ba
             .set_config(self.ba_config(iterations, optimize_intrinsics, fixed));
         let offset = self.attached.len();
-        let ark = matches!(self.config.kernel, crate::kernel::Kernel::Ark(_));
-        if self.config.dynamic_cells && ark {
+        let ark = matches!(self.config.ba.kernel, crate::kernel::Kernel::Ark(_));
+        if self.config.ba.dynamic_cells && ark {
             // ARK takes its shape per cell from the signal instead of weights.
             let field = self.dynamic.stability(&self.graph, offset);
             self.ba.set_stability(Some(field));
-        } else if self.config.dynamic_cells {
+        } else if self.config.ba.dynamic_cells {
             let mut weights = std::mem::take(&mut self.cell_weights);
             self.dynamic.weights_into(&self.graph, offset, &mut weights);
             self.ba.set_cell_weights(Some(weights));
@@ -504,7 +509,7 @@ impl Tracker {
         if let Some(weights) = self.ba.take_cell_weights() {
             self.cell_weights = weights;
         }
-        if self.config.dynamic_cells {
+        if self.config.ba.dynamic_cells {
             self.dynamic.update(&self.graph, offset);
         }
         let report = report?;
@@ -532,7 +537,7 @@ impl Tracker {
             features,
             depth,
         } = frame;
-        let (w, h, levels) = (self.width, self.height, self.config.levels);
+        let (w, h, levels) = (self.width, self.height, self.config.flow.levels);
         match pixels {
             Pixels::Rgb(rgb) => {
                 self.scratch.build(rgb, w, h, levels)?;

@@ -121,7 +121,7 @@ impl Tracker {
                 ));
             }
             let current = (!first).then_some(&disparity[..]);
-            disparity_prior(&values, kind, current, self.config.initial_disparity)
+            disparity_prior(&values, kind, current, self.config.ba.initial_disparity)
                 .map(|p| (kind, p))
         });
         self.prior_buf = values;
@@ -171,7 +171,7 @@ impl Tracker {
             }
             return true;
         }
-        let initial = self.config.initial_disparity;
+        let initial = self.config.ba.initial_disparity;
         for kf in self.graph.keyframes.iter_mut() {
             let Some(prior) = kf.disparity_prior.as_ref() else {
                 continue;

@@ -1,11 +1,11 @@
 //! Proximity edges (DROID-SLAM's frontend, ViPE's too): a new keyframe is linked both
 //! ways to the older window keyframes it sees from nearby — those whose flow distance
 //! (the mean motion of a grid cell between the two keyframes under the current poses
-//! and disparities, both directions averaged) is below `proximity_flow` grid pixels,
-//! the nearest first, at most `proximity_max` of them. Non-maximum suppression keeps
+//! and disparities, both directions averaged) is below `window.proximity_flow` grid pixels,
+//! the nearest first, at most `window.proximity_max` of them. Non-maximum suppression keeps
 //! them spread along the window: no two links of the new keyframe (co-visibility links
-//! included) to keyframes within `proximity_nms` of each other. Neighbours are linked
-//! already and never past `max_edges`.
+//! included) to keyframes within `window.proximity_nms` of each other. Neighbours are linked
+//! already and never past `window.max_edges`.
 
 use super::Tracker;
 use crate::ba::Graph;
@@ -68,8 +68,8 @@ impl Tracker {
         let Some(newest) = graph.keyframes.len().checked_sub(1) else {
             return 0;
         };
-        let gap = c.neighbours + 1;
-        if c.proximity_max == 0 || newest < gap {
+        let gap = c.window.neighbours + 1;
+        if c.window.proximity_max == 0 || newest < gap {
             return 0;
         }
         // Keyframes the newest one is linked to already (neighbours, co-visibility).
@@ -86,7 +86,7 @@ impl Tracker {
                 let back = flow_distance(graph, k, newest)?;
                 Some((k, 0.5 * (there + back)))
             })
-            .filter(|&(_, d)| d < c.proximity_flow)
+            .filter(|&(_, d)| d < c.window.proximity_flow)
             .collect();
         candidates.sort_by(|a, b| a.1.total_cmp(&b.1));
         // Only the links past the neighbours suppress: the neighbours sit next to the
@@ -97,10 +97,13 @@ impl Tracker {
             .collect();
         let mut linked = 0;
         for (k, _) in candidates {
-            if linked == c.proximity_max || self.graph.edges.len() + 2 > c.max_edges {
+            if linked == c.window.proximity_max || self.graph.edges.len() + 2 > c.window.max_edges {
                 break;
             }
-            if chosen.iter().any(|&o| o.abs_diff(k) <= c.proximity_nms) {
+            if chosen
+                .iter()
+                .any(|&o| o.abs_diff(k) <= c.window.proximity_nms)
+            {
                 continue;
             }
             self.link_both_ways(newest, k);
@@ -115,7 +118,7 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::ba::Keyframe;
-    use crate::tracker::TrackerConfig;
+    use crate::tracker::{TrackerConfig, WindowConfig};
     use nalgebra::Vector6;
 
     /// A tracker whose window holds keyframes at camera centres `x` (metres along the
@@ -154,10 +157,13 @@ mod tests {
         // the newest (6), 2 is 0.5 away, 3 and 4 farther, 5 is the neighbour.
         let x = [0.05, 0.1, 0.5, 1.0, 1.2, 0.4, 0.0];
         let config = TrackerConfig {
-            neighbours: 1,
-            proximity_flow: 7.0,
-            proximity_max: 3,
-            proximity_nms: 1,
+            window: WindowConfig {
+                neighbours: 1,
+                proximity_flow: 7.0,
+                proximity_max: 3,
+                proximity_nms: 1,
+                ..Default::default()
+            },
             ..TrackerConfig::default()
         };
         // Distances 12·|Δx| grid pixels: 0.6, 1.2, 6.0, 12, 14.4 (5 is the neighbour).
@@ -169,7 +175,10 @@ mod tests {
         let mut t = window(
             &x,
             TrackerConfig {
-                proximity_nms: 0,
+                window: WindowConfig {
+                    proximity_nms: 0,
+                    ..config.window
+                },
                 ..config
             },
         );
@@ -177,18 +186,27 @@ mod tests {
         assert_eq!(pairs(&t)[2..4], [(6, 1), (1, 6)]);
         // At most proximity_max of them.
         let one = TrackerConfig {
-            proximity_max: 1,
+            window: WindowConfig {
+                proximity_max: 1,
+                ..config.window
+            },
             ..config
         };
         assert_eq!(window(&x, one).link_proximate(), 1);
         // Never past the edge budget; off with proximity_max 0.
         let budget = TrackerConfig {
-            max_edges: 1,
+            window: WindowConfig {
+                max_edges: 1,
+                ..config.window
+            },
             ..config
         };
         assert_eq!(window(&x, budget).link_proximate(), 0);
         let off = TrackerConfig {
-            proximity_max: 0,
+            window: WindowConfig {
+                proximity_max: 0,
+                ..config.window
+            },
             ..config
         };
         assert_eq!(window(&x, off).link_proximate(), 0);

@@ -119,9 +119,9 @@ pub(super) fn reproject_cells(
 
 impl Tracker {
     /// Once initialised, the refresh and the frames' second edges align with
-    /// `flow_iterations` instead of the warm-up's thorough default.
+    /// `flow.iterations` instead of the warm-up's thorough default.
     pub(super) fn use_tracking_flow(&mut self) {
-        let [fine, coarse] = self.config.flow_iterations;
+        let [fine, coarse] = self.config.flow.iterations;
         for w in self.workers.iter_mut().chain(&mut self.frame_workers) {
             w.aligner.config.iterations = fine;
             w.aligner.config.coarse_iterations = coarse;
@@ -147,7 +147,7 @@ impl Tracker {
         let [w0, w1] = &mut self.workers;
         let half = self.jobs.len().div_ceil(2);
         let (left, right) = self.jobs.split_at_mut(half);
-        let keep_px = self.config.refresh_keep_px;
+        let keep_px = self.config.flow.refresh_keep_px;
         let (a, b) = rayon::join(
             || w0.run(graph, pyramids, left, keep_px),
             || w1.run(graph, pyramids, right, keep_px),

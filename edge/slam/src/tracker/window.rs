@@ -155,7 +155,7 @@ impl Tracker {
                 let dynamic = self
                     .dynamic
                     .of(k)
-                    .filter(|_| self.config.dynamic_cells)
+                    .filter(|_| self.config.ba.dynamic_cells)
                     .map(<[f32]>::to_vec);
                 // What the signal calls moving is not fused (the map skips stability 0).
                 for (s, d) in stability.iter_mut().zip(dynamic.iter().flatten()) {
@@ -188,8 +188,8 @@ impl Tracker {
     /// depth to map, from the cells its edges weigh. A cell no edge weighs kept the
     /// disparity it started from (the previous keyframe's value at the same grid
     /// position, or the first guess): not a depth to map, unless the keyframe has a
-    /// disparity prior there, which it is then mapped at (`TrackerConfig::map_prior`).
-    /// Where the prior and the BA's disparity differ by more than `map_prior_band` of
+    /// disparity prior there, which it is then mapped at (`priors.map_prior`).
+    /// Where the prior and the BA's disparity differ by more than `priors.map_prior_band` of
     /// the prior, the cell is mapped at the prior too: the flow followed something the
     /// depth does not explain (a walking person, whose cells at the BA's disparity
     /// reproject onto the same person in the other keyframes, so that the stability
@@ -201,10 +201,11 @@ impl Tracker {
         // its walking people would be mapped at their depth. Before the warm-up's solve
         // the priors are not in the window's units (a metric prior is adopted, the
         // window rescaled to it, only after it).
-        let judged =
-            self.config.map_prior && self.initialised && self.graph.edges.iter().any(|e| e.i == k);
+        let judged = self.config.priors.map_prior
+            && self.initialised
+            && self.graph.edges.iter().any(|e| e.i == k);
         if let (Some(prior), true) = (&kf.disparity_prior, judged) {
-            let band = self.config.map_prior_band;
+            let band = self.config.priors.map_prior_band;
             for ((d, m), &p) in disparity.iter_mut().zip(mapped.iter_mut()).zip(prior) {
                 if p.is_finite() && (!*m || (*d - p).abs() > band * p) {
                     *d = p;
@@ -251,7 +252,7 @@ impl Tracker {
 
     /// Retires the oldest keyframe once the window is full (after the warm-up).
     pub(super) fn slide(&mut self) {
-        if !self.initialised || self.graph.keyframes.len() <= self.config.window {
+        if !self.initialised || self.graph.keyframes.len() <= self.config.window.size {
             return;
         }
         let records = self.retire_records(1, true);
