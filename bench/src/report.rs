@@ -458,10 +458,10 @@ fn render(saved: &[Saved]) -> Result<String> {
             "pipeline-translating" => "The daemon's three processes, translating camera",
             "pipeline-turning" => "The daemon's three processes, turning camera",
             "accuracy-keyframes" => {
-                "Keyframes with the rotation taken out of their distance (keyframe_rotation_share 0.3, the default at the commit it ran at, not now), user's path"
+                "Keyframes with the rotation taken out of their distance (keyframes.rotation_share 0.3, the default at the commit it ran at, not now), user's path"
             }
             "accuracy-keyframes-plain-flow" => {
-                "The same runs with the plain mean flow as the keyframe distance (keyframe_rotation_share 1, the default)"
+                "The same runs with the plain mean flow as the keyframe distance (keyframes.rotation_share 1, the default)"
             }
             "intrinsics" => {
                 "Intrinsics on the user's path, cameras far from the prior (SIMULATED scenes)"

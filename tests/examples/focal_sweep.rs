@@ -1,22 +1,20 @@
 //! The warm-up's intrinsics bootstrap on simulator scenes: every sweep candidate's
 //! score, the swept focal length (principal point at the image centre), the refined
-//! focal length and principal point, and the focal length after the warm-up (`refine`:
-//! with the intrinsics refined by its solves), against the truth. A scene whose camera
-//! barely moves (walking_static) may not finish a warm-up in 300 frames.
-//! `cargo run --release -p rvipe-tests --example focal_sweep -- WIDTH [refine] SCENE...`
+//! focal length and principal point, and the focal length after the warm-up, against the
+//! truth. A scene whose camera barely moves (walking_static) may not finish a warm-up in
+//! 300 frames. `cargo run --release -p rvipe-tests --example focal_sweep -- WIDTH SCENE...`
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rvipe_capture::FrameSource;
 use rvipe_sim::{SceneName, SimConfig, Simulator};
-use rvipe_slam::tracker::{CalibrationConfig, KeyframeConfig, Tracker, TrackerConfig};
+use rvipe_slam::tracker::{KeyframeConfig, Tracker, TrackerConfig};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let w: usize = args.get(1).map_or(320, |s| s.parse().unwrap());
-    let refine = args.get(2).is_some_and(|s| s == "refine");
     let h = w * 3 / 4;
-    for name in &args[if refine { 3 } else { 2 }..] {
+    for name in &args[2..] {
         let scene: SceneName = name.parse().unwrap();
         let config = SimConfig {
             width: w,
@@ -28,10 +26,6 @@ fn main() {
             TrackerConfig {
                 keyframes: KeyframeConfig {
                     flow: 2.0 * w as f32 / 640.0,
-                    ..Default::default()
-                },
-                calibration: CalibrationConfig {
-                    refine_intrinsics: refine,
                     ..Default::default()
                 },
                 ..TrackerConfig::default()

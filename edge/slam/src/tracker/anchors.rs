@@ -66,6 +66,43 @@ pub(super) struct AnchorLink {
     edges: [Edge; 2],
 }
 
+/// The anchors as one part of the tracker: those stored, their live links and the ones
+/// attached in front of the window during a solve.
+#[derive(Debug, Default)]
+pub(super) struct AnchorStore {
+    /// Keyframes kept after leaving the window, oldest first.
+    stored: Vec<Anchor>,
+    /// Live links between anchors and window keyframes.
+    links: Vec<AnchorLink>,
+    /// The anchors in front of the window during a solve, by keyframe number.
+    attached: Vec<usize>,
+    /// Anchor pairs linked so far.
+    linked: usize,
+}
+
+impl AnchorStore {
+    /// Anchors in front of the window now (during a solve), each pose and disparities
+    /// held.
+    pub(super) fn held(&self) -> usize {
+        self.attached.len()
+    }
+
+    /// Anchors stored now.
+    pub(super) fn stored(&self) -> usize {
+        self.stored.len()
+    }
+
+    /// Anchor pairs linked so far.
+    pub(super) fn linked(&self) -> usize {
+        self.linked
+    }
+
+    /// Counts `n` new anchor links.
+    pub(super) fn count_links(&mut self, n: usize) {
+        self.linked += n;
+    }
+}
+
 impl Tracker {
     /// Stores window keyframe 0, about to retire, as an anchor unless one sees nearly
     /// the same already.
@@ -81,7 +118,7 @@ impl Tracker {
         if c.anchors.count == 0 || number < c.window.warmup {
             return;
         }
-        let redundant = self.anchors.iter().any(|a| {
+        let redundant = self.anchors.stored.iter().any(|a| {
             let d = mutual_flow(
                 &self.graph,
                 (&kf.camera_from_world, &kf.disparity),
@@ -92,11 +129,12 @@ impl Tracker {
         if redundant {
             return;
         }
-        if self.anchors.len() >= c.anchors.count {
+        if self.anchors.stored.len() >= c.anchors.count {
             // The one unused longest, never one a live link needs.
-            let links = &self.anchor_links;
+            let links = &self.anchors.links;
             let Some(out) = self
                 .anchors
+                .stored
                 .iter()
                 .enumerate()
                 .filter(|(_, a)| links.iter().all(|l| l.anchor != a.number))
@@ -105,7 +143,7 @@ impl Tracker {
             else {
                 return;
             };
-            self.anchors.remove(out);
+            self.anchors.stored.remove(out);
         }
         let Some(level) = pyramid.levels.first() else {
             return;
@@ -116,7 +154,7 @@ impl Tracker {
             .iter()
             .map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8)
             .collect();
-        self.anchors.push(Anchor {
+        self.anchors.stored.push(Anchor {
             number,
             camera_from_world: kf.camera_from_world,
             disparity: kf.disparity.clone(),
@@ -138,6 +176,7 @@ impl Tracker {
         let view = (&newest.camera_from_world, &newest.disparity[..]);
         let nearest = self
             .anchors
+            .stored
             .iter_mut()
             .filter(|a| a.number + c.window.size <= retired)
             .filter_map(|a| Some((mutual_flow(g, view, a.view())?, a)))
@@ -149,13 +188,13 @@ impl Tracker {
         let keyframe = retired + g.keyframes.len() - 1;
         anchor.last_used = keyframe;
         let n = g.pixels();
-        self.anchor_links.push(AnchorLink {
+        self.anchors.links.push(AnchorLink {
             anchor: anchor.number,
             keyframe,
             edges: [unmeasured_edge(0, 0, n), unmeasured_edge(0, 0, n)],
         });
-        if self.anchor_links.len() > c.anchors.links {
-            self.anchor_links.remove(0);
+        if self.anchors.links.len() > c.anchors.links {
+            self.anchors.links.remove(0);
         }
         1
     }
@@ -166,14 +205,19 @@ impl Tracker {
     pub(super) fn attach_anchors(&mut self) -> usize {
         let base = self.retired.len();
         let live = base + WINDOW_FIXED..base + self.graph.keyframes.len();
-        self.anchor_links.retain(|l| live.contains(&l.keyframe));
+        self.anchors.links.retain(|l| live.contains(&l.keyframe));
         let mut keyframes = Vec::new();
         let mut pyramids = Vec::new();
-        for l in &self.anchor_links {
-            if self.attached.contains(&l.anchor) {
+        for l in &self.anchors.links {
+            if self.anchors.attached.contains(&l.anchor) {
                 continue;
             }
-            let Some(a) = self.anchors.iter_mut().find(|a| a.number == l.anchor) else {
+            let Some(a) = self
+                .anchors
+                .stored
+                .iter_mut()
+                .find(|a| a.number == l.anchor)
+            else {
                 continue;
             };
             let mut pyramid = self.spare_pyramids.take_or_default();
@@ -191,16 +235,16 @@ impl Tracker {
                 disparity_prior: None,
                 embeddings: None,
             });
-            self.attached.push(l.anchor);
+            self.anchors.attached.push(l.anchor);
         }
-        let count = self.attached.len();
+        let count = self.anchors.attached.len();
         // Links whose anchor could not come stay out of this solve.
         for e in self.graph.edges.iter_mut() {
             e.i += count;
             e.j += count;
         }
-        for l in self.anchor_links.iter_mut() {
-            let Some(slot) = self.attached.iter().position(|&n| n == l.anchor) else {
+        for l in self.anchors.links.iter_mut() {
+            let Some(slot) = self.anchors.attached.iter().position(|&n| n == l.anchor) else {
                 continue;
             };
             let window = l.keyframe - base + count;
@@ -223,9 +267,10 @@ impl Tracker {
     pub(super) fn mask_anchor_edges(&mut self) {
         for e in self.graph.edges.iter_mut() {
             let Some(a) = self
+                .anchors
                 .attached
                 .get(e.i)
-                .and_then(|n| self.anchors.iter().find(|a| a.number == *n))
+                .and_then(|n| self.anchors.stored.iter().find(|a| a.number == *n))
             else {
                 continue;
             };
@@ -240,7 +285,7 @@ impl Tracker {
     /// Undoes [`Self::attach_anchors`]: the anchors' edges (with their new targets) and
     /// disparities go back to the links and anchors, their pyramids to the spares.
     pub(super) fn detach_anchors(&mut self) {
-        let attached = std::mem::take(&mut self.attached);
+        let attached = std::mem::take(&mut self.anchors.attached);
         let count = attached.len();
         if count == 0 {
             return;
@@ -252,7 +297,7 @@ impl Tracker {
             .position(|e| e.i < count || e.j < count)
             .unwrap_or(self.graph.edges.len());
         let mut back = self.graph.edges.split_off(first).into_iter();
-        for l in self.anchor_links.iter_mut() {
+        for l in self.anchors.links.iter_mut() {
             if !attached.contains(&l.anchor) {
                 continue;
             }
@@ -265,7 +310,7 @@ impl Tracker {
             .into_iter()
             .zip(self.graph.keyframes.drain(..count))
         {
-            if let Some(a) = self.anchors.iter_mut().find(|a| a.number == number) {
+            if let Some(a) = self.anchors.stored.iter_mut().find(|a| a.number == number) {
                 a.disparity = kf.disparity;
             }
         }
@@ -343,23 +388,27 @@ mod tests {
         for _ in 0..3 {
             retire_first(&mut t);
         }
-        let kept: Vec<usize> = t.anchors.iter().map(|a| a.number).collect();
+        let kept: Vec<usize> = t.anchors.stored.iter().map(|a| a.number).collect();
         assert_eq!(kept, [0, 2], "keyframe 1 lies 1.2 px from anchor 0");
-        assert_eq!(t.anchors[0].grey.len(), W * H * 64);
-        assert_eq!(t.anchors[0].grey[..3], [0, 1, 2], "the image, 8 bits");
+        assert_eq!(t.anchors.stored[0].grey.len(), W * H * 64);
+        assert_eq!(
+            t.anchors.stored[0].grey[..3],
+            [0, 1, 2],
+            "the image, 8 bits"
+        );
         // Full: the one unused longest goes, unless a live link needs it.
-        t.anchors[0].last_used = 9;
+        t.anchors.stored[0].last_used = 9;
         retire_first(&mut t);
-        let kept: Vec<usize> = t.anchors.iter().map(|a| a.number).collect();
+        let kept: Vec<usize> = t.anchors.stored.iter().map(|a| a.number).collect();
         assert_eq!(kept, [0, 3]);
-        t.anchor_links.push(AnchorLink {
+        t.anchors.links.push(AnchorLink {
             anchor: 3,
             keyframe: 4,
             edges: [edge(), edge()],
         });
-        t.anchors[0].last_used = 0;
+        t.anchors.stored[0].last_used = 0;
         retire_first(&mut t);
-        let kept: Vec<usize> = t.anchors.iter().map(|a| a.number).collect();
+        let kept: Vec<usize> = t.anchors.stored.iter().map(|a| a.number).collect();
         assert_eq!(kept, [3, 4]);
         let off = TrackerConfig {
             anchors: AnchorConfig {
@@ -370,7 +419,7 @@ mod tests {
         };
         let mut t = window(&[0.0, 1.0], 0, off);
         retire_first(&mut t);
-        assert!(t.anchors.is_empty());
+        assert!(t.anchors.stored.is_empty());
         // Nor the warm-up's keyframes.
         let warmup = TrackerConfig {
             window: WindowConfig {
@@ -381,9 +430,9 @@ mod tests {
         };
         let mut t = window(&[0.0, 1.0], 5, warmup);
         retire_first(&mut t);
-        assert!(t.anchors.is_empty());
+        assert!(t.anchors.stored.is_empty());
         retire_first(&mut t);
-        assert_eq!(t.anchors.len(), 1);
+        assert_eq!(t.anchors.stored.len(), 1);
     }
 
     fn edge() -> Edge {
@@ -410,14 +459,14 @@ mod tests {
         for _ in 0..4 {
             retire_first(&mut t);
         }
-        assert_eq!(t.anchors.len(), 4);
+        assert_eq!(t.anchors.stored.len(), 4);
         // 4 retired, window 3: only anchors 0 and 1 left long enough ago; 0 is nearer.
         assert_eq!(t.link_anchor(), 1);
         assert_eq!(
-            (t.anchor_links[0].anchor, t.anchor_links[0].keyframe),
+            (t.anchors.links[0].anchor, t.anchors.links[0].keyframe),
             (0, 6)
         );
-        assert_eq!(t.anchors[0].last_used, 6);
+        assert_eq!(t.anchors.stored[0].last_used, 6);
         // Too far for anchor_flow: none.
         t.graph.keyframes[2].camera_from_world = at(5.0);
         assert_eq!(t.link_anchor(), 0);
@@ -432,8 +481,8 @@ mod tests {
         };
         t.config = capped;
         assert_eq!(t.link_anchor(), 1);
-        assert_eq!(t.anchor_links.len(), 1);
-        assert_eq!(t.anchor_links[0].anchor, 1);
+        assert_eq!(t.anchors.links.len(), 1);
+        assert_eq!(t.anchors.links[0].anchor, 1);
     }
 
     #[test]
@@ -464,7 +513,7 @@ mod tests {
         assert_eq!(t.graph.keyframes[0].camera_from_world, at(0.0));
         let pairs: Vec<(usize, usize)> = t.graph.edges.iter().map(|e| (e.i, e.j)).collect();
         assert_eq!(pairs, [(3, 2), (2, 3), (0, 3), (3, 0)]);
-        let ba = t.ba_config(1, false, WINDOW_FIXED);
+        let ba = t.ba_config(1, WINDOW_FIXED);
         assert_eq!((ba.fixed_poses, ba.frozen_disparities), (3, 1));
         t.graph.edges[2].target[5] = [7.0, 8.0];
         // Cells of the anchor no edge weighed (here: all, it had none) get no weight
@@ -477,13 +526,17 @@ mod tests {
         t.detach_anchors();
         assert_eq!(t.graph, before, "the window as it was");
         assert_eq!(t.pyramids.len(), 3);
-        assert_eq!(t.anchor_links[0].edges[0].target[5], [7.0, 8.0]);
-        assert_eq!(t.anchors[0].disparity.len(), W * H, "disparities back");
-        assert_eq!(t.ba_config(1, false, WINDOW_FIXED).frozen_disparities, 0);
+        assert_eq!(t.anchors.links[0].edges[0].target[5], [7.0, 8.0]);
+        assert_eq!(
+            t.anchors.stored[0].disparity.len(),
+            W * H,
+            "disparities back"
+        );
+        assert_eq!(t.ba_config(1, WINDOW_FIXED).frozen_disparities, 0);
         // A link whose keyframe became one of the window's fixed ones leaves.
         retire_first(&mut t);
         retire_first(&mut t);
         assert_eq!(t.attach_anchors(), 0);
-        assert!(t.anchor_links.is_empty());
+        assert!(t.anchors.links.is_empty());
     }
 }

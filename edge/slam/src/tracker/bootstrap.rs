@@ -192,7 +192,7 @@ impl Tracker {
         let min_decrease = std::mem::replace(&mut self.config.ba.min_decrease, 0.0);
         // Nor does one candidate's dynamic evidence weigh the next's.
         let dynamic = std::mem::replace(&mut self.config.ba.dynamic_cells, false);
-        let solved = self.solve(iterations, false, 1, false);
+        let solved = self.solve(iterations, 1, false);
         self.config.ba.kernel = own;
         self.config.ba.min_decrease = min_decrease;
         self.config.ba.dynamic_cells = dynamic;

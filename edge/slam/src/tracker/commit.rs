@@ -56,9 +56,11 @@ impl Tracker {
         let n = self.graph.pixels();
         let mut result = m.result();
         let Some(last) = self.pyramids.len().checked_sub(1) else {
-            let embeddings = self.keyframe_features(features);
-            let (disparity, prior) =
-                self.keyframe_prior(depth, vec![self.config.ba.initial_disparity; n], true);
+            let embeddings = self.features.take(features, self.graph.pixels());
+            let start = vec![self.config.ba.initial_disparity; n];
+            let (disparity, prior) = self
+                .priors
+                .for_keyframe(depth, start, true, self.initialised);
             self.push_keyframe(
                 Se3::identity(),
                 disparity,
@@ -156,14 +158,13 @@ impl Tracker {
     }
 
     /// Initialises on the keyframes collected so far: the focal sweep, then flow
-    /// re-linearisation alternating with BA, the intrinsics refined; the PCA fit, the
+    /// re-linearisation alternating with BA at the sweep's intrinsics; the PCA fit, the
     /// depth priors adopted, the frames waiting for a pose solved.
     pub(super) fn warm_up(&mut self) -> Result<(), TrackError> {
         let unknown = self.config.calibration.intrinsics.is_none();
         if unknown && self.config.calibration.focal_sweep {
             self.sweep = Some(self.bootstrap_focal(self.config.calibration.sweep_iterations)?);
         }
-        let calibrate = unknown && self.config.calibration.refine_intrinsics;
         let kernel = self.config.ba.kernel;
         for round in 0..4 {
             self.refresh_edges(0)?;
@@ -175,18 +176,19 @@ impl Tracker {
                     scale_px: self.config.ba.warmup_gm_px,
                 };
             }
-            let solved = self.solve(30, calibrate, 1, false);
+            let solved = self.solve(30, 1, false);
             self.config.ba.kernel = kernel;
             solved?;
         }
-        self.fit_pca()?;
+        let cells = self.graph.pixels();
+        self.features.fit_pca(&mut self.graph.keyframes, cells)?;
         self.initialised = true;
         self.use_tracking_flow();
-        if self.adopt_priors() {
+        if self.priors.adopt(&mut self.graph.keyframes) {
             // Once more with the priors, the intrinsics fixed (why:
             // docs/design-notes.md).
             self.refresh_edges(0)?;
-            self.solve(30, false, 1, false)?;
+            self.solve(30, 1, false)?;
         }
         self.solve_unsolved_frames();
         Ok(())
@@ -209,8 +211,10 @@ impl Tracker {
         // pose (docs/design-notes.md).
         let pose = kf.camera_from_world;
         let disparity = kf.disparity.clone();
-        let embeddings = self.keyframe_features(features);
-        let (disparity, prior) = self.keyframe_prior(depth, disparity, false);
+        let embeddings = self.features.take(features, self.graph.pixels());
+        let (disparity, prior) =
+            self.priors
+                .for_keyframe(depth, disparity, false, self.initialised);
         self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
         self.set_newest_prior(prior);
         self.split.lap(KeyframePart::Insert);
@@ -221,7 +225,8 @@ impl Tracker {
         if self.initialised {
             self.covis_links += self.link_covisible();
             self.proximity_links += self.link_proximate();
-            self.anchor_linked += self.link_anchor();
+            let linked = self.link_anchor();
+            self.anchors.count_links(linked);
         }
         self.split.lap(KeyframePart::Link);
         if !self.initialised {
@@ -287,7 +292,7 @@ impl Tracker {
             self.refresh_edges(newest.saturating_sub(1))?;
             self.mask_anchor_edges();
             self.split.lap(KeyframePart::Refresh);
-            cut |= self.solve(self.config.ba.iterations, false, WINDOW_FIXED, true)?;
+            cut |= self.solve(self.config.ba.iterations, WINDOW_FIXED, true)?;
             self.split.lap(KeyframePart::Solve);
         }
         Ok(cut)

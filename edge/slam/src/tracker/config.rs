@@ -122,8 +122,6 @@ pub struct CalibrationConfig {
     /// The sweep's score then refines the focal length and the principal point together
     /// (off: the principal point stays at the image centre).
     pub refine_principal_point: bool,
-    /// The warm-up's solves refine the intrinsics after the sweep.
-    pub refine_intrinsics: bool,
 }
 
 /// `[tracker.priors]`: the BA's disparity prior and the map's use of it.
@@ -256,7 +254,6 @@ impl Default for CalibrationConfig {
             sweep_iterations: 10,
             sweep_scale_px: 0.25,
             refine_principal_point: true,
-            refine_intrinsics: false,
         }
     }
 }

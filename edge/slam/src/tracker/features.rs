@@ -1,58 +1,82 @@
 //! A keyframe's dense features: taken from the caller, checked, compressed by the PCA
 //! once it exists; the PCA fitted on the warm-up keyframes; mean cell colours.
 
-use super::{FeatureFn, TrackError, Tracker};
-use crate::ba::Embeddings;
-use crate::pca::Pca;
+use super::FeatureFn;
+use super::config::FeatureConfig;
+use crate::ba::{Embeddings, Keyframe};
+use crate::pca::{Pca, PcaError};
 
-impl Tracker {
-    /// The newest keyframe's features from `features`: compressed when the PCA exists.
-    /// A failure or a bad buffer is counted and the keyframe goes on without.
-    pub(super) fn keyframe_features(&mut self, features: Option<FeatureFn>) -> Option<Embeddings> {
+/// The keyframes' dense features as one part of the tracker: the buffer a callback
+/// fills, the PCA once the warm-up fitted it, and the features that failed.
+#[derive(Debug)]
+pub(super) struct KeyframeFeatures {
+    config: FeatureConfig,
+    buf: Vec<f32>,
+    pca: Option<Pca>,
+    /// Keyframes whose features could not be computed or did not fit (kept without).
+    failures: usize,
+}
+
+impl KeyframeFeatures {
+    /// No features yet, none compressed.
+    pub(super) fn new(config: FeatureConfig) -> Self {
+        Self {
+            config,
+            buf: Vec::new(),
+            pca: None,
+            failures: 0,
+        }
+    }
+
+    /// A new keyframe's features from `features` for its `cells` grid cells: compressed
+    /// when the PCA exists. A failure or a bad buffer is counted and the keyframe goes on
+    /// without.
+    pub(super) fn take(&mut self, features: Option<FeatureFn>, cells: usize) -> Option<Embeddings> {
         let f = features?;
-        let n = self.graph.pixels();
-        let dim = match f(&mut self.feature_buf) {
-            Ok(dim) if dim > 0 && self.feature_buf.len() == n * dim => dim,
+        let dim = match f(&mut self.buf) {
+            Ok(dim) if dim > 0 && self.buf.len() == cells * dim => dim,
             _ => {
-                self.feature_failures += 1;
+                self.failures += 1;
                 return None;
             }
         };
-        if self.feature_buf.iter().any(|v| !v.is_finite()) {
-            self.feature_failures += 1;
+        if self.buf.iter().any(|v| !v.is_finite()) {
+            self.failures += 1;
             return None;
         }
         match &self.pca {
             Some(pca) if pca.input_dim == dim => {
-                let mut data = vec![0.0; n * pca.components()];
-                match pca.compress_all(&self.feature_buf, &mut data) {
+                let mut data = vec![0.0; cells * pca.components()];
+                match pca.compress_all(&self.buf, &mut data) {
                     Ok(()) => Some(Embeddings {
                         dim: pca.components(),
                         data,
                     }),
                     Err(_) => {
-                        self.feature_failures += 1;
+                        self.failures += 1;
                         None
                     }
                 }
             }
             Some(_) => {
-                self.feature_failures += 1;
+                self.failures += 1;
                 None
             }
             None => Some(Embeddings {
                 dim,
-                data: self.feature_buf.clone(),
+                data: self.buf.clone(),
             }),
         }
     }
 
-    /// Fits the PCA on the raw features of the window's keyframes (those of the most
-    /// common dimension) and compresses them in place; the others lose theirs.
-    pub(super) fn fit_pca(&mut self) -> Result<(), TrackError> {
-        let dims: Vec<usize> = self
-            .graph
-            .keyframes
+    /// Fits the PCA on the raw features of `keyframes` (`cells` grid cells each; those of
+    /// the most common dimension) and compresses them in place; the others lose theirs.
+    pub(super) fn fit_pca(
+        &mut self,
+        keyframes: &mut [Keyframe],
+        cells: usize,
+    ) -> Result<(), PcaError> {
+        let dims: Vec<usize> = keyframes
             .iter()
             .filter_map(|k| k.embeddings.as_ref().map(|e| e.dim))
             .collect();
@@ -62,25 +86,22 @@ impl Tracker {
         else {
             return Ok(());
         };
-        let samples: Vec<f32> = self
-            .graph
-            .keyframes
+        let samples: Vec<f32> = keyframes
             .iter()
             .filter_map(|k| k.embeddings.as_ref().filter(|e| e.dim == dim))
             .flat_map(|e| e.data.iter().copied())
             .collect();
-        let d = self.config.features.components.clamp(1, dim);
-        let pca = Pca::fit(&samples, dim, d, self.config.features.pca_samples)?;
-        let n = self.graph.pixels();
-        for kf in self.graph.keyframes.iter_mut() {
+        let d = self.config.components.clamp(1, dim);
+        let pca = Pca::fit(&samples, dim, d, self.config.pca_samples)?;
+        for kf in keyframes.iter_mut() {
             kf.embeddings = match kf.embeddings.take() {
                 Some(e) if e.dim == dim => {
-                    let mut data = vec![0.0; n * d];
+                    let mut data = vec![0.0; cells * d];
                     pca.compress_all(&e.data, &mut data)?;
                     Some(Embeddings { dim: d, data })
                 }
                 Some(_) => {
-                    self.feature_failures += 1;
+                    self.failures += 1;
                     None
                 }
                 None => None,
@@ -88,6 +109,16 @@ impl Tracker {
         }
         self.pca = Some(pca);
         Ok(())
+    }
+
+    /// The PCA, once fitted.
+    pub(super) fn pca(&self) -> Option<&Pca> {
+        self.pca.as_ref()
+    }
+
+    /// Keyframes whose features could not be computed or did not fit.
+    pub(super) fn failures(&self) -> usize {
+        self.failures
     }
 }
 

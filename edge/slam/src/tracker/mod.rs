@@ -231,17 +231,11 @@ pub struct Tracker {
     frames: usize,
     /// Mean RGB per grid cell of each window keyframe.
     colours: Vec<Vec<[u8; 3]>>,
-    feature_buf: Vec<f32>,
-    pca: Option<Pca>,
+    /// The keyframes' dense features and their PCA.
+    features: features::KeyframeFeatures,
     retired_out: Vec<RetiredKeyframe>,
-    feature_failures: usize,
-    /// Keyframes whose depth prior could not be computed or was rejected (kept without).
-    prior_failures: usize,
-    prior_buf: Vec<f32>,
-    /// What the depth priors are, once one came.
-    prior_kind: Option<DepthPriorKind>,
-    /// See [`Tracker::prior_scales`].
-    prior_scales: Vec<f64>,
+    /// The keyframes' depth priors.
+    priors: prior::DepthPriors,
     last_report: Option<crate::ba::BaReport>,
     budget: Option<BaBudget>,
     ba_cut: usize,
@@ -263,14 +257,8 @@ pub struct Tracker {
     /// Co-visibility pairs linked so far.
     covis_links: usize,
     proximity_links: usize,
-    /// Keyframes kept after leaving the window, oldest first (see `anchors.rs`).
-    anchors: Vec<anchors::Anchor>,
-    /// Live links between anchors and window keyframes.
-    anchor_links: Vec<anchors::AnchorLink>,
-    /// The anchors in front of the window during a solve, by keyframe number.
-    attached: Vec<usize>,
-    /// Anchor pairs linked so far.
-    anchor_linked: usize,
+    /// Keyframes kept after leaving the window and their links (see `anchors.rs`).
+    anchors: anchors::AnchorStore,
     /// The parts of the keyframe being committed, timed (with a clock set).
     split: split::SplitTimer,
     /// Per window keyframe and cell, the evidence that it moves (`dynamic.rs`).
@@ -320,14 +308,9 @@ impl Tracker {
             short_warm_up: None,
             frames: 0,
             colours: Vec::new(),
-            feature_buf: Vec::new(),
-            pca: None,
+            features: features::KeyframeFeatures::new(config.features),
             retired_out: Vec::new(),
-            feature_failures: 0,
-            prior_failures: 0,
-            prior_buf: Vec::new(),
-            prior_kind: None,
-            prior_scales: Vec::new(),
+            priors: prior::DepthPriors::new(config.ba.initial_disparity),
             last_report: None,
             budget: None,
             ba_cut: 0,
@@ -359,10 +342,7 @@ impl Tracker {
             sweep: None,
             covis_links: 0,
             proximity_links: 0,
-            anchors: Vec::new(),
-            anchor_links: Vec::new(),
-            attached: Vec::new(),
-            anchor_linked: 0,
+            anchors: anchors::AnchorStore::default(),
             split: split::SplitTimer::default(),
             dynamic: dynamic::DynamicCells::default(),
             cell_weights: Vec::new(),
@@ -418,7 +398,7 @@ impl Tracker {
 
     /// The PCA of the keyframe features, once fitted (end of the warm-up).
     pub fn pca(&self) -> Option<&Pca> {
-        self.pca.as_ref()
+        self.features.pca()
     }
 
     /// Keyframes that left the window since the last call, oldest first.
@@ -454,13 +434,12 @@ impl Tracker {
             .collect()
     }
 
-    fn ba_config(&self, iterations: usize, optimize_intrinsics: bool, fixed: usize) -> BaConfig {
+    fn ba_config(&self, iterations: usize, fixed: usize) -> BaConfig {
         BaConfig {
             iterations,
-            optimize_intrinsics,
             // Anchors in front of the window are held, pose and disparities.
-            fixed_poses: fixed + self.attached.len(),
-            frozen_disparities: self.attached.len(),
+            fixed_poses: fixed + self.anchors.held(),
+            frozen_disparities: self.anchors.held(),
             gamma_embed: self.config.ba.embed_weight,
             // The warm-up calibrates without the priors (a metric prior there pulls the
             // focal length with the scale); they are adopted after it.
@@ -483,13 +462,11 @@ impl Tracker {
     fn solve(
         &mut self,
         iterations: usize,
-        optimize_intrinsics: bool,
         fixed: usize,
         budgeted: bool,
     ) -> Result<bool, TrackError> {
-        self.ba
-            .set_config(self.ba_config(iterations, optimize_intrinsics, fixed));
-        let offset = self.attached.len();
+        self.ba.set_config(self.ba_config(iterations, fixed));
+        let offset = self.anchors.held();
         let ark = matches!(self.config.ba.kernel, crate::kernel::Kernel::Ark(_));
         if self.config.ba.dynamic_cells && ark {
             // ARK takes its shape per cell from the signal instead of weights.

@@ -21,6 +21,7 @@
 //! rejected.
 
 use super::Tracker;
+use crate::ba::Keyframe;
 
 /// What a depth prior callback wrote.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -96,22 +97,51 @@ pub fn disparity_prior(
         .collect())
 }
 
-impl Tracker {
-    /// Asks `depth` for the new keyframe's prior and turns it into disparities aligned
-    /// to `disparity` (the keyframe's starting disparities; `first`: the first
-    /// keyframe's constant guess). Returns the starting disparities — the prior's where
-    /// it is metric and the warm-up is done, else `disparity` — and the prior. A failed
-    /// prior is counted and left out.
-    pub(super) fn keyframe_prior(
+/// The keyframes' depth priors as one part of the tracker: what kind came, the buffer a
+/// callback fills, the priors that failed, and the metric scales of the keyframes that
+/// left the window.
+#[derive(Debug)]
+pub(super) struct DepthPriors {
+    /// The first keyframe's disparity (1/map unit): a relative prior's median there.
+    initial: f64,
+    /// What the depth priors are, once one came.
+    kind: Option<DepthPriorKind>,
+    buf: Vec<f32>,
+    /// Keyframes whose depth prior could not be computed or was rejected (kept without).
+    failures: usize,
+    /// See [`Tracker::prior_scales`].
+    scales: Vec<f64>,
+}
+
+impl DepthPriors {
+    /// No prior yet; a relative one on the first keyframe gets median `initial`
+    /// (1/map unit, the tracker's `ba.initial_disparity`).
+    pub(super) fn new(initial: f64) -> Self {
+        Self {
+            initial,
+            kind: None,
+            buf: Vec::new(),
+            failures: 0,
+            scales: Vec::new(),
+        }
+    }
+
+    /// Asks `depth` for a new keyframe's prior and turns it into disparities aligned to
+    /// `disparity` (the keyframe's starting disparities; `first`: the first keyframe's
+    /// constant guess). Returns the starting
+    /// disparities — the prior's where it is metric and `initialised` (the warm-up is
+    /// done), else `disparity` — and the prior. A failed prior is counted and left out.
+    pub(super) fn for_keyframe(
         &mut self,
         depth: Option<DepthFn>,
         mut disparity: Vec<f64>,
         first: bool,
+        initialised: bool,
     ) -> (Vec<f64>, Option<Vec<f64>>) {
         let Some(depth) = depth else {
             return (disparity, None);
         };
-        let mut values = std::mem::take(&mut self.prior_buf);
+        let mut values = std::mem::take(&mut self.buf);
         let n = disparity.len();
         let result = depth(&mut values).and_then(|kind| {
             if values.len() != n {
@@ -121,14 +151,13 @@ impl Tracker {
                 ));
             }
             let current = (!first).then_some(&disparity[..]);
-            disparity_prior(&values, kind, current, self.config.ba.initial_disparity)
-                .map(|p| (kind, p))
+            disparity_prior(&values, kind, current, self.initial).map(|p| (kind, p))
         });
-        self.prior_buf = values;
+        self.buf = values;
         match result {
             Ok((kind, prior)) => {
-                self.prior_kind = Some(kind);
-                if self.initialised && kind == DepthPriorKind::Metric {
+                self.kind = Some(kind);
+                if initialised && kind == DepthPriorKind::Metric {
                     for (d, p) in disparity.iter_mut().zip(&prior) {
                         if p.is_finite() {
                             *d = *p;
@@ -138,21 +167,21 @@ impl Tracker {
                 (disparity, Some(prior))
             }
             Err(_) => {
-                self.prior_failures += 1;
+                self.failures += 1;
                 (disparity, None)
             }
         }
     }
 
-    /// After the warm-up solve: rescales the window to the metric priors, or aligns the
-    /// relative priors again to the solved disparities.
-    pub(super) fn adopt_priors(&mut self) -> bool {
-        let Some(kind) = self.prior_kind else {
+    /// After the warm-up solve: rescales `keyframes` to the metric priors, or aligns the
+    /// relative priors again to the solved disparities. Returns whether any prior came.
+    pub(super) fn adopt(&self, keyframes: &mut [Keyframe]) -> bool {
+        let Some(kind) = self.kind else {
             return false;
         };
         if kind == DepthPriorKind::Metric {
             // Metric depth = k · SLAM depth, k = d_slam / d_prior.
-            let ratios = self.graph.keyframes.iter().flat_map(|kf| {
+            let ratios = keyframes.iter().flat_map(|kf| {
                 let prior = kf.disparity_prior.as_deref().unwrap_or(&[]);
                 prior
                     .iter()
@@ -163,7 +192,7 @@ impl Tracker {
             let Some(k) = median(ratios).filter(|k| k.is_finite() && *k > 0.0) else {
                 return false;
             };
-            for kf in self.graph.keyframes.iter_mut() {
+            for kf in keyframes.iter_mut() {
                 kf.camera_from_world.translation *= k;
                 for d in kf.disparity.iter_mut() {
                     *d /= k;
@@ -171,8 +200,7 @@ impl Tracker {
             }
             return true;
         }
-        let initial = self.config.ba.initial_disparity;
-        for kf in self.graph.keyframes.iter_mut() {
+        for kf in keyframes.iter_mut() {
             let Some(prior) = kf.disparity_prior.as_ref() else {
                 continue;
             };
@@ -184,13 +212,46 @@ impl Tracker {
                     _ => p as f32,
                 })
                 .collect();
-            if let Ok(p) = disparity_prior(&values, kind, Some(&kf.disparity), initial) {
+            if let Ok(p) = disparity_prior(&values, kind, Some(&kf.disparity), self.initial) {
                 kf.disparity_prior = Some(p);
             }
         }
         true
     }
 
+    /// Records the metric scale of keyframe `kf` leaving the window, over the cells
+    /// `weighed` (those an edge of it weighs), if its prior is metric: the median of the
+    /// map's disparity over the prior's (see [`Tracker::prior_scales`]).
+    pub(super) fn record_scale(&mut self, kf: &Keyframe, weighed: &[bool]) {
+        if self.kind != Some(DepthPriorKind::Metric) {
+            return;
+        }
+        let Some(prior) = kf.disparity_prior.as_deref() else {
+            return;
+        };
+        let scale = median(
+            prior
+                .iter()
+                .zip(&kf.disparity)
+                .zip(weighed)
+                .filter(|((p, d), w)| **w && p.is_finite() && **p > 0.0 && **d > 0.0)
+                .map(|((p, d), _)| d / p),
+        );
+        self.scales.extend(scale);
+    }
+
+    /// The scales recorded, in order.
+    pub(super) fn scales(&self) -> &[f64] {
+        &self.scales
+    }
+
+    /// Keyframes whose depth prior could not be computed or was rejected.
+    pub(super) fn failures(&self) -> usize {
+        self.failures
+    }
+}
+
+impl Tracker {
     /// Gives the newest keyframe its disparity prior.
     pub(super) fn set_newest_prior(&mut self, prior: Option<Vec<f64>>) {
         if let Some(kf) = self.graph.keyframes.last_mut() {
@@ -203,25 +264,7 @@ impl Tracker {
     /// the map has the prior's metric scale, above 1 where it is smaller. It measures
     /// the scale where the trajectory cannot (a camera turning in place).
     pub fn prior_scales(&self) -> &[f64] {
-        &self.prior_scales
-    }
-
-    /// [`Self::prior_scales`]' value for window keyframe `k` over the cells `weighed`
-    /// (those an edge of it weighs), if its prior is metric.
-    pub(super) fn metric_scale_of(&self, k: usize, weighed: &[bool]) -> Option<f64> {
-        if self.prior_kind != Some(DepthPriorKind::Metric) {
-            return None;
-        }
-        let kf = self.graph.keyframes.get(k)?;
-        let prior = kf.disparity_prior.as_deref()?;
-        median(
-            prior
-                .iter()
-                .zip(&kf.disparity)
-                .zip(weighed)
-                .filter(|((p, d), w)| **w && p.is_finite() && **p > 0.0 && **d > 0.0)
-                .map(|((p, d), _)| d / p),
-        )
+        self.priors.scales()
     }
 }
 

@@ -220,7 +220,7 @@ impl Tracker {
             self.graph.intrinsics = Pinhole::new(k.fx * ratio, k.fy * ratio, c[0], c[1]);
             for _ in 0..2 {
                 self.refresh_edges(0)?;
-                self.solve(30, false, 1, false)?;
+                self.solve(30, 1, false)?;
             }
         }
         let (before, fitted) = (

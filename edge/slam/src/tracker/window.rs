@@ -127,8 +127,8 @@ impl Tracker {
         let mut mapped = Vec::with_capacity(n);
         for k in 0..n {
             let weighed = self.weighed_cells(k);
-            if let Some(scale) = self.metric_scale_of(k, &weighed).filter(|_| record_scales) {
-                self.prior_scales.push(scale);
+            if record_scales {
+                self.priors.record_scale(&self.graph.keyframes[k], &weighed);
             }
             let (disparity, cells) = self.map_disparity(k, weighed);
             ba_disparities.push(std::mem::replace(
@@ -139,7 +139,7 @@ impl Tracker {
         }
         let stability = stability_of(
             &self.graph,
-            &self.ba_config(0, false, 0),
+            &self.ba_config(0, 0),
             StabilityCells::MAP,
             0..n,
         );
