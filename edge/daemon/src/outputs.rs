@@ -179,7 +179,7 @@ pub struct IntrinsicsFile {
     /// See `width`.
     pub height: usize,
     /// One standard deviation of `fx` (and `fy`), pixels; null where unknown (given,
-    /// seeded, or set by the rotation check).
+    /// seeded, or a score that does not curve).
     #[serde(default)]
     pub fx_sigma: Option<f64>,
     /// What determined the focal length: `given`, `seeded`, `motion`, `rotation` or

@@ -129,13 +129,17 @@ pub struct FocalSweep {
 
 impl FocalSweep {
     /// `σ` of the focal length in use, pixels: the sweep's where the motion gave it,
-    /// the prior's where the prior is kept; none after the rotation check replaced it or
-    /// where the score does not curve.
+    /// the rotation check's where that replaced it, the prior's where the prior is kept;
+    /// none where the score does not curve.
     pub fn focal_sigma(&self, focal: f64) -> Option<f64> {
         match self.observed_by {
             ObservedBy::Motion => self.log_focal_sigma.map(|s| s * focal),
             ObservedBy::Prior => Some(PRIOR_LOG_FOCAL_SIGMA * focal),
-            ObservedBy::Rotation => None,
+            ObservedBy::Rotation => self
+                .rotation_check
+                .as_ref()
+                .and_then(|r| r.log_focal_sigma)
+                .map(|s| s * focal),
         }
     }
 }

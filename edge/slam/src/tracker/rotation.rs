@@ -10,6 +10,7 @@
 //! is solved again. Why, with the runs that showed it: `docs/rotation-check.md`.
 
 use super::correspondence::MIN_WEIGHT;
+use super::observability::log_focal_sigma;
 use super::search::{argmin, parabola_vertex, trimmed_mean};
 use super::{TrackError, Tracker};
 use crate::ba::Graph;
@@ -27,6 +28,8 @@ const MIN_CHANGE: f64 = 0.003;
 /// The turn (degrees) the window's largest edge rotation must reach: over a few
 /// degrees the score hardly depends on the focal length.
 const MIN_TURN_DEG: f64 = 5.0;
+/// Steps of [`STEP_LOG_F`] either side of the fit whose scores give its `σ(ln f)`.
+const SIGMA_STEPS: i32 = 5;
 
 /// What the rotation-only check found once the window was first full.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -45,6 +48,11 @@ pub struct RotationCheck {
     pub turn_deg: f64,
     /// Whether the motion counted as a rotation and its intrinsics replaced the sweep's.
     pub applied: bool,
+    /// `σ(ln f)` of the fit from its score's curvature in `ln f`, the principal point
+    /// held (as the sweep's: `observability::log_focal_sigma`); none where it does not
+    /// curve.
+    #[serde(default)]
+    pub log_focal_sigma: Option<f64>,
 }
 
 /// Per edge, up to [`RAYS_PER_EDGE`] of its confident correspondences (evenly spread):
@@ -150,6 +158,20 @@ fn rotation_score(
     trimmed_mean(squares)
 }
 
+/// `σ(ln f)` of the rotation-only fit at `c` (`[cx, cy, ln f]`, grid pixels) from the
+/// scores [`SIGMA_STEPS`] steps either side in `ln f`; infinite where they do not curve.
+fn fit_log_focal_sigma(samples: &Samples, c: [f64; 3]) -> f64 {
+    let (mut squares, mut rays) = (Vec::new(), Vec::new());
+    let points: Vec<(f64, f64)> = (-SIGMA_STEPS..=SIGMA_STEPS)
+        .map(|s| {
+            let log_f = c[2] + f64::from(s) * STEP_LOG_F;
+            let score = rotation_score(samples, log_f.exp(), (c[0], c[1]), &mut squares, &mut rays);
+            (log_f, score)
+        })
+        .collect();
+    log_focal_sigma(&points, f64::from(SIGMA_STEPS) * STEP_LOG_F)
+}
+
 /// One axis of the coordinate search: `[cx, cy, ln f]` in grid pixels, its step and
 /// the steps either side.
 const AXES: [(f64, i32); 3] = [(0.4, 10), (0.4, 10), (STEP_LOG_F, 10)];
@@ -214,6 +236,7 @@ impl Tracker {
             || (c[0] - k.cx).abs() > 0.1
             || (c[1] - k.cy).abs() > 0.1;
         let turn_deg = largest_turn_deg(&samples, c);
+        let sigma = fit_log_focal_sigma(&samples, c);
         let applied = !on_edge && score < ROTATION_SCORE_MAX && turn_deg >= MIN_TURN_DEG && changed;
         if applied {
             let ratio = focal / f0;
@@ -235,6 +258,7 @@ impl Tracker {
             score,
             turn_deg,
             applied,
+            log_focal_sigma: sigma.is_finite().then_some(sigma),
         })
     }
 }
@@ -348,6 +372,41 @@ pub(super) mod tests {
             (c[0] - truth.cx).abs() < 0.25 && (c[1] - truth.cy).abs() < 0.25,
             "{c:?}"
         );
+    }
+
+    /// Adds deterministic flow noise, uniform in ±`amplitude`/2 grid pixels per axis, to
+    /// every target of `graph`.
+    fn add_noise(graph: &mut Graph, amplitude: f32) {
+        for (e, edge) in graph.edges.iter_mut().enumerate() {
+            for (u, t) in edge.target.iter_mut().enumerate() {
+                let x = ((u * 7919 + e * 104_729) % 1000) as f32 / 1000.0 - 0.5;
+                let y = ((u * 6151 + e * 3571) % 1000) as f32 / 1000.0 - 0.5;
+                t[0] += amplitude * x;
+                t[1] += amplitude * y;
+            }
+        }
+    }
+
+    #[test]
+    fn the_fit_says_how_well_the_turn_determines_the_focal_length() {
+        let truth = Pinhole::new(66.9, 66.9, 40.6, 28.2);
+        let start = [39.5, 29.5, (0.97 * truth.fx).ln()];
+        let fit = |turn: f64| {
+            let mut graph = window(truth, 0.0, turn);
+            add_noise(&mut graph, 0.2);
+            let samples = sample(&graph);
+            let (c, _, _) = fit_rotation(&samples, start);
+            (c[2] - truth.fx.ln(), fit_log_focal_sigma(&samples, c))
+        };
+        let (error, sigma) = fit(1.0);
+        eprintln!("12° turn: error {error:.5}, σ {sigma:.5}");
+        assert!(sigma.is_finite() && sigma < 0.1, "{sigma}");
+        assert!(error.abs() <= 3.0 * sigma, "error {error}, σ {sigma}");
+        // Half the turn determines it less well.
+        let (error_half, sigma_half) = fit(0.5);
+        eprintln!("6° turn: error {error_half:.5}, σ {sigma_half:.5}");
+        assert!(sigma_half > 1.5 * sigma, "{sigma_half} against {sigma}");
+        assert!(error_half.abs() <= 3.0 * sigma_half);
     }
 
     #[test]
