@@ -13,7 +13,10 @@
 use super::correspondence::{Correspondence, MIN_CELLS, MIN_WEIGHT};
 use super::frame_pose::{Anchor, solve_pose};
 use super::frames::FrameObservation;
-use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackerConfig, TrackingState};
+use super::{
+    DepthFn, FeatureFn, FrameResult, KeyframeConfig, TrackError, Tracker, TrackerConfig,
+    TrackingState,
+};
 use crate::ba::Graph;
 use crate::flow::{AlignerConfig, FlowField, FlowOperator, GrayPyramid, PatchAligner};
 use rvipe_calib::{Pinhole, Se3};
@@ -148,10 +151,8 @@ pub struct FrameFront {
     /// The keyframe number a keyframe was last proposed against (a frame measured
     /// against it later stays a frame).
     proposed: Option<usize>,
-    keyframe_flow: f32,
-    keyframe_rotation_share: f32,
-    keyframe_max_gap: usize,
-    keyframe_still_gap: usize,
+    /// When a frame becomes a keyframe (the tracker's `keyframes` section).
+    keyframes: KeyframeConfig,
     /// The keyframe number the last frame was measured against and how many frames
     /// have been measured against it.
     since: Option<(usize, usize)>,
@@ -181,10 +182,7 @@ impl FrameFront {
             prior: Vec::new(),
             previous: None,
             proposed: None,
-            keyframe_flow: config.keyframes.flow,
-            keyframe_rotation_share: config.keyframes.rotation_share,
-            keyframe_max_gap: config.keyframes.max_gap,
-            keyframe_still_gap: config.keyframes.still_gap,
+            keyframes: config.keyframes,
             since: None,
             frame_delta_px: config.ba.frame_delta_px,
             keyframe: None,
@@ -306,7 +304,7 @@ impl FrameFront {
     ) -> bool {
         let busy = self.chain.len() >= limit;
         let defer =
-            m.keyframe && !m.first && busy && m.mean_flow < max_flow_factor * self.keyframe_flow;
+            m.keyframe && !m.first && busy && m.mean_flow < max_flow_factor * self.keyframes.flow;
         if defer {
             self.proposed = None;
             m.keyframe = false;
@@ -375,9 +373,9 @@ impl FrameFront {
         };
         self.since = Some((kf.number, since));
         let gap = |g: usize| g > 0 && since >= g;
-        let stale = (gap(self.keyframe_max_gap) && mean_flow >= 0.5 * self.keyframe_flow)
-            || gap(self.keyframe_still_gap);
-        let share = self.keyframe_rotation_share;
+        let rules = self.keyframes;
+        let stale = (gap(rules.max_gap) && mean_flow >= 0.5 * rules.flow) || gap(rules.still_gap);
+        let share = rules.rotation_share;
         let distance = match frame.relative {
             Some(relative) if share < 1.0 => {
                 let parallax = mean_parallax(&self.field, gw, &kf.intrinsics, &relative);
@@ -386,7 +384,7 @@ impl FrameFront {
             _ => mean_flow,
         };
         let keyframe =
-            !lost && (distance >= self.keyframe_flow || stale) && self.proposed != Some(kf.number);
+            !lost && (distance >= rules.flow || stale) && self.proposed != Some(kf.number);
         if keyframe {
             self.proposed = Some(kf.number);
         }
