@@ -49,7 +49,7 @@ fn a_camera_standing_still_holds_bounded_buffers() {
     assert!(held[79].1 <= cap + held[0].1, "{:?} pyramids", held[79]);
     assert_eq!(tracker.keyframe_count(), keyframes);
     tracker.finish().unwrap();
-    assert_eq!(tracker.unposed_frames(), 0);
+    assert_eq!(tracker.stats().unposed_frames, 0);
     let trajectory = tracker.trajectory();
     assert_eq!(trajectory.len(), tracker.frames(), "every frame has a pose");
     // The still frames sit where the last one before them does.
@@ -90,14 +90,14 @@ fn a_camera_still_from_the_start_holds_bounded_buffers_and_counts_what_it_drops(
     }
     assert!(tracker.focal_sweep().is_none(), "no warm-up without motion");
     let dropped = still - rvipe_slam::tracker::MAX_UNPOSED_HELD;
-    assert_eq!(tracker.unposed_frames(), dropped);
+    assert_eq!(tracker.stats().unposed_frames, dropped);
     tracker.finish().unwrap();
     // Every frame is accounted for: posed (against the one keyframe) or counted.
     assert_eq!(
-        tracker.trajectory().len() + tracker.unposed_frames(),
+        tracker.trajectory().len() + tracker.stats().unposed_frames,
         tracker.frames()
     );
-    assert_eq!(tracker.unposed_frames(), dropped);
+    assert_eq!(tracker.stats().unposed_frames, dropped);
 }
 
 /// Frames with no texture (uniform grey) or nothing of the scene (noise, as if the
@@ -162,7 +162,7 @@ fn frames_with_nothing_to_track_are_lost_counted_and_survived() {
     assert!(states[67..].iter().any(|s| s.1), "keyframes after the gap");
     // The blank frames have no pose; every other frame has one.
     let trajectory = tracker.trajectory();
-    assert_eq!(tracker.unposed_frames(), blanked);
+    assert_eq!(tracker.stats().unposed_frames, blanked);
     assert_eq!(trajectory.len() + blanked, tracker.frames());
     let ate = evaluate(&truth, &trajectory, Alignment::Sim3, 1e-6).unwrap();
     eprintln!(

@@ -102,7 +102,7 @@ fn tracks_static_xyz_from_no_calibration() {
     // keyframes' here; the frames after the last keyframe carry the focal error
     // (the 1.2× bar with known intrinsics is the next test).
     let full = tracker.trajectory();
-    assert_eq!(tracker.unposed_frames(), 0);
+    assert_eq!(tracker.stats().unposed_frames, 0);
     assert_eq!(full.len(), truth.len(), "one pose per frame");
     assert!(full.windows(2).all(|p| p[0].timestamp_s < p[1].timestamp_s));
     let f = evaluate(&truth, &full, Alignment::Sim3, 1e-6).unwrap();

@@ -102,7 +102,7 @@ fn a_full_queue_drops_frames_counted_and_keeps_every_other() {
     // Frames come as fast as they are measured: the keyframe work keeps the queue
     // full.
     assert!(dropped > 0, "nothing dropped");
-    let committed = tracker.trajectory().len() + tracker.unposed_frames();
+    let committed = tracker.trajectory().len() + tracker.stats().unposed_frames;
     assert_eq!(
         committed as u64 + dropped,
         frames as u64,

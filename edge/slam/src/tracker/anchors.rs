@@ -15,8 +15,8 @@
 //! give no weight to the cells it never estimated.
 
 use super::Tracker;
+use super::keyframe_window::unmeasured_edge;
 use super::proximity::flow_between;
-use super::window::unmeasured_edge;
 use crate::ba::Graph;
 use crate::ba::{Edge, Keyframe};
 use rvipe_calib::Se3;
@@ -108,11 +108,13 @@ impl Tracker {
     /// the same already.
     pub(super) fn keep_anchor(&mut self) {
         let c = self.config;
-        let (Some(kf), Some(pyramid)) = (self.graph.keyframes.first(), self.pyramids.first())
-        else {
+        let (Some(kf), Some(pyramid)) = (
+            self.window.graph.keyframes.first(),
+            self.window.pyramids.first(),
+        ) else {
             return;
         };
-        let number = self.retired.len();
+        let number = self.window.retired.len();
         // The warm-up's keyframes, solved from identity poses and one constant
         // disparity, are no reference (measured: docs/design-notes.md).
         if c.anchors.count == 0 || number < c.window.warmup {
@@ -120,7 +122,7 @@ impl Tracker {
         }
         let redundant = self.anchors.stored.iter().any(|a| {
             let d = mutual_flow(
-                &self.graph,
+                &self.window.graph,
                 (&kf.camera_from_world, &kf.disparity),
                 a.view(),
             );
@@ -168,11 +170,11 @@ impl Tracker {
     /// returns how many pairs it linked (0 or 1).
     pub(super) fn link_anchor(&mut self) -> usize {
         let c = self.config;
-        let g = &self.graph;
+        let g = &self.window.graph;
         let Some(newest) = g.keyframes.last() else {
             return 0;
         };
-        let retired = self.retired.len();
+        let retired = self.window.retired.len();
         let view = (&newest.camera_from_world, &newest.disparity[..]);
         let nearest = self
             .anchors
@@ -203,8 +205,8 @@ impl Tracker {
     /// rebuilt) and their edges at the end of the graph's; returns how many anchors.
     /// Until [`Self::detach_anchors`], window keyframe `k` is graph keyframe `k + a`.
     pub(super) fn attach_anchors(&mut self) -> usize {
-        let base = self.retired.len();
-        let live = base + WINDOW_FIXED..base + self.graph.keyframes.len();
+        let base = self.window.retired.len();
+        let live = base + WINDOW_FIXED..base + self.window.graph.keyframes.len();
         self.anchors.links.retain(|l| live.contains(&l.keyframe));
         let mut keyframes = Vec::new();
         let mut pyramids = Vec::new();
@@ -239,7 +241,7 @@ impl Tracker {
         }
         let count = self.anchors.attached.len();
         // Links whose anchor could not come stay out of this solve.
-        for e in self.graph.edges.iter_mut() {
+        for e in self.window.graph.edges.iter_mut() {
             e.i += count;
             e.j += count;
         }
@@ -249,7 +251,7 @@ impl Tracker {
             };
             let window = l.keyframe - base + count;
             for (edge, (i, j)) in l.edges.iter_mut().zip([(slot, window), (window, slot)]) {
-                self.graph.edges.push(Edge {
+                self.window.graph.edges.push(Edge {
                     i,
                     j,
                     target: std::mem::take(&mut edge.target),
@@ -257,15 +259,15 @@ impl Tracker {
                 });
             }
         }
-        self.graph.keyframes.splice(0..0, keyframes);
-        self.pyramids.splice(0..0, pyramids);
+        self.window.graph.keyframes.splice(0..0, keyframes);
+        self.window.pyramids.splice(0..0, pyramids);
         count
     }
 
     /// Takes the weight off the cells of the attached anchors' edges out of them that
     /// were not estimated (see `Anchor::weighed`); after every flow refresh.
     pub(super) fn mask_anchor_edges(&mut self) {
-        for e in self.graph.edges.iter_mut() {
+        for e in self.window.graph.edges.iter_mut() {
             let Some(a) = self
                 .anchors
                 .attached
@@ -291,12 +293,13 @@ impl Tracker {
             return;
         }
         let first = self
+            .window
             .graph
             .edges
             .iter()
             .position(|e| e.i < count || e.j < count)
-            .unwrap_or(self.graph.edges.len());
-        let mut back = self.graph.edges.split_off(first).into_iter();
+            .unwrap_or(self.window.graph.edges.len());
+        let mut back = self.window.graph.edges.split_off(first).into_iter();
         for l in self.anchors.links.iter_mut() {
             if !attached.contains(&l.anchor) {
                 continue;
@@ -308,16 +311,16 @@ impl Tracker {
         }
         for (number, kf) in attached
             .into_iter()
-            .zip(self.graph.keyframes.drain(..count))
+            .zip(self.window.graph.keyframes.drain(..count))
         {
             if let Some(a) = self.anchors.stored.iter_mut().find(|a| a.number == number) {
                 a.disparity = kf.disparity;
             }
         }
-        for pyramid in self.pyramids.drain(..count) {
+        for pyramid in self.window.pyramids.drain(..count) {
             self.spare_pyramids.give(pyramid);
         }
-        for e in self.graph.edges.iter_mut() {
+        for e in self.window.graph.edges.iter_mut() {
             e.i -= count;
             e.j -= count;
         }
@@ -344,10 +347,10 @@ mod tests {
     /// after `retired` keyframes left.
     fn window(x: &[f64], retired: usize, config: TrackerConfig) -> Tracker {
         let mut t = Tracker::new(config, W * 8, H * 8);
-        t.graph.intrinsics = Pinhole::new(12.0, 12.0, 7.5, 5.5);
+        t.window.graph.intrinsics = Pinhole::new(12.0, 12.0, 7.5, 5.5);
         let grey: Vec<u8> = (0..W * H * 64).map(|p| (p % 251) as u8).collect();
         for &x in x {
-            t.graph.keyframes.push(Keyframe {
+            t.window.graph.keyframes.push(Keyframe {
                 camera_from_world: at(x),
                 disparity: vec![1.0; W * H],
                 disparity_prior: None,
@@ -355,18 +358,18 @@ mod tests {
             });
             let mut p = GrayPyramid::new();
             p.build(&grey, W * 8, H * 8, config.flow.levels).unwrap();
-            t.pyramids.push(p);
+            t.window.pyramids.push(p);
         }
-        t.retired = vec![(0.0, Se3::identity()); retired];
+        t.window.retired = vec![(0.0, Se3::identity()); retired];
         t
     }
 
     /// Stores window keyframe 0 and takes it out as `slide` would.
     fn retire_first(t: &mut Tracker) {
         t.keep_anchor();
-        let kf = t.graph.keyframes.remove(0);
-        t.pyramids.remove(0);
-        t.retired.push((0.0, kf.camera_from_world));
+        let kf = t.window.graph.keyframes.remove(0);
+        t.window.pyramids.remove(0);
+        t.window.retired.push((0.0, kf.camera_from_world));
     }
 
     #[test]
@@ -468,10 +471,10 @@ mod tests {
         );
         assert_eq!(t.anchors.stored[0].last_used, 6);
         // Too far for anchor_flow: none.
-        t.graph.keyframes[2].camera_from_world = at(5.0);
+        t.window.graph.keyframes[2].camera_from_world = at(5.0);
         assert_eq!(t.link_anchor(), 0);
         // At most anchor_links live: the oldest goes.
-        t.graph.keyframes[2].camera_from_world = at(0.3);
+        t.window.graph.keyframes[2].camera_from_world = at(0.3);
         let capped = TrackerConfig {
             anchors: AnchorConfig {
                 links: 1,
@@ -503,29 +506,29 @@ mod tests {
         retire_first(&mut t);
         retire_first(&mut t);
         // Window: 0.5 (number 2), 0.4 (3), 0.0 (4), an edge 4 → 3.
-        t.link_both_ways(2, 1);
+        t.window.link_both_ways(2, 1);
         assert_eq!(t.link_anchor(), 1, "anchor 0 sees the newest");
-        let before = t.graph.clone();
+        let before = t.window.graph.clone();
         let attached = t.attach_anchors();
         assert_eq!(attached, 1);
-        assert_eq!(t.graph.keyframes.len(), 4);
-        assert_eq!(t.pyramids.len(), 4);
-        assert_eq!(t.graph.keyframes[0].camera_from_world, at(0.0));
-        let pairs: Vec<(usize, usize)> = t.graph.edges.iter().map(|e| (e.i, e.j)).collect();
+        assert_eq!(t.window.graph.keyframes.len(), 4);
+        assert_eq!(t.window.pyramids.len(), 4);
+        assert_eq!(t.window.graph.keyframes[0].camera_from_world, at(0.0));
+        let pairs: Vec<(usize, usize)> = t.window.graph.edges.iter().map(|e| (e.i, e.j)).collect();
         assert_eq!(pairs, [(3, 2), (2, 3), (0, 3), (3, 0)]);
         let ba = t.ba_config(1, WINDOW_FIXED);
         assert_eq!((ba.fixed_poses, ba.frozen_disparities), (3, 1));
-        t.graph.edges[2].target[5] = [7.0, 8.0];
+        t.window.graph.edges[2].target[5] = [7.0, 8.0];
         // Cells of the anchor no edge weighed (here: all, it had none) get no weight
         // on its edges out of it; the edges into it keep theirs.
-        t.graph.edges[2].weight[5] = [1.0; 2];
-        t.graph.edges[3].weight[5] = [1.0; 2];
+        t.window.graph.edges[2].weight[5] = [1.0; 2];
+        t.window.graph.edges[3].weight[5] = [1.0; 2];
         t.mask_anchor_edges();
-        assert_eq!(t.graph.edges[2].weight[5], [0.0; 2]);
-        assert_eq!(t.graph.edges[3].weight[5], [1.0; 2]);
+        assert_eq!(t.window.graph.edges[2].weight[5], [0.0; 2]);
+        assert_eq!(t.window.graph.edges[3].weight[5], [1.0; 2]);
         t.detach_anchors();
-        assert_eq!(t.graph, before, "the window as it was");
-        assert_eq!(t.pyramids.len(), 3);
+        assert_eq!(t.window.graph, before, "the window as it was");
+        assert_eq!(t.window.pyramids.len(), 3);
         assert_eq!(t.anchors.links[0].edges[0].target[5], [7.0, 8.0]);
         assert_eq!(
             t.anchors.stored[0].disparity.len(),

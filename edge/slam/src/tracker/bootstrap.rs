@@ -156,12 +156,13 @@ impl Tracker {
 
     fn set_calibration(&mut self, [cx, cy, log_f]: Calibration) {
         let f = log_f.exp();
-        self.graph.intrinsics = Pinhole::new(f, f, cx, cy).scaled(1.0 / 8.0);
+        self.window.graph.intrinsics = Pinhole::new(f, f, cx, cy).scaled(1.0 / 8.0);
     }
 
     /// The keyframes' poses and disparities.
     fn snapshot(&self) -> State {
-        self.graph
+        self.window
+            .graph
             .keyframes
             .iter()
             .map(|k| (k.camera_from_world, k.disparity.clone()))
@@ -169,7 +170,7 @@ impl Tracker {
     }
 
     fn restore(&mut self, state: &State) {
-        for (k, (pose, disparity)) in self.graph.keyframes.iter_mut().zip(state) {
+        for (k, (pose, disparity)) in self.window.graph.keyframes.iter_mut().zip(state) {
             k.camera_from_world = *pose;
             k.disparity.copy_from_slice(disparity);
         }
@@ -201,7 +202,7 @@ impl Tracker {
         self.config.ba.min_decrease = min_decrease;
         self.config.ba.dynamic_cells = dynamic;
         solved?;
-        Ok((trimmed_error(&self.graph, squares), self.snapshot()))
+        Ok((trimmed_error(&self.window.graph, squares), self.snapshot()))
     }
 
     /// Sweeps the focal length over the warm-up window (see the module) and leaves the
@@ -268,7 +269,7 @@ impl Tracker {
         }
         let swept_focal = chosen.0[2].exp();
         let mut refinement = Vec::new();
-        let window_flow = mean_flow(&self.graph);
+        let window_flow = mean_flow(&self.window.graph);
         let still = window_flow < 0.5 * f64::from(self.config.keyframes.flow);
         let sigma = log_focal_sigma(&points, step);
         let why = unobserved(coarse_best, COARSE, sigma);

@@ -3,6 +3,7 @@
 
 use super::anchors::WINDOW_FIXED;
 use super::correspondence::MIN_CELLS;
+use super::frames::PoseContext;
 use super::front::{FrameBuffers, Measurement};
 use super::split::KeyframePart;
 use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackingState};
@@ -39,7 +40,7 @@ impl Tracker {
         let result = self.commit_scratch(m, held, colours, features, depth)?;
         let back = FrameBuffers {
             pyramid: std::mem::take(&mut self.scratch),
-            cells: self.spare_cells.take_or_default(),
+            cells: self.poses.take_cells(),
         };
         Ok((result, back))
     }
@@ -53,10 +54,10 @@ impl Tracker {
         features: Option<FeatureFn>,
         depth: Option<DepthFn>,
     ) -> Result<FrameResult, TrackError> {
-        let n = self.graph.pixels();
+        let n = self.window.graph.pixels();
         let mut result = m.result();
-        let Some(last) = self.pyramids.len().checked_sub(1) else {
-            let embeddings = self.features.take(features, self.graph.pixels());
+        let Some(last) = self.window.pyramids.len().checked_sub(1) else {
+            let embeddings = self.features.take(features, self.window.graph.pixels());
             let start = vec![self.config.ba.initial_disparity; n];
             let (disparity, prior) = self
                 .priors
@@ -76,17 +77,17 @@ impl Tracker {
         let Measurement {
             mut frame, first, ..
         } = m;
-        let number = self.retired.len() + last;
+        let number = self.window.retired.len() + last;
         if first || frame.keyframe > number {
             return Err(TrackError::OutOfOrder {
                 measured: frame.keyframe,
                 newest: number,
             });
         }
-        if self.window_index(frame.keyframe).is_none() {
+        if self.window.index(frame.keyframe).is_none() {
             // Its keyframe left the window meanwhile: nothing to hold it against.
-            self.unposed_frames += 1;
-            self.spare_cells.give(std::mem::take(&mut frame.cells));
+            self.poses.count_unposed();
+            self.poses.give_cells(std::mem::take(&mut frame.cells));
             result.keyframe = false;
             return Ok(result);
         }
@@ -96,13 +97,10 @@ impl Tracker {
         {
             // Measured before the warm-up solve ended: solved now, as the warm-up's
             // frames were, and then as tracking.
-            let previous = self
-                .pending_frames
-                .last()
-                .filter(|f| f.keyframe == frame.keyframe)
-                .and_then(|f| f.relative);
+            let previous = self.poses.last_relative_to(frame.keyframe);
             if result.confident_cells >= MIN_CELLS {
-                self.solve_frame(&mut frame, previous);
+                PoseContext::new(&self.window, &self.dynamic, &self.config)
+                    .solve(&mut frame, previous);
             }
             result.state = if frame.relative.is_some() {
                 TrackingState::Tracking
@@ -111,30 +109,17 @@ impl Tracker {
             };
         }
         if result.state == TrackingState::Lost {
-            self.lost_frames += 1;
+            self.poses.count_lost();
         }
         // A frame measured against an older keyframe than the newest stays a frame.
         result.keyframe &= frame.keyframe == number;
         if !result.keyframe {
             if !self.initialised {
-                self.cap_unposed(frame.keyframe);
+                self.poses
+                    .cap_unposed(frame.keyframe, &mut self.spare_pyramids);
             }
-            let mut holding = self
-                .pending_frames
-                .iter_mut()
-                .filter(|f| f.keyframe == frame.keyframe && f.pyramid.is_some());
-            if let (Some(oldest), super::frames::MAX_HELD_PYRAMIDS..) =
-                (holding.next(), 1 + holding.count())
-                && let Some(p) = oldest.pyramid.take()
-            {
-                self.spare_pyramids.give(p);
-                // Its pose, once solved, stays as it is (relative to the keyframe):
-                // its correspondences go back too, so that a camera standing still
-                // holds a bounded number of them.
-                if oldest.relative.is_some() {
-                    self.spare_cells.give(std::mem::take(&mut oldest.cells));
-                }
-            }
+            self.poses
+                .make_room(frame.keyframe, &mut self.spare_pyramids);
             // The frame's pyramid stays for the second keyframe's edge; the scratch
             // takes a spare one's buffers.
             if held {
@@ -142,12 +127,12 @@ impl Tracker {
                 std::mem::swap(&mut kept, &mut self.scratch);
                 frame.pyramid = Some(kept);
             }
-            self.pending_frames.push(frame);
+            self.poses.hold(frame);
             return Ok(result);
         }
         // The frame's correspondences are not kept: a keyframe has no pose relative
         // to another.
-        self.spare_cells.give(std::mem::take(&mut frame.cells));
+        self.poses.give_cells(std::mem::take(&mut frame.cells));
         self.add_keyframe(last, frame.timestamp_s, colours, features, depth)?;
         result.state = if self.initialised {
             TrackingState::Tracking
@@ -180,17 +165,19 @@ impl Tracker {
             self.config.ba.kernel = kernel;
             solved?;
         }
-        let cells = self.graph.pixels();
-        self.features.fit_pca(&mut self.graph.keyframes, cells)?;
+        let cells = self.window.graph.pixels();
+        self.features
+            .fit_pca(&mut self.window.graph.keyframes, cells)?;
         self.initialised = true;
         self.use_tracking_flow();
-        if self.priors.adopt(&mut self.graph.keyframes) {
+        if self.priors.adopt(&mut self.window.graph.keyframes) {
             // Once more with the priors, the intrinsics fixed (why:
             // docs/design-notes.md).
             self.refresh_edges(0)?;
             self.solve(30, 1, false)?;
         }
-        self.solve_unsolved_frames();
+        let ctx = PoseContext::new(&self.window, &self.dynamic, &self.config);
+        self.poses.solve_unsolved(&ctx);
         Ok(())
     }
 
@@ -206,21 +193,21 @@ impl Tracker {
         depth: Option<DepthFn>,
     ) -> Result<(), TrackError> {
         self.split.start();
-        let kf = &self.graph.keyframes[last];
+        let kf = &self.window.graph.keyframes[last];
         // The new keyframe starts at the last one's pose, not the frame's own solved
         // pose (docs/design-notes.md).
         let pose = kf.camera_from_world;
         let disparity = kf.disparity.clone();
-        let embeddings = self.features.take(features, self.graph.pixels());
+        let embeddings = self.features.take(features, self.window.graph.pixels());
         let (disparity, prior) =
             self.priors
                 .for_keyframe(depth, disparity, false, self.initialised);
         self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
         self.set_newest_prior(prior);
         self.split.lap(KeyframePart::Insert);
-        let newest = self.graph.keyframes.len() - 1;
+        let newest = self.window.graph.keyframes.len() - 1;
         for back in 1..=self.config.window.neighbours.min(newest) {
-            self.link_both_ways(newest, newest - back);
+            self.window.link_both_ways(newest, newest - back);
         }
         if self.initialised {
             self.covis_links += self.link_covisible();
@@ -230,7 +217,7 @@ impl Tracker {
         }
         self.split.lap(KeyframePart::Link);
         if !self.initialised {
-            if self.graph.keyframes.len() >= self.config.window.warmup {
+            if self.window.graph.keyframes.len() >= self.config.window.warmup {
                 self.warm_up()?;
                 self.split.lap(KeyframePart::Warmup);
                 self.bracket_frames(false)?;
@@ -248,7 +235,7 @@ impl Tracker {
                 .is_some_and(|s| s.rotation_check.is_none());
             if unchecked
                 && self.config.calibration.rotation_check
-                && self.graph.keyframes.len() >= self.config.window.size
+                && self.window.graph.keyframes.len() >= self.config.window.size
             {
                 let check = self.check_rotation()?;
                 if let Some(sweep) = &mut self.sweep {
@@ -273,7 +260,7 @@ impl Tracker {
         // A keyframe is a period of the spare pools: buffers idle through the last
         // few keyframes go (a few stay for the next frames).
         self.spare_pyramids.trim(2);
-        self.spare_cells.trim(4);
+        self.poses.trim_spares(4);
         self.split.lap(KeyframePart::Slide);
         self.split.finish();
         Ok(())

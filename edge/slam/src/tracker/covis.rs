@@ -33,7 +33,7 @@ impl Tracker {
     /// many pairs it linked.
     pub(super) fn link_covisible(&mut self) -> usize {
         let c = self.config;
-        let keyframes = &self.graph.keyframes;
+        let keyframes = &self.window.graph.keyframes;
         let Some(newest) = keyframes.len().checked_sub(1) else {
             return 0;
         };
@@ -59,10 +59,10 @@ impl Tracker {
         candidates.sort_by(|a, b| b.1.total_cmp(&a.1));
         let mut linked = 0;
         for (other, _) in candidates.into_iter().take(c.window.covis_max) {
-            if self.graph.edges.len() + 2 > c.window.max_edges {
+            if self.window.graph.edges.len() + 2 > c.window.max_edges {
                 break;
             }
-            self.link_both_ways(newest, other);
+            self.window.link_both_ways(newest, other);
             linked += 1;
         }
         linked
@@ -80,7 +80,7 @@ mod tests {
     fn window(features: &[[f32; 2]], config: TrackerConfig) -> Tracker {
         let mut t = Tracker::new(config, 8, 8);
         for f in features {
-            t.graph.keyframes.push(Keyframe {
+            t.window.graph.keyframes.push(Keyframe {
                 camera_from_world: Se3::identity(),
                 disparity: vec![1.0],
                 disparity_prior: None,
@@ -113,11 +113,11 @@ mod tests {
         };
         let mut t = window(&features, config);
         assert_eq!(t.link_covisible(), 1);
-        let pairs: Vec<(usize, usize)> = t.graph.edges.iter().map(|e| (e.i, e.j)).collect();
+        let pairs: Vec<(usize, usize)> = t.window.graph.edges.iter().map(|e| (e.i, e.j)).collect();
         assert_eq!(pairs, [(5, 0), (0, 5)], "the most similar, both ways");
         let mut t = window(&features, TrackerConfig::default());
         assert_eq!(t.link_covisible(), 2);
-        assert!(t.graph.edges.iter().all(|e| e.i != 1 && e.j != 1));
+        assert!(t.window.graph.edges.iter().all(|e| e.i != 1 && e.j != 1));
         // Never past the edge budget, never without features.
         let config = TrackerConfig {
             window: WindowConfig {
@@ -128,7 +128,7 @@ mod tests {
         };
         assert_eq!(window(&features, config).link_covisible(), 0);
         let mut t = window(&features, TrackerConfig::default());
-        t.graph.keyframes[5].embeddings = None;
+        t.window.graph.keyframes[5].embeddings = None;
         assert_eq!(t.link_covisible(), 0);
     }
 

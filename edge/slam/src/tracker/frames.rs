@@ -8,7 +8,7 @@
 //! keyframe of a sequence take the keyframe before their own as the second one
 //! instead, measured from (and solved starting at) the motion between those two
 //! keyframes carried on, at the rate the frame's own cells measured on arrival (see
-//! `Tracker::extrapolated`). The frame's pose alone is solved against the
+//! `KeyframeWindow::extrapolated`). The frame's pose alone is solved against the
 //! keyframes' fixed poses and disparities and the current intrinsics (Gauss–Newton
 //! with LM damping, Huber-reweighted flow residuals) and kept *relative* to the first
 //! keyframe, so every later BA correction of the keyframes carries the
@@ -16,11 +16,14 @@
 //! frames right after its solve), again with both keyframes, and finally when its
 //! keyframe leaves the window.
 
-use super::Tracker;
+use super::config::TrackerConfig;
 use super::correspondence::{Correspondence, MIN_WEIGHT};
+use super::dynamic::DynamicCells;
 use super::frame_pose::{Anchor, solve_pose};
+use super::keyframe_window::{KeyframeWindow, stamped};
 use super::refresh::{FlowWorker, reproject_cells};
-use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid};
+use crate::flow::{AlignerConfig, FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner};
+use crate::pool::SparePool;
 use rvipe_calib::{Pinhole, Se3, StampedPose};
 
 /// Frames at most per keyframe that hold their pyramid for the second edge. When more
@@ -33,16 +36,7 @@ pub const MAX_HELD_PYRAMIDS: usize = 24;
 /// Frames per keyframe that keep their correspondences before the warm-up's solve has
 /// posed anything (about 25 MB at 640×480); past it the oldest is given up, unposed.
 pub const MAX_UNPOSED_HELD: usize = 256;
-/// The camera-to-world pose at `timestamp_s` of a `camera_from_world` estimate, as the
-/// trajectory holds it.
-pub(super) fn stamped(timestamp_s: f64, camera_from_world: &Se3) -> StampedPose {
-    StampedPose {
-        timestamp_s,
-        world_from_camera: camera_from_world.inverse(),
-    }
-}
-
-/// How far a reader of [`Tracker::final_poses_since`] has come: retired keyframes and
+/// How far a reader of [`FramePoses::final_since`] has come: retired keyframes and
 /// finished frames taken.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FinalCursor {
@@ -162,24 +156,45 @@ type FrameGroup<'a> = (usize, usize, Vec<(Se3, &'a mut FrameObservation)>);
 /// A keyframe's pose, disparity and pyramid.
 type KeyframeView<'a> = (&'a Se3, &'a [f64], &'a GrayPyramid);
 
-impl Tracker {
-    /// The window index of keyframe number `keyframe`, if it is still in the window.
-    pub(super) fn window_index(&self, keyframe: usize) -> Option<usize> {
-        keyframe
-            .checked_sub(self.retired.len())
-            .filter(|&k| k < self.graph.keyframes.len())
+/// Most spare correspondence buffers kept: two per frame of the two keyframes whose
+/// frames are measured or finished at a keyframe.
+const SPARE_CELLS: usize = 4 * MAX_HELD_PYRAMIDS;
+
+/// What a frame's pose solve reads: the window's keyframes, the dynamic signal (when
+/// `ba.dynamic_cells` is on) and the solve's convergence step.
+pub(super) struct PoseContext<'a> {
+    window: &'a KeyframeWindow,
+    dynamic: Option<&'a DynamicCells>,
+    /// The solve stops once a step moves the cells less than this, grid pixels.
+    frame_delta_px: f64,
+}
+
+impl<'a> PoseContext<'a> {
+    /// The context of `window` under `config`, with `dynamic`'s evidence where the
+    /// config weighs cells by it.
+    pub fn new(
+        window: &'a KeyframeWindow,
+        dynamic: &'a DynamicCells,
+        config: &TrackerConfig,
+    ) -> Self {
+        Self {
+            window,
+            dynamic: config.ba.dynamic_cells.then_some(dynamic),
+            frame_delta_px: config.ba.frame_delta_px,
+        }
     }
 
     /// Solves the pose of `frame` against its keyframe (which must be in the window)
     /// and the second one where that edge was measured and the keyframe is in the
     /// window, starting from its last solution, else from `previous` (relative to the
     /// same keyframe), else at the keyframe.
-    pub(super) fn solve_frame(&self, frame: &mut FrameObservation, previous: Option<Se3>) {
-        let Some(a) = self.window_index(frame.keyframe) else {
+    pub fn solve(&self, frame: &mut FrameObservation, previous: Option<Se3>) {
+        let graph = &self.window.graph;
+        let Some(a) = self.window.index(frame.keyframe) else {
             return;
         };
-        let kf = &self.graph.keyframes[a];
-        let evidence = |k: usize| self.dynamic.of(k).filter(|_| self.config.ba.dynamic_cells);
+        let kf = &graph.keyframes[a];
+        let evidence = |k: usize| self.dynamic.and_then(|d| d.of(k));
         let first = Anchor {
             camera_from_world: kf.camera_from_world,
             disparity: &kf.disparity,
@@ -189,9 +204,9 @@ impl Tracker {
         let mut anchors = [first; 2];
         let mut used = 1;
         if let Some((number, cells)) = &frame.second
-            && let Some(b) = self.window_index(*number)
+            && let Some(b) = self.window.index(*number)
         {
-            let kf = &self.graph.keyframes[b];
+            let kf = &graph.keyframes[b];
             anchors[1] = Anchor {
                 camera_from_world: kf.camera_from_world,
                 disparity: &kf.disparity,
@@ -203,44 +218,187 @@ impl Tracker {
         let anchors = &anchors[..used];
         let start = frame.relative.or(previous).unwrap_or_else(Se3::identity);
         if let Some(pose) = solve_pose(
-            &self.graph.intrinsics,
-            self.graph.width,
+            &graph.intrinsics,
+            graph.width,
             anchors,
             start * kf.camera_from_world,
-            self.config.ba.frame_delta_px,
+            self.frame_delta_px,
         ) {
             frame.relative = Some(pose * kf.camera_from_world.inverse());
         }
+    }
+
+    fn interpolated(&self, f: &FrameObservation) -> Option<Se3> {
+        self.window.interpolated(f.keyframe, f.timestamp_s)
+    }
+}
+
+/// The frames between keyframes: held while their keyframe is in the window, finished
+/// with their final pose when it leaves; counted where they got none.
+#[derive(Debug)]
+pub(super) struct FramePoses {
+    /// Frames whose keyframe is still in the window, in time order.
+    pending: Vec<FrameObservation>,
+    /// Final poses of the frames whose keyframe left the window.
+    finished: Vec<StampedPose>,
+    /// Frames left without a pose (too few confident correspondences, or given up).
+    unposed: usize,
+    /// Frames whose motion check lost track on arrival.
+    lost: usize,
+    /// Two flow workers for the next keyframe's edges to the frames before it.
+    workers: [FlowWorker; 2],
+    /// Correspondence buffers of finished frames, for reuse.
+    spare_cells: SparePool<Vec<Correspondence>>,
+}
+
+impl FramePoses {
+    /// Frames of a tracker with `config` on a grid of `cells` cells.
+    pub fn new(config: &TrackerConfig, cells: usize) -> Self {
+        let keyframes = &config.keyframes;
+        Self {
+            // Frames wait until their keyframe leaves the window: room for a window of
+            // keyframes as far apart as the gaps let them be (a still camera's), so that
+            // the frame path does not grow it mid-run.
+            pending: Vec::with_capacity(
+                config.window.size * keyframes.max_gap.max(keyframes.still_gap).max(4),
+            ),
+            finished: Vec::new(),
+            unposed: 0,
+            lost: 0,
+            workers: std::array::from_fn(|_| {
+                let aligner = PatchAligner::new(AlignerConfig {
+                    top_level: config.flow.levels - 1,
+                    fill_radius: 0,
+                    cell_stride: config.flow.motion_stride,
+                    ..AlignerConfig::default()
+                });
+                FlowWorker::new(aligner, cells)
+            }),
+            spare_cells: SparePool::new(SPARE_CELLS),
+        }
+    }
+
+    /// A correspondence buffer for the next frame (a spare one where there is one).
+    pub fn take_cells(&mut self) -> Vec<Correspondence> {
+        self.spare_cells.take_or_default()
+    }
+
+    /// `cells` back for reuse.
+    pub fn give_cells(&mut self, cells: Vec<Correspondence>) {
+        self.spare_cells.give(cells);
+    }
+
+    /// Drops the spare buffers idle for a while, keeping `margin` (see
+    /// [`SparePool::trim`]).
+    pub fn trim_spares(&mut self, margin: usize) {
+        self.spare_cells.trim(margin);
+    }
+
+    /// The second edges align with `fine` and `coarse` Gauss–Newton iterations.
+    pub fn set_flow_iterations(&mut self, fine: usize, coarse: usize) {
+        for w in &mut self.workers {
+            w.aligner.config.iterations = fine;
+            w.aligner.config.coarse_iterations = coarse;
+        }
+    }
+
+    /// Counts a frame left without a pose.
+    pub fn count_unposed(&mut self) {
+        self.unposed += 1;
+    }
+
+    /// Counts a frame whose motion check lost track.
+    pub fn count_lost(&mut self) {
+        self.lost += 1;
+    }
+
+    /// The newest held frame's pose relative to keyframe number `keyframe`, if it was
+    /// measured against it and solved.
+    pub fn last_relative_to(&self, keyframe: usize) -> Option<Se3> {
+        self.pending
+            .last()
+            .filter(|f| f.keyframe == keyframe)
+            .and_then(|f| f.relative)
+    }
+
+    /// Before a frame of keyframe number `keyframe` is held: when
+    /// [`MAX_HELD_PYRAMIDS`] of them hold their pyramid already, the oldest gives it up
+    /// (and, once solved, its correspondences too).
+    pub fn make_room(&mut self, keyframe: usize, spare_pyramids: &mut SparePool<GrayPyramid>) {
+        let mut holding = self
+            .pending
+            .iter_mut()
+            .filter(|f| f.keyframe == keyframe && f.pyramid.is_some());
+        if let (Some(oldest), MAX_HELD_PYRAMIDS..) = (holding.next(), 1 + holding.count())
+            && let Some(p) = oldest.pyramid.take()
+        {
+            spare_pyramids.give(p);
+            // Its pose, once solved, stays as it is (relative to the keyframe): its
+            // correspondences go back too, so that a camera standing still holds a
+            // bounded number of them.
+            if oldest.relative.is_some() {
+                self.spare_cells.give(std::mem::take(&mut oldest.cells));
+            }
+        }
+    }
+
+    /// Before the warm-up's solve, a frame of keyframe `number` about to be held: if
+    /// [`MAX_UNPOSED_HELD`] of them hold correspondences already (a camera standing
+    /// still from the start), the oldest is dropped and counted unposed, its buffers
+    /// kept for reuse, so memory stays bounded however long it stands.
+    pub fn cap_unposed(&mut self, number: usize, spare_pyramids: &mut SparePool<GrayPyramid>) {
+        let mut held =
+            self.pending.iter().enumerate().filter(|(_, f)| {
+                f.keyframe == number && f.relative.is_none() && !f.cells.is_empty()
+            });
+        let (Some((oldest, _)), MAX_UNPOSED_HELD..) = (held.next(), 1 + held.count()) else {
+            return;
+        };
+        let mut f = self.pending.remove(oldest);
+        self.spare_cells.give(std::mem::take(&mut f.cells));
+        if let Some(p) = f.pyramid.take() {
+            spare_pyramids.give(p);
+        }
+        self.unposed += 1;
+    }
+
+    /// Holds `frame` until its keyframe leaves the window.
+    pub fn hold(&mut self, frame: FrameObservation) {
+        self.pending.push(frame);
     }
 
     /// Measures the second keyframe's edge to every frame that holds its pyramid and
     /// has a pose, where that keyframe exists: the next one, or with `at_end` (no more
     /// keyframes will come) the one before. The frames are split between two workers;
     /// each is solved again with both edges and its pyramid returns to the pool.
-    pub(super) fn bracket_frames(&mut self, at_end: bool) -> Result<(), FlowError> {
-        let mut frames = std::mem::take(&mut self.pending_frames);
-        let result = self.bracket(&mut frames, at_end);
-        for f in frames.iter_mut() {
+    pub fn bracket(
+        &mut self,
+        ctx: &PoseContext,
+        at_end: bool,
+        spare_pyramids: &mut SparePool<GrayPyramid>,
+    ) -> Result<(), FlowError> {
+        let result = self.measure_second_edges(ctx, at_end);
+        for f in self.pending.iter_mut() {
             if f.second.is_none() || f.pyramid.is_none() {
                 continue;
             }
-            f.relative = self.interpolated(f).or(f.relative);
-            self.solve_frame(f, None);
+            f.relative = ctx.interpolated(f).or(f.relative);
+            ctx.solve(f, None);
             if let Some(p) = f.pyramid.take() {
-                self.spare_pyramids.give(p);
+                spare_pyramids.give(p);
             }
         }
-        self.pending_frames = frames;
         result
     }
 
-    fn bracket(&mut self, frames: &mut [FrameObservation], at_end: bool) -> Result<(), FlowError> {
-        let offset = self.retired.len();
-        let n = self.graph.keyframes.len();
+    fn measure_second_edges(&mut self, ctx: &PoseContext, at_end: bool) -> Result<(), FlowError> {
+        let window = ctx.window;
+        let offset = window.retired.len();
+        let n = window.graph.keyframes.len();
         // Frames grouped by their keyframes' window indices.
         let mut groups: Vec<FrameGroup> = Vec::new();
-        for f in frames.iter_mut() {
-            let Some(a) = self.window_index(f.keyframe) else {
+        for f in self.pending.iter_mut() {
+            let Some(a) = window.index(f.keyframe) else {
                 continue;
             };
             let second = if a + 1 < n {
@@ -255,18 +413,20 @@ impl Tracker {
             };
             // Not the frame's own pose, which lags behind an orbiting camera
             // (docs/design-notes.md).
-            let relative = match (self.interpolated(f), at_end) {
+            let relative = match (ctx.interpolated(f), at_end) {
                 (Some(r), _) => r,
                 // After the last keyframe: measured and then solved from here (the
                 // arrival cells that set its rate are re-measured next).
                 (None, true) => {
-                    let r = self.extrapolated(f).unwrap_or(relative);
+                    let r = window
+                        .extrapolated(f.keyframe, f.timestamp_s, &f.cells)
+                        .unwrap_or(relative);
                     f.relative = Some(r);
                     r
                 }
                 (None, false) => relative,
             };
-            let pose = relative * self.graph.keyframes[a].camera_from_world;
+            let pose = relative * window.graph.keyframes[a].camera_from_world;
             let buffer = self.spare_cells.take_or_default();
             f.second = Some((offset + second, buffer));
             match groups.last_mut() {
@@ -274,11 +434,15 @@ impl Tracker {
                 _ => groups.push((a, second, vec![(pose, f)])),
             }
         }
-        let (k, gw) = (self.graph.intrinsics, self.graph.width);
-        let [w0, w1] = &mut self.frame_workers;
+        let (k, gw) = (window.graph.intrinsics, window.graph.width);
+        let [w0, w1] = &mut self.workers;
         let view = |k: usize| {
-            let kf = &self.graph.keyframes[k];
-            (&kf.camera_from_world, &kf.disparity[..], &self.pyramids[k])
+            let kf = &window.graph.keyframes[k];
+            (
+                &kf.camera_from_world,
+                &kf.disparity[..],
+                &window.pyramids[k],
+            )
         };
         for (a, b, group) in groups.iter_mut() {
             let (first, second) = (view(*a), view(*b));
@@ -294,43 +458,46 @@ impl Tracker {
     }
 
     /// Solves every frame that has no pose yet (the warm-up's frames).
-    pub(super) fn solve_unsolved_frames(&mut self) {
-        let mut frames = std::mem::take(&mut self.pending_frames);
+    pub fn solve_unsolved(&mut self, ctx: &PoseContext) {
         let mut previous: Option<(usize, Se3)> = None;
-        for f in frames.iter_mut() {
+        for f in self.pending.iter_mut() {
             if f.relative.is_none() {
                 let start = previous.filter(|p| p.0 == f.keyframe).map(|p| p.1);
-                self.solve_frame(f, start);
+                ctx.solve(f, start);
             }
             previous = f.relative.map(|r| (f.keyframe, r));
         }
-        self.pending_frames = frames;
     }
 
     /// Re-solves, finally, the frames measured against window keyframe `k` (about to
     /// leave; every older keyframe has left) and moves their poses into the finished
     /// trajectory.
-    pub(super) fn finish_frames_of(&mut self, k: usize) {
-        let Some(kf) = self.graph.keyframes.get(k) else {
+    pub fn finish_of(
+        &mut self,
+        ctx: &PoseContext,
+        k: usize,
+        spare_pyramids: &mut SparePool<GrayPyramid>,
+    ) {
+        let window = ctx.window;
+        let Some(kf) = window.graph.keyframes.get(k) else {
             return;
         };
-        let (number, keyframe_pose) = (self.retired.len() + k, kf.camera_from_world);
+        let (number, keyframe_pose) = (window.retired.len() + k, kf.camera_from_world);
         let split = self
-            .pending_frames
+            .pending
             .iter()
             .position(|f| f.keyframe != number)
-            .unwrap_or(self.pending_frames.len());
-        let mut done: Vec<FrameObservation> = self.pending_frames.drain(..split).collect();
-        for f in done.iter_mut() {
-            self.solve_frame(f, None);
+            .unwrap_or(self.pending.len());
+        for mut f in self.pending.drain(..split) {
+            ctx.solve(&mut f, None);
             if let Some(p) = f.pyramid.take() {
-                self.spare_pyramids.give(p);
+                spare_pyramids.give(p);
             }
             match f.relative {
                 Some(relative) => self
-                    .finished_frames
+                    .finished
                     .push(stamped(f.timestamp_s, &(relative * keyframe_pose))),
-                None => self.unposed_frames += 1,
+                None => self.unposed += 1,
             }
             // (A frame that gave its correspondences up early has none to return.)
             let first = std::mem::take(&mut f.cells);
@@ -343,45 +510,34 @@ impl Tracker {
         }
     }
 
-    /// The pose of every frame so far that has one (keyframes and the frames between
-    /// them), `world_from_camera`, in time order. Frames whose pose could not be
-    /// solved are left out and counted ([`Self::unposed_frames`]).
-    pub fn trajectory(&self) -> Vec<StampedPose> {
-        let mut all = self.final_poses_since(&mut FinalCursor::default());
-        all.extend(self.live_poses());
-        all.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
-        all
-    }
-
-    /// The poses that will not change again — keyframes that left the window and the
+    /// The poses that will not change again — `window`'s retired keyframes and the
     /// frames finished with them — from `cursor` on, in time order; `cursor` moves past
-    /// them. Together with [`Self::live_poses`] they are [`Self::trajectory`], so a
-    /// writer can keep what it wrote of them and rewrite only the rest.
-    pub fn final_poses_since(&self, cursor: &mut FinalCursor) -> Vec<StampedPose> {
-        let keyframes = self.retired[cursor.keyframes.min(self.retired.len())..]
+    /// them.
+    pub fn final_since(
+        &self,
+        window: &KeyframeWindow,
+        cursor: &mut FinalCursor,
+    ) -> Vec<StampedPose> {
+        let retired = &window.retired;
+        let keyframes = retired[cursor.keyframes.min(retired.len())..]
             .iter()
             .map(|(t, camera_from_world)| stamped(*t, camera_from_world));
-        let frames = &self.finished_frames[cursor.frames.min(self.finished_frames.len())..];
+        let frames = &self.finished[cursor.frames.min(self.finished.len())..];
         let mut poses: Vec<StampedPose> = keyframes.chain(frames.iter().copied()).collect();
         poses.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
         *cursor = FinalCursor {
-            keyframes: self.retired.len(),
-            frames: self.finished_frames.len(),
+            keyframes: retired.len(),
+            frames: self.finished.len(),
         };
         poses
     }
 
-    /// The poses the window may still move — its keyframes and the frames measured
+    /// The poses `window` may still move — its keyframes and the frames measured
     /// against them — in time order.
-    pub fn live_poses(&self) -> Vec<StampedPose> {
-        let keyframes = self.timestamps.iter().zip(&self.graph.keyframes);
-        let mut poses: Vec<StampedPose> = keyframes
-            .map(|(&t, kf)| stamped(t, &kf.camera_from_world))
-            .chain(
-                self.pending_frames
-                    .iter()
-                    .filter_map(|f| self.pending_pose(f)),
-            )
+    pub fn live(&self, window: &KeyframeWindow) -> Vec<StampedPose> {
+        let mut poses: Vec<StampedPose> = window
+            .live_poses()
+            .chain(self.pending.iter().filter_map(|f| pending_pose(window, f)))
             .collect();
         poses.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
         poses
@@ -389,41 +545,37 @@ impl Tracker {
 
     /// The pose of the newest frame (a keyframe's, or a frame's between keyframes once
     /// solved; the newest keyframe's when its own is not known).
-    pub fn latest_pose(&self) -> Option<StampedPose> {
-        let newest = match (self.graph.keyframes.last(), self.timestamps.last()) {
-            (Some(kf), Some(&t)) => Some(stamped(t, &kf.camera_from_world)),
-            _ => self.retired.last().map(|(t, pose)| stamped(*t, pose)),
-        };
-        match (
-            newest,
-            self.pending_frames
-                .last()
-                .and_then(|f| self.pending_pose(f)),
-        ) {
+    pub fn latest(&self, window: &KeyframeWindow) -> Option<StampedPose> {
+        let newest = self.pending.last().and_then(|f| pending_pose(window, f));
+        match (window.newest_pose(), newest) {
             (Some(k), Some(f)) if f.timestamp_s > k.timestamp_s => Some(f),
             (k, _) => k,
         }
     }
 
-    /// The current pose of a frame whose keyframe is in the window, once solved.
-    fn pending_pose(&self, f: &FrameObservation) -> Option<StampedPose> {
-        let relative = f.relative?;
-        let kf = &self.graph.keyframes[self.window_index(f.keyframe)?];
-        Some(stamped(f.timestamp_s, &(relative * kf.camera_from_world)))
+    /// Frames left without a pose.
+    pub fn unposed(&self) -> usize {
+        self.unposed
     }
 
-    /// Frames between keyframes whose pose could not be solved (too few confident
-    /// correspondences), left out of [`Self::trajectory`].
-    pub fn unposed_frames(&self) -> usize {
-        self.unposed_frames
+    /// Frames whose motion check lost track.
+    pub fn lost(&self) -> usize {
+        self.lost
     }
 
     /// Frames between keyframes still holding correspondences (bounded per keyframe by
     /// [`MAX_UNPOSED_HELD`] before the warm-up, by the window after it), and pyramids
     /// (bounded per keyframe, see [`MAX_HELD_PYRAMIDS`]).
-    pub fn held_frame_buffers(&self) -> (usize, usize) {
-        let cells = self.pending_frames.iter().filter(|f| !f.cells.is_empty());
-        let pyramids = self.pending_frames.iter().filter(|f| f.pyramid.is_some());
+    pub fn held_buffers(&self) -> (usize, usize) {
+        let cells = self.pending.iter().filter(|f| !f.cells.is_empty());
+        let pyramids = self.pending.iter().filter(|f| f.pyramid.is_some());
         (cells.count(), pyramids.count())
     }
+}
+
+/// The current pose of a frame whose keyframe is in `window`, once solved.
+fn pending_pose(window: &KeyframeWindow, f: &FrameObservation) -> Option<StampedPose> {
+    let relative = f.relative?;
+    let kf = &window.graph.keyframes[window.index(f.keyframe)?];
+    Some(stamped(f.timestamp_s, &(relative * kf.camera_from_world)))
 }

@@ -437,9 +437,9 @@ impl Tracker {
     /// first frame is committed).
     pub fn keyframe_snapshot(&self) -> Option<KeyframeSnapshot> {
         let kf = last_keyframe(
-            &self.graph,
-            &self.pyramids,
-            self.retired.len(),
+            &self.window.graph,
+            &self.window.pyramids,
+            self.window.retired.len(),
             self.initialised,
         )?;
         Some(KeyframeSnapshot {
@@ -463,12 +463,12 @@ impl Tracker {
     ) -> Result<FrameResult, TrackError> {
         let buffers = FrameBuffers {
             pyramid: std::mem::take(&mut self.scratch),
-            cells: self.spare_cells.take_or_default(),
+            cells: self.poses.take_cells(),
         };
         let newest = last_keyframe(
-            &self.graph,
-            &self.pyramids,
-            self.retired.len(),
+            &self.window.graph,
+            &self.window.pyramids,
+            self.window.retired.len(),
             self.initialised,
         );
         let measured = match newest {
@@ -478,7 +478,7 @@ impl Tracker {
         let (result, back) = self.commit(measured?, colours, features, depth)?;
         self.scratch = back.pyramid;
         if back.cells.capacity() > 0 {
-            self.spare_cells.give(back.cells);
+            self.poses.give_cells(back.cells);
         }
         Ok(result)
     }

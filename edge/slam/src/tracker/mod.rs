@@ -36,6 +36,7 @@ mod features;
 mod frame_pose;
 mod frames;
 mod front;
+mod keyframe_window;
 mod observability;
 mod prior;
 mod proximity;
@@ -53,7 +54,6 @@ pub use config::{
     SolveConfig, TrackerConfig, WindowConfig,
 };
 pub use features::cell_colours;
-use frames::FrameObservation;
 pub use frames::{FinalCursor, MAX_HELD_PYRAMIDS, MAX_UNPOSED_HELD};
 pub use front::{FrameBuffers, FrameFront, KeyframeSnapshot, Measurement};
 pub use observability::{MAX_LOG_FOCAL_SIGMA, ObservedBy, PRIOR_LOG_FOCAL_SIGMA, Unobserved};
@@ -202,9 +202,6 @@ impl std::fmt::Debug for BaBudget {
 /// Most spare pyramids kept: the frames held for the next keyframe's edge, the
 /// anchors attached for a solve, a retired keyframe's.
 const SPARE_PYRAMIDS: usize = MAX_HELD_PYRAMIDS + 8;
-/// Most spare correspondence buffers kept: two per frame of the two keyframes whose
-/// frames are measured or finished at a keyframe.
-const SPARE_CELLS: usize = 4 * MAX_HELD_PYRAMIDS;
 
 /// The keyframe-based tracker.
 #[derive(Debug)]
@@ -212,11 +209,8 @@ pub struct Tracker {
     config: TrackerConfig,
     width: usize,
     height: usize,
-    graph: Graph,
-    pyramids: Vec<GrayPyramid>,
-    timestamps: Vec<f64>,
-    /// Keyframes that left the window: `(timestamp, camera_from_world)`.
-    retired: Vec<(f64, Se3)>,
+    /// The window's keyframes, their pyramids, times and colours; the retired ones.
+    window: keyframe_window::KeyframeWindow,
     scratch: GrayPyramid,
     /// Two flow workers: the edges of a refresh are split between them.
     workers: [FlowWorker; 2],
@@ -229,8 +223,6 @@ pub struct Tracker {
     /// The keyframes the warm-up ran on at the end of an input shorter than it.
     short_warm_up: Option<usize>,
     frames: usize,
-    /// Mean RGB per grid cell of each window keyframe.
-    colours: Vec<Vec<[u8; 3]>>,
     /// The keyframes' dense features and their PCA.
     features: features::KeyframeFeatures,
     retired_out: Vec<RetiredKeyframe>,
@@ -239,19 +231,11 @@ pub struct Tracker {
     last_report: Option<crate::ba::BaReport>,
     budget: Option<BaBudget>,
     ba_cut: usize,
-    /// Frames between keyframes whose keyframe is still in the window, in time order.
-    pending_frames: Vec<FrameObservation>,
-    /// Final poses of the frames whose keyframe left the window.
-    finished_frames: Vec<StampedPose>,
-    unposed_frames: usize,
-    lost_frames: usize,
-    /// Two flow workers for the next keyframe's edges to the frames before it.
-    frame_workers: [FlowWorker; 2],
+    /// The frames between keyframes and their poses.
+    poses: frames::FramePoses,
     /// Pyramids for reuse (held frames', retired keyframes', detached anchors'); those
     /// idle for [`crate::pool::TRIM_PERIODS`] keyframes are dropped.
     spare_pyramids: SparePool<GrayPyramid>,
-    /// Correspondence buffers of finished frames, for reuse.
-    spare_cells: SparePool<Vec<correspondence::Correspondence>>,
     /// The warm-up's focal sweep, once it ran.
     sweep: Option<FocalSweep>,
     /// Co-visibility pairs linked so far.
@@ -283,16 +267,13 @@ impl Tracker {
                 0.5 * (height as f64 - 1.0),
             ));
         Self {
-            graph: Graph {
+            window: keyframe_window::KeyframeWindow::new(Graph {
                 width: gw,
                 height: gh,
                 intrinsics: full.scaled(1.0 / 8.0),
                 keyframes: Vec::new(),
                 edges: Vec::new(),
-            },
-            pyramids: Vec::new(),
-            timestamps: Vec::new(),
-            retired: Vec::new(),
+            }),
             scratch: GrayPyramid::new(),
             workers: std::array::from_fn(|_| {
                 let aligner = PatchAligner::new(AlignerConfig {
@@ -307,38 +288,14 @@ impl Tracker {
             initialised: false,
             short_warm_up: None,
             frames: 0,
-            colours: Vec::new(),
             features: features::KeyframeFeatures::new(config.features),
             retired_out: Vec::new(),
             priors: prior::DepthPriors::new(config.ba.initial_disparity),
             last_report: None,
             budget: None,
             ba_cut: 0,
-            // Frames wait until their keyframe leaves the window: room for a window of
-            // keyframes as far apart as the gaps let them be (a still camera's), so that
-            // the frame path does not grow it mid-run.
-            pending_frames: Vec::with_capacity(
-                config.window.size
-                    * config
-                        .keyframes
-                        .max_gap
-                        .max(config.keyframes.still_gap)
-                        .max(4),
-            ),
-            finished_frames: Vec::new(),
-            unposed_frames: 0,
-            lost_frames: 0,
-            frame_workers: std::array::from_fn(|_| {
-                let aligner = PatchAligner::new(AlignerConfig {
-                    top_level: config.flow.levels - 1,
-                    fill_radius: 0,
-                    cell_stride: config.flow.motion_stride,
-                    ..AlignerConfig::default()
-                });
-                FlowWorker::new(aligner, gw * gh)
-            }),
+            poses: frames::FramePoses::new(&config, gw * gh),
             spare_pyramids: SparePool::new(SPARE_PYRAMIDS),
-            spare_cells: SparePool::new(SPARE_CELLS),
             sweep: None,
             covis_links: 0,
             proximity_links: 0,
@@ -360,12 +317,12 @@ impl Tracker {
     /// The current intrinsics at the grid's resolution (cell `(x, y)` at pixel `(x, y)`),
     /// as BA and the map use them.
     pub fn grid_intrinsics(&self) -> Pinhole {
-        self.graph.intrinsics
+        self.window.graph.intrinsics
     }
 
     /// The current intrinsics at full resolution.
     pub fn intrinsics(&self) -> Pinhole {
-        self.graph.intrinsics.scaled(GRID_CELL_PX)
+        self.window.graph.intrinsics.scaled(GRID_CELL_PX)
     }
 
     /// What the warm-up's focal sweep tried and chose, once it ran.
@@ -408,30 +365,54 @@ impl Tracker {
 
     /// Keyframes so far.
     pub fn keyframe_count(&self) -> usize {
-        self.retired.len() + self.graph.keyframes.len()
+        self.window.count()
     }
 
     /// Keyframe `n`'s timestamp (numbered from the first, retired ones included).
     pub fn keyframe_stamp(&self, n: usize) -> Option<f64> {
-        match n.checked_sub(self.retired.len()) {
-            None => self.retired.get(n).map(|r| r.0),
-            Some(k) => self.timestamps.get(k).copied(),
-        }
+        self.window.stamp(n)
     }
 
     /// Every keyframe's `world_from_camera`, oldest first.
     pub fn keyframe_trajectory(&self) -> Vec<StampedPose> {
-        self.retired
-            .iter()
-            .copied()
-            .chain(
-                self.timestamps
-                    .iter()
-                    .copied()
-                    .zip(self.graph.keyframes.iter().map(|k| k.camera_from_world)),
-            )
-            .map(|(t, camera_from_world)| frames::stamped(t, &camera_from_world))
-            .collect()
+        self.window.trajectory()
+    }
+
+    /// The pose of every frame so far that has one (keyframes and the frames between
+    /// them), `world_from_camera`, in time order. Frames whose pose could not be
+    /// solved are left out and counted ([`TrackerStats::unposed_frames`]).
+    pub fn trajectory(&self) -> Vec<StampedPose> {
+        let mut all = self.final_poses_since(&mut FinalCursor::default());
+        all.extend(self.live_poses());
+        all.sort_by(|a, b| a.timestamp_s.total_cmp(&b.timestamp_s));
+        all
+    }
+
+    /// The poses that will not change again — keyframes that left the window and the
+    /// frames finished with them — from `cursor` on, in time order; `cursor` moves past
+    /// them. Together with [`Self::live_poses`] they are [`Self::trajectory`], so a
+    /// writer can keep what it wrote of them and rewrite only the rest.
+    pub fn final_poses_since(&self, cursor: &mut FinalCursor) -> Vec<StampedPose> {
+        self.poses.final_since(&self.window, cursor)
+    }
+
+    /// The poses the window may still move — its keyframes and the frames measured
+    /// against them — in time order.
+    pub fn live_poses(&self) -> Vec<StampedPose> {
+        self.poses.live(&self.window)
+    }
+
+    /// The pose of the newest frame (a keyframe's, or a frame's between keyframes once
+    /// solved; the newest keyframe's when its own is not known).
+    pub fn latest_pose(&self) -> Option<StampedPose> {
+        self.poses.latest(&self.window)
+    }
+
+    /// Frames between keyframes still holding correspondences (bounded per keyframe by
+    /// [`MAX_UNPOSED_HELD`] before the warm-up, by the window after it), and pyramids
+    /// (bounded per keyframe, see [`MAX_HELD_PYRAMIDS`]).
+    pub fn held_frame_buffers(&self) -> (usize, usize) {
+        self.poses.held_buffers()
     }
 
     fn ba_config(&self, iterations: usize, fixed: usize) -> BaConfig {
@@ -470,24 +451,25 @@ impl Tracker {
         let ark = matches!(self.config.ba.kernel, crate::kernel::Kernel::Ark(_));
         if self.config.ba.dynamic_cells && ark {
             // ARK takes its shape per cell from the signal instead of weights.
-            let field = self.dynamic.stability(&self.graph, offset);
+            let field = self.dynamic.stability(&self.window.graph, offset);
             self.ba.set_stability(Some(field));
         } else if self.config.ba.dynamic_cells {
             let mut weights = std::mem::take(&mut self.cell_weights);
-            self.dynamic.weights_into(&self.graph, offset, &mut weights);
+            self.dynamic
+                .weights_into(&self.window.graph, offset, &mut weights);
             self.ba.set_cell_weights(Some(weights));
         }
         let report = match (&mut self.budget, budgeted) {
-            (Some(BaBudget(exhausted)), true) => {
-                self.ba.optimize_within(&mut self.graph, exhausted.as_mut())
-            }
-            _ => self.ba.optimize(&mut self.graph),
+            (Some(BaBudget(exhausted)), true) => self
+                .ba
+                .optimize_within(&mut self.window.graph, exhausted.as_mut()),
+            _ => self.ba.optimize(&mut self.window.graph),
         };
         if let Some(weights) = self.ba.take_cell_weights() {
             self.cell_weights = weights;
         }
         if self.config.ba.dynamic_cells {
-            self.dynamic.update(&self.graph, offset);
+            self.dynamic.update(&self.window.graph, offset);
         }
         let report = report?;
         let cut = report.cut;

@@ -254,7 +254,7 @@ impl DepthPriors {
 impl Tracker {
     /// Gives the newest keyframe its disparity prior.
     pub(super) fn set_newest_prior(&mut self, prior: Option<Vec<f64>>) {
-        if let Some(kf) = self.graph.keyframes.last_mut() {
+        if let Some(kf) = self.window.graph.keyframes.last_mut() {
             kf.disparity_prior = prior;
         }
     }

@@ -64,7 +64,7 @@ impl Tracker {
     /// returns how many pairs it linked.
     pub(super) fn link_proximate(&mut self) -> usize {
         let c = self.config;
-        let graph = &self.graph;
+        let graph = &self.window.graph;
         let Some(newest) = graph.keyframes.len().checked_sub(1) else {
             return 0;
         };
@@ -97,7 +97,9 @@ impl Tracker {
             .collect();
         let mut linked = 0;
         for (k, _) in candidates {
-            if linked == c.window.proximity_max || self.graph.edges.len() + 2 > c.window.max_edges {
+            if linked == c.window.proximity_max
+                || self.window.graph.edges.len() + 2 > c.window.max_edges
+            {
                 break;
             }
             if chosen
@@ -106,7 +108,7 @@ impl Tracker {
             {
                 continue;
             }
-            self.link_both_ways(newest, k);
+            self.window.link_both_ways(newest, k);
             chosen.push(k);
             linked += 1;
         }
@@ -125,9 +127,9 @@ mod tests {
     /// optical x axis), every cell at disparity 1 on a 16×12 grid.
     fn window(x: &[f64], config: TrackerConfig) -> Tracker {
         let mut t = Tracker::new(config, 16 * 8, 12 * 8);
-        t.graph.intrinsics = Pinhole::new(12.0, 12.0, 7.5, 5.5);
+        t.window.graph.intrinsics = Pinhole::new(12.0, 12.0, 7.5, 5.5);
         for &x in x {
-            t.graph.keyframes.push(Keyframe {
+            t.window.graph.keyframes.push(Keyframe {
                 camera_from_world: Se3::exp(&Vector6::new(-x, 0.0, 0.0, 0.0, 0.0, 0.0)),
                 disparity: vec![1.0; 16 * 12],
                 disparity_prior: None,
@@ -138,17 +140,17 @@ mod tests {
     }
 
     fn pairs(t: &Tracker) -> Vec<(usize, usize)> {
-        t.graph.edges.iter().map(|e| (e.i, e.j)).collect()
+        t.window.graph.edges.iter().map(|e| (e.i, e.j)).collect()
     }
 
     #[test]
     fn the_distance_is_the_mean_cell_motion_both_ways() {
         let t = window(&[0.0, 0.5], TrackerConfig::default());
         // A sideways step of 0.5 at depth 1 moves every cell by f·0.5 = 6 grid pixels.
-        let d = flow_distance(&t.graph, 0, 1).unwrap();
+        let d = flow_distance(&t.window.graph, 0, 1).unwrap();
         assert!((d - 6.0).abs() < 1e-9, "{d}");
-        assert!((flow_distance(&t.graph, 1, 0).unwrap() - 6.0).abs() < 1e-9);
-        assert!(flow_distance(&t.graph, 0, 7).is_none());
+        assert!((flow_distance(&t.window.graph, 1, 0).unwrap() - 6.0).abs() < 1e-9);
+        assert!(flow_distance(&t.window.graph, 0, 7).is_none());
     }
 
     #[test]

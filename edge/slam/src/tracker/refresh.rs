@@ -122,17 +122,18 @@ impl Tracker {
     /// `flow.iterations` instead of the warm-up's thorough default.
     pub(super) fn use_tracking_flow(&mut self) {
         let [fine, coarse] = self.config.flow.iterations;
-        for w in self.workers.iter_mut().chain(&mut self.frame_workers) {
+        for w in &mut self.workers {
             w.aligner.config.iterations = fine;
             w.aligner.config.coarse_iterations = coarse;
         }
+        self.poses.set_flow_iterations(fine, coarse);
     }
 
     /// Recomputes the targets of every edge touching keyframe `from` or later, the edges
     /// split between two workers run side by side (each edge's flow is independent of the
     /// others, so the result is the same as one after the other).
     pub(super) fn refresh_edges(&mut self, from: usize) -> Result<(), TrackError> {
-        for (e, edge) in self.graph.edges.iter_mut().enumerate() {
+        for (e, edge) in self.window.graph.edges.iter_mut().enumerate() {
             if edge.i.max(edge.j) >= from {
                 self.jobs.push(FlowJob {
                     edge: e,
@@ -143,7 +144,7 @@ impl Tracker {
                 });
             }
         }
-        let (graph, pyramids) = (&self.graph, &self.pyramids);
+        let (graph, pyramids) = (&self.window.graph, &self.window.pyramids);
         let [w0, w1] = &mut self.workers;
         let half = self.jobs.len().div_ceil(2);
         let (left, right) = self.jobs.split_at_mut(half);
@@ -153,7 +154,7 @@ impl Tracker {
             || w1.run(graph, pyramids, right, keep_px),
         );
         for job in self.jobs.drain(..) {
-            let edge = &mut self.graph.edges[job.edge];
+            let edge = &mut self.window.graph.edges[job.edge];
             edge.target = job.target;
             edge.weight = job.weight;
         }

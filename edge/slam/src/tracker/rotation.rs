@@ -228,8 +228,8 @@ impl Tracker {
     /// search over `cx`, `cy`, `ln f`) replace the current ones and the window is
     /// solved again.
     pub(super) fn check_rotation(&mut self) -> Result<RotationCheck, TrackError> {
-        let k = self.graph.intrinsics;
-        let samples = sample(&self.graph);
+        let k = self.window.graph.intrinsics;
+        let samples = sample(&self.window.graph);
         let (c, score, on_edge) = fit_rotation(&samples, [k.cx, k.cy, k.fx.ln()]);
         let (focal, f0) = (c[2].exp(), k.fx);
         let changed = (focal / f0 - 1.0).abs() > MIN_CHANGE
@@ -240,7 +240,7 @@ impl Tracker {
         let applied = !on_edge && score < ROTATION_SCORE_MAX && turn_deg >= MIN_TURN_DEG && changed;
         if applied {
             let ratio = focal / f0;
-            self.graph.intrinsics = Pinhole::new(k.fx * ratio, k.fy * ratio, c[0], c[1]);
+            self.window.graph.intrinsics = Pinhole::new(k.fx * ratio, k.fy * ratio, c[0], c[1]);
             for _ in 0..2 {
                 self.refresh_edges(0)?;
                 self.solve(30, 1, false)?;

@@ -41,8 +41,8 @@ impl Tracker {
         TrackerStats {
             frames: self.frames,
             keyframes: self.keyframe_count(),
-            unposed_frames: self.unposed_frames(),
-            lost_frames: self.lost_frames,
+            unposed_frames: self.poses.unposed(),
+            lost_frames: self.poses.lost(),
             feature_failures: self.features.failures(),
             prior_failures: self.priors.failures(),
             covisibility_links: self.covis_links,

@@ -1,117 +1,40 @@
 //! The sliding window: keyframes coming in, the oldest leaving (with what a map
 //! needs), the frames held before the warm-up, and the end of a sequence.
 
-use super::frames::{FrameObservation, MAX_UNPOSED_HELD};
+use super::frames::PoseContext;
 use super::{RetiredKeyframe, TrackError, Tracker};
-use crate::ba::project::{EdgeFrame, reproject_point};
-use crate::ba::{Edge, Embeddings, Keyframe, StabilityCells, stability_of};
+use crate::ba::{Embeddings, Keyframe, StabilityCells, stability_of};
+use crate::flow::FlowError;
 use rvipe_calib::Se3;
 
-/// At most this multiple of the two newest keyframes' rate carries a frame after the
-/// last keyframe on (see [`Tracker::extrapolated`]).
-const MAX_RATE: f64 = 2.0;
-
-/// An edge `i → j` of `cells` cells with no measurement yet (every weight zero: the
-/// next flow refresh measures every cell).
-pub(super) fn unmeasured_edge(i: usize, j: usize, cells: usize) -> Edge {
-    Edge {
-        i,
-        j,
-        target: vec![[0.0; 2]; cells],
-        weight: vec![[0.0; 2]; cells],
-    }
-}
-
 impl Tracker {
-    /// Links window keyframes `a` and `b` both ways (edges `a → b` and `b → a`), their
-    /// targets to be measured by the next flow refresh.
-    pub(super) fn link_both_ways(&mut self, a: usize, b: usize) {
-        for (i, j) in [(a, b), (b, a)] {
-            let edge = unmeasured_edge(i, j, self.graph.pixels());
-            self.graph.edges.push(edge);
-        }
-    }
-
-    /// The pose of frame `f` relative to its keyframe, interpolated in time between
-    /// that keyframe and the next (on the geodesic), where both are in the window: the
-    /// start of its solve against both (why not its own earlier pose:
-    /// docs/design-notes.md).
-    pub(super) fn interpolated(&self, f: &FrameObservation) -> Option<Se3> {
-        let a = self.window_index(f.keyframe)?;
-        let (ta, tb) = (*self.timestamps.get(a)?, *self.timestamps.get(a + 1)?);
-        let (pa, pb) = (
-            &self.graph.keyframes.get(a)?.camera_from_world,
-            &self.graph.keyframes.get(a + 1)?.camera_from_world,
-        );
-        (tb > ta).then(|| pa.fraction_towards(pb, (f.timestamp_s - ta) / (tb - ta)))
-    }
-
-    /// The pose of frame `f` after the window's newest keyframe relative to it, carried
-    /// on from the motion between the two newest keyframes, at the rate the frame's own
-    /// cells (measured on arrival) say: the start of its solve when no next keyframe
-    /// will come (why: docs/design-notes.md).
-    pub(super) fn extrapolated(&self, f: &FrameObservation) -> Option<Se3> {
-        let a = self.window_index(f.keyframe)?;
-        if a + 1 != self.graph.keyframes.len() || a == 0 {
-            return None;
-        }
-        let (t0, ta) = (self.timestamps[a - 1], self.timestamps[a]);
-        if !(ta > t0 && f.timestamp_s >= ta) {
-            return None;
-        }
-        let kf = &self.graph.keyframes[a];
-        let step = (kf.camera_from_world * self.graph.keyframes[a - 1].camera_from_world.inverse())
-            .log()
-            * ((f.timestamp_s - ta) / (ta - t0));
-        // How far the frame's cells moved from the keyframe against how far the carried-on
-        // pose would move them.
-        let frame = EdgeFrame::new(&Se3::exp(&step));
-        let (mut measured, mut predicted) = (0.0, 0.0);
-        for c in &f.cells {
-            let u = c.cell as usize;
-            let (x, y) = ((u % self.graph.width) as f64, (u / self.graph.width) as f64);
-            let Some(&d) = kf.disparity.get(u) else {
-                continue;
-            };
-            if let Some(mu) = reproject_point(&self.graph.intrinsics, &frame, x, y, d, 0.0) {
-                measured += (f64::from(c.target[0]) - x).hypot(f64::from(c.target[1]) - y);
-                predicted += (mu[0] - x).hypot(mu[1] - y);
-            }
-        }
-        let rate = if predicted > 0.0 {
-            (measured / predicted).clamp(0.0, MAX_RATE)
-        } else {
-            0.0
-        };
-        Some(Se3::exp(&(step * rate)))
-    }
-
     /// Retires every keyframe still in the window (end of the sequence); they come out
     /// of the next [`Self::take_retired`]. The trajectory keeps them, and every frame
     /// between them gets its final pose. An input that ended during the warm-up with at
     /// least two keyframes is first initialised on those ([`Self::short_warm_up`]);
     /// with one, nothing is solved ([`Self::initialised`] stays false).
     pub fn finish(&mut self) -> Result<(), TrackError> {
-        let collected = self.graph.keyframes.len();
+        let collected = self.window.graph.keyframes.len();
         if !self.initialised && collected >= 2 {
             self.warm_up()?;
             self.short_warm_up = Some(collected);
         }
-        let records = self.retire_records(self.graph.keyframes.len(), true);
+        let records = self.retire_records(self.window.graph.keyframes.len(), true);
         self.retired_out.extend(records);
         // No next keyframe will come: the last frames take the one before instead.
         self.bracket_frames(true)?;
-        for k in 0..self.graph.keyframes.len() {
+        for k in 0..self.window.graph.keyframes.len() {
             self.finish_frames_of(k);
         }
-        for (k, kf) in self.graph.keyframes.drain(..).enumerate() {
-            self.retired
-                .push((self.timestamps[k], kf.camera_from_world));
+        for (k, kf) in self.window.graph.keyframes.drain(..).enumerate() {
+            self.window
+                .retired
+                .push((self.window.timestamps[k], kf.camera_from_world));
         }
-        self.graph.edges.clear();
-        self.pyramids.clear();
-        self.timestamps.clear();
-        self.colours.clear();
+        self.window.graph.edges.clear();
+        self.window.pyramids.clear();
+        self.window.timestamps.clear();
+        self.window.colours.clear();
         self.dynamic.clear();
         Ok(())
     }
@@ -128,17 +51,18 @@ impl Tracker {
         for k in 0..n {
             let weighed = self.weighed_cells(k);
             if record_scales {
-                self.priors.record_scale(&self.graph.keyframes[k], &weighed);
+                self.priors
+                    .record_scale(&self.window.graph.keyframes[k], &weighed);
             }
             let (disparity, cells) = self.map_disparity(k, weighed);
             ba_disparities.push(std::mem::replace(
-                &mut self.graph.keyframes[k].disparity,
+                &mut self.window.graph.keyframes[k].disparity,
                 disparity,
             ));
             mapped.push(cells);
         }
         let stability = stability_of(
-            &self.graph,
+            &self.window.graph,
             &self.ba_config(0, 0),
             StabilityCells::MAP,
             0..n,
@@ -163,13 +87,13 @@ impl Tracker {
                         *s = 0.0;
                     }
                 }
-                let kf = &mut self.graph.keyframes[k];
+                let kf = &mut self.window.graph.keyframes[k];
                 RetiredKeyframe {
-                    timestamp_s: self.timestamps[k],
+                    timestamp_s: self.window.timestamps[k],
                     world_from_camera: kf.camera_from_world.inverse(),
-                    grid_width: self.graph.width,
+                    grid_width: self.window.graph.width,
                     disparity: std::mem::replace(&mut kf.disparity, ba),
-                    colour: self.colours[k].clone(),
+                    colour: self.window.colours[k].clone(),
                     features: kf.embeddings.clone(),
                     stability,
                     dynamic,
@@ -181,7 +105,7 @@ impl Tracker {
     /// What the window's keyframes would leave for the map if they left it now, the
     /// window unchanged: for a map saved before any keyframe has left it.
     pub fn window_records(&mut self) -> Vec<RetiredKeyframe> {
-        self.retire_records(self.graph.keyframes.len(), false)
+        self.retire_records(self.window.graph.keyframes.len(), false)
     }
 
     /// The disparities window keyframe `k` is mapped at, and which of its cells have a
@@ -195,7 +119,7 @@ impl Tracker {
     /// reproject onto the same person in the other keyframes, so that the stability
     /// field takes them for static).
     fn map_disparity(&self, k: usize, mut mapped: Vec<bool>) -> (Vec<f64>, Vec<bool>) {
-        let kf = &self.graph.keyframes[k];
+        let kf = &self.window.graph.keyframes[k];
         let mut disparity = kf.disparity.clone();
         // A keyframe no edge leaves (a still camera's only one) has no stability field:
         // its walking people would be mapped at their depth. Before the warm-up's solve
@@ -203,7 +127,7 @@ impl Tracker {
         // window rescaled to it, only after it).
         let judged = self.config.priors.map_prior
             && self.initialised
-            && self.graph.edges.iter().any(|e| e.i == k);
+            && self.window.graph.edges.iter().any(|e| e.i == k);
         if let (Some(prior), true) = (&kf.disparity_prior, judged) {
             let band = self.config.priors.map_prior_band;
             for ((d, m), &p) in disparity.iter_mut().zip(mapped.iter_mut()).zip(prior) {
@@ -218,8 +142,8 @@ impl Tracker {
 
     /// Per grid cell of window keyframe `k`, whether an edge out of it weighs the cell.
     pub(super) fn weighed_cells(&self, k: usize) -> Vec<bool> {
-        let mut weighed = vec![false; self.graph.pixels()];
-        for e in self.graph.edges.iter().filter(|e| e.i == k) {
+        let mut weighed = vec![false; self.window.graph.pixels()];
+        for e in self.window.graph.edges.iter().filter(|e| e.i == k) {
             for (w, ew) in weighed.iter_mut().zip(&e.weight) {
                 *w |= ew[0] > 0.0 || ew[1] > 0.0;
             }
@@ -235,7 +159,7 @@ impl Tracker {
         colours: Vec<[u8; 3]>,
         embeddings: Option<Embeddings>,
     ) {
-        self.graph.keyframes.push(Keyframe {
+        self.window.graph.keyframes.push(Keyframe {
             camera_from_world,
             disparity,
             disparity_prior: None,
@@ -244,52 +168,45 @@ impl Tracker {
         // Into a spare pyramid's buffers: a keyframe allocates nothing once they exist.
         let mut pyramid = self.spare_pyramids.take_or_default();
         pyramid.clone_from(&self.scratch);
-        self.pyramids.push(pyramid);
-        self.timestamps.push(timestamp_s);
-        self.colours.push(colours);
-        self.dynamic.push(self.graph.pixels());
+        self.window.pyramids.push(pyramid);
+        self.window.timestamps.push(timestamp_s);
+        self.window.colours.push(colours);
+        self.dynamic.push(self.window.graph.pixels());
     }
 
     /// Retires the oldest keyframe once the window is full (after the warm-up).
     pub(super) fn slide(&mut self) {
-        if !self.initialised || self.graph.keyframes.len() <= self.config.window.size {
+        if !self.initialised || self.window.graph.keyframes.len() <= self.config.window.size {
             return;
         }
         let records = self.retire_records(1, true);
         self.retired_out.extend(records);
         self.finish_frames_of(0);
         self.keep_anchor();
-        let kf = self.graph.keyframes.remove(0);
-        let pyramid = self.pyramids.remove(0);
+        let kf = self.window.graph.keyframes.remove(0);
+        let pyramid = self.window.pyramids.remove(0);
         self.spare_pyramids.give(pyramid);
-        self.colours.remove(0);
+        self.window.colours.remove(0);
         self.dynamic.remove_oldest();
-        let t = self.timestamps.remove(0);
-        self.retired.push((t, kf.camera_from_world));
-        self.graph.edges.retain(|e| e.i != 0 && e.j != 0);
-        for e in self.graph.edges.iter_mut() {
+        let t = self.window.timestamps.remove(0);
+        self.window.retired.push((t, kf.camera_from_world));
+        self.window.graph.edges.retain(|e| e.i != 0 && e.j != 0);
+        for e in self.window.graph.edges.iter_mut() {
             e.i -= 1;
             e.j -= 1;
         }
     }
 
-    /// Before the warm-up's solve, a frame of keyframe `number` about to be held: if
-    /// [`MAX_UNPOSED_HELD`] of them hold correspondences already (a camera standing
-    /// still from the start), the oldest is dropped and counted unposed, its buffers
-    /// kept for reuse, so memory stays bounded however long it stands.
-    pub(super) fn cap_unposed(&mut self, number: usize) {
-        let mut held =
-            self.pending_frames.iter().enumerate().filter(|(_, f)| {
-                f.keyframe == number && f.relative.is_none() && !f.cells.is_empty()
-            });
-        let (Some((oldest, _)), MAX_UNPOSED_HELD..) = (held.next(), 1 + held.count()) else {
-            return;
-        };
-        let mut f = self.pending_frames.remove(oldest);
-        self.spare_cells.give(std::mem::take(&mut f.cells));
-        if let Some(p) = f.pyramid.take() {
-            self.spare_pyramids.give(p);
-        }
-        self.unposed_frames += 1;
+    /// Measures the second keyframe's edge to the held frames and solves them again
+    /// (see [`super::frames::FramePoses::bracket`]; `at_end`: no more keyframes come).
+    pub(super) fn bracket_frames(&mut self, at_end: bool) -> Result<(), FlowError> {
+        let ctx = PoseContext::new(&self.window, &self.dynamic, &self.config);
+        self.poses.bracket(&ctx, at_end, &mut self.spare_pyramids)
+    }
+
+    /// Gives the frames of window keyframe `k` (about to leave) their final poses.
+    fn finish_frames_of(&mut self, k: usize) {
+        let ctx = PoseContext::new(&self.window, &self.dynamic, &self.config);
+        self.poses.finish_of(&ctx, k, &mut self.spare_pyramids);
     }
 }
