@@ -148,7 +148,8 @@ impl Tracker {
     pub(super) fn warm_up(&mut self) -> Result<(), TrackError> {
         let unknown = self.config.calibration.intrinsics.is_none();
         if unknown && self.config.calibration.focal_sweep {
-            self.sweep = Some(self.bootstrap_focal(self.config.calibration.sweep_iterations)?);
+            let sweep = self.bootstrap_focal(self.config.calibration.sweep_iterations)?;
+            self.calibration.swept(sweep);
         }
         let kernel = self.config.ba.kernel;
         for round in 0..4 {
@@ -229,21 +230,12 @@ impl Tracker {
         } else {
             // Once, when the window is first full (a sweep ran: the intrinsics are not
             // given).
-            let unchecked = self
-                .sweep
-                .as_ref()
-                .is_some_and(|s| s.rotation_check.is_none());
-            if unchecked
-                && self.config.calibration.rotation_check
-                && self.window.graph.keyframes.len() >= self.config.window.size
+            if self
+                .calibration
+                .rotation_check_due(&self.config, self.window.graph.keyframes.len())
             {
                 let check = self.check_rotation()?;
-                if let Some(sweep) = &mut self.sweep {
-                    if check.applied {
-                        sweep.observed_by = super::observability::ObservedBy::Rotation;
-                    }
-                    sweep.rotation_check = Some(check);
-                }
+                self.calibration.checked(check);
                 self.split.lap(KeyframePart::Warmup);
             }
             let attached = self.attach_anchors();

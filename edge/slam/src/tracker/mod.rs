@@ -27,6 +27,7 @@ use rvipe_calib::{Pinhole, Se3, StampedPose};
 
 mod anchors;
 mod bootstrap;
+mod calibration;
 mod commit;
 mod config;
 mod correspondence;
@@ -220,8 +221,6 @@ pub struct Tracker {
     front: FrameFront,
     ba: BundleAdjuster,
     initialised: bool,
-    /// The keyframes the warm-up ran on at the end of an input shorter than it.
-    short_warm_up: Option<usize>,
     frames: usize,
     /// The keyframes' dense features and their PCA.
     features: features::KeyframeFeatures,
@@ -236,8 +235,8 @@ pub struct Tracker {
     /// Pyramids for reuse (held frames', retired keyframes', detached anchors'); those
     /// idle for [`crate::pool::TRIM_PERIODS`] keyframes are dropped.
     spare_pyramids: SparePool<GrayPyramid>,
-    /// The warm-up's focal sweep, once it ran.
-    sweep: Option<FocalSweep>,
+    /// The focal sweep and the rotation check's verdict, once they ran.
+    calibration: calibration::Calibration,
     /// Co-visibility pairs linked so far.
     covis_links: usize,
     proximity_links: usize,
@@ -286,7 +285,6 @@ impl Tracker {
             front: FrameFront::new(&config),
             ba: BundleAdjuster::new(BaConfig::default()),
             initialised: false,
-            short_warm_up: None,
             frames: 0,
             features: features::KeyframeFeatures::new(config.features),
             retired_out: Vec::new(),
@@ -296,7 +294,7 @@ impl Tracker {
             ba_cut: 0,
             poses: frames::FramePoses::new(&config, gw * gh),
             spare_pyramids: SparePool::new(SPARE_PYRAMIDS),
-            sweep: None,
+            calibration: calibration::Calibration::default(),
             covis_links: 0,
             proximity_links: 0,
             anchors: anchors::AnchorStore::default(),
@@ -327,7 +325,7 @@ impl Tracker {
 
     /// What the warm-up's focal sweep tried and chose, once it ran.
     pub fn focal_sweep(&self) -> Option<&FocalSweep> {
-        self.sweep.as_ref()
+        self.calibration.sweep()
     }
 
     /// The dynamic signal's disagreement threshold at its last update, grid pixels (0
@@ -345,7 +343,7 @@ impl Tracker {
     /// `Some(k)` when the input ended during the warm-up and [`Self::finish`] ran it on
     /// the `k` keyframes there were (fewer than `window.warmup`).
     pub fn short_warm_up(&self) -> Option<usize> {
-        self.short_warm_up
+        self.calibration.short_warm_up()
     }
 
     /// Frames processed.

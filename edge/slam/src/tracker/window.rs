@@ -17,7 +17,7 @@ impl Tracker {
         let collected = self.window.graph.keyframes.len();
         if !self.initialised && collected >= 2 {
             self.warm_up()?;
-            self.short_warm_up = Some(collected);
+            self.calibration.warmed_up_short(collected);
         }
         let records = self.retire_records(self.window.graph.keyframes.len(), true);
         self.retired_out.extend(records);
