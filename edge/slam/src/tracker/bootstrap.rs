@@ -211,7 +211,7 @@ impl Tracker {
     /// keeping the better (why: docs/design-notes.md); the fine ones start from the
     /// best coarse solution.
     pub(super) fn bootstrap_focal(&mut self, iterations: usize) -> Result<FocalSweep, TrackError> {
-        self.refresh_edges(0)?;
+        self.refresh.run(&mut self.window, 0)?;
         let start = self.snapshot();
         let w = self.width as f64;
         let focal_of = |fov_deg: f64| 0.5 * w / (0.5 * fov_deg.to_radians()).tan();

@@ -153,7 +153,7 @@ impl Tracker {
         }
         let kernel = self.config.ba.kernel;
         for round in 0..4 {
-            self.refresh_edges(0)?;
+            self.refresh.run(&mut self.window, 0)?;
             // The first round with a redescending kernel: the motion nearest to none,
             // not the strongest flow, wins (`ba.warmup_gm_px`).
             if round == 0 && self.config.ba.warmup_gm_px > 0.0 {
@@ -170,11 +170,15 @@ impl Tracker {
         self.features
             .fit_pca(&mut self.window.graph.keyframes, cells)?;
         self.initialised = true;
-        self.use_tracking_flow();
+        // Tracking aligns with `flow.iterations` instead of the warm-up's thorough
+        // default.
+        let [fine, coarse] = self.config.flow.iterations;
+        self.refresh.set_flow_iterations(fine, coarse);
+        self.poses.set_flow_iterations(fine, coarse);
         if self.priors.adopt(&mut self.window.graph.keyframes) {
             // Once more with the priors, the intrinsics fixed (why:
             // docs/design-notes.md).
-            self.refresh_edges(0)?;
+            self.refresh.run(&mut self.window, 0)?;
             self.solve(30, 1, false)?;
         }
         let ctx = PoseContext::new(&self.window, &self.dynamic, &self.config);
@@ -224,7 +228,7 @@ impl Tracker {
                 self.bracket_frames(false)?;
                 self.split.lap(KeyframePart::Frames);
             } else {
-                self.refresh_edges(newest)?;
+                self.refresh.run(&mut self.window, newest)?;
                 self.split.lap(KeyframePart::Refresh);
             }
         } else {
@@ -268,7 +272,8 @@ impl Tracker {
             if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
                 return Ok(true);
             }
-            self.refresh_edges(newest.saturating_sub(1))?;
+            self.refresh
+                .run(&mut self.window, newest.saturating_sub(1))?;
             self.mask_anchor_edges();
             self.split.lap(KeyframePart::Refresh);
             cut |= self.solve(self.config.ba.iterations, WINDOW_FIXED, true)?;

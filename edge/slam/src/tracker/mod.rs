@@ -20,7 +20,7 @@
 //! Pure: frames (RGB) and timestamps in, poses out.
 
 use crate::ba::{BaConfig, BaError, BundleAdjuster, Embeddings, Graph};
-use crate::flow::{AlignerConfig, FlowError, GrayPyramid, PatchAligner, PyramidError};
+use crate::flow::{FlowError, GrayPyramid, PyramidError};
 use crate::pca::{Pca, PcaError};
 use crate::pool::SparePool;
 use rvipe_calib::{Pinhole, Se3, StampedPose};
@@ -59,7 +59,6 @@ pub use frames::{FinalCursor, MAX_HELD_PYRAMIDS, MAX_UNPOSED_HELD};
 pub use front::{FrameBuffers, FrameFront, KeyframeSnapshot, Measurement};
 pub use observability::{MAX_LOG_FOCAL_SIGMA, ObservedBy, PRIOR_LOG_FOCAL_SIGMA, Unobserved};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
-use refresh::{FlowJob, FlowWorker};
 pub use rotation::RotationCheck;
 pub use split::{Clock, KeyframePart, KeyframeSplit};
 pub use state::{FrameResult, TrackingState};
@@ -213,10 +212,8 @@ pub struct Tracker {
     /// The window's keyframes, their pyramids, times and colours; the retired ones.
     window: keyframe_window::KeyframeWindow,
     scratch: GrayPyramid,
-    /// Two flow workers: the edges of a refresh are split between them.
-    workers: [FlowWorker; 2],
-    /// Edges being refreshed, their targets and weights moved out of the graph meanwhile.
-    jobs: Vec<FlowJob>,
+    /// The flow refresh of the window's edges.
+    refresh: refresh::EdgeRefresh,
     /// The per-frame motion check and pose solve.
     front: FrameFront,
     ba: BundleAdjuster,
@@ -274,14 +271,7 @@ impl Tracker {
                 edges: Vec::new(),
             }),
             scratch: GrayPyramid::new(),
-            workers: std::array::from_fn(|_| {
-                let aligner = PatchAligner::new(AlignerConfig {
-                    top_level: config.flow.levels - 1,
-                    ..AlignerConfig::default()
-                });
-                FlowWorker::new(aligner, gw * gh)
-            }),
-            jobs: Vec::new(),
+            refresh: refresh::EdgeRefresh::new(&config, gw * gh),
             front: FrameFront::new(&config),
             ba: BundleAdjuster::new(BaConfig::default()),
             initialised: false,

@@ -1,10 +1,11 @@
 //! The flow refresh of a keyframe's edges: each edge's targets recomputed from the
 //! reprojection under the current estimate, the edges split between two workers.
 
-use super::{TrackError, Tracker};
+use super::config::TrackerConfig;
+use super::keyframe_window::KeyframeWindow;
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
-use crate::flow::{FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner};
+use crate::flow::{AlignerConfig, FlowError, FlowField, FlowOperator, GrayPyramid, PatchAligner};
 use rvipe_calib::{Pinhole, Se3};
 
 /// One edge being refreshed: its targets and weights, moved out of the graph meanwhile.
@@ -117,23 +118,54 @@ pub(super) fn reproject_cells(
     }
 }
 
-impl Tracker {
-    /// Once initialised, the refresh and the frames' second edges align with
-    /// `flow.iterations` instead of the warm-up's thorough default.
-    pub(super) fn use_tracking_flow(&mut self) {
-        let [fine, coarse] = self.config.flow.iterations;
+/// The flow refresh of the window's edges: two workers, the edges between them, and
+/// the jobs in flight.
+#[derive(Debug)]
+pub(super) struct EdgeRefresh {
+    /// Two flow workers: the edges of a refresh are split between them.
+    workers: [FlowWorker; 2],
+    /// Edges being refreshed, their targets and weights moved out of the graph meanwhile.
+    jobs: Vec<FlowJob>,
+    /// `flow.refresh_keep_px`, grid pixels.
+    keep_px: f32,
+}
+
+impl EdgeRefresh {
+    /// The refresh of a tracker with `config` on a grid of `cells` cells.
+    pub fn new(config: &TrackerConfig, cells: usize) -> Self {
+        Self {
+            workers: std::array::from_fn(|_| {
+                let aligner = PatchAligner::new(AlignerConfig {
+                    top_level: config.flow.levels - 1,
+                    ..AlignerConfig::default()
+                });
+                FlowWorker::new(aligner, cells)
+            }),
+            jobs: Vec::new(),
+            keep_px: config.flow.refresh_keep_px,
+        }
+    }
+
+    /// The refresh aligns with `fine` and `coarse` Gauss–Newton iterations (once
+    /// initialised: `flow.iterations` instead of the warm-up's thorough default).
+    pub fn set_flow_iterations(&mut self, fine: usize, coarse: usize) {
         for w in &mut self.workers {
             w.aligner.config.iterations = fine;
             w.aligner.config.coarse_iterations = coarse;
         }
-        self.poses.set_flow_iterations(fine, coarse);
     }
 
-    /// Recomputes the targets of every edge touching keyframe `from` or later, the edges
-    /// split between two workers run side by side (each edge's flow is independent of the
-    /// others, so the result is the same as one after the other).
-    pub(super) fn refresh_edges(&mut self, from: usize) -> Result<(), TrackError> {
-        for (e, edge) in self.window.graph.edges.iter_mut().enumerate() {
+    /// Cells refreshed so far, and of them those whose previous target was kept.
+    pub fn cells(&self) -> (usize, usize) {
+        let w = &self.workers;
+        (w[0].cells + w[1].cells, w[0].kept + w[1].kept)
+    }
+
+    /// Recomputes the targets of every edge of `window` touching keyframe `from` or
+    /// later, the edges split between two workers run side by side (each edge's flow is
+    /// independent of the others, so the result is the same as one after the other).
+    pub fn run(&mut self, window: &mut KeyframeWindow, from: usize) -> Result<(), FlowError> {
+        for (e, edge) in window.graph.edges.iter_mut().enumerate() {
             if edge.i.max(edge.j) >= from {
                 self.jobs.push(FlowJob {
                     edge: e,
@@ -144,21 +176,20 @@ impl Tracker {
                 });
             }
         }
-        let (graph, pyramids) = (&self.window.graph, &self.window.pyramids);
+        let (graph, pyramids) = (&window.graph, &window.pyramids);
         let [w0, w1] = &mut self.workers;
         let half = self.jobs.len().div_ceil(2);
         let (left, right) = self.jobs.split_at_mut(half);
-        let keep_px = self.config.flow.refresh_keep_px;
+        let keep_px = self.keep_px;
         let (a, b) = rayon::join(
             || w0.run(graph, pyramids, left, keep_px),
             || w1.run(graph, pyramids, right, keep_px),
         );
         for job in self.jobs.drain(..) {
-            let edge = &mut self.window.graph.edges[job.edge];
+            let edge = &mut window.graph.edges[job.edge];
             edge.target = job.target;
             edge.weight = job.weight;
         }
-        a.and(b)?;
-        Ok(())
+        a.and(b)
     }
 }

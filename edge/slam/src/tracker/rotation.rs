@@ -242,7 +242,7 @@ impl Tracker {
             let ratio = focal / f0;
             self.window.graph.intrinsics = Pinhole::new(k.fx * ratio, k.fy * ratio, c[0], c[1]);
             for _ in 0..2 {
-                self.refresh_edges(0)?;
+                self.refresh.run(&mut self.window, 0)?;
                 self.solve(30, 1, false)?;
             }
         }

@@ -37,7 +37,7 @@ pub struct TrackerStats {
 impl Tracker {
     /// Every counter at once.
     pub fn stats(&self) -> TrackerStats {
-        let w = &self.workers;
+        let (refreshed_cells, refresh_kept_cells) = self.refresh.cells();
         TrackerStats {
             frames: self.frames,
             keyframes: self.keyframe_count(),
@@ -49,8 +49,8 @@ impl Tracker {
             proximity_links: self.proximity_links,
             anchor_links: self.anchors.linked(),
             anchors: self.anchors.stored(),
-            refreshed_cells: w[0].cells + w[1].cells,
-            refresh_kept_cells: w[0].kept + w[1].kept,
+            refreshed_cells,
+            refresh_kept_cells,
             ba_cut_keyframes: self.ba_cut,
         }
     }
