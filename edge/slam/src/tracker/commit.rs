@@ -69,7 +69,7 @@ impl Tracker {
                 colours(),
                 embeddings,
             );
-            self.set_newest_prior(prior);
+            self.window.set_newest_prior(prior);
             result.keyframe = true;
             result.confident_cells = n;
             return Ok(result);
@@ -208,15 +208,15 @@ impl Tracker {
             self.priors
                 .for_keyframe(depth, disparity, false, self.initialised);
         self.push_keyframe(pose, disparity, timestamp_s, colours(), embeddings);
-        self.set_newest_prior(prior);
+        self.window.set_newest_prior(prior);
         self.split.lap(KeyframePart::Insert);
         let newest = self.window.graph.keyframes.len() - 1;
         for back in 1..=self.config.window.neighbours.min(newest) {
             self.window.link_both_ways(newest, newest - back);
         }
         if self.initialised {
-            self.covis_links += self.link_covisible();
-            self.proximity_links += self.link_proximate();
+            self.covis_links += self.window.link_covisible(&self.config.window);
+            self.proximity_links += self.window.link_proximate(&self.config.window);
             let linked = self.link_anchor();
             self.anchors.count_links(linked);
         }

@@ -4,7 +4,8 @@
 //! never a neighbour) whose descriptors agree with its own above `window.covis_threshold`, the
 //! most similar first, at most `window.covis_max` of them and never past `window.max_edges`.
 
-use super::Tracker;
+use super::config::WindowConfig;
+use super::keyframe_window::KeyframeWindow;
 use crate::ba::Embeddings;
 
 /// The normalised mean of a keyframe's features (`None` without features or when the
@@ -28,17 +29,16 @@ pub(super) fn global_descriptor(embeddings: &Embeddings) -> Option<Vec<f64>> {
     Some(mean)
 }
 
-impl Tracker {
+impl KeyframeWindow {
     /// Links the newest keyframe to its co-visible older window keyframes; returns how
     /// many pairs it linked.
-    pub(super) fn link_covisible(&mut self) -> usize {
-        let c = self.config;
-        let keyframes = &self.window.graph.keyframes;
+    pub(super) fn link_covisible(&mut self, c: &WindowConfig) -> usize {
+        let keyframes = &self.graph.keyframes;
         let Some(newest) = keyframes.len().checked_sub(1) else {
             return 0;
         };
-        let gap = c.window.covis_gap.max(c.window.neighbours + 1);
-        if c.window.covis_max == 0 || newest < gap {
+        let gap = c.covis_gap.max(c.neighbours + 1);
+        if c.covis_max == 0 || newest < gap {
             return 0;
         }
         let Some(own) = keyframes[newest]
@@ -54,15 +54,15 @@ impl Tracker {
                 (other.len() == own.len())
                     .then(|| (k, own.iter().zip(&other).map(|(a, b)| a * b).sum::<f64>()))
             })
-            .filter(|&(_, cosine)| cosine > c.window.covis_threshold)
+            .filter(|&(_, cosine)| cosine > c.covis_threshold)
             .collect();
         candidates.sort_by(|a, b| b.1.total_cmp(&a.1));
         let mut linked = 0;
-        for (other, _) in candidates.into_iter().take(c.window.covis_max) {
-            if self.window.graph.edges.len() + 2 > c.window.max_edges {
+        for (other, _) in candidates.into_iter().take(c.covis_max) {
+            if self.graph.edges.len() + 2 > c.max_edges {
                 break;
             }
-            self.window.link_both_ways(newest, other);
+            self.link_both_ways(newest, other);
             linked += 1;
         }
         linked
@@ -73,6 +73,12 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::ba::Keyframe;
+    use crate::tracker::Tracker;
+
+    /// The pairs the newest keyframe of `t`'s window links.
+    fn links(t: &mut Tracker) -> usize {
+        t.window.link_covisible(&t.config.window)
+    }
     use crate::tracker::{TrackerConfig, WindowConfig};
     use rvipe_calib::Se3;
 
@@ -112,11 +118,11 @@ mod tests {
             ..TrackerConfig::default()
         };
         let mut t = window(&features, config);
-        assert_eq!(t.link_covisible(), 1);
+        assert_eq!(links(&mut t), 1);
         let pairs: Vec<(usize, usize)> = t.window.graph.edges.iter().map(|e| (e.i, e.j)).collect();
         assert_eq!(pairs, [(5, 0), (0, 5)], "the most similar, both ways");
         let mut t = window(&features, TrackerConfig::default());
-        assert_eq!(t.link_covisible(), 2);
+        assert_eq!(links(&mut t), 2);
         assert!(t.window.graph.edges.iter().all(|e| e.i != 1 && e.j != 1));
         // Never past the edge budget, never without features.
         let config = TrackerConfig {
@@ -126,10 +132,10 @@ mod tests {
             },
             ..TrackerConfig::default()
         };
-        assert_eq!(window(&features, config).link_covisible(), 0);
+        assert_eq!(links(&mut window(&features, config)), 0);
         let mut t = window(&features, TrackerConfig::default());
         t.window.graph.keyframes[5].embeddings = None;
-        assert_eq!(t.link_covisible(), 0);
+        assert_eq!(links(&mut t), 0);
     }
 
     #[test]

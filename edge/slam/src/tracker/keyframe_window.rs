@@ -107,6 +107,13 @@ impl KeyframeWindow {
         }
     }
 
+    /// Gives the newest keyframe its disparity prior.
+    pub fn set_newest_prior(&mut self, prior: Option<Vec<f64>>) {
+        if let Some(kf) = self.graph.keyframes.last_mut() {
+            kf.disparity_prior = prior;
+        }
+    }
+
     /// Links window keyframes `a` and `b` both ways (edges `a → b` and `b → a`), their
     /// targets to be measured by the next flow refresh.
     pub fn link_both_ways(&mut self, a: usize, b: usize) {

@@ -37,6 +37,7 @@ mod features;
 mod frame_pose;
 mod frames;
 mod front;
+mod input;
 mod keyframe_window;
 mod observability;
 mod prior;
@@ -57,6 +58,7 @@ pub use config::{
 pub use features::cell_colours;
 pub use frames::{FinalCursor, MAX_HELD_PYRAMIDS, MAX_UNPOSED_HELD};
 pub use front::{FrameBuffers, FrameFront, KeyframeSnapshot, Measurement};
+pub use input::{FeatureFn, Frame, Pixels};
 pub use observability::{MAX_LOG_FOCAL_SIGMA, ObservedBy, PRIOR_LOG_FOCAL_SIGMA, Unobserved};
 pub use prior::{DepthFn, DepthPriorKind, disparity_prior};
 pub use rotation::RotationCheck;
@@ -97,69 +99,6 @@ pub enum TrackError {
         /// The newest keyframe's number.
         newest: usize,
     },
-}
-
-/// Computes a keyframe's dense features: fills the buffer with `dim` values per grid
-/// cell (pixel-major, `width/8 · height/8` cells) and returns `dim`, or says why not.
-pub type FeatureFn<'a> = &'a mut dyn FnMut(&mut Vec<f32>) -> Result<usize, String>;
-
-/// A frame's pixels as [`Tracker::process`] takes them.
-pub enum Pixels<'a> {
-    /// RGB, 8 bits per channel, `width·height·3` bytes.
-    Rgb(&'a [u8]),
-    /// What [`GrayPyramid::build`] makes of the pixels (intensity in `[0, 1]`,
-    /// `width·height` values) and the mean colour per grid cell, asked for only when the
-    /// frame becomes a keyframe: for a backend that receives the frame prepared by
-    /// another process (the same result as the RGB).
-    Intensity {
-        /// Intensity per pixel, 0–1.
-        intensity: &'a [f32],
-        /// The frame's mean colour per 8×8 cell.
-        colours: &'a mut dyn FnMut() -> Vec<[u8; 3]>,
-    },
-}
-
-/// One frame for [`Tracker::process`]: its pixels, its time stamp (seconds) and what
-/// the tracker asks for only when it becomes a keyframe (dense features, a depth prior).
-pub struct Frame<'a> {
-    /// The pixels.
-    pub pixels: Pixels<'a>,
-    /// Time stamp, seconds.
-    pub timestamp_s: f64,
-    /// Asked for the frame's dense features if it becomes a keyframe.
-    pub features: Option<FeatureFn<'a>>,
-    /// Asked for the frame's depth prediction if it becomes a keyframe.
-    pub depth: Option<DepthFn<'a>>,
-}
-
-impl<'a> Frame<'a> {
-    /// An RGB frame at `timestamp_s` seconds.
-    pub fn rgb(rgb: &'a [u8], timestamp_s: f64) -> Self {
-        Self::of(Pixels::Rgb(rgb), timestamp_s)
-    }
-
-    /// A frame of `pixels` at `timestamp_s` seconds.
-    pub fn of(pixels: Pixels<'a>, timestamp_s: f64) -> Self {
-        Self {
-            pixels,
-            timestamp_s,
-            features: None,
-            depth: None,
-        }
-    }
-
-    /// `features` is asked for the frame's dense features if it becomes a keyframe.
-    pub fn features(mut self, features: Option<FeatureFn<'a>>) -> Self {
-        self.features = features;
-        self
-    }
-
-    /// `depth` is asked for the frame's depth prediction if it becomes a keyframe
-    /// (see [`DepthPriorKind`]).
-    pub fn depth(mut self, depth: Option<DepthFn<'a>>) -> Self {
-        self.depth = depth;
-        self
-    }
 }
 
 /// A keyframe that left the window, with what a map needs.
@@ -473,6 +412,46 @@ impl Tracker {
     /// The report of the newest BA solve.
     pub fn last_ba_report(&self) -> Option<&crate::ba::BaReport> {
         self.last_report.as_ref()
+    }
+
+    /// Every counter at once.
+    pub fn stats(&self) -> TrackerStats {
+        let (refreshed_cells, refresh_kept_cells) = self.refresh.cells();
+        TrackerStats {
+            frames: self.frames,
+            keyframes: self.keyframe_count(),
+            unposed_frames: self.poses.unposed(),
+            lost_frames: self.poses.lost(),
+            feature_failures: self.features.failures(),
+            prior_failures: self.priors.failures(),
+            covisibility_links: self.covis_links,
+            proximity_links: self.proximity_links,
+            anchor_links: self.anchors.linked(),
+            anchors: self.anchors.stored(),
+            refreshed_cells,
+            refresh_kept_cells,
+            ba_cut_keyframes: self.ba_cut,
+        }
+    }
+
+    /// Per keyframe that left the window with a metric depth prior, in order, the
+    /// median over its estimated cells of the map's disparity over the prior's: 1 where
+    /// the map has the prior's metric scale, above 1 where it is smaller. It measures
+    /// the scale where the trajectory cannot (a camera turning in place).
+    pub fn prior_scales(&self) -> &[f64] {
+        self.priors.scales()
+    }
+
+    /// Sets (or removes) the clock that times the parts of each keyframe's commit
+    /// ([`Self::keyframe_split`]).
+    pub fn set_clock(&mut self, clock: Option<Clock>) {
+        self.split = split::SplitTimer::with_clock(clock);
+    }
+
+    /// How the newest keyframe's commit split into parts (with a clock set, once a
+    /// keyframe after the first was committed).
+    pub fn keyframe_split(&self) -> Option<KeyframeSplit> {
+        self.split.done()
     }
 
     /// Tracks one frame (see [`Frame`]): its pose against the newest keyframe, a new

@@ -20,7 +20,6 @@
 //! (NaN, which the BA skips); a prior with fewer than half its cells usable is
 //! rejected.
 
-use super::Tracker;
 use crate::ba::Keyframe;
 
 /// What a depth prior callback wrote.
@@ -109,7 +108,7 @@ pub(super) struct DepthPriors {
     buf: Vec<f32>,
     /// Keyframes whose depth prior could not be computed or was rejected (kept without).
     failures: usize,
-    /// See [`Tracker::prior_scales`].
+    /// See [`super::Tracker::prior_scales`].
     scales: Vec<f64>,
 }
 
@@ -221,7 +220,7 @@ impl DepthPriors {
 
     /// Records the metric scale of keyframe `kf` leaving the window, over the cells
     /// `weighed` (those an edge of it weighs), if its prior is metric: the median of the
-    /// map's disparity over the prior's (see [`Tracker::prior_scales`]).
+    /// map's disparity over the prior's (see [`super::Tracker::prior_scales`]).
     pub(super) fn record_scale(&mut self, kf: &Keyframe, weighed: &[bool]) {
         if self.kind != Some(DepthPriorKind::Metric) {
             return;
@@ -248,23 +247,6 @@ impl DepthPriors {
     /// Keyframes whose depth prior could not be computed or was rejected.
     pub(super) fn failures(&self) -> usize {
         self.failures
-    }
-}
-
-impl Tracker {
-    /// Gives the newest keyframe its disparity prior.
-    pub(super) fn set_newest_prior(&mut self, prior: Option<Vec<f64>>) {
-        if let Some(kf) = self.window.graph.keyframes.last_mut() {
-            kf.disparity_prior = prior;
-        }
-    }
-
-    /// Per keyframe that left the window with a metric depth prior, in order, the
-    /// median over its estimated cells of the map's disparity over the prior's: 1 where
-    /// the map has the prior's metric scale, above 1 where it is smaller. It measures
-    /// the scale where the trajectory cannot (a camera turning in place).
-    pub fn prior_scales(&self) -> &[f64] {
-        self.priors.scales()
     }
 }
 

@@ -7,7 +7,8 @@
 //! included) to keyframes within `window.proximity_nms` of each other. Neighbours are linked
 //! already and never past `window.max_edges`.
 
-use super::Tracker;
+use super::config::WindowConfig;
+use super::keyframe_window::KeyframeWindow;
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
 use rvipe_calib::{Pinhole, Se3};
@@ -59,17 +60,16 @@ pub(super) fn flow_between(
     (valid > 0 && 4 * valid >= sampled).then(|| sum / valid as f64)
 }
 
-impl Tracker {
+impl KeyframeWindow {
     /// Links the newest keyframe to the older window keyframes it sees from nearby;
     /// returns how many pairs it linked.
-    pub(super) fn link_proximate(&mut self) -> usize {
-        let c = self.config;
-        let graph = &self.window.graph;
+    pub(super) fn link_proximate(&mut self, c: &WindowConfig) -> usize {
+        let graph = &self.graph;
         let Some(newest) = graph.keyframes.len().checked_sub(1) else {
             return 0;
         };
-        let gap = c.window.neighbours + 1;
-        if c.window.proximity_max == 0 || newest < gap {
+        let gap = c.neighbours + 1;
+        if c.proximity_max == 0 || newest < gap {
             return 0;
         }
         // Keyframes the newest one is linked to already (neighbours, co-visibility).
@@ -86,7 +86,7 @@ impl Tracker {
                 let back = flow_distance(graph, k, newest)?;
                 Some((k, 0.5 * (there + back)))
             })
-            .filter(|&(_, d)| d < c.window.proximity_flow)
+            .filter(|&(_, d)| d < c.proximity_flow)
             .collect();
         candidates.sort_by(|a, b| a.1.total_cmp(&b.1));
         // Only the links past the neighbours suppress: the neighbours sit next to the
@@ -97,18 +97,13 @@ impl Tracker {
             .collect();
         let mut linked = 0;
         for (k, _) in candidates {
-            if linked == c.window.proximity_max
-                || self.window.graph.edges.len() + 2 > c.window.max_edges
-            {
+            if linked == c.proximity_max || self.graph.edges.len() + 2 > c.max_edges {
                 break;
             }
-            if chosen
-                .iter()
-                .any(|&o| o.abs_diff(k) <= c.window.proximity_nms)
-            {
+            if chosen.iter().any(|&o| o.abs_diff(k) <= c.proximity_nms) {
                 continue;
             }
-            self.window.link_both_ways(newest, k);
+            self.link_both_ways(newest, k);
             chosen.push(k);
             linked += 1;
         }
@@ -120,6 +115,12 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::ba::Keyframe;
+    use crate::tracker::Tracker;
+
+    /// The pairs the newest keyframe of `t`'s window links.
+    fn links(t: &mut Tracker) -> usize {
+        t.window.link_proximate(&t.config.window)
+    }
     use crate::tracker::{TrackerConfig, WindowConfig};
     use nalgebra::Vector6;
 
@@ -171,7 +172,7 @@ mod tests {
         // Distances 12·|Δx| grid pixels: 0.6, 1.2, 6.0, 12, 14.4 (5 is the neighbour).
         // 0 is the nearest; 1 lies next to it (suppressed); 2 is two away.
         let mut t = window(&x, config);
-        assert_eq!(t.link_proximate(), 2);
+        assert_eq!(links(&mut t), 2);
         assert_eq!(pairs(&t), [(6, 0), (0, 6), (6, 2), (2, 6)]);
         // Without suppression, all three under the threshold, the nearest first.
         let mut t = window(
@@ -184,7 +185,7 @@ mod tests {
                 ..config
             },
         );
-        assert_eq!(t.link_proximate(), 3);
+        assert_eq!(links(&mut t), 3);
         assert_eq!(pairs(&t)[2..4], [(6, 1), (1, 6)]);
         // At most proximity_max of them.
         let one = TrackerConfig {
@@ -194,7 +195,7 @@ mod tests {
             },
             ..config
         };
-        assert_eq!(window(&x, one).link_proximate(), 1);
+        assert_eq!(links(&mut window(&x, one)), 1);
         // Never past the edge budget; off with proximity_max 0.
         let budget = TrackerConfig {
             window: WindowConfig {
@@ -203,7 +204,7 @@ mod tests {
             },
             ..config
         };
-        assert_eq!(window(&x, budget).link_proximate(), 0);
+        assert_eq!(links(&mut window(&x, budget)), 0);
         let off = TrackerConfig {
             window: WindowConfig {
                 proximity_max: 0,
@@ -211,6 +212,6 @@ mod tests {
             },
             ..config
         };
-        assert_eq!(window(&x, off).link_proximate(), 0);
+        assert_eq!(links(&mut window(&x, off)), 0);
     }
 }

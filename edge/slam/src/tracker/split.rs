@@ -1,8 +1,6 @@
 //! Where a keyframe's work goes: the time each part of a keyframe's commit took, read
-//! from a clock the caller hands in ([`Tracker::set_clock`]; the tracker has none of
+//! from a clock the caller hands in ([`super::Tracker::set_clock`]; the tracker has none of
 //! its own and times nothing without one).
-
-use super::Tracker;
 
 /// A monotonic clock in nanoseconds (e.g. `CLOCK_MONOTONIC`).
 pub type Clock = fn() -> u64;
@@ -82,7 +80,7 @@ pub(super) struct SplitTimer {
     last_ns: u64,
     current: KeyframeSplit,
     /// The last keyframe's split, once one was timed.
-    pub(super) done: Option<KeyframeSplit>,
+    done: Option<KeyframeSplit>,
 }
 
 impl SplitTimer {
@@ -109,20 +107,18 @@ impl SplitTimer {
     }
 }
 
-impl Tracker {
-    /// Sets (or removes) the clock that times the parts of each keyframe's commit
-    /// ([`Self::keyframe_split`]).
-    pub fn set_clock(&mut self, clock: Option<Clock>) {
-        self.split = SplitTimer {
+impl SplitTimer {
+    /// A timer reading `clock` (none: nothing is timed).
+    pub(super) fn with_clock(clock: Option<Clock>) -> Self {
+        Self {
             clock,
-            ..SplitTimer::default()
-        };
+            ..Self::default()
+        }
     }
 
-    /// How the newest keyframe's commit split into parts (with a clock set, once a
-    /// keyframe after the first was committed).
-    pub fn keyframe_split(&self) -> Option<KeyframeSplit> {
-        self.split.done
+    /// The newest finished keyframe's split.
+    pub(super) fn done(&self) -> Option<KeyframeSplit> {
+        self.done
     }
 }
 

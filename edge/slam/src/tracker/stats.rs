@@ -1,7 +1,5 @@
 //! The tracker's counters in one place ([`super::Tracker::stats`]).
 
-use super::Tracker;
-
 /// What the tracker has counted so far (since it was created).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
@@ -32,26 +30,4 @@ pub struct TrackerStats {
     pub refresh_kept_cells: usize,
     /// Keyframes whose BA the budget cut short.
     pub ba_cut_keyframes: usize,
-}
-
-impl Tracker {
-    /// Every counter at once.
-    pub fn stats(&self) -> TrackerStats {
-        let (refreshed_cells, refresh_kept_cells) = self.refresh.cells();
-        TrackerStats {
-            frames: self.frames,
-            keyframes: self.keyframe_count(),
-            unposed_frames: self.poses.unposed(),
-            lost_frames: self.poses.lost(),
-            feature_failures: self.features.failures(),
-            prior_failures: self.priors.failures(),
-            covisibility_links: self.covis_links,
-            proximity_links: self.proximity_links,
-            anchor_links: self.anchors.linked(),
-            anchors: self.anchors.stored(),
-            refreshed_cells,
-            refresh_kept_cells,
-            ba_cut_keyframes: self.ba_cut,
-        }
-    }
 }
