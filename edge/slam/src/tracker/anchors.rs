@@ -14,11 +14,12 @@
 //! window's fixed ones (then neither end of it can move). An anchor's edges out of it
 //! give no weight to the cells it never estimated.
 
-use super::Tracker;
-use super::keyframe_window::unmeasured_edge;
+use super::config::TrackerConfig;
+use super::keyframe_window::{KeyframeWindow, unmeasured_edge};
 use super::proximity::flow_between;
-use crate::ba::Graph;
-use crate::ba::{Edge, Keyframe};
+use crate::ba::{Edge, Graph, Keyframe};
+use crate::flow::GrayPyramid;
+use crate::pool::SparePool;
 use rvipe_calib::Se3;
 
 /// The window keyframes held fixed in the solves after the warm-up (gauge).
@@ -103,39 +104,35 @@ impl AnchorStore {
     }
 }
 
-impl Tracker {
-    /// Stores window keyframe 0, about to retire, as an anchor unless one sees nearly
-    /// the same already.
-    pub(super) fn keep_anchor(&mut self) {
-        let c = self.config;
-        let (Some(kf), Some(pyramid)) = (
-            self.window.graph.keyframes.first(),
-            self.window.pyramids.first(),
-        ) else {
-            return;
+impl AnchorStore {
+    /// Whether window keyframe 0 of `window`, about to retire, is to be stored as an
+    /// anchor: not before the warm-up's keyframes have left, not where one sees nearly
+    /// the same already; past the capacity the anchor unused longest (never one a live
+    /// link needs) makes room, and without one to go it is not stored.
+    pub fn make_room(&mut self, window: &KeyframeWindow, c: &TrackerConfig) -> bool {
+        let (Some(kf), Some(_)) = (window.graph.keyframes.first(), window.pyramids.first()) else {
+            return false;
         };
-        let number = self.window.retired.len();
+        let number = window.retired.len();
         // The warm-up's keyframes, solved from identity poses and one constant
         // disparity, are no reference (measured: docs/design-notes.md).
         if c.anchors.count == 0 || number < c.window.warmup {
-            return;
+            return false;
         }
-        let redundant = self.anchors.stored.iter().any(|a| {
+        let redundant = self.stored.iter().any(|a| {
             let d = mutual_flow(
-                &self.window.graph,
+                &window.graph,
                 (&kf.camera_from_world, &kf.disparity),
                 a.view(),
             );
             d.is_some_and(|d| d < c.anchors.spacing)
         });
         if redundant {
-            return;
+            return false;
         }
-        if self.anchors.stored.len() >= c.anchors.count {
-            // The one unused longest, never one a live link needs.
-            let links = &self.anchors.links;
+        if self.stored.len() >= c.anchors.count {
+            let links = &self.links;
             let Some(out) = self
-                .anchors
                 .stored
                 .iter()
                 .enumerate()
@@ -143,20 +140,30 @@ impl Tracker {
                 .min_by_key(|(_, a)| a.last_used)
                 .map(|(i, _)| i)
             else {
-                return;
+                return false;
             };
-            self.anchors.stored.remove(out);
+            self.stored.remove(out);
         }
+        true
+    }
+
+    /// Stores window keyframe 0 of `window` as an anchor, `weighed` its cells that an
+    /// edge estimated (after [`Self::make_room`] said so).
+    pub fn store(&mut self, window: &KeyframeWindow, weighed: Vec<bool>) {
+        let (Some(kf), Some(pyramid)) = (window.graph.keyframes.first(), window.pyramids.first())
+        else {
+            return;
+        };
         let Some(level) = pyramid.levels.first() else {
             return;
         };
-        let weighed = self.weighed_cells(0);
+        let number = window.retired.len();
         let grey = level
             .data
             .iter()
             .map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8)
             .collect();
-        self.anchors.stored.push(Anchor {
+        self.stored.push(Anchor {
             number,
             camera_from_world: kf.camera_from_world,
             disparity: kf.disparity.clone(),
@@ -168,16 +175,14 @@ impl Tracker {
 
     /// Links the newest keyframe both ways to the nearest anchor it sees from nearby;
     /// returns how many pairs it linked (0 or 1).
-    pub(super) fn link_anchor(&mut self) -> usize {
-        let c = self.config;
-        let g = &self.window.graph;
+    pub fn link(&mut self, window: &KeyframeWindow, c: &TrackerConfig) -> usize {
+        let g = &window.graph;
         let Some(newest) = g.keyframes.last() else {
             return 0;
         };
-        let retired = self.window.retired.len();
+        let retired = window.retired.len();
         let view = (&newest.camera_from_world, &newest.disparity[..]);
         let nearest = self
-            .anchors
             .stored
             .iter_mut()
             .filter(|a| a.number + c.window.size <= retired)
@@ -190,44 +195,43 @@ impl Tracker {
         let keyframe = retired + g.keyframes.len() - 1;
         anchor.last_used = keyframe;
         let n = g.pixels();
-        self.anchors.links.push(AnchorLink {
+        self.links.push(AnchorLink {
             anchor: anchor.number,
             keyframe,
             edges: [unmeasured_edge(0, 0, n), unmeasured_edge(0, 0, n)],
         });
-        if self.anchors.links.len() > c.anchors.links {
-            self.anchors.links.remove(0);
+        if self.links.len() > c.anchors.links {
+            self.links.remove(0);
         }
         1
     }
 
     /// Puts the anchors of the live links in front of the window (their pyramids
     /// rebuilt) and their edges at the end of the graph's; returns how many anchors.
-    /// Until [`Self::detach_anchors`], window keyframe `k` is graph keyframe `k + a`.
-    pub(super) fn attach_anchors(&mut self) -> usize {
-        let base = self.window.retired.len();
-        let live = base + WINDOW_FIXED..base + self.window.graph.keyframes.len();
-        self.anchors.links.retain(|l| live.contains(&l.keyframe));
+    /// Until [`Self::detach`], window keyframe `k` is graph keyframe `k + a`. The
+    /// pyramids, of `size` (width, height) and `levels` levels, come from `spare`.
+    pub fn attach(
+        &mut self,
+        window: &mut KeyframeWindow,
+        spare: &mut SparePool<GrayPyramid>,
+        size: (usize, usize),
+        levels: usize,
+    ) -> usize {
+        let base = window.retired.len();
+        let live = base + WINDOW_FIXED..base + window.graph.keyframes.len();
+        self.links.retain(|l| live.contains(&l.keyframe));
         let mut keyframes = Vec::new();
         let mut pyramids = Vec::new();
-        for l in &self.anchors.links {
-            if self.anchors.attached.contains(&l.anchor) {
+        for l in &self.links {
+            if self.attached.contains(&l.anchor) {
                 continue;
             }
-            let Some(a) = self
-                .anchors
-                .stored
-                .iter_mut()
-                .find(|a| a.number == l.anchor)
-            else {
+            let Some(a) = self.stored.iter_mut().find(|a| a.number == l.anchor) else {
                 continue;
             };
-            let mut pyramid = self.spare_pyramids.take_or_default();
-            if pyramid
-                .build(&a.grey, self.width, self.height, self.config.flow.levels)
-                .is_err()
-            {
-                self.spare_pyramids.give(pyramid);
+            let mut pyramid = spare.take_or_default();
+            if pyramid.build(&a.grey, size.0, size.1, levels).is_err() {
+                spare.give(pyramid);
                 continue;
             }
             pyramids.push(pyramid);
@@ -237,21 +241,21 @@ impl Tracker {
                 disparity_prior: None,
                 embeddings: None,
             });
-            self.anchors.attached.push(l.anchor);
+            self.attached.push(l.anchor);
         }
-        let count = self.anchors.attached.len();
+        let count = self.attached.len();
         // Links whose anchor could not come stay out of this solve.
-        for e in self.window.graph.edges.iter_mut() {
+        for e in window.graph.edges.iter_mut() {
             e.i += count;
             e.j += count;
         }
-        for l in self.anchors.links.iter_mut() {
-            let Some(slot) = self.anchors.attached.iter().position(|&n| n == l.anchor) else {
+        for l in self.links.iter_mut() {
+            let Some(slot) = self.attached.iter().position(|&n| n == l.anchor) else {
                 continue;
             };
-            let window = l.keyframe - base + count;
-            for (edge, (i, j)) in l.edges.iter_mut().zip([(slot, window), (window, slot)]) {
-                self.window.graph.edges.push(Edge {
+            let own = l.keyframe - base + count;
+            for (edge, (i, j)) in l.edges.iter_mut().zip([(slot, own), (own, slot)]) {
+                window.graph.edges.push(Edge {
                     i,
                     j,
                     target: std::mem::take(&mut edge.target),
@@ -259,20 +263,19 @@ impl Tracker {
                 });
             }
         }
-        self.window.graph.keyframes.splice(0..0, keyframes);
-        self.window.pyramids.splice(0..0, pyramids);
+        window.graph.keyframes.splice(0..0, keyframes);
+        window.pyramids.splice(0..0, pyramids);
         count
     }
 
     /// Takes the weight off the cells of the attached anchors' edges out of them that
     /// were not estimated (see `Anchor::weighed`); after every flow refresh.
-    pub(super) fn mask_anchor_edges(&mut self) {
-        for e in self.window.graph.edges.iter_mut() {
+    pub fn mask_edges(&self, graph: &mut Graph) {
+        for e in graph.edges.iter_mut() {
             let Some(a) = self
-                .anchors
                 .attached
                 .get(e.i)
-                .and_then(|n| self.anchors.stored.iter().find(|a| a.number == *n))
+                .and_then(|n| self.stored.iter().find(|a| a.number == *n))
             else {
                 continue;
             };
@@ -284,23 +287,22 @@ impl Tracker {
         }
     }
 
-    /// Undoes [`Self::attach_anchors`]: the anchors' edges (with their new targets) and
-    /// disparities go back to the links and anchors, their pyramids to the spares.
-    pub(super) fn detach_anchors(&mut self) {
-        let attached = std::mem::take(&mut self.anchors.attached);
+    /// Undoes [`Self::attach`]: the anchors' edges (with their new targets) and
+    /// disparities go back to the links and anchors, their pyramids to `spare`.
+    pub fn detach(&mut self, window: &mut KeyframeWindow, spare: &mut SparePool<GrayPyramid>) {
+        let attached = std::mem::take(&mut self.attached);
         let count = attached.len();
         if count == 0 {
             return;
         }
-        let first = self
-            .window
+        let first = window
             .graph
             .edges
             .iter()
             .position(|e| e.i < count || e.j < count)
-            .unwrap_or(self.window.graph.edges.len());
-        let mut back = self.window.graph.edges.split_off(first).into_iter();
-        for l in self.anchors.links.iter_mut() {
+            .unwrap_or(window.graph.edges.len());
+        let mut back = window.graph.edges.split_off(first).into_iter();
+        for l in self.links.iter_mut() {
             if !attached.contains(&l.anchor) {
                 continue;
             }
@@ -311,16 +313,16 @@ impl Tracker {
         }
         for (number, kf) in attached
             .into_iter()
-            .zip(self.window.graph.keyframes.drain(..count))
+            .zip(window.graph.keyframes.drain(..count))
         {
-            if let Some(a) = self.anchors.stored.iter_mut().find(|a| a.number == number) {
+            if let Some(a) = self.stored.iter_mut().find(|a| a.number == number) {
                 a.disparity = kf.disparity;
             }
         }
-        for pyramid in self.window.pyramids.drain(..count) {
-            self.spare_pyramids.give(pyramid);
+        for pyramid in window.pyramids.drain(..count) {
+            spare.give(pyramid);
         }
-        for e in self.window.graph.edges.iter_mut() {
+        for e in window.graph.edges.iter_mut() {
             e.i -= count;
             e.j -= count;
         }
@@ -331,6 +333,7 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::flow::GrayPyramid;
+    use crate::tracker::Tracker;
     use crate::tracker::{AnchorConfig, TrackerConfig, WindowConfig};
     use nalgebra::Vector6;
     use rvipe_calib::Pinhole;
@@ -362,6 +365,18 @@ mod tests {
         }
         t.window.retired = vec![(0.0, Se3::identity()); retired];
         t
+    }
+
+    /// Links `t`'s newest keyframe to an anchor, as a new keyframe's commit does.
+    fn link(t: &mut Tracker) -> usize {
+        t.anchors.link(&t.window, &t.config)
+    }
+
+    /// Attaches `t`'s linked anchors, as a new keyframe's solves do.
+    fn attach(t: &mut Tracker) -> usize {
+        let levels = t.config.flow.levels;
+        t.anchors
+            .attach(&mut t.window, &mut t.spare_pyramids, (W * 8, H * 8), levels)
     }
 
     /// Stores window keyframe 0 and takes it out as `slide` would.
@@ -464,7 +479,7 @@ mod tests {
         }
         assert_eq!(t.anchors.stored.len(), 4);
         // 4 retired, window 3: only anchors 0 and 1 left long enough ago; 0 is nearer.
-        assert_eq!(t.link_anchor(), 1);
+        assert_eq!(link(&mut t), 1);
         assert_eq!(
             (t.anchors.links[0].anchor, t.anchors.links[0].keyframe),
             (0, 6)
@@ -472,7 +487,7 @@ mod tests {
         assert_eq!(t.anchors.stored[0].last_used, 6);
         // Too far for anchor_flow: none.
         t.window.graph.keyframes[2].camera_from_world = at(5.0);
-        assert_eq!(t.link_anchor(), 0);
+        assert_eq!(link(&mut t), 0);
         // At most anchor_links live: the oldest goes.
         t.window.graph.keyframes[2].camera_from_world = at(0.3);
         let capped = TrackerConfig {
@@ -483,7 +498,7 @@ mod tests {
             ..config
         };
         t.config = capped;
-        assert_eq!(t.link_anchor(), 1);
+        assert_eq!(link(&mut t), 1);
         assert_eq!(t.anchors.links.len(), 1);
         assert_eq!(t.anchors.links[0].anchor, 1);
     }
@@ -507,9 +522,9 @@ mod tests {
         retire_first(&mut t);
         // Window: 0.5 (number 2), 0.4 (3), 0.0 (4), an edge 4 → 3.
         t.window.link_both_ways(2, 1);
-        assert_eq!(t.link_anchor(), 1, "anchor 0 sees the newest");
+        assert_eq!(link(&mut t), 1, "anchor 0 sees the newest");
         let before = t.window.graph.clone();
-        let attached = t.attach_anchors();
+        let attached = attach(&mut t);
         assert_eq!(attached, 1);
         assert_eq!(t.window.graph.keyframes.len(), 4);
         assert_eq!(t.window.pyramids.len(), 4);
@@ -523,10 +538,10 @@ mod tests {
         // on its edges out of it; the edges into it keep theirs.
         t.window.graph.edges[2].weight[5] = [1.0; 2];
         t.window.graph.edges[3].weight[5] = [1.0; 2];
-        t.mask_anchor_edges();
+        t.anchors.mask_edges(&mut t.window.graph);
         assert_eq!(t.window.graph.edges[2].weight[5], [0.0; 2]);
         assert_eq!(t.window.graph.edges[3].weight[5], [1.0; 2]);
-        t.detach_anchors();
+        t.anchors.detach(&mut t.window, &mut t.spare_pyramids);
         assert_eq!(t.window.graph, before, "the window as it was");
         assert_eq!(t.window.pyramids.len(), 3);
         assert_eq!(t.anchors.links[0].edges[0].target[5], [7.0, 8.0]);
@@ -539,7 +554,7 @@ mod tests {
         // A link whose keyframe became one of the window's fixed ones leaves.
         retire_first(&mut t);
         retire_first(&mut t);
-        assert_eq!(t.attach_anchors(), 0);
+        assert_eq!(attach(&mut t), 0);
         assert!(t.anchors.links.is_empty());
     }
 }

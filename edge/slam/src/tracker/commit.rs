@@ -217,7 +217,7 @@ impl Tracker {
         if self.initialised {
             self.covis_links += self.window.link_covisible(&self.config.window);
             self.proximity_links += self.window.link_proximate(&self.config.window);
-            let linked = self.link_anchor();
+            let linked = self.anchors.link(&self.window, &self.config);
             self.anchors.count_links(linked);
         }
         self.split.lap(KeyframePart::Link);
@@ -242,10 +242,17 @@ impl Tracker {
                 self.calibration.checked(check);
                 self.split.lap(KeyframePart::Warmup);
             }
-            let attached = self.attach_anchors();
+            let size = (self.width, self.height);
+            let attached = self.anchors.attach(
+                &mut self.window,
+                &mut self.spare_pyramids,
+                size,
+                self.config.flow.levels,
+            );
             self.split.lap(KeyframePart::Anchors);
             let refined = self.refine_newest(newest + attached);
-            self.detach_anchors();
+            self.anchors
+                .detach(&mut self.window, &mut self.spare_pyramids);
             self.split.lap(KeyframePart::Anchors);
             let cut = refined?;
             self.ba_cut += usize::from(cut);
@@ -274,7 +281,7 @@ impl Tracker {
             }
             self.refresh
                 .run(&mut self.window, newest.saturating_sub(1))?;
-            self.mask_anchor_edges();
+            self.anchors.mask_edges(&mut self.window.graph);
             self.split.lap(KeyframePart::Refresh);
             cut |= self.solve(self.config.ba.iterations, WINDOW_FIXED, true)?;
             self.split.lap(KeyframePart::Solve);

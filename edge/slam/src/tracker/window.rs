@@ -197,6 +197,15 @@ impl Tracker {
         }
     }
 
+    /// Stores window keyframe 0, about to retire, as an anchor unless one sees nearly
+    /// the same already (see [`super::anchors::AnchorStore::make_room`]).
+    pub(super) fn keep_anchor(&mut self) {
+        if self.anchors.make_room(&self.window, &self.config) {
+            let weighed = self.weighed_cells(0);
+            self.anchors.store(&self.window, weighed);
+        }
+    }
+
     /// Measures the second keyframe's edge to the held frames and solves them again
     /// (see [`super::frames::FramePoses::bracket`]; `at_end`: no more keyframes come).
     pub(super) fn bracket_frames(&mut self, at_end: bool) -> Result<(), FlowError> {
