@@ -44,6 +44,9 @@ pub struct IntrinsicsRow {
     pub sigma_pct: Option<f64>,
     /// `|error| / σ` (null without a σ).
     pub error_in_sigma: Option<f64>,
+    /// The larger over cx and cy of `|principal point error| / σ` (null without a σ).
+    #[serde(default)]
+    pub principal_point_error_in_sigma: Option<f64>,
     /// What determined the focal length (`intrinsics.json` `source`), or `failed`.
     pub source: String,
     /// Why the run failed (it then has no estimate).
@@ -78,6 +81,9 @@ pub struct IntrinsicsResult {
     pub failed: usize,
     /// Share of runs with a σ whose error is within 3σ.
     pub within_3_sigma: f64,
+    /// Share of runs with a principal-point σ whose error (both axes) is within 3σ.
+    #[serde(default)]
+    pub principal_point_within_3_sigma: Option<f64>,
 }
 
 fn summary<'a>(rows: impl Iterator<Item = &'a IntrinsicsRow>) -> Option<ErrorSummary> {
@@ -109,6 +115,7 @@ fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<Intr
         principal_point_error_pct: None,
         sigma_pct: None,
         error_in_sigma: None,
+        principal_point_error_in_sigma: None,
         source: "failed".into(),
         failure: Some(format!("{e:#}")),
     };
@@ -132,6 +139,12 @@ fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<Intr
     let error = k.fx / truth.fx - 1.0;
     let pp = (k.cx - truth.cx).abs().max((k.cy - truth.cy).abs()) / k.width as f64;
     let sigma = k.fx_sigma.map(|s| s / k.fx);
+    let pp_in_sigma = match (k.cx_sigma, k.cy_sigma) {
+        (Some(sx), Some(sy)) => {
+            Some(((k.cx - truth.cx).abs() / sx).max((k.cy - truth.cy).abs() / sy))
+        }
+        _ => None,
+    };
     Ok(IntrinsicsRow {
         scene: scene.to_string(),
         fov_deg: fov,
@@ -142,6 +155,7 @@ fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<Intr
         principal_point_error_pct: Some(100.0 * pp),
         sigma_pct: sigma.map(|s| 100.0 * s),
         error_in_sigma: sigma.map(|s| error.abs() / s),
+        principal_point_error_in_sigma: pp_in_sigma,
         source: k.source,
         failure: None,
     })
@@ -150,7 +164,7 @@ fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<Intr
 /// Runs every scene × field of view × seed; prints a row per run, returns the result.
 pub fn intrinsics(b: &IntrinsicsBench) -> Result<IntrinsicsResult> {
     println!(
-        "scene                 fov  seed   true fx      fx   focal err  pp err    σ      err/σ  source"
+        "scene                 fov  seed   true fx      fx   focal err  pp err    σ      err/σ  pp err/σ  source"
     );
     let mut rows = Vec::new();
     for scene in &b.scenes {
@@ -159,7 +173,7 @@ pub fn intrinsics(b: &IntrinsicsBench) -> Result<IntrinsicsResult> {
                 let r = one_run(b, scene, fov, seed)?;
                 let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
                 println!(
-                    "{:20} {:4.0} {:5} {:9.1} {:>7} {:>9}% {:>6}% {:>6}% {:>7}  {}{}",
+                    "{:20} {:4.0} {:5} {:9.1} {:>7} {:>9}% {:>6}% {:>6}% {:>7} {:>9}  {}{}",
                     r.scene,
                     r.fov_deg,
                     r.seed,
@@ -169,6 +183,7 @@ pub fn intrinsics(b: &IntrinsicsBench) -> Result<IntrinsicsResult> {
                     opt(r.principal_point_error_pct),
                     opt(r.sigma_pct),
                     opt(r.error_in_sigma),
+                    opt(r.principal_point_error_in_sigma),
                     r.source,
                     r.failure
                         .as_deref()
@@ -180,6 +195,12 @@ pub fn intrinsics(b: &IntrinsicsBench) -> Result<IntrinsicsResult> {
     }
     let with_sigma: Vec<f64> = rows.iter().filter_map(|r| r.error_in_sigma).collect();
     let within = with_sigma.iter().filter(|&&k| k <= 3.0).count();
+    let pp: Vec<f64> = rows
+        .iter()
+        .filter_map(|r| r.principal_point_error_in_sigma)
+        .collect();
+    let pp_within =
+        (!pp.is_empty()).then(|| pp.iter().filter(|&&k| k <= 3.0).count() as f64 / pp.len() as f64);
     Ok(IntrinsicsResult {
         bench: "intrinsics".into(),
         frames: b.frames,
@@ -190,6 +211,7 @@ pub fn intrinsics(b: &IntrinsicsBench) -> Result<IntrinsicsResult> {
         prior: summary(rows.iter().filter(|r| r.source == "prior")),
         failed: rows.iter().filter(|r| r.failure.is_some()).count(),
         within_3_sigma: within as f64 / with_sigma.len().max(1) as f64,
+        principal_point_within_3_sigma: pp_within,
         rows,
     })
 }

@@ -406,6 +406,13 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
         r.failed,
         100.0 * r.within_3_sigma
     )?;
+    if let Some(share) = r.principal_point_within_3_sigma {
+        writeln!(
+            t,
+            "\nRuns whose principal point lies within 3σ of the truth on both axes (`cx_sigma`, `cy_sigma`): {:.0} %.",
+            100.0 * share
+        )?;
+    }
     Ok(())
 }
 

@@ -182,6 +182,14 @@ pub struct IntrinsicsFile {
     /// seeded, or a score that does not curve).
     #[serde(default)]
     pub fx_sigma: Option<f64>,
+    /// One standard deviation of `cx` and of `cy`, pixels: the calibration's score
+    /// curvature, or the prior's where it kept the image centre; null where unknown
+    /// (given or seeded).
+    #[serde(default)]
+    pub cx_sigma: Option<f64>,
+    /// See `cx_sigma`.
+    #[serde(default)]
+    pub cy_sigma: Option<f64>,
     /// What determined the focal length: `given`, `seeded`, `motion`, `rotation` or
     /// `prior` (the motion did not: the default field of view is kept).
     #[serde(default)]
@@ -193,6 +201,7 @@ impl IntrinsicsFile {
     pub fn of(tracker: &Tracker, width: usize, height: usize) -> Self {
         let k = tracker.intrinsics();
         let sweep = tracker.focal_sweep();
+        let pp_sigma = sweep.and_then(|s| s.principal_point_sigma);
         let source = match sweep {
             _ if tracker.config().calibration.intrinsics.is_some() => "given".to_string(),
             Some(s) => s.observed_by.name().to_string(),
@@ -209,6 +218,8 @@ impl IntrinsicsFile {
             width,
             height,
             fx_sigma: sweep.and_then(|s| s.focal_sigma(k.fx)),
+            cx_sigma: pp_sigma.map(|s| s[0]),
+            cy_sigma: pp_sigma.map(|s| s[1]),
             source,
         }
     }

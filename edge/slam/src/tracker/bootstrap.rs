@@ -12,7 +12,8 @@
 
 use super::correspondence::MIN_WEIGHT;
 use super::observability::{
-    ObservedBy, PRIOR_LOG_FOCAL_SIGMA, Unobserved, log_focal_sigma, unobserved,
+    ObservedBy, PRIOR_LOG_FOCAL_SIGMA, PRIOR_PRINCIPAL_POINT_SHARE, Unobserved,
+    principal_point_sigma, score_sigma, unobserved,
 };
 use super::search::{argmin, parabola_vertex, trimmed_mean};
 use super::{TrackError, Tracker};
@@ -113,7 +114,7 @@ pub struct FocalSweep {
     /// The rotation-only check once the window was first full (none before).
     pub rotation_check: Option<super::rotation::RotationCheck>,
     /// `σ(ln f)` of the sweep's estimate from its score's curvature (none: the score
-    /// does not curve; see [`log_focal_sigma`]).
+    /// does not curve; see [`score_sigma`]).
     #[serde(default)]
     pub log_focal_sigma: Option<f64>,
     /// Why the sweep's estimate was not taken and the prior kept (none: it was taken).
@@ -125,6 +126,12 @@ pub struct FocalSweep {
     /// What determined the focal length in the end.
     #[serde(default)]
     pub observed_by: ObservedBy,
+    /// `σ` of the principal point's `[cx, cy]`, full-resolution pixels: the
+    /// refinement's score curvature along each axis, or the prior's
+    /// ([`PRIOR_PRINCIPAL_POINT_SHARE`] of the image's size) where the refinement did
+    /// not run or its score does not curve.
+    #[serde(default)]
+    pub principal_point_sigma: Option<[f64; 2]>,
 }
 
 impl FocalSweep {
@@ -271,7 +278,7 @@ impl Tracker {
         let mut refinement = Vec::new();
         let window_flow = mean_flow(&self.window.graph);
         let still = window_flow < 0.5 * f64::from(self.config.keyframes.flow);
-        let sigma = log_focal_sigma(&points, step);
+        let sigma = score_sigma(&points, step);
         let why = unobserved(coarse_best, COARSE, sigma);
         let prior = match self.config.calibration.initial_intrinsics {
             Some(k) => [k.cx, k.cy, k.fx.ln()],
@@ -285,6 +292,16 @@ impl Tracker {
             chosen = self.refine_calibration(chosen, iterations, &mut squares, &mut refinement)?;
         }
         let (calibration @ [cx, cy, log_f], _, state) = chosen;
+        let reach = 1.5 * REFINE_PP * w;
+        let size = [w, self.height as f64];
+        let principal_point_sigma = [0, 1].map(|axis| {
+            let s = principal_point_sigma(&refinement, [log_f.exp(), cx, cy], axis, reach);
+            if s.is_finite() {
+                s
+            } else {
+                PRIOR_PRINCIPAL_POINT_SHARE * size[axis]
+            }
+        });
         self.set_calibration(calibration);
         self.restore(&state);
         Ok(FocalSweep {
@@ -303,6 +320,7 @@ impl Tracker {
             } else {
                 ObservedBy::Motion
             },
+            principal_point_sigma: Some(principal_point_sigma),
         })
     }
 

@@ -14,6 +14,11 @@ pub const MAX_LOG_FOCAL_SIGMA: f64 = 0.2;
 /// (focal lengths −35 % to +65 % of the prior's), 2σ.
 pub const PRIOR_LOG_FOCAL_SIGMA: f64 = 0.25;
 
+/// `σ` of a principal-point coordinate the prior keeps at the image centre, as a share
+/// of the image's width (cx) or height (cy): principal points lie within a few percent
+/// of the centre.
+pub const PRIOR_PRINCIPAL_POINT_SHARE: f64 = 0.02;
+
 /// What determined the focal length.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -48,10 +53,11 @@ pub enum Unobserved {
     FlatScore,
 }
 
-/// `σ(ln f)` from sweep points `(ln f, score)` within `reach` of the best one: a least
+/// `σ` of a calibration coordinate from points `(coordinate, score)` within `reach` of
+/// the best one (`ln f` for the focal sweep, pixels for the principal point): a least
 /// squares parabola through them; infinite where it does not curve upwards or fewer
 /// than three points are in reach.
-pub fn log_focal_sigma(points: &[(f64, f64)], reach: f64) -> f64 {
+pub fn score_sigma(points: &[(f64, f64)], reach: f64) -> f64 {
     let Some(best) = points
         .iter()
         .filter(|p| p.1.is_finite())
@@ -73,6 +79,20 @@ pub fn log_focal_sigma(points: &[(f64, f64)], reach: f64) -> f64 {
     // The vertex's score, never below half the best point's (a steep fit's overshoot).
     let s0 = (c - b * b / (4.0 * a)).max(0.5 * best.1);
     (SCORE_RISE_PER_SIGMA * s0 / a).sqrt()
+}
+
+/// `σ` of principal-point coordinate `axis` (0: cx, 1: cy), pixels, from the
+/// refinement's candidates `[f, cx, cy, score]` that share the `chosen` `[f, cx, cy]`'s
+/// other two coordinates, within `reach` pixels (see [`score_sigma`]).
+pub fn principal_point_sigma(tried: &[[f64; 4]], chosen: [f64; 3], axis: usize, reach: f64) -> f64 {
+    let same = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1.0);
+    let other = 2 - axis;
+    let points: Vec<(f64, f64)> = tried
+        .iter()
+        .filter(|t| same(t[0], chosen[0]) && same(t[other], chosen[other]))
+        .map(|t| (t[1 + axis], t[3]))
+        .collect();
+    score_sigma(&points, reach)
 }
 
 /// `[a, b, c]` of `a x² + b x + c` fitted to `points` by least squares (none with fewer
@@ -117,20 +137,35 @@ mod tests {
                 (x, 4.0 * (x - 0.1).powi(2) + 1.0)
             })
             .collect();
-        let s = log_focal_sigma(&points, 0.2);
+        let s = score_sigma(&points, 0.2);
         assert!((s - 0.25).abs() < 1e-9, "{s}");
         // Four times the curvature: half the σ.
         let steep: Vec<(f64, f64)> = points.iter().map(|p| (p.0, 4.0 * p.1 - 3.0)).collect();
-        assert!((log_focal_sigma(&steep, 0.2) - 0.125).abs() < 1e-9);
+        assert!((score_sigma(&steep, 0.2) - 0.125).abs() < 1e-9);
     }
 
     #[test]
     fn a_flat_or_falling_score_has_no_finite_sigma() {
         let flat: Vec<(f64, f64)> = (0..5).map(|k| (f64::from(k), 2.0)).collect();
-        assert!(log_focal_sigma(&flat, 10.0).is_infinite());
+        assert!(score_sigma(&flat, 10.0).is_infinite());
         let falling: Vec<(f64, f64)> = (0..5).map(|k| (f64::from(k), -f64::from(k))).collect();
-        assert!(log_focal_sigma(&falling, 10.0).is_infinite());
-        assert!(log_focal_sigma(&[(0.0, 1.0), (1.0, 2.0)], 10.0).is_infinite());
+        assert!(score_sigma(&falling, 10.0).is_infinite());
+        assert!(score_sigma(&[(0.0, 1.0), (1.0, 2.0)], 10.0).is_infinite());
+    }
+
+    #[test]
+    fn the_principal_point_sigma_reads_the_candidates_along_its_axis() {
+        // Along cx at f = 500, cy = 240: score 1 + (cx − 320)² / 100; the cy and
+        // other-focal candidates must not enter.
+        let along = |cx: f64| [500.0, cx, 240.0, 1.0 + (cx - 320.0).powi(2) / 100.0];
+        let mut tried: Vec<[f64; 4]> = [310.0, 320.0, 330.0].map(along).to_vec();
+        tried.push([500.0, 320.0, 250.0, 0.1]);
+        tried.push([510.0, 330.0, 240.0, 0.1]);
+        let s = principal_point_sigma(&tried, [500.0, 320.0, 240.0], 0, 15.0);
+        // a = 1/100, s₀ = 1: σ = sqrt(0.25 · 100) = 5 px.
+        assert!((s - 5.0).abs() < 1e-6, "{s}");
+        // Along cy only two candidates share f and cx: unknown.
+        assert!(principal_point_sigma(&tried, [500.0, 320.0, 240.0], 1, 15.0).is_infinite());
     }
 
     #[test]

@@ -10,7 +10,7 @@
 //! is solved again. Why, with the runs that showed it: `docs/rotation-check.md`.
 
 use super::correspondence::MIN_WEIGHT;
-use super::observability::log_focal_sigma;
+use super::observability::score_sigma;
 use super::search::{argmin, parabola_vertex, trimmed_mean};
 use super::{TrackError, Tracker};
 use crate::ba::Graph;
@@ -169,7 +169,7 @@ fn fit_log_focal_sigma(samples: &Samples, c: [f64; 3]) -> f64 {
             (log_f, score)
         })
         .collect();
-    log_focal_sigma(&points, f64::from(SIGMA_STEPS) * STEP_LOG_F)
+    score_sigma(&points, f64::from(SIGMA_STEPS) * STEP_LOG_F)
 }
 
 /// One axis of the coordinate search: `[cx, cy, ln f]` in grid pixels, its step and
