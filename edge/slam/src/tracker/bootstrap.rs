@@ -127,9 +127,9 @@ pub struct FocalSweep {
     #[serde(default)]
     pub observed_by: ObservedBy,
     /// `σ` of the principal point's `[cx, cy]`, full-resolution pixels: the
-    /// refinement's score curvature along each axis, or the prior's
-    /// ([`PRIOR_PRINCIPAL_POINT_SHARE`] of the image's size) where the refinement did
-    /// not run or its score does not curve.
+    /// refinement's score curvature along each axis combined with the prior's
+    /// ([`PRIOR_PRINCIPAL_POINT_SHARE`] of the image's size; the prior's alone where
+    /// the refinement did not run or its score does not curve).
     #[serde(default)]
     pub principal_point_sigma: Option<[f64; 2]>,
 }
@@ -294,13 +294,12 @@ impl Tracker {
         let (calibration @ [cx, cy, log_f], _, state) = chosen;
         let reach = 1.5 * REFINE_PP * w;
         let size = [w, self.height as f64];
+        // The score's σ combined with the prior's (the refinement leaves an axis at the
+        // centre unless the score gains clearly): (σ_score⁻² + σ_prior⁻²)^(−1/2).
         let principal_point_sigma = [0, 1].map(|axis| {
             let s = principal_point_sigma(&refinement, [log_f.exp(), cx, cy], axis, reach);
-            if s.is_finite() {
-                s
-            } else {
-                PRIOR_PRINCIPAL_POINT_SHARE * size[axis]
-            }
+            let prior = PRIOR_PRINCIPAL_POINT_SHARE * size[axis];
+            (s.powi(-2) + prior.powi(-2)).powf(-0.5)
         });
         self.set_calibration(calibration);
         self.restore(&state);
