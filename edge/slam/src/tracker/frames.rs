@@ -297,8 +297,7 @@ impl FramePoses {
     /// The second edges align with `fine` and `coarse` Gauss–Newton iterations.
     pub fn set_flow_iterations(&mut self, fine: usize, coarse: usize) {
         for w in &mut self.workers {
-            w.aligner.config.iterations = fine;
-            w.aligner.config.coarse_iterations = coarse;
+            w.set_iterations(fine, coarse);
         }
     }
 

@@ -44,6 +44,13 @@ impl FlowWorker {
         }
     }
 
+    /// Aligns with `fine` Gauss–Newton iterations at the finest level and `coarse` at
+    /// each coarser one, each ≥ 1.
+    pub(super) fn set_iterations(&mut self, fine: usize, coarse: usize) {
+        self.aligner.config.iterations = fine;
+        self.aligner.config.coarse_iterations = coarse;
+    }
+
     /// Each job's flow from the reprojection prior under the current estimate. A cell
     /// whose reprojection now lands within `keep_px` grid pixels of its previous target
     /// keeps that target and its weight: the alignment, started there, would end where
@@ -150,8 +157,7 @@ impl EdgeRefresh {
     /// initialised: `flow.iterations` instead of the warm-up's thorough default).
     pub fn set_flow_iterations(&mut self, fine: usize, coarse: usize) {
         for w in &mut self.workers {
-            w.aligner.config.iterations = fine;
-            w.aligner.config.coarse_iterations = coarse;
+            w.set_iterations(fine, coarse);
         }
     }
 
