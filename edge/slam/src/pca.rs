@@ -39,7 +39,7 @@ pub struct Pca {
 }
 
 impl Pca {
-    /// A PCA from its stored parts (as [`crate::map::VoxelMap::save`] writes them):
+    /// A PCA from its stored parts (as [`crate::map::VoxelMap::encode`] writes them):
     /// `basis` is `variance.len() × mean.len()`.
     pub fn from_parts(
         mean: Vec<f32>,

@@ -11,12 +11,13 @@
 //! choose the intrinsics.
 
 use super::correspondence::MIN_WEIGHT;
+use super::error::TrackError;
 use super::observability::{
     ObservedBy, PRIOR_LOG_FOCAL_SIGMA, PRIOR_PRINCIPAL_POINT_SHARE, Unobserved,
     principal_point_sigma, score_sigma, unobserved,
 };
 use super::search::{argmin, parabola_vertex, trimmed_mean};
-use super::{TrackError, Tracker};
+use super::solver::{SolveRequest, WindowSolve};
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
 use crate::kernel::Kernel;
@@ -151,7 +152,7 @@ impl FocalSweep {
     }
 }
 
-impl Tracker {
+impl WindowSolve<'_> {
     /// Focal length `exp(ln f)` with the principal point at the image centre.
     fn centred(&self, log_f: f64) -> Calibration {
         [
@@ -195,20 +196,18 @@ impl Tracker {
         self.set_calibration(calibration);
         // Geman–McClure (Huber at 0.5 px let the walking scenes' people pull the focal
         // length 14–21% low).
-        let sweep_kernel = Kernel::Barron {
-            alpha: -2.0,
-            scale_px: self.config.calibration.sweep_scale_px,
+        let request = SolveRequest {
+            kernel: Kernel::Barron {
+                alpha: -2.0,
+                scale_px: self.config.calibration.sweep_scale_px,
+            },
+            // Every candidate runs all its iterations, so their errors compare.
+            min_decrease: 0.0,
+            // Nor does one candidate's dynamic evidence weigh the next's.
+            dynamic_cells: false,
+            ..self.request(iterations, 1)
         };
-        let own = std::mem::replace(&mut self.config.ba.kernel, sweep_kernel);
-        // Every candidate runs all its iterations, so their errors compare.
-        let min_decrease = std::mem::replace(&mut self.config.ba.min_decrease, 0.0);
-        // Nor does one candidate's dynamic evidence weigh the next's.
-        let dynamic = std::mem::replace(&mut self.config.ba.dynamic_cells, false);
-        let solved = self.solve(iterations, 1, false);
-        self.config.ba.kernel = own;
-        self.config.ba.min_decrease = min_decrease;
-        self.config.ba.dynamic_cells = dynamic;
-        solved?;
+        self.solve(request)?;
         Ok((trimmed_error(&self.window.graph, squares), self.snapshot()))
     }
 
@@ -218,7 +217,7 @@ impl Tracker {
     /// keeping the better (why: docs/design-notes.md); the fine ones start from the
     /// best coarse solution.
     pub(super) fn bootstrap_focal(&mut self, iterations: usize) -> Result<FocalSweep, TrackError> {
-        self.refresh.run(&mut self.window, 0)?;
+        self.refresh.run(self.window, 0)?;
         let start = self.snapshot();
         let w = self.width as f64;
         let focal_of = |fov_deg: f64| 0.5 * w / (0.5 * fov_deg.to_radians()).tan();
@@ -342,10 +341,10 @@ impl Tracker {
     ) -> Result<Solved, TrackError> {
         let pp_step = REFINE_PP * self.width as f64;
         let steps = [pp_step, pp_step, REFINE_LOG_F];
-        let mut solve = |tracker: &mut Self, from: &Solved, axis: usize, delta: f64| {
+        let mut solve = |parts: &mut Self, from: &Solved, axis: usize, delta: f64| {
             let mut at = from.0;
             at[axis] += delta;
-            let (score, state) = tracker.solve_at(at, &from.2, iterations, squares)?;
+            let (score, state) = parts.solve_at(at, &from.2, iterations, squares)?;
             tried.push([at[2].exp(), at[0], at[1], score]);
             Ok::<Solved, TrackError>((at, score, state))
         };

@@ -3,10 +3,14 @@
 
 use super::anchors::WINDOW_FIXED;
 use super::correspondence::MIN_CELLS;
+use super::engine::Tracker;
+use super::error::TrackError;
 use super::frames::PoseContext;
 use super::front::{FrameBuffers, Measurement};
+use super::input::FeatureFn;
+use super::prior::DepthFn;
 use super::split::KeyframePart;
-use super::{DepthFn, FeatureFn, FrameResult, TrackError, Tracker, TrackingState};
+use super::state::{FrameResult, TrackingState};
 use rvipe_calib::Se3;
 
 impl Tracker {
@@ -148,23 +152,23 @@ impl Tracker {
     pub(super) fn warm_up(&mut self) -> Result<(), TrackError> {
         let unknown = self.config.calibration.intrinsics.is_none();
         if unknown && self.config.calibration.focal_sweep {
-            let sweep = self.bootstrap_focal(self.config.calibration.sweep_iterations)?;
+            let iterations = self.config.calibration.sweep_iterations;
+            let sweep = self.window_solve().bootstrap_focal(iterations)?;
             self.calibration.swept(sweep);
         }
-        let kernel = self.config.ba.kernel;
         for round in 0..4 {
             self.refresh.run(&mut self.window, 0)?;
+            let mut parts = self.window_solve();
+            let mut request = parts.request(30, 1);
             // The first round with a redescending kernel: the motion nearest to none,
             // not the strongest flow, wins (`ba.warmup_gm_px`).
-            if round == 0 && self.config.ba.warmup_gm_px > 0.0 {
-                self.config.ba.kernel = crate::kernel::Kernel::Barron {
+            if round == 0 && parts.config.ba.warmup_gm_px > 0.0 {
+                request.kernel = crate::kernel::Kernel::Barron {
                     alpha: -2.0,
-                    scale_px: self.config.ba.warmup_gm_px,
+                    scale_px: parts.config.ba.warmup_gm_px,
                 };
             }
-            let solved = self.solve(30, 1, false);
-            self.config.ba.kernel = kernel;
-            solved?;
+            parts.solve(request)?;
         }
         let cells = self.window.graph.pixels();
         self.features
@@ -238,7 +242,7 @@ impl Tracker {
                 .calibration
                 .rotation_check_due(&self.config, self.window.graph.keyframes.len())
             {
-                let check = self.check_rotation()?;
+                let check = self.window_solve().check_rotation()?;
                 self.calibration.checked(check);
                 self.split.lap(KeyframePart::Warmup);
             }
@@ -255,7 +259,7 @@ impl Tracker {
                 .detach(&mut self.window, &mut self.spare_pyramids);
             self.split.lap(KeyframePart::Anchors);
             let cut = refined?;
-            self.ba_cut += usize::from(cut);
+            self.solver.count_cut(cut);
             self.bracket_frames(false)?;
             self.split.lap(KeyframePart::Frames);
         }
@@ -276,7 +280,7 @@ impl Tracker {
     fn refine_newest(&mut self, newest: usize) -> Result<bool, TrackError> {
         let mut cut = false;
         for round in 0..self.config.ba.refine_rounds.max(1) {
-            if round > 0 && (cut || self.budget.as_mut().is_some_and(|b| (b.0)())) {
+            if round > 0 && (cut || self.solver.budget_spent()) {
                 return Ok(true);
             }
             self.refresh

@@ -1,8 +1,8 @@
 //! A keyframe's dense features: taken from the caller, checked, compressed by the PCA
 //! once it exists; the PCA fitted on the warm-up keyframes; mean cell colours.
 
-use super::FeatureFn;
 use super::config::FeatureConfig;
+use super::input::FeatureFn;
 use crate::ba::{Embeddings, Keyframe};
 use crate::pca::{Pca, PcaError};
 

@@ -3,20 +3,19 @@
 //! Each frame is first *measured* against the newest keyframe ([`FrameFront::measure`]:
 //! the motion check from the identity prior, the mean flow, and after the warm-up the
 //! frame's pose against that keyframe alone) and then *committed* to the tracker
-//! ([`Tracker::commit`]): held for the full-rate trajectory, or made a keyframe, which
-//! runs the flow refresh and BA. [`Tracker::process`] does both in turn. A caller that
+//! ([`Tracker::commit`](crate::tracker::Tracker::commit)): held for the full-rate trajectory, or made a keyframe, which
+//! runs the flow refresh and BA. [`Tracker::process`](crate::tracker::Tracker::process) does both in turn. A caller that
 //! wants a pose per frame without waiting for the keyframe work measures on its own
 //! thread against a [`KeyframeSnapshot`] and commits on another: frames measured
 //! against a keyframe that is no longer the newest when they are committed stay frames
 //! (their edge is to that keyframe; the next keyframe's edge comes as for any frame).
 
+use super::config::{KeyframeConfig, TrackerConfig};
 use super::correspondence::{Correspondence, MIN_CELLS, MIN_WEIGHT};
+use super::error::TrackError;
 use super::frame_pose::{Anchor, solve_pose};
 use super::frames::FrameObservation;
-use super::{
-    DepthFn, FeatureFn, FrameResult, KeyframeConfig, TrackError, Tracker, TrackerConfig,
-    TrackingState,
-};
+use super::state::{FrameResult, TrackingState};
 use crate::ba::Graph;
 use crate::flow::{AlignerConfig, FlowField, FlowOperator, GrayPyramid, PatchAligner};
 use rvipe_calib::{Pinhole, Se3};
@@ -67,7 +66,7 @@ impl KeyframeSnapshot {
 }
 
 /// The buffers one frame takes through the tracker: its pyramid (build it with
-/// [`FrameBuffers::pyramid_mut`]) and its correspondences. [`Tracker::commit`] hands a
+/// [`FrameBuffers::pyramid_mut`]) and its correspondences. [`Tracker::commit`](crate::tracker::Tracker::commit) hands a
 /// set back for the next frame, so that nothing is allocated per frame.
 #[derive(Debug, Default)]
 pub struct FrameBuffers {
@@ -90,7 +89,7 @@ impl FrameBuffers {
     }
 }
 
-/// A frame measured against a keyframe, to be committed with [`Tracker::commit`].
+/// A frame measured against a keyframe, to be committed with [`Tracker::commit`](crate::tracker::Tracker::commit).
 #[derive(Debug)]
 pub struct Measurement {
     pub(super) frame: FrameObservation,
@@ -220,7 +219,7 @@ impl FrameFront {
         }
     }
 
-    /// `m` (measured by [`Self::measure`]) was queued for [`Tracker::commit`]: if it
+    /// `m` (measured by [`Self::measure`]) was queued for [`Tracker::commit`](crate::tracker::Tracker::commit): if it
     /// proposes a keyframe, the frames after it are measured against it (its pyramid,
     /// its measured pose, the last keyframe's disparity, as the tracker starts a new
     /// keyframe) until the committed keyframe comes back ([`Self::adopt`]). Tracking
@@ -241,7 +240,7 @@ impl FrameFront {
         self.chain.push((kf.number, m.frame.relative));
     }
 
-    /// A keyframe the tracker committed ([`Tracker::keyframe_snapshot`]). Proposals
+    /// A keyframe the tracker committed ([`Tracker::keyframe_snapshot`](crate::tracker::Tracker::keyframe_snapshot)). Proposals
     /// queued after it stay what frames are measured against, re-anchored on its pose,
     /// disparity and intrinsics; where one of them was measured before the warm-up
     /// solve (no pose to chain), frames get no pose until the tracker catches up.
@@ -432,61 +431,9 @@ fn mean_parallax(
     }
 }
 
-impl Tracker {
-    /// A copy of what the frame path needs of the newest keyframe (none before the
-    /// first frame is committed).
-    pub fn keyframe_snapshot(&self) -> Option<KeyframeSnapshot> {
-        let kf = last_keyframe(
-            &self.window.graph,
-            &self.window.pyramids,
-            self.window.retired.len(),
-            self.initialised,
-        )?;
-        Some(KeyframeSnapshot {
-            number: kf.number,
-            pyramid: kf.pyramid.clone(),
-            camera_from_world: kf.camera_from_world,
-            disparity: kf.disparity.to_vec(),
-            intrinsics: kf.intrinsics,
-            grid_width: kf.grid_width,
-            initialised: kf.initialised,
-        })
-    }
-
-    /// The frame in `scratch`, measured and committed.
-    pub(super) fn track(
-        &mut self,
-        timestamp_s: f64,
-        colours: &mut dyn FnMut() -> Vec<[u8; 3]>,
-        features: Option<FeatureFn>,
-        depth: Option<DepthFn>,
-    ) -> Result<FrameResult, TrackError> {
-        let buffers = FrameBuffers {
-            pyramid: std::mem::take(&mut self.scratch),
-            cells: self.poses.take_cells(),
-        };
-        let newest = last_keyframe(
-            &self.window.graph,
-            &self.window.pyramids,
-            self.window.retired.len(),
-            self.initialised,
-        );
-        let measured = match newest {
-            None => Ok(self.front.first(buffers, timestamp_s)),
-            Some(kf) => self.front.measure_against(kf, buffers, timestamp_s),
-        };
-        let (result, back) = self.commit(measured?, colours, features, depth)?;
-        self.scratch = back.pyramid;
-        if back.cells.capacity() > 0 {
-            self.poses.give_cells(back.cells);
-        }
-        Ok(result)
-    }
-}
-
 /// The newest keyframe of a window (`pyramids` in step with `graph.keyframes`) after
 /// `retired` keyframes.
-fn last_keyframe<'a>(
+pub(super) fn last_keyframe<'a>(
     graph: &'a Graph,
     pyramids: &'a [GrayPyramid],
     retired: usize,

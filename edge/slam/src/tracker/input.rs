@@ -1,17 +1,17 @@
 //! What [`super::Tracker::process`] takes: a frame's pixels, its time stamp, and what
 //! it is asked for only when it becomes a keyframe.
 
-use super::DepthFn;
+use super::prior::DepthFn;
 
 /// Computes a keyframe's dense features: fills the buffer with `dim` values per grid
 /// cell (pixel-major, `width/8 · height/8` cells) and returns `dim`, or says why not.
 pub type FeatureFn<'a> = &'a mut dyn FnMut(&mut Vec<f32>) -> Result<usize, String>;
 
-/// A frame's pixels as [`Tracker::process`] takes them.
+/// A frame's pixels as [`Tracker::process`](crate::tracker::Tracker::process) takes them.
 pub enum Pixels<'a> {
     /// RGB, 8 bits per channel, `width·height·3` bytes.
     Rgb(&'a [u8]),
-    /// What [`GrayPyramid::build`] makes of the pixels (intensity in `[0, 1]`,
+    /// What [`GrayPyramid::build`](crate::flow::GrayPyramid::build) makes of the pixels (intensity in `[0, 1]`,
     /// `width·height` values) and the mean colour per grid cell, asked for only when the
     /// frame becomes a keyframe: for a backend that receives the frame prepared by
     /// another process (the same result as the RGB).
@@ -23,7 +23,7 @@ pub enum Pixels<'a> {
     },
 }
 
-/// One frame for [`Tracker::process`]: its pixels, its time stamp (seconds) and what
+/// One frame for [`Tracker::process`](crate::tracker::Tracker::process): its pixels, its time stamp (seconds) and what
 /// the tracker asks for only when it becomes a keyframe (dense features, a depth prior).
 pub struct Frame<'a> {
     /// The pixels.
@@ -59,9 +59,13 @@ impl<'a> Frame<'a> {
     }
 
     /// `depth` is asked for the frame's depth prediction if it becomes a keyframe
-    /// (see [`DepthPriorKind`]).
+    /// (see [`DepthPriorKind`](crate::tracker::DepthPriorKind)).
     pub fn depth(mut self, depth: Option<DepthFn<'a>>) -> Self {
         self.depth = depth;
         self
     }
 }
+
+/// Side of a flow grid cell in input pixels: grid intrinsics scaled by this are the
+/// input frames'.
+pub const GRID_CELL_PX: f64 = 8.0;

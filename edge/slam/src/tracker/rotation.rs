@@ -10,9 +10,11 @@
 //! is solved again. Why, with the runs that showed it: `docs/rotation-check.md`.
 
 use super::correspondence::MIN_WEIGHT;
+use super::error::TrackError;
+use super::input::GRID_CELL_PX;
 use super::observability::score_sigma;
 use super::search::{argmin, parabola_vertex, trimmed_mean};
-use super::{TrackError, Tracker};
+use super::solver::WindowSolve;
 use crate::ba::Graph;
 use nalgebra::{Matrix3, Vector3};
 use rvipe_calib::Pinhole;
@@ -222,7 +224,7 @@ fn fit_rotation(samples: &Samples, start: [f64; 3]) -> ([f64; 3], f64, bool) {
     (c, score, on_edge)
 }
 
-impl Tracker {
+impl WindowSolve<'_> {
     /// The rotation-only check (see the module): where the window's motion is a
     /// rotation, the focal length and principal point that fit it best (a coordinate
     /// search over `cx`, `cy`, `ln f`) replace the current ones and the window is
@@ -242,13 +244,13 @@ impl Tracker {
             let ratio = focal / f0;
             self.window.graph.intrinsics = Pinhole::new(k.fx * ratio, k.fy * ratio, c[0], c[1]);
             for _ in 0..2 {
-                self.refresh.run(&mut self.window, 0)?;
-                self.solve(30, 1, false)?;
+                self.refresh.run(self.window, 0)?;
+                self.solve(self.request(30, 1))?;
             }
         }
         let (before, fitted) = (
-            k.scaled(super::GRID_CELL_PX),
-            Pinhole::new(focal, focal, c[0], c[1]).scaled(super::GRID_CELL_PX),
+            k.scaled(GRID_CELL_PX),
+            Pinhole::new(focal, focal, c[0], c[1]).scaled(GRID_CELL_PX),
         );
         Ok(RotationCheck {
             focal_before: before.fx,

@@ -1,8 +1,10 @@
 //! The sliding window: keyframes coming in, the oldest leaving (with what a map
 //! needs), the frames held before the warm-up, and the end of a sequence.
 
+use super::engine::Tracker;
+use super::error::TrackError;
 use super::frames::PoseContext;
-use super::{RetiredKeyframe, TrackError, Tracker};
+use super::retired::RetiredKeyframe;
 use crate::ba::{Embeddings, Keyframe, StabilityCells, stability_of};
 use crate::flow::FlowError;
 use rvipe_calib::Se3;
