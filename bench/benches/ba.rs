@@ -28,17 +28,23 @@ fn gn_iteration(c: &mut Criterion) {
     let ark = || Kernel::parse("ark").unwrap_or(Kernel::Off);
     // Every embedding term linearised exactly, and every one by the model of the
     // previous linearisation (the same state again: a solve's later iterations at rest).
-    for (name, reuse) in [
+    // Without the `embedding-residual` feature there is no embedding term: one run.
+    #[cfg(feature = "embedding-residual")]
+    let runs = [
         ("ba_gn_iteration_k64_1thread", 0.0),
         (
             "ba_gn_iteration_k64_1thread_embedding_models",
             BaConfig::default().embed_reuse_px,
         ),
-    ] {
+    ];
+    #[cfg(not(feature = "embedding-residual"))]
+    let runs = [("ba_gn_iteration_1thread", 0.0)];
+    for (name, _reuse) in runs {
         let mut ba = BundleAdjuster::new(BaConfig {
             kernel: ark(),
             parallel: false,
-            embed_reuse_px: reuse,
+            #[cfg(feature = "embedding-residual")]
+            embed_reuse_px: _reuse,
             ..BaConfig::default()
         });
         // A solve's start (exact, gives every pixel its model); the timed iterations

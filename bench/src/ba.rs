@@ -2,10 +2,17 @@
 //! window built from simulator ground truth.
 
 use anyhow::{Result, anyhow};
-use rvipe_slam::ba::{BaConfig, BundleAdjuster, Graph};
+use rvipe_slam::ba::{BaConfig, BaReport, BundleAdjuster, Graph};
 use rvipe_slam::kernel::Kernel;
 use rvipe_tests::fixtures::{Setup, add_target_noise, build, perturb};
 use std::time::Instant;
+
+/// `--k`'s default: the embedding term's sizes where the build has it, else none.
+pub const DEFAULT_KS: &str = if cfg!(feature = "embedding-residual") {
+    "64,256"
+} else {
+    "0"
+};
 
 /// What `rvipe-bench ba` measures.
 #[derive(Debug, Clone)]
@@ -75,6 +82,7 @@ pub fn kernel_accuracy(b: &BaBench) -> Result<serde_json::Value> {
         let mut ba = BundleAdjuster::new(BaConfig {
             kernel,
             fixed_poses: 1,
+            #[cfg(feature = "embedding-residual")]
             gamma_embed: 0.0,
             iterations: 10,
             ..BaConfig::default()
@@ -92,6 +100,34 @@ pub fn kernel_accuracy(b: &BaBench) -> Result<serde_json::Value> {
     Ok(serde_json::Value::Array(rows))
 }
 
+/// Of the last linearisation's exact embedding terms, the share whose target cell's
+/// products were kept (0 without the embedding term).
+fn kept_share(ba: &BundleAdjuster) -> f64 {
+    #[cfg(feature = "embedding-residual")]
+    return ba.embedding_cells_kept() as f64 / ba.embedding_counts().0.max(1) as f64;
+    #[cfg(not(feature = "embedding-residual"))]
+    {
+        let _ = ba;
+        0.0
+    }
+}
+
+/// Of a solve's embedding terms, the shares counted by their models and, of the exact
+/// ones, from kept cell products (0 without the embedding term).
+fn model_shares(report: &BaReport) -> (f64, f64) {
+    #[cfg(feature = "embedding-residual")]
+    return (
+        report.embedding_reused as f64
+            / (report.embedding_exact + report.embedding_reused).max(1) as f64,
+        report.embedding_cells_kept as f64 / report.embedding_exact.max(1) as f64,
+    );
+    #[cfg(not(feature = "embedding-residual"))]
+    {
+        let _ = report;
+        (0.0, 0.0)
+    }
+}
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -101,12 +137,22 @@ fn median(v: &mut [f64]) -> f64 {
 pub fn run(b: &BaBench) -> Result<serde_json::Value> {
     let kernel =
         Kernel::parse(&b.kernel).ok_or_else(|| anyhow!("unknown kernel '{}'", b.kernel))?;
+    #[cfg(not(feature = "embedding-residual"))]
+    if let Some(k) = b.ks.iter().find(|&&k| k > 0) {
+        return Err(anyhow!(
+            "--k {k}: this build has no embedding term (0 only; build rvipe-bench with \
+             --features embedding-residual)"
+        ));
+    }
     let embed_dim = b.ks.iter().copied().max().unwrap_or(0);
     let (graph, truth) = window(b, embed_dim)?;
     let mut rows = Vec::new();
     // With embeddings, once exact at every linearisation and once with the default
     // reuse of each pixel's embedding model (`BaConfig::embed_reuse_px`).
+    #[cfg(feature = "embedding-residual")]
     let reuse_default = BaConfig::default().embed_reuse_px;
+    #[cfg(not(feature = "embedding-residual"))]
+    let reuse_default = 0.0;
     let runs = b.ks.iter().flat_map(|&k| {
         let reuse = if k > 0 {
             vec![0.0, reuse_default]
@@ -124,7 +170,9 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
             .map_err(|e| anyhow!("thread pool: {e}"))?;
         let config = BaConfig {
             embed_k: k,
+            #[cfg(feature = "embedding-residual")]
             embed_reuse_px: reuse,
+            #[cfg(feature = "embedding-residual")]
             gamma_embed: if k > 0 { 0.1 } else { 0.0 },
             kernel,
             parallel: threads > 1,
@@ -163,7 +211,7 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                     check.push((t4 - t3).as_secs_f64() * 1e3);
                 }
                 let residuals = ba.residual_count();
-                let kept_share = ba.embedding_cells_kept() as f64 / ba.embedding_counts().0.max(1) as f64;
+                let kept_share = kept_share(&ba);
                 let (lin, solve, update, check) =
                     (median(&mut lin), median(&mut solve), median(&mut update), median(&mut check));
                 // In `optimize` a step is judged while re-linearising; only the last
@@ -179,9 +227,7 @@ pub fn run(b: &BaBench) -> Result<serde_json::Value> {
                     let t = Instant::now();
                     let report = full.optimize(&mut g)?;
                     let ms = t.elapsed().as_secs_f64() * 1e3;
-                    let reused = report.embedding_reused as f64
-                        / (report.embedding_exact + report.embedding_reused).max(1) as f64;
-                    let kept = report.embedding_cells_kept as f64 / report.embedding_exact.max(1) as f64;
+                    let (reused, kept) = model_shares(&report);
                     solves.push((ms, report.linearizations, reused, kept));
                 }
                 let error = centre_error(&g, &truth);

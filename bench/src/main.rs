@@ -267,8 +267,9 @@ enum Command {
         /// Grid height.
         #[arg(long, default_value_t = 60)]
         height: usize,
-        /// Embedding components used by BA (comma separated; 0 = no embedding term).
-        #[arg(long, value_delimiter = ',', default_value = "64,256")]
+        /// Embedding components used by BA (comma separated; 0 = no embedding term, the
+        /// only choice without the `embedding-residual` feature).
+        #[arg(long, value_delimiter = ',', default_value = ba::DEFAULT_KS)]
         k: Vec<usize>,
         /// Thread counts (comma separated).
         #[arg(long, value_delimiter = ',', default_value = "1,2")]

@@ -296,6 +296,7 @@ pub fn ba_test_config() -> BaConfig {
     BaConfig {
         iterations: 15,
         fixed_poses: 2,
+        #[cfg(feature = "embedding-residual")]
         gamma_embed: 0.0,
         parallel: false,
         ..BaConfig::default()

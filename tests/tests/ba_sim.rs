@@ -397,8 +397,8 @@ fn four_keyframes_with_embeddings() -> Truth {
 
 #[test]
 fn assembled_gradient_matches_finite_differences_of_the_energy() {
-    // Every term on: flow with ARK weights, embeddings, a disparity prior, intrinsics
-    // with the principal-point prior.
+    // Every term on: flow with ARK weights, embeddings (with the `embedding-residual`
+    // feature), a disparity prior, intrinsics with the principal-point prior.
     let truth = four_keyframes_with_embeddings();
     let mut graph = truth.graph.clone();
     for (kf, d) in graph.keyframes.iter_mut().zip(&truth.disparity) {
@@ -409,6 +409,7 @@ fn assembled_gradient_matches_finite_differences_of_the_energy() {
     let cfg = BaConfig {
         fixed_poses: 1,
         optimize_intrinsics: true,
+        #[cfg(feature = "embedding-residual")]
         gamma_embed: 0.5,
         // 12 of the 16 stored components: the packed copy is what BA samples.
         embed_k: 12,
@@ -447,6 +448,7 @@ fn assembled_gradient_matches_finite_differences_of_the_energy() {
     assert!(worst < 1e-4, "worst relative gradient error {worst}");
 }
 
+#[cfg(feature = "embedding-residual")]
 #[test]
 fn the_leading_components_packed_give_what_embeddings_of_that_size_give() {
     // 16 stored, 8 used: BA packs the leading 8 per pixel; a graph that stores only
@@ -484,6 +486,7 @@ fn the_leading_components_packed_give_what_embeddings_of_that_size_give() {
     assert_eq!(results[0], results[1]);
 }
 
+#[cfg(feature = "embedding-residual")]
 #[test]
 fn embedding_models_reach_what_exact_linearisations_reach() {
     // The embedding term counted by each pixel's model between exact linearisations
@@ -540,6 +543,7 @@ fn embedding_models_reach_what_exact_linearisations_reach() {
     assert!(between < 0.1 * t_exact + 1e-5, "apart {between}");
 }
 
+#[cfg(feature = "embedding-residual")]
 #[test]
 fn linearising_again_reuses_the_models_and_prepares_a_changed_graph() {
     let truth = four_keyframes_with_embeddings();

@@ -180,6 +180,16 @@ mod tests {
                 .to_string();
             assert!(e.contains(says), "{text:?}: {e}");
         }
+        // The embedding term exists only in a build with its feature.
+        let path = dir.join("embed.toml");
+        std::fs::write(&path, "[tracker.ba]\nembed_weight = 0.1\n").unwrap();
+        let embed = tracker_config(Some(&path), None, None);
+        if cfg!(feature = "embedding-residual") {
+            assert!(embed.is_ok());
+        } else {
+            let e = embed.unwrap_err().to_string();
+            assert!(e.contains("--features embedding-residual"), "{e}");
+        }
         let e = tracker_config(Some(&dir.join("missing.toml")), None, None).unwrap_err();
         assert!(e.to_string().contains("missing.toml"));
         let _ = std::fs::remove_dir_all(&dir);

@@ -23,6 +23,7 @@ impl Embeddings {
             dim: self.dim,
             width: graph.width,
             height: graph.height,
+            #[cfg(feature = "embedding-residual")]
             grams: super::embed::CellGrams::NONE,
         }
     }

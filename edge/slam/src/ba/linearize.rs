@@ -9,6 +9,7 @@
 //! [`Kernel::weights`]: crate::kernel::Kernel::weights
 
 use super::BaConfig;
+#[cfg(feature = "embedding-residual")]
 use super::embed::{EmbeddingGrid, EmbeddingLin, EmbeddingModel, LANES};
 use super::graph::Keyframe;
 use super::pixels::{EdgeLin, KeyframeLin, PixelContext, REL, grid_cells, prior_term, source_map};
@@ -19,25 +20,32 @@ use crate::kernel::WEIGHT_LANES;
 /// What the chunk pass needs of each pending pixel besides its rows.
 #[derive(Clone, Copy)]
 struct PixelIn {
-    /// `μ`, the flow residual `target − μ` and the confidence weights (the cell is
-    /// `Pending::cells`).
+    /// `μ` (for the embedding term), the flow residual `target − μ` and the confidence
+    /// weights (the cell is `Pending::cells`).
+    #[cfg(feature = "embedding-residual")]
     mu: [f64; 2],
     res: [f64; 2],
     w: [f32; 2],
     /// The previous linearisation's robust weight (negative: no residual then) and
     /// embedding energy (NaN: none), for the energy of this state under them.
     kw_prev: f32,
+    #[cfg(feature = "embedding-residual")]
     embed_prev: f32,
 }
 
 /// The chunk's per-pixel inputs; residual magnitudes and stabilities as the weights'
 /// lanes take them (entries past the chunk's length are stale and ignored).
-struct ChunkIn {
+struct ChunkIn<'a> {
     px: [PixelIn; CHUNK],
     rn: [f64; CHUNK],
     stability: [f64; CHUNK],
     /// The source cell's weight from the caller (`BundleAdjuster::set_cell_weights`).
     cell_weight: [f32; CHUNK],
+    /// The edge's source and target embeddings when its embedding term is on.
+    #[cfg(feature = "embedding-residual")]
+    embeddings: Option<(EmbeddingGrid<'a>, EmbeddingGrid<'a>)>,
+    #[cfg(not(feature = "embedding-residual"))]
+    embeddings: std::marker::PhantomData<&'a ()>,
 }
 
 /// Sums of a linearisation pass: this state's energy and its energy under the previous
@@ -64,10 +72,12 @@ pub(super) fn linearize_keyframe(
     let mut energies = Energies::default();
     let mut pending = Pending::new();
     let none = PixelIn {
+        #[cfg(feature = "embedding-residual")]
         mu: [0.0; 2],
         res: [0.0; 2],
         w: [0.0; 2],
         kw_prev: -1.0,
+        #[cfg(feature = "embedding-residual")]
         embed_prev: f32::NAN,
     };
     let mut chunk = ChunkIn {
@@ -75,6 +85,10 @@ pub(super) fn linearize_keyframe(
         rn: [0.0; CHUNK],
         stability: [0.5; CHUNK],
         cell_weight: [1.0; CHUNK],
+        #[cfg(feature = "embedding-residual")]
+        embeddings: None,
+        #[cfg(not(feature = "embedding-residual"))]
+        embeddings: std::marker::PhantomData,
     };
     let cell_weights = ctx
         .cell_weights
@@ -98,17 +112,20 @@ pub(super) fn linearize_keyframe(
             hdd: &mut kl.hdd,
             gd: &mut kl.gd,
         };
-        let embeddings = ctx.edge_embeddings(i, edge.j);
+        #[cfg(feature = "embedding-residual")]
+        {
+            chunk.embeddings = ctx.edge_embeddings(i, edge.j);
+            el.embed_counts = (0, 0, 0);
+        }
         el.residuals = 0;
-        el.embed_counts = (0, 0, 0);
         for (u, x, y) in grid_cells(w, graph.height) {
             // The previous linearisation's per-pixel state, for the energy of this state
             // under the previous robust weights (what `energy` would compute).
-            let (kw_prev, energy_prev, embed_prev) =
-                (el.kernel_weight[u], el.energy_at[u], el.embed_at[u]);
+            let (kw_prev, energy_prev) = (el.kernel_weight[u], el.energy_at[u]);
+            #[cfg(feature = "embedding-residual")]
+            let embed_prev = std::mem::replace(&mut el.embed_at[u], f32::NAN);
             el.kernel_weight[u] = -1.0;
             el.energy_at[u] = 0.0;
-            el.embed_at[u] = f32::NAN;
             let [wx, wy] = edge.weight[u];
             if !(wx > 0.0 || wy > 0.0) {
                 continue;
@@ -140,10 +157,12 @@ pub(super) fn linearize_keyframe(
             });
             chunk.cell_weight[p] = cell_weights.map_or(1.0, |f| f[u]);
             chunk.px[p] = PixelIn {
+                #[cfg(feature = "embedding-residual")]
                 mu: r.mu,
                 res,
                 w: [wx, wy],
                 kw_prev,
+                #[cfg(feature = "embedding-residual")]
                 embed_prev,
             };
             let rows = &mut pending.rows[p];
@@ -155,11 +174,11 @@ pub(super) fn linearize_keyframe(
             pending.cells[p] = u;
             pending.len += 1;
             if pending.len == CHUNK {
-                finish_chunk(cfg, &chunk, &embeddings, el, &mut pending, &mut energies);
+                finish_chunk(cfg, &chunk, el, &mut pending, &mut energies);
                 sums.flush(&mut pending);
             }
         }
-        finish_chunk(cfg, &chunk, &embeddings, el, &mut pending, &mut energies);
+        finish_chunk(cfg, &chunk, el, &mut pending, &mut energies);
         sums.flush(&mut pending);
         let (mut hr, gr) = (sums.hr, sums.gr);
         expand_edge(el, &mut hr, &gr, nr);
@@ -188,8 +207,7 @@ pub(super) fn linearize_keyframe(
 /// per-pixel state; the rows are then ready to be summed.
 fn finish_chunk(
     cfg: &BaConfig,
-    chunk: &ChunkIn,
-    embeddings: &Option<(EmbeddingGrid<'_>, EmbeddingGrid<'_>)>,
+    chunk: &ChunkIn<'_>,
     el: &mut EdgeLin,
     pending: &mut Pending,
     energies: &mut Energies,
@@ -226,73 +244,89 @@ fn finish_chunk(
         e_px[p] = ax * res[0] * res[0] + ay * res[1] * res[1];
     }
     // The embedding part of each pixel's energy, where it has one.
+    #[cfg(feature = "embedding-residual")]
     let mut embed_now = [f64::NAN; CHUNK];
-    if let Some((zi, zj)) = embeddings {
-        let mut add = |p: usize, lin: &EmbeddingLin, el: &mut EdgeLin| {
-            let (u, w) = (pending.cells[p], chunk.px[p].w);
-            let we = cfg.gamma_embed * 0.5 * (w[0] + w[1]) as f64;
-            let rows = &mut pending.rows[p];
-            for (a, h) in rows.a.iter_mut().zip(lin.information) {
-                *a += we * h;
-            }
-            rows.b[0] -= we * lin.gradient[0];
-            rows.b[1] -= we * lin.gradient[1];
-            e_px[p] += we * lin.residual_sq;
-            el.embed_at[u] = (we * lin.residual_sq) as f32;
-            embed_now[p] = we * lin.residual_sq;
-        };
-        // By the model near its last exact linearisation, else exactly, a few at once.
-        let mut exact = [(0usize, [0.0f64; 2]); CHUNK];
-        let mut slot = [0usize; CHUNK];
-        let mut ne = 0;
-        for p in 0..n {
-            let (u, mu) = (pending.cells[p], chunk.px[p].mu);
-            match el.embed_model[u].within(mu, cfg.embed_reuse_px, cfg.embed_lambda) {
-                Some(lin) => {
-                    el.embed_counts.1 += 1;
-                    add(p, &lin, el);
-                }
-                None => {
-                    (exact[ne], slot[ne]) = ((u, mu), p);
-                    ne += 1;
-                }
-            }
-        }
-        let mut out = [None; LANES];
-        let (k, lambda) = (cfg.embed_k, cfg.embed_lambda);
-        for (lanes, slots) in exact[..ne].chunks(LANES).zip(slot[..ne].chunks(LANES)) {
-            zj.linearize_lanes(zi, lanes, k, lambda, &mut el.embed_dots, &mut out);
-            for ((&(u, mu), &p), lin) in lanes.iter().zip(slots).zip(&out) {
-                el.embed_model[u] =
-                    lin.map_or(EmbeddingModel::NONE, |(l, _)| EmbeddingModel::new(mu, &l));
-                if let Some((lin, kept)) = lin {
-                    el.embed_counts.0 += 1;
-                    el.embed_counts.2 += usize::from(*kept);
-                    add(p, lin, el);
-                }
-            }
-        }
-    }
+    #[cfg(feature = "embedding-residual")]
+    add_embedding_terms(cfg, chunk, el, pending, &mut e_px, &mut embed_now);
     for p in 0..n {
         let u = pending.cells[p];
         let PixelIn {
-            res,
-            w,
-            kw_prev,
-            embed_prev,
-            ..
+            res, w, kw_prev, ..
         } = chunk.px[p];
         if kw_prev >= 0.0 {
             let flow = w[0] as f64 * res[0] * res[0] + w[1] as f64 * res[1] * res[1];
             energies.previous += cfg.gamma_photo * kw_prev as f64 * flow;
-            if !embed_prev.is_nan() {
-                let now = embed_now[p];
-                energies.previous += if now.is_nan() { embed_prev as f64 } else { now };
+            #[cfg(feature = "embedding-residual")]
+            if !chunk.px[p].embed_prev.is_nan() {
+                let (now, prev) = (embed_now[p], chunk.px[p].embed_prev);
+                energies.previous += if now.is_nan() { prev as f64 } else { now };
             }
         }
         el.kernel_weight[u] = kw[p];
         el.energy_at[u] = e_px[p] as f32;
         energies.now += e_px[p];
         el.residuals += 1;
+    }
+}
+
+/// Adds the chunk's embedding terms (where the edge has them) to the pending rows and
+/// the pixels' energies `e_px`; `embed_now` gets each pixel's embedding part (NaN where
+/// it has none).
+#[cfg(feature = "embedding-residual")]
+fn add_embedding_terms(
+    cfg: &BaConfig,
+    chunk: &ChunkIn<'_>,
+    el: &mut EdgeLin,
+    pending: &mut Pending,
+    e_px: &mut [f64; CHUNK],
+    embed_now: &mut [f64; CHUNK],
+) {
+    let Some((zi, zj)) = &chunk.embeddings else {
+        return;
+    };
+    let n = pending.len;
+    let mut add = |p: usize, lin: &EmbeddingLin, el: &mut EdgeLin| {
+        let (u, w) = (pending.cells[p], chunk.px[p].w);
+        let we = cfg.gamma_embed * 0.5 * (w[0] + w[1]) as f64;
+        let rows = &mut pending.rows[p];
+        for (a, h) in rows.a.iter_mut().zip(lin.information) {
+            *a += we * h;
+        }
+        rows.b[0] -= we * lin.gradient[0];
+        rows.b[1] -= we * lin.gradient[1];
+        e_px[p] += we * lin.residual_sq;
+        el.embed_at[u] = (we * lin.residual_sq) as f32;
+        embed_now[p] = we * lin.residual_sq;
+    };
+    // By the model near its last exact linearisation, else exactly, a few at once.
+    let mut exact = [(0usize, [0.0f64; 2]); CHUNK];
+    let mut slot = [0usize; CHUNK];
+    let mut ne = 0;
+    for p in 0..n {
+        let (u, mu) = (pending.cells[p], chunk.px[p].mu);
+        match el.embed_model[u].within(mu, cfg.embed_reuse_px, cfg.embed_lambda) {
+            Some(lin) => {
+                el.embed_counts.1 += 1;
+                add(p, &lin, el);
+            }
+            None => {
+                (exact[ne], slot[ne]) = ((u, mu), p);
+                ne += 1;
+            }
+        }
+    }
+    let mut out = [None; LANES];
+    let (k, lambda) = (cfg.embed_k, cfg.embed_lambda);
+    for (lanes, slots) in exact[..ne].chunks(LANES).zip(slot[..ne].chunks(LANES)) {
+        zj.linearize_lanes(zi, lanes, k, lambda, &mut el.embed_dots, &mut out);
+        for ((&(u, mu), &p), lin) in lanes.iter().zip(slots).zip(&out) {
+            el.embed_model[u] =
+                lin.map_or(EmbeddingModel::NONE, |(l, _)| EmbeddingModel::new(mu, &l));
+            if let Some((lin, kept)) = lin {
+                el.embed_counts.0 += 1;
+                el.embed_counts.2 += usize::from(*kept);
+                add(p, lin, el);
+            }
+        }
     }
 }

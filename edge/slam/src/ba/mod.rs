@@ -9,8 +9,9 @@
 //! - flow: `r = target − μ_ij(u)`, `μ_ij(u) = Π(T_j T_i⁻¹ Π⁻¹(u, d_i(u)))`, per-axis
 //!   confidences `(w_x, w_y)` from the flow operator, robust IRLS weight `w_k` from the
 //!   chosen [`Kernel`] (ARK: shape from the stability field of keyframe `i`);
-//! - embedding: `r_e = λ (ẑ_i − normalize(Ẑ_j(μ)))` (see [`embed`]), weighted by the
-//!   pixel's mean flow confidence `w̄`;
+//! - embedding: `r_e = λ (ẑ_i − normalize(Ẑ_j(μ)))`, weighted by the pixel's mean flow
+//!   confidence `w̄`; built only with the `embedding-residual` feature (off by default:
+//!   it did not earn its cost, docs/measurements.md);
 //! - disparity prior where a finite prior exists;
 //! - a weak prior holding the principal point near the image centre `(cx₀, cy₀)` while
 //!   intrinsics are optimised.
@@ -23,6 +24,7 @@
 //! `frozen_disparities` keep their disparities. A step that does
 //! not lower the energy is rolled back and the damping raised.
 
+#[cfg(feature = "embedding-residual")]
 mod basis;
 pub mod embed;
 pub mod graph;
@@ -46,10 +48,13 @@ pub struct BaConfig {
     /// Weight of the flow term.
     pub gamma_photo: f64,
     /// Weight of the embedding term (0 switches it off).
+    #[cfg(feature = "embedding-residual")]
     pub gamma_embed: f64,
     /// `λ` of the embedding residual.
+    #[cfg(feature = "embedding-residual")]
     pub embed_lambda: f64,
-    /// Leading embedding components used by BA.
+    /// Leading embedding components used by BA (its stability field, and the
+    /// embedding term).
     pub embed_k: usize,
     /// Within a solve, a pixel-edge whose reprojection moved less than this (grid
     /// pixels, on both axes) since its embedding term was last linearised exactly counts
@@ -57,6 +62,7 @@ pub struct BaConfig {
     /// the flow term's cost instead of `O(embed_k)` — and is linearised exactly again
     /// once it moves further. Every solve starts exact. 0: exact at every
     /// linearisation (plain Gauss–Newton).
+    #[cfg(feature = "embedding-residual")]
     pub embed_reuse_px: f64,
     /// Weight of the disparity prior.
     pub alpha_disp: f64,
@@ -115,9 +121,12 @@ impl Default for BaConfig {
         Self {
             iterations: 4,
             gamma_photo: 1.0,
+            #[cfg(feature = "embedding-residual")]
             gamma_embed: 0.1,
+            #[cfg(feature = "embedding-residual")]
             embed_lambda: 2.0,
             embed_k: 64,
+            #[cfg(feature = "embedding-residual")]
             embed_reuse_px: 0.05,
             alpha_disp: 1.0,
             prior_huber: f64::INFINITY,
@@ -158,13 +167,16 @@ pub struct BaReport {
     /// Pixel–edge flow residuals used in the last linearisation.
     pub residuals: usize,
     /// Embedding terms linearised exactly, summed over the solve's linearisations.
+    #[cfg(feature = "embedding-residual")]
     pub embedding_exact: usize,
     /// Embedding terms counted by their model (`BaConfig::embed_reuse_px`), summed
     /// likewise.
+    #[cfg(feature = "embedding-residual")]
     pub embedding_reused: usize,
     /// Of the exact ones, those whose target cell's dot products were kept from an
     /// earlier linearisation of the solve (`embed::CellDots`: the same numbers without
     /// the `O(k)` products), summed likewise.
+    #[cfg(feature = "embedding-residual")]
     pub embedding_cells_kept: usize,
     /// Whether the budget of [`BundleAdjuster::optimize_within`] stopped it early.
     pub cut: bool,

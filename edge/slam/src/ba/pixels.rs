@@ -11,10 +11,12 @@
 //! `[ξ_i, ξ_j, K]` once per edge or keyframe.
 
 use super::BaConfig;
+#[cfg(feature = "embedding-residual")]
 use super::embed::{CellDots, CellGram, CellGrams, EmbeddingGrid, EmbeddingModel};
 use super::graph::Graph;
 use super::project::{EdgeFrame, reproject_point};
 use crate::kernel::huber_loss_and_weight;
+#[cfg(feature = "embedding-residual")]
 use rayon::prelude::*;
 use rvipe_calib::Se3;
 
@@ -40,14 +42,18 @@ pub(super) struct EdgeLin {
     /// Energy per pixel at linearisation, used if the pixel becomes invalid in a step.
     pub(super) energy_at: Vec<f32>,
     /// The embedding part of it; NaN where the pixel had no embedding term.
+    #[cfg(feature = "embedding-residual")]
     pub(super) embed_at: Vec<f32>,
     /// Per pixel, the embedding term's last exact linearisation as a quadratic in `μ`.
+    #[cfg(feature = "embedding-residual")]
     pub(super) embed_model: Vec<EmbeddingModel>,
     /// Per pixel, the embedding term's products with its last target cell.
+    #[cfg(feature = "embedding-residual")]
     pub(super) embed_dots: Vec<CellDots>,
     pub(super) residuals: usize,
     /// Embedding terms of the last linearisation: linearised exactly, by the model, and
     /// of the exact ones those whose target cell's products were kept.
+    #[cfg(feature = "embedding-residual")]
     pub(super) embed_counts: (usize, usize, usize),
 }
 
@@ -109,10 +115,14 @@ impl EdgeLin {
             source_map: [0.0; 36],
             kernel_weight: Vec::new(),
             energy_at: Vec::new(),
+            #[cfg(feature = "embedding-residual")]
             embed_at: Vec::new(),
+            #[cfg(feature = "embedding-residual")]
             embed_model: Vec::new(),
+            #[cfg(feature = "embedding-residual")]
             embed_dots: Vec::new(),
             residuals: 0,
+            #[cfg(feature = "embedding-residual")]
             embed_counts: (0, 0, 0),
         }
     }
@@ -126,11 +136,14 @@ impl EdgeLin {
         self.source_map = [0.0; 36];
         refill(&mut self.kernel_weight, n, 0.0);
         refill(&mut self.energy_at, n, 0.0);
-        refill(&mut self.embed_at, n, f32::NAN);
-        refill(&mut self.embed_model, n, EmbeddingModel::NONE);
-        refill(&mut self.embed_dots, n, CellDots::NONE);
+        #[cfg(feature = "embedding-residual")]
+        {
+            refill(&mut self.embed_at, n, f32::NAN);
+            refill(&mut self.embed_model, n, EmbeddingModel::NONE);
+            refill(&mut self.embed_dots, n, CellDots::NONE);
+            self.embed_counts = (0, 0, 0);
+        }
         self.residuals = 0;
-        self.embed_counts = (0, 0, 0);
     }
 }
 
@@ -182,12 +195,15 @@ pub(super) struct PixelContext<'a> {
     pub(super) cell_weights: Option<&'a [Vec<f32>]>,
     /// Per keyframe, the leading `embed_k` embedding components packed contiguously
     /// where more are stored (empty otherwise): see [`compact_embeddings`].
+    #[cfg(feature = "embedding-residual")]
     pub(super) compact: &'a [Vec<f32>],
     /// Per keyframe, its cells' Gram matrices over the leading `embed_k` components
     /// (empty where it has no embeddings): see [`cell_grams`].
+    #[cfg(feature = "embedding-residual")]
     pub(super) grams: &'a [Vec<CellGram>],
 }
 
+#[cfg(feature = "embedding-residual")]
 impl PixelContext<'_> {
     /// Keyframe `k`'s embeddings as BA samples them: the packed copy where there is one,
     /// with its cells' Gram matrices.
@@ -219,6 +235,7 @@ impl PixelContext<'_> {
     }
 }
 
+#[cfg(feature = "embedding-residual")]
 /// Packs the leading `k` components of every keyframe whose embeddings store more
 /// (`packed[k]` left empty otherwise, and for all when the term is off): a pixel's
 /// sampled values are then one contiguous run, not `k` values at a stride of `dim`
@@ -240,6 +257,7 @@ pub(super) fn compact_embeddings(graph: &Graph, cfg: &BaConfig, packed: &mut Vec
     }
 }
 
+#[cfg(feature = "embedding-residual")]
 /// Keyframe `k`'s embeddings as BA samples them, without Gram matrices: the packed copy
 /// where `compact` has one.
 fn packed_grid<'a>(
@@ -261,6 +279,7 @@ fn packed_grid<'a>(
     })
 }
 
+#[cfg(feature = "embedding-residual")]
 /// Builds, per keyframe with embeddings, its cells' Gram matrices over the leading
 /// `embed_k` components of the grids BA samples (`compact`: [`compact_embeddings`]),
 /// into `grams` (buffers reused; left empty for all when the term is off). ~10 dot
@@ -336,6 +355,7 @@ pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin
     for el in &kl.edges {
         let edge = &graph.edges[el.edge];
         let frame = EdgeFrame::new(&graph.relative_pose(edge));
+        #[cfg(feature = "embedding-residual")]
         let embeddings = ctx.edge_embeddings(i, edge.j);
         for (u, x, y) in grid_cells(w, graph.height) {
             let kw = el.kernel_weight[u] as f64;
@@ -356,31 +376,12 @@ pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin
             let [wx, wy] = edge.weight[u];
             let t = edge.target[u];
             let (rx, ry) = (t[0] as f64 - mu[0], t[1] as f64 - mu[1]);
-            let mut e_px = cfg.gamma_photo * kw * (wx as f64 * rx * rx + wy as f64 * ry * ry);
-            // The embedding part counts where it counted at linearisation; if its sample
-            // left the grid, its linearisation value stands in.
-            let embed_at = el.embed_at[u];
-            // Near its last exact linearisation, by the model (as `linearize_keyframe`).
-            if let Some((zi, zj)) = embeddings
-                && !embed_at.is_nan()
-            {
-                let residual_sq =
-                    match el.embed_model[u].within(mu, cfg.embed_reuse_px, cfg.embed_lambda) {
-                        Some(lin) => Some(lin.residual_sq),
-                        None => zj
-                            .cosine_cached(
-                                &zi.data[u * zi.dim..(u + 1) * zi.dim],
-                                mu,
-                                cfg.embed_k,
-                                &el.embed_dots[u],
-                            )
-                            .map(|cs| cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs)),
-                    };
-                e_px += match residual_sq {
-                    Some(r) => cfg.gamma_embed * 0.5 * (wx + wy) as f64 * r,
-                    None => embed_at as f64,
-                };
-            }
+            let e_px = cfg.gamma_photo * kw * (wx as f64 * rx * rx + wy as f64 * ry * ry);
+            #[cfg(feature = "embedding-residual")]
+            let e_px = match embedding_energy(cfg, embeddings.as_ref(), el, u, mu, [wx, wy]) {
+                Some(e) => e_px + e,
+                None => e_px,
+            };
             energy += e_px;
         }
     }
@@ -394,6 +395,41 @@ pub(super) fn energy_keyframe(ctx: &PixelContext<'_>, i: usize, kl: &KeyframeLin
         }
     }
     energy
+}
+
+/// The embedding part of a pixel-edge's energy at `μ` where it counted at
+/// linearisation (none where it did not); if its sample left the grid, its
+/// linearisation value stands in. Near its last exact linearisation it is the model's
+/// (as `linearize_keyframe`).
+#[cfg(feature = "embedding-residual")]
+fn embedding_energy(
+    cfg: &BaConfig,
+    embeddings: Option<&(EmbeddingGrid<'_>, EmbeddingGrid<'_>)>,
+    el: &EdgeLin,
+    u: usize,
+    mu: [f64; 2],
+    [wx, wy]: [f32; 2],
+) -> Option<f64> {
+    let embed_at = el.embed_at[u];
+    let (zi, zj) = embeddings?;
+    if embed_at.is_nan() {
+        return None;
+    }
+    let residual_sq = match el.embed_model[u].within(mu, cfg.embed_reuse_px, cfg.embed_lambda) {
+        Some(lin) => Some(lin.residual_sq),
+        None => zj
+            .cosine_cached(
+                &zi.data[u * zi.dim..(u + 1) * zi.dim],
+                mu,
+                cfg.embed_k,
+                &el.embed_dots[u],
+            )
+            .map(|cs| cfg.embed_lambda.powi(2) * 2.0 * (1.0 - cs)),
+    };
+    Some(match residual_sq {
+        Some(r) => cfg.gamma_embed * 0.5 * (wx + wy) as f64 * r,
+        None => embed_at as f64,
+    })
 }
 
 /// The disparity prior's IRLS weight and loss for a cell `diff` away from its prior

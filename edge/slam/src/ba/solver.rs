@@ -3,12 +3,12 @@
 //! is sized when the graph's structure changes, so steady-state iterations only reuse
 //! it.
 
-use super::embed::{CellDots, CellGram, EmbeddingModel};
+#[cfg(feature = "embedding-residual")]
+use super::embed::CellGram;
 use super::graph::Graph;
 use super::linearize::linearize_keyframe;
 use super::pixels::{
-    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, block_slots, cell_grams,
-    compact_embeddings, energy_keyframe,
+    DIAGONAL_FLOOR, EdgeLin, KeyframeLin, LOCAL, PixelContext, block_slots, energy_keyframe,
 };
 use super::schur::{Scratch, back_substitute, schur_keyframe};
 use super::{BaConfig, BaError, BaReport, StabilityCells, stability_field};
@@ -19,6 +19,8 @@ use nalgebra::Vector6;
 use rayon::prelude::*;
 use rvipe_calib::{Pinhole, Se3};
 
+#[cfg(feature = "embedding-residual")]
+mod embedding;
 mod given;
 mod priors;
 
@@ -42,8 +44,10 @@ pub struct BundleAdjuster {
     stability: Option<Vec<Vec<f64>>>,
     /// Leading embedding components packed per keyframe (see `compact_embeddings`),
     /// refreshed by [`Self::prepare`].
+    #[cfg(feature = "embedding-residual")]
     packed: Vec<Vec<f32>>,
     /// The packed embeddings' cell Gram matrices (see `cell_grams`), refreshed with them.
+    #[cfg(feature = "embedding-residual")]
     grams: Vec<Vec<CellGram>>,
     /// A stability field given by the caller, used instead of the embedding-based one.
     given_stability: Option<Vec<Vec<f64>>>,
@@ -83,7 +87,9 @@ impl BundleAdjuster {
             cholesky_scratch: Scratch::new(StackReq::EMPTY),
             delta_c: Vec::new(),
             stability: None,
+            #[cfg(feature = "embedding-residual")]
             packed: Vec::new(),
+            #[cfg(feature = "embedding-residual")]
             grams: Vec::new(),
             given_stability: None,
             cell_weights: None,
@@ -126,8 +132,8 @@ impl BundleAdjuster {
     /// packs the embeddings BA samples.
     fn prepare(&mut self, graph: &Graph) -> Result<(), BaError> {
         graph.validate()?;
-        compact_embeddings(graph, &self.config, &mut self.packed);
-        cell_grams(graph, &self.config, &self.packed, &mut self.grams);
+        #[cfg(feature = "embedding-residual")]
+        self.pack_embeddings(graph);
         if self.same_layout(graph) {
             return Ok(());
         }
@@ -213,18 +219,9 @@ impl BundleAdjuster {
     /// and frozen until the next call.
     pub fn linearize(&mut self, graph: &Graph) -> Result<f64, BaError> {
         self.prepare(graph)?;
+        #[cfg(feature = "embedding-residual")]
         self.forget_embedding_models();
         self.linearize_both(graph).map(|(now, _)| now)
-    }
-
-    /// Drops every pixel's embedding model and kept cell products: the next
-    /// linearisation is exact and computes every product (a solve's embeddings may not
-    /// be the last one's).
-    fn forget_embedding_models(&mut self) {
-        for el in self.kf.iter_mut().flat_map(|k| k.edges.iter_mut()) {
-            el.embed_model.fill(EmbeddingModel::NONE);
-            el.embed_dots.fill(CellDots::NONE);
-        }
     }
 
     /// [`Self::linearize`] as each iteration of [`Self::optimize`] runs it: with the
@@ -247,6 +244,7 @@ impl BundleAdjuster {
         let config = self.config;
         let stability = self.stability.as_deref();
         let cell_weights = self.cell_weights.as_deref();
+        #[cfg(feature = "embedding-residual")]
         let (packed, grams) = (&self.packed, &self.grams);
         let work = |(i, kl): (usize, &mut KeyframeLin)| {
             let ctx = PixelContext {
@@ -254,7 +252,9 @@ impl BundleAdjuster {
                 config: &config,
                 stability,
                 cell_weights,
+                #[cfg(feature = "embedding-residual")]
                 compact: packed,
+                #[cfg(feature = "embedding-residual")]
                 grams,
             };
             linearize_keyframe(&ctx, i, kl)
@@ -323,35 +323,11 @@ impl BundleAdjuster {
         &self.g
     }
 
-    /// Embedding terms of the last linearisation: `(linearised exactly, counted by
-    /// their model)` (see `BaConfig::embed_reuse_px`).
-    pub fn embedding_counts(&self) -> (usize, usize) {
-        self.kf
-            .iter()
-            .flat_map(|k| k.edges.iter())
-            .fold((0, 0), |(e, r), el| {
-                (e + el.embed_counts.0, r + el.embed_counts.1)
-            })
-    }
-
-    /// Of the last linearisation's exact embedding terms, those whose target cell's
-    /// products were kept from an earlier one of the solve (`O(k)` work saved, the same
-    /// numbers).
-    pub fn embedding_cells_kept(&self) -> usize {
-        self.kf
-            .iter()
-            .flat_map(|k| k.edges.iter())
-            .map(|el| el.embed_counts.2)
-            .sum()
-    }
-
     /// Adds the last linearisation's embedding counts to `report`.
     fn count_linearization(&self, report: &mut BaReport) {
-        let (exact, reused) = self.embedding_counts();
         report.linearizations += 1;
-        report.embedding_exact += exact;
-        report.embedding_reused += reused;
-        report.embedding_cells_kept += self.embedding_cells_kept();
+        #[cfg(feature = "embedding-residual")]
+        self.count_embedding_terms(report);
     }
 
     /// Pixel–edge flow residuals used by the last linearisation.
@@ -468,7 +444,9 @@ impl BundleAdjuster {
             config: &config,
             stability: None,
             cell_weights: None,
+            #[cfg(feature = "embedding-residual")]
             compact: &self.packed,
+            #[cfg(feature = "embedding-residual")]
             grams: &self.grams,
         };
         let work = |(i, kl): (usize, &KeyframeLin)| energy_keyframe(&ctx, i, kl);
@@ -515,6 +493,7 @@ impl BundleAdjuster {
         };
         self.gate_priors(graph);
         // Every solve starts from exact embedding linearisations.
+        #[cfg(feature = "embedding-residual")]
         self.forget_embedding_models();
         let mut report = BaReport::default();
         let mut e0 = self.linearize_both(graph)?.0;

@@ -190,7 +190,7 @@ pub struct SolveConfig {
     /// moves (`tracker/dynamic.rs`); what it calls moving is not fused into the map.
     pub dynamic_cells: bool,
     /// Weight γ_embed of the embedding term, ≥ 0 (0: features feed the stability and the
-    /// map only).
+    /// map only); above 0 only in a build with the `embedding-residual` feature.
     pub embed_weight: f64,
 }
 
@@ -388,6 +388,13 @@ impl TrackerConfig {
             if v == 0 {
                 return Err(format!("{name} must be at least 1"));
             }
+        }
+        if cfg!(not(feature = "embedding-residual")) && b.embed_weight > 0.0 {
+            return Err(format!(
+                "ba.embed_weight is {}, but this build has no embedding term (build with \
+                 --features embedding-residual, or set it to 0)",
+                b.embed_weight
+            ));
         }
         if w.warmup < 2 || w.size < w.warmup.max(3) {
             return Err(format!(

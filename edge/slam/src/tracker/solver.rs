@@ -73,6 +73,7 @@ impl SolveRequest {
             // Anchors in front of the window are held, pose and disparities.
             fixed_poses: self.fixed + self.anchors,
             frozen_disparities: self.anchors,
+            #[cfg(feature = "embedding-residual")]
             gamma_embed: config.ba.embed_weight,
             // The warm-up calibrates without the priors (a metric prior there pulls the
             // focal length with the scale); they are adopted after it.
