@@ -2,7 +2,7 @@
 //! never sees a torn or shorter file, and a failed write (a full disk) leaves the
 //! previous version and no temporary behind.
 
-use crate::tum::TumError;
+use crate::error::FileError;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -13,11 +13,11 @@ fn temporary(path: &Path) -> PathBuf {
     PathBuf::from(tmp)
 }
 
-fn write_through(path: &Path, bytes: &[u8], durable: bool) -> Result<(), TumError> {
+fn write_through(path: &Path, bytes: &[u8], durable: bool) -> Result<(), FileError> {
     let tmp = temporary(path);
     let io = |p: &Path| {
         let p = p.to_path_buf();
-        move |source| TumError::Io { path: p, source }
+        move |source| FileError::Io { path: p, source }
     };
     let written = std::fs::File::create(&tmp)
         .and_then(|mut f| {
@@ -33,13 +33,13 @@ fn write_through(path: &Path, bytes: &[u8], durable: bool) -> Result<(), TumErro
 }
 
 /// Replaces `path` with `bytes` atomically (the data may still sit in the page cache).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TumError> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     write_through(path, bytes, false)
 }
 
 /// As [`write_atomic`], with the data synced to the disk before the rename (the map,
 /// whose loss would cost the most).
-pub fn write_atomic_durable(path: &Path, bytes: &[u8]) -> Result<(), TumError> {
+pub fn write_atomic_durable(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     write_through(path, bytes, true)
 }
 

@@ -4,6 +4,8 @@
 //! (`rvipe_slam::map`, over `Read`/`Write`); the files are opened by the daemon.
 
 pub mod atomic;
+mod error;
 pub mod tum;
 
 pub use atomic::{write_atomic, write_atomic_durable};
+pub use error::FileError;

@@ -42,7 +42,7 @@ pub enum CaptureError {
     NoSimulator(String),
     /// A file could not be read or decoded.
     #[error(transparent)]
-    Tum(#[from] tum::TumError),
+    Tum(#[from] rvipe_formats::FileError),
     /// A folder could not be listed.
     #[error("{path}: {source}")]
     Io {
@@ -70,7 +70,7 @@ pub enum CaptureError {
     },
     /// One file of an image sequence could not be read; it is skipped (transient).
     #[error("frame skipped: {0}")]
-    UnreadableFrame(tum::TumError),
+    UnreadableFrame(rvipe_formats::FileError),
     /// A camera cannot be used (absent at start, no usable format, changed its size).
     #[error("camera {device}: {source}")]
     Camera {

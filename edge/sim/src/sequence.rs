@@ -7,7 +7,8 @@
 use crate::render::Image;
 use crate::scene::CLASSES;
 use crate::{Simulator, World, format_timestamp_us};
-use rvipe_formats::tum::{TumError, encode_depth, format_pose_line, write_png};
+use rvipe_formats::FileError;
+use rvipe_formats::tum::{encode_depth, format_pose_line, write_png};
 use rvipe_formats::write_atomic;
 use std::fmt::Write as _;
 use std::fs;
@@ -20,10 +21,10 @@ pub fn write_sequence(
     sim: &mut Simulator,
     frames: usize,
     mut on_frame: impl FnMut(usize),
-) -> Result<(), TumError> {
+) -> Result<(), FileError> {
     for sub in ["rgb", "depth", "labels", "instances"] {
         let p = root.join(sub);
-        fs::create_dir_all(&p).map_err(|source| TumError::Io {
+        fs::create_dir_all(&p).map_err(|source| FileError::Io {
             path: p.clone(),
             source,
         })?;

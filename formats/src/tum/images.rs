@@ -1,7 +1,7 @@
 //! The layout's PNG images: colour, 16-bit depth and 8-bit labels, read with the
 //! header checked before anything is allocated, and written.
 
-use super::error::{TumError, img_err, io_err};
+use crate::error::{FileError, img_err, io_err};
 use std::fs;
 use std::io::BufWriter;
 use std::path::Path;
@@ -24,7 +24,7 @@ pub struct Decoded<T> {
 /// allocated (16384² RGBA16 is 2 GiB).
 pub const MAX_IMAGE_SIDE: usize = 16384;
 
-fn decode(path: &Path) -> Result<(png::OutputInfo, Vec<u8>), TumError> {
+fn decode(path: &Path) -> Result<(png::OutputInfo, Vec<u8>), FileError> {
     let file = fs::File::open(path).map_err(io_err(path))?;
     let decoder = png::Decoder::new(std::io::BufReader::new(file));
     let mut reader = decoder.read_info().map_err(|e| img_err(path, e))?;
@@ -45,7 +45,7 @@ fn decode(path: &Path) -> Result<(png::OutputInfo, Vec<u8>), TumError> {
 }
 
 /// Reads a colour PNG as 8-bit RGB (grey and RGBA are converted).
-pub fn read_rgb(path: &Path) -> Result<Decoded<u8>, TumError> {
+pub fn read_rgb(path: &Path) -> Result<Decoded<u8>, FileError> {
     let (info, buf) = decode(path)?;
     if info.bit_depth != png::BitDepth::Eight {
         return Err(img_err(
@@ -70,7 +70,7 @@ pub fn read_rgb(path: &Path) -> Result<Decoded<u8>, TumError> {
 }
 
 /// Reads a 16-bit single-channel PNG.
-pub fn read_u16(path: &Path) -> Result<Decoded<u16>, TumError> {
+pub fn read_u16(path: &Path) -> Result<Decoded<u16>, FileError> {
     let (info, buf) = decode(path)?;
     if info.bit_depth != png::BitDepth::Sixteen || info.color_type != png::ColorType::Grayscale {
         return Err(img_err(path, "expected a 16-bit grey PNG"));
@@ -86,7 +86,7 @@ pub fn read_u16(path: &Path) -> Result<Decoded<u16>, TumError> {
 }
 
 /// Reads a TUM depth PNG as metres (0 where invalid).
-pub fn read_depth(path: &Path) -> Result<Decoded<f32>, TumError> {
+pub fn read_depth(path: &Path) -> Result<Decoded<f32>, FileError> {
     let raw = read_u16(path)?;
     Ok(Decoded {
         width: raw.width,
@@ -100,7 +100,7 @@ pub fn read_depth(path: &Path) -> Result<Decoded<f32>, TumError> {
 }
 
 /// Reads an 8-bit single-channel PNG (class labels).
-pub fn read_u8(path: &Path) -> Result<Decoded<u8>, TumError> {
+pub fn read_u8(path: &Path) -> Result<Decoded<u8>, FileError> {
     let (info, buf) = decode(path)?;
     if info.bit_depth != png::BitDepth::Eight || info.color_type != png::ColorType::Grayscale {
         return Err(img_err(path, "expected an 8-bit grey PNG"));
@@ -120,7 +120,7 @@ pub fn write_png(
     color: png::ColorType,
     depth: png::BitDepth,
     data: &[u8],
-) -> Result<(), TumError> {
+) -> Result<(), FileError> {
     let file = fs::File::create(path).map_err(io_err(path))?;
     let mut enc = png::Encoder::new(BufWriter::new(file), width as u32, height as u32);
     enc.set_color(color);
@@ -132,7 +132,7 @@ pub fn write_png(
 }
 
 /// Writes an 8-bit single-channel PNG (`width · height` values, row-major).
-pub fn write_grey(path: &Path, width: usize, height: usize, data: &[u8]) -> Result<(), TumError> {
+pub fn write_grey(path: &Path, width: usize, height: usize, data: &[u8]) -> Result<(), FileError> {
     write_png(
         path,
         width,

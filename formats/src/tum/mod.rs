@@ -2,12 +2,10 @@
 //! association by nearest timestamp), trajectories (read and write) and the layout's
 //! PNG images.
 
-mod error;
 mod images;
 
 use crate::atomic::write_atomic;
-pub use error::TumError;
-use error::io_err;
+use crate::error::{FileError, io_err};
 pub use images::{
     DEPTH_FACTOR, Decoded, MAX_IMAGE_SIDE, encode_depth, read_depth, read_rgb, read_u8, read_u16,
     write_grey, write_png,
@@ -18,7 +16,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 /// Reads a whole text file.
-fn read_text(path: &Path) -> Result<String, TumError> {
+fn read_text(path: &Path) -> Result<String, FileError> {
     fs::read_to_string(path).map_err(io_err(path))
 }
 
@@ -38,10 +36,10 @@ fn data_lines(text: &str) -> impl Iterator<Item = (usize, Vec<&str>)> {
     })
 }
 
-fn parse_f64(path: &Path, line: usize, field: &str) -> Result<f64, TumError> {
+fn parse_f64(path: &Path, line: usize, field: &str) -> Result<f64, FileError> {
     match field.parse::<f64>() {
         Ok(x) if x.is_finite() => Ok(x),
-        _ => Err(TumError::Parse {
+        _ => Err(FileError::Parse {
             path: path.to_path_buf(),
             line,
             message: format!("'{field}' is not a finite number"),
@@ -51,11 +49,11 @@ fn parse_f64(path: &Path, line: usize, field: &str) -> Result<f64, TumError> {
 
 /// Parses a trajectory (`timestamp tx ty tz qx qy qz qw` per line). `path` only names
 /// the source in errors.
-pub fn parse_trajectory(text: &str, path: &Path) -> Result<Vec<StampedPose>, TumError> {
+pub fn parse_trajectory(text: &str, path: &Path) -> Result<Vec<StampedPose>, FileError> {
     let mut out = Vec::new();
     for (line, fields) in data_lines(text) {
         if fields.len() != 8 {
-            return Err(TumError::Parse {
+            return Err(FileError::Parse {
                 path: path.to_path_buf(),
                 line,
                 message: format!(
@@ -70,7 +68,7 @@ pub fn parse_trajectory(text: &str, path: &Path) -> Result<Vec<StampedPose>, Tum
         }
         let qn = (v[4] * v[4] + v[5] * v[5] + v[6] * v[6] + v[7] * v[7]).sqrt();
         if qn.is_nan() || qn <= 1e-6 {
-            return Err(TumError::Parse {
+            return Err(FileError::Parse {
                 path: path.to_path_buf(),
                 line,
                 message: "quaternion has zero norm".into(),
@@ -88,7 +86,7 @@ pub fn parse_trajectory(text: &str, path: &Path) -> Result<Vec<StampedPose>, Tum
 }
 
 /// Reads a trajectory file.
-pub fn read_trajectory(path: &Path) -> Result<Vec<StampedPose>, TumError> {
+pub fn read_trajectory(path: &Path) -> Result<Vec<StampedPose>, FileError> {
     parse_trajectory(&read_text(path)?, path)
 }
 
@@ -115,7 +113,7 @@ pub fn push_trajectory_lines(out: &mut String, poses: &[StampedPose]) {
 }
 
 /// Writes a trajectory file atomically, timestamps with six decimals.
-pub fn write_trajectory(path: &Path, poses: &[StampedPose]) -> Result<(), TumError> {
+pub fn write_trajectory(path: &Path, poses: &[StampedPose]) -> Result<(), FileError> {
     let mut s = String::from(TRAJECTORY_HEADER);
     push_trajectory_lines(&mut s, poses);
     write_atomic(path, s.as_bytes())
@@ -123,10 +121,10 @@ pub fn write_trajectory(path: &Path, poses: &[StampedPose]) -> Result<(), TumErr
 
 /// Parses a file list (`timestamp filename` per line, stamps strictly increasing: a
 /// duplicate or an earlier stamp is an error naming its line).
-pub fn parse_file_list(text: &str, path: &Path) -> Result<Vec<(f64, String)>, TumError> {
+pub fn parse_file_list(text: &str, path: &Path) -> Result<Vec<(f64, String)>, FileError> {
     let mut out: Vec<(f64, String)> = Vec::new();
     for (line, fields) in data_lines(text) {
-        let parse_error = |message: String| TumError::Parse {
+        let parse_error = |message: String| FileError::Parse {
             path: path.to_path_buf(),
             line,
             message,
@@ -202,8 +200,8 @@ pub struct TumSequence {
 impl TumSequence {
     /// Opens the sequence in `root`: `rgb.txt` is required; `depth.txt`, `labels.txt`
     /// and `groundtruth.txt` are read when present.
-    pub fn open(root: &Path) -> Result<Self, TumError> {
-        let list = |name: &str| -> Result<Vec<(f64, String)>, TumError> {
+    pub fn open(root: &Path) -> Result<Self, FileError> {
+        let list = |name: &str| -> Result<Vec<(f64, String)>, FileError> {
             let p = root.join(name);
             if p.exists() {
                 parse_file_list(&read_text(&p)?, &p)

@@ -1,10 +1,10 @@
-//! Errors of the TUM layout's readers and writers; each names its file.
+//! Errors of the readers and writers of this crate (the TUM layout, whole-file writes); each names its file.
 
 use std::path::{Path, PathBuf};
 
-/// Errors reading or writing the layout; each names the file it concerns.
+/// Errors reading or writing a file; each names the file it concerns.
 #[derive(Debug, thiserror::Error)]
-pub enum TumError {
+pub enum FileError {
     /// A file could not be read or written.
     #[error("{path}: {source}")]
     Io {
@@ -33,15 +33,15 @@ pub enum TumError {
     },
 }
 
-pub(super) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> TumError + '_ {
-    move |source| TumError::Io {
+pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> FileError + '_ {
+    move |source| FileError::Io {
         path: path.to_path_buf(),
         source,
     }
 }
 
-pub(super) fn img_err(path: &Path, e: impl std::fmt::Display) -> TumError {
-    TumError::Image {
+pub(crate) fn img_err(path: &Path, e: impl std::fmt::Display) -> FileError {
+    FileError::Image {
         path: path.to_path_buf(),
         message: e.to_string(),
     }
