@@ -356,7 +356,7 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
     )?;
     writeln!(
         t,
-        "| scene | fov ° | focal error % | σ % | motion | rotation | prior | failed |\n|---|---|---|---|---|---|---|---|"
+        "| scene | fov ° | focal error % | σ % | motion | rotation | lines | prior | failed |\n|---|---|---|---|---|---|---|---|---|"
     )?;
     let mut groups: Vec<(String, f64)> = Vec::new();
     for row in &r.rows {
@@ -383,9 +383,10 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
         let count = |source: &str| rows.iter().filter(|x| x.source == source).count();
         writeln!(
             t,
-            "| {scene} | {fov:.0} | {median:+.1} / {worst:+.1} | {sigma} | {} | {} | {} | {} |",
+            "| {scene} | {fov:.0} | {median:+.1} / {worst:+.1} | {sigma} | {} | {} | {} | {} | {} |",
             count("motion"),
             count("rotation"),
+            count("lines"),
             count("prior"),
             count("failed")
         )?;
@@ -400,7 +401,7 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
     };
     writeln!(
         t,
-        "\nDetermined by the motion or the rotation check: {}. The prior kept: {}. Failed (no estimate): {}. Runs with a σ whose error lies within 3σ: {:.0} %.",
+        "\nDetermined by the motion, the rotation check or the lines: {}. The prior kept: {}. Failed (no estimate): {}. Runs with a σ whose error lies within 3σ: {:.0} %.",
         line(&r.observed),
         line(&r.prior),
         r.failed,

@@ -1,6 +1,7 @@
 //! Camera geometry for radio-vipe: rigid transforms SE(3), the pinhole camera with
 //! inverse-depth points, and the analytic Jacobians of the reprojection used by dense
-//! bundle adjustment. Pure: no IO, no clocks.
+//! bundle adjustment, and the focal length a man-made scene's straight lines give
+//! (line segments, Manhattan frames). Pure: no IO, no clocks.
 //!
 //! ```
 //! use nalgebra::{Vector2, Vector6};
@@ -14,8 +15,13 @@
 //! assert!((r.uv_in_j.x - 295.0).abs() < 1e-9);
 //! ```
 
+pub mod line_focal;
+pub mod lines;
+pub mod manhattan;
 pub mod pinhole;
 pub mod se3;
 
+pub use line_focal::{LineFocal, LineFocalConfig, LinesUnobserved, focal_from_lines};
+pub use lines::{Gradients, Segment, SegmentConfig, SegmentDetector};
 pub use pinhole::{Pinhole, Reprojection, reproject, unproject_depth};
 pub use se3::{Se3, StampedPose, skew};

@@ -190,8 +190,9 @@ pub struct IntrinsicsFile {
     /// See `cx_sigma`.
     #[serde(default)]
     pub cy_sigma: Option<f64>,
-    /// What determined the focal length: `given`, `seeded`, `motion`, `rotation` or
-    /// `prior` (the motion did not: the default field of view is kept).
+    /// What determined the focal length: `given`, `seeded`, `motion`, `rotation`,
+    /// `lines` (the warm-up's straight lines, where the motion did not) or `prior`
+    /// (neither did: the default field of view is kept).
     #[serde(default)]
     pub source: String,
 }

@@ -12,6 +12,7 @@
 
 use super::correspondence::MIN_WEIGHT;
 use super::error::TrackError;
+use super::lines::window_lines;
 use super::observability::{
     ObservedBy, PRIOR_LOG_FOCAL_SIGMA, PRIOR_PRINCIPAL_POINT_SHARE, Unobserved,
     principal_point_sigma, score_sigma, unobserved,
@@ -21,7 +22,7 @@ use super::solver::{SolveRequest, WindowSolve};
 use crate::ba::Graph;
 use crate::ba::project::{EdgeFrame, reproject_point};
 use crate::kernel::Kernel;
-use rvipe_calib::{Pinhole, Se3};
+use rvipe_calib::{LineFocal, Pinhole, Se3};
 
 /// Horizontal field of view the coarse sweep covers, degrees.
 pub const SWEEP_FOV_DEG: [f64; 2] = [30.0, 120.0];
@@ -133,16 +134,26 @@ pub struct FocalSweep {
     /// the refinement did not run or its score does not curve).
     #[serde(default)]
     pub principal_point_sigma: Option<[f64; 2]>,
+    /// What the window's straight lines said of the focal length, where the motion left
+    /// it unobserved and no seed was given (none: not asked).
+    #[serde(default)]
+    pub lines: Option<LineFocal>,
 }
 
 impl FocalSweep {
     /// `σ` of the focal length in use, pixels: the sweep's where the motion gave it,
-    /// the rotation check's where that replaced it, the prior's where the prior is kept;
+    /// the rotation check's where that replaced it, the lines' where they gave it, the
+    /// prior's where the prior is kept;
     /// none where the score does not curve.
     pub fn focal_sigma(&self, focal: f64) -> Option<f64> {
         match self.observed_by {
             ObservedBy::Motion => self.log_focal_sigma.map(|s| s * focal),
             ObservedBy::Prior => Some(PRIOR_LOG_FOCAL_SIGMA * focal),
+            ObservedBy::Lines => self
+                .lines
+                .as_ref()
+                .and_then(|l| l.log_focal_sigma)
+                .map(|s| s * focal),
             ObservedBy::Rotation => self
                 .rotation_check
                 .as_ref()
@@ -283,10 +294,15 @@ impl WindowSolve<'_> {
             Some(k) => [k.cx, k.cy, k.fx.ln()],
             None => self.centred(focal_of(self.config.calibration.initial_fov_deg).ln()),
         };
+        // Where the motion does not tell the focal length and no seed was given, the
+        // window's straight lines may; otherwise the prior's, never a bound.
+        let lines = (why.is_some() && self.config.calibration.initial_intrinsics.is_none())
+            .then(|| window_lines(self.window, self.width, self.height));
+        let line_focal = lines.as_ref().and_then(LineFocal::observed);
         if why.is_some() {
-            // The motion does not tell the focal length: the prior's, never a bound.
-            let (score, state) = self.solve_at(prior, &chosen.2, iterations, &mut squares)?;
-            chosen = (prior, score, state);
+            let fallback = line_focal.map_or(prior, |f| self.centred(f.ln()));
+            let (score, state) = self.solve_at(fallback, &chosen.2, iterations, &mut squares)?;
+            chosen = (fallback, score, state);
         } else if self.config.calibration.refine_principal_point && !still {
             chosen = self.refine_calibration(chosen, iterations, &mut squares, &mut refinement)?;
         }
@@ -313,11 +329,12 @@ impl WindowSolve<'_> {
             log_focal_sigma: sigma.is_finite().then_some(sigma),
             unobserved: why,
             prior_focal: prior[2].exp(),
-            observed_by: if why.is_some() {
-                ObservedBy::Prior
-            } else {
-                ObservedBy::Motion
+            observed_by: match (why, line_focal) {
+                (None, _) => ObservedBy::Motion,
+                (Some(_), Some(_)) => ObservedBy::Lines,
+                (Some(_), None) => ObservedBy::Prior,
             },
+            lines,
             principal_point_sigma: Some(principal_point_sigma),
         })
     }

@@ -35,6 +35,7 @@ mod frames;
 mod front;
 mod input;
 mod keyframe_window;
+mod lines;
 mod observability;
 mod prior;
 mod proximity;

@@ -17,7 +17,7 @@ pub const PRIOR_LOG_FOCAL_SIGMA: f64 = 0.25;
 /// `σ` of a principal-point coordinate the prior keeps at the image centre, as a share
 /// of the image's width (cx) or height (cy): principal points lie within a few percent
 /// of the centre.
-pub const PRIOR_PRINCIPAL_POINT_SHARE: f64 = 0.02;
+pub use rvipe_calib::line_focal::PRIOR_PRINCIPAL_POINT_SHARE;
 
 /// What determined the focal length.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -28,6 +28,9 @@ pub enum ObservedBy {
     Motion,
     /// The rotation-only check of a turning camera.
     Rotation,
+    /// The warm-up keyframes' straight lines (orthogonal vanishing points), where the
+    /// motion did not determine it.
+    Lines,
     /// Nothing: the prior, kept.
     Prior,
 }
@@ -38,6 +41,7 @@ impl ObservedBy {
         match self {
             Self::Motion => "motion",
             Self::Rotation => "rotation",
+            Self::Lines => "lines",
             Self::Prior => "prior",
         }
     }
