@@ -109,10 +109,10 @@ impl SegmentDetector {
         self.prepare(g);
         let order = std::mem::take(&mut self.order);
         for &seed in &order {
-            if !self.used[seed as usize] {
-                if let Some(s) = self.grow(seed, g.width, g.height) {
-                    out.push(s);
-                }
+            if !self.used[seed as usize]
+                && let Some(s) = self.grow(seed, g.width, g.height)
+            {
+                out.push(s);
             }
         }
         self.order = order;

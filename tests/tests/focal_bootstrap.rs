@@ -302,3 +302,24 @@ fn a_camera_narrower_than_the_search_range_keeps_the_prior_never_the_bound() {
     assert!((tracker.intrinsics().fx - prior).abs() < 1e-6 * prior);
     assert!((sweep.prior_focal - prior).abs() < 1e-6 * prior);
 }
+
+#[test]
+fn a_still_camera_asks_the_lines_and_keeps_the_prior_where_they_do_not_tell() {
+    // A camera standing still straight before the far wall at 90° of field of view: the
+    // motion does not determine the focal length, so the warm-up keyframes' lines are
+    // asked; two of the room's vanishing points lie near infinity, their minimum does
+    // not stand out (the lines' estimate is 9 % off), and the prior is kept and said to be.
+    let config = SimConfig {
+        seed: 3,
+        fov_deg: Some(90.0),
+        ..SimConfig::new(SceneName::WalkingStatic)
+    };
+    let tracker = warmed_up(config, TrackerConfig::default());
+    let sweep = tracker.focal_sweep().expect("the warm-up ran");
+    let lines = sweep.lines.as_ref().expect("the lines were asked");
+    eprintln!("lines: {:?} {:?}", lines.focal, lines.unobserved);
+    assert!(sweep.unobserved.is_some());
+    assert!(lines.unobserved.is_some() && lines.focal.is_some());
+    assert_eq!(sweep.observed_by, ObservedBy::Prior);
+    assert!((tracker.intrinsics().fx - sweep.prior_focal).abs() < 1e-6 * sweep.prior_focal);
+}
