@@ -122,19 +122,26 @@ impl Lines {
             .unwrap_or((0, 1.0))
     }
 
+    /// Each segment's weight and its residual against the nearest of `frame`'s axes.
+    fn nearest_residuals<'a>(&'a self, frame: &'a Frame) -> impl Iterator<Item = (f64, f64)> + 'a {
+        let axes = frame.matrix();
+        self.lines
+            .iter()
+            .map(move |line| (line.weight, self.nearest(line, axes).1))
+    }
+
     /// The robust cost of `frame`: the weighted mean over segments of their smallest
     /// `min(residual², INLIER_SINE²)` over its axes, divided by `INLIER_SINE²` (0: every
     /// line on an axis, 1: none).
     pub fn cost(&self, frame: &Frame) -> f64 {
-        let axes = frame.matrix();
-        let (mut sum, mut total) = (0.0, 0.0);
-        for line in &self.lines {
-            let r = self.nearest(line, axes).1;
-            sum += line.weight * (r * r).min(INLIER_SINE * INLIER_SINE);
-            total += line.weight;
-        }
+        let bound = INLIER_SINE * INLIER_SINE;
+        let (sum, total) = self
+            .nearest_residuals(frame)
+            .fold((0.0, 0.0), |(s, t), (w, r)| {
+                (s + w * (r * r).min(bound), t + w)
+            });
         if total > 0.0 {
-            sum / (total * INLIER_SINE * INLIER_SINE)
+            sum / (total * bound)
         } else {
             1.0
         }
@@ -143,20 +150,12 @@ impl Lines {
     /// The weighted mean of the residuals² of the segments within [`INLIER_SINE`] of an
     /// axis of `frame` (sine², `INLIER_SINE²` where none is).
     pub fn inlier_residual(&self, frame: &Frame) -> f64 {
-        let axes = frame.matrix();
-        let (mut sum, mut total) = (0.0, 0.0);
-        for line in &self.lines {
-            let r = self.nearest(line, axes).1;
-            if r.abs() < INLIER_SINE {
-                sum += line.weight * r * r;
-                total += line.weight;
-            }
-        }
-        if total > 0.0 {
-            sum / total
-        } else {
-            INLIER_SINE * INLIER_SINE
-        }
+        let bound = INLIER_SINE * INLIER_SINE;
+        let (sum, total) = self
+            .nearest_residuals(frame)
+            .filter(|&(_, r)| r.abs() < INLIER_SINE)
+            .fold((0.0, 0.0), |(s, t), (w, r)| (s + w * r * r, t + w));
+        if total > 0.0 { sum / total } else { bound }
     }
 
     /// The best frame and its cost: frames from pairs and triples of the longest
