@@ -55,7 +55,7 @@ enum Command {
 #[derive(clap::Args, Debug)]
 struct SimArgs {
     /// Scene: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz,
-    /// static_xyz, crowd_xyz, occluder_xyz, plain_xyz, photo_xyz.
+    /// static_xyz, crowd_xyz, occluder_xyz, plain_xyz, photo_xyz, turning_xyz.
     #[arg(long, default_value = "walking_xyz")]
     scene: String,
     /// Number of frames (30 per second).

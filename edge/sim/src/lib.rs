@@ -54,6 +54,9 @@ pub enum SceneName {
     WalkingXyz,
     /// People walking, camera rotating.
     WalkingRpy,
+    /// People walking, camera rotating as in `walking_rpy` while it translates 2–5 cm:
+    /// built to break the rotation-only focal length check.
+    TurningXyz,
     /// People walking, camera on a half sphere.
     WalkingHalfsphere,
     /// People walking, camera still.
@@ -77,7 +80,7 @@ pub enum SceneName {
 
 impl SceneName {
     /// Every scene.
-    pub const ALL: [SceneName; 10] = [
+    pub const ALL: [SceneName; 11] = [
         SceneName::WalkingXyz,
         SceneName::WalkingRpy,
         SceneName::WalkingHalfsphere,
@@ -88,6 +91,7 @@ impl SceneName {
         SceneName::OccluderXyz,
         SceneName::PlainXyz,
         SceneName::PhotoXyz,
+        SceneName::TurningXyz,
     ];
 
     /// The scenes built to break the tracker (moving objects near the camera).
@@ -111,6 +115,7 @@ impl SceneName {
             SceneName::OccluderXyz => "occluder_xyz",
             SceneName::PlainXyz => "plain_xyz",
             SceneName::PhotoXyz => "photo_xyz",
+            SceneName::TurningXyz => "turning_xyz",
         }
     }
 
@@ -125,6 +130,7 @@ impl SceneName {
             | SceneName::PlainXyz
             | SceneName::PhotoXyz => CameraMotion::Xyz,
             SceneName::WalkingRpy => CameraMotion::Rpy,
+            SceneName::TurningXyz => CameraMotion::RpyShift,
             SceneName::WalkingHalfsphere => CameraMotion::Halfsphere,
             SceneName::WalkingStatic => CameraMotion::Static,
         }
@@ -174,7 +180,7 @@ impl fmt::Display for SceneName {
 pub enum SimError {
     /// An unknown scene name.
     #[error(
-        "unknown scene '{0}' (expected one of: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz, static_xyz, crowd_xyz, occluder_xyz, plain_xyz, photo_xyz)"
+        "unknown scene '{0}' (expected one of: walking_xyz, walking_rpy, walking_halfsphere, walking_static, sitting_xyz, static_xyz, crowd_xyz, occluder_xyz, plain_xyz, photo_xyz, turning_xyz)"
     )]
     UnknownScene(String),
     /// Image size out of range.

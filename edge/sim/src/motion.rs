@@ -15,6 +15,8 @@ pub enum CameraMotion {
     Xyz,
     /// Rotation about roll, pitch and yaw, position nearly fixed.
     Rpy,
+    /// The turn of [`CameraMotion::Rpy`] while the camera also translates 2–5 cm.
+    RpyShift,
     /// Moving on a half sphere around the table, looking at it.
     Halfsphere,
 }
@@ -65,7 +67,7 @@ impl CameraPath {
                 let wobble = Vector3::new(wave(5.0, 3), 0.0, wave(6.0, 4)) * 0.05;
                 look_at(base_eye + d, base_target + d + wobble)
             }
-            CameraMotion::Rpy => {
+            CameraMotion::Rpy | CameraMotion::RpyShift => {
                 let base = look_at(base_eye, base_target);
                 let (yaw, pitch, roll) = (
                     25f64.to_radians() * wave(8.0, 0),
@@ -77,7 +79,14 @@ impl CameraPath {
                     * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), pitch)
                     * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll);
                 let jitter = Vector3::new(wave(3.0, 3), wave(4.0, 4), wave(5.0, 5)) * 0.01;
-                Se3::new(base.rotation * turn, base_eye + jitter)
+                // 2.5 cm per axis over 7–11 s: up to ~4.3 cm from the start.
+                let shift = match self.motion {
+                    CameraMotion::RpyShift => {
+                        Vector3::new(wave(7.0, 3), wave(9.0, 4), wave(11.0, 5)) * 0.025
+                    }
+                    _ => Vector3::zeros(),
+                };
+                Se3::new(base.rotation * turn, base_eye + jitter + shift)
             }
             CameraMotion::Halfsphere => {
                 let center = Vector3::new(3.0, 3.2, 0.9);
@@ -119,6 +128,7 @@ mod tests {
             CameraMotion::Static,
             CameraMotion::Xyz,
             CameraMotion::Rpy,
+            CameraMotion::RpyShift,
             CameraMotion::Halfsphere,
         ] {
             let path = CameraPath::new(m, 11);
