@@ -59,7 +59,7 @@ enum Command {
         #[arg(
             long,
             value_delimiter = ',',
-            default_value = "walking_xyz,walking_rpy,walking_halfsphere,walking_static,static_xyz"
+            default_value = "walking_xyz,walking_rpy,walking_halfsphere,walking_static,static_xyz,turning_xyz"
         )]
         scenes: Vec<String>,
         /// Horizontal fields of view of the simulated camera, degrees (comma separated).

@@ -5,11 +5,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use rvipe_calib::Pinhole;
 use rvipe_capture::FrameSource;
 use rvipe_sim::{SceneName, SimConfig, Simulator};
 use rvipe_slam::tracker::{
-    CalibrationConfig, KeyframeConfig, MAX_LOG_FOCAL_SIGMA, ObservedBy, SWEEP_FOV_DEG, Tracker,
-    TrackerConfig, Unobserved,
+    CalibrationConfig, FocalSweep, KeyframeConfig, MAX_LOG_FOCAL_SIGMA, ObservedBy, RotationCheck,
+    SWEEP_FOV_DEG, Tracker, TrackerConfig, Unobserved,
 };
 
 /// The focal length the warm-up's bootstrap chose on `scene`, against the truth
@@ -140,16 +141,15 @@ fn walking_rpy_focal_and_principal_point() {
     );
 }
 
-#[test]
-fn walking_rpy_at_640_takes_its_focal_length_from_the_rotation_once_the_window_is_full() {
-    // At 640×480 the warm-up's sweep leaves walking_rpy's focal length 2.7% low with the
-    // principal point at the centre; once the window is full its turn (~30°) gives both
-    // from the rotation-only model.
+/// What a calibration-free tracker on `scene` at 640×480 (seed 0) says once its window
+/// is first full: the warm-up's sweep, the rotation check, the intrinsics then, the
+/// truth.
+fn checked_once_full(scene: SceneName) -> (FocalSweep, RotationCheck, Pinhole, Pinhole) {
     let (w, h) = (640, 480);
     let config = SimConfig {
         width: w,
         height: h,
-        ..SimConfig::new(SceneName::WalkingRpy)
+        ..SimConfig::new(scene)
     };
     let truth = Simulator::new(config).unwrap().intrinsics();
     let mut tracker = Tracker::new(TrackerConfig::default(), w, h);
@@ -165,22 +165,52 @@ fn walking_rpy_at_640_takes_its_focal_length_from_the_rotation_once_the_window_i
             .process(rvipe_slam::tracker::Frame::rgb(&pixels, meta.timestamp_s))
             .unwrap();
     }
-    let sweep = tracker.focal_sweep().expect("the warm-up ran");
+    let sweep = tracker.focal_sweep().expect("the warm-up ran").clone();
     let check = checked(&tracker).expect("the window filled");
-    let k = tracker.intrinsics();
-    let swept = sweep.focal / truth.fx - 1.0;
-    let error = k.fx / truth.fx - 1.0;
-    let pp = ((k.cx - truth.cx) / w as f64)
+    (sweep, check, tracker.intrinsics(), truth)
+}
+
+/// The relative focal error and the principal point's largest error as a share of the
+/// image's side.
+fn errors(k: &Pinhole, truth: &Pinhole) -> (f64, f64) {
+    let pp = ((k.cx - truth.cx) / 640.0)
         .abs()
-        .max(((k.cy - truth.cy) / h as f64).abs());
+        .max(((k.cy - truth.cy) / 480.0).abs());
+    (k.fx / truth.fx - 1.0, pp)
+}
+
+#[test]
+fn walking_rpy_at_640_takes_its_focal_length_from_the_rotation_once_the_window_is_full() {
+    // At 640×480 the warm-up's sweep leaves walking_rpy's focal length 2.7% low with the
+    // principal point at the centre; once the window is full its turn (~30°) gives both
+    // from the rotation-only model, refined by the window's BA.
+    let (sweep, check, k, truth) = checked_once_full(SceneName::WalkingRpy);
+    let swept = sweep.focal / truth.fx - 1.0;
+    let (error, pp) = errors(&k, &truth);
     eprintln!(
-        "walking_rpy 640×480: swept {swept:+.4}, rotation {error:+.4}, pp {pp:.4}, {check:?}"
+        "walking_rpy 640×480: swept {swept:+.4}, in the end {error:+.4}, pp {pp:.4}, {check:?}"
     );
     assert!(check.applied, "{check:?}");
-    assert!((k.fx - check.focal_rotation).abs() < 1e-9 * k.fx);
+    assert!(!check.refinement.is_empty());
     assert!(swept < -0.02, "the sweep alone: {swept}");
     assert!(error.abs() < 0.01, "focal error {error}");
     assert!(pp < 0.015, "principal point off by {pp}");
+}
+
+#[test]
+fn a_turning_camera_that_translates_a_little_still_gives_its_focal_length() {
+    // turning_xyz turns as walking_rpy while it translates up to ~8 cm: the rotation-only
+    // fit takes the parallax for intrinsics; the window's BA, translation free, refines
+    // them.
+    let (_, check, k, truth) = checked_once_full(SceneName::TurningXyz);
+    let rotation_only = check.focal_rotation / truth.fx - 1.0;
+    let (error, pp) = errors(&k, &truth);
+    eprintln!(
+        "turning_xyz 640×480: rotation-only {rotation_only:+.4}, refined {error:+.4}, pp {pp:.4}, {check:?}"
+    );
+    assert!(check.applied, "{check:?}");
+    assert!(error.abs() < 0.02, "focal error {error}");
+    assert!(pp < 0.02, "principal point off by {pp}");
 }
 
 #[test]

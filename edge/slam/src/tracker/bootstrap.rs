@@ -47,7 +47,7 @@ const REFINE_ROUNDS: usize = 3;
 /// The mean squared reprojection error (grid pixels) of the best [`super::search::TRIM`] share of the
 /// confident correspondences of every edge under the current estimate; `squares` is
 /// scratch.
-fn trimmed_error(graph: &Graph, squares: &mut Vec<f64>) -> f64 {
+pub(super) fn trimmed_error(graph: &Graph, squares: &mut Vec<f64>) -> f64 {
     squares.clear();
     for edge in &graph.edges {
         let frame = EdgeFrame::new(&graph.relative_pose(edge));
@@ -84,13 +84,13 @@ fn mean_flow(graph: &Graph) -> f64 {
 }
 
 /// Every keyframe's pose and disparities.
-type State = Vec<(Se3, Vec<f64>)>;
+pub(super) type State = Vec<(Se3, Vec<f64>)>;
 
 /// Intrinsics with one focal length: `[cx, cy, ln f]`, full-resolution pixels.
-type Calibration = [f64; 3];
+pub(super) type Calibration = [f64; 3];
 
 /// A solved candidate: its intrinsics, score and state.
-type Solved = (Calibration, f64, State);
+pub(super) type Solved = (Calibration, f64, State);
 
 /// What the bootstrap tried and chose.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -173,13 +173,13 @@ impl WindowSolve<'_> {
         ]
     }
 
-    fn set_calibration(&mut self, [cx, cy, log_f]: Calibration) {
+    pub(super) fn set_calibration(&mut self, [cx, cy, log_f]: Calibration) {
         let f = log_f.exp();
         self.window.graph.intrinsics = Pinhole::new(f, f, cx, cy).scaled(1.0 / 8.0);
     }
 
     /// The keyframes' poses and disparities.
-    fn snapshot(&self) -> State {
+    pub(super) fn snapshot(&self) -> State {
         self.window
             .graph
             .keyframes
@@ -188,7 +188,7 @@ impl WindowSolve<'_> {
             .collect()
     }
 
-    fn restore(&mut self, state: &State) {
+    pub(super) fn restore(&mut self, state: &State) {
         for (k, (pose, disparity)) in self.window.graph.keyframes.iter_mut().zip(state) {
             k.camera_from_world = *pose;
             k.disparity.copy_from_slice(disparity);
@@ -349,7 +349,7 @@ impl WindowSolve<'_> {
     /// docs/design-notes.md).
     /// Rounds repeat until one walks no axis. Every candidate is logged in `tried` as
     /// `[f, cx, cy, score]`.
-    fn refine_calibration(
+    pub(super) fn refine_calibration(
         &mut self,
         mut best: Solved,
         iterations: usize,

@@ -115,6 +115,9 @@ pub struct CalibrationConfig {
     /// Without known intrinsics, once the window is first full, a camera turning in place
     /// takes its intrinsics from a rotation-only fit ([`RotationCheck`](super::RotationCheck)).
     pub rotation_check: bool,
+    /// Where the rotation check applies, its intrinsics are then refined by the full
+    /// window's BA score (translation and depth free), as the sweep's are.
+    pub rotation_refine: bool,
     /// GN iterations of each candidate's solve in the focal sweep, ≥ 1.
     pub sweep_iterations: usize,
     /// Scale (grid pixels, > 0) of the Geman–McClure kernel of the focal sweep's solves.
@@ -251,6 +254,7 @@ impl Default for CalibrationConfig {
             intrinsics: None,
             focal_sweep: true,
             rotation_check: true,
+            rotation_refine: true,
             sweep_iterations: 10,
             sweep_scale_px: 0.25,
             refine_principal_point: true,

@@ -6,8 +6,10 @@
 //! unit rays of its confident correspondences (Kabsch), scored by the trimmed mean
 //! squared reprojection error, which also tells a rotation from a translation. Once the
 //! window is full for the first time (nothing fused or written yet) the rotation-only
-//! focal length replaces the swept one where the motion is a rotation, and the window
-//! is solved again. Why, with the runs that showed it: `docs/rotation-check.md`.
+//! focal length replaces the swept one where the motion is a rotation, is refined by the
+//! full window's BA score (translation and depth free: a turning camera that also
+//! translates a few centimetres), and the window is solved again. Why, with the runs
+//! that showed it: `docs/rotation-check.md`.
 
 use super::correspondence::MIN_WEIGHT;
 use super::error::TrackError;
@@ -55,6 +57,11 @@ pub struct RotationCheck {
     /// curve.
     #[serde(default)]
     pub log_focal_sigma: Option<f64>,
+    /// `[focal length, cx, cy, score]` (full-resolution pixels, grid pixels²) of every
+    /// candidate of the BA refinement of the fit where it applied (`rotation_refine`);
+    /// the window's intrinsics in the end are `intrinsics.json`'s.
+    #[serde(default)]
+    pub refinement: Vec<[f64; 4]>,
 }
 
 /// Per edge, up to [`RAYS_PER_EDGE`] of its confident correspondences (evenly spread):
@@ -240,6 +247,11 @@ impl WindowSolve<'_> {
         let turn_deg = largest_turn_deg(&samples, c);
         let sigma = fit_log_focal_sigma(&samples, c);
         let applied = !on_edge && score < ROTATION_SCORE_MAX && turn_deg >= MIN_TURN_DEG && changed;
+        let (before, fitted) = (
+            k.scaled(GRID_CELL_PX),
+            Pinhole::new(focal, focal, c[0], c[1]).scaled(GRID_CELL_PX),
+        );
+        let mut refinement = Vec::new();
         if applied {
             let ratio = focal / f0;
             self.window.graph.intrinsics = Pinhole::new(k.fx * ratio, k.fy * ratio, c[0], c[1]);
@@ -247,11 +259,10 @@ impl WindowSolve<'_> {
                 self.refresh.run(self.window, 0)?;
                 self.solve(self.request(30, 1))?;
             }
+            if self.config.calibration.rotation_refine {
+                self.refine_rotation_fit([fitted.cx, fitted.cy, fitted.fx.ln()], &mut refinement)?;
+            }
         }
-        let (before, fitted) = (
-            k.scaled(GRID_CELL_PX),
-            Pinhole::new(focal, focal, c[0], c[1]).scaled(GRID_CELL_PX),
-        );
         Ok(RotationCheck {
             focal_before: before.fx,
             focal_rotation: fitted.fx,
@@ -261,7 +272,31 @@ impl WindowSolve<'_> {
             turn_deg,
             applied,
             log_focal_sigma: sigma.is_finite().then_some(sigma),
+            refinement,
         })
+    }
+
+    /// Refines the rotation-only fit's `[cx, cy, ln f]` (full-resolution pixels) by the
+    /// full window's BA score, translation and depth free (the sweep's refinement, from
+    /// the window solved at the fit), logging every candidate in `tried`, and solves the
+    /// window again at the result.
+    fn refine_rotation_fit(
+        &mut self,
+        fit: [f64; 3],
+        tried: &mut Vec<[f64; 4]>,
+    ) -> Result<(), TrackError> {
+        let mut squares = Vec::new();
+        let start = (fit, f64::INFINITY, self.snapshot());
+        let iterations = self.config.calibration.sweep_iterations;
+        let (calibration, _, state) =
+            self.refine_calibration(start, iterations, &mut squares, tried)?;
+        self.set_calibration(calibration);
+        self.restore(&state);
+        for _ in 0..2 {
+            self.refresh.run(self.window, 0)?;
+            self.solve(self.request(30, 1))?;
+        }
+        Ok(())
     }
 }
 
