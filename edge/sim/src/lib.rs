@@ -54,7 +54,7 @@ pub enum SceneName {
     WalkingXyz,
     /// People walking, camera rotating.
     WalkingRpy,
-    /// People walking, camera rotating as in `walking_rpy` while it translates 2–5 cm:
+    /// People walking, camera rotating as in `walking_rpy` while it translates ±2.5 cm per axis:
     /// built to break the rotation-only focal length check.
     TurningXyz,
     /// People walking, camera on a half sphere.

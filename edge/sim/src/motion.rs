@@ -15,7 +15,7 @@ pub enum CameraMotion {
     Xyz,
     /// Rotation about roll, pitch and yaw, position nearly fixed.
     Rpy,
-    /// The turn of [`CameraMotion::Rpy`] while the camera also translates 2–5 cm.
+    /// The turn of [`CameraMotion::Rpy`] while the camera also translates ±2.5 cm per axis.
     RpyShift,
     /// Moving on a half sphere around the table, looking at it.
     Halfsphere,
@@ -79,7 +79,7 @@ impl CameraPath {
                     * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), pitch)
                     * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll);
                 let jitter = Vector3::new(wave(3.0, 3), wave(4.0, 4), wave(5.0, 5)) * 0.01;
-                // 2.5 cm per axis over 7–11 s: up to ~4.3 cm from the start.
+                // ±2.5 cm per axis, periods 7–11 s: positions up to ~8 cm apart.
                 let shift = match self.motion {
                     CameraMotion::RpyShift => {
                         Vector3::new(wave(7.0, 3), wave(9.0, 4), wave(11.0, 5)) * 0.025

@@ -47,7 +47,7 @@ const REFINE_ROUNDS: usize = 3;
 /// The mean squared reprojection error (grid pixels) of the best [`super::search::TRIM`] share of the
 /// confident correspondences of every edge under the current estimate; `squares` is
 /// scratch.
-pub(super) fn trimmed_error(graph: &Graph, squares: &mut Vec<f64>) -> f64 {
+fn trimmed_error(graph: &Graph, squares: &mut Vec<f64>) -> f64 {
     squares.clear();
     for edge in &graph.edges {
         let frame = EdgeFrame::new(&graph.relative_pose(edge));
