@@ -134,7 +134,7 @@ mod tests {
         let expected = [
             ("anchors", 4),
             ("ba", 8),
-            ("calibration", 6),
+            ("calibration", 7),
             ("features", 2),
             ("flow", 4),
             ("keyframes", 4),
