@@ -255,10 +255,7 @@ impl WindowSolve<'_> {
         if applied {
             let ratio = focal / f0;
             self.window.graph.intrinsics = Pinhole::new(k.fx * ratio, k.fy * ratio, c[0], c[1]);
-            for _ in 0..2 {
-                self.refresh.run(self.window, 0)?;
-                self.solve(self.request(30, 1))?;
-            }
+            self.solve_again()?;
             if self.config.calibration.rotation_refine {
                 self.refine_rotation_fit([fitted.cx, fitted.cy, fitted.fx.ln()], &mut refinement)?;
             }
@@ -292,6 +289,12 @@ impl WindowSolve<'_> {
             self.refine_calibration(start, iterations, &mut squares, tried)?;
         self.set_calibration(calibration);
         self.restore(&state);
+        self.solve_again()
+    }
+
+    /// The window solved again at its current intrinsics: two rounds of a flow refresh
+    /// and a 30-iteration solve.
+    fn solve_again(&mut self) -> Result<(), TrackError> {
         for _ in 0..2 {
             self.refresh.run(self.window, 0)?;
             self.solve(self.request(30, 1))?;
