@@ -21,6 +21,8 @@ pub struct IntrinsicsBench {
     pub seeds: Vec<u64>,
     /// Frames per run (the warm-up and the rotation check need about 100).
     pub frames: usize,
+    /// The tracker's parameters of every run.
+    pub tracker: rvipe_slam::tracker::TrackerConfig,
 }
 
 /// One run.
@@ -127,6 +129,7 @@ fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<Intr
     opts.frames = Some(b.frames);
     opts.existing = rvipe_daemon::out_dir::Existing::Replace;
     opts.features = FeatureChoice::Descriptor;
+    opts.tracker = b.tracker.clone();
     let ran = run(&opts);
     let file = out.join("intrinsics.json");
     let read = std::fs::read(&file);

@@ -71,6 +71,9 @@ enum Command {
         /// Frames per run.
         #[arg(long, default_value_t = 120)]
         frames: usize,
+        /// Tracker parameters for every run (TOML `[tracker.SECTION]`, as `rvipe run --config`).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
     },
     /// Tracking accuracy: `rvipe run` per scene and kernel (ATE of every frame and of
     /// the keyframes, FPS, focal error), and per scene with the SIMULATED oracle depth
@@ -431,13 +434,18 @@ fn main() -> ExitCode {
             fovs,
             seeds,
             frames,
-        } => intrinsics::intrinsics(&intrinsics::IntrinsicsBench {
-            scenes,
-            fovs,
-            seeds,
-            frames,
-        })
-        .and_then(|result| print_json(&result)),
+            config,
+        } => tracker_config(config.as_deref())
+            .and_then(|tracker| {
+                intrinsics::intrinsics(&intrinsics::IntrinsicsBench {
+                    scenes,
+                    fovs,
+                    seeds,
+                    frames,
+                    tracker,
+                })
+            })
+            .and_then(|result| print_json(&result)),
         Command::Accuracy {
             scenes,
             seeds,

@@ -144,11 +144,12 @@ fn walking_rpy_focal_and_principal_point() {
 /// What a calibration-free tracker on `scene` at 640×480 (seed 0) says once its window
 /// is first full: the warm-up's sweep, the rotation check, the intrinsics then, the
 /// truth.
-fn checked_once_full(scene: SceneName) -> (FocalSweep, RotationCheck, Pinhole, Pinhole) {
+fn checked_once_full(scene: SceneName, seed: u64) -> (FocalSweep, RotationCheck, Pinhole, Pinhole) {
     let (w, h) = (640, 480);
     let config = SimConfig {
         width: w,
         height: h,
+        seed,
         ..SimConfig::new(scene)
     };
     let truth = Simulator::new(config).unwrap().intrinsics();
@@ -184,7 +185,7 @@ fn walking_rpy_at_640_takes_its_focal_length_from_the_rotation_once_the_window_i
     // At 640×480 the warm-up's sweep leaves walking_rpy's focal length 2.7% low with the
     // principal point at the centre; once the window is full its turn (~30°) gives both
     // from the rotation-only model, refined by the window's BA.
-    let (sweep, check, k, truth) = checked_once_full(SceneName::WalkingRpy);
+    let (sweep, check, k, truth) = checked_once_full(SceneName::WalkingRpy, 0);
     let swept = sweep.focal / truth.fx - 1.0;
     let (error, pp) = errors(&k, &truth);
     eprintln!(
@@ -202,7 +203,7 @@ fn a_turning_camera_that_translates_a_little_still_gives_its_focal_length() {
     // turning_xyz turns as walking_rpy while it translates up to ~8 cm: the rotation-only
     // fit takes the parallax for intrinsics; the window's BA, translation free, refines
     // them.
-    let (_, check, k, truth) = checked_once_full(SceneName::TurningXyz);
+    let (_, check, k, truth) = checked_once_full(SceneName::TurningXyz, 0);
     let rotation_only = check.focal_rotation / truth.fx - 1.0;
     let (error, pp) = errors(&k, &truth);
     eprintln!(
@@ -211,6 +212,24 @@ fn a_turning_camera_that_translates_a_little_still_gives_its_focal_length() {
     assert!(check.applied, "{check:?}");
     assert!(error.abs() < 0.02, "focal error {error}");
     assert!(pp < 0.02, "principal point off by {pp}");
+}
+
+#[test]
+fn a_sweep_gone_wrong_on_a_turning_camera_is_caught_by_the_rotation_fit_from_the_prior() {
+    // turning_xyz seed 1: the warm-up's sweep settles 65% low with a small σ; the
+    // rotation fit from there finds no rotation, the fit from the prior nearly one (the
+    // camera translates), and the window's BA score prefers it to the sweep's.
+    let (sweep, check, k, truth) = checked_once_full(SceneName::TurningXyz, 1);
+    let swept = sweep.focal / truth.fx - 1.0;
+    let (error, _) = errors(&k, &truth);
+    eprintln!("turning_xyz seed 1 640×480: swept {swept:+.4}, in the end {error:+.4}, {check:?}");
+    assert!(swept < -0.3, "the sweep alone: {swept}");
+    assert!(check.applied && check.from_prior, "{check:?}");
+    assert!(
+        check.ba_scores.is_some_and(|[sweep, fit]| fit < sweep),
+        "{check:?}"
+    );
+    assert!(error.abs() < 0.02, "focal error {error}");
 }
 
 #[test]

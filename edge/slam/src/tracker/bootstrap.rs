@@ -173,6 +173,19 @@ impl WindowSolve<'_> {
         ]
     }
 
+    /// The prior's `[cx, cy, ln f]` (full-resolution pixels): the seed where one was
+    /// given, otherwise `initial_fov_deg` at the image centre.
+    pub(super) fn prior_calibration(&self) -> Calibration {
+        let c = &self.config.calibration;
+        match c.initial_intrinsics {
+            Some(k) => [k.cx, k.cy, k.fx.ln()],
+            None => {
+                let w = self.width as f64;
+                self.centred((0.5 * w / (0.5 * c.initial_fov_deg.to_radians()).tan()).ln())
+            }
+        }
+    }
+
     pub(super) fn set_calibration(&mut self, [cx, cy, log_f]: Calibration) {
         let f = log_f.exp();
         self.window.graph.intrinsics = Pinhole::new(f, f, cx, cy).scaled(1.0 / 8.0);
@@ -196,7 +209,7 @@ impl WindowSolve<'_> {
     }
 
     /// The window solved at `calibration` from `start`: its score and state.
-    fn solve_at(
+    pub(super) fn solve_at(
         &mut self,
         calibration: Calibration,
         start: &State,
@@ -290,10 +303,7 @@ impl WindowSolve<'_> {
         let still = window_flow < 0.5 * f64::from(self.config.keyframes.flow);
         let sigma = score_sigma(&points, step);
         let why = unobserved(coarse_best, COARSE, sigma);
-        let prior = match self.config.calibration.initial_intrinsics {
-            Some(k) => [k.cx, k.cy, k.fx.ln()],
-            None => self.centred(focal_of(self.config.calibration.initial_fov_deg).ln()),
-        };
+        let prior = self.prior_calibration();
         // Where the motion does not tell the focal length and no seed was given, the
         // window's straight lines may; otherwise the prior's, never a bound.
         let lines = (why.is_some() && self.config.calibration.initial_intrinsics.is_none())

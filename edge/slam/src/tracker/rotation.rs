@@ -8,8 +8,10 @@
 //! window is full for the first time (nothing fused or written yet) the rotation-only
 //! focal length replaces the swept one where the motion is a rotation, is refined by the
 //! full window's BA score (translation and depth free: a turning camera that also
-//! translates a few centimetres), and the window is solved again. Why, with the runs
-//! that showed it: `docs/rotation-check.md`.
+//! translates a few centimetres), and the window is solved again. Where the fit from
+//! the sweep's intrinsics is no rotation it also starts from the prior's, and a fit
+//! from there that is nearly a rotation is weighed against the sweep's estimate by the
+//! window's BA score. Why, with the runs that showed it: `docs/rotation-check.md`.
 
 use super::correspondence::MIN_WEIGHT;
 use super::error::TrackError;
@@ -23,6 +25,9 @@ use rvipe_calib::Pinhole;
 
 /// The rotation-only score (grid pixels²) below which the motion counts as a rotation.
 const ROTATION_SCORE_MAX: f64 = 0.01;
+/// The rotation-only score (grid pixels²) below which the prior's fit, where the
+/// sweep's was no rotation, is weighed against the sweep by the window's BA score.
+const NEAR_ROTATION_SCORE_MAX: f64 = 0.05;
 /// The step of `ln f` in the search.
 const STEP_LOG_F: f64 = 0.01;
 /// Correspondences per edge the score uses at most.
@@ -62,6 +67,16 @@ pub struct RotationCheck {
     /// the window's intrinsics in the end are `intrinsics.json`'s.
     #[serde(default)]
     pub refinement: Vec<[f64; 4]>,
+    /// Whether the fit started from the prior's intrinsics rather than the sweep's (the
+    /// fit from the sweep's was no rotation, the prior's scored lower).
+    #[serde(default)]
+    pub from_prior: bool,
+    /// The window's BA scores (the sweep's trimmed error, grid pixels²) at the sweep's
+    /// intrinsics and at the prior's fit, where that fit was nearly a rotation (below
+    /// [`NEAR_ROTATION_SCORE_MAX`]) and these decided; the fit applies where it scores
+    /// lower.
+    #[serde(default)]
+    pub ba_scores: Option<[f64; 2]>,
 }
 
 /// Per edge, up to [`RAYS_PER_EDGE`] of its confident correspondences (evenly spread):
@@ -239,18 +254,39 @@ impl WindowSolve<'_> {
     pub(super) fn check_rotation(&mut self) -> Result<RotationCheck, TrackError> {
         let k = self.window.graph.intrinsics;
         let samples = sample(&self.window.graph);
-        let (c, score, on_edge) = fit_rotation(&samples, [k.cx, k.cy, k.fx.ln()]);
+        let (mut c, mut score, mut on_edge) = fit_rotation(&samples, [k.cx, k.cy, k.fx.ln()]);
+        // A sweep that went wrong can leave the fit in a far minimum: where it is not a
+        // rotation from there, the fit also starts from the prior; the better score wins.
+        let mut from_prior = false;
+        if on_edge || score >= ROTATION_SCORE_MAX {
+            let [cx, cy, log_f] = self.prior_calibration();
+            let prior = Pinhole::new(log_f.exp(), log_f.exp(), cx, cy).scaled(1.0 / GRID_CELL_PX);
+            let again = fit_rotation(&samples, [prior.cx, prior.cy, prior.fx.ln()]);
+            if again.1 < score {
+                (c, score, on_edge, from_prior) = (again.0, again.1, again.2, true);
+            }
+        }
         let (focal, f0) = (c[2].exp(), k.fx);
         let changed = (focal / f0 - 1.0).abs() > MIN_CHANGE
             || (c[0] - k.cx).abs() > 0.1
             || (c[1] - k.cy).abs() > 0.1;
         let turn_deg = largest_turn_deg(&samples, c);
         let sigma = fit_log_focal_sigma(&samples, c);
-        let applied = !on_edge && score < ROTATION_SCORE_MAX && turn_deg >= MIN_TURN_DEG && changed;
+        let fit_holds = !on_edge && turn_deg >= MIN_TURN_DEG && changed;
         let (before, fitted) = (
             k.scaled(GRID_CELL_PX),
             Pinhole::new(focal, focal, c[0], c[1]).scaled(GRID_CELL_PX),
         );
+        // The prior's fit, nearly a rotation (the camera translates too), against the
+        // sweep's estimate: the window's BA score decides.
+        let near_rotation = (ROTATION_SCORE_MAX..NEAR_ROTATION_SCORE_MAX).contains(&score);
+        let mut ba_scores = None;
+        if fit_holds && from_prior && near_rotation {
+            let current = [before.cx, before.cy, before.fx.ln()];
+            ba_scores = Some(self.ba_scores(current, [fitted.cx, fitted.cy, fitted.fx.ln()])?);
+        }
+        let ba_prefers_fit = ba_scores.is_some_and(|[sweep, fit]| fit < sweep);
+        let applied = fit_holds && (score < ROTATION_SCORE_MAX || ba_prefers_fit);
         let mut refinement = Vec::new();
         if applied {
             let ratio = focal / f0;
@@ -270,7 +306,23 @@ impl WindowSolve<'_> {
             applied,
             log_focal_sigma: sigma.is_finite().then_some(sigma),
             refinement,
+            from_prior,
+            ba_scores,
         })
+    }
+
+    /// The window's BA scores (the sweep's, grid pixels²) solved at `current` and at
+    /// `fit` (`[cx, cy, ln f]`, full-resolution pixels) from its state now, which, with
+    /// the intrinsics, it is left in.
+    fn ba_scores(&mut self, current: [f64; 3], fit: [f64; 3]) -> Result<[f64; 2], TrackError> {
+        let (state, intrinsics) = (self.snapshot(), self.window.graph.intrinsics);
+        let iterations = self.config.calibration.sweep_iterations;
+        let mut squares = Vec::new();
+        let (at_current, _) = self.solve_at(current, &state, iterations, &mut squares)?;
+        let (at_fit, _) = self.solve_at(fit, &state, iterations, &mut squares)?;
+        self.restore(&state);
+        self.window.graph.intrinsics = intrinsics;
+        Ok([at_current, at_fit])
     }
 
     /// Refines the rotation-only fit's `[cx, cy, ln f]` (full-resolution pixels) by the
