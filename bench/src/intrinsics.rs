@@ -129,7 +129,7 @@ fn one_run(b: &IntrinsicsBench, scene: &str, fov: f64, seed: u64) -> Result<Intr
     opts.frames = Some(b.frames);
     opts.existing = rvipe_daemon::out_dir::Existing::Replace;
     opts.features = FeatureChoice::Descriptor;
-    opts.tracker = b.tracker.clone();
+    opts.tracker = b.tracker;
     let ran = run(&opts);
     let file = out.join("intrinsics.json");
     let read = std::fs::read(&file);
