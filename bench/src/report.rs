@@ -106,6 +106,13 @@ fn benches(a: &ReportArgs) -> Vec<(&'static str, Vec<String>)> {
         ("pipeline-translating", pipeline("sim:walking_xyz")),
         ("pipeline-turning", pipeline("sim:walking_rpy")),
         ("accuracy", accuracy("descriptor")),
+        (
+            "accuracy-turning",
+            words(&format!(
+                "accuracy --features descriptor --kernels huber:0.3 --scenes turning_xyz --seeds {seeds} --frames {}",
+                a.frames
+            )),
+        ),
         ("intrinsics", words(&format!("intrinsics --seeds {seeds}"))),
         // Seeds 0, 1 and 7–12 tuned the signal.
         ("dynamic", words("dynamic --seeds 2,3,4,5,6")),
@@ -462,6 +469,9 @@ fn render(saved: &[Saved]) -> Result<String> {
         let title = match s.name.as_str() {
             "accuracy" => {
                 "Tracking on the user's path: built-in descriptor, no depth prior, no calibration (last columns: the same runs with the SIMULATED oracle depth prior)"
+            }
+            "accuracy-turning" => {
+                "A turning camera that also translates a little (turning_xyz), user's path (last columns: the SIMULATED oracle depth prior)"
             }
             "pipeline-translating" => "The daemon's three processes, translating camera",
             "pipeline-turning" => "The daemon's three processes, turning camera",
