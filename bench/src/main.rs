@@ -131,6 +131,9 @@ enum Command {
             default_value = "static_xyz,sitting_xyz,walking_xyz,walking_static,walking_rpy,walking_halfsphere"
         )]
         scenes: Vec<String>,
+        /// Simulator seeds (comma separated; seed 0 is the one the defaults were tuned on).
+        #[arg(long, value_delimiter = ',', default_value = "1")]
+        seeds: Vec<u64>,
         /// Frames per scene.
         #[arg(long, default_value_t = 150)]
         frames: usize,
@@ -478,6 +481,7 @@ fn main() -> ExitCode {
             .and_then(|result| print_json(&result)),
         Command::Semantic {
             scenes,
+            seeds,
             frames,
             width,
             height,
@@ -489,6 +493,7 @@ fn main() -> ExitCode {
             .and_then(|tracker| {
                 semantic::semantic(
                     &scenes,
+                    &seeds,
                     frames,
                     (width, height),
                     min_keyframes,
@@ -497,7 +502,7 @@ fn main() -> ExitCode {
                     tracker,
                 )
             })
-            .map(|json| println!("{json}")),
+            .and_then(|result| print_json(&result)),
         Command::Query {
             voxels,
             dim,

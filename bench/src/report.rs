@@ -6,6 +6,7 @@
 use crate::dynamic::DynamicResult;
 use crate::intrinsics::IntrinsicsResult;
 use crate::results::{AccuracyResult, AccuracyRow, PipelineResult};
+use crate::semantic::SemanticResult;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -116,6 +117,7 @@ fn benches(a: &ReportArgs) -> Vec<(&'static str, Vec<String>)> {
         ("intrinsics", words(&format!("intrinsics --seeds {seeds}"))),
         // Seeds 0, 1 and 7–12 tuned the signal.
         ("dynamic", words("dynamic --seeds 2,3,4,5,6")),
+        ("semantic", words(&format!("semantic --seeds {seeds}"))),
         (
             "accuracy-keyframes",
             keyframes(" --config bench/configs/keyframe-rotation-share.toml"),
@@ -457,6 +459,82 @@ fn dynamic_table(t: &mut String, r: &DynamicResult) -> Result<()> {
     Ok(())
 }
 
+fn semantic_table(t: &mut String, r: &SemanticResult) -> Result<()> {
+    let mut seeds: Vec<u64> = r.rows.iter().map(|r| r.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    writeln!(
+        t,
+        "{}×{}, {} frames, no calibration, `rvipe run`'s defaults with {} as the features of both the tracker and the map, seeds {}; the map fused at the estimated poses scored against the one fused at the true poses (RayFronts protocol, mIoU with the background class): their ratio, median / worst over the seeds; the share of the map's voxels labelled person in points, medians, and the worst gap between the two; the keyframes' ATE under the map's alignment. Targets: ratio ≥ {:.2} without a prior, ≥ {:.2} with the oracle's, person share within {:.0} point.\n",
+        r.size[0],
+        r.size[1],
+        r.frames,
+        r.embeddings,
+        seeds.join(", "),
+        r.targets.ratio_miou_none,
+        r.targets.ratio_miou_oracle,
+        100.0 * r.targets.person_share
+    )?;
+    writeln!(
+        t,
+        "| scene | depth prior | mIoU ratio | mIoU at the true poses | person share true / estimated poses, points | worst person gap, points | ATE cm | not evaluated |\n|---|---|---|---|---|---|---|---|"
+    )?;
+    let mut groups: Vec<(&str, &str)> = Vec::new();
+    for row in &r.rows {
+        let key = (row.scene.as_str(), row.depth_prior.as_str());
+        if !groups.contains(&key) {
+            groups.push(key);
+        }
+    }
+    for (scene, prior) in groups {
+        let rows: Vec<_> = r
+            .rows
+            .iter()
+            .filter(|x| x.scene == scene && x.depth_prior == prior)
+            .collect();
+        let estimated: Vec<_> = rows
+            .iter()
+            .filter_map(|x| x.estimated.as_ref().map(|e| (*x, e)))
+            .collect();
+        let mut ratios: Vec<f64> = estimated.iter().map(|(_, e)| e.ratio_miou).collect();
+        let (ratio, _) = median_max(&mut ratios);
+        let ratio_worst = ratios.iter().copied().fold(f64::NAN, f64::min);
+        let (miou_gt, _) = median_max(&mut rows.iter().map(|x| x.miou_gt).collect::<Vec<_>>());
+        let (share_gt, _) = median_max(
+            &mut estimated
+                .iter()
+                .map(|(x, _)| 100.0 * x.person_share_gt)
+                .collect::<Vec<_>>(),
+        );
+        let (share, _) = median_max(
+            &mut estimated
+                .iter()
+                .map(|(_, e)| 100.0 * e.person_share)
+                .collect::<Vec<_>>(),
+        );
+        let (_, gap_worst) = median_max(
+            &mut estimated
+                .iter()
+                .map(|(x, e)| 100.0 * (e.person_share - x.person_share_gt).abs())
+                .collect::<Vec<_>>(),
+        );
+        let (ate, ate_worst) = median_max(
+            &mut estimated
+                .iter()
+                .filter_map(|(_, e)| e.ate_m.map(|a| 100.0 * a))
+                .collect::<Vec<_>>(),
+        );
+        writeln!(
+            t,
+            "| {scene} | {prior} | {ratio:.2} / {ratio_worst:.2} | {miou_gt:.3} | {share_gt:.2} / {share:.2} | {gap_worst:.2} | {ate:.2} / {ate_worst:.2} | {} of {} |",
+            rows.len() - estimated.len(),
+            rows.len()
+        )?;
+    }
+    Ok(())
+}
+
 /// `docs/numbers.md` from the saved results.
 fn render(saved: &[Saved]) -> Result<String> {
     let mut t = String::new();
@@ -483,6 +561,9 @@ fn render(saved: &[Saved]) -> Result<String> {
             }
             "intrinsics" => {
                 "Intrinsics on the user's path, cameras far from the prior (SIMULATED scenes)"
+            }
+            "semantic" => {
+                "The semantic map at the estimated poses against the map at the true poses, with and without the SIMULATED oracle depth prior (SIMULATED oracle embeddings)"
             }
             "dynamic" => {
                 "Moving objects near the camera on the user's path, the dynamic-region signal off and on (SIMULATED scenes)"
@@ -519,6 +600,10 @@ fn render(saved: &[Saved]) -> Result<String> {
             let r: DynamicResult = serde_json::from_value(s.result.clone())
                 .with_context(|| format!("{}: not a dynamic result", s.name))?;
             dynamic_table(&mut t, &r)?;
+        } else if s.name == "semantic" {
+            let r: SemanticResult = serde_json::from_value(s.result.clone())
+                .with_context(|| format!("{}: not a semantic result", s.name))?;
+            semantic_table(&mut t, &r)?;
         } else if s.name == "intrinsics" {
             let r: IntrinsicsResult = serde_json::from_value(s.result.clone())
                 .with_context(|| format!("{}: not an intrinsics result", s.name))?;

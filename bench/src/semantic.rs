@@ -12,110 +12,210 @@ use rvipe_slam::map::{MapConfig, VoxelMap};
 use rvipe_slam::pca::Pca;
 use rvipe_slam::query::{LanguageField, QueryConfig, Scoring, clusters, score};
 use rvipe_slam::tracker::RetiredKeyframe;
+use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
-/// GT-pose and estimated-pose maps of every scene, scored by the RayFronts protocol;
-/// the estimated runs once for each of `depths` (no prior: what a user without a depth
-/// model has; the SIMULATED oracle's metric depth), side by side. `keyframes.flow` is the
-/// tracker's keyframe threshold at 640 pixels of width, `tracker` the runs' other
-/// parameters.
+/// `rvipe-bench semantic`'s last line.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SemanticResult {
+    /// Always `semantic`.
+    pub bench: String,
+    /// What the map's features are (SIMULATED oracle embeddings).
+    pub embeddings: String,
+    /// Frames per run.
+    pub frames: usize,
+    /// Image width and height, pixels.
+    pub size: [usize; 2],
+    /// Map voxels seen by fewer keyframes are left out of the evaluation.
+    pub min_keyframes: u32,
+    /// The estimated runs' depth priors (`none`, `oracle`).
+    pub depth_priors: Vec<String>,
+    /// The targets.
+    pub targets: SemanticTargets,
+    /// One row per scene, seed and depth prior.
+    pub rows: Vec<SemanticRow>,
+}
+
+/// Targets of the estimated-pose map against the GT-pose map.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SemanticTargets {
+    /// Smallest est/GT mIoU ratio without a depth prior.
+    pub ratio_miou_none: f64,
+    /// Smallest est/GT mIoU ratio with the SIMULATED oracle depth prior.
+    pub ratio_miou_oracle: f64,
+    /// Largest |person share est − GT| of the map, a fraction (0.01: one point).
+    pub person_share: f64,
+}
+
+/// One scene, seed and depth prior: the GT-pose map and the estimated-pose map, scored
+/// by the RayFronts protocol (mIoU with the background class).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SemanticRow {
+    /// Simulator scene.
+    pub scene: String,
+    /// Simulator seed (camera path phases, people, textures).
+    pub seed: u64,
+    /// The estimated run's depth prior.
+    pub depth_prior: String,
+    /// mIoU of the map fused at the ground-truth poses, 0–1.
+    pub miou_gt: f64,
+    /// The same without the background class, 0–1.
+    pub miou_gt_without_background: f64,
+    /// Share of the GT-pose map's voxels labelled person, 0–1.
+    pub person_share_gt: f64,
+    /// The estimated-pose map (null where it could not be evaluated).
+    pub estimated: Option<EstimatedMap>,
+    /// Why the estimated map could not be evaluated (a still camera: one keyframe).
+    pub error: Option<String>,
+}
+
+/// The map fused at the estimated poses.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EstimatedMap {
+    /// mIoU, 0–1.
+    pub miou: f64,
+    /// mIoU without the background class, 0–1.
+    pub miou_without_background: f64,
+    /// mIoU against the GT-pose map's (1: as good as the true poses).
+    pub ratio_miou: f64,
+    /// Share of its voxels labelled person, 0–1.
+    pub person_share: f64,
+    /// The keyframe trajectory's ATE RMSE under the map's alignment, metres.
+    pub ate_m: Option<f64>,
+}
+
+/// GT-pose and estimated-pose maps of every scene and seed, scored by the RayFronts
+/// protocol; the estimated runs once for each of `depths` (no prior: what a user without
+/// a depth model has; the SIMULATED oracle's metric depth), side by side.
+/// `keyframes.flow` is the tracker's keyframe threshold at 640 pixels of width, `tracker`
+/// the runs' other parameters.
+#[allow(clippy::too_many_arguments)]
 pub fn semantic(
     scenes: &[String],
+    seeds: &[u64],
     frames: usize,
     (width, height): (usize, usize),
     min_keyframes: u32,
     keyframe_flow: f32,
     depths: &[DepthChoice],
     tracker: rvipe_slam::tracker::TrackerConfig,
-) -> Result<serde_json::Value> {
+) -> Result<SemanticResult> {
     let root = std::env::temp_dir().join(format!("rvipe-bench-semantic-{}", std::process::id()));
     let mut text =
         rvipe_models::TextEncoder::minilm().context("MiniLM: bash scripts/setup.sh --deps")?;
     let mut rows = Vec::new();
     println!(
-        "scene                depth prior   mIoU GT   mIoU est  ratio  (w/o bg: GT / est)   person share GT / est   ATE est"
+        "scene                seed  depth prior   mIoU GT   mIoU est  ratio  (w/o bg: GT / est)   person share GT / est   ATE est"
     );
     for name in scenes {
         let scene: SceneName = name.parse()?;
-        let config = SimConfig {
-            width,
-            height,
-            frames,
-            ..SimConfig::new(scene)
-        };
-        let seq = root.join(name).join("seq");
-        std::fs::create_dir_all(&seq)?;
-        let mut sim = Simulator::new(config)?;
-        rvipe_sim::write_sequence(&seq, &mut sim, frames, |_| {})?;
-        let gt = root.join(name).join("gt");
-        rvipe_daemon::gt_map::gt_map(config, frames, 10, &mut text, &gt)?;
-        let m = |v: &serde_json::Value, k: &str| v[k]["miou"].as_f64().unwrap_or(0.0);
-        let mut estimated = serde_json::Map::new();
-        let mut g_row = serde_json::Value::Null;
-        for &depth in depths {
-            let label = depth_label(depth);
-            let params = EvalParams {
-                min_keyframes,
-                // The oracle's metric depth holds the estimated map at metric scale.
-                metric: depth == DepthChoice::Oracle,
-                ..EvalParams::default()
+        for &seed in seeds {
+            let config = SimConfig {
+                width,
+                height,
+                frames,
+                seed,
+                ..SimConfig::new(scene)
             };
-            let g = evaluate_run(&seq, &gt, None, &params)?;
-            let est = root.join(name).join(format!("est-{label}"));
-            let mut opts = RunOptions::new(&format!("sim:{name}:{width}x{height}"), &est);
-            opts.frames = Some(frames);
-            opts.existing = rvipe_daemon::out_dir::Existing::Replace;
-            opts.depth = depth;
-            opts.tracker = tracker;
-            crate::accuracy::scale_to_width(&mut opts, keyframe_flow, width);
-            run(&opts)?;
-            let e = match evaluate_run(&seq, &est, None, &params) {
-                Ok(e) => e,
-                Err(err) => {
+            let dir = root.join(name).join(seed.to_string());
+            let seq = dir.join("seq");
+            std::fs::create_dir_all(&seq)?;
+            let mut sim = Simulator::new(config)?;
+            rvipe_sim::write_sequence(&seq, &mut sim, frames, |_| {})?;
+            let gt = dir.join("gt");
+            rvipe_daemon::gt_map::gt_map(config, frames, 10, &mut text, &gt)?;
+            for &depth in depths {
+                let label = depth_label(depth);
+                let params = EvalParams {
+                    min_keyframes,
+                    // The oracle's metric depth holds the estimated map at metric scale.
+                    metric: depth == DepthChoice::Oracle,
+                    ..EvalParams::default()
+                };
+                let g = evaluate_run(&seq, &gt, None, &params)?;
+                let est = dir.join(format!("est-{label}"));
+                let mut opts =
+                    RunOptions::new(&format!("sim:{name}:{width}x{height}:seed={seed}"), &est);
+                opts.frames = Some(frames);
+                opts.existing = rvipe_daemon::out_dir::Existing::Replace;
+                opts.depth = depth;
+                opts.tracker = tracker;
+                crate::accuracy::scale_to_width(&mut opts, keyframe_flow, width);
+                run(&opts)?;
+                let mut row = SemanticRow {
+                    scene: name.clone(),
+                    seed,
+                    depth_prior: label.into(),
+                    miou_gt: miou(&g, "with_background"),
+                    miou_gt_without_background: miou(&g, "without_background"),
+                    person_share_gt: person_share(&g),
+                    estimated: None,
+                    error: None,
+                };
+                match evaluate_run(&seq, &est, None, &params) {
+                    Ok(e) => {
+                        row.estimated = Some(EstimatedMap {
+                            miou: miou(&e, "with_background"),
+                            miou_without_background: miou(&e, "without_background"),
+                            ratio_miou: miou(&e, "with_background") / row.miou_gt.max(1e-9),
+                            person_share: person_share(&e),
+                            ate_m: e["alignment"]["trajectory_ate_rmse_m"].as_f64(),
+                        })
+                    }
                     // A still camera gives one keyframe: no map scale, no alignment.
-                    println!(
-                        "{name:<20} {label:<12} {:>8.3}       n/a   ({err:#})",
-                        m(&g, "with_background")
-                    );
-                    estimated.insert(
-                        label.into(),
-                        serde_json::json!({"error": format!("{err:#}")}),
-                    );
-                    g_row = g;
-                    continue;
+                    Err(err) => row.error = Some(format!("{err:#}")),
                 }
-            };
-            let ratio = m(&e, "with_background") / m(&g, "with_background").max(1e-9);
-            let person = e["predicted_share"]["person"].as_f64().unwrap_or(0.0);
-            let person_gt = g["predicted_share"]["person"].as_f64().unwrap_or(0.0);
-            println!(
-                "{name:<20} {label:<12} {:>8.3} {:>9.3} {ratio:>6.2}   ({:.3} / {:.3})     {:>5.2}% / {:>5.2}%     {:.3} m",
-                m(&g, "with_background"),
-                m(&e, "with_background"),
-                m(&g, "without_background"),
-                m(&e, "without_background"),
-                100.0 * person_gt,
-                100.0 * person,
-                e["alignment"]["trajectory_ate_rmse_m"]
-                    .as_f64()
-                    .unwrap_or(f64::NAN),
-            );
-            estimated.insert(
-                label.into(),
-                serde_json::json!({"map": e, "ratio_miou": ratio, "gt_poses": g}),
-            );
-            g_row = g;
+                print_row(&row);
+                rows.push(row);
+            }
         }
-        rows.push(serde_json::json!({"scene": name, "gt_poses": g_row, "estimated": estimated}));
     }
     let _ = std::fs::remove_dir_all(&root);
-    Ok(serde_json::json!({
-        "bench": "semantic", "embeddings": "SIMULATED oracle (MiniLM class-name vectors)",
-        "frames": frames, "size": [width, height], "min_keyframes": min_keyframes,
-        "depth_priors": depths.iter().map(|&d| depth_label(d)).collect::<Vec<_>>(),
-        "targets": {"ratio_miou_none": 0.85, "ratio_miou_oracle": 0.92, "person_share": 0.01},
-        "scenes": rows,
-    }))
+    Ok(SemanticResult {
+        bench: "semantic".into(),
+        embeddings: "SIMULATED oracle (MiniLM class-name vectors)".into(),
+        frames,
+        size: [width, height],
+        min_keyframes,
+        depth_priors: depths.iter().map(|&d| depth_label(d).into()).collect(),
+        targets: SemanticTargets {
+            ratio_miou_none: 0.85,
+            ratio_miou_oracle: 0.92,
+            person_share: 0.01,
+        },
+        rows,
+    })
+}
+
+/// A map evaluation's mIoU (`with_background` or `without_background`), 0 where absent.
+fn miou(eval: &serde_json::Value, key: &str) -> f64 {
+    eval[key]["miou"].as_f64().unwrap_or(0.0)
+}
+
+/// A map evaluation's share of person voxels, 0–1.
+fn person_share(eval: &serde_json::Value) -> f64 {
+    eval["predicted_share"]["person"].as_f64().unwrap_or(0.0)
+}
+
+/// One row of the bench's table on stdout.
+fn print_row(r: &SemanticRow) {
+    let head = format!(
+        "{:<20} {:>4}  {:<12} {:>8.3}",
+        r.scene, r.seed, r.depth_prior, r.miou_gt
+    );
+    match (&r.estimated, &r.error) {
+        (Some(e), _) => println!(
+            "{head} {:>9.3} {:>6.2}   ({:.3} / {:.3})     {:>5.2}% / {:>5.2}%     {:.3} m",
+            e.miou,
+            e.ratio_miou,
+            r.miou_gt_without_background,
+            e.miou_without_background,
+            100.0 * r.person_share_gt,
+            100.0 * e.person_share,
+            e.ate_m.unwrap_or(f64::NAN),
+        ),
+        (None, error) => println!("{head}       n/a   ({})", error.as_deref().unwrap_or("")),
+    }
 }
 
 /// The name a depth prior goes by in the bench's table and JSON.
