@@ -466,7 +466,7 @@ fn semantic_table(t: &mut String, r: &SemanticResult) -> Result<()> {
     let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
     writeln!(
         t,
-        "{}×{}, {} frames, no calibration, `rvipe run`'s defaults with {} as the features of both the tracker and the map, seeds {}; the map fused at the estimated poses scored against the one fused at the true poses (RayFronts protocol, mIoU with the background class): their ratio, median / worst over the seeds; the share of the map's voxels labelled person in points, medians, and the worst gap between the two; the keyframes' ATE under the map's alignment. Targets: ratio ≥ {:.2} without a prior, ≥ {:.2} with the oracle's, person share within {:.0} point.\n",
+        "{}×{}, {} frames, no calibration, `rvipe run`'s defaults with {} as the features of both the tracker and the map, seeds {}; the map fused at the estimated poses scored against the one fused at the true poses (RayFronts protocol, mIoU with the background class): their ratio, median / worst over the seeds; the share of the map's voxels labelled person in points, medians, and the worst gap between the two; the keyframes' ATE under the map's alignment; the share of the map's visible voxels whose true depth lies within ±10 % of the scaled map's, median (– where the run predates that measure). Targets: ratio ≥ {:.2} without a prior, ≥ {:.2} with the oracle's, person share within {:.0} point.\n",
         r.size[0],
         r.size[1],
         r.frames,
@@ -478,7 +478,7 @@ fn semantic_table(t: &mut String, r: &SemanticResult) -> Result<()> {
     )?;
     writeln!(
         t,
-        "| scene | depth prior | mIoU ratio | mIoU at the true poses | person share true / estimated poses, points | worst person gap, points | ATE cm | not evaluated |\n|---|---|---|---|---|---|---|---|"
+        "| scene | depth prior | mIoU ratio | mIoU at the true poses | person share true / estimated poses, points | worst person gap, points | ATE cm | depth within ±10 %, % | not evaluated |\n|---|---|---|---|---|---|---|---|---|"
     )?;
     let mut groups: Vec<(&str, &str)> = Vec::new();
     for row in &r.rows {
@@ -525,9 +525,17 @@ fn semantic_table(t: &mut String, r: &SemanticResult) -> Result<()> {
                 .filter_map(|(_, e)| e.ate_m.map(|a| 100.0 * a))
                 .collect::<Vec<_>>(),
         );
+        let mut depth: Vec<f64> = estimated
+            .iter()
+            .filter_map(|(_, e)| e.depth_within_10pct.map(|d| 100.0 * d))
+            .collect();
+        let depth = match median_max(&mut depth).0 {
+            d if d.is_nan() => "–".to_string(),
+            d => format!("{d:.0}"),
+        };
         writeln!(
             t,
-            "| {scene} | {prior} | {ratio:.2} / {ratio_worst:.2} | {miou_gt:.3} | {share_gt:.2} / {share:.2} | {gap_worst:.2} | {ate:.2} / {ate_worst:.2} | {} of {} |",
+            "| {scene} | {prior} | {ratio:.2} / {ratio_worst:.2} | {miou_gt:.3} | {share_gt:.2} / {share:.2} | {gap_worst:.2} | {ate:.2} / {ate_worst:.2} | {depth} | {} of {} |",
             rows.len() - estimated.len(),
             rows.len()
         )?;

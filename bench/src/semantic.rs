@@ -82,6 +82,10 @@ pub struct EstimatedMap {
     pub person_share: f64,
     /// The keyframe trajectory's ATE RMSE under the map's alignment, metres.
     pub ate_m: Option<f64>,
+    /// Share of the map's visible voxels whose true/map depth ratio lies within ±10 %
+    /// of the median one, 0–1 (null where unmeasured).
+    #[serde(default)]
+    pub depth_within_10pct: Option<f64>,
 }
 
 /// GT-pose and estimated-pose maps of every scene and seed, scored by the RayFronts
@@ -105,7 +109,7 @@ pub fn semantic(
         rvipe_models::TextEncoder::minilm().context("MiniLM: bash scripts/setup.sh --deps")?;
     let mut rows = Vec::new();
     println!(
-        "scene                seed  depth prior   mIoU GT   mIoU est  ratio  (w/o bg: GT / est)   person share GT / est   ATE est"
+        "scene                seed  depth prior   mIoU GT   mIoU est  ratio  (w/o bg: GT / est)   person share GT / est   ATE est   depth ±10 %"
     );
     for name in scenes {
         let scene: SceneName = name.parse()?;
@@ -160,6 +164,7 @@ pub fn semantic(
                             ratio_miou: miou(&e, "with_background") / row.miou_gt.max(1e-9),
                             person_share: person_share(&e),
                             ate_m: e["alignment"]["trajectory_ate_rmse_m"].as_f64(),
+                            depth_within_10pct: e["alignment"]["depth_within_10pct"].as_f64(),
                         })
                     }
                     // A still camera gives one keyframe: no map scale, no alignment.
@@ -205,7 +210,7 @@ fn print_row(r: &SemanticRow) {
     );
     match (&r.estimated, &r.error) {
         (Some(e), _) => println!(
-            "{head} {:>9.3} {:>6.2}   ({:.3} / {:.3})     {:>5.2}% / {:>5.2}%     {:.3} m",
+            "{head} {:>9.3} {:>6.2}   ({:.3} / {:.3})     {:>5.2}% / {:>5.2}%     {:.3} m   {:>4.0}%",
             e.miou,
             e.ratio_miou,
             r.miou_gt_without_background,
@@ -213,6 +218,7 @@ fn print_row(r: &SemanticRow) {
             100.0 * r.person_share_gt,
             100.0 * e.person_share,
             e.ate_m.unwrap_or(f64::NAN),
+            100.0 * e.depth_within_10pct.unwrap_or(f64::NAN),
         ),
         (None, error) => println!("{head}       n/a   ({})", error.as_deref().unwrap_or("")),
     }

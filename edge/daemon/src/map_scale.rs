@@ -14,17 +14,33 @@ const ZBUFFER_CELL_PX: usize = 8;
 /// Depth ratios needed for a scale.
 const MIN_RATIOS: usize = 100;
 
-/// `s` with true depth ≈ `s` · map depth: the median, over the keyframes `est` (poses in
-/// the map's frame, stamps of `seq`'s frames) and the map's visible voxels from each
-/// (the nearest per z-buffer cell, transient ones left out), of the sequence's depth at
-/// the voxel's pixel over the voxel's depth. `intrinsics` are the run's, pixels of
-/// `seq`'s frames.
+/// Half-width of the band around the median depth ratio that [`DepthScale::within_10pct`]
+/// counts, a fraction.
+const AGREEMENT_BAND: f64 = 0.1;
+
+/// An estimated map's depths against the true ones.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DepthScale {
+    /// `s` with true depth ≈ `s` · map depth (the median ratio).
+    pub scale: f64,
+    /// Share of the depth ratios within ±10 % of the median, 0–1: how much of the map
+    /// lies at the right depth once scaled.
+    pub within_10pct: f64,
+    /// Depth ratios measured.
+    pub ratios: usize,
+}
+
+/// The median, over the keyframes `est` (poses in the map's frame, stamps of `seq`'s
+/// frames) and the map's visible voxels from each (the nearest per z-buffer cell,
+/// transient ones left out), of the sequence's depth at the voxel's pixel over the
+/// voxel's depth, and the ratios' spread about it. `intrinsics` are the run's, pixels
+/// of `seq`'s frames.
 pub fn depth_scale(
     seq: &Path,
     est: &[StampedPose],
     map: &VoxelMap,
     intrinsics: &Pinhole,
-) -> Result<f64> {
+) -> Result<DepthScale> {
     let sequence = rvipe_formats::tum::TumSequence::open(seq)?;
     let frames = sequence.frames(0.02);
     let voxels: Vec<[f32; 3]> = map
@@ -90,7 +106,16 @@ pub fn depth_scale(
         );
     }
     ratios.sort_by(f64::total_cmp);
-    Ok(ratios[ratios.len() / 2])
+    let scale = ratios[ratios.len() / 2];
+    let near = ratios
+        .iter()
+        .filter(|&&r| (r / scale - 1.0).abs() <= AGREEMENT_BAND)
+        .count();
+    Ok(DepthScale {
+        scale,
+        within_10pct: near as f64 / ratios.len() as f64,
+        ratios: ratios.len(),
+    })
 }
 
 #[cfg(all(test, feature = "sim"))]
@@ -151,7 +176,10 @@ mod tests {
             });
         }
         let s = depth_scale(&dir, &est, &map, &sim.intrinsics()).expect("a scale");
-        assert!((s - 2.0).abs() < 0.1, "scale {s}");
+        assert!((s.scale - 2.0).abs() < 0.1, "scale {s:?}");
+        // True depths at the cells' centres: most voxels at the right depth (those
+        // straddling a depth edge project onto the other side of it).
+        assert!(s.within_10pct > 0.8, "{s:?}");
         // Too little seen for a scale: an error, not a number.
         let empty = VoxelMap::new(MapConfig::default(), 0);
         assert!(depth_scale(&dir, &est, &empty, &sim.intrinsics()).is_err());

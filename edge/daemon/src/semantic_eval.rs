@@ -341,17 +341,14 @@ pub fn evaluate_run(
     let mut g = Grounder::open(out, manifest)?;
     // Without a metric prior the scale comes from the true depths where the sequence has
     // them (a map of the ground-truth poses is already in metres).
-    let depth_scale = if params.metric {
-        None
-    } else {
-        read_intrinsics(out)
-            .and_then(|k| crate::map_scale::depth_scale(seq, &est_traj, &g.map, &k))
-            .map_err(|e| tracing::info!("semantic eval: scale from the positions ({e:#})"))
-            .ok()
-    };
+    // (Measured for a metric map too: its depths' spread.)
+    let depth_scale = read_intrinsics(out)
+        .and_then(|k| crate::map_scale::depth_scale(seq, &est_traj, &g.map, &k))
+        .map_err(|e| tracing::info!("semantic eval: no scale from the true depths ({e:#})"))
+        .ok();
     let scale = match (params.metric, depth_scale) {
         (true, _) => MapScale::Metric,
-        (false, Some(s)) => MapScale::Given(s),
+        (false, Some(s)) => MapScale::Given(s.scale),
         (false, None) => MapScale::FromPositions,
     };
     let align = pose_alignment(&gt_traj, &est_traj, 0.02, scale)?;
@@ -393,6 +390,7 @@ pub fn evaluate_run(
     json["alignment"] = serde_json::json!({
         "map_scale": align.scale, "trajectory_ate_rmse_m": e.as_ref().map(|e| e.ate_m.rmse),
         "pairs": e.as_ref().map_or(est_traj.len(), |e| e.pairs),
+        "depth_within_10pct": depth_scale.map(|s| s.within_10pct),
         "method": match scale {
             MapScale::Metric => "metric: rotation from orientations, translation from positions, scale 1",
             MapScale::Given(_) => "rotation from orientations, scale from the true depths, translation from positions",
