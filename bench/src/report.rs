@@ -262,8 +262,9 @@ fn scenes(rows: &[AccuracyRow]) -> Vec<String> {
     names
 }
 
-fn seeds_of(rows: &[AccuracyRow]) -> String {
-    let mut seeds: Vec<u64> = rows.iter().map(|r| r.seed).collect();
+/// The distinct seeds of a table's rows, in order, comma separated.
+fn seed_list(seeds: impl Iterator<Item = u64>) -> String {
+    let mut seeds: Vec<u64> = seeds.collect();
     seeds.sort_unstable();
     seeds.dedup();
     seeds
@@ -281,7 +282,7 @@ fn accuracy_table(t: &mut String, a: &AccuracyResult, prior: bool) -> Result<()>
         a.height,
         a.frames,
         a.features,
-        seeds_of(&a.rows)
+        seed_list(a.rows.iter().map(|r| r.seed))
     )?;
     let head = if prior {
         "| scene | ATE cm | focal error % | drift ° | keyframes | FPS | with the SIMULATED oracle depth prior: SE(3) ATE cm | Sim(3) scale |\n|---|---|---|---|---|---|---|---|"
@@ -353,15 +354,11 @@ fn pipeline_table(t: &mut String, p: &PipelineResult) -> Result<()> {
 }
 
 fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
-    let mut seeds: Vec<u64> = r.rows.iter().map(|r| r.seed).collect();
-    seeds.sort_unstable();
-    seeds.dedup();
-    let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    let seeds = seed_list(r.rows.iter().map(|r| r.seed));
     writeln!(
         t,
         "640×480, {} frames, features `descriptor`, seeds {}, the simulated camera's horizontal field of view as given (the prior: 60°); the focal length's error against the truth in %, median / worst over the seeds; σ: the reported one, median; what determined the estimate, runs of each.\n",
-        r.frames,
-        seeds.join(", ")
+        r.frames, seeds
     )?;
     writeln!(
         t,
@@ -427,15 +424,11 @@ fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
 }
 
 fn dynamic_table(t: &mut String, r: &DynamicResult) -> Result<()> {
-    let mut seeds: Vec<u64> = r.rows.iter().map(|r| r.seed).collect();
-    seeds.sort_unstable();
-    seeds.dedup();
-    let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    let seeds = seed_list(r.rows.iter().map(|r| r.seed));
     writeln!(
         t,
         "640×480, {} frames, features `descriptor`, the true intrinsics given, seeds {} (0, 1 and 7–12 tuned the signal); Sim(3) ATE in cm, median / worst over the seeds; the worst RMS orientation drift; the masks' precision and recall against the simulator's moving objects, medians.\n",
-        r.frames,
-        seeds.join(", ")
+        r.frames, seeds
     )?;
     writeln!(
         t,
@@ -460,10 +453,7 @@ fn dynamic_table(t: &mut String, r: &DynamicResult) -> Result<()> {
 }
 
 fn semantic_table(t: &mut String, r: &SemanticResult) -> Result<()> {
-    let mut seeds: Vec<u64> = r.rows.iter().map(|r| r.seed).collect();
-    seeds.sort_unstable();
-    seeds.dedup();
-    let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    let seeds = seed_list(r.rows.iter().map(|r| r.seed));
     writeln!(
         t,
         "{}×{}, {} frames, no calibration, `rvipe run`'s defaults with {} as the features of both the tracker and the map, seeds {}; the map fused at the estimated poses scored against the one fused at the true poses (RayFronts protocol, mIoU with the background class): their ratio, median / worst over the seeds; the share of the map's voxels labelled person in points, medians, and the worst gap between the two; the keyframes' ATE under the map's alignment; the share of the map's visible voxels whose true depth lies within ±10 % of the scaled map's, median (– where the run predates that measure). Targets: ratio ≥ {:.2} without a prior, ≥ {:.2} with the oracle's, person share within {:.0} point.\n",
@@ -471,7 +461,7 @@ fn semantic_table(t: &mut String, r: &SemanticResult) -> Result<()> {
         r.size[1],
         r.frames,
         r.embeddings,
-        seeds.join(", "),
+        seeds,
         r.targets.ratio_miou_none,
         r.targets.ratio_miou_oracle,
         100.0 * r.targets.person_share
