@@ -12,6 +12,7 @@ mod pipeline;
 mod report;
 mod results;
 mod semantic;
+mod tables;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
