@@ -28,14 +28,15 @@ fn median_worst_signed(v: &[f64]) -> (f64, f64) {
     (median, worst)
 }
 
-fn scenes(rows: &[AccuracyRow]) -> Vec<String> {
-    let mut names: Vec<String> = Vec::new();
-    for r in rows {
-        if !names.contains(&r.scene) {
-            names.push(r.scene.clone());
+/// The distinct values of `keys`, in their first order (a table's row groups).
+fn distinct<K: PartialEq>(keys: impl Iterator<Item = K>) -> Vec<K> {
+    let mut seen = Vec::new();
+    for k in keys {
+        if !seen.contains(&k) {
+            seen.push(k);
         }
     }
-    names
+    seen
 }
 
 /// The distinct seeds of a table's rows, in order, comma separated.
@@ -68,7 +69,7 @@ pub fn accuracy_table(t: &mut String, a: &AccuracyResult, prior: bool) -> Result
         "| scene | ATE cm | focal error % | drift ° | keyframes | FPS |\n|---|---|---|---|---|---|"
     };
     writeln!(t, "{head}")?;
-    for scene in scenes(&a.rows) {
+    for scene in distinct(a.rows.iter().map(|r| r.scene.clone())) {
         let rows: Vec<&AccuracyRow> = a.rows.iter().filter(|r| r.scene == scene).collect();
         let col = |f: fn(&AccuracyRow) -> f64| rows.iter().map(|r| f(r)).collect::<Vec<f64>>();
         let (ate, ate_worst) = median_max(&mut col(|r| 100.0 * r.ate_sim3_m));
@@ -145,16 +146,7 @@ pub fn intrinsics_table(t: &mut String, r: &IntrinsicsResult) -> Result<()> {
         t,
         "| scene | fov ° | focal error % | σ % | motion | rotation | lines | prior | failed |\n|---|---|---|---|---|---|---|---|---|"
     )?;
-    let mut groups: Vec<(String, f64)> = Vec::new();
-    for row in &r.rows {
-        if !groups
-            .iter()
-            .any(|g| g.0 == row.scene && g.1 == row.fov_deg)
-        {
-            groups.push((row.scene.clone(), row.fov_deg));
-        }
-    }
-    for (scene, fov) in groups {
+    for (scene, fov) in distinct(r.rows.iter().map(|x| (x.scene.clone(), x.fov_deg))) {
         let rows: Vec<_> = r
             .rows
             .iter()
@@ -254,13 +246,11 @@ pub fn semantic_table(t: &mut String, r: &SemanticResult) -> Result<()> {
         t,
         "| scene | depth prior | mIoU ratio | mIoU at the true poses | person share true / estimated poses, points | worst person gap, points | ATE cm | depth within ±10 %, % | not evaluated |\n|---|---|---|---|---|---|---|---|---|"
     )?;
-    let mut groups: Vec<(&str, &str)> = Vec::new();
-    for row in &r.rows {
-        let key = (row.scene.as_str(), row.depth_prior.as_str());
-        if !groups.contains(&key) {
-            groups.push(key);
-        }
-    }
+    let groups = distinct(
+        r.rows
+            .iter()
+            .map(|x| (x.scene.as_str(), x.depth_prior.as_str())),
+    );
     for (scene, prior) in groups {
         let rows: Vec<_> = r
             .rows
