@@ -492,16 +492,17 @@ fn main() -> ExitCode {
             config,
         } => tracker_config(config.as_deref())
             .and_then(|tracker| {
-                semantic::semantic(
-                    &scenes,
-                    &seeds,
+                semantic::semantic(&semantic::SemanticBench {
+                    scenes,
+                    seeds,
                     frames,
-                    (width, height),
+                    width,
+                    height,
                     min_keyframes,
                     keyframe_flow,
-                    &depth_prior,
+                    depths: depth_prior,
                     tracker,
-                )
+                })
             })
             .and_then(|result| print_json(&result)),
         Command::Query {

@@ -88,22 +88,43 @@ pub struct EstimatedMap {
     pub depth_within_10pct: Option<f64>,
 }
 
+/// What `rvipe-bench semantic` runs.
+pub struct SemanticBench {
+    /// Simulator scenes.
+    pub scenes: Vec<String>,
+    /// Simulator seeds.
+    pub seeds: Vec<u64>,
+    /// Frames per run.
+    pub frames: usize,
+    /// Image width, pixels.
+    pub width: usize,
+    /// Image height, pixels.
+    pub height: usize,
+    /// Map voxels seen by fewer keyframes are left out of the evaluation.
+    pub min_keyframes: u32,
+    /// The tracker's keyframe threshold at 640 pixels of width (scaled with the width).
+    pub keyframe_flow: f32,
+    /// The estimated runs' depth priors, each a column: none (what a user without a
+    /// depth model has), oracle (SIMULATED metric depth).
+    pub depths: Vec<DepthChoice>,
+    /// The estimated runs' other tracker parameters.
+    pub tracker: rvipe_slam::tracker::TrackerConfig,
+}
+
 /// GT-pose and estimated-pose maps of every scene and seed, scored by the RayFronts
-/// protocol; the estimated runs once for each of `depths` (no prior: what a user without
-/// a depth model has; the SIMULATED oracle's metric depth), side by side.
-/// `keyframes.flow` is the tracker's keyframe threshold at 640 pixels of width, `tracker`
-/// the runs' other parameters.
-#[allow(clippy::too_many_arguments)]
-pub fn semantic(
-    scenes: &[String],
-    seeds: &[u64],
-    frames: usize,
-    (width, height): (usize, usize),
-    min_keyframes: u32,
-    keyframe_flow: f32,
-    depths: &[DepthChoice],
-    tracker: rvipe_slam::tracker::TrackerConfig,
-) -> Result<SemanticResult> {
+/// protocol; the estimated runs once for each depth prior, side by side.
+pub fn semantic(b: &SemanticBench) -> Result<SemanticResult> {
+    let SemanticBench {
+        ref scenes,
+        ref seeds,
+        frames,
+        width,
+        height,
+        min_keyframes,
+        keyframe_flow,
+        ref depths,
+        tracker,
+    } = *b;
     let root = std::env::temp_dir().join(format!("rvipe-bench-semantic-{}", std::process::id()));
     let mut text =
         rvipe_models::TextEncoder::minilm().context("MiniLM: bash scripts/setup.sh --deps")?;
